@@ -1,0 +1,50 @@
+"""crossdomain: label 3D point clouds from 2D images.
+
+The public API is re-exported here and loaded lazily, so ``import crossdomain`` stays fast and
+imports neither torch nor open3d.
+
+>>> import crossdomain
+>>> crossdomain.PointCloud([[0.0, 0.0, 0.0]])
+PointCloud(1 points; no fields)
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__version__ = "0.1.0"
+
+# public name -> module that defines it
+_EXPORTS = {
+    "PointCloud": "crossdomain.core",
+    "ClassMap": "crossdomain.core",
+    "Rigid3": "crossdomain.core",
+    "PinholeCamera": "crossdomain.core",
+    "OrthographicCamera": "crossdomain.core",
+    "ZBuffer": "crossdomain.core",
+    "Segmentation": "crossdomain.core",
+    "CrossdomainError": "crossdomain.core",
+    "FileFormatError": "crossdomain.core",
+    "ValidationError": "crossdomain.core",
+    "UnsupportedFormatError": "crossdomain.core",
+    "read_cloud": "crossdomain.io",
+    "write_cloud": "crossdomain.io",
+    "zbuffer": "crossdomain.geometry",
+    "visible": "crossdomain.geometry",
+}
+
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'crossdomain' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

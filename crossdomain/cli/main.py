@@ -1,0 +1,67 @@
+"""The ``crossdomain`` command: one subcommand per job.
+
+Subcommands live in their own modules and are imported when they run, so ``crossdomain --help``
+stays fast. This is the only place that turns the toolkit's errors into one line on stderr and
+exit code 2.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import click
+
+from crossdomain import __version__
+
+# subcommand name -> (module, attribute, one-line help shown by --help)
+SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
+    "info": ("crossdomain.cli.info", "info", "Point count, fields, bounds and CRS of a cloud file."),
+}
+
+
+class LazyGroup(click.Group):
+    """A click group that imports a subcommand's module only when that subcommand runs."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(SUBCOMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in SUBCOMMANDS:
+            return None
+        module, attr, _ = SUBCOMMANDS[name]
+        return getattr(importlib.import_module(module), attr)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(name, SUBCOMMANDS[name][2]) for name in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="crossdomain")
+def app() -> None:
+    """Label 3D point clouds from 2D images (camera models, z-buffer, multi-view voting)."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code (2 for bad input, with one line on stderr)."""
+    from crossdomain.core.errors import CrossdomainError
+    try:
+        app.main(args=argv, prog_name="crossdomain", standalone_mode=False)
+    except click.exceptions.Abort:
+        print("crossdomain: aborted", file=sys.stderr)
+        return 130
+    except click.ClickException as exc:  # usage errors: click's own one-line message
+        print(f"crossdomain: error: {exc.format_message()}", file=sys.stderr)
+        return exc.exit_code if exc.exit_code else 2
+    except (CrossdomainError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        print(f"crossdomain: error: {exc}", file=sys.stderr)
+        return 2
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

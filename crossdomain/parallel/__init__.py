@@ -1,0 +1,1 @@
+"""crossdomain.parallel (see DESIGN.md)."""

@@ -1,0 +1,1 @@
+"""crossdomain.pipelines (see DESIGN.md)."""

@@ -1,0 +1,1 @@
+"""crossdomain.refine (see DESIGN.md)."""

@@ -1,0 +1,1 @@
+"""crossdomain.segmenters (see DESIGN.md)."""

@@ -1,0 +1,1 @@
+"""crossdomain.synthetic (see DESIGN.md)."""

@@ -1,0 +1,1 @@
+"""crossdomain.transfer (see DESIGN.md)."""
