@@ -1,0 +1,165 @@
+"""Segmentation metrics: per-class precision, recall, accuracy and IoU, OA, MCA, mIoU, clustering scores.
+
+Definitions (Martens, Blut, Blankenbach, eqs. 4-9; one class against the rest):
+
+- precision_c = TP / (TP + FP), recall_c = TP / (TP + FN),
+  accuracy_c = (TP + TN) / (TP + TN + FP + FN), IoU_c = TP / (TP + FP + FN);
+- the overall value of each is the mean over the evaluated classes;
+- OA = correctly labelled points / evaluated points, MCA = mean of the per-class recalls,
+  mIoU = mean of the per-class IoUs.
+
+Points whose ground truth is -1 are not evaluated. A prediction of -1 (no evidence) is wrong for
+every class: it counts as a false negative of its true class and a positive of none. A class with
+no ground-truth point and no prediction has undefined scores (NaN) and is left out of the means.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from crossdomain.core.errors import ValidationError
+
+PER_CLASS_KEYS = ("precision", "recall", "accuracy", "iou")
+
+
+def _labels_pair(predicted: Any, truth: Any) -> tuple[np.ndarray, np.ndarray]:
+    p = np.asarray(predicted)
+    t = np.asarray(truth)
+    if p.shape != t.shape or p.ndim != 1:
+        raise ValidationError(f"predicted and truth: expected two (N,) arrays of equal length, got {p.shape} and {t.shape}")
+    if not (np.issubdtype(p.dtype, np.integer) and np.issubdtype(t.dtype, np.integer)):
+        raise ValidationError(f"predicted and truth: expected integer labels, got {p.dtype} and {t.dtype}")
+    return p.astype(np.int64), t.astype(np.int64)
+
+
+def confusion_matrix(predicted: Any, truth: Any, *, num_classes: int) -> np.ndarray:
+    """(C, C + 1) int64 counts: row = true class, column = predicted class, last column = unlabelled (-1).
+
+    Examples
+    --------
+    >>> confusion_matrix([0, 1, 1, -1], [0, 1, 0, 1], num_classes=2).tolist()
+    [[1, 1, 0], [0, 1, 1]]
+    """
+    p, t = _labels_pair(predicted, truth)
+    keep = t >= 0
+    p, t = p[keep], t[keep]
+    if t.size and t.max() >= num_classes:
+        raise ValidationError(f"truth: label {t.max()} outside 0..{num_classes - 1}")
+    if p.size and p.max() >= num_classes:
+        raise ValidationError(f"predicted: label {p.max()} outside 0..{num_classes - 1}")
+    col = np.where(p < 0, num_classes, p)
+    return np.bincount(t * (num_classes + 1) + col, minlength=num_classes * (num_classes + 1)).reshape(
+        num_classes, num_classes + 1)
+
+
+def segmentation_scores(predicted: Any, truth: Any, *, num_classes: int,
+                        class_names: Sequence[str] | None = None,
+                        mean_over: Sequence[int] | None = None,
+                        seen: Any = None) -> dict:
+    """Per-class and overall scores of point labels against ground truth.
+
+    Parameters
+    ----------
+    predicted, truth : (N,) int labels, -1 = unlabelled.
+    num_classes : C; labels are 0..C-1.
+    class_names : names for the per-class entries (default "0", "1", ...).
+    mean_over : classes averaged into the overall scores (default every class with a defined score).
+    seen : optional (N,) bool, points seen by at least one view; gives ``coverage``.
+
+    Returns
+    -------
+    dict with ``per_class`` {name: {precision, recall, accuracy, iou, support}}, ``mean``
+    {precision, recall, accuracy, iou}, ``oa``, ``mca``, ``miou``, ``coverage`` (or None),
+    ``confusion`` (C, C + 1) list, ``evaluated`` point count.
+
+    Examples
+    --------
+    >>> s = segmentation_scores([0, 1, 1, 1], [0, 1, 1, 0], num_classes=2)
+    >>> s["oa"], s["per_class"]["1"]["precision"], s["per_class"]["0"]["recall"]
+    (0.75, 0.6666666666666666, 0.5)
+    """
+    cm = confusion_matrix(predicted, truth, num_classes=num_classes)
+    names = [str(i) for i in range(num_classes)] if class_names is None else [str(n) for n in class_names]
+    if len(names) != num_classes:
+        raise ValidationError(f"class_names: expected {num_classes} names, got {len(names)}")
+    total = int(cm.sum())
+    tp = np.diag(cm[:, :num_classes]).astype(np.float64)
+    fn = cm.sum(axis=1) - tp
+    fp = cm[:, :num_classes].sum(axis=0) - tp
+    tn = total - tp - fn - fp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        per = {
+            "precision": tp / (tp + fp),
+            "recall": tp / (tp + fn),
+            "accuracy": (tp + tn) / total if total else np.full(num_classes, np.nan),
+            "iou": tp / (tp + fp + fn),
+        }
+    defined = (tp + fn + fp) > 0
+    per["accuracy"] = np.where(defined, per["accuracy"], np.nan)
+    classes = np.flatnonzero(defined) if mean_over is None else np.asarray(list(mean_over), dtype=np.int64)
+    if classes.size and (classes.min() < 0 or classes.max() >= num_classes):
+        raise ValidationError(f"mean_over: expected classes in 0..{num_classes - 1}, got {classes.tolist()}")
+
+    def mean(values: np.ndarray) -> float:
+        v = values[classes]
+        v = v[np.isfinite(v)]
+        return float(v.mean()) if v.size else float("nan")
+
+    out: dict = {
+        "per_class": {names[c]: {k: float(per[k][c]) for k in PER_CLASS_KEYS} | {"support": int(tp[c] + fn[c])}
+                      for c in range(num_classes)},
+        "mean": {k: mean(per[k]) for k in PER_CLASS_KEYS},
+        "oa": float(tp.sum() / total) if total else float("nan"),
+        "mca": mean(per["recall"]),
+        "miou": mean(per["iou"]),
+        "coverage": None,
+        "confusion": cm.tolist(),
+        "evaluated": total,
+    }
+    if seen is not None:
+        s = np.asarray(seen, dtype=bool)
+        if s.shape != np.shape(truth):
+            raise ValidationError(f"seen: expected shape {np.shape(truth)}, got {s.shape}")
+        out["coverage"] = float(s.mean()) if s.size else float("nan")
+    return out
+
+
+def clustering_scores(predicted: Any, truth: Any) -> dict:
+    """Label-permutation-free agreement of a clustering with ground truth (scikit-learn).
+
+    Returns NMI, AMI, ARI, homogeneity, completeness and V-measure over the points whose truth is
+    not -1.
+    """
+    from sklearn import metrics as skm
+
+    p, t = _labels_pair(predicted, truth)
+    keep = t >= 0
+    p, t = p[keep], t[keep]
+    h, c, v = skm.homogeneity_completeness_v_measure(t, p)
+    return {
+        "nmi": float(skm.normalized_mutual_info_score(t, p)),
+        "ami": float(skm.adjusted_mutual_info_score(t, p)),
+        "ari": float(skm.adjusted_rand_score(t, p)),
+        "homogeneity": float(h), "completeness": float(c), "v_measure": float(v),
+    }
+
+
+def majority_class_per_cluster(clusters: Any, truth: Any) -> np.ndarray:
+    """(N,) int: each point gets the most frequent true class of its cluster (evaluation only).
+
+    Clusters of -1 stay -1. Used to score unsupervised segmentations with OA / MCA / mIoU.
+    """
+    cl, t = _labels_pair(clusters, truth)
+    out = np.full(cl.shape, -1, dtype=np.int64)
+    ok = (cl >= 0) & (t >= 0)
+    if not ok.any():
+        return out
+    ncl, ncls = int(cl.max()) + 1, int(t.max()) + 1
+    counts = np.bincount(cl[ok] * ncls + t[ok], minlength=ncl * ncls).reshape(ncl, ncls)
+    best = counts.argmax(axis=1)
+    has = counts.sum(axis=1) > 0
+    assigned = cl >= 0
+    out[assigned] = np.where(has[cl[assigned]], best[cl[assigned]], -1)
+    return out
