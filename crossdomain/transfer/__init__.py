@@ -1,1 +1,1 @@
-"""crossdomain.transfer (see DESIGN.md)."""
+"""Label transfer: per-view visibility, label lookup and multi-view voting."""

@@ -1,0 +1,249 @@
+"""A parametric bridge seen by a camera mounted on a laser scanner, with ground truth.
+
+The scene follows the setting of Martens, Blut, Blankenbach (cross-domain matching for semantic
+point cloud segmentation): a TLS-like cloud of a small road bridge — deck slab, two abutments,
+round columns, railings — standing on ground with vegetation-like clutter, and photos taken
+from the scan positions. Photos are rendered from the coloured cloud through the z-buffer, so the
+cloud and the photos agree exactly; the ground-truth masks come from the same z-buffer.
+
+Cameras stand on one side of the bridge and below the deck, so the top of the deck and the far
+side of the columns are seen by no photo: label transfer leaves them unlabelled and refinement
+has something to recover.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from crossdomain.core.camera import PinholeCamera
+from crossdomain.core.classmap import ClassMap
+from crossdomain.core.errors import ValidationError
+from crossdomain.core.pointcloud import PointCloud
+from crossdomain.core.rigid import Rigid3
+from crossdomain.geometry.poses import look_at
+from crossdomain.geometry.zbuffer import zbuffer
+from crossdomain.synthetic import surfaces
+
+#: Classes of the bridge scene. LAS codes: 17 is ASPRS "bridge deck"; 64.. are user-definable.
+BRIDGE_CLASSES = ClassMap(
+    ("background", "abutment", "deck", "railing", "column"),
+    colors=[[110, 110, 110], [214, 39, 40], [31, 119, 180], [255, 127, 14], [44, 160, 44]],
+    asprs_codes=(1, 64, 17, 65, 66),
+)
+
+BACKGROUND, ABUTMENT, DECK, RAILING, COLUMN = range(5)
+
+# base albedo (RGB, 0..1) per material
+_ASPHALT = np.array([0.33, 0.32, 0.30])
+_GRASS = np.array([0.35, 0.45, 0.22])
+_CONCRETE = np.array([0.72, 0.70, 0.66])
+_DECK = np.array([0.62, 0.63, 0.66])
+_STEEL = np.array([0.20, 0.35, 0.30])
+_LEAVES = np.array([0.18, 0.42, 0.12])
+_SKY_TOP = np.array([120, 160, 215], dtype=np.float64)
+_SKY_BOTTOM = np.array([205, 220, 235], dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class BridgeSceneConfig:
+    """Size, sampling and cameras of the synthetic bridge (metres, pixels)."""
+
+    span_m: float = 24.0
+    width_m: float = 7.0
+    clearance_m: float = 4.5
+    deck_thickness_m: float = 0.8
+    column_radius_m: float = 0.45
+    railing_height_m: float = 1.0
+    railing_post_spacing_m: float = 2.0
+    ground_extent_m: tuple[float, float] = (44.0, 30.0)
+    density_per_m2: float = 120.0
+    vegetation_clumps: int = 14
+    vegetation_points: int = 700
+    noise_m: float = 0.004
+    image_width: int = 320
+    image_height: int = 240
+    focal_px: float = 230.0
+    scan_positions_xy: tuple[tuple[float, float], ...] = ((-9.0, -11.0), (0.0, -12.5), (9.0, -11.0), (0.0, -3.0))
+    camera_height_m: float = 1.7
+    yaw_offsets_deg: tuple[float, ...] = (-28.0, 0.0, 28.0)
+    splat_px: int = 2
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("span_m", "width_m", "clearance_m", "deck_thickness_m", "density_per_m2", "focal_px"):
+            if not getattr(self, name) > 0:
+                raise ValidationError(f"{name}: expected a value > 0, got {getattr(self, name)}")
+        if not self.scan_positions_xy:
+            raise ValidationError("scan_positions_xy: expected at least one scan position")
+
+
+@dataclass(eq=False)
+class SyntheticView:
+    """One photo of a synthetic scene: image (H, W, 3) uint8 RGB and its ground-truth mask (H, W) int32."""
+
+    name: str
+    camera: PinholeCamera
+    cam_from_world: Rigid3
+    image: np.ndarray
+    mask: np.ndarray
+    scan_index: int
+
+
+@dataclass(eq=False)
+class BridgeScene:
+    """The synthetic bridge: cloud with ``colors``, ``normals`` and ground-truth ``labels``, and its views."""
+
+    cloud: PointCloud
+    views: list[SyntheticView] = field(default_factory=list)
+    class_map: ClassMap = BRIDGE_CLASSES
+    config: BridgeSceneConfig = BridgeSceneConfig()
+
+
+def _bridge_geometry(cfg: BridgeSceneConfig, rng: np.random.Generator):
+    """Lists of (points, normals, label, material) parts."""
+    rho = cfg.density_per_m2
+    half_l, half_w = cfg.span_m / 2, cfg.width_m / 2
+    z0, t = cfg.clearance_m, cfg.deck_thickness_m
+    parts = []
+    # deck slab: a box; its ends rest on the abutments (no faces there)
+    p, n = surfaces.box((0, 0, z0 + t / 2), (cfg.span_m, cfg.width_m, t), density_per_m2=rho, rng=rng, faces="yYzZ")
+    parts.append((p, n, DECK, "deck"))
+    # abutments: walls under the deck ends, front faces towards mid-span, tops beyond the deck
+    wall_t = 1.2
+    for sgn in (-1, 1):
+        cx = sgn * (half_l + wall_t / 2)
+        p, n = surfaces.box((cx, 0, z0 / 2), (wall_t, cfg.width_m + 1.0, z0), density_per_m2=rho, rng=rng,
+                            faces=("X" if sgn < 0 else "x") + "yY")
+        parts.append((p, n, ABUTMENT, "concrete"))
+    # round columns under mid-span
+    for y in (-half_w / 2, half_w / 2):
+        p, n = surfaces.cylinder((0, y, 0), (0, 0, z0), cfg.column_radius_m, density_per_m2=rho * 2, rng=rng)
+        parts.append((p, n, COLUMN, "concrete"))
+    # railing on both deck edges: square posts and two round rails
+    top = z0 + t
+    xs = np.arange(-half_l + 0.3, half_l - 0.29, cfg.railing_post_spacing_m)
+    for y in (-half_w + 0.15, half_w - 0.15):
+        for x in xs:
+            p, n = surfaces.box((x, y, top + cfg.railing_height_m / 2), (0.08, 0.08, cfg.railing_height_m),
+                                density_per_m2=rho * 6, rng=rng, faces="xXyY")
+            parts.append((p, n, RAILING, "steel"))
+        for h in (cfg.railing_height_m, cfg.railing_height_m * 0.5):
+            p, n = surfaces.cylinder((-half_l, y, top + h), (cfg.span_m, 0, 0), 0.035, density_per_m2=rho * 6, rng=rng)
+            parts.append((p, n, RAILING, "steel"))
+    # ground: asphalt road under and along the bridge axis, grass elsewhere
+    gx, gy = cfg.ground_extent_m
+    p, n = surfaces.rectangle((-gx / 2, -gy / 2, 0), (gx, 0, 0), (0, gy, 0), density_per_m2=rho, rng=rng)
+    under_abutment = (np.abs(p[:, 0]) > half_l) & (np.abs(p[:, 0]) < half_l + wall_t) & (np.abs(p[:, 1]) < half_w + 0.5)
+    p, n = p[~under_abutment], n[~under_abutment]
+    road = np.abs(p[:, 1] - 0.0) < 2.5
+    parts.append((p[road], n[road], BACKGROUND, "asphalt"))
+    parts.append((p[~road], n[~road], BACKGROUND, "grass"))
+    # vegetation clumps on the grass, away from the bridge
+    for _ in range(cfg.vegetation_clumps):
+        while True:
+            c = np.array([rng.uniform(-gx / 2 + 2, gx / 2 - 2), rng.uniform(-gy / 2 + 2, gy / 2 - 2), 0.0])
+            if abs(c[1]) > half_w + 2.5 and abs(c[1] + 11) > 2.5:
+                break
+        r = rng.uniform(0.6, 1.4)
+        c[2] = r * 0.8
+        p, n = surfaces.blob(c, r, count=cfg.vegetation_points, rng=rng)
+        parts.append((p, n, BACKGROUND, "leaves"))
+    return parts
+
+
+def _albedo(points: np.ndarray, material: str, rng: np.random.Generator) -> np.ndarray:
+    """(M, 3) float albedo with a material-specific texture."""
+    m = len(points)
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    grain = rng.normal(0, 1, m)
+    if material == "asphalt":
+        base, tex = _ASPHALT, 0.06 * grain
+        lane = (np.abs(np.abs(y) - 2.3) < 0.08)
+        out = np.clip(base[None] + tex[:, None], 0, 1)
+        out[lane] = [0.9, 0.9, 0.85]
+        return out
+    if material == "grass":
+        return np.clip(_GRASS[None] + (0.08 * grain + 0.05 * np.sin(0.7 * x) * np.cos(0.9 * y))[:, None], 0, 1)
+    if material == "leaves":
+        return np.clip(_LEAVES[None] * (1 + 0.45 * grain)[:, None], 0, 1)
+    if material == "steel":
+        return np.clip(_STEEL[None] + 0.03 * grain[:, None], 0, 1)
+    if material == "deck":
+        return np.clip(_DECK[None] + (0.03 * grain + 0.04 * np.sin(1.3 * x))[:, None], 0, 1)
+    # concrete: formwork boards (horizontal stripes every 0.5 m) and speckle
+    stripes = 0.05 * (np.floor(z / 0.5) % 2)
+    return np.clip(_CONCRETE[None] + (0.04 * grain - stripes)[:, None], 0, 1)
+
+
+def _shade(albedo: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Lambert shading under a sun from the south-east, plus ambient sky light; uint8 RGB."""
+    sun = np.array([0.4, -0.6, 0.7])
+    sun /= np.linalg.norm(sun)
+    lambert = np.clip(np.abs(normals @ sun), 0, 1)  # two-sided: thin parts have no inside
+    light = 0.45 + 0.55 * lambert
+    return np.clip(albedo * light[:, None] * 255, 0, 255).astype(np.uint8)
+
+
+def _sky(height: int, width: int) -> np.ndarray:
+    a = np.linspace(0, 1, height)[:, None, None]
+    row = _SKY_TOP * (1 - a) + _SKY_BOTTOM * a
+    return np.broadcast_to(row, (height, width, 3)).astype(np.uint8)
+
+
+def make_bridge_scene(config: BridgeSceneConfig | None = None) -> BridgeScene:
+    """Sample the bridge cloud and render its photos and ground-truth masks.
+
+    Returns
+    -------
+    BridgeScene whose cloud has ``colors`` (N, 3) uint8, ``normals`` (N, 3) float32, ``labels``
+    (N,) int32 ground truth (classes of :data:`BRIDGE_CLASSES`), and one view per scan position and
+    yaw offset.
+
+    Examples
+    --------
+    >>> scene = make_bridge_scene(BridgeSceneConfig(density_per_m2=5, vegetation_clumps=1,
+    ...                                             scan_positions_xy=((0.0, -12.0),), yaw_offsets_deg=(0.0,)))
+    >>> sorted(set(scene.cloud.fields["labels"].tolist()))
+    [0, 1, 2, 3, 4]
+    >>> scene.views[0].image.shape, scene.views[0].mask.dtype
+    ((240, 320, 3), dtype('int32'))
+    """
+    cfg = BridgeSceneConfig() if config is None else config
+    rng = np.random.default_rng(cfg.seed)
+    parts = _bridge_geometry(cfg, rng)
+    xyz = np.concatenate([p for p, *_ in parts])
+    normals = np.concatenate([n for _, n, *_ in parts])
+    labels = np.concatenate([np.full(len(p), lab, np.int32) for p, _, lab, _ in parts])
+    albedo = np.concatenate([_albedo(p, mat, rng) for p, _, _, mat in parts])
+    colors = _shade(albedo, normals)
+    if cfg.noise_m > 0:
+        xyz = xyz + rng.normal(0, cfg.noise_m, xyz.shape)
+    cloud = PointCloud(xyz, {"colors": colors, "normals": normals, "labels": labels})
+
+    camera = PinholeCamera(width=cfg.image_width, height=cfg.image_height, fx=cfg.focal_px, fy=cfg.focal_px,
+                           cx=(cfg.image_width - 1) / 2, cy=(cfg.image_height - 1) / 2)
+    views = []
+    target_z = cfg.clearance_m * 0.6
+    for s, (sx, sy) in enumerate(cfg.scan_positions_xy):
+        eye = np.array([sx, sy, cfg.camera_height_m])
+        toward = np.array([sx * 0.35, 0.0, target_z]) - eye
+        if np.hypot(toward[0], toward[1]) < 1e-6:
+            toward = np.array([1.0, 0.0, 0.0])
+        base_yaw = np.arctan2(toward[1], toward[0])
+        pitch = np.arctan2(toward[2], np.hypot(toward[0], toward[1]))
+        for k, off in enumerate(cfg.yaw_offsets_deg):
+            yaw = base_yaw + np.deg2rad(off)
+            direction = np.array([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), np.sin(pitch)])
+            cam_from_world = look_at(eye, eye + direction)
+            zb = zbuffer(camera, cam_from_world, xyz, radius_px=cfg.splat_px)
+            hit = zb.index >= 0
+            image = _sky(cfg.image_height, cfg.image_width).copy()
+            image[hit] = colors[zb.index[hit]]
+            image = np.clip(image.astype(np.int16) + rng.normal(0, 3.0, image.shape).round().astype(np.int16),
+                            0, 255).astype(np.uint8)
+            mask = np.zeros((cfg.image_height, cfg.image_width), np.int32)
+            mask[hit] = labels[zb.index[hit]]
+            views.append(SyntheticView(f"scan{s:02d}_cam{k:02d}", camera, cam_from_world, image, mask, s))
+    return BridgeScene(cloud=cloud, views=views, class_map=BRIDGE_CLASSES, config=cfg)
