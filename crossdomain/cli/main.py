@@ -17,6 +17,9 @@ from crossdomain import __version__
 # subcommand name -> (module, attribute, one-line help shown by --help)
 SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "info": ("crossdomain.cli.info", "info", "Point count, fields, bounds and CRS of a cloud file."),
+    "train": ("crossdomain.cli.train", "train", "Fine-tune a torchvision segmentation model on photos + masks."),
+    "calibrate": ("calibration.cli", "calibrate", "Camera intrinsics from checkerboard or ChArUco photos."),
+    "rig": ("calibration.cli", "rig", "Rig files (images, cameras, poses) from COLMAP or scanner mounts."),
 }
 
 
