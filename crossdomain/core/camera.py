@@ -6,7 +6,11 @@ Conventions, fixed here once for the whole toolkit:
 - Pixel coordinates (u, v) = (column, row), OpenCV's: the *centre* of the top-left pixel is
   (0, 0), so pixel (row r, col c) covers u in [c - 0.5, c + 0.5). COLMAP puts that centre at
   (0.5, 0.5); the COLMAP converters add/subtract the half pixel at that boundary only.
-- Distortion: OpenCV's coefficient order ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``.
+- Distortion: OpenCV's coefficient order ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``, applied to
+  normalised coordinates ``(x / z, y / z)`` before the focal lengths and principal point.
+  Beyond the radius where the model stops being one-to-one (:attr:`PinholeCamera.valid_radius`)
+  the polynomial folds back and would put far off-axis points into the image; there the camera
+  projects NaN and unprojects NaN.
 
 Both cameras map points *in the camera frame* to pixels; poses (``cam_from_world``) are separate
 :class:`~crossdomain.core.rigid.Rigid3` objects, so one camera serves many views.
@@ -19,8 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from crossdomain.core import _distortion
 from crossdomain.core.errors import ValidationError
-from crossdomain.core.validation import as_array, positive, positive_int
+from crossdomain.core.validation import as_array, as_points, positive, positive_int
 
 #: Kernel codes for :meth:`PinholeCamera.as_array` / :meth:`OrthographicCamera.as_array`.
 MODEL_PINHOLE = 0
@@ -31,10 +36,29 @@ MODEL_ORTHOGRAPHIC = 1
 KERNEL_PARAMS = 13
 
 
+def _item(value: Any) -> Any:
+    """NumPy scalars as Python numbers, so that messages read ``-5.0``, not ``np.float64(-5.0)``."""
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def _finite_float(value: Any, name: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValidationError(f"{name}: expected a finite number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise ValidationError(f"{name}: expected a finite number, got {v}")
+    return v
+
+
 def _distortion_tuple(distortion: Any) -> tuple[float, ...] | None:
     if distortion is None:
         return None
-    d = np.asarray(distortion, dtype=np.float64).ravel()
+    try:
+        d = np.asarray(distortion, dtype=np.float64).ravel()
+    except (TypeError, ValueError):
+        raise ValidationError(f"distortion: expected OpenCV coefficients (k1 k2 p1 p2 [k3 [k4 k5 k6]]), "
+                              f"got {distortion!r:.80}") from None
     if d.size not in (4, 5, 8):
         raise ValidationError(
             f"distortion: expected 4, 5 or 8 OpenCV coefficients (k1 k2 p1 p2 [k3 [k4 k5 k6]]), got {d.size}")
@@ -78,12 +102,9 @@ class PinholeCamera:
         object.__setattr__(self, "width", positive_int(self.width, name="width"))
         object.__setattr__(self, "height", positive_int(self.height, name="height"))
         for name in ("fx", "fy"):
-            object.__setattr__(self, name, positive(getattr(self, name), name=name))
+            object.__setattr__(self, name, positive(_item(getattr(self, name)), name=name))
         for name in ("cx", "cy"):
-            v = float(getattr(self, name))
-            if not np.isfinite(v):
-                raise ValidationError(f"{name}: expected a finite number, got {v}")
-            object.__setattr__(self, name, v)
+            object.__setattr__(self, name, _finite_float(getattr(self, name), name))
         object.__setattr__(self, "distortion", _distortion_tuple(self.distortion))
 
     # construction -------------------------------------------------------------------------
@@ -114,6 +135,28 @@ class PinholeCamera:
     def size(self) -> tuple[int, int]:
         """(width, height)."""
         return self.width, self.height
+
+    @property
+    def valid_radius(self) -> float:
+        """Normalised radius ``sqrt(x^2 + y^2) / z`` (tan of the angle off the optical axis)
+        inside which the distortion is one-to-one; inf without distortion.
+
+        It is the radius of the largest disc on which the distortion's Jacobian determinant (and
+        the rational model's denominator) stays positive, searched up to 100 (89.4 degrees);
+        without tangential terms, the first radius where ``r * radial(r^2)`` stops increasing.
+        Points beyond it project to NaN: OpenCV's ``projectPoints`` would fold them back into
+        the image. Computed once per distortion (about 0.1 s) and cached.
+
+        Examples
+        --------
+        >>> cam = PinholeCamera(width=640, height=480, fx=500.0, fy=500.0, cx=319.5, cy=239.5,
+        ...                     distortion=(-0.1, 0.0, 0.0, 0.0))
+        >>> round(cam.valid_radius, 6)  # d/dr (r - 0.1 r^3) = 0 at r = sqrt(1 / 0.3)
+        1.825742
+        """
+        if self.distortion is None:
+            return float("inf")
+        return _distortion.valid_radius(self.distortion)
 
     def as_array(self) -> np.ndarray:
         """(13,) float64 parameter vector for compiled kernels (see :data:`KERNEL_PARAMS`)."""
@@ -148,74 +191,111 @@ class PinholeCamera:
         return replace(self, width=width, height=height, cx=self.cx - x0, cy=self.cy - y0)
 
     def check_image(self, image: np.ndarray, *, name: str = "image") -> None:
-        """Raise if ``image`` (H, W[, C]) is not the size of this camera."""
-        shape = np.shape(image)
-        if len(shape) < 2 or shape[0] != self.height or shape[1] != self.width:
-            raise ValidationError(
-                f"{name}: size {shape[1] if len(shape) > 1 else '?'}x{shape[0] if shape else '?'} "
-                f"disagrees with the camera's {self.width}x{self.height}")
+        """Raise if ``image`` (H, W[, C]) is not the size of this camera.
+
+        Examples
+        --------
+        >>> PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0).check_image(np.zeros((4, 3)))
+        Traceback (most recent call last):
+        ...
+        crossdomain.core.errors.ValidationError: image: shape (4, 3) (3x4 pixels) disagrees with the camera's 4x3 (expected shape (3, 4[, C]))
+        """
+        _check_image_size(image, self.width, self.height, name)
 
     # projection ---------------------------------------------------------------------------
-    def distort(self, xy: np.ndarray) -> np.ndarray:
-        """Normalised (N, 2) image coordinates -> distorted normalised coordinates (OpenCV model)."""
-        if self.distortion is None:
-            return xy
-        k1, k2, p1, p2, k3, k4, k5, k6 = np.pad(np.asarray(self.distortion), (0, 8 - len(self.distortion)))
-        x, y = xy[:, 0], xy[:, 1]
-        r2 = x * x + y * y
-        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        return np.stack([xd, yd], axis=1)
+    def distort(self, xy: Any) -> np.ndarray:
+        """Normalised (N, 2) coordinates ``(x / z, y / z)`` -> distorted normalised coordinates.
 
-    def undistort(self, xy_distorted: np.ndarray, *, iterations: int = 20) -> np.ndarray:
-        """Inverse of :meth:`distort` by fixed-point iteration (as ``cv2.undistortPoints``)."""
+        OpenCV's model: ``radial = (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6)``,
+        ``x_d = x radial + 2 p1 x y + p2 (r^2 + 2 x^2)``, ``y_d = y radial + p1 (r^2 + 2 y^2) + 2 p2 x y``.
+        No field-of-view check here (see :meth:`project`).
+        """
+        xy = as_array(xy, name="xy", shape=(None, 2))
         if self.distortion is None:
-            return xy_distorted
-        k1, k2, p1, p2, k3, k4, k5, k6 = np.pad(np.asarray(self.distortion), (0, 8 - len(self.distortion)))
-        xd, yd = xy_distorted[:, 0], xy_distorted[:, 1]
-        x, y = xd.copy(), yd.copy()
-        for _ in range(iterations):
-            r2 = x * x + y * y
-            icdist = (1 + r2 * (k4 + r2 * (k5 + r2 * k6))) / (1 + r2 * (k1 + r2 * (k2 + r2 * k3)))
-            dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-            dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-            x = (xd - dx) * icdist
-            y = (yd - dy) * icdist
-        return np.stack([x, y], axis=1)
+            return xy.copy()
+        return _distortion.distort_normalised(xy, _distortion.coefficients(self.distortion))
+
+    def undistort(self, xy_distorted: Any) -> np.ndarray:
+        """Inverse of :meth:`distort`: distorted normalised (N, 2) -> undistorted normalised (N, 2).
+
+        Solved to machine precision inside :attr:`valid_radius`; rows with no inverse there
+        (or NaN input) come back as NaN. Agrees with ``cv2.undistortPoints`` run to convergence
+        (its default stops after 5 iterations).
+
+        Examples
+        --------
+        >>> cam = PinholeCamera(width=64, height=48, fx=50.0, fy=50.0, cx=31.5, cy=23.5,
+        ...                     distortion=(-0.2, 0.05, 0.001, -0.002, 0.01))
+        >>> xy = np.array([[0.3, -0.2], [0.0, 0.0]])
+        >>> bool(np.abs(cam.undistort(cam.distort(xy)) - xy).max() < 1e-14)
+        True
+        """
+        xy_distorted = as_array(xy_distorted, name="xy_distorted", shape=(None, 2), finite=False)
+        if self.distortion is None:
+            return xy_distorted.copy()
+        return self._undistort(xy_distorted)
+
+    def undistort_pixels(self, pixels: Any) -> np.ndarray:
+        """(N, 2) pixels of this (distorted) camera -> (N, 2) pixels of the same camera without
+        distortion (``cv2.undistortPoints(..., P=K)``); NaN where there is no inverse."""
+        uv = as_array(pixels, name="pixels", shape=(None, 2), finite=False)
+        xy = self._normalised(uv)
+        if self.distortion is not None:
+            xy = self._undistort(xy)
+        return np.stack([self.fx * xy[:, 0] + self.cx, self.fy * xy[:, 1] + self.cy], axis=1)
+
+    def _undistort(self, xy: np.ndarray) -> np.ndarray:
+        return _distortion.undistort_normalised(xy, _distortion.coefficients(self.distortion), self.valid_radius)
+
+    def _normalised(self, uv: np.ndarray) -> np.ndarray:
+        return np.stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy], axis=1)
 
     def project(self, points_in_cam: Any) -> np.ndarray:
         """(N, 3) points in the camera frame -> (N, 2) float64 pixels (u, v).
 
-        Rows with z <= 0 (on or behind the camera plane) come back as NaN; rows are never dropped.
-        Pixels outside the image are returned as they are (see :meth:`in_image`).
+        ``u = fx x_d + cx``, ``v = fy y_d + cy`` with ``(x_d, y_d)`` the distorted ``(x / z, y / z)``
+        (equal to ``cv2.projectPoints`` with zero rvec / tvec). Rows with z <= 0 (on or behind
+        the camera plane) or off-axis beyond :attr:`valid_radius` come back as NaN; rows are
+        never dropped. Pixels outside the image are returned as they are (see :meth:`in_image`).
+
+        Raises ``ValidationError`` for a wrong shape or NaN / inf coordinates.
         """
-        from crossdomain.core.validation import as_points
         p = as_points(points_in_cam, name="points_in_cam")
         z = p[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             xy = p[:, :2] / z[:, None]
-        xy = self.distort(xy)
+        bad = ~(z > 0)
+        if self.distortion is not None:
+            with np.errstate(invalid="ignore"):
+                bad |= ~(np.hypot(xy[:, 0], xy[:, 1]) < self.valid_radius)
+            xy = _distortion.distort_normalised(xy, _distortion.coefficients(self.distortion))
         uv = np.empty_like(xy)
         uv[:, 0] = self.fx * xy[:, 0] + self.cx
         uv[:, 1] = self.fy * xy[:, 1] + self.cy
-        uv[z <= 0] = np.nan
+        uv[bad] = np.nan
         return uv
 
     def unproject(self, pixels: Any, depth: Any) -> np.ndarray:
         """(N, 2) pixels (u, v) and (N,) depths z in metres -> (N, 3) points in the camera frame.
 
-        ``x = (u - cx) z / fx``, ``y = (v - cy) z / fy`` (after undistortion when the camera has
-        distortion).
+        ``x = (u - cx) z / fx``, ``y = (v - cy) z / fy`` (undistorted first when the camera has
+        distortion). Depth is the z coordinate, not the distance along the ray. NaN / inf depths
+        and pixels with no undistorted position give NaN / inf rows (rows are never dropped).
         """
         uv = as_array(pixels, name="pixels", shape=(None, 2))
         z = as_array(depth, name="depth", shape=(uv.shape[0],), finite=False)
-        xy = np.stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy], axis=1)
-        xy = self.undistort(xy)
+        xy = self._normalised(uv)
+        if self.distortion is not None:
+            xy = self._undistort(xy)
         return np.concatenate([xy * z[:, None], z[:, None]], axis=1)
 
-    def in_image(self, pixels: np.ndarray) -> np.ndarray:
-        """(N,) bool: pixel coordinates that fall on a pixel of the image (NaN -> False)."""
+    def in_image(self, pixels: Any) -> np.ndarray:
+        """(N,) bool: pixel coordinates that fall on a pixel of the image (NaN -> False).
+
+        With pixel centres at integers the image covers ``-0.5 <= u < width - 0.5`` and
+        ``-0.5 <= v < height - 0.5``; ``np.rint`` of an inside pixel is a valid (col, row).
+        """
+        pixels = as_array(pixels, name="pixels", shape=(None, 2), finite=False)
         u, v = pixels[:, 0], pixels[:, 1]
         with np.errstate(invalid="ignore"):
             return (u >= -0.5) & (u < self.width - 0.5) & (v >= -0.5) & (v < self.height - 0.5)
@@ -261,9 +341,9 @@ class OrthographicCamera:
     def __post_init__(self) -> None:
         object.__setattr__(self, "width", positive_int(self.width, name="width"))
         object.__setattr__(self, "height", positive_int(self.height, name="height"))
-        object.__setattr__(self, "m_per_px", positive(self.m_per_px, name="m_per_px"))
-        object.__setattr__(self, "cx", float(self.cx))
-        object.__setattr__(self, "cy", float(self.cy))
+        object.__setattr__(self, "m_per_px", positive(_item(self.m_per_px), name="m_per_px"))
+        object.__setattr__(self, "cx", _finite_float(self.cx, "cx"))
+        object.__setattr__(self, "cy", _finite_float(self.cy, "cy"))
 
     @classmethod
     def birds_eye(cls, bounds_xy: Any, *, m_per_px: float, heading_deg: float = 0.0,
@@ -315,7 +395,6 @@ class OrthographicCamera:
 
     def project(self, points_in_cam: Any) -> np.ndarray:
         """(N, 3) points in the camera frame -> (N, 2) pixels; NaN where z <= 0 (behind it)."""
-        from crossdomain.core.validation import as_points
         p = as_points(points_in_cam, name="points_in_cam")
         uv = p[:, :2] / self.m_per_px + np.array([self.cx, self.cy])
         uv[p[:, 2] <= 0] = np.nan
@@ -328,15 +407,16 @@ class OrthographicCamera:
         xy = (uv - np.array([self.cx, self.cy])) * self.m_per_px
         return np.concatenate([xy, z[:, None]], axis=1)
 
-    def in_image(self, pixels: np.ndarray) -> np.ndarray:
+    def in_image(self, pixels: Any) -> np.ndarray:
+        """(N,) bool: pixel coordinates that fall on a pixel of the raster (NaN -> False)."""
+        pixels = as_array(pixels, name="pixels", shape=(None, 2), finite=False)
         u, v = pixels[:, 0], pixels[:, 1]
         with np.errstate(invalid="ignore"):
             return (u >= -0.5) & (u < self.width - 0.5) & (v >= -0.5) & (v < self.height - 0.5)
 
     def check_image(self, image: np.ndarray, *, name: str = "image") -> None:
-        shape = np.shape(image)
-        if len(shape) < 2 or shape[0] != self.height or shape[1] != self.width:
-            raise ValidationError(f"{name}: shape {shape} disagrees with the camera's {self.width}x{self.height}")
+        """Raise if ``image`` (H, W[, C]) is not the size of this raster."""
+        _check_image_size(image, self.width, self.height, name)
 
     def to_dict(self) -> dict:
         return {"model": "orthographic", "width": self.width, "height": self.height,
@@ -344,6 +424,15 @@ class OrthographicCamera:
 
 
 Camera = PinholeCamera | OrthographicCamera
+
+
+def _check_image_size(image: Any, width: int, height: int, name: str) -> None:
+    shape = tuple(np.shape(image))
+    if len(shape) not in (2, 3) or shape[0] != height or shape[1] != width:
+        actual = f"shape {shape}" + (f" ({shape[1]}x{shape[0]} pixels)" if len(shape) >= 2 else "")
+        raise ValidationError(
+            f"{name}: {actual} disagrees with the camera's {width}x{height} "
+            f"(expected shape ({height}, {width}[, C]))")
 
 
 def camera_from_dict(d: dict) -> Camera:

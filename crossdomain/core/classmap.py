@@ -80,6 +80,16 @@ class ClassMap:
     def __len__(self) -> int:
         return len(self.names)
 
+    # the generated dataclass __eq__ / __hash__ would compare / hash the colour array
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, ClassMap):
+            return NotImplemented
+        return (self.names == other.names and self.asprs_codes == other.asprs_codes
+                and np.array_equal(self.colors, other.colors))
+
+    def __hash__(self) -> int:
+        return hash((self.names, self.asprs_codes, self.colors.tobytes()))
+
     def index(self, name: str) -> int:
         """Label of the class called ``name``."""
         try:

@@ -36,6 +36,8 @@ class PointCloud:
     ----------
     xyz : (N, 3) array-like, converted to float64; NaN or inf is an error.
     fields : mapping of name to (N,) or (N, K) arrays.
+    crs : coordinate reference system of ``xyz``, as a string that ``pyproj.CRS.from_user_input``
+        accepts (WKT as read from a file, or ``"EPSG:32632"``); None when unknown or local.
 
     Examples
     --------
@@ -48,9 +50,12 @@ class PointCloud:
 
     xyz: np.ndarray
     fields: dict[str, np.ndarray] = field(default_factory=dict)
+    crs: str | None = None
 
     def __post_init__(self) -> None:
         self.xyz = as_points(self.xyz, name="xyz")
+        if self.crs is not None and (not isinstance(self.crs, str) or not self.crs.strip()):
+            raise ValidationError(f"crs: expected None or a non-empty CRS string (WKT, 'EPSG:...'), got {self.crs!r:.80}")
         fields = dict(self.fields)
         self.fields = {}
         for name, values in fields.items():
@@ -78,10 +83,10 @@ class PointCloud:
 
     def __getitem__(self, selection: Any) -> "PointCloud":
         """Subset of points by boolean mask, index array or slice; fields follow."""
-        return PointCloud(self.xyz[selection], {k: v[selection] for k, v in self.fields.items()})
+        return PointCloud(self.xyz[selection], {k: v[selection] for k, v in self.fields.items()}, self.crs)
 
     def copy(self) -> "PointCloud":
-        return PointCloud(self.xyz.copy(), {k: v.copy() for k, v in self.fields.items()})
+        return PointCloud(self.xyz.copy(), {k: v.copy() for k, v in self.fields.items()}, self.crs)
 
     def bounds(self) -> np.ndarray:
         """(2, 3) float64: minimum and maximum corner; NaN for an empty cloud."""
@@ -91,18 +96,27 @@ class PointCloud:
 
     @classmethod
     def concatenate(cls, clouds: "list[PointCloud]") -> "PointCloud":
-        """Stack clouds; only the fields that every cloud has are kept."""
+        """Stack clouds; only the fields that every cloud has are kept.
+
+        The result has the CRS the clouds give (those without one do not count); clouds in
+        different CRS are an error.
+        """
         if not clouds:
             return cls(np.zeros((0, 3)))
         common = set(clouds[0].fields)
         for c in clouds[1:]:
             common &= set(c.fields)
+        crs = {c.crs for c in clouds if c.crs is not None}
+        if len(crs) > 1:
+            raise ValidationError(f"clouds: expected one CRS, got {len(crs)} different ones")
         return cls(np.concatenate([c.xyz for c in clouds]),
-                   {k: np.concatenate([c.fields[k] for c in clouds]) for k in clouds[0].fields if k in common})
+                   {k: np.concatenate([c.fields[k] for c in clouds]) for k in clouds[0].fields if k in common},
+                   crs.pop() if crs else None)
 
     def __repr__(self) -> str:
         fields = ", ".join(f"{k}: {v.dtype}{list(v.shape[1:]) or ''}" for k, v in self.fields.items())
-        return f"PointCloud({len(self):,} points; {fields or 'no fields'})"
+        crs = "" if self.crs is None else f"; crs {self.crs[:40]!r}"
+        return f"PointCloud({len(self):,} points; {fields or 'no fields'}{crs})"
 
 
 def field_summary(fields: Mapping[str, np.ndarray]) -> dict[str, str]:

@@ -16,13 +16,17 @@ from crossdomain.core.errors import ValidationError
 from crossdomain.core.validation import as_array, as_points
 
 #: Largest accepted deviation of a rotation from orthonormality, max |R^T R - I| entrywise.
-#: Calibration files print matrices to about 7 significant digits (KITTI's ``R0_rect`` and
-#: ``Tr_velo_to_cam`` deviate by ~1e-6); 1e-4 accepts those and still rejects a scaled or sheared
-#: matrix. Accepted rotations are replaced by the nearest orthonormal matrix (SVD).
+#: Calibration files print matrices to about 7 significant digits: KITTI's ``R0_rect`` and
+#: ``Tr_velo_to_cam`` (object frame 000008) deviate by 5.5e-8 and 8.2e-8, Redwood ``.log`` poses
+#: printed to 6 digits by ~1e-6. 1e-4 accepts those with a wide margin and still rejects a matrix
+#: scaled by 1.0001 (deviation 2e-4) or sheared. Accepted rotations are replaced by the nearest
+#: orthonormal matrix (SVD, the orthogonal polar factor), so every stored rotation is orthonormal
+#: to machine precision.
 ORTHONORMAL_TOLERANCE = 1e-4
 
 
 def _nearest_rotation(m: np.ndarray, name: str) -> np.ndarray:
+    """Check ``m`` (3, 3) finite float64 and return the nearest rotation (raise if it is none)."""
     deviation = float(np.abs(m.T @ m - np.eye(3)).max())
     if deviation > ORTHONORMAL_TOLERANCE:
         raise ValidationError(
@@ -48,6 +52,16 @@ class Rigid3:
     The rotation is checked for orthonormality (tolerance :data:`ORTHONORMAL_TOLERANCE`) and
     re-orthonormalised on construction.
 
+    Parameters
+    ----------
+    rotation : (3, 3) array-like, converted to float64; orthonormal with det +1.
+    translation : (3,) array-like, converted to float64, in the destination frame's units.
+
+    Raises
+    ------
+    ValidationError
+        Wrong shape, NaN or inf, a rotation that is not orthonormal or is a reflection.
+
     Examples
     --------
     >>> world_from_cam = Rigid3.from_rotvec([0, 0, np.pi / 2], translation=[1, 0, 0])
@@ -61,6 +75,9 @@ class Rigid3:
     rotation: np.ndarray
     translation: np.ndarray
 
+    # NumPy must not try to broadcast ``array @ rigid``: defer to Python's TypeError instead.
+    __array_ufunc__ = None
+
     def __post_init__(self) -> None:
         r = _nearest_rotation(as_array(self.rotation, name="rotation", shape=(3, 3)), "rotation")
         t = as_array(self.translation, name="translation", shape=(3,)).copy()
@@ -72,24 +89,49 @@ class Rigid3:
     # construction -------------------------------------------------------------------------
     @classmethod
     def identity(cls) -> "Rigid3":
+        """The identity transform (a frame to itself)."""
         return cls(np.eye(3), np.zeros(3))
 
     @classmethod
     def from_matrix(cls, matrix: Any, *, name: str = "matrix") -> "Rigid3":
-        """From a (4, 4) homogeneous or (3, 4) ``[R | t]`` matrix."""
-        m = np.asarray(matrix, dtype=np.float64)
-        if m.shape == (4, 4):
-            if not np.allclose(m[3], [0, 0, 0, 1], atol=1e-9):
-                raise ValidationError(f"{name}: last row of a rigid 4x4 must be [0, 0, 0, 1], got {m[3].tolist()}")
-        elif m.shape != (3, 4):
+        """From a (4, 4) homogeneous or (3, 4) ``[R | t]`` matrix.
+
+        ``name`` is the argument name used in error messages (``"Tr_velo_to_cam"``, ...).
+
+        Examples
+        --------
+        >>> Rigid3.from_matrix([[1, 0, 0, 2], [0, 1, 0, 0], [0, 0, 1, 0]]).translation.tolist()
+        [2.0, 0.0, 0.0]
+        >>> Rigid3.from_matrix(np.diag([2.0, 2.0, 2.0, 1.0]), name="cam_from_world")
+        Traceback (most recent call last):
+        ...
+        crossdomain.core.errors.ValidationError: cam_from_world rotation: not orthonormal (max |R^T R - I| = 3, tolerance 0.0001)
+        """
+        try:
+            m = np.asarray(matrix, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValidationError(f"{name}: cannot convert to a float64 matrix ({exc})") from None
+        if m.shape not in ((4, 4), (3, 4)):
             raise ValidationError(f"{name}: expected shape (4, 4) or (3, 4), got {m.shape}")
         if not np.isfinite(m).all():
             raise ValidationError(f"{name}: contains NaN or inf")
-        return cls(_checked(m[:3, :3], name), m[:3, 3])
+        if m.shape == (4, 4) and not np.allclose(m[3], [0, 0, 0, 1], rtol=0, atol=1e-9):
+            raise ValidationError(f"{name}: last row of a rigid 4x4 must be [0, 0, 0, 1], got {m[3].tolist()}")
+        return cls(_nearest_rotation(m[:3, :3], f"{name} rotation"), m[:3, 3])
 
     @classmethod
     def from_quaternion(cls, quaternion_wxyz: Any, translation: Any = (0, 0, 0)) -> "Rigid3":
-        """From a unit quaternion in COLMAP's (w, x, y, z) order (normalised here)."""
+        """From a quaternion in COLMAP's ``images.txt`` order (w, x, y, z), normalised here.
+
+        pycolmap's ``Rotation3d.quat`` (and Eigen, SciPy) use (x, y, z, w): reorder those with
+        ``np.roll(q_xyzw, 1)``.
+
+        Examples
+        --------
+        >>> r = Rigid3.from_quaternion([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])  # 90 deg about z
+        >>> r.apply([[1.0, 0.0, 0.0]]).round(12).tolist()
+        [[0.0, 1.0, 0.0]]
+        """
         q = as_array(quaternion_wxyz, name="quaternion_wxyz", shape=(4,))
         n = np.linalg.norm(q)
         if n < 1e-12:
@@ -104,7 +146,13 @@ class Rigid3:
 
     @classmethod
     def from_rotvec(cls, rotvec: Any, translation: Any = (0, 0, 0)) -> "Rigid3":
-        """From a rotation vector (axis * angle in radians, OpenCV's ``rvec``)."""
+        """From a rotation vector (axis * angle in radians, OpenCV's ``rvec``).
+
+        Examples
+        --------
+        >>> Rigid3.from_rotvec([0, 0, np.pi / 2]).rotation.round(12).tolist()
+        [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+        """
         v = as_array(rotvec, name="rotvec", shape=(3,))
         theta = np.linalg.norm(v)
         if theta < 1e-15:
@@ -121,7 +169,18 @@ class Rigid3:
 
         This is the chain of the GPCP paper (its matrices are labelled θx, θy, θz from the left
         but the left one rotates about z and the right one about x: the matrices are what counts).
+        The right-most rotation acts first: about x, then y, then z (extrinsic x-y-z, or
+        intrinsic z-y'-x'', SciPy's ``Rotation.from_euler("ZYX", [z, y, x])``).
+
+        Examples
+        --------
+        >>> r = Rigid3.from_euler_zyx(0.3, -0.2, 0.1)
+        >>> np.round(r.euler_zyx(), 12).tolist()
+        [0.3, -0.2, 0.1]
         """
+        for name, v in (("angle_z_rad", angle_z_rad), ("angle_y_rad", angle_y_rad), ("angle_x_rad", angle_x_rad)):
+            if not np.isfinite(float(v)):
+                raise ValidationError(f"{name}: expected a finite angle in radians, got {v}")
         r = _axis_rotation(2, angle_z_rad) @ _axis_rotation(1, angle_y_rad) @ _axis_rotation(0, angle_x_rad)
         return cls(r, translation)
 
@@ -155,8 +214,24 @@ class Rigid3:
         q = np.asarray(q)
         return q if q[0] >= 0 else -q
 
+    def euler_zyx(self) -> np.ndarray:
+        """(3,) angles (z, y, x) in radians of :meth:`from_euler_zyx`, y in [-pi/2, pi/2].
+
+        At gimbal lock (|y| = pi/2) only z - x (or z + x) is defined; x is then set to 0.
+        """
+        r = self.rotation
+        sy = -r[2, 0]
+        y = float(np.arcsin(np.clip(sy, -1.0, 1.0)))
+        if abs(sy) < 1 - 1e-12:
+            z = float(np.arctan2(r[1, 0], r[0, 0]))
+            x = float(np.arctan2(r[2, 1], r[2, 2]))
+        else:
+            x = 0.0
+            z = float(np.arctan2(-r[0, 1], r[1, 1]))
+        return np.array([z, y, x])
+
     def rotvec(self) -> np.ndarray:
-        """(3,) rotation vector (axis * angle in radians)."""
+        """(3,) rotation vector (axis * angle in radians), angle in [0, pi]."""
         q = self.quaternion_wxyz()
         s = np.linalg.norm(q[1:])
         if s < 1e-15:
@@ -166,8 +241,16 @@ class Rigid3:
 
     @property
     def center(self) -> np.ndarray:
-        """(3,) origin of the source frame expressed in the destination frame's inverse, i.e.
-        for ``cam_from_world`` the camera centre in world coordinates: ``-R^T t``."""
+        """(3,) origin of the destination frame in source coordinates, ``-R^T t``.
+
+        For ``cam_from_world`` it is the camera centre in the world (pycolmap's
+        ``tgt_origin_in_src``).
+
+        Examples
+        --------
+        >>> Rigid3(np.eye(3), [1.0, 2.0, 5.0]).center.tolist()
+        [-1.0, -2.0, -5.0]
+        """
         return -self.rotation.T @ self.translation
 
     # algebra ------------------------------------------------------------------------------
@@ -179,11 +262,17 @@ class Rigid3:
     def __matmul__(self, other: "Rigid3") -> "Rigid3":
         """Composition: ``(a_from_b @ b_from_c)`` is ``a_from_c``."""
         if not isinstance(other, Rigid3):
+            if isinstance(other, np.ndarray):
+                raise TypeError("Rigid3 @ ndarray: use rigid.apply(points) for (N, 3) points "
+                                "or Rigid3.from_matrix(m) for a 4x4 matrix")
             return NotImplemented
         return Rigid3(self.rotation @ other.rotation, self.rotation @ other.translation + self.translation)
 
     def apply(self, points: Any) -> np.ndarray:
-        """Map (N, 3) points from the source frame into the destination frame (float64)."""
+        """Map (N, 3) points from the source frame into the destination frame, (N, 3) float64.
+
+        Raises ``ValidationError`` for a wrong shape or NaN / inf coordinates.
+        """
         p = as_points(points, name="points")
         return p @ self.rotation.T + self.translation
 
@@ -193,6 +282,7 @@ class Rigid3:
         return v @ self.rotation.T
 
     def allclose(self, other: "Rigid3", *, atol: float = 1e-9) -> bool:
+        """Whether both 4x4 matrices agree entrywise within ``atol``."""
         return bool(np.allclose(self.matrix(), other.matrix(), atol=atol))
 
     def to_dict(self) -> dict:
@@ -212,7 +302,3 @@ class Rigid3:
     def __repr__(self) -> str:
         return f"Rigid3(rotvec={np.round(self.rotvec(), 6).tolist()}, translation={np.round(self.translation, 6).tolist()})"
 
-
-def _checked(r: np.ndarray, name: str) -> np.ndarray:
-    _nearest_rotation(r, f"{name} rotation")
-    return r
