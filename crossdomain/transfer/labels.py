@@ -1,0 +1,174 @@
+"""Multi-view label transfer: segment every photo, look labels up at visible points, vote."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from crossdomain.core.errors import ValidationError
+from crossdomain.core.pointcloud import PointCloud
+from crossdomain.transfer.visibility import PointSpacing, point_spacing, view_votes
+from crossdomain.transfer.votes import VoteTable
+
+
+@dataclass(frozen=True)
+class TransferConfig:
+    """How photos vote for point labels.
+
+    Attributes
+    ----------
+    radius_px : z-buffer splat radius; None chooses it per view from the projected point
+        density (:mod:`crossdomain.transfer.visibility`).
+    max_radius_px : upper bound of the automatic radius.
+    abs_tol_m, rel_tol : visibility depth tolerance, ``abs_tol_m + rel_tol * depth``.
+    weighting : ``"uniform"`` (one vote per view) or ``"confidence"`` (the segmenter's).
+    incidence_weighting : down-weight grazing views by ``|cos(incidence)|`` (needs ``normals``).
+    distance_scale_m : down-weight far views by ``1 / (1 + (depth / scale)^2)``; None = off.
+    min_votes : total vote weight a point needs for a label.
+    min_agreement : share of the votes the winner needs, in [0, 1].
+    """
+
+    radius_px: int | None = None
+    max_radius_px: int = 6
+    abs_tol_m: float = 0.05
+    rel_tol: float = 0.01
+    weighting: str = "uniform"
+    incidence_weighting: bool = False
+    distance_scale_m: float | None = None
+    min_votes: float = 1.0
+    min_agreement: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.weighting not in ("uniform", "confidence"):
+            raise ValidationError(f"weighting {self.weighting!r}: expected 'uniform' or 'confidence'")
+        if self.radius_px is not None and self.radius_px < 0:
+            raise ValidationError(f"radius_px: expected >= 0 or None, got {self.radius_px}")
+        if not 0 <= self.min_agreement <= 1:
+            raise ValidationError(f"min_agreement: expected a value in [0, 1], got {self.min_agreement}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(eq=False)
+class ViewReport:
+    """What one view contributed: points seen, votes cast, splat radius used."""
+
+    name: str
+    seen: int
+    labelled: int
+    radius_px: int
+
+
+@dataclass(eq=False)
+class TransferResult:
+    """The labelled cloud (input points and fields plus ``labels``, ``confidence``, ``votes``,
+    ``views``), the vote table it was resolved from and a report per view."""
+
+    cloud: PointCloud
+    table: VoteTable
+    views: list[ViewReport] = field(default_factory=list)
+
+
+def _image_source(images: Any) -> Callable[[Any], tuple[np.ndarray | None, Path | None]]:
+    if isinstance(images, Mapping):
+        def from_mapping(view):
+            if view.name not in images:
+                raise ValidationError(f"images: no image for view {view.name!r}")
+            return np.asarray(images[view.name]), None
+        return from_mapping
+    folder = Path(images)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such image folder")
+
+    def from_folder(view):
+        p = folder / view.name
+        if not p.is_file():
+            raise FileNotFoundError(f"{p}: image of view {view.name!r} not found")
+        return None, p
+    return from_folder
+
+
+def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Iterable[Any], segmenter: Any,
+                     images: Any, *, config: TransferConfig = TransferConfig(), normals: np.ndarray | None = None,
+                     spacing: PointSpacing | None = None, progress: bool = True) -> list[ViewReport]:
+    """Segment each view's photo and add its votes to ``table`` (in place).
+
+    ``views`` are objects with ``name``, ``camera`` and ``cam_from_world`` (``crossdomain.io.cameras.RigView``,
+    synthetic views, ...). ``images`` is a folder holding ``view.name`` files or a mapping from
+    view name to (H, W, 3) uint8 RGB arrays.
+    """
+    from crossdomain.io.images import read_image
+
+    if table.num_classes != len(segmenter.class_map):
+        raise ValidationError(f"segmenter: {len(segmenter.class_map)} classes, the vote table has {table.num_classes}")
+    if config.radius_px is None and spacing is None:
+        spacing = point_spacing(points_in_world)
+    load = _image_source(images)
+    views = list(views)
+    reports = []
+    from tqdm.auto import tqdm
+
+    for view in tqdm(views, desc="views", unit="view", disable=not progress):
+        image, path = load(view)
+        if image is None:
+            image = read_image(path)
+        view.camera.check_image(image, name=f"image of view {view.name!r}")
+        seg = segmenter.segment_file(path) if path is not None and hasattr(segmenter, "segment_file") \
+            else segmenter.segment(image)
+        labels = seg.label_image()
+        if labels.shape != image.shape[:2]:
+            raise ValidationError(f"segmenter: returned {labels.shape} labels for the {image.shape[:2]} image of {view.name!r}")
+        if labels.size and (labels.max() >= table.num_classes or labels.min() < -1):
+            raise ValidationError(f"segmenter: labels {labels.min()}..{labels.max()} for view {view.name!r} lie outside "
+                                  f"its class map (-1..{table.num_classes - 1})")
+        vv = view_votes(view.camera, view.cam_from_world, points_in_world, labels,
+                        seg.confidence_image() if config.weighting == "confidence" else None,
+                        radius_px=config.radius_px, spacing=spacing, max_radius_px=config.max_radius_px,
+                        abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol, normals=normals,
+                        incidence_weighting=config.incidence_weighting, distance_scale_m=config.distance_scale_m)
+        if vv.point_index.size == 0:
+            warnings.warn(f"view {view.name!r} sees no point of the cloud: check its pose and camera", stacklevel=2)
+        table.add(vv.point_index, vv.labels, vv.weights)
+        reports.append(ViewReport(view.name, int(vv.point_index.size), int((vv.labels >= 0).sum()), vv.radius_px))
+    return reports
+
+
+def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, images: Any,
+                    config: TransferConfig = TransferConfig(), table: VoteTable | None = None,
+                    progress: bool = True) -> TransferResult:
+    """Label a cloud from segmented photos by multi-view majority voting.
+
+    Parameters
+    ----------
+    cloud : the points (and fields, kept) to label; ``normals`` is used for incidence weighting.
+    views : objects with ``name``, ``camera``, ``cam_from_world``.
+    segmenter : anything with ``class_map`` and ``segment(image_rgb) -> Segmentation``.
+    images : folder with one file per ``view.name``, or a mapping name -> RGB array.
+    config : TransferConfig.
+    table : a saved :class:`VoteTable` to resume from (its votes are kept and added to).
+
+    Returns
+    -------
+    TransferResult whose cloud holds every input point with ``labels`` (int32, -1 where no view
+    gave enough evidence), ``confidence`` (winner's vote share), ``votes`` (total weight) and
+    ``views`` (number of views that saw the point).
+    """
+    if table is None:
+        table = VoteTable(len(cloud), len(segmenter.class_map))
+    elif table.num_points != len(cloud):
+        raise ValidationError(f"table: holds {table.num_points:,} points, the cloud {len(cloud):,}")
+    normals = cloud.fields.get("normals")
+    reports = accumulate_views(table, cloud.xyz, views, segmenter, images, config=config, normals=normals,
+                               progress=progress)
+    res = table.resolve(min_votes=config.min_votes, min_agreement=config.min_agreement)
+    out = cloud.copy()
+    out.set_field("labels", res.labels)
+    out.set_field("confidence", res.confidence)
+    out.set_field("votes", res.votes)
+    out.set_field("views", res.views)
+    return TransferResult(cloud=out, table=table, views=reports)
