@@ -8,7 +8,7 @@ import numpy as np
 import pycolmap
 import pytest
 
-from calibration._common import CalibrationWarning
+from calibration.colmap import ColmapWarning
 from calibration.colmap import read_colmap, read_colmap_points, rig_from_colmap
 from calibration.undistort import Undistorter, undistort_image, undistorted_camera
 from crossdomain.core.camera import PinholeCamera
@@ -145,12 +145,12 @@ def test_missing_and_broken_model_files(tmp_path, model_dirs):
 def test_unposed_images_are_skipped_with_a_warning(monkeypatch, model_dirs):
     rec = build_model(CAMERAS[:1], n_images=3)
     rec.add_image_with_trivial_frame(pycolmap.Image(name="lost.jpg", camera_id=1, image_id=99))
-    monkeypatch.setattr("calibration.colmap._load_reconstruction", lambda d: rec)
+    monkeypatch.setattr("crossdomain.io.colmap._load_reconstruction", lambda d: rec)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         views = read_colmap(model_dirs["binary"])
     assert [v.name for v in views] == ["img_01.jpg", "img_02.jpg", "img_03.jpg"]
-    assert [str(w.message).split(": ", 1)[1] for w in caught if w.category is CalibrationWarning] == [
+    assert [str(w.message).split(": ", 1)[1] for w in caught if w.category is ColmapWarning] == [
         "1 images without a pose skipped: 'lost.jpg'"]
 
 
