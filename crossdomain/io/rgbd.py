@@ -32,7 +32,8 @@ import numpy as np
 from crossdomain.core.camera import PinholeCamera
 from crossdomain.core.errors import FileFormatError, ValidationError
 from crossdomain.core.pointcloud import PointCloud
-from crossdomain.io.images import read_image
+from crossdomain.io.atomic import write_atomic
+from crossdomain.io.images import read_image, write_image
 
 FORMATS = ("plain", "sunrgbd", "tum", "nyu")
 
@@ -104,13 +105,66 @@ def decode_sunrgbd_depth(raw: np.ndarray) -> np.ndarray:
     return (mm / 1000.0).astype(np.float32)
 
 
+def encode_sunrgbd_depth(depth_m: np.ndarray) -> np.ndarray:
+    """(H, W) metres -> SUN RGB-D PNG values (uint16): whole millimetres, bits rotated by 3.
+
+    Inverse of :func:`decode_sunrgbd_depth` up to the millimetre rounding; 0 stays 0 (invalid),
+    depths beyond 8.191 m (13 bits of millimetres) are an error.
+
+    Examples
+    --------
+    >>> decode_sunrgbd_depth(encode_sunrgbd_depth(np.array([[1.234, 0.0]]))).tolist()
+    [[1.2339999675750732, 0.0]]
+    """
+    mm = np.rint(_depth_array(depth_m) * 1000.0).astype(np.int64)
+    if mm.size and mm.max() > 0x1FFF:
+        raise ValidationError(f"depth_m: SUN RGB-D stores at most 8.191 m, got {mm.max() / 1000:.3f} m")
+    mm = mm.astype(np.uint32)
+    return (((mm << 3) | (mm >> 13)) & 0xFFFF).astype(np.uint16)
+
+
+#: NYU Depth v2 toolbox constants: ``depth_m = NYU_DISPARITY_A / (NYU_DISPARITY_B - disparity)``.
+NYU_DISPARITY_A = 351.3
+NYU_DISPARITY_B = 1092.5
+#: Kinect v1's raw value for "no return".
+NYU_NO_RETURN = 2047
+
+
 def decode_nyu_depth(disparity: np.ndarray) -> np.ndarray:
-    """NYU Depth v2 raw Kinect disparity -> (H, W) float32 metres, 0 outside (0, 10] m."""
+    """NYU Depth v2 raw Kinect disparity -> (H, W) float32 metres, 0 outside (0, 10] m.
+
+    Examples
+    --------
+    >>> [round(float(v), 4) for v in decode_nyu_depth(np.array([[975, 2047]], np.uint16))[0]]
+    [2.9898, 0.0]
+    """
     d = disparity.astype(np.float64)
     with np.errstate(divide="ignore"):
-        z = 351.3 / (1092.5 - d)
+        z = NYU_DISPARITY_A / (NYU_DISPARITY_B - d)
     z[~((z > 0) & (z <= 10.0))] = 0
     return z.astype(np.float32)
+
+
+def encode_nyu_depth(depth_m: np.ndarray) -> np.ndarray:
+    """(H, W) metres -> NYU raw disparity (uint16, nearest integer); 0 (invalid) -> 2047.
+
+    The disparity is an integer, so depth comes back quantised (about 2.5 cm at 3 m).
+    """
+    z = _depth_array(depth_m)
+    if z.size and z.max() > 10.0:
+        raise ValidationError(f"depth_m: NYU raw depth holds at most 10 m, got {z.max():.3f} m")
+    with np.errstate(divide="ignore"):
+        d = np.where(z > 0, np.rint(NYU_DISPARITY_B - NYU_DISPARITY_A / np.where(z > 0, z, 1.0)), NYU_NO_RETURN)
+    return np.clip(d, 0, NYU_NO_RETURN).astype(np.uint16)
+
+
+def _depth_array(depth_m: Any) -> np.ndarray:
+    z = np.asarray(depth_m, dtype=np.float64)
+    if z.ndim != 2:
+        raise ValidationError(f"depth_m: expected an (H, W) image, got shape {z.shape}")
+    if not np.isfinite(z).all() or (z < 0).any():
+        raise ValidationError("depth_m: expected finite depths >= 0 (0 = invalid)")
+    return z
 
 
 def _read_png16(path: Path) -> np.ndarray:
@@ -152,6 +206,78 @@ def _read_pgm_little_endian(path: Path) -> np.ndarray:
     if len(data) - pos < need:
         raise FileFormatError(f"{path}: truncated, {len(data) - pos:,} bytes of pixels, expected {need:,}")
     return np.frombuffer(data, dtype="<u2", count=w * h, offset=pos).reshape(h, w)
+
+
+def _write_png16(path: Path, image: np.ndarray) -> Path:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:  # pragma: no cover - OpenCV refuses only exotic cases
+        raise FileFormatError(f"{path}: OpenCV could not encode the depth image")
+    return write_atomic(path, lambda tmp: tmp.write_bytes(buf.tobytes()))
+
+
+def _write_pgm_little_endian(path: Path, image: np.ndarray) -> Path:
+    h, w = image.shape
+    data = f"P5\n{w} {h}\n65535\n".encode() + image.astype("<u2").tobytes()
+    return write_atomic(path, lambda tmp: tmp.write_bytes(data))
+
+
+def write_rgbd(frame: RGBDFrame, color_path: str | os.PathLike, depth_path: str | os.PathLike, *,
+               format: str = "plain", depth_units_per_m: float | None = None) -> tuple[Path, Path]:
+    """Write a frame as its dataset stores it (the inverse of :func:`read_rgbd`), atomically.
+
+    Parameters
+    ----------
+    frame : the frame; its depth in metres is rounded to the format's unit.
+    color_path : colour image (any extension of :func:`crossdomain.io.images.write_image`).
+    depth_path : ``.png`` (16 bit) for plain / tum / sunrgbd, ``.pgm`` for nyu.
+    format, depth_units_per_m : as :func:`read_rgbd`.
+
+    Returns
+    -------
+    (color_path, depth_path) as written.
+
+    Raises
+    ------
+    ValidationError
+        Unknown format, depths the format cannot hold (beyond 65535 units, 8.191 m for
+        SUN RGB-D, 10 m for NYU), a depth scale for a format that fixes its own.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> cam = PinholeCamera(width=2, height=1, fx=1.0, fy=1.0, cx=0.5, cy=0.0)
+    >>> frame = RGBDFrame(np.zeros((1, 2, 3), np.uint8), np.array([[1.5, 0.0]], np.float32), cam)
+    >>> _ = write_rgbd(frame, d / "c.png", d / "d.png", format="tum")
+    >>> read_rgbd(d / "c.png", d / "d.png", format="tum", camera=cam).depth.tolist()
+    [[1.5, 0.0]]
+    """
+    if format not in FORMATS:
+        raise ValidationError(f"format {format!r}: expected one of {list(FORMATS)}")
+    if depth_units_per_m is not None and format != "plain":
+        raise ValidationError(f"depth_units_per_m: fixed by the {format} format, do not pass it")
+    cpath, dpath = Path(color_path), Path(depth_path)
+    depth = _depth_array(frame.depth)
+    if format == "sunrgbd":
+        raw = encode_sunrgbd_depth(depth)
+    elif format == "nyu":
+        raw = encode_nyu_depth(depth)
+    else:
+        units = 5000.0 if format == "tum" else (1000.0 if depth_units_per_m is None else float(depth_units_per_m))
+        if not np.isfinite(units) or units <= 0:
+            raise ValidationError(f"depth_units_per_m: expected a value > 0, got {depth_units_per_m}")
+        scaled = np.rint(depth * units)
+        if scaled.size and scaled.max() > 65535:
+            raise ValidationError(f"depth_m: {depth.max():.3f} m is beyond the 16-bit range of {units:g} units per metre")
+        raw = scaled.astype(np.uint16)
+    write_image(cpath, frame.color)
+    if format == "nyu":
+        _write_pgm_little_endian(dpath, raw)
+    else:
+        _write_png16(dpath, raw)
+    return cpath, dpath
 
 
 def _sun_intrinsics(color_path: Path, size: tuple[int, int]) -> PinholeCamera | None:

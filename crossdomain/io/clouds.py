@@ -1,0 +1,174 @@
+"""``read_cloud`` / ``write_cloud``: one entry point for every cloud format, chosen by extension.
+
+Each format lives in its own module, imported when a file of that format is read or written.
+Options that a format does not use are ignored, so a pipeline can pass ``class_map`` and
+``crs`` whatever format its user picked.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+from pathlib import Path
+from typing import Sequence
+
+from crossdomain.core.classmap import ClassMap
+from crossdomain.core.errors import UnsupportedFormatError, ValidationError
+from crossdomain.core.pointcloud import PointCloud
+
+#: Extension (lower case) -> format name. The suffix of a file picks its reader and writer.
+FORMATS: dict[str, str] = {
+    ".ply": "ply", ".pcd": "pcd", ".las": "las", ".laz": "las", ".e57": "e57",
+    ".xyz": "text", ".txt": "text", ".csv": "text", ".pts": "text", ".bin": "kitti",
+}
+SUPPORTED_EXTENSIONS: tuple[str, ...] = tuple(sorted(FORMATS))
+
+
+def cloud_format(path: str | os.PathLike) -> str:
+    """The format name (``"ply"``, ``"las"``, ...) that ``path``'s extension selects.
+
+    Raises
+    ------
+    UnsupportedFormatError
+        An extension not in :data:`SUPPORTED_EXTENSIONS`; the message lists them.
+
+    Examples
+    --------
+    >>> cloud_format("scan.LAZ")
+    'las'
+    >>> cloud_format("scan.obj")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.UnsupportedFormatError: scan.obj: unsupported point-cloud extension '.obj'; supported: .bin, .csv, .e57, .las, .laz, .pcd, .ply, .pts, .txt, .xyz
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise UnsupportedFormatError(
+            f"{path}: unsupported point-cloud extension {suffix or '(none)'!r}; supported: {', '.join(SUPPORTED_EXTENSIONS)}")
+    return FORMATS[suffix]
+
+
+def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None = None,
+               class_map: ClassMap | None = None, label_path: str | os.PathLike | None = None,
+               crs: str | None = None, delimiter: str | None = None, skip_rows: int = 0) -> PointCloud:
+    """Read a point cloud; the extension (any case) picks the format.
+
+    Parameters
+    ----------
+    path : ``.ply``, ``.pcd``, ``.las``, ``.laz``, ``.e57``, ``.xyz`` / ``.txt`` / ``.csv`` /
+        ``.pts`` or ``.bin`` (KITTI).
+    columns : text only: column names, e.g. ``"x y z intensity"`` or ``"lat lon alt intensity"``.
+    class_map : LAS/LAZ only: map classification codes to ``labels`` through its ASPRS codes.
+    label_path : ``.bin`` only: the SemanticKITTI ``.label`` file (found beside the scan, or in
+        ``../labels/``, when None).
+    crs : text only: target CRS for ``lat lon`` columns (UTM of the data when None), or the CRS
+        of ``x y z`` columns.
+    delimiter, skip_rows : text only: column separator (sniffed when None), lines to skip first.
+
+    Returns
+    -------
+    PointCloud with ``xyz`` float64 (N, 3), per-point ``fields`` and ``crs`` where the file has one.
+
+    Raises
+    ------
+    UnsupportedFormatError
+        Unknown extension (the message lists the supported ones).
+    FileNotFoundError
+        No such file.
+    FileFormatError
+        A file that cannot be what its extension says (truncated, inconsistent header, ...).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> path = Path(tempfile.mkdtemp()) / "a.xyz"
+    >>> _ = write_cloud(PointCloud([[1.0, 2.0, 3.0]], {"intensity": [0.5]}), path)
+    >>> read_cloud(path)
+    PointCloud(1 points; intensity: float32)
+    """
+    fmt = cloud_format(path)
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), str(path))
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
+    if fmt == "ply":
+        from crossdomain.io.ply import read_ply
+        return read_ply(path)
+    if fmt == "pcd":
+        from crossdomain.io.pcd import read_pcd
+        return read_pcd(path)
+    if fmt == "las":
+        from crossdomain.io.las import read_las
+        return read_las(path, class_map=class_map)
+    if fmt == "e57":
+        from crossdomain.io.e57 import read_e57
+        return read_e57(path)
+    if fmt == "text":
+        from crossdomain.io.text import read_text
+        return read_text(path, columns=columns, delimiter=delimiter, skip_rows=skip_rows, crs=crs)
+    from crossdomain.io.kitti import read_kitti
+    return read_kitti(path, label_path=label_path)
+
+
+def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap | None = None,
+                crs: str | None = None, binary: bool = True, scale_m: float = 0.001,
+                las_version: str = "1.4", delimiter: str | None = None) -> Path:
+    """Write a point cloud atomically; the extension (any case) picks the format.
+
+    Parameters
+    ----------
+    cloud : the cloud. Every field the format can hold is written; E57, PTS and KITTI hold only
+        some (a warning names the others).
+    path : target file; its folder must exist.
+    class_map : LAS/LAZ: ``labels`` -> ASPRS classification codes.
+    crs : CRS to record (LAS/LAZ VLR, PLY comment, E57 ``coordinateMetadata``, text comment);
+        ``cloud.crs`` when None. PCD and KITTI have no place for one.
+    binary : PLY and PCD: binary (True) or ASCII.
+    scale_m : LAS/LAZ coordinate resolution in metres.
+    las_version : LAS/LAZ: ``"1.2"``, ``"1.3"`` or ``"1.4"``.
+    delimiter : text: column separator (``,`` for ``.csv``, space otherwise, when None).
+
+    Returns
+    -------
+    The path written.
+
+    Raises
+    ------
+    UnsupportedFormatError
+        Unknown extension.
+    ValidationError
+        A cloud with NaN coordinates or fields of the wrong length, or a field the format
+        cannot store (each writer says which).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> path = Path(tempfile.mkdtemp()) / "a.ply"
+    >>> _ = write_cloud(PointCloud([[1.0, 2.0, 3.0]], {"labels": [2]}), path, binary=False)
+    >>> read_cloud(path).fields["labels"].tolist()
+    [2]
+    """
+    fmt = cloud_format(path)
+    if not isinstance(cloud, PointCloud):
+        raise ValidationError(f"cloud: expected a PointCloud, got {type(cloud).__name__}")
+    cloud = PointCloud(cloud.xyz, cloud.fields, cloud.crs)  # re-checks fields edited in place
+    path = Path(path)
+    if fmt == "ply":
+        from crossdomain.io.ply import write_ply
+        return write_ply(cloud, path, binary=binary, crs=crs)
+    if fmt == "pcd":
+        from crossdomain.io.pcd import write_pcd
+        return write_pcd(cloud, path, binary=binary)
+    if fmt == "las":
+        from crossdomain.io.las import write_las
+        return write_las(cloud, path, class_map=class_map, crs=crs, scale_m=scale_m, las_version=las_version)
+    if fmt == "e57":
+        from crossdomain.io.e57 import write_e57
+        return write_e57(cloud, path, crs=crs)
+    if fmt == "text":
+        from crossdomain.io.text import write_text
+        return write_text(cloud, path, delimiter=delimiter, crs=crs)
+    from crossdomain.io.kitti import write_kitti
+    return write_kitti(cloud, path)

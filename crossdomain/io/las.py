@@ -1,0 +1,271 @@
+"""LAS and LAZ 1.2-1.4 clouds through laspy (LAZ with the lazrs backend).
+
+Coordinates
+    Stored as int32 ``X = round((x - offset) / scale)``. Reading gives ``X * scale + offset`` in
+    float64 (exact up to float64 rounding). Writing uses ``offset = floor(min)`` per axis and
+    ``scale_m`` (0.001 m by default), so every coordinate comes back within ``scale_m / 2``.
+
+Fields
+    ``intensity`` <-> LAS intensity (uint16). Reading gives the raw counts as float32
+    (0..65535, no normalisation). Writing stores whole values in 0..65535 as they are; any
+    other values (normalised 0..1 reflectance, say) are stored as ``round(v * 65535)`` when
+    within 0..1 (else rounded and clipped to 0..65535), and their exact float32 values go to an
+    extra dimension ``intensity_float32`` that the reader prefers, so our round trip is lossless.
+    ``colors`` <-> red/green/blue (uint16): written as ``c * 257``; read back divided by 257 when
+    any value exceeds 255, else taken as 8-bit values. ``labels`` <-> classification through the
+    ClassMap's ASPRS codes when a ``class_map`` is given, and always the extra dimension
+    ``label`` (int32) so labels survive without one. Fields named after a standard dimension of
+    the point format (``gps_time``, ``return_number``, ``classification``, ``point_source_id``,
+    ...) go to that dimension, range-checked; ``normals`` to extra dimensions ``NormalX NormalY
+    NormalZ`` (PDAL's names); every other numeric field to an extra dimension of its dtype
+    (a (N, K) field as ``name_0 ..``).
+
+    On read, the standard dimensions other than x, y, z come back as fields when the file says it
+    wrote them (a ``crossdomain`` VLR lists them) or, in other files, when they are not all zero.
+
+Point formats
+    Version 1.4: format 6, or 7 with colours. Versions 1.2 and 1.3: format 0, +1 with
+    ``gps_time``, +2 with colours (ASPRS classification codes there are 0..31).
+
+CRS
+    Read from the WKT or GeoTIFF-key VLRs (``cloud.crs`` is its WKT) and written as WKT (1.4) or
+    GeoTIFF keys (1.2/1.3, which need a CRS with an EPSG code).
+
+A header that claims more points than the file holds, or a truncated file, is a FileFormatError.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from crossdomain.core.classmap import ClassMap
+from crossdomain.core.errors import FileFormatError, ValidationError
+from crossdomain.core.pointcloud import PointCloud
+from crossdomain.core.validation import positive
+from crossdomain.io import _crs, _fields
+from crossdomain.io.atomic import write_atomic
+
+_EXTRA_DTYPES = ("u1", "i1", "u2", "i2", "u4", "i4", "u8", "i8", "f4", "f8")
+_NORMALS = ("NormalX", "NormalY", "NormalZ")
+_NORMALS_READ = (_NORMALS, ("normal_x", "normal_y", "normal_z"), ("nx", "ny", "nz"))
+_INTENSITY_EXACT = "intensity_float32"
+_VLR_USER = "crossdomain"
+_VLR_FIELDS = 1
+_VERSIONS = ("1.2", "1.3", "1.4")
+_SKIP = {"X", "Y", "Z", "red", "green", "blue", "intensity", "classification"}
+
+
+def read_las(path: str | os.PathLike, *, class_map: ClassMap | None = None) -> PointCloud:
+    """Read a LAS or LAZ file (versions 1.2-1.4).
+
+    Parameters
+    ----------
+    path : an existing ``.las`` / ``.laz`` file.
+    class_map : when given, ``labels`` come from the classification codes through
+        ``class_map.from_asprs`` (codes not in the map become -1); otherwise from the ``label``
+        extra dimension when the file has one.
+
+    Returns
+    -------
+    PointCloud with float64 ``xyz``, ``crs`` from the header, and fields as the module notes say.
+
+    Raises
+    ------
+    FileFormatError
+        Truncated file, or a header whose point count differs from the points the file holds.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> path = Path(tempfile.mkdtemp()) / "a.las"
+    >>> _ = write_las(PointCloud([[350000.1234, 5600000.5678, 12.3456]]), path)
+    >>> read_las(path).xyz.round(3).tolist()
+    [[350000.123, 5600000.568, 12.346]]
+    """
+    import laspy
+
+    path = Path(path)
+    try:
+        las = laspy.read(str(path))
+    except Exception as exc:  # laspy, lazrs and numpy each raise their own types for bad bytes
+        raise FileFormatError(f"{path}: not a readable LAS/LAZ file ({type(exc).__name__}: {exc})") from None
+    claimed, held = int(las.header.point_count), len(las.points)
+    if claimed != held:
+        raise FileFormatError(f"{path}: header says {claimed:,} points, the file holds {held:,}")
+    n = held
+    xyz = np.column_stack([np.asarray(las.x, np.float64), np.asarray(las.y, np.float64),
+                           np.asarray(las.z, np.float64)]) if n else np.zeros((0, 3))
+    listed = _listed_fields(las)
+    standard = set(las.point_format.standard_dimension_names)
+
+    def wanted(dim: str) -> bool:
+        if listed is not None:
+            return dim in listed
+        return n > 0 and bool(np.any(np.asarray(las[dim])))
+
+    fields: dict[str, np.ndarray] = {}
+    extra = {d: np.asarray(las[d]) for d in las.point_format.extra_dimension_names}
+    if _INTENSITY_EXACT in extra:
+        fields["intensity"] = extra.pop(_INTENSITY_EXACT).astype(np.float32)
+    elif wanted("intensity"):
+        fields["intensity"] = np.asarray(las.intensity).astype(np.float32)
+    if {"red", "green", "blue"} <= standard and (wanted("red") or wanted("green") or wanted("blue")
+                                                 or (listed is not None and "colors" in listed)):
+        rgb = np.column_stack([np.asarray(las[c]) for c in ("red", "green", "blue")]) if n \
+            else np.zeros((0, 3), np.uint16)
+        fields["colors"] = _fields.colors_uint8(rgb, source=str(path))
+    classification = np.asarray(las.classification).astype(np.uint8)
+    if wanted("classification"):
+        fields["classification"] = classification
+    for dim in las.point_format.standard_dimension_names:
+        if dim not in _SKIP and wanted(dim):
+            fields[dim] = np.asarray(las[dim])
+    for triple in _NORMALS_READ:
+        if all(c in extra for c in triple):
+            normals = [extra.pop(c) for c in triple]
+            fields["normals"] = np.column_stack(normals) if n else np.zeros((0, 3), np.float32)
+            break
+    fields.update(_fields.named_fields(extra))
+    if class_map is not None:
+        fields["labels"] = class_map.from_asprs(classification)
+    try:
+        crs = las.header.parse_crs()
+    except Exception as exc:  # a CRS VLR pyproj cannot parse
+        import warnings
+        warnings.warn(f"{path}: ignoring its CRS VLR ({exc})", stacklevel=3)
+        crs = None
+    return PointCloud(xyz, fields, None if crs is None else crs.to_wkt())
+
+
+def _listed_fields(las) -> set[str] | None:
+    for vlr in las.header.vlrs:
+        if vlr.user_id == _VLR_USER and vlr.record_id == _VLR_FIELDS:
+            try:
+                return set(json.loads(bytes(vlr.record_data).decode("utf-8"))["standard_fields"])
+            except (ValueError, KeyError, TypeError):
+                return None
+    return None
+
+
+def _intensity_columns(values: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    v = np.asarray(values, np.float32)
+    if v.size == 0 or (np.array_equal(v, np.round(v)) and v.min() >= 0 and v.max() <= 65535):
+        return v.astype(np.uint16), None
+    if v.min() >= 0 and v.max() <= 1:
+        return np.round(v.astype(np.float64) * 65535).astype(np.uint16), v
+    return np.clip(np.round(v), 0, 65535).astype(np.uint16), v
+
+
+def _point_format(version: str, *, colors: bool, gps_time: bool) -> int:
+    if version == "1.4":
+        return 7 if colors else 6
+    return (2 if colors else 0) + (1 if gps_time else 0)
+
+
+def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap | None = None,
+              crs: str | None = None, scale_m: float = 0.001, las_version: str = "1.4") -> Path:
+    """Write ``cloud`` as LAS, or LAZ when the suffix is ``.laz`` (see the module notes).
+
+    Parameters
+    ----------
+    cloud : the cloud; every numeric field is written.
+    path : target ``.las`` / ``.laz`` file, written atomically.
+    class_map : maps ``labels`` to ASPRS classification codes; without it the classification
+        comes from a ``classification`` field, or is 0 ("never classified").
+    crs : CRS to record; ``cloud.crs`` when None.
+    scale_m : coordinate resolution in metres (LAS scale factor), the same on all three axes.
+    las_version : "1.2", "1.3" or "1.4".
+
+    Raises
+    ------
+    ValidationError
+        A coordinate extent that int32 at ``scale_m`` cannot span, a field value outside its LAS
+        dimension's range, a class map that does not cover the labels, or a CRS without an EPSG
+        code for LAS 1.2/1.3.
+    """
+    import laspy
+
+    path = Path(path)
+    scale_m = positive(scale_m, name="scale_m")
+    if las_version not in _VERSIONS:
+        raise ValidationError(f"las_version: expected one of {list(_VERSIONS)}, got {las_version!r}")
+    fields = dict(cloud.fields)
+    n = len(cloud)
+    fmt = _point_format(las_version, colors="colors" in fields, gps_time="gps_time" in fields)
+    header = laspy.LasHeader(point_format=fmt, version=las_version)
+    offset = np.floor(cloud.xyz.min(axis=0)) if n else np.zeros(3)
+    span = (cloud.xyz.max(axis=0) - offset) / scale_m if n else np.zeros(3)
+    if span.max() > np.iinfo(np.int32).max:
+        raise ValidationError(f"scale_m: an extent of {span.max() * scale_m:,.0f} m does not fit LAS int32 "
+                              f"coordinates at {scale_m} m; give a larger scale_m")
+    header.offsets = offset
+    header.scales = np.full(3, scale_m)
+
+    standard = set(header.point_format.standard_dimension_names) - _SKIP
+    dims: dict[str, np.ndarray] = {}
+    extra: list[tuple[str, np.ndarray]] = []
+    if "intensity" in fields:
+        dims["intensity"], exact = _intensity_columns(fields.pop("intensity"))
+        if exact is not None:
+            extra.append((_INTENSITY_EXACT, exact))
+    listed = sorted(set(dims) | ({"colors"} if "colors" in fields else set()))
+    if "colors" in fields:
+        rgb = fields.pop("colors").astype(np.uint16) * 257
+        for k, c in enumerate(("red", "green", "blue")):
+            dims[c] = rgb[:, k]
+    labels = fields.get("labels")
+    if labels is not None and class_map is not None:
+        dims["classification"] = class_map.to_asprs(labels)
+        fields.pop("classification", None)
+    elif "classification" in fields:
+        dims["classification"] = fields.pop("classification")
+        listed.append("classification")
+    for name in sorted(standard & set(fields)):
+        if fields[name].ndim == 1:
+            dims[name] = fields.pop(name)
+            listed.append(name)
+    extra += _fields.columns(fields, fmt="LAS", wide={"normals": _NORMALS}, rename={"labels": "label"},
+                             reserved=set(header.point_format.dimension_names) | {_INTENSITY_EXACT})
+    extra = [(name, _fields.storable(v, name=name, fmt="LAS extra bytes", allowed=_EXTRA_DTYPES))
+             for name, v in extra]
+    for name, _ in extra:
+        if len(name.encode()) > 32:
+            raise ValidationError(f"field column {name!r}: LAS extra-byte names hold at most 32 bytes")
+    header.add_extra_dims([laspy.ExtraBytesParams(name, v.dtype) for name, v in extra])
+    header.vlrs.append(laspy.VLR(user_id=_VLR_USER, record_id=_VLR_FIELDS, description="fields written",
+                                 record_data=json.dumps({"standard_fields": sorted(set(listed))}).encode()))
+    target = _crs.parse(crs if crs is not None else cloud.crs)
+    if target is not None:
+        if las_version != "1.4" and target.to_epsg() is None:
+            raise ValidationError(f"crs: LAS {las_version} stores a CRS as GeoTIFF keys, which need an EPSG "
+                                  "code; this one has none: write LAS 1.4 (WKT) instead")
+        header.add_crs(target)
+
+    las = laspy.LasData(header)
+    if n:
+        las.x, las.y, las.z = cloud.xyz[:, 0], cloud.xyz[:, 1], cloud.xyz[:, 2]
+    for name, values in dims.items():
+        dim = header.point_format.dimension_by_name(name)
+        lo, hi = _dimension_range(dim)
+        if values.size and (np.min(values) < lo or np.max(values) > hi):
+            raise ValidationError(f"field {name!r}: LAS {las_version} point format {fmt} stores {lo}..{hi}, "
+                                  f"got {np.min(values)}..{np.max(values)}")
+        if n:
+            las[name] = values
+    for name, values in extra:
+        if n:
+            las[name] = values
+    return write_atomic(path, lambda tmp: las.write(str(tmp)))
+
+
+def _dimension_range(dim) -> tuple[float, float]:
+    if dim.num_bits < 8 * (dim.dtype.itemsize if dim.dtype is not None else 8) or dim.dtype is None:
+        return 0, 2 ** dim.num_bits - 1
+    if np.issubdtype(dim.dtype, np.integer):
+        info = np.iinfo(dim.dtype)
+        return info.min, info.max
+    return -np.inf, np.inf
