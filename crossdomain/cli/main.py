@@ -20,6 +20,8 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "train": ("crossdomain.cli.train", "train", "Fine-tune a torchvision segmentation model on photos + masks."),
     "calibrate": ("calibration.cli", "calibrate", "Camera intrinsics from checkerboard or ChArUco photos."),
     "rig": ("calibration.cli", "rig", "Rig files (images, cameras, poses) from COLMAP or scanner mounts."),
+    "demo": ("crossdomain.cli.demo", "demo", "The bridge workflow end to end on a built-in synthetic bridge."),
+    "transfer": ("crossdomain.cli.transfer", "transfer", "Label a cloud from segmented photos by multi-view voting."),
 }
 
 

@@ -59,9 +59,10 @@ class BridgeSceneConfig:
     railing_post_spacing_m: float = 2.0
     ground_extent_m: tuple[float, float] = (44.0, 30.0)
     density_per_m2: float = 120.0
-    vegetation_clumps: int = 14
-    vegetation_points: int = 700
-    noise_m: float = 0.004
+    vegetation_clumps: int = 30
+    vegetation_points: int = 1200
+    noise_m: float = 0.003
+    grass_roughness_m: float = 0.025
     image_width: int = 320
     image_height: int = 240
     focal_px: float = 230.0
@@ -218,6 +219,10 @@ def make_bridge_scene(config: BridgeSceneConfig | None = None) -> BridgeScene:
     labels = np.concatenate([np.full(len(p), lab, np.int32) for p, _, lab, _ in parts])
     albedo = np.concatenate([_albedo(p, mat, rng) for p, _, _, mat in parts])
     colors = _shade(albedo, normals)
+    # grass is no plane: displace it along its normal (it makes the ground as rough as in a real
+    # scan, which is what the paper's quantile filters count on), then range noise everywhere
+    rough = np.concatenate([np.full(len(p), cfg.grass_roughness_m if mat == "grass" else 0.0) for p, _, _, mat in parts])
+    xyz = xyz + normals * (rough * rng.standard_normal(len(xyz)))[:, None]
     if cfg.noise_m > 0:
         xyz = xyz + rng.normal(0, cfg.noise_m, xyz.shape)
     cloud = PointCloud(xyz, {"colors": colors, "normals": normals, "labels": labels})

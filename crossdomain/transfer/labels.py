@@ -55,6 +55,26 @@ class TransferConfig:
 
 
 @dataclass(eq=False)
+class PrecomputedSegmentations:
+    """Segmentations that already exist (hand masks, another tool's output), keyed by view name.
+
+    Passed where a segmenter goes; the photos themselves are then not needed. Values are
+    :class:`~crossdomain.core.segmentation.Segmentation` objects or (H, W) int label images.
+    """
+
+    class_map: Any
+    by_view: Mapping[str, Any]
+
+    def for_view(self, name: str):
+        from crossdomain.core.segmentation import Segmentation
+
+        if name not in self.by_view:
+            raise ValidationError(f"segmentations: none for view {name!r}")
+        seg = self.by_view[name]
+        return seg if isinstance(seg, Segmentation) else Segmentation(labels=np.asarray(seg, dtype=np.int32))
+
+
+@dataclass(eq=False)
 class ViewReport:
     """What one view contributed: points seen, votes cast, splat radius used."""
 
@@ -98,6 +118,9 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
                      spacing: PointSpacing | None = None, progress: bool = True) -> list[ViewReport]:
     """Segment each view's photo and add its votes to ``table`` (in place).
 
+    Views whose names ``table.views_done`` already lists are skipped, so a saved table resumes
+    where it stopped.
+
     ``views`` are objects with ``name``, ``camera`` and ``cam_from_world`` (``crossdomain.io.cameras.RigView``,
     synthetic views, ...). ``images`` is a folder holding ``view.name`` files or a mapping from
     view name to (H, W, 3) uint8 RGB arrays.
@@ -108,21 +131,27 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
         raise ValidationError(f"segmenter: {len(segmenter.class_map)} classes, the vote table has {table.num_classes}")
     if config.radius_px is None and spacing is None:
         spacing = point_spacing(points_in_world)
-    load = _image_source(images)
-    views = list(views)
+    precomputed = isinstance(segmenter, PrecomputedSegmentations)
+    load = None if precomputed else _image_source(images)
+    views = [v for v in views if v.name not in table.views_done]
     reports = []
     from tqdm.auto import tqdm
 
     for view in tqdm(views, desc="views", unit="view", disable=not progress):
-        image, path = load(view)
-        if image is None:
-            image = read_image(path)
-        view.camera.check_image(image, name=f"image of view {view.name!r}")
-        seg = segmenter.segment_file(path) if path is not None and hasattr(segmenter, "segment_file") \
-            else segmenter.segment(image)
+        if precomputed:
+            seg = segmenter.for_view(view.name)
+            view.camera.check_image(seg.label_image(), name=f"segmentation of view {view.name!r}")
+        else:
+            image, path = load(view)
+            if image is None:
+                image = read_image(path)
+            view.camera.check_image(image, name=f"image of view {view.name!r}")
+            seg = segmenter.segment_file(path) if path is not None and hasattr(segmenter, "segment_file") \
+                else segmenter.segment(image)
         labels = seg.label_image()
-        if labels.shape != image.shape[:2]:
-            raise ValidationError(f"segmenter: returned {labels.shape} labels for the {image.shape[:2]} image of {view.name!r}")
+        if labels.shape != (view.camera.height, view.camera.width):
+            raise ValidationError(f"segmenter: returned {labels.shape} labels for the "
+                                  f"{view.camera.width}x{view.camera.height} image of {view.name!r}")
         if labels.size and (labels.max() >= table.num_classes or labels.min() < -1):
             raise ValidationError(f"segmenter: labels {labels.min()}..{labels.max()} for view {view.name!r} lie outside "
                                   f"its class map (-1..{table.num_classes - 1})")
@@ -134,11 +163,12 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
         if vv.point_index.size == 0:
             warnings.warn(f"view {view.name!r} sees no point of the cloud: check its pose and camera", stacklevel=2)
         table.add(vv.point_index, vv.labels, vv.weights)
+        table.views_done.append(view.name)
         reports.append(ViewReport(view.name, int(vv.point_index.size), int((vv.labels >= 0).sum()), vv.radius_px))
     return reports
 
 
-def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, images: Any,
+def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, images: Any = None,
                     config: TransferConfig = TransferConfig(), table: VoteTable | None = None,
                     progress: bool = True) -> TransferResult:
     """Label a cloud from segmented photos by multi-view majority voting.
@@ -147,8 +177,10 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     ----------
     cloud : the points (and fields, kept) to label; ``normals`` is used for incidence weighting.
     views : objects with ``name``, ``camera``, ``cam_from_world``.
-    segmenter : anything with ``class_map`` and ``segment(image_rgb) -> Segmentation``.
-    images : folder with one file per ``view.name``, or a mapping name -> RGB array.
+    segmenter : anything with ``class_map`` and ``segment(image_rgb) -> Segmentation``, or
+        :class:`PrecomputedSegmentations`.
+    images : folder with one file per ``view.name``, or a mapping name -> RGB array (not needed
+        with precomputed segmentations).
     config : TransferConfig.
     table : a saved :class:`VoteTable` to resume from (its votes are kept and added to).
 

@@ -68,6 +68,8 @@ class VoteTable:
             raise ValidationError(f"VoteTable: expected num_points >= 0 and num_classes >= 1, got {num_points}, {num_classes}")
         self.votes = np.zeros((int(num_points), int(num_classes)), dtype=np.float64)
         self.views = np.zeros(int(num_points), dtype=np.int32)
+        #: Names of the views whose votes the table holds (resuming skips them).
+        self.views_done: list[str] = []
 
     @property
     def num_points(self) -> int:
@@ -105,6 +107,7 @@ class VoteTable:
             raise ValidationError(f"VoteTable: cannot add a {other.votes.shape} table to a {self.votes.shape} one")
         self.votes += other.votes
         self.views += other.views
+        self.views_done += [v for v in other.views_done if v not in self.views_done]
         return self
 
     def __add__(self, other: "VoteTable") -> "VoteTable":
@@ -116,6 +119,7 @@ class VoteTable:
         out = VoteTable(self.num_points, self.num_classes)
         out.votes[:] = self.votes
         out.views[:] = self.views
+        out.views_done = list(self.views_done)
         return out
 
     def resolve(self, *, min_votes: float = 1.0, min_agreement: float = 0.0) -> Resolution:
@@ -152,7 +156,8 @@ class VoteTable:
 
         def write(tmp: Path) -> None:
             with open(tmp, "wb") as f:
-                np.savez(f, votes=self.votes, views=self.views, format=np.array("crossdomain.VoteTable/1"))
+                np.savez(f, votes=self.votes, views=self.views, views_done=np.array(self.views_done, dtype=str),
+                         format=np.array("crossdomain.VoteTable/1"))
         return write_atomic(p, write)
 
     @classmethod
@@ -165,6 +170,7 @@ class VoteTable:
                 if str(z["format"]) != "crossdomain.VoteTable/1":
                     raise FileFormatError(f"{p}: not a crossdomain vote table (format {z['format']!s})")
                 votes, views = z["votes"], z["views"]
+                done = [str(v) for v in z["views_done"]] if "views_done" in z else []
         except (KeyError, ValueError, OSError) as exc:
             if isinstance(exc, FileFormatError):
                 raise
@@ -174,4 +180,5 @@ class VoteTable:
         t = cls(*votes.shape)
         t.votes[:] = votes
         t.views[:] = views
+        t.views_done = done
         return t

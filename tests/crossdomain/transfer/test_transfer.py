@@ -122,8 +122,11 @@ def test_vote_accumulation_is_associative_and_resumable(tmp_path):
     np.testing.assert_array_equal(merged.votes, full.table.votes)
     np.testing.assert_array_equal(merged.views, full.table.views)
     a.table.save(tmp_path / "votes.npz")
-    resumed = transfer_labels(PointCloud(xyz), [views[i] for i in order[3:]], seg, images=images, config=cfg,
+    # resuming with every view: the saved ones are skipped, the rest added
+    resumed = transfer_labels(PointCloud(xyz), views, seg, images=images, config=cfg,
                               table=VoteTable.load(tmp_path / "votes.npz"), progress=False)
+    assert sorted(r.name for r in resumed.views) == sorted(views[i].name for i in order[3:])
+    np.testing.assert_array_equal(resumed.table.votes, full.table.votes)
     np.testing.assert_array_equal(resumed.cloud.fields["labels"], full.cloud.fields["labels"])
 
 

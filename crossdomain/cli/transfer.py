@@ -1,0 +1,103 @@
+"""``crossdomain transfer``: label a cloud from segmented photos."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from crossdomain.cli.options import parse_classes, read_views
+
+SPEC_HELP = (
+    "Segmenter SPEC: masks:DIR (one mask PNG per photo, same file stem, pixel value = class id), "
+    "torchvision:NAME[:WEIGHTS_FILE|pretrained] (e.g. torchvision:deeplabv3_resnet50:weights.pt), "
+    "pixel-rf:MODEL_FILE (a trained pixel classifier), python:MODULE:CALLABLE."
+)
+
+
+@click.command("transfer")
+@click.option("--cloud", "cloud_path", required=True, type=click.Path(), help="Input cloud (PLY, LAS/LAZ, PCD, E57, XYZ, ...).")
+@click.option("--rig", required=True, type=click.Path(), help="Rig file (JSON/YAML) or COLMAP sparse model folder.")
+@click.option("--images", "images_dir", required=True, type=click.Path(), help="Folder holding the rig's photos.")
+@click.option("--segmenter", "spec", required=True, help=SPEC_HELP)
+@click.option("--out", "out_path", required=True, type=click.Path(), help="Labelled cloud to write (.las/.laz/.ply/...).")
+@click.option("--classes", default=None, help="Class names: a JSON/YAML file or 'background,deck,...' (masks: and python: SPECs).")
+@click.option("--refine/--no-refine", default=False, show_default=True,
+              help="Region growing + quantile filtering after voting (the bridge workflow).")
+@click.option("--config", "config_path", default=None, type=click.Path(), help="Bridge pipeline config (YAML/JSON) for --refine.")
+@click.option("--radius-px", type=int, default=None, help="Z-buffer splat radius; default: chosen per view from the point density.")
+@click.option("--min-agreement", type=float, default=0.5, show_default=True, help="Share of votes the winning class needs.")
+@click.option("--weighting", type=click.Choice(["uniform", "confidence"]), default="uniform", show_default=True)
+@click.option("--votes", "votes_path", default=None, type=click.Path(), help="Vote table .npz: resumed when it exists, saved after.")
+@click.option("--truth-field", default=None, help="Field of the input cloud with ground-truth labels: writes metrics.")
+@click.option("--metrics", "metrics_path", default=None, type=click.Path(), help="Metrics JSON (default: beside --out).")
+@click.option("--device", default="cpu", show_default=True, help="cpu or cuda for torch segmenters.")
+@click.option("--progress/--no-progress", default=True, show_default=True)
+def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, config_path, radius_px, min_agreement,
+             weighting, votes_path, truth_field, metrics_path, device, progress) -> None:
+    """Label every point of CLOUD from the photos of RIG by multi-view voting.
+
+    Each photo is segmented, the points it really sees (z-buffer visibility) take the label at
+    their pixel, and each point gets the majority label of its views (-1 where no view saw it).
+    The output holds every input point with the fields labels, confidence, votes and views.
+
+    Example: crossdomain transfer --cloud scan.las --rig rig.json --images photos/
+    --segmenter masks:masks/ --classes background,abutment,deck,railing --out labelled.las
+    """
+    from crossdomain.core.errors import ValidationError
+    from crossdomain.io import read_cloud, write_cloud
+    from crossdomain.io.atomic import write_atomic
+    from crossdomain.segmenters import get_segmenter
+    from crossdomain.transfer.labels import TransferConfig, transfer_labels
+    from crossdomain.transfer.votes import VoteTable
+
+    out = Path(out_path)
+    if not out.parent.is_dir():
+        raise ValidationError(f"--out: folder {out.parent} does not exist")
+    class_map = parse_classes(classes)
+    views = read_views(rig)
+    if not Path(images_dir).is_dir():
+        raise FileNotFoundError(f"--images: {images_dir}: no such folder")
+    from crossdomain.io.cameras import check_images
+    check_images([v.name for v in views], images_dir, what=f"--rig {rig}")
+    segmenter = get_segmenter(spec, device=device, class_map=class_map)
+    cloud = read_cloud(cloud_path)
+    truth = None
+    if truth_field is not None:
+        if truth_field not in cloud.fields:
+            raise ValidationError(f"--truth-field: {cloud_path} has no field {truth_field!r} (it has {sorted(cloud.fields)})")
+        truth = cloud.fields[truth_field].astype("int64")
+    table = None
+    if votes_path is not None and Path(votes_path).exists():
+        table = VoteTable.load(votes_path)
+    config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, weighting=weighting)
+    res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table, progress=progress)
+    if votes_path is not None:
+        res.table.save(votes_path)
+    labelled = res.cloud
+    stages = {"projected": labelled.fields["labels"].copy()}
+    meta: dict = {"transfer": config.to_dict()}
+    if refine:
+        from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
+        bridge_cfg = BridgeConfig.load(config_path) if config_path else BridgeConfig()
+        refined = refine_labels(labelled, segmenter.class_map, config=bridge_cfg, progress=progress)
+        stages.update(refined.stages)
+        labelled.set_field("labels", refined.labels)
+        meta["bridge"] = bridge_cfg.to_dict()
+    write_cloud(labelled, out, class_map=segmenter.class_map)
+    seen = labelled.fields["views"] > 0
+    click.echo(f"{out}: {len(labelled):,} points, {int(seen.sum()):,} seen by a view, "
+               f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.views)} views")
+    if truth is not None:
+        from crossdomain.metrics import segmentation_scores
+
+        names = segmenter.class_map.names
+        metrics = {stage: segmentation_scores(lab, truth, num_classes=len(names), class_names=names, seen=seen)
+                   for stage, lab in stages.items()}
+        metrics["config"] = meta
+        mpath = Path(metrics_path) if metrics_path else out.with_suffix(".metrics.json")
+        write_atomic(mpath, lambda tmp: tmp.write_text(json.dumps(metrics, indent=2)))
+        for stage, m in metrics.items():
+            if stage != "config":
+                click.echo(f"{stage:>22}: OA {m['oa']:.3f}  mIoU {m['miou']:.3f}  mean recall {m['mean']['recall']:.3f}")

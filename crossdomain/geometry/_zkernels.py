@@ -1,0 +1,346 @@
+"""Compiled kernels behind :mod:`crossdomain.geometry.zbuffer`, ``visibility`` and ``frustum``.
+
+Private: plain arrays in and out, no validation (the public functions validate once).
+
+One view is handed to the kernels as a (27,) float64 vector, built by :func:`view_vector`::
+
+    [0:3]   camera centre in the world frame (subtracted first, in float64: survey coordinates)
+    [3:12]  rotation cam_from_world, row-major
+    [12:14] wa, wb: the divisor of x and y is ``wa * z + wb`` (pinhole 1, 0; orthographic 0, m_per_px)
+    [14:18] fx, fy, cx, cy (orthographic: 1, 1, cx, cy)
+    [18:26] OpenCV distortion k1 k2 p1 p2 k3 k4 k5 k6
+    [26]    squared normalised radius beyond which distorted points are dropped (valid_radius ** 2)
+
+Points are processed in blocks of :data:`BLOCK`: a branch-free pass that the compiler
+vectorises computes (z, u, v) and the pixel of every point of the block into small arrays that
+stay in L1, a prefetch pass asks for the cache lines of the pixels the block touches, and only
+then the scalar scatter-min runs, with its loads already on their way. On random points into a
+1920x1080 image this is about twice as fast as one fused loop, whose random loads and
+mispredicted branches serialise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from crossdomain.geometry.zbuffer import NEAR_PLANE_M
+
+#: Points farther than the largest float32 are ignored (their depth would round to inf).
+FAR_PLANE_M = float(np.finfo(np.float32).max)
+#: Points per block of the kernels (3 float64 + 1 int64 + 1 float32 per point: 18 KiB in L1).
+BLOCK = 512
+#: Key of an empty pixel: (float32 depth bits << 32 | point index), all ones.
+EMPTY_KEY = np.uint64(0xFFFFFFFFFFFFFFFF)
+_INF_BITS = np.uint32(0x7F800000)
+_LOW32 = np.uint64(0xFFFFFFFF)
+_SHIFT = np.uint64(32)
+
+VIEW_LENGTH = 27
+
+
+def view_vector(camera, cam_from_world) -> np.ndarray:
+    """(27,) float64 kernel vector of one view (layout in the module docstring)."""
+    from crossdomain.core.camera import OrthographicCamera
+
+    v = np.zeros(VIEW_LENGTH)
+    v[0:3] = cam_from_world.center
+    v[3:12] = cam_from_world.rotation.ravel()
+    if isinstance(camera, OrthographicCamera):
+        v[12:18] = [0.0, camera.m_per_px, 1.0, 1.0, camera.cx, camera.cy]
+        v[26] = np.inf
+    else:
+        v[12:18] = [1.0, 0.0, camera.fx, camera.fy, camera.cx, camera.cy]
+        if camera.distortion is not None:
+            v[18:26] = np.pad(np.asarray(camera.distortion, dtype=np.float64), (0, 8 - len(camera.distortion)))
+            v[26] = camera.valid_radius ** 2
+        else:
+            v[26] = np.inf
+    return v
+
+
+@intrinsic
+def _prefetch_write(typingctx, array, index):
+    """Hint that ``array[index]`` (1-D) is about to be written (``llvm.prefetch``, no effect
+    on results)."""
+    sig = types.void(array, index)
+
+    def codegen(context, builder, signature, args):
+        arytype = signature.args[0]
+        ary = context.make_array(arytype)(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, arytype, ary, [args[1]], wraparound=False)
+        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]), "llvm.prefetch.p0i8")
+        builder.call(fn, [builder.bitcast(ptr, i8p), i32(1), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+# per-block passes --------------------------------------------------------------------------
+@njit(cache=True, error_model="numpy")
+def _project_block(points, v, zs, us, vs):
+    """(z, u, v) of the (m, 3) ``points`` into the first m entries of zs, us, vs; u = v = NaN
+    beyond the distortion's valid radius. (Callers pass a slice: indices from ``range`` are
+    known non-negative, which lets the loops vectorise.)"""
+    m = points.shape[0]
+    c0, c1, c2 = v[0], v[1], v[2]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11]
+    wa, wb, fx, fy, cx, cy = v[12], v[13], v[14], v[15], v[16], v[17]
+    k1, k2, p1, p2, k3, k4, k5, k6 = v[18], v[19], v[20], v[21], v[22], v[23], v[24], v[25]
+    r2max = v[26]
+    if k1 == 0.0 and k2 == 0.0 and p1 == 0.0 and p2 == 0.0 and k3 == 0.0 and k4 == 0.0 and k5 == 0.0 and k6 == 0.0:
+        for j in range(m):
+            dx = points[j, 0] - c0
+            dy = points[j, 1] - c1
+            dz = points[j, 2] - c2
+            z = r20 * dx + r21 * dy + r22 * dz
+            x = r00 * dx + r01 * dy + r02 * dz
+            y = r10 * dx + r11 * dy + r12 * dz
+            w = wa * z + wb
+            zs[j] = z
+            us[j] = fx * (x / w) + cx
+            vs[j] = fy * (y / w) + cy
+        return
+    for j in range(m):
+        dx = points[j, 0] - c0
+        dy = points[j, 1] - c1
+        dz = points[j, 2] - c2
+        z = r20 * dx + r21 * dy + r22 * dz
+        x = (r00 * dx + r01 * dy + r02 * dz) / z
+        y = (r10 * dx + r11 * dy + r12 * dz) / z
+        r2 = x * x + y * y
+        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        inside = r2 < r2max
+        zs[j] = z
+        us[j] = fx * xd + cx if inside else np.nan
+        vs[j] = fy * yd + cy if inside else np.nan
+
+
+@njit(cache=True, error_model="numpy")
+def _pixel_block(zs, us, vs, m, width, height, pad, pix, depth32):
+    """Flat pixel of each point in the (height + 2 pad, width + 2 pad) padded raster, or the
+    dummy slot ``hp * wp`` (never read) for points behind, too near or outside it."""
+    wp = width + 2 * pad
+    hp = height + 2 * pad
+    dummy = hp * wp
+    for j in range(m):
+        z = zs[j]
+        cf = math.floor(us[j] + 0.5) + pad
+        rf = math.floor(vs[j] + 0.5) + pad
+        ok = (z > NEAR_PLANE_M) & (z <= FAR_PLANE_M) & (cf >= 0.0) & (cf < wp) & (rf >= 0.0) & (rf < hp)
+        pix[j] = int(rf if ok else 0.0) * wp + int(cf if ok else 0.0) if ok else dummy
+        depth32[j] = z
+
+
+# z-buffer ------------------------------------------------------------------------------------
+@njit(cache=True, parallel=True, error_model="numpy")
+def scatter_keys(points, v, width, height, pad, keys):
+    """Fill ``keys`` (T, hp * wp + 1) uint64: per thread block ``t`` of the points, the minimum
+    (float32 depth bits << 32 | index) per padded pixel. Returns the number of points whose
+    camera-frame z is not finite (NaN / inf input)."""
+    nthreads = keys.shape[0]
+    n = points.shape[0]
+    nonfinite = np.zeros(nthreads, np.int64)
+    for t in prange(nthreads):
+        buf = keys[t]
+        buf[:] = EMPTY_KEY
+        zs = np.empty(BLOCK)
+        us = np.empty(BLOCK)
+        vs = np.empty(BLOCK)
+        pix = np.empty(BLOCK, np.int64)
+        depth32 = np.empty(BLOCK, np.float32)
+        bits = depth32.view(np.uint32)
+        lo = n * t // nthreads
+        hi = n * (t + 1) // nthreads
+        bad = 0
+        for b0 in range(lo, hi, BLOCK):
+            m = min(BLOCK, hi - b0)
+            _project_block(points[b0:b0 + m], v, zs, us, vs)
+            _pixel_block(zs, us, vs, m, width, height, pad, pix, depth32)
+            for j in range(m):
+                _prefetch_write(buf, pix[j])
+            for j in range(m):
+                z = zs[j]
+                bad += (z - z) != 0.0
+                key = (np.uint64(bits[j]) << _SHIFT) | np.uint64(b0 + j)
+                p = pix[j]
+                buf[p] = min(key, buf[p])
+        nonfinite[t] = bad
+    return nonfinite.sum()
+
+
+@njit(cache=True, parallel=True)
+def merge_unpack(keys, width, height, pad, depth_bits, index):
+    """Minimum over the thread buffers of the inner (unpadded) pixels -> depth bits, index."""
+    nthreads = keys.shape[0]
+    wp = width + 2 * pad
+    for r in prange(height):
+        base = (r + pad) * wp + pad
+        for c in range(width):
+            k = keys[0, base + c]
+            for t in range(1, nthreads):
+                k = min(k, keys[t, base + c])
+            empty = k == EMPTY_KEY
+            depth_bits[r, c] = _INF_BITS if empty else np.uint32(k >> _SHIFT)
+            index[r, c] = -1 if empty else np.int64(k & _LOW32)
+
+
+@njit(cache=True, parallel=True)
+def merge_into_first(keys, size):
+    """keys[0, :size] = min over the thread buffers."""
+    nthreads = keys.shape[0]
+    nrows = (size + 4095) // 4096
+    for b in prange(nrows):
+        lo = b * 4096
+        hi = min(size, lo + 4096)
+        for p in range(lo, hi):
+            k = keys[0, p]
+            for t in range(1, nthreads):
+                k = min(k, keys[t, p])
+            keys[0, p] = k
+
+
+@njit(cache=True, parallel=True)
+def widen_rows(src, dst, width, height, pad, w):
+    """Horizontal min: dst(row, c) = min(src(row, c-1..c+1)) for w == 1, else
+    min(src(row, c - 1), src(row, c + 1)); from half-width w - 1 in src to w in dst, over the
+    columns [w, wp - w) of every padded row."""
+    wp = width + 2 * pad
+    hp = height + 2 * pad
+    for r in prange(hp):
+        base = r * wp
+        if w == 1:
+            for c in range(1, wp - 1):
+                dst[base + c] = min(min(src[base + c - 1], src[base + c]), src[base + c + 1])
+        else:
+            for c in range(w, wp - w):
+                dst[base + c] = min(src[base + c - 1], src[base + c + 1])
+
+
+@njit(cache=True, parallel=True)
+def gather_rows(src, acc, offsets, width, height, pad, first):
+    """acc(row, c) = min(acc(row, c) unless first, src(row + dr, c) for dr in offsets), over
+    the inner pixels (both in the padded layout)."""
+    wp = width + 2 * pad
+    for r in prange(height):
+        base = (r + pad) * wp + pad
+        for c in range(width):
+            k = EMPTY_KEY if first else acc[base + c]
+            for dr in offsets:
+                k = min(k, src[base + dr * wp + c])
+            acc[base + c] = k
+
+
+@njit(cache=True, parallel=True)
+def gather_unpack(src, acc, offsets, width, height, pad, use_acc, depth_bits, index):
+    """Last :func:`gather_rows` step written straight to depth bits and index."""
+    wp = width + 2 * pad
+    for r in prange(height):
+        base = (r + pad) * wp + pad
+        for c in range(width):
+            k = acc[base + c] if use_acc else EMPTY_KEY
+            for dr in offsets:
+                k = min(k, src[base + dr * wp + c])
+            empty = k == EMPTY_KEY
+            depth_bits[r, c] = _INF_BITS if empty else np.uint32(k >> _SHIFT)
+            index[r, c] = -1 if empty else np.int64(k & _LOW32)
+
+
+# per-point passes ----------------------------------------------------------------------------
+@njit(cache=True, parallel=True, error_model="numpy")
+def project_kernel(points, v, width, height, rows, cols, depth, valid):
+    """Pixel (row, col) of every point, -1 outside the image; float32 z; valid mask. Returns
+    the number of points whose camera-frame z is not finite."""
+    n = points.shape[0]
+    nblocks = (n + BLOCK - 1) // BLOCK
+    nonfinite = np.zeros(nblocks, np.int64)
+    dummy = width * height
+    for b in prange(nblocks):
+        zs = np.empty(BLOCK)
+        us = np.empty(BLOCK)
+        vs = np.empty(BLOCK)
+        pix = np.empty(BLOCK, np.int64)
+        depth32 = np.empty(BLOCK, np.float32)
+        b0 = b * BLOCK
+        m = min(BLOCK, n - b0)
+        _project_block(points[b0:b0 + m], v, zs, us, vs)
+        _pixel_block(zs, us, vs, m, width, height, 0, pix, depth32)
+        bad = 0
+        for j in range(m):
+            z = zs[j]
+            bad += (z - z) != 0.0
+            p = pix[j]
+            ok = p != dummy
+            rows[b0 + j] = p // width if ok else -1
+            cols[b0 + j] = p % width if ok else -1
+            depth[b0 + j] = depth32[j]
+            valid[b0 + j] = ok
+        nonfinite[b] = bad
+    return nonfinite.sum()
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def visible_kernel(points, v, width, height, zdepth, abs_tol, rel_tol, out):
+    """out[i]: point i is inside the image and its float32 depth d satisfies
+    d <= zdepth(pixel) + abs_tol + rel_tol * d (``zdepth`` flat (H * W) float32). Returns the
+    number of points whose camera-frame z is not finite."""
+    n = points.shape[0]
+    nblocks = (n + BLOCK - 1) // BLOCK
+    nonfinite = np.zeros(nblocks, np.int64)
+    dummy = width * height
+    for b in prange(nblocks):
+        zs = np.empty(BLOCK)
+        us = np.empty(BLOCK)
+        vs = np.empty(BLOCK)
+        pix = np.empty(BLOCK, np.int64)
+        depth32 = np.empty(BLOCK, np.float32)
+        b0 = b * BLOCK
+        m = min(BLOCK, n - b0)
+        _project_block(points[b0:b0 + m], v, zs, us, vs)
+        _pixel_block(zs, us, vs, m, width, height, 0, pix, depth32)
+        bad = 0
+        for j in range(m):
+            z = zs[j]
+            bad += (z - z) != 0.0
+            p = pix[j]
+            if p == dummy:
+                out[b0 + j] = False
+            else:
+                d = np.float64(depth32[j])
+                out[b0 + j] = d <= np.float64(zdepth[p]) + abs_tol + rel_tol * d
+        nonfinite[b] = bad
+    return nonfinite.sum()
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def frustum_kernel(points, v, umin, umax, vmin, vmax, near, far, out):
+    """out[i]: near < z <= far and umin <= u < umax and vmin <= v < vmax. Returns the number
+    of points whose camera-frame z is not finite."""
+    n = points.shape[0]
+    nblocks = (n + BLOCK - 1) // BLOCK
+    nonfinite = np.zeros(nblocks, np.int64)
+    for b in prange(nblocks):
+        zs = np.empty(BLOCK)
+        us = np.empty(BLOCK)
+        vs = np.empty(BLOCK)
+        b0 = b * BLOCK
+        m = min(BLOCK, n - b0)
+        _project_block(points[b0:b0 + m], v, zs, us, vs)
+        bad = 0
+        for j in range(m):
+            z = zs[j]
+            u = us[j]
+            w = vs[j]
+            bad += (z - z) != 0.0
+            out[b0 + j] = (z > near) & (z <= far) & (u >= umin) & (u < umax) & (w >= vmin) & (w < vmax)
+        nonfinite[b] = bad
+    return nonfinite.sum()

@@ -1,0 +1,151 @@
+"""``crossdomain demo``: the bridge workflow end to end on the built-in synthetic bridge.
+
+Builds the scene, trains the scikit-image pixel classifier on the ground-truth masks of two
+photos, segments every photo, transfers, refines, evaluates and writes the results. Stages, as
+in Fig. 13 of the bridge paper:
+
+- ``gt_masks_projected``: the ground-truth masks projected (the idealised result);
+- ``predicted_projected``: the classifier's masks projected;
+- ``region_growing`` and ``filtered``: the predicted labels after each refinement step.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from crossdomain.core.errors import ValidationError
+from crossdomain.io.config import config_to_dict
+from crossdomain.metrics import segmentation_scores
+from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
+from crossdomain.pipelines.report import confusion_image, overview_cameras, render_labelled, stage_table
+from crossdomain.synthetic.bridge import BridgeSceneConfig, make_bridge_scene
+from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
+
+DEMO_STAGES = ("gt_masks_projected", "predicted_projected", "region_growing", "filtered")
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Scene, training photos and pipeline settings of the demo."""
+
+    scene: BridgeSceneConfig = BridgeSceneConfig()
+    train_views: tuple[int, ...] = (1, 7)
+    bridge: BridgeConfig = BridgeConfig()
+    rf_estimators: int = 50
+
+
+@dataclass(eq=False)
+class DemoResult:
+    out_dir: Path
+    metrics: dict
+    table: str
+    files: list[Path] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), progress: bool = True,
+             say: Callable[[str], None] = print) -> DemoResult:
+    """Run the demo and write its outputs into ``out_dir`` (created; must not hold a previous run).
+
+    Writes ``labelled.las`` and ``labelled.ply`` (every point with ``labels`` = final stage,
+    ``labels_<stage>`` for each stage, ``truth``, ``confidence``, ``votes``, ``views``),
+    ``metrics.json`` (one object per stage), ``confusion.png`` (final stage),
+    ``feature_histograms.png``, ``render_aerial.png`` / ``render_side.png`` (final labels) and
+    ``truth_aerial.png``, ``photos.png`` (the photos with their predicted masks) and
+    ``config.yaml`` (everything that made the run).
+    """
+    from crossdomain.io import write_cloud, write_image
+    from crossdomain.io.atomic import write_atomic
+    from crossdomain.io.config import save_config
+    from crossdomain.refine import compute_features, knn_graph, write_feature_histograms
+    from crossdomain.segmenters.pixel_rf import train_pixel_classifier
+
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()):
+        raise ValidationError(f"--out: {out} exists and is not empty; choose a new folder")
+    n_views = len(config.scene.scan_positions_xy) * len(config.scene.yaw_offsets_deg)
+    if not config.train_views or any(not 0 <= i < n_views for i in config.train_views):
+        raise ValidationError(f"train_views: expected indices in 0..{n_views - 1}, got {list(config.train_views)}")
+    out.mkdir(parents=True, exist_ok=True)
+
+    say(f"building the synthetic bridge ({config.scene.density_per_m2:g} points/m2, {n_views} photos)...")
+    scene = make_bridge_scene(config.scene)
+    cloud, cm, views = scene.cloud, scene.class_map, scene.views
+    truth = cloud.fields["labels"].astype(np.int64)
+    say(f"  {len(cloud):,} points")
+
+    say(f"training the pixel classifier on photos {', '.join(views[i].name for i in config.train_views)}...")
+    segmenter = train_pixel_classifier([views[i].image for i in config.train_views],
+                                       [views[i].mask for i in config.train_views], class_map=cm,
+                                       n_estimators=config.rf_estimators, seed=config.scene.seed)
+    from tqdm.auto import tqdm
+    predicted = {v.name: segmenter.segment(v.image).label_image()
+                 for v in tqdm(views, desc="segmenting", unit="photo", disable=not progress)}
+
+    say("projecting labels (z-buffer visibility, multi-view voting)...")
+    tcfg = config.bridge.transfer
+    gt = transfer_labels(cloud, views, PrecomputedSegmentations(cm, {v.name: v.mask for v in views}),
+                         config=tcfg, progress=progress)
+    pred = transfer_labels(cloud, views, PrecomputedSegmentations(cm, predicted), config=tcfg, progress=progress)
+
+    say("refining: features, region growing, quantile filtering...")
+    graph = knn_graph(cloud.xyz, k=config.bridge.k)
+    features = compute_features(cloud.xyz, graph=graph)
+    ref = refine_labels(pred.cloud, cm, config=config.bridge, labels=pred.cloud.fields["labels"],
+                        features=features, graph=graph)
+
+    stages = {"gt_masks_projected": gt.cloud.fields["labels"], "predicted_projected": pred.cloud.fields["labels"],
+              **ref.stages}
+    seen = pred.cloud.fields["views"] > 0
+    components = list(range(1, len(cm)))
+    metrics = {name: segmentation_scores(lab, truth, num_classes=len(cm), class_names=cm.names,
+                                         mean_over=components, seen=seen)
+               for name, lab in stages.items()}
+    table = stage_table(metrics, cm.names, classes=components)
+
+    say("writing results...")
+    files: list[Path] = []
+    labelled = pred.cloud.copy()
+    for name, lab in stages.items():
+        labelled.set_field(f"labels_{name}", lab)
+    labelled.set_field("labels", ref.labels)
+    labelled.set_field("truth", truth.astype(np.int32))
+    labelled.set_field("region", ref.regions.astype(np.int32))
+    for suffix in (".las", ".ply"):
+        files.append(write_cloud(labelled, out / f"labelled{suffix}", class_map=cm))
+    doc = {"stages": metrics, "classes": list(cm.names), "mean_over": [cm.names[c] for c in components],
+           "points": len(cloud), "views": len(views)}
+    files.append(write_atomic(out / "metrics.json", lambda tmp: tmp.write_text(json.dumps(doc, indent=2))))
+    files.append(write_image(out / "confusion.png", confusion_image(metrics["filtered"]["confusion"], cm.names)))
+    files.append(write_feature_histograms(features, out / "feature_histograms.png"))
+    for name, cam, pose in overview_cameras(cloud.xyz):
+        files.append(write_image(out / f"render_{name}.png", render_labelled(cloud.xyz, ref.labels, cm, cam, pose)))
+        if name == "aerial":
+            files.append(write_image(out / "truth_aerial.png", render_labelled(cloud.xyz, truth, cm, cam, pose)))
+    strip = [np.concatenate([v.image, cm.colorize(predicted[v.name])], axis=0) for v in views[:6]]
+    files.append(write_image(out / "photos.png", np.concatenate(strip, axis=1)))
+    files.append(save_config(config, out / "config.yaml"))
+    (out / "summary.txt").write_text(table + "\n")
+    files.append(out / "summary.txt")
+    return DemoResult(out_dir=out, metrics=metrics, table=table, files=files, seconds=time.perf_counter() - t0)
+
+
+def small_demo_config() -> DemoConfig:
+    """A reduced demo for tests and quick looks (about a tenth of the points, 6 photos)."""
+    return DemoConfig(scene=BridgeSceneConfig(density_per_m2=30.0, vegetation_clumps=12, vegetation_points=300,
+                                              image_width=160, image_height=120, focal_px=115.0,
+                                              scan_positions_xy=((-9.0, -11.0), (0.0, -12.5), (9.0, -11.0)),
+                                              yaw_offsets_deg=(-28.0, 28.0), splat_px=1),
+                      train_views=(1, 4), bridge=BridgeConfig(min_region_size=20, min_labelled_points=5),
+                      rf_estimators=20)
+
+
+__all__ = ["DEMO_STAGES", "DemoConfig", "DemoResult", "run_demo", "small_demo_config", "config_to_dict"]

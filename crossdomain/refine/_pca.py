@@ -1,0 +1,152 @@
+"""Compiled per-point PCA: neighbourhood covariance and a closed-form 3x3 eigen-decomposition.
+
+Eigenvalues come from the trigonometric solution of the characteristic cubic (Smith 1961),
+the normal (eigenvector of the smallest eigenvalue) from the largest cross product of two rows
+of ``C - l3 I``. Both are tested against ``numpy.linalg.eigh``. Why not ``eigh``: batched
+``np.linalg.eigh`` over 1M stacked 3x3 matrices costs about 1 s on top of the covariance
+gather, more than this whole kernel (``benchmarks/refine.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True, inline="always")
+def _null_vector(r0x, r0y, r0z, r1x, r1y, r1z, r2x, r2y, r2z):
+    """Unit vector orthogonal to the three rows (the largest pairwise cross product), and its
+    squared norm before normalisation (0 when the rows have rank < 2)."""
+    ax = r0y * r1z - r0z * r1y
+    ay = r0z * r1x - r0x * r1z
+    az = r0x * r1y - r0y * r1x
+    bx = r0y * r2z - r0z * r2y
+    by = r0z * r2x - r0x * r2z
+    bz = r0x * r2y - r0y * r2x
+    cx = r1y * r2z - r1z * r2y
+    cy = r1z * r2x - r1x * r2z
+    cz = r1x * r2y - r1y * r2x
+    na = ax * ax + ay * ay + az * az
+    nb = bx * bx + by * by + bz * bz
+    nc = cx * cx + cy * cy + cz * cz
+    if na >= nb and na >= nc:
+        vx, vy, vz, nn = ax, ay, az, na
+    elif nb >= nc:
+        vx, vy, vz, nn = bx, by, bz, nb
+    else:
+        vx, vy, vz, nn = cx, cy, cz, nc
+    if nn > 0.0:
+        s = 1.0 / np.sqrt(nn)
+        return vx * s, vy * s, vz * s, nn
+    return np.nan, np.nan, np.nan, 0.0
+
+
+@njit(cache=True)
+def eig3(a00, a01, a02, a11, a12, a22, ux, uy, uz):
+    """Eigenvalues l1 >= l2 >= l3 of a symmetric 3x3 matrix and a unit eigenvector of l3.
+
+    When l2 == l3 (a line) the normal is not unique; the one closest to ``u`` (up) is returned.
+    When all three are equal the normal is NaN.
+    """
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    q = (a00 + a11 + a22) / 3.0
+    b00 = a00 - q
+    b11 = a11 - q
+    b22 = a22 - q
+    p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
+    if not p > 0.0:
+        return q, q, q, np.nan, np.nan, np.nan
+    inv = 1.0 / p
+    c00 = b00 * inv
+    c11 = b11 * inv
+    c22 = b22 * inv
+    c01 = a01 * inv
+    c02 = a02 * inv
+    c12 = a12 * inv
+    r = 0.5 * (c00 * (c11 * c22 - c12 * c12) - c01 * (c01 * c22 - c12 * c02) + c02 * (c01 * c12 - c11 * c02))
+    if r <= -1.0:
+        phi = np.pi / 3.0
+    elif r >= 1.0:
+        phi = 0.0
+    else:
+        phi = np.arccos(r) / 3.0
+    l1 = q + 2.0 * p * np.cos(phi)
+    l3 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    l2 = 3.0 * q - l1 - l3
+    nx, ny, nz, nn = _null_vector(a00 - l3, a01, a02, a01, a11 - l3, a12, a02, a12, a22 - l3)
+    gap = (l1 - l3) * (l2 - l3)
+    if nn == 0.0 or gap <= 1e-12 * l1 * l1:
+        # l2 ~ l3: take the direction u1 of l1 and return the unit vector normal to it closest to up
+        tx, ty, tz, tn = _null_vector(a00 - l1, a01, a02, a01, a11 - l1, a12, a02, a12, a22 - l1)
+        if tn > 0.0:
+            d = ux * tx + uy * ty + uz * tz
+            nx, ny, nz = ux - d * tx, uy - d * ty, uz - d * tz
+            s = np.sqrt(nx * nx + ny * ny + nz * nz)
+            if s < 1e-6:  # the line is along up: any horizontal direction is a normal
+                nx, ny, nz = ty * uz - tz * uy, tz * ux - tx * uz, tx * uy - ty * ux
+                s = np.sqrt(nx * nx + ny * ny + nz * nz)
+            nx, ny, nz = nx / s, ny / s, nz / s
+    return l1, max(l2, 0.0), max(l3, 0.0), nx, ny, nz
+
+
+@njit(cache=True, parallel=True)
+def pca_kernel(xyz, indptr, indices, order, up, eigenvalues, normals, counts):
+    """Covariance (divided by the neighbourhood size) and its eigen-decomposition per point.
+
+    Rows are visited in ``order`` (spatial order: neighbours stay in cache). Coordinates are
+    taken relative to the point itself before the two-pass covariance, so survey-sized
+    coordinates lose nothing.
+    """
+    n = order.shape[0]
+    ux = up[0]
+    uy = up[1]
+    uz = up[2]
+    for t in prange(n):
+        i = order[t]
+        s = indptr[i]
+        e = indptr[i + 1]
+        m = e - s
+        counts[i] = m
+        if m == 0:
+            for q in range(3):
+                eigenvalues[i, q] = np.nan
+                normals[i, q] = np.nan
+            continue
+        ox = xyz[i, 0]
+        oy = xyz[i, 1]
+        oz = xyz[i, 2]
+        mx = 0.0
+        my = 0.0
+        mz = 0.0
+        for q in range(s, e):
+            j = indices[q]
+            mx += xyz[j, 0] - ox
+            my += xyz[j, 1] - oy
+            mz += xyz[j, 2] - oz
+        mx /= m
+        my /= m
+        mz /= m
+        c00 = 0.0
+        c01 = 0.0
+        c02 = 0.0
+        c11 = 0.0
+        c12 = 0.0
+        c22 = 0.0
+        for q in range(s, e):
+            j = indices[q]
+            dx = xyz[j, 0] - ox - mx
+            dy = xyz[j, 1] - oy - my
+            dz = xyz[j, 2] - oz - mz
+            c00 += dx * dx
+            c01 += dx * dy
+            c02 += dx * dz
+            c11 += dy * dy
+            c12 += dy * dz
+            c22 += dz * dz
+        l1, l2, l3, nx, ny, nz = eig3(c00 / m, c01 / m, c02 / m, c11 / m, c12 / m, c22 / m, ux, uy, uz)
+        eigenvalues[i, 0] = l1
+        eigenvalues[i, 1] = l2
+        eigenvalues[i, 2] = l3
+        normals[i, 0] = nx
+        normals[i, 1] = ny
+        normals[i, 2] = nz

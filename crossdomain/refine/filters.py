@@ -1,0 +1,254 @@
+"""Feature-based filtering (bridge paper, section 3.3.2): rules as data, quantiles of the cloud.
+
+A rule names classes, a feature, the side of a global quantile on which a label is *kept*, and
+the quantile: ``FilterRule(("abutment", "railing"), "verticality", keep_if="above",
+quantile=0.75)`` relabels abutment and railing points whose verticality is below the 0.75
+quantile of verticality over the whole cloud as background. Quantiles are taken over all
+points with a finite feature value, before any rule is applied; relabelling to background is
+idempotent, so the order of the rules does not matter.
+
+Rules load from and save to YAML or JSON (by file extension)::
+
+    rules:
+      - {classes: [abutment, railing], feature: verticality, keep_if: above, quantile: 0.75}
+      - {classes: [], feature: surface_variation, keep_if: below, quantile: 0.75}
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Iterable, Literal, Mapping, Sequence
+
+import numpy as np
+
+from crossdomain.core.classmap import BACKGROUND, ClassMap
+from crossdomain.core.errors import FileFormatError, UnsupportedFormatError, ValidationError
+from crossdomain.io.atomic import write_atomic
+
+
+@dataclass(frozen=True)
+class FilterRule:
+    """Relabel points of ``classes`` as background unless ``feature`` is on the ``keep_if`` side.
+
+    Parameters
+    ----------
+    classes : class names (looked up in a ClassMap) or integer labels; ``()`` means every
+        class label (>= 1).
+    feature : a key of :func:`~crossdomain.refine.compute_features`' output (``verticality``,
+        ``surface_variation``, ``curvature``, ``planarity``, ...).
+    keep_if : ``"above"``: keep the label where feature >= threshold; ``"below"``: keep it
+        where feature <= threshold. Points with a NaN feature keep their label.
+    quantile : in [0, 1]; the threshold is this quantile of the feature over the whole cloud.
+
+    Examples
+    --------
+    >>> FilterRule(("railing",), "verticality", keep_if="above", quantile=0.75).to_dict()
+    {'classes': ['railing'], 'feature': 'verticality', 'keep_if': 'above', 'quantile': 0.75}
+    """
+
+    classes: tuple[str | int, ...]
+    feature: str
+    keep_if: Literal["above", "below"]
+    quantile: float
+
+    def __post_init__(self) -> None:
+        classes = self.classes
+        if isinstance(classes, (str, int)):
+            classes = (classes,)
+        try:
+            classes = tuple(classes)
+        except TypeError:
+            raise ValidationError(f"classes: expected a list of class names or labels, got {self.classes!r}") from None
+        for c in classes:
+            if isinstance(c, bool) or not isinstance(c, (str, int, np.integer)):
+                raise ValidationError(f"classes: expected class names or integer labels, got {c!r}")
+        object.__setattr__(self, "classes", tuple(int(c) if isinstance(c, np.integer) else c for c in classes))
+        if not isinstance(self.feature, str) or not self.feature:
+            raise ValidationError(f"feature: expected a feature name, got {self.feature!r}")
+        if self.keep_if not in ("above", "below"):
+            raise ValidationError(f"keep_if: expected 'above' or 'below', got {self.keep_if!r}")
+        try:
+            q = float(self.quantile)
+        except (TypeError, ValueError):
+            raise ValidationError(f"quantile: expected a number in [0, 1], got {self.quantile!r}") from None
+        if not 0.0 <= q <= 1.0:
+            raise ValidationError(f"quantile: expected a number in [0, 1], got {self.quantile!r}")
+        object.__setattr__(self, "quantile", q)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["classes"] = list(self.classes)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "FilterRule":
+        if not isinstance(d, Mapping):
+            raise ValidationError(f"rule: expected a mapping, got {type(d).__name__}")
+        missing = {"feature", "keep_if", "quantile"} - set(d)
+        unknown = set(d) - {"classes", "feature", "keep_if", "quantile"}
+        if missing or unknown:
+            raise ValidationError(f"rule {dict(d)!r:.120}: missing keys {sorted(missing)}, unknown keys {sorted(unknown)}")
+        return cls(tuple(d.get("classes") or ()), d["feature"], d["keep_if"], d["quantile"])
+
+
+#: The bridge paper's rules (section 3.3.2). The second uses surface variation l3 / S, the
+#: quantity the paper's text describes as curvature (see crossdomain.refine.features).
+BRIDGE_RULES: tuple[FilterRule, ...] = (
+    FilterRule(("abutment", "railing"), "verticality", keep_if="above", quantile=0.75),
+    FilterRule((), "surface_variation", keep_if="below", quantile=0.75),
+)
+
+
+def rules_to_dicts(rules: Iterable[FilterRule]) -> list[dict]:
+    """Plain dicts (for metadata and files)."""
+    return [r.to_dict() for r in rules]
+
+
+def rules_from_dicts(items: Any) -> tuple[FilterRule, ...]:
+    """Rules from a list of dicts, or a mapping with a ``rules`` list."""
+    if isinstance(items, Mapping):
+        if "rules" not in items:
+            raise ValidationError(f"rules: expected a list or a mapping with 'rules', got keys {sorted(items)}")
+        items = items["rules"]
+    if not isinstance(items, Sequence) or isinstance(items, (str, bytes)):
+        raise ValidationError(f"rules: expected a list of rules, got {type(items).__name__}")
+    return tuple(FilterRule.from_dict(d) for d in items)
+
+
+def _format(path: Path) -> str:
+    ext = path.suffix.lower()
+    if ext in (".yaml", ".yml"):
+        return "yaml"
+    if ext == ".json":
+        return "json"
+    raise UnsupportedFormatError(f"{path}: expected a .yaml, .yml or .json rules file, got {ext or 'no extension'!r}")
+
+
+def save_rules(rules: Iterable[FilterRule], path: str | os.PathLike) -> Path:
+    """Write rules as ``{"rules": [...]}`` to a .yaml/.yml or .json file (atomically)."""
+    path = Path(path)
+    fmt = _format(path)
+    doc = {"rules": rules_to_dicts(rules)}
+    if fmt == "json":
+        text = json.dumps(doc, indent=2) + "\n"
+    else:
+        import yaml
+        text = yaml.safe_dump(doc, sort_keys=False)
+    return write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def load_rules(path: str | os.PathLike) -> tuple[FilterRule, ...]:
+    """Read rules written by :func:`save_rules` (or by hand in the same form).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = Path(tempfile.mkdtemp()) / "rules.yaml"
+    >>> _ = save_rules(BRIDGE_RULES, p)
+    >>> load_rules(p) == BRIDGE_RULES
+    True
+    """
+    path = Path(path)
+    fmt = _format(path)
+    text = path.read_text(encoding="utf-8")
+    try:
+        if fmt == "json":
+            doc = json.loads(text)
+        else:
+            import yaml
+            doc = yaml.safe_load(text)
+    except Exception as exc:
+        raise FileFormatError(f"{path}: not valid {fmt.upper()} ({exc})") from None
+    try:
+        return rules_from_dicts(doc)
+    except ValidationError as exc:
+        raise FileFormatError(f"{path}: {exc}") from None
+
+
+def rule_thresholds(features: Mapping[str, np.ndarray], rules: Iterable[FilterRule]) -> list[float]:
+    """The global quantile threshold of each rule (NaN when the feature has no finite value)."""
+    out = []
+    for rule in rules:
+        values = _feature(features, rule.feature)
+        finite = values[np.isfinite(values)]
+        out.append(float(np.quantile(finite, rule.quantile)) if finite.size else float("nan"))
+    return out
+
+
+def _feature(features: Mapping[str, np.ndarray], name: str) -> np.ndarray:
+    if name not in features:
+        raise ValidationError(f"rule feature {name!r}: not in the features (have {sorted(features)})")
+    values = np.asarray(features[name], dtype=np.float64)
+    if values.ndim != 1:
+        raise ValidationError(f"rule feature {name!r}: expected an (N,) array, got shape {values.shape}")
+    return values
+
+
+def _class_labels(rule: FilterRule, class_map: ClassMap | None) -> np.ndarray | None:
+    if not rule.classes:
+        return None
+    labels = []
+    for c in rule.classes:
+        if isinstance(c, str):
+            if class_map is None:
+                raise ValidationError(f"rule classes {list(rule.classes)}: class names need a class_map")
+            labels.append(class_map.index(c))
+        else:
+            labels.append(int(c))
+    return np.asarray(labels, dtype=np.int64)
+
+
+def apply_filter_rules(labels: Any, features: Mapping[str, np.ndarray], rules: Iterable[FilterRule] = BRIDGE_RULES,
+                       *, class_map: ClassMap | None = None, thresholds: Sequence[float] | None = None) -> np.ndarray:
+    """Relabel as background (0) the labelled points that break a rule.
+
+    Parameters
+    ----------
+    labels : (N,) int labels (-1 unlabelled, 0 background, 1.. classes).
+    features : per-point (N,) features, as from :func:`~crossdomain.refine.compute_features`.
+    rules : the rules; the paper's :data:`BRIDGE_RULES` by default.
+    class_map : resolves class names in the rules (required when a rule names classes).
+    thresholds : one threshold per rule (default: :func:`rule_thresholds` of ``features``), e.g.
+        quantiles of a whole survey when filtering it tile by tile.
+
+    Returns
+    -------
+    (N,) int32 labels; only points with a class label (>= 1) change, and only to 0.
+
+    Examples
+    --------
+    >>> cm = ClassMap(("background", "deck", "railing"))
+    >>> feats = {"verticality": np.array([5.0, 80.0, 85.0, 90.0]), "surface_variation": np.zeros(4)}
+    >>> rule = FilterRule(("railing",), "verticality", keep_if="above", quantile=0.25)
+    >>> apply_filter_rules([2, 2, 1, 2], feats, [rule], class_map=cm).tolist()
+    [0, 2, 1, 2]
+    """
+    lab = np.asarray(labels)
+    if lab.ndim != 1 or not np.issubdtype(lab.dtype, np.integer):
+        raise ValidationError(f"labels: expected an (N,) integer array, got shape {lab.shape} {lab.dtype}")
+    rules = tuple(rules)
+    for r in rules:
+        if not isinstance(r, FilterRule):
+            raise ValidationError(f"rules: expected FilterRule items, got {type(r).__name__}")
+    if thresholds is None:
+        thresholds = rule_thresholds(features, rules)
+    if len(thresholds) != len(rules):
+        raise ValidationError(f"thresholds: expected {len(rules)} (one per rule), got {len(thresholds)}")
+    out = lab.astype(np.int32, copy=True)
+    relabel = np.zeros(lab.shape, dtype=bool)
+    for rule, threshold in zip(rules, thresholds):
+        values = _feature(features, rule.feature)
+        if values.shape != lab.shape:
+            raise ValidationError(f"rule feature {rule.feature!r}: expected {lab.shape[0]:,} values, got {values.shape[0]:,}")
+        if not np.isfinite(threshold):
+            continue
+        cls = _class_labels(rule, class_map)
+        target = lab >= 1 if cls is None else np.isin(lab, cls) & (lab >= 1)
+        with np.errstate(invalid="ignore"):
+            breaks = values < threshold if rule.keep_if == "above" else values > threshold
+        relabel |= target & breaks
+    out[relabel] = BACKGROUND
+    return out

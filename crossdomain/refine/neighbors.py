@@ -1,0 +1,348 @@
+"""Neighbourhood graphs (CSR kNN and radius graphs) and outlier removal on them.
+
+One graph is built once and shared by the normals, the features, outlier removal and region
+growing (the bridge paper pre-computes "all neighbourhoods ... forming a neighbourhood graph").
+Rows list the point itself first (distance 0), then its neighbours by increasing distance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from crossdomain.core.errors import ValidationError
+from crossdomain.core.pointcloud import PointCloud
+from crossdomain.core.validation import as_points, positive, positive_int
+from crossdomain.refine import _grid
+
+
+@dataclass(frozen=True, eq=False)
+class NeighborGraph:
+    """Per-point neighbour lists in CSR form: ``indices[indptr[i]:indptr[i + 1]]``.
+
+    Attributes
+    ----------
+    indptr : (N + 1,) int64 row offsets.
+    indices : (nnz,) int32 neighbour rows; each row starts with the point itself.
+    distances : (nnz,) float32 Euclidean distances in metres, ascending within a row.
+    order : (N,) int64 spatial (Z-order) permutation of the rows; kernels visit points in this
+        order so that neighbours are hot in cache. Any permutation is correct.
+    k : neighbours per row (the point included) for a kNN graph, else None.
+    radius_m : search radius for a radius graph, else None.
+
+    Examples
+    --------
+    >>> g = knn_graph(np.array([[0.0, 0, 0], [1, 0, 0], [3, 0, 0]]), k=2)
+    >>> g.indices.tolist(), g.distances.tolist()
+    ([0, 1, 1, 0, 2, 1], [0.0, 1.0, 0.0, 1.0, 0.0, 2.0])
+    >>> g.neighbors(2).tolist(), len(g)
+    ([2, 1], 3)
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    distances: np.ndarray
+    order: np.ndarray
+    k: int | None = None
+    radius_m: float | None = None
+
+    def __post_init__(self) -> None:
+        n = self.indptr.shape[0] - 1
+        if self.indptr.ndim != 1 or n < 0 or self.indices.shape != self.distances.shape \
+                or self.indptr[-1] != self.indices.shape[0] or self.order.shape != (n,):
+            raise ValidationError(
+                f"NeighborGraph: inconsistent arrays (indptr {self.indptr.shape}, indices "
+                f"{self.indices.shape}, distances {self.distances.shape}, order {self.order.shape})")
+
+    def __len__(self) -> int:
+        return int(self.indptr.shape[0] - 1)
+
+    @property
+    def n_edges(self) -> int:
+        """Number of stored (row, neighbour) pairs, self pairs included."""
+        return int(self.indices.shape[0])
+
+    def degrees(self) -> np.ndarray:
+        """(N,) int64 row lengths (the point itself included)."""
+        return np.diff(self.indptr)
+
+    def neighbors(self, i: int) -> np.ndarray:
+        """Neighbour rows of point ``i`` (itself first)."""
+        return self.indices[self.indptr[i]:self.indptr[i + 1]]
+
+    def rows(self) -> np.ndarray:
+        """(nnz,) int64 row of each stored pair (the CSR row index expanded)."""
+        return np.repeat(np.arange(len(self), dtype=np.int64), self.degrees())
+
+    def as_dense(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, k) views of ``indices`` and ``distances`` for a kNN graph."""
+        if self.k is None or self.n_edges != len(self) * self.k:
+            raise ValidationError("graph: as_dense() needs a kNN graph with k neighbours in every row")
+        return self.indices.reshape(-1, self.k), self.distances.reshape(-1, self.k)
+
+    def to_scipy(self, *, drop_self: bool = True):
+        """scipy.sparse.csr_matrix (N, N) of distances; self pairs dropped by default.
+
+        A zero distance between two distinct duplicated points is stored as an explicit zero.
+        """
+        from scipy.sparse import csr_matrix
+        rows = self.rows()
+        keep = rows != self.indices if drop_self else slice(None)
+        m = csr_matrix((self.distances[keep], (rows[keep], self.indices[keep])), shape=(len(self), len(self)))
+        return m
+
+    def subgraph(self, mask: Any) -> "NeighborGraph":
+        """The graph of the points where ``mask`` (N,) bool is True, rows renumbered.
+
+        Neighbours outside the mask are dropped, so rows may get shorter than ``k``; this is
+        the cheap alternative to a new search after outlier removal.
+        """
+        mask = np.asarray(mask)
+        if mask.shape != (len(self),) or mask.dtype != bool:
+            raise ValidationError(f"mask: expected shape ({len(self)},) bool, got {mask.shape} {mask.dtype}")
+        new_id = np.full(len(self), -1, dtype=np.int64)
+        new_id[mask] = np.arange(int(mask.sum()))
+        rows = self.rows()
+        keep = mask[rows] & mask[self.indices]
+        indptr = np.zeros(int(mask.sum()) + 1, dtype=np.int64)
+        np.cumsum(np.bincount(new_id[rows[keep]], minlength=len(indptr) - 1), out=indptr[1:])
+        order = new_id[self.order[mask[self.order]]]
+        return NeighborGraph(indptr, new_id[self.indices[keep]].astype(np.int32), self.distances[keep], order,
+                             k=None, radius_m=self.radius_m)
+
+
+def _xyz(points: Any, name: str = "xyz") -> np.ndarray:
+    if isinstance(points, PointCloud):
+        return points.xyz
+    return as_points(points, name=name)
+
+
+class _Grid:
+    """Z-sorted points in a local frame with their cells (shared by the kNN and radius search)."""
+
+    def __init__(self, local: np.ndarray, h: float):
+        extent = float(local.max()) if len(local) else 0.0
+        limit = 2 ** _grid.MORTON_BITS - 2 * (_grid.MAX_RING + 2)
+        self.h = max(h, extent / limit, np.finfo(np.float64).tiny)
+        codes = _grid.cell_codes(local, self.h)
+        self.order = np.argsort(codes, kind="stable")
+        self.points = np.ascontiguousarray(local[self.order])
+        self.start, self.keys, self.table, self.bits = _grid.build_cells(codes[self.order])
+
+
+def _cell_size_for_knn(local: np.ndarray, k: int) -> float:
+    """A cell side close to the median k-NN radius (from a subsample: r scales as count^(1/d))."""
+    from scipy.spatial import cKDTree
+    n = local.shape[0]
+    rng = np.random.default_rng(0)
+    m = min(n, 100_000)
+    sub = local[rng.choice(n, m, replace=False)] if m < n else local
+    tree = cKDTree(sub)
+    queries = sub[rng.choice(m, min(m, 2000), replace=False)]
+    k_sub = k * m / n
+    if k_sub >= 3:
+        d, _ = tree.query(queries, k=min(m, int(round(k_sub))))
+        r = float(np.median(d[:, -1]))
+    else:
+        d, _ = tree.query(queries, k=min(m, 17))
+        r4, r16 = float(np.median(d[:, min(4, d.shape[1] - 1)])), float(np.median(d[:, -1]))
+        dim = np.clip(np.log(4.0) / np.log(r16 / r4), 1.0, 3.0) if r4 > 0 and r16 > r4 else 2.0
+        r = r4 * (k_sub / 4.0) ** (1.0 / dim)
+    return 1.25 * r if np.isfinite(r) and r > 0 else 1.0
+
+
+def knn_graph(xyz: Any, *, k: int = 20) -> NeighborGraph:
+    """Exact k-nearest-neighbour graph (the point itself counts as its first neighbour).
+
+    Parameters
+    ----------
+    xyz : (N, 3) float64 array or PointCloud, metres.
+    k : neighbours per point, itself included (as pgeof and Open3D's ``KDTreeSearchParamKNN``);
+        1 <= k <= N.
+
+    Returns
+    -------
+    NeighborGraph with ``k`` entries per row, ascending distance. Ties at equal distance are
+    broken in a fixed but unspecified order; the distances are exact (float64 search, float32
+    storage).
+
+    Raises
+    ------
+    ValidationError
+        ``k`` not in 1..N, or NaN / inf coordinates.
+
+    Examples
+    --------
+    >>> g = knn_graph(np.array([[0.0, 0, 0], [0, 0, 1], [0, 0, 3], [0, 0, 7]]), k=3)
+    >>> g.as_dense()[0].tolist()
+    [[0, 1, 2], [1, 0, 2], [2, 1, 0], [3, 2, 1]]
+    """
+    xyz = _xyz(xyz)
+    n = xyz.shape[0]
+    k = positive_int(k, name="k")
+    if k > n:
+        raise ValidationError(f"k: expected at most the number of points ({n:,}), got {k}")
+    local = xyz - xyz.min(axis=0)
+    grid = _Grid(local, _cell_size_for_knn(local, k))
+    indices = np.empty((n, k), dtype=np.int32)
+    distances = np.empty((n, k), dtype=np.float32)
+    pending = np.empty(n, dtype=np.bool_)
+    _grid.knn_kernel(grid.points, grid.order, grid.start, grid.keys, grid.table, grid.bits, grid.h, k,
+                     _grid.block_offsets(1), _grid.MAX_RING, indices, distances, pending)
+    if pending.any():
+        _finish_with_tree(grid, np.flatnonzero(pending), k, indices, distances)
+    indptr = np.arange(0, n * k + 1, k, dtype=np.int64)
+    return NeighborGraph(indptr, indices.reshape(-1), distances.reshape(-1), grid.order, k=k)
+
+
+def _finish_with_tree(grid: _Grid, sorted_rows: np.ndarray, k: int, indices: np.ndarray,
+                      distances: np.ndarray) -> None:
+    """Exact kNN by cKDTree for the few points the grid rings did not certify (far outliers)."""
+    from scipy.spatial import cKDTree
+    tree = cKDTree(grid.points)
+    d, j = tree.query(grid.points[sorted_rows], k=k, workers=-1)
+    d, j = d.reshape(len(sorted_rows), k), j.reshape(len(sorted_rows), k)
+    for r, t in enumerate(sorted_rows):
+        others = j[r] != t
+        row_j = np.concatenate([[t], j[r][others]])[:k]
+        row_d = np.concatenate([[0.0], d[r][others]])[:k]
+        indices[grid.order[t]] = grid.order[row_j]
+        distances[grid.order[t]] = row_d
+
+
+def radius_graph(xyz: Any, *, radius_m: float, max_neighbors: int | None = None) -> NeighborGraph:
+    """All neighbours within ``radius_m`` (inclusive) of every point, the point itself first.
+
+    Parameters
+    ----------
+    xyz : (N, 3) float64 array or PointCloud, metres.
+    radius_m : search radius in metres (> 0).
+    max_neighbors : keep at most this many per row (the nearest, the point included); None
+        keeps all.
+
+    Returns
+    -------
+    NeighborGraph with rows of varying length, ascending distance.
+
+    Examples
+    --------
+    >>> g = radius_graph(np.array([[0.0, 0, 0], [0.5, 0, 0], [2, 0, 0]]), radius_m=1.0)
+    >>> g.degrees().tolist(), g.neighbors(0).tolist(), g.neighbors(2).tolist()
+    ([2, 2, 1], [0, 1], [2])
+    """
+    xyz = _xyz(xyz)
+    r = positive(radius_m, name="radius_m")
+    if max_neighbors is not None:
+        max_neighbors = positive_int(max_neighbors, name="max_neighbors")
+    n = xyz.shape[0]
+    if n == 0:
+        return NeighborGraph(np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.float32),
+                             np.zeros(0, np.int64), radius_m=r)
+    grid = _Grid(xyz - xyz.min(axis=0), r)  # cells at least as wide as the radius: 27 cover it
+    offsets = _grid.block_offsets(1)
+    r2 = r * r
+    counts_sorted = np.empty(n, dtype=np.int64)
+    _grid.radius_count_kernel(grid.points, grid.start, grid.keys, grid.table, grid.bits, grid.h, r2, offsets,
+                              counts_sorted)
+    counts = np.empty(n, dtype=np.int64)
+    counts[grid.order] = counts_sorted
+    if max_neighbors is not None:
+        counts = np.minimum(counts, max_neighbors)
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    indices = np.empty(indptr[-1], dtype=np.int32)
+    distances = np.empty(indptr[-1], dtype=np.float32)
+    _grid.radius_fill_kernel(grid.points, grid.order, grid.start, grid.keys, grid.table, grid.bits, grid.h, r2,
+                             offsets, counts_sorted, indptr, indices, distances)
+    return NeighborGraph(indptr, indices, distances, grid.order, radius_m=r)
+
+
+# --- outlier removal ----------------------------------------------------------------------------
+
+def _check_graph(graph: Any) -> NeighborGraph:
+    if not isinstance(graph, NeighborGraph):
+        raise ValidationError(f"graph: expected a NeighborGraph (knn_graph / radius_graph), got {type(graph).__name__}")
+    return graph
+
+
+def nearest_distance(graph: NeighborGraph) -> np.ndarray:
+    """(N,) float32 distance from each point to its nearest other point; +inf where none.
+
+    Examples
+    --------
+    >>> nearest_distance(knn_graph(np.array([[0.0, 0, 0], [1, 0, 0], [3, 0, 0]]), k=2)).tolist()
+    [1.0, 1.0, 2.0]
+    """
+    graph = _check_graph(graph)
+    deg = graph.degrees()
+    out = np.full(len(graph), np.inf, dtype=np.float32)
+    has = deg > 1
+    out[has] = graph.distances[graph.indptr[:-1][has] + 1]
+    return out
+
+
+def distance_inliers(graph: NeighborGraph, *, max_distance_m: float) -> np.ndarray:
+    """(N,) bool, False where the nearest other point is farther than ``max_distance_m``.
+
+    The bridge paper's check: "the minimal distance of a point to its neighbours exceeds a
+    pre-defined threshold".
+
+    Examples
+    --------
+    >>> g = knn_graph(np.array([[0.0, 0, 0], [0.1, 0, 0], [5, 0, 0]]), k=2)
+    >>> distance_inliers(g, max_distance_m=0.5).tolist()
+    [True, True, False]
+    """
+    limit = positive(max_distance_m, name="max_distance_m")
+    return nearest_distance(graph) <= limit
+
+
+def statistical_inliers(graph: NeighborGraph, *, std_ratio: float = 2.0) -> np.ndarray:
+    """(N,) bool statistical outlier removal (PCL / Open3D ``remove_statistical_outlier``).
+
+    A point is kept when the mean distance to its neighbours (the point itself not counted) is
+    below ``mean + std_ratio * std`` of that mean over all points (sample std). With a kNN
+    graph of ``k = nb_neighbors`` it keeps the same points as Open3D's
+    ``remove_statistical_outlier(nb_neighbors, std_ratio)``, whose KNN also holds the point
+    itself, except that Open3D also drops points whose neighbours all coincide with them.
+
+    Examples
+    --------
+    >>> xyz = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [9, 9, 0]])
+    >>> statistical_inliers(knn_graph(xyz, k=3), std_ratio=1.0).tolist()
+    [True, True, True, True, False]
+    """
+    graph = _check_graph(graph)
+    ratio = positive(std_ratio, name="std_ratio", allow_zero=True)
+    deg = graph.degrees() - 1
+    sums = np.add.reduceat(graph.distances.astype(np.float64), graph.indptr[:-1]) if graph.n_edges else np.zeros(len(graph))
+    sums[deg < 0] = 0.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = sums / deg
+    ok = deg > 0
+    if not ok.any():
+        return np.zeros(len(graph), dtype=bool)
+    mu = mean[ok].mean()
+    sigma = mean[ok].std(ddof=1) if ok.sum() > 1 else 0.0
+    return ok & (mean < mu + ratio * sigma)
+
+
+def radius_inliers(graph: NeighborGraph, *, min_neighbors: int = 2) -> np.ndarray:
+    """(N,) bool, True where a radius graph row has at least ``min_neighbors`` other points.
+
+    Open3D's ``remove_radius_outlier(nb_points, radius)`` keeps the same points for
+    ``nb_points = min_neighbors`` (it counts the point itself and asks for more than ``nb_points``).
+
+    Examples
+    --------
+    >>> g = radius_graph(np.array([[0.0, 0, 0], [0.1, 0, 0], [0.2, 0, 0], [4, 0, 0]]), radius_m=0.15)
+    >>> radius_inliers(g, min_neighbors=1).tolist()
+    [True, True, True, False]
+    """
+    graph = _check_graph(graph)
+    if graph.radius_m is None:
+        raise ValidationError("graph: radius_inliers needs a radius graph (radius_graph), got a kNN graph")
+    m = positive_int(min_neighbors, name="min_neighbors", allow_zero=True)
+    return graph.degrees() - 1 >= m

@@ -1,0 +1,210 @@
+"""Region growing (bridge paper, section 3.3.1) as connected components, and region labelling.
+
+The paper grows regions from seeds in descending planarity: a neighbour joins the region when
+its curvature and verticality differ from the frontier point's by less than thresholds.
+
+Why connected components give the same regions. The join test compares the two end points of
+a graph edge and is symmetric, so "q can join from p" is an undirected edge property. Over the
+symmetrised neighbourhood graph (q is a neighbour of p when q is in p's kNN list *or* p in q's)
+a region grown from a seed is everything reachable from it through passing edges among points
+not yet in a region, and a point reachable from a later seed's region would have been reached
+from the earlier one: each region is exactly one connected component of the graph with the
+failing edges removed, whatever the seed order. The seed order by planarity only fixes the
+region *ids*: region 0 is the component holding the most planar point, and so on. The
+sequential grower in :mod:`crossdomain.testing.region_growing` is held to this equality.
+
+With the paper's one-way kNN lists instead (p only looks at its own k neighbours), growth
+follows directed edges and the partition *does* depend on seed order; the symmetric graph is
+the order-free version of the same rule.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numba import njit, prange
+
+from crossdomain.core.classmap import UNLABELLED
+from crossdomain.core.errors import ValidationError
+from crossdomain.core.validation import positive, positive_int
+from crossdomain.refine.features import compute_features
+from crossdomain.refine.neighbors import NeighborGraph, _xyz, knn_graph
+
+
+def seed_order(planarity: Any) -> np.ndarray:
+    """(N,) int64 point rows by descending planarity (stable: equal values keep row order; NaN last).
+
+    Examples
+    --------
+    >>> seed_order(np.array([0.2, np.nan, 0.9, 0.2])).tolist()
+    [2, 0, 3, 1]
+    """
+    p = np.asarray(planarity, dtype=np.float64)
+    key = np.where(np.isnan(p), np.inf, -p)
+    return np.argsort(key, kind="stable")
+
+
+def passing_edges(graph: NeighborGraph, curvature: np.ndarray, verticality: np.ndarray, valid: np.ndarray, *,
+                  curvature_threshold: float, verticality_threshold_deg: float) -> np.ndarray:
+    """(nnz,) bool: graph pairs (self pairs excluded) whose ends both have valid features and
+    differ by less than both thresholds."""
+    rows = graph.rows()
+    cols = graph.indices
+    c = curvature.astype(np.float64, copy=False)
+    v = verticality.astype(np.float64, copy=False)
+    return _passing(rows, cols, c, v, valid, float(curvature_threshold), float(verticality_threshold_deg))
+
+
+@njit(cache=True, parallel=True)
+def _passing(rows, cols, c, v, valid, tc, tv):  # pragma: no cover - compiled
+    out = np.empty(rows.shape[0], np.bool_)
+    for e in prange(rows.shape[0]):
+        i = rows[e]
+        j = cols[e]
+        out[e] = i != j and valid[i] and valid[j] and abs(c[i] - c[j]) < tc and abs(v[i] - v[j]) < tv
+    return out
+
+
+@njit(cache=True)
+def _number_by_seed(component, order, valid, ncomp, min_size):  # pragma: no cover - compiled
+    size = np.zeros(ncomp, np.int64)
+    for i in range(component.shape[0]):
+        size[component[i]] += 1
+    new_id = np.full(ncomp, -2, np.int64)
+    nxt = 0
+    for t in range(order.shape[0]):
+        if not valid[order[t]]:
+            continue
+        comp = component[order[t]]
+        if new_id[comp] == -2:
+            if size[comp] >= min_size:
+                new_id[comp] = nxt
+                nxt += 1
+            else:
+                new_id[comp] = -1
+    out = np.empty(component.shape[0], np.int32)
+    for i in range(component.shape[0]):
+        out[i] = new_id[component[i]] if valid[i] else -1
+    return out
+
+
+def region_growing(xyz: Any, *, graph: NeighborGraph | None = None, features: dict | None = None, k: int = 20,
+                   curvature_threshold: float = 0.02, verticality_threshold_deg: float = 10.0,
+                   min_region_size: int = 50, curvature_feature: str = "surface_variation") -> np.ndarray:
+    """Region ids (N,) int32 by curvature/verticality-constrained growth over the kNN graph.
+
+    Parameters
+    ----------
+    xyz : (N, 3) float64 array or PointCloud, metres.
+    graph : precomputed :class:`NeighborGraph` (built with ``k`` when None).
+    features : output of :func:`compute_features` for these points (computed when None); needs
+        ``planarity``, ``verticality``, ``valid`` and ``curvature_feature``.
+    k : kNN size when neither graph nor features are given.
+    curvature_threshold : largest difference of ``curvature_feature`` along a joining edge
+        (strict <), unitless.
+    verticality_threshold_deg : largest verticality difference along a joining edge (strict <).
+    min_region_size : regions with fewer points get id -1 (the paper discards them).
+    curvature_feature : the feature used as "curvature": ``"surface_variation"`` (l3 / S, the
+        default, what the paper's text describes) or ``"curvature"`` (l1 / S, its equation 3).
+
+    Returns
+    -------
+    (N,) int32 region ids 0..R-1 numbered by their most planar point (region 0 holds the most
+    planar point of the cloud), -1 for points in no region (regions below the minimum size and
+    points with invalid features).
+
+    Examples
+    --------
+    >>> floor = np.stack(np.meshgrid(np.arange(6.0), np.arange(6.0), [0.0]), -1).reshape(-1, 3)
+    >>> wall = np.stack(np.meshgrid(np.arange(6.0), [6.0], np.arange(1.0, 7.0)), -1).reshape(-1, 3)
+    >>> ids = region_growing(np.concatenate([floor, wall]), k=8, min_region_size=10)
+    >>> sorted(np.unique(ids).tolist())
+    [-1, 0, 1]
+    """
+    points = _xyz(xyz)
+    tc = positive(curvature_threshold, name="curvature_threshold")
+    tv = positive(verticality_threshold_deg, name="verticality_threshold_deg")
+    min_size = positive_int(min_region_size, name="min_region_size")
+    if graph is None:
+        graph = knn_graph(points, k=k)
+    if len(graph) != len(points):
+        raise ValidationError(f"graph: built for {len(graph):,} points, the cloud has {len(points):,}")
+    if features is None:
+        features = compute_features(points, graph=graph)
+    for name in ("planarity", "verticality", "valid", curvature_feature):
+        if name not in features:
+            raise ValidationError(f"features: missing {name!r}; expected the output of compute_features")
+        if np.shape(features[name])[0] != len(points):
+            raise ValidationError(f"features[{name!r}]: expected {len(points):,} rows, got {np.shape(features[name])}")
+    valid = np.asarray(features["valid"], dtype=bool)
+    ok = passing_edges(graph, np.asarray(features[curvature_feature]), np.asarray(features["verticality"]), valid,
+                       curvature_threshold=tc, verticality_threshold_deg=tv)
+    component, ncomp = _components(graph, ok)
+    return _number_by_seed(component, seed_order(features["planarity"]), valid, ncomp, min_size)
+
+
+def _components(graph: NeighborGraph, edge_ok: np.ndarray) -> tuple[np.ndarray, int]:
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+    n = len(graph)
+    counts = np.add.reduceat(edge_ok.astype(np.int64), graph.indptr[:-1]) if graph.n_edges else np.zeros(n, np.int64)
+    counts[np.diff(graph.indptr) == 0] = 0
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    indices = graph.indices[edge_ok]
+    m = csr_matrix((np.ones(indices.shape[0], dtype=np.int8), indices, indptr), shape=(n, n))
+    ncomp, component = connected_components(m, directed=True, connection="weak")
+    return component.astype(np.int64), int(ncomp)
+
+
+def label_regions(region_ids: Any, labels: Any, *, min_labelled_points: int = 10,
+                  min_labelled_fraction: float = 0.0) -> np.ndarray:
+    """Give each region the majority class label of its points (bridge paper, section 3.3.1).
+
+    A region is relabelled when at least ``min_labelled_points`` of its points, and at least
+    ``min_labelled_fraction`` of them, carry a class label (>= 1; background 0 and unlabelled
+    -1 are no evidence). All its points then take the most frequent class (ties: the smaller
+    label). Points of other regions and points in no region (-1) keep their own labels.
+
+    Parameters
+    ----------
+    region_ids : (N,) int region ids, -1 for none.
+    labels : (N,) int labels (-1 unlabelled, 0 background, 1.. classes).
+
+    Returns
+    -------
+    (N,) int32 labels.
+
+    Examples
+    --------
+    >>> label_regions([0, 0, 0, 0, 1, 1, -1], [2, 2, 3, -1, -1, 0, 3], min_labelled_points=2)
+    array([ 2,  2,  2,  2, -1,  0,  3], dtype=int32)
+    """
+    ids = np.asarray(region_ids)
+    lab = np.asarray(labels)
+    if ids.ndim != 1 or lab.shape != ids.shape:
+        raise ValidationError(f"region_ids, labels: expected two (N,) arrays, got {ids.shape} and {lab.shape}")
+    if not (np.issubdtype(ids.dtype, np.integer) and np.issubdtype(lab.dtype, np.integer)):
+        raise ValidationError(f"region_ids, labels: expected integer arrays, got {ids.dtype} and {lab.dtype}")
+    if lab.size and lab.min() < UNLABELLED:
+        raise ValidationError(f"labels: expected values >= -1, got {lab.min()}")
+    min_pts = positive_int(min_labelled_points, name="min_labelled_points", allow_zero=True)
+    frac = float(min_labelled_fraction)
+    if not 0.0 <= frac <= 1.0:
+        raise ValidationError(f"min_labelled_fraction: expected a value in [0, 1], got {min_labelled_fraction!r}")
+    out = lab.astype(np.int32, copy=True)
+    inside = ids >= 0
+    if not inside.any():
+        return out
+    nreg = int(ids.max()) + 1
+    ncls = int(max(lab.max(), 0)) + 1
+    size = np.bincount(ids[inside], minlength=nreg)
+    cls = inside & (lab >= 1)
+    table = np.bincount(ids[cls].astype(np.int64) * ncls + lab[cls], minlength=nreg * ncls).reshape(nreg, ncls)
+    n_labelled = table.sum(axis=1)
+    winner = np.argmax(table, axis=1)
+    take = (n_labelled >= max(min_pts, 1)) & (n_labelled >= frac * size)
+    relabel = inside & take[np.where(inside, ids, 0)]
+    out[relabel] = winner[ids[relabel]]
+    return out

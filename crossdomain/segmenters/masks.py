@@ -1,0 +1,119 @@
+"""Precomputed label masks from a folder (the ``masks:DIR`` SPEC).
+
+One mask per photo, found by file stem: ``IMG_0042.JPG`` is labelled by ``DIR/IMG_0042.png``
+(or ``.tif``, ``.tiff``, ``.pgm``). A mask is a single-channel image whose pixel value is the
+class id; 255 (8 bit) or 65535 (16 bit) means unlabelled (-1), see
+:func:`crossdomain.io.images.read_mask`. The class map comes from the ``class_map`` argument,
+else from ``DIR/classes.json`` or ``DIR/classes.txt`` (see
+:func:`crossdomain.segmenters.classes.load_class_map`).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from crossdomain.core.classmap import ClassMap
+from crossdomain.core.errors import ValidationError
+from crossdomain.core.segmentation import Segmentation
+from crossdomain.io.images import MASK_EXTENSIONS, read_mask
+from crossdomain.segmenters.base import BaseSegmenter, check_segmentation
+from crossdomain.segmenters.classes import load_class_map
+
+CLASS_MAP_FILES = ("classes.json", "classes.txt")
+
+
+def _index(folder: Path) -> dict[str, list[Path]]:
+    index: dict[str, list[Path]] = {}
+    for p in sorted(folder.iterdir()):
+        if p.is_file() and p.suffix.lower() in MASK_EXTENSIONS:
+            index.setdefault(p.stem, []).append(p)
+    return index
+
+
+class MaskFolderSegmenter(BaseSegmenter):
+    """Look up the mask of a photo by its file stem.
+
+    Parameters
+    ----------
+    folder : folder of masks.
+    class_map : the classes the mask values stand for; read from the folder when omitted.
+    ignore_value : mask value read as -1 (default: 255 in 8-bit, 65535 in 16-bit masks).
+
+    Notes
+    -----
+    Use :meth:`segment_file` (the photo's path: only its stem and, when it exists, its size
+    are used); :meth:`segment` on a bare array cannot know which mask belongs to it.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.io.images import write_mask
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = write_mask(d / "IMG_1.png", np.array([[0, 1], [1, -1]]))
+    >>> seg = MaskFolderSegmenter(d, class_map=ClassMap(("background", "deck")))
+    >>> seg.segment_file("photos/IMG_1.JPG").labels.tolist()
+    [[0, 1], [1, -1]]
+    """
+
+    def __init__(self, folder: str | os.PathLike, *, class_map: ClassMap | None = None,
+                 ignore_value: int | None = None) -> None:
+        self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise FileNotFoundError(f"{self.folder}: no such mask folder")
+        if class_map is None:
+            found = [self.folder / n for n in CLASS_MAP_FILES if (self.folder / n).is_file()]
+            if not found:
+                raise ValidationError(
+                    f"masks:{self.folder}: no class map; put classes.json or classes.txt (one name per line, "
+                    "background first) in the folder, or pass class_map")
+            class_map = load_class_map(found[0])
+        self.class_map = class_map
+        self.ignore_value = ignore_value
+        self.name = f"masks:{self.folder}"
+        self._masks = _index(self.folder)
+
+    def mask_path(self, image_path: str | os.PathLike) -> Path:
+        """The mask file of ``image_path`` (same stem).
+
+        Raises
+        ------
+        FileNotFoundError
+            No mask of that stem (the message names the image and the folder).
+        ValidationError
+            Two masks of that stem (e.g. ``a.png`` and ``a.tif``).
+        """
+        stem = Path(image_path).stem
+        if stem not in self._masks:
+            self._masks = _index(self.folder)  # masks may have been written since
+        found = self._masks.get(stem, [])
+        if not found:
+            raise FileNotFoundError(
+                f"{image_path}: no mask {stem}{{{','.join(MASK_EXTENSIONS)}}} in {self.folder}")
+        if len(found) > 1:
+            raise ValidationError(f"{image_path}: several masks of stem {stem!r} in {self.folder}: {[p.name for p in found]}")
+        return found[0]
+
+    def segment_file(self, path: str | os.PathLike) -> Segmentation:
+        """The labels of the photo at ``path`` from its mask, checked against the class map and,
+        when the photo exists, against its size (read from the header only)."""
+        mask_file = self.mask_path(path)
+        labels = read_mask(mask_file, ignore_value=self.ignore_value)
+        image = Path(path)
+        if image.is_file():
+            from PIL import Image, UnidentifiedImageError
+            try:
+                with Image.open(image) as im:
+                    width, height = im.size
+            except (UnidentifiedImageError, OSError):
+                width = height = None
+            if width is not None and labels.shape != (height, width):
+                raise ValidationError(
+                    f"{mask_file}: mask is {labels.shape[1]}x{labels.shape[0]} px, its image {image} is {width}x{height} px")
+        return check_segmentation(Segmentation(labels=labels), self.class_map, shape=labels.shape, source=str(mask_file))
+
+    def _segment(self, image_rgb: np.ndarray) -> Segmentation:
+        raise ValidationError(
+            f"{self.name}: masks are looked up by the photo's file name; call segment_file(path) instead of segment(image)")
