@@ -24,11 +24,21 @@ from crossdomain.core.errors import ValidationError
 from crossdomain.io.config import config_to_dict
 from crossdomain.metrics import segmentation_scores
 from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
+from crossdomain.refine.filters import FilterRule
 from crossdomain.pipelines.report import confusion_image, overview_cameras, render_labelled, stage_table
 from crossdomain.synthetic.bridge import BridgeSceneConfig, make_bridge_scene
 from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
 
 DEMO_STAGES = ("gt_masks_projected", "predicted_projected", "region_growing", "filtered")
+
+
+#: The demo's filter rules: the paper's two, with railing exempt from the curvature rule. The
+#: paper's rule takes every thin railing point for clutter (its railing recall fell to 8 % after
+#: post-processing, Fig. 13); on the synthetic bridge it removes 99 % of the railing.
+DEMO_RULES = (
+    FilterRule(("abutment", "railing"), "verticality", keep_if="above", quantile=0.75),
+    FilterRule(("abutment", "deck", "column"), "surface_variation", keep_if="below", quantile=0.75),
+)
 
 
 @dataclass(frozen=True)
@@ -37,7 +47,7 @@ class DemoConfig:
 
     scene: BridgeSceneConfig = BridgeSceneConfig()
     train_views: tuple[int, ...] = (1, 7)
-    bridge: BridgeConfig = BridgeConfig()
+    bridge: BridgeConfig = BridgeConfig(rules=DEMO_RULES)
     rf_estimators: int = 50
 
 
@@ -127,7 +137,8 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     files.append(write_image(out / "confusion.png", confusion_image(metrics["filtered"]["confusion"], cm.names)))
     files.append(write_feature_histograms(features, out / "feature_histograms.png"))
     for name, cam, pose in overview_cameras(cloud.xyz):
-        files.append(write_image(out / f"render_{name}.png", render_labelled(cloud.xyz, ref.labels, cm, cam, pose)))
+        files.append(write_image(out / f"render_{name}.png", render_labelled(cloud.xyz, ref.labels, cm, cam, pose,
+                                                                                   colors=cloud.fields["colors"])))
         if name == "aerial":
             files.append(write_image(out / "truth_aerial.png", render_labelled(cloud.xyz, truth, cm, cam, pose)))
     strip = [np.concatenate([v.image, cm.colorize(predicted[v.name])], axis=0) for v in views[:6]]
@@ -144,7 +155,7 @@ def small_demo_config() -> DemoConfig:
                                               image_width=160, image_height=120, focal_px=115.0,
                                               scan_positions_xy=((-9.0, -11.0), (0.0, -12.5), (9.0, -11.0)),
                                               yaw_offsets_deg=(-28.0, 28.0), splat_px=1),
-                      train_views=(1, 4), bridge=BridgeConfig(min_region_size=20, min_labelled_points=5),
+                      train_views=(1, 4), bridge=BridgeConfig(min_region_size=20, min_labelled_points=5, rules=DEMO_RULES),
                       rf_estimators=20)
 
 

@@ -60,12 +60,20 @@ def overview_cameras(points_in_world: np.ndarray, *, width: int = 640, height: i
 
 
 def render_labelled(points_in_world: np.ndarray, labels: np.ndarray, class_map: ClassMap, camera: PinholeCamera,
-                    cam_from_world: Any, *, radius_px: int = 1) -> np.ndarray:
-    """(H, W, 3) uint8 render of a labelled cloud in its class colours (unlabelled black, white sky)."""
+                    cam_from_world: Any, *, colors: np.ndarray | None = None, radius_px: int = 1) -> np.ndarray:
+    """(H, W, 3) uint8 render of a labelled cloud in its class colours on a white sky.
+
+    Unlabelled points are drawn in their own ``colors`` turned to pale grey (black without them),
+    so the scene stays readable where no label reached.
+    """
     from crossdomain.geometry import render_colors
 
-    return render_colors(camera, cam_from_world, points_in_world, class_map.colorize(labels), radius_px=radius_px,
-                         background=(255, 255, 255))
+    rgb = class_map.colorize(labels)
+    if colors is not None:
+        grey = np.asarray(colors, dtype=np.float32).mean(axis=1, keepdims=True)
+        pale = (150 + 0.4 * grey).astype(np.uint8).repeat(3, axis=1)
+        rgb = np.where((np.asarray(labels) < 0)[:, None], pale, rgb)
+    return render_colors(camera, cam_from_world, points_in_world, rgb, radius_px=radius_px, background=(255, 255, 255))
 
 
 def stage_table(metrics: Mapping[str, Mapping], class_names: Sequence[str], *, classes: Sequence[int]) -> str:

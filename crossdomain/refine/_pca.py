@@ -1,8 +1,9 @@
 """Compiled per-point PCA: neighbourhood covariance and a closed-form 3x3 eigen-decomposition.
 
 Eigenvalues come from the trigonometric solution of the characteristic cubic (Smith 1961),
-the normal (eigenvector of the smallest eigenvalue) from the largest cross product of two rows
-of ``C - l3 I``. Both are tested against ``numpy.linalg.eigh``. Why not ``eigh``: batched
+then the eigenvector of the better separated end of the spectrum from the largest cross product
+of two rows of ``C - l I`` and the other two eigenpairs from the 2x2 problem in the plane
+normal to it, which keeps full precision near double eigenvalues (lines, discs). Both are tested against ``numpy.linalg.eigh``. Why not ``eigh``: batched
 ``np.linalg.eigh`` over 1M stacked 3x3 matrices costs about 1 s on top of the covariance
 gather, more than this whole kernel (``benchmarks/refine.py``).
 """
@@ -45,7 +46,11 @@ def _null_vector(r0x, r0y, r0z, r1x, r1y, r1z, r2x, r2y, r2z):
 def eig3(a00, a01, a02, a11, a12, a22, ux, uy, uz):
     """Eigenvalues l1 >= l2 >= l3 of a symmetric 3x3 matrix and a unit eigenvector of l3.
 
-    When l2 == l3 (a line) the normal is not unique; the one closest to ``u`` (up) is returned.
+    The trigonometric eigenvalues are accurate at the end of the spectrum that is well
+    separated and only to ~sqrt(eps) at a near-double end. So the eigenvector of the better
+    separated end (l1 or l3) is taken from the null space of ``C - l I``, and the other two
+    eigenpairs from the 2x2 problem in the plane normal to it (stable formulas). When
+    l2 == l3 (a line) the normal is not unique; the one closest to ``u`` (up) is returned.
     When all three are equal the normal is NaN.
     """
     p1 = a01 * a01 + a02 * a02 + a12 * a12
@@ -73,20 +78,50 @@ def eig3(a00, a01, a02, a11, a12, a22, ux, uy, uz):
     l1 = q + 2.0 * p * np.cos(phi)
     l3 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
     l2 = 3.0 * q - l1 - l3
-    nx, ny, nz, nn = _null_vector(a00 - l3, a01, a02, a01, a11 - l3, a12, a02, a12, a22 - l3)
-    gap = (l1 - l3) * (l2 - l3)
-    if nn == 0.0 or gap <= 1e-12 * l1 * l1:
-        # l2 ~ l3: take the direction u1 of l1 and return the unit vector normal to it closest to up
-        tx, ty, tz, tn = _null_vector(a00 - l1, a01, a02, a01, a11 - l1, a12, a02, a12, a22 - l1)
-        if tn > 0.0:
-            d = ux * tx + uy * ty + uz * tz
-            nx, ny, nz = ux - d * tx, uy - d * ty, uz - d * tz
-            s = np.sqrt(nx * nx + ny * ny + nz * nz)
-            if s < 1e-6:  # the line is along up: any horizontal direction is a normal
-                nx, ny, nz = ty * uz - tz * uy, tz * ux - tx * uz, tx * uy - ty * ux
-                s = np.sqrt(nx * nx + ny * ny + nz * nz)
-            nx, ny, nz = nx / s, ny / s, nz / s
-    return l1, max(l2, 0.0), max(l3, 0.0), nx, ny, nz
+    top = l1 - l2 > l2 - l3
+    lam = l1 if top else l3
+    vx, vy, vz, nn = _null_vector(a00 - lam, a01, a02, a01, a11 - lam, a12, a02, a12, a22 - lam)
+    if nn == 0.0:
+        return l1, max(l2, 0.0), max(l3, 0.0), np.nan, np.nan, np.nan
+    # orthonormal basis (e, f) of the plane normal to v
+    if abs(vx) < 0.9:
+        ex, ey, ez = 0.0, vz, -vy
+    else:
+        ex, ey, ez = -vz, 0.0, vx
+    s = 1.0 / np.sqrt(ex * ex + ey * ey + ez * ez)
+    ex, ey, ez = ex * s, ey * s, ez * s
+    fx, fy, fz = vy * ez - vz * ey, vz * ex - vx * ez, vx * ey - vy * ex
+    lv = _quad(a00, a01, a02, a11, a12, a22, vx, vy, vz, vx, vy, vz)
+    m00 = _quad(a00, a01, a02, a11, a12, a22, ex, ey, ez, ex, ey, ez)
+    m11 = _quad(a00, a01, a02, a11, a12, a22, fx, fy, fz, fx, fy, fz)
+    m01 = _quad(a00, a01, a02, a11, a12, a22, ex, ey, ez, fx, fy, fz)
+    mean = 0.5 * (m00 + m11)
+    half = np.hypot(0.5 * (m00 - m11), m01)
+    if top:
+        l1, l2, l3 = lv, mean + half, mean - half
+        if half <= 1e-12 * abs(l1):
+            # l2 == l3: the projection of up on the plane normal to the line (any if vertical)
+            d = ux * vx + uy * vy + uz * vz
+            nx, ny, nz = ux - d * vx, uy - d * vy, uz - d * vz
+            if nx * nx + ny * ny + nz * nz < 1e-12:
+                nx, ny, nz = ex, ey, ez
+        else:
+            theta = 0.5 * np.arctan2(2.0 * m01, m00 - m11)  # direction of the larger of the two
+            c = np.cos(theta)
+            sn = np.sin(theta)
+            nx, ny, nz = -sn * ex + c * fx, -sn * ey + c * fy, -sn * ez + c * fz
+    else:
+        l1, l2, l3 = mean + half, mean - half, lv
+        nx, ny, nz = vx, vy, vz
+    s = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
+    return l1, max(l2, 0.0), max(l3, 0.0), nx * s, ny * s, nz * s
+
+
+@njit(cache=True)
+def _quad(a00, a01, a02, a11, a12, a22, x0, x1, x2, y0, y1, y2):
+    """x^T A y for the symmetric A."""
+    return (x0 * (a00 * y0 + a01 * y1 + a02 * y2) + x1 * (a01 * y0 + a11 * y1 + a12 * y2)
+            + x2 * (a02 * y0 + a12 * y1 + a22 * y2))
 
 
 @njit(cache=True, parallel=True)

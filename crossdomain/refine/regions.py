@@ -90,7 +90,7 @@ def _number_by_seed(component, order, valid, ncomp, min_size):  # pragma: no cov
 
 
 def region_growing(xyz: Any, *, graph: NeighborGraph | None = None, features: dict | None = None, k: int = 20,
-                   curvature_threshold: float = 0.02, verticality_threshold_deg: float = 10.0,
+                   curvature_threshold: float = 0.01, verticality_threshold_deg: float = 5.0,
                    min_region_size: int = 50, curvature_feature: str = "surface_variation") -> np.ndarray:
     """Region ids (N,) int32 by curvature/verticality-constrained growth over the kNN graph.
 

@@ -111,7 +111,7 @@ def _bridge_geometry(cfg: BridgeSceneConfig, rng: np.random.Generator):
     # deck slab: a box; its ends rest on the abutments (no faces there)
     p, n = surfaces.box((0, 0, z0 + t / 2), (cfg.span_m, cfg.width_m, t), density_per_m2=rho, rng=rng, faces="yYzZ")
     parts.append((p, n, DECK, "deck"))
-    # abutments: walls under the deck ends, front faces towards mid-span, tops beyond the deck
+    # abutments: walls under the deck ends, front faces towards mid-span, and side faces
     wall_t = 1.2
     for sgn in (-1, 1):
         cx = sgn * (half_l + wall_t / 2)

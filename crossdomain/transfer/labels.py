@@ -34,8 +34,8 @@ class TransferConfig:
 
     radius_px: int | None = None
     max_radius_px: int = 6
-    abs_tol_m: float = 0.05
-    rel_tol: float = 0.01
+    abs_tol_m: float = 0.02
+    rel_tol: float = 0.005
     weighting: str = "uniform"
     incidence_weighting: bool = False
     distance_scale_m: float | None = None

@@ -12,6 +12,18 @@ points (:func:`point_spacing`, computed once per cloud) that fall in the view, w
 ``g90`` below which 90 % of the *image area* covered by the cloud lies (each point weighted by
 its footprint ``g^2``, so a sparse surface in front of a dense one is not outvoted by the dense
 one's point count) and ``r = ceil((g90 - 1) / 2)``, clipped to ``max_radius_px``.
+
+The slope allowance
+-------------------
+A splat carries one depth over its footprint, so on a surface seen at a grazing angle the
+nearest depth within ``r`` pixels of a point is nearer than the point itself although nothing
+hides it: by up to ``r * (z / f) * tan(theta)``, with ``theta`` the angle between the viewing
+ray and the surface normal. With normals, each point's depth tolerance grows by that amount
+(``tan(theta)`` capped at :data:`MAX_SLOPE`) — but only where the point that won the pixel lies on
+the same surface, i.e. its normal is within :data:`SAME_SURFACE_DEG` of the point's own. The
+grazing ground in front of the camera stays visible, while ground behind a column or wall (whose
+points win the pixel with another normal) stays hidden. Without normals only
+``abs_tol_m + rel_tol * z`` applies.
 """
 
 from __future__ import annotations
@@ -24,6 +36,12 @@ import numpy as np
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.rigid import Rigid3
 from crossdomain.core.validation import as_points
+
+
+#: Largest tan(incidence) used by the slope allowance (about 84 degrees).
+MAX_SLOPE = 10.0
+#: Largest angle between two normals of one surface, for the slope allowance.
+SAME_SURFACE_DEG = 25.0
 
 
 @dataclass(frozen=True)
@@ -103,8 +121,8 @@ def auto_radius_px(gaps_px: np.ndarray, *, max_radius_px: int = 6, area_share: f
 
 def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, label_image: np.ndarray,
                confidence_image: np.ndarray | None = None, *, radius_px: int | None = None,
-               spacing: PointSpacing | None = None, max_radius_px: int = 6, abs_tol_m: float = 0.05,
-               rel_tol: float = 0.01, normals: np.ndarray | None = None, incidence_weighting: bool = False,
+               spacing: PointSpacing | None = None, max_radius_px: int = 6, abs_tol_m: float = 0.02,
+               rel_tol: float = 0.005, normals: np.ndarray | None = None, incidence_weighting: bool = False,
                distance_scale_m: float | None = None) -> ViewVotes:
     """Labels a photo gives to the points it sees.
 
@@ -119,7 +137,8 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
     spacing : :func:`point_spacing` of the cloud, needed when ``radius_px`` is None.
     abs_tol_m, rel_tol : a point is visible when its depth is at most
         ``zbuffer_depth + abs_tol_m + rel_tol * depth`` at its own pixel.
-    normals : (N, 3) unit normals, needed for ``incidence_weighting``.
+    normals : (N, 3) unit normals: the slope allowance (module docstring) and
+        ``incidence_weighting`` use them.
     incidence_weighting : multiply weights by ``|cos|`` of the angle between ray and normal.
     distance_scale_m : when given, multiply weights by ``1 / (1 + (depth / distance_scale_m)^2)``.
 
@@ -149,7 +168,24 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
         radius_px = auto_radius_px(gaps, max_radius_px=max_radius_px)
     zb = zbuffer(camera, cam_from_world, points_in_world, radius_px=int(radius_px))
     r, c, d = rows[inside], cols[inside], depth[inside].astype(np.float64)
-    seen = d <= zb.depth[r, c] + abs_tol_m + rel_tol * d
+    tol = abs_tol_m + rel_tol * d
+    cos_incidence = None
+    if normals is not None:
+        normals = np.asarray(normals)
+        if normals.shape != points_in_world.shape:
+            raise ValidationError(f"normals: expected shape {points_in_world.shape}, got {normals.shape}")
+        rays = points_in_world[inside] - cam_from_world.center
+        rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-12)
+        cos_incidence = np.abs(np.einsum("ij,ij->i", rays, normals[inside].astype(np.float64)))
+        focal = getattr(camera, "fx", None)
+        if radius_px and focal is not None:
+            winner = zb.index[r, c]
+            same = np.abs(np.einsum("ij,ij->i", normals[winner].astype(np.float64),
+                                    normals[inside].astype(np.float64))) >= np.cos(np.deg2rad(SAME_SURFACE_DEG))
+            with np.errstate(divide="ignore"):
+                tan = np.sqrt(np.maximum(1.0 - cos_incidence ** 2, 0.0)) / cos_incidence
+            tol = tol + same * (radius_px * d / focal * np.minimum(tan, MAX_SLOPE))
+    seen = d <= zb.depth[r, c] + tol
     idx = inside[seen]
     r, c, d = r[seen], c[seen], d[seen]
     labels = np.asarray(label_image)[r, c].astype(np.int32)
@@ -157,12 +193,9 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
     if confidence_image is not None:
         weights *= np.clip(np.asarray(confidence_image, dtype=np.float64)[r, c], 0.0, 1.0)
     if incidence_weighting:
-        if normals is None:
+        if cos_incidence is None:
             raise ValidationError("normals: required for incidence_weighting (compute them with crossdomain.refine)")
-        centre = cam_from_world.center
-        rays = points_in_world[idx] - centre
-        rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-12)
-        weights *= np.abs(np.einsum("ij,ij->i", rays, np.asarray(normals, dtype=np.float64)[idx]))
+        weights *= cos_incidence[seen]
     if distance_scale_m is not None:
         weights /= 1.0 + (d / float(distance_scale_m)) ** 2
     return ViewVotes(point_index=idx.astype(np.int64), labels=labels, weights=weights, radius_px=int(radius_px))

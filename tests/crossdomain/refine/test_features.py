@@ -55,11 +55,17 @@ def test_sphere_normals_radial_and_oriented_to_viewpoint(shapes):
 
 def test_vertical_cylinder(shapes):
     xyz = shapes.cylinder(120, 40, radius=1.0, height=2.0)
-    f = compute_features(xyz, k=12)
-    np.testing.assert_allclose(f["verticality"], 90.0, atol=0.01)
+    f = compute_features(xyz, k=9)  # the 3 x 3 grid block: symmetric about each point
+    inner = (xyz[:, 2] > 0.15) & (xyz[:, 2] < 1.85)
+    np.testing.assert_allclose(f["verticality"][inner], 90.0, atol=1e-3)
+    # one-sided neighbourhoods at the rims tilt a little: the farther kNN picks sit lower on the arc
+    assert f["verticality"].min() > 88.0
     radial = xyz.copy()
     radial[:, 2] = 0
-    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", f["normals"].astype(np.float64), radial)), 1.0, atol=1e-5)
+    cos = np.abs(np.einsum("ij,ij->i", f["normals"].astype(np.float64), radial))
+    np.testing.assert_allclose(cos[inner], 1.0, atol=1e-6)
+    # the paper's curvature of a (locally flat) cylinder patch and the surface variation
+    assert f["surface_variation"][inner].max() < 2e-3
 
 
 def test_matches_numpy_reference_on_random_neighbourhoods():
@@ -103,7 +109,7 @@ def test_duplicated_points_are_invalid_not_dropped():
 
 
 def test_small_radius_rows_are_invalid():
-    xyz = np.array([[0.0, 0, 0], [0.1, 0, 0], [5, 0, 0], [5.1, 0, 0], [5.0, 0.1, 0]])
+    xyz = np.array([[0.0, 0, 0], [0.1, 0, 0], [5, 0, 0], [5.15, 0, 0], [5.0, 0.15, 0]])
     f = compute_features(xyz, graph=radius_graph(xyz, radius_m=0.2))
     assert f["count"].tolist() == [2, 2, 3, 2, 2]
     assert f["valid"].tolist() == [False, False, True, False, False]

@@ -34,8 +34,8 @@ def test_default_scene_has_every_object_and_the_boxes_touch_in_the_image(scene):
     a, b = view.instances == box0, view.instances == box1
     assert a.sum() > 500 and b.sum() > 200
     # 4-neighbouring pixels of the two boxes: they touch in the image, and differ by > 1 m in depth
-    touch = (a[:, :-1] & b[:, 1:]) | (b[:, :-1] & a[:, 1:]) | (a[:-1] & b[1:]) | (b[:-1] & a[1:])
-    assert touch.sum() >= 10
+    touch = ((a[:, :-1] & b[:, 1:]) | (b[:, :-1] & a[:, 1:])).sum() + ((a[:-1] & b[1:]) | (b[:-1] & a[1:])).sum()
+    assert touch >= 10
     assert np.median(view.frame.depth[b]) - np.median(view.frame.depth[a]) > 1.0
     # same colour: only depth tells them apart
     np.testing.assert_allclose(view.frame.color[a].mean(0), view.frame.color[b].mean(0), atol=25)
@@ -57,7 +57,8 @@ def test_sensor_effects_add_noise_and_outliers():
     rel = np.abs(noisy - base) / base
     assert 0.003 < (rel > 0.05).mean() < 0.02          # about 1 % flying pixels
     small = rel < 0.05
-    assert 0.0005 < np.abs(noisy - base)[small].mean() < 0.01
+    sigma = 0.0012 + 0.0019 * (base[small] - 0.4) ** 2     # the axial noise model
+    assert 0.9 < np.std((noisy - base)[small] / sigma) < 1.1
 
 
 @pytest.mark.parametrize("fmt", ["plain", "tum", "sunrgbd", "nyu"])
