@@ -255,6 +255,62 @@ def gather_unpack(src, acc, offsets, width, height, pad, use_acc, depth_bits, in
             index[r, c] = -1 if empty else np.int64(k & _LOW32)
 
 
+@njit(cache=True, parallel=True)
+def splat_unpack(keys, width, height, pad, widths, wslot, nbands, depth_bits, index):
+    """Merge the thread buffers, min-filter with the footprint and unpack, in one pass.
+
+    ``widths`` (2 pad + 1,) is the footprint's half-width for each row offset dr = -pad..pad,
+    ``wslot`` (pad + 1,) the ring slot of each half-width that ``widths`` uses (-1 if unused).
+    Output rows are cut into ``nbands`` bands; a band walks its source rows once, keeping the
+    horizontal mins of the last 2 pad + 1 rows in a ring, and recomputes only 2 pad halo rows.
+    """
+    nthreads = keys.shape[0]
+    wp = width + 2 * pad
+    span = 2 * pad + 1
+    nslots = 0
+    for w in range(pad + 1):
+        nslots = max(nslots, wslot[w] + 1)
+    for band in prange(nbands):
+        r0 = height * band // nbands
+        r1 = height * (band + 1) // nbands
+        ring = np.empty((span, nslots, wp), np.uint64)
+        cur = np.empty(wp, np.uint64)
+        nxt = np.empty(wp, np.uint64)
+        acc = np.empty(width, np.uint64)
+        for s in range(r0, r1 + 2 * pad):          # padded source rows
+            base = s * wp
+            for c in range(wp):
+                k = keys[0, base + c]
+                for t in range(1, nthreads):
+                    k = min(k, keys[t, base + c])
+                cur[c] = k
+            slot = s % span
+            for w in range(pad + 1):
+                if w == 1:
+                    for c in range(1, wp - 1):
+                        nxt[c] = min(min(cur[c - 1], cur[c]), cur[c + 1])
+                    cur, nxt = nxt, cur
+                elif w > 1:
+                    for c in range(w, wp - w):
+                        nxt[c] = min(cur[c - 1], cur[c + 1])
+                    cur, nxt = nxt, cur
+                if wslot[w] >= 0:
+                    ring[slot, wslot[w], pad:pad + width] = cur[pad:pad + width]
+            if s < r0 + 2 * pad:
+                continue
+            r = s - 2 * pad                         # output row, its source rows r .. r + 2 pad
+            acc[:] = EMPTY_KEY
+            for d in range(span):
+                row = ring[(r + d) % span, wslot[widths[d]]]
+                for c in range(width):
+                    acc[c] = min(acc[c], row[pad + c])
+            for c in range(width):
+                k = acc[c]
+                empty = k == EMPTY_KEY
+                depth_bits[r, c] = _INF_BITS if empty else np.uint32(k >> _SHIFT)
+                index[r, c] = -1 if empty else np.int64(k & _LOW32)
+
+
 # per-point passes ----------------------------------------------------------------------------
 @njit(cache=True, parallel=True, error_model="numpy")
 def project_kernel(points, v, width, height, rows, cols, depth, valid):

@@ -236,24 +236,38 @@ def footprint_half_widths(radius: int, footprint: str) -> np.ndarray:
     return w
 
 
+#: Largest ring of horizontal-min rows (bytes per band) for the one-pass splat; wider discs
+#: take the multi-pass path.
+_SPLAT_RING_BYTES = 4 * 2**20
+
+
 def _splat(keys: np.ndarray, size: int, width: int, height: int, pad: int, footprint: str,
            depth: np.ndarray, index: np.ndarray) -> None:
     """Min-filter of the merged one-pixel key raster with the footprint, into depth / index.
 
-    Row dr of the footprint is a horizontal min of half-width w(dr); half-width w is grown from
-    w - 1 by one pass (``widen_rows``), and the rows of each width are gathered vertically as
-    soon as that width is reached.
+    Row dr of the footprint is a horizontal min of half-width w(dr), grown from w - 1 by one
+    min of neighbours; output row r is the min over dr of those rows at r + dr.
     """
+    import numba
+
     from crossdomain.geometry import _zkernels as K
 
+    widths = footprint_half_widths(pad, footprint)
+    used = np.unique(widths)
+    wslot = np.full(pad + 1, -1, np.int64)
+    wslot[used] = np.arange(used.size)
+    if (2 * pad + 1) * used.size * (width + 2 * pad) * 8 <= _SPLAT_RING_BYTES:
+        nbands = min(height, 4 * numba.get_num_threads())
+        K.splat_unpack(keys, width, height, pad, widths, wslot, nbands, depth.view(np.uint32), index)
+        return
+    # multi-pass: one pass per half-width over the whole raster
     if keys.shape[0] > 1:
         K.merge_into_first(keys, size)
     current = keys[0]
     spare = keys[1] if keys.shape[0] > 1 else _scratch("spare", (size + 1,))
-    widths = footprint_half_widths(pad, footprint)
     offsets = np.arange(-pad, pad + 1)
     top = int(widths.max())
-    acc = _scratch("acc", (size + 1,)) if np.unique(widths).size > 1 else current
+    acc = _scratch("acc", (size + 1,)) if used.size > 1 else current
     first = True
     for w in range(top + 1):
         if w > 0:

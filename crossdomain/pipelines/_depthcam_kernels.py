@@ -100,8 +100,12 @@ def _pop(heap_cost, heap_node, heap_label, size):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def grow(indptr, indices, edge_cost, depth, seeds, candidates, depth_threshold):  # pragma: no cover - compiled
+def grow(indptr, indices, edge_cost, depth, colors, seeds, candidates, depth_threshold,
+         color_threshold):  # pragma: no cover - compiled
     """Labels (V,) int64 and the seed node of every label (L,) int64.
+
+    A front may enter node u only while ``|depth[u] - depth[seed]| < depth_threshold`` and
+    ``|colors[u] - colors[seed]| < color_threshold`` (Euclidean, per row of ``colors``).
 
     ``seeds`` start the growth together; then, while a node is unlabelled, the first unlabelled
     node of ``candidates`` (all nodes, best seed score first) becomes a new seed and grows into
@@ -131,12 +135,18 @@ def grow(indptr, indices, edge_cost, depth, seeds, candidates, depth_threshold):
             if labels[v] >= 0 or cost > dist[v]:
                 continue
             labels[v] = lab
-            ref = depth[seed_of[lab]]
+            sd = seed_of[lab]
+            ref = depth[sd]
             for e in range(indptr[v], indptr[v + 1]):
                 u = indices[e]
                 if labels[u] >= 0:
                     continue
                 if abs(depth[u] - ref) >= depth_threshold:
+                    continue
+                dc = 0.0
+                for a in range(colors.shape[1]):
+                    dc += (colors[u, a] - colors[sd, a]) ** 2
+                if dc >= color_threshold * color_threshold:
                     continue
                 c = cost + edge_cost[e]
                 if c < dist[u]:

@@ -22,9 +22,12 @@ large size model point cloud unsupervised class segmentation", made concrete:
    min_seed_density`` are no seeds. One seed per cube of ``seed_spacing_m``: its best voxel.
 5. **Growth and cut.** Every voxel goes to the nearest seed, nearness measured along the voxel
    kNN graph with the edge cost ``D(p, q) (1 + density_weight |ln rho_p - ln rho_q| +
-   color_weight |colour_p - colour_q|)`` (GrowCut's attack strength), and a seed s may take a
-   voxel p only while ``|depth(p) - depth(s)| < depth_threshold_m`` (the paper's T): there the
-   segment is cut. The paper's sweeps "until no point changes its segment" converge to the
+   color_weight |colour_p - colour_q| + normal_weight (1 - |n_p . n_q|))`` (GrowCut's attack
+   strength; n the voxel normals), and a seed s may take a voxel p only while
+   ``|depth(p) - depth(s)| < depth_threshold_m`` (the paper's T): there the segment is cut. The
+   same cut applies to colour (``|colour(p) - colour(s)| < color_threshold``, RGB in [0, 1]),
+   so that a small object of its own colour on a larger one gets its own segment even without
+   a seed of its own at first. The paper's sweeps "until no point changes its segment" converge to the
    fixed point that one multi-source Dijkstra pass computes directly; voxels that no seed may
    take receive new seeds (best score first) and grow, until every voxel has a segment.
 6. **Merge small segments** into their largest neighbour
@@ -82,8 +85,10 @@ class DepthCamConfig:
     seed_spacing_m : side of the cubes that get one seed each.
     min_seed_density : ``tau_rho``: voxels of lower normalised density are no seeds.
     depth_threshold_m : ``T``: a seed takes no voxel whose depth differs from its own by T or more.
-    color_weight, density_weight : weights of the colour and log-density differences in the
-        growth's edge cost.
+    color_weight, density_weight, normal_weight : weights of the colour, log-density and normal
+        differences in the growth's edge cost.
+    color_threshold : a seed takes no voxel whose colour (RGB in [0, 1], Euclidean) differs from
+        its own by this much or more; ``inf`` turns the colour cut off.
     min_segment_voxels : segments of fewer voxels are merged into their largest neighbour.
     crf_pairwise_weight, crf_iterations, crf_unary_smoothing : Potts CRF (``crf_smooth``);
         0 iterations skips it.
@@ -97,13 +102,15 @@ class DepthCamConfig:
     voxel_size_m: float = 0.02
     graph_k: int = 10
     max_step_m: float = 0.06
-    seed_spacing_m: float = 0.5
+    seed_spacing_m: float = 1.0
     min_seed_density: float = 0.1
     depth_threshold_m: float = 0.25
     color_weight: float = 2.0
     density_weight: float = 0.5
+    normal_weight: float = 2.0
+    color_threshold: float = 0.3
     min_segment_voxels: int = 25
-    crf_pairwise_weight: float = 2.0
+    crf_pairwise_weight: float = 1.0
     crf_iterations: int = 5
     crf_unary_smoothing: float = 0.5
     label_outliers: bool = True
@@ -117,11 +124,13 @@ class DepthCamConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValidationError(f"{name}: expected an integer >= 0, got {v!r}")
-        for name in ("voxel_size_m", "max_step_m", "seed_spacing_m", "depth_threshold_m", "crf_unary_smoothing"):
+        for name in ("voxel_size_m", "max_step_m", "seed_spacing_m", "depth_threshold_m", "color_threshold",
+                     "crf_unary_smoothing"):
             v = getattr(self, name)
             if not isinstance(v, (int, float, np.number)) or not v > 0:
                 raise ValidationError(f"{name}: expected a value > 0, got {v!r}")
-        for name in ("sor_std_ratio", "min_seed_density", "color_weight", "density_weight", "crf_pairwise_weight"):
+        for name in ("sor_std_ratio", "min_seed_density", "color_weight", "density_weight", "normal_weight",
+                     "crf_pairwise_weight"):
             v = getattr(self, name)
             if not isinstance(v, (int, float, np.number)) or not np.isfinite(v) or v < 0:
                 raise ValidationError(f"{name}: expected a finite value >= 0, got {v!r}")
@@ -187,7 +196,7 @@ def _pixel_grid(rows: np.ndarray, cols: np.ndarray, image_shape: tuple[int, int]
     if rows.max() >= h or cols.max() >= w:
         return None
     flat = rows.astype(np.int64) * w + cols
-    if np.unique(flat).size != flat.size:
+    if np.bincount(flat, minlength=h * w).max() > 1:
         return None
     grid = np.full(h * w, -1, np.int64)
     grid[flat] = np.arange(rows.size)
@@ -360,8 +369,15 @@ def colour_segments(segments: np.ndarray, graph: Any) -> np.ndarray:
 
 
 def crf_smooth_segments(segments: np.ndarray, graph: Any, *, pairwise_weight: float, iterations: int,
-                        unary_smoothing: float) -> np.ndarray:
-    """Potts CRF smoothing of segment ids (V,) over the graph (module docstring, step 7)."""
+                        unary_smoothing: float, voxel_colors: np.ndarray | None = None,
+                        color_sigma: float = 0.15) -> np.ndarray:
+    """Potts CRF smoothing of segment ids (V,) over the graph (module docstring, step 7).
+
+    The unary evidence of voxel v for segment S (its own or a graph neighbour's) is 1 for its
+    own segment without colours, else ``exp(-|c_v - c_S|^2 / (2 color_sigma^2))`` with c_S
+    the segment's mean colour, so a voxel leaves its segment for a neighbouring one whose
+    colour it matches better when its neighbours agree.
+    """
     from crossdomain.refine.crf import crf_smooth
 
     if iterations == 0 or pairwise_weight == 0 or segments.size == 0:
@@ -372,7 +388,18 @@ def crf_smooth_segments(segments: np.ndarray, graph: Any, *, pairwise_weight: fl
     if n_colours < 2:
         return segments.astype(np.int32)
     votes = np.zeros((segments.size, n_colours), np.float32)
-    votes[np.arange(segments.size), own] = 1.0
+    if voxel_colors is None:
+        votes[np.arange(segments.size), own] = 1.0
+    else:
+        n_seg = int(segments.max()) + 1
+        size = np.bincount(segments, minlength=n_seg).astype(np.float64)
+        seg_color = np.stack([np.bincount(segments, voxel_colors[:, a], n_seg) for a in range(voxel_colors.shape[1])],
+                             axis=1) / np.maximum(size, 1)[:, None]
+        rows = graph.rows()
+        cand = segments[graph.indices]           # rows start with the voxel itself: its own segment
+        d2 = np.square(voxel_colors[rows] - seg_color[cand]).sum(axis=1)
+        affinity = np.exp(-d2 / (2.0 * color_sigma * color_sigma)).astype(np.float32)
+        np.maximum.at(votes, (rows, colours[cand]), affinity)
     new, _ = crf_smooth(votes, graph, pairwise_weight=pairwise_weight, iterations=iterations,
                         unary_smoothing=unary_smoothing)
     out = segments.astype(np.int64).copy()
@@ -508,12 +535,15 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     # 5. growth with the depth cut
     t = time.perf_counter()
     log_rho = np.log(np.maximum(density, 1e-6))
+    normals = np.nan_to_num(feats["normals"].astype(np.float64))
+    bend = 1.0 - np.abs(np.einsum("ij,ij->i", normals[rows_e], normals[graph.indices]))
     cost = step * (1.0 + config.density_weight * np.abs(log_rho[rows_e] - log_rho[graph.indices])
-                   + config.color_weight * color_diff)
+                   + config.color_weight * color_diff + config.normal_weight * bend)
     cost[(graph.distances > config.max_step_m) | (rows_e == graph.indices)] = np.inf
     candidates = np.lexsort((np.arange(n_vox), -scores)).astype(np.int64)
-    grown, seed_nodes = K.grow(graph.indptr, graph.indices.astype(np.int64), cost, vdepth, seeds, candidates,
-                               float(config.depth_threshold_m))
+    seed_colors = np.zeros((n_vox, 1)) if vcolor is None else np.ascontiguousarray(vcolor)
+    grown, seed_nodes = K.grow(graph.indptr, graph.indices.astype(np.int64), cost, vdepth, seed_colors, seeds,
+                               candidates, float(config.depth_threshold_m), float(config.color_threshold))
     timings["growth"] = time.perf_counter() - t
 
     # 6-7. merge small segments, CRF smoothing
@@ -526,7 +556,8 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     t = time.perf_counter()
     smoothed = _compact(crf_smooth_segments(merged, graph, pairwise_weight=config.crf_pairwise_weight,
                                             iterations=config.crf_iterations,
-                                            unary_smoothing=config.crf_unary_smoothing))
+                                            unary_smoothing=config.crf_unary_smoothing, voxel_colors=vcolor,
+                                            color_sigma=config.color_threshold / 2))
     timings["crf"] = time.perf_counter() - t
 
     # 8. back to every point

@@ -128,9 +128,10 @@ def _quad(a00, a01, a02, a11, a12, a22, x0, x1, x2, y0, y1, y2):
 def pca_kernel(xyz, indptr, indices, order, up, eigenvalues, normals, counts):
     """Covariance (divided by the neighbourhood size) and its eigen-decomposition per point.
 
-    Rows are visited in ``order`` (spatial order: neighbours stay in cache). Coordinates are
-    taken relative to the point itself before the two-pass covariance, so survey-sized
-    coordinates lose nothing.
+    Rows are visited in ``order`` (spatial order: neighbours stay in cache). One pass of sums
+    of offsets from the point itself (offsets of the size of the neighbourhood, so survey-sized
+    coordinates lose nothing; the cancellation in E[dd^T] - E[d]E[d]^T is of order
+    eps * radius^2).
     """
     n = order.shape[0]
     ux = up[0]
@@ -150,35 +151,40 @@ def pca_kernel(xyz, indptr, indices, order, up, eigenvalues, normals, counts):
         ox = xyz[i, 0]
         oy = xyz[i, 1]
         oz = xyz[i, 2]
-        mx = 0.0
-        my = 0.0
-        mz = 0.0
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        sxx = 0.0
+        sxy = 0.0
+        sxz = 0.0
+        syy = 0.0
+        syz = 0.0
+        szz = 0.0
         for q in range(s, e):
             j = indices[q]
-            mx += xyz[j, 0] - ox
-            my += xyz[j, 1] - oy
-            mz += xyz[j, 2] - oz
-        mx /= m
-        my /= m
-        mz /= m
-        c00 = 0.0
-        c01 = 0.0
-        c02 = 0.0
-        c11 = 0.0
-        c12 = 0.0
-        c22 = 0.0
-        for q in range(s, e):
-            j = indices[q]
-            dx = xyz[j, 0] - ox - mx
-            dy = xyz[j, 1] - oy - my
-            dz = xyz[j, 2] - oz - mz
-            c00 += dx * dx
-            c01 += dx * dy
-            c02 += dx * dz
-            c11 += dy * dy
-            c12 += dy * dz
-            c22 += dz * dz
-        l1, l2, l3, nx, ny, nz = eig3(c00 / m, c01 / m, c02 / m, c11 / m, c12 / m, c22 / m, ux, uy, uz)
+            dx = xyz[j, 0] - ox
+            dy = xyz[j, 1] - oy
+            dz = xyz[j, 2] - oz
+            sx += dx
+            sy += dy
+            sz += dz
+            sxx += dx * dx
+            sxy += dx * dy
+            sxz += dx * dz
+            syy += dy * dy
+            syz += dy * dz
+            szz += dz * dz
+        w = 1.0 / m
+        mx = sx * w
+        my = sy * w
+        mz = sz * w
+        c00 = sxx * w - mx * mx
+        c01 = sxy * w - mx * my
+        c02 = sxz * w - mx * mz
+        c11 = syy * w - my * my
+        c12 = syz * w - my * mz
+        c22 = szz * w - mz * mz
+        l1, l2, l3, nx, ny, nz = eig3(c00, c01, c02, c11, c12, c22, ux, uy, uz)
         eigenvalues[i, 0] = l1
         eigenvalues[i, 1] = l2
         eigenvalues[i, 2] = l3

@@ -23,7 +23,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from crossdomain.core.classmap import UNLABELLED
 from crossdomain.core.errors import ValidationError
@@ -45,47 +45,54 @@ def seed_order(planarity: Any) -> np.ndarray:
     return np.argsort(key, kind="stable")
 
 
-def passing_edges(graph: NeighborGraph, curvature: np.ndarray, verticality: np.ndarray, valid: np.ndarray, *,
-                  curvature_threshold: float, verticality_threshold_deg: float) -> np.ndarray:
-    """(nnz,) bool: graph pairs (self pairs excluded) whose ends both have valid features and
-    differ by less than both thresholds."""
-    rows = graph.rows()
-    cols = graph.indices
-    c = curvature.astype(np.float64, copy=False)
-    v = verticality.astype(np.float64, copy=False)
-    return _passing(rows, cols, c, v, valid, float(curvature_threshold), float(verticality_threshold_deg))
-
-
-@njit(cache=True, parallel=True)
-def _passing(rows, cols, c, v, valid, tc, tv):  # pragma: no cover - compiled
-    out = np.empty(rows.shape[0], np.bool_)
-    for e in prange(rows.shape[0]):
-        i = rows[e]
-        j = cols[e]
-        out[e] = i != j and valid[i] and valid[j] and abs(c[i] - c[j]) < tc and abs(v[i] - v[j]) < tv
-    return out
+@njit(cache=True)
+def _root(parent, a):  # pragma: no cover - compiled
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
 
 
 @njit(cache=True)
-def _number_by_seed(component, order, valid, ncomp, min_size):  # pragma: no cover - compiled
-    size = np.zeros(ncomp, np.int64)
-    for i in range(component.shape[0]):
-        size[component[i]] += 1
-    new_id = np.full(ncomp, -2, np.int64)
-    nxt = 0
-    for t in range(order.shape[0]):
-        if not valid[order[t]]:
+def _grow(indptr, indices, order, seeds, cv, valid, tc, tv, min_size):  # pragma: no cover - compiled
+    """Union-find over the passing pairs, then ids by seed order among components >= min_size.
+
+    ``cv`` (N, 2) float64 holds curvature and verticality side by side (one cache line per
+    neighbour), NaN where the features are invalid (NaN fails every comparison).
+    """
+    n = indptr.shape[0] - 1
+    parent = np.arange(n)
+    for t in range(n):
+        i = order[t]
+        ci = cv[i, 0]
+        vi = cv[i, 1]
+        if not valid[i]:
             continue
-        comp = component[order[t]]
-        if new_id[comp] == -2:
-            if size[comp] >= min_size:
-                new_id[comp] = nxt
+        for e in range(indptr[i], indptr[i + 1]):
+            j = indices[e]
+            if abs(ci - cv[j, 0]) < tc and abs(vi - cv[j, 1]) < tv and j != i:
+                a = _root(parent, i)
+                b = _root(parent, j)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+    size = np.zeros(n, np.int64)
+    for i in range(n):
+        if valid[i]:
+            size[_root(parent, i)] += 1
+    region = np.full(n, -2, np.int64)
+    nxt = 0
+    for t in range(n):
+        r = _root(parent, seeds[t])
+        if valid[seeds[t]] and region[r] == -2:
+            if size[r] >= min_size:
+                region[r] = nxt
                 nxt += 1
             else:
-                new_id[comp] = -1
-    out = np.empty(component.shape[0], np.int32)
-    for i in range(component.shape[0]):
-        out[i] = new_id[component[i]] if valid[i] else -1
+                region[r] = -1
+    out = np.full(n, -1, np.int32)
+    for i in range(n):
+        if valid[i]:
+            out[i] = region[_root(parent, i)]
     return out
 
 
@@ -137,25 +144,12 @@ def region_growing(xyz: Any, *, graph: NeighborGraph | None = None, features: di
             raise ValidationError(f"features: missing {name!r}; expected the output of compute_features")
         if np.shape(features[name])[0] != len(points):
             raise ValidationError(f"features[{name!r}]: expected {len(points):,} rows, got {np.shape(features[name])}")
-    valid = np.asarray(features["valid"], dtype=bool)
-    ok = passing_edges(graph, np.asarray(features[curvature_feature]), np.asarray(features["verticality"]), valid,
-                       curvature_threshold=tc, verticality_threshold_deg=tv)
-    component, ncomp = _components(graph, ok)
-    return _number_by_seed(component, seed_order(features["planarity"]), valid, ncomp, min_size)
-
-
-def _components(graph: NeighborGraph, edge_ok: np.ndarray) -> tuple[np.ndarray, int]:
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import connected_components
-    n = len(graph)
-    counts = np.add.reduceat(edge_ok.astype(np.int64), graph.indptr[:-1]) if graph.n_edges else np.zeros(n, np.int64)
-    counts[np.diff(graph.indptr) == 0] = 0
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(counts, out=indptr[1:])
-    indices = graph.indices[edge_ok]
-    m = csr_matrix((np.ones(indices.shape[0], dtype=np.int8), indices, indptr), shape=(n, n))
-    ncomp, component = connected_components(m, directed=True, connection="weak")
-    return component.astype(np.int64), int(ncomp)
+    valid = np.ascontiguousarray(features["valid"], dtype=bool)
+    cv = np.stack([np.asarray(features[curvature_feature], dtype=np.float64),
+                   np.asarray(features["verticality"], dtype=np.float64)], axis=1)
+    cv[~valid] = np.nan
+    return _grow(graph.indptr, graph.indices, graph.order, seed_order(features["planarity"]), cv, valid, tc, tv,
+                 min_size)
 
 
 def label_regions(region_ids: Any, labels: Any, *, min_labelled_points: int = 10,

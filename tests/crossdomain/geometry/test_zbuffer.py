@@ -36,15 +36,19 @@ def test_matches_oracle_on_random_scenes(scene, radius, footprint):
                 oracles.zbuffer(*args, radius_px=radius, footprint=footprint))
 
 
-@pytest.mark.parametrize("radius, footprint", [(0, "square"), (2, "square"), (3, "disc")])
-def test_matches_oracle_on_a_crowded_view_with_both_thread_counts(radius, footprint, monkeypatch):
-    # enough points per pixel for the per-thread buffers and their merge, and threads even for
-    # this small a view
+@pytest.mark.parametrize("radius, footprint, one_pass", [(0, "square", True), (2, "square", True),
+                                                        (3, "disc", True), (2, "square", False),
+                                                        (3, "disc", False)])
+def test_matches_oracle_on_a_crowded_view_with_both_thread_counts(radius, footprint, one_pass, monkeypatch):
+    # enough points per pixel for the per-thread buffers and their merge, threads even for this
+    # small a view, and both splat paths (one pass with a ring of rows, or a pass per width)
     monkeypatch.setattr(zbuffer_module, "_PARALLEL_MIN_WORK", 0)
+    if not one_pass:
+        monkeypatch.setattr(zbuffer_module, "_SPLAT_RING_BYTES", 0)
     cam = PinholeCamera(width=40, height=30, fx=35.0, fy=33.0, cx=19.2, cy=14.9, distortion=(-0.2, 0.05, 0.001, 0, 0))
     cam_from_world = Rigid3.from_rotvec([0.1, -0.2, 0.3], translation=[1.0, 2.0, 3.0])
     rng = np.random.default_rng(3)
-    points = cam_from_world.inverse().apply(points_in_camera(cam, rng, 3000, duplicates=500))
+    points = cam_from_world.inverse().apply(points_in_camera(cam, rng, 2000, duplicates=400))
     slow = oracles.zbuffer(cam, cam_from_world, points, radius_px=radius, footprint=footprint)
     threads = numba.get_num_threads()
     try:
