@@ -32,6 +32,8 @@ _EXPORTS = {
     "write_cloud": "crossdomain.io",
     "zbuffer": "crossdomain.geometry",
     "visible": "crossdomain.geometry",
+    "transfer_labels": "crossdomain.transfer",
+    "get_segmenter": "crossdomain.segmenters",
 }
 
 __all__ = ["__version__", *_EXPORTS]

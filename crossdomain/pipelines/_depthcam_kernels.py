@@ -39,7 +39,7 @@ def window_knn_mean(grid, xyz, offsets, k, out):  # pragma: no cover - compiled
                 dx = xyz[j, 0] - x
                 dy = xyz[j, 1] - y
                 dz = xyz[j, 2] - z
-                d = np.sqrt(dx * dx + dy * dy + dz * dz)
+                d = dx * dx + dy * dy + dz * dz      # squared until the k best are known
                 if m < k:
                     p = m
                     m += 1
@@ -56,8 +56,70 @@ def window_knn_mean(grid, xyz, offsets, k, out):  # pragma: no cover - compiled
             else:
                 s = 0.0
                 for q in range(k):
-                    s += best[q]
+                    s += np.sqrt(best[q])
                 out[i] = s / k
+
+
+@njit(cache=True)
+def voxel_ids(cells, ids):  # pragma: no cover - compiled
+    """ids[i] = voxel of the integer cell (N, 3) of point i, numbered in order of first
+    appearance (open-addressing hash); returns the number of voxels."""
+    n = cells.shape[0]
+    size = 1
+    while size < 2 * n:
+        size *= 2
+    mask = size - 1
+    table_key = np.empty((size, 3), np.int64)
+    table_id = np.full(size, -1, np.int64)
+    count = 0
+    for i in range(n):
+        a, b, c = cells[i, 0], cells[i, 1], cells[i, 2]
+        h = (a * 73856093) ^ (b * 19349663) ^ (c * 83492791)
+        slot = (h ^ (h >> 17)) & mask
+        while True:
+            t = table_id[slot]
+            if t < 0:
+                table_id[slot] = count
+                table_key[slot, 0], table_key[slot, 1], table_key[slot, 2] = a, b, c
+                ids[i] = count
+                count += 1
+                break
+            if table_key[slot, 0] == a and table_key[slot, 1] == b and table_key[slot, 2] == c:
+                ids[i] = t
+                break
+            slot = (slot + 1) & mask
+    return count
+
+
+@njit(cache=True, parallel=True)
+def edge_costs(indptr, indices, distances, colors, normals, log_density, voxel_size, max_step,
+               color_weight, density_weight, normal_weight, cost, contrast):  # pragma: no cover - compiled
+    """Growth cost of every CSR pair (module docstring of ``depthcam``, step 5; inf for self
+    pairs and pairs longer than ``max_step``) and each row's mean colour distance to its
+    neighbours divided by sqrt 3."""
+    n = indptr.shape[0] - 1
+    n_ch = colors.shape[1]
+    for v in prange(n):
+        total = 0.0
+        m = 0
+        for e in range(indptr[v], indptr[v + 1]):
+            u = indices[e]
+            dc = 0.0
+            for a in range(n_ch):
+                dc += (colors[v, a] - colors[u, a]) ** 2
+            dc = np.sqrt(dc)
+            if u == v:
+                cost[e] = np.inf
+                continue
+            total += dc
+            m += 1
+            if distances[e] > max_step:
+                cost[e] = np.inf
+                continue
+            dot = normals[v, 0] * normals[u, 0] + normals[v, 1] * normals[u, 1] + normals[v, 2] * normals[u, 2]
+            cost[e] = distances[e] / voxel_size * (1.0 + density_weight * abs(log_density[v] - log_density[u])
+                                                   + color_weight * dc + normal_weight * (1.0 - abs(dot)))
+        contrast[v] = total / max(m, 1) / np.sqrt(3.0)
 
 
 @njit(cache=True)

@@ -272,24 +272,28 @@ def organized_statistical_inliers(xyz: np.ndarray, rows: np.ndarray, cols: np.nd
 
 # stage 2: voxel grid ---------------------------------------------------------------------------
 def voxelize(xyz: np.ndarray, voxel_size_m: float) -> tuple[np.ndarray, int]:
-    """Voxel id (N,) int64 of every point (ids 0..V-1 in sorted voxel-key order) and V.
+    """Voxel id (N,) int64 of every point and the number of voxels V.
+
+    Voxel i is the cube ``floor((p - min) / voxel_size_m)`` of the cloud's bounding-box corner;
+    ids 0..V-1 are numbered in order of first appearance in ``xyz`` (a hash, O(N)).
 
     Examples
     --------
-    >>> voxelize(np.array([[0.01, 0, 0], [0.5, 0, 0], [0.02, 0.01, 0]]), 0.1)
-    (array([0, 1, 0]), 2)
+    >>> ids, n = voxelize(np.array([[0.01, 0, 0], [0.5, 0, 0], [0.02, 0.01, 0]]), 0.1)
+    >>> ids.tolist(), n
+    ([0, 1, 0], 2)
     """
+    from crossdomain.pipelines import _depthcam_kernels as K
+
     if len(xyz) == 0:
         return np.zeros(0, np.int64), 0
-    cell = np.floor((xyz - xyz.min(axis=0)) / voxel_size_m).astype(np.int64)
-    dims = cell.max(axis=0) + 1
-    if np.prod(dims.astype(np.float64)) >= 2.0 ** 62:
+    cells = np.floor((xyz - xyz.min(axis=0)) / voxel_size_m)
+    if cells.max() >= 2.0 ** 40:
         raise ValidationError(f"voxel_size_m: {voxel_size_m} m is too small for a cloud of extent "
                               f"{(xyz.max(axis=0) - xyz.min(axis=0)).round(3).tolist()} m")
-    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
-    _, inverse = np.unique(key, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    return inverse, int(inverse.max()) + 1
+    ids = np.empty(len(xyz), np.int64)
+    n = K.voxel_ids(cells.astype(np.int64), ids)
+    return ids, int(n)
 
 
 def normalised_density(counts: np.ndarray, depth: np.ndarray) -> np.ndarray:
@@ -521,28 +525,22 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     graph = knn_graph(centroids, k=config.graph_k)
     feats = compute_features(centroids, graph=graph)
     density = normalised_density(counts, vdepth)
-    rows_e = graph.rows()
-    step = graph.distances.astype(np.float64) / config.voxel_size_m
-    color_diff = np.zeros(graph.n_edges)
-    if vcolor is not None:
-        color_diff = np.linalg.norm(vcolor[rows_e] - vcolor[graph.indices], axis=1)
-    deg = np.maximum(graph.degrees() - 1, 1)
-    contrast = np.bincount(rows_e, color_diff, n_vox) / deg / np.sqrt(3.0)
+    log_rho = np.log(np.maximum(density, 1e-6))
+    seed_colors = np.zeros((n_vox, 1)) if vcolor is None else np.ascontiguousarray(vcolor)
+    normals = np.ascontiguousarray(np.nan_to_num(feats["normals"].astype(np.float64)))
+    cost = np.empty(graph.n_edges)
+    contrast = np.empty(n_vox)
+    K.edge_costs(graph.indptr, graph.indices, graph.distances, seed_colors, normals, log_rho,
+                 float(config.voxel_size_m), float(config.max_step_m), float(config.color_weight),
+                 float(config.density_weight), float(config.normal_weight), cost, contrast)
     scores = seed_scores(feats["surface_variation"].astype(np.float64), contrast, density)
     seeds = select_seeds(centroids, scores, density >= config.min_seed_density, config.seed_spacing_m)
     timings["features_seeds"] = time.perf_counter() - t
 
-    # 5. growth with the depth cut
+    # 5. growth with the depth (and colour) cut
     t = time.perf_counter()
-    log_rho = np.log(np.maximum(density, 1e-6))
-    normals = np.nan_to_num(feats["normals"].astype(np.float64))
-    bend = 1.0 - np.abs(np.einsum("ij,ij->i", normals[rows_e], normals[graph.indices]))
-    cost = step * (1.0 + config.density_weight * np.abs(log_rho[rows_e] - log_rho[graph.indices])
-                   + config.color_weight * color_diff + config.normal_weight * bend)
-    cost[(graph.distances > config.max_step_m) | (rows_e == graph.indices)] = np.inf
     candidates = np.lexsort((np.arange(n_vox), -scores)).astype(np.int64)
-    seed_colors = np.zeros((n_vox, 1)) if vcolor is None else np.ascontiguousarray(vcolor)
-    grown, seed_nodes = K.grow(graph.indptr, graph.indices.astype(np.int64), cost, vdepth, seed_colors, seeds,
+    grown, seed_nodes = K.grow(graph.indptr, graph.indices, cost, vdepth, seed_colors, seeds,
                                candidates, float(config.depth_threshold_m), float(config.color_threshold))
     timings["growth"] = time.perf_counter() - t
 
