@@ -37,24 +37,26 @@ def random_points(n: int, rng: np.random.Generator) -> np.ndarray:
     return np.stack([(u - CAMERA.cx) / CAMERA.fx * z, (v - CAMERA.cy) / CAMERA.fy * z, z], axis=1)
 
 
-def best_of(fn, repeats: int) -> float:
-    """Best wall-clock seconds of ``repeats`` runs after a warm-up (compilation, page faults of
-    the scratch buffers); the process CPU seconds of that run are kept in ``best_of.cpu``."""
-    fn()
-    best = (np.inf, np.inf)
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
+def best_of(fns: dict, repeats: int) -> dict:
+    """Best wall-clock and process CPU seconds of each function over ``repeats`` rounds, after
+    a warm-up round (compilation, page faults of the scratch buffers). The functions run
+    interleaved, so that a change in the machine's load hits all of them alike."""
+    for fn in fns.values():
         fn()
-        best = min(best, (time.perf_counter() - t0, time.process_time() - c0))
-    best_of.cpu = best[1]
-    return best[0]
+    best = {name: (np.inf, np.inf) for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            best[name] = min(best[name], (time.perf_counter() - t0, time.process_time() - c0))
+    return best
 
 
 def copy_bandwidth(nbytes: int, repeats: int) -> float:
     """Bytes per second moved (read + write) by ``np.copyto`` of an ``nbytes`` array."""
     src = np.ones(nbytes // 8)
     dst = np.empty_like(src)
-    t = best_of(lambda: np.copyto(dst, src), repeats)
+    t = best_of({"copy": lambda: np.copyto(dst, src)}, repeats)["copy"][0]
     return 2 * src.nbytes / t
 
 
@@ -102,11 +104,8 @@ def main() -> None:
         def theirs() -> None:
             cloud_o3d.project_to_depth_image(WIDTH, HEIGHT, intrinsics, extrinsics, depth_scale=1.0, depth_max=100.0)
 
-        t_ours = best_of(ours, args.repeats)
-        cpu_ours = best_of.cpu
-        t_splat = best_of(lambda: ours(1), args.repeats)
-        t_o3d = best_of(theirs, max(2, args.repeats // 2))
-        cpu_o3d = best_of.cpu
+        best = best_of({"ours": ours, "splat": lambda: ours(1), "open3d": theirs}, args.repeats)
+        (t_ours, cpu_ours), (t_splat, _), (t_o3d, cpu_o3d) = best["ours"], best["splat"], best["open3d"]
         moved = points.nbytes + WIDTH * HEIGHT * (4 + 8)  # read the points, write depth + index
         floor = moved / bandwidth
         peak = peak_bytes(ours)

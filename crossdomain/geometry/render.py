@@ -123,6 +123,9 @@ def render_labels(camera: PinholeCamera | OrthographicCamera, cam_from_world: Ri
     info = np.iinfo(np.int32)
     if labels.size and (labels.min() < info.min or labels.max() > info.max):
         raise ValidationError("labels: values outside the int32 range")
+    if isinstance(background, bool) or not isinstance(background, (int, np.integer)) \
+            or not info.min <= background <= info.max:
+        raise ValidationError(f"background: expected an int32 label, got {background!r}")
     return _gather(labels.astype(np.int32, copy=False), index, np.int32(background))
 
 

@@ -120,7 +120,7 @@ def points_array(points: Any, *, name: str = "points_in_world") -> np.ndarray:
     by :func:`raise_nonfinite`.
     """
     if isinstance(points, PointCloud):
-        return points.xyz
+        points = points.xyz
     try:
         a = np.asarray(points)
     except Exception as exc:  # ragged lists and the like

@@ -40,6 +40,10 @@ class BridgeConfig:
     min_region_size : regions with fewer points are discarded (the paper's vegetation case).
     min_labelled_points, min_labelled_fraction : evidence a region needs to take a class.
     curvature_feature : ``"surface_variation"`` (l3 / S) or ``"curvature"`` (l1 / S, eq. 3).
+    background_competes : a region keeps its points' own labels when more of them were projected
+        as background than as its winning class. The paper counts only component labels (it
+        assumes masks with very few false positives); with a real segmenter a few stray component
+        labels would otherwise take over a whole ground region.
     rules : quantile filter rules (the paper's by default).
     """
 
@@ -51,6 +55,7 @@ class BridgeConfig:
     min_labelled_points: int = 10
     min_labelled_fraction: float = 0.0
     curvature_feature: str = "surface_variation"
+    background_competes: bool = True
     rules: tuple[FilterRule, ...] = BRIDGE_RULES
 
     def to_dict(self) -> dict:
@@ -115,9 +120,30 @@ def refine_labels(cloud: PointCloud, class_map: ClassMap, *, config: BridgeConfi
                              min_region_size=config.min_region_size, curvature_feature=config.curvature_feature)
     grown = label_regions(regions, labels, min_labelled_points=config.min_labelled_points,
                           min_labelled_fraction=config.min_labelled_fraction)
+    if config.background_competes:
+        grown = _keep_background_regions(regions, labels, grown)
     filtered = apply_filter_rules(grown, features, config.rules, class_map=class_map)
     stages = {"region_growing": np.asarray(grown, np.int32), "filtered": np.asarray(filtered, np.int32)}
     return RefineResult(labels=stages["filtered"], stages=stages, features=features, regions=regions)
+
+
+def _keep_background_regions(regions: np.ndarray, labels: np.ndarray, grown: np.ndarray) -> np.ndarray:
+    """Undo the relabelling of regions where background evidence outnumbers the winning class."""
+    regions = np.asarray(regions)
+    in_region = regions >= 0
+    if not in_region.any():
+        return grown
+    r = regions[in_region]
+    n = int(r.max()) + 1
+    background = np.bincount(r, weights=(np.asarray(labels)[in_region] == 0), minlength=n)
+    winner = np.asarray(grown)[in_region]
+    same = np.bincount(r, weights=(np.asarray(labels)[in_region] == winner) & (winner > 0), minlength=n)
+    overruled = background > same
+    out = np.asarray(grown).copy()
+    revert = in_region.copy()
+    revert[in_region] = overruled[r]
+    out[revert] = np.asarray(labels)[revert]
+    return out
 
 
 @dataclass(eq=False)

@@ -95,13 +95,13 @@ class DepthCamConfig:
     label_outliers : outliers take the segment of their nearest voxel (else -1).
     """
 
-    sor_k: int = 16
+    sor_k: int = 9
     sor_std_ratio: float = 2.0
-    sor_window_px: int = 3
+    sor_window_px: int = 2
     neighbors: str = "auto"
-    voxel_size_m: float = 0.02
+    voxel_size_m: float = 0.03
     graph_k: int = 10
-    max_step_m: float = 0.06
+    max_step_m: float = 0.09
     seed_spacing_m: float = 1.0
     min_seed_density: float = 0.1
     depth_threshold_m: float = 0.25
@@ -372,6 +372,16 @@ def colour_segments(segments: np.ndarray, graph: Any) -> np.ndarray:
     return colours
 
 
+def _band(segments: np.ndarray, graph: Any, rings: int) -> np.ndarray:
+    """(V,) bool: voxels with a graph neighbour in another segment, grown by ``rings`` rings."""
+    rows = graph.rows()
+    n = segments.size
+    band = np.bincount(rows, weights=segments[rows] != segments[graph.indices], minlength=n) > 0
+    for _ in range(rings):
+        band = np.bincount(rows, weights=band[graph.indices], minlength=n) > 0
+    return band
+
+
 def crf_smooth_segments(segments: np.ndarray, graph: Any, *, pairwise_weight: float, iterations: int,
                         unary_smoothing: float, voxel_colors: np.ndarray | None = None,
                         color_sigma: float = 0.15) -> np.ndarray:
@@ -380,50 +390,62 @@ def crf_smooth_segments(segments: np.ndarray, graph: Any, *, pairwise_weight: fl
     The unary evidence of voxel v for segment S (its own or a graph neighbour's) is 1 for its
     own segment without colours, else ``exp(-|c_v - c_S|^2 / (2 color_sigma^2))`` with c_S
     the segment's mean colour, so a voxel leaves its segment for a neighbouring one whose
-    colour it matches better when its neighbours agree.
+    colour it matches better when its neighbours agree. Voxels farther than ``iterations``
+    graph steps from a segment boundary cannot change in that many mean-field updates; the CRF
+    runs on the others only (the boundary band and its rings).
+
+    Examples
+    --------
+    >>> from crossdomain.refine.neighbors import knn_graph
+    >>> xyz = np.arange(7.0)[:, None] * np.array([[1.0, 0, 0]])
+    >>> crf_smooth_segments(np.array([0, 0, 0, 1, 0, 0, 0]), knn_graph(xyz, k=3), pairwise_weight=4.0,
+    ...                     iterations=3, unary_smoothing=0.5).tolist()
+    [0, 0, 0, 0, 0, 0, 0]
     """
     from crossdomain.refine.crf import crf_smooth
 
     if iterations == 0 or pairwise_weight == 0 or segments.size == 0:
         return segments.astype(np.int32)
     colours = colour_segments(segments, graph)
-    own = colours[segments]
     n_colours = int(colours.max()) + 1
     if n_colours < 2:
         return segments.astype(np.int32)
-    votes = np.zeros((segments.size, n_colours), np.float32)
+    band = np.flatnonzero(_band(segments, graph, iterations))
+    sub = graph.subgraph(np.isin(np.arange(segments.size), band, assume_unique=True))
+    own = colours[segments[band]]
+    votes = np.zeros((band.size, n_colours), np.float32)
+    counts = graph.degrees()[band]
+    rows_local = np.repeat(np.arange(band.size), counts)
+    within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    nbr = graph.indices[np.repeat(graph.indptr[band], counts) + within]   # rows start with the voxel itself
     if voxel_colors is None:
-        votes[np.arange(segments.size), own] = 1.0
+        votes[np.arange(band.size), own] = 1.0
     else:
         n_seg = int(segments.max()) + 1
         size = np.bincount(segments, minlength=n_seg).astype(np.float64)
         seg_color = np.stack([np.bincount(segments, voxel_colors[:, a], n_seg) for a in range(voxel_colors.shape[1])],
                              axis=1) / np.maximum(size, 1)[:, None]
-        rows = graph.rows()
-        cand = segments[graph.indices]           # rows start with the voxel itself: its own segment
-        d2 = np.square(voxel_colors[rows] - seg_color[cand]).sum(axis=1)
+        cand = segments[nbr]
+        d2 = np.square(voxel_colors[band[rows_local]] - seg_color[cand]).sum(axis=1)
         affinity = np.exp(-d2 / (2.0 * color_sigma * color_sigma)).astype(np.float32)
-        np.maximum.at(votes, (rows, colours[cand]), affinity)
-    new, _ = crf_smooth(votes, graph, pairwise_weight=pairwise_weight, iterations=iterations,
+        np.maximum.at(votes, (rows_local, colours[cand]), affinity)
+    new, _ = crf_smooth(votes, sub, pairwise_weight=pairwise_weight, iterations=iterations,
                         unary_smoothing=unary_smoothing)
     out = segments.astype(np.int64).copy()
-    changed = np.flatnonzero((new >= 0) & (new != own))
-    if changed.size:
-        counts = graph.degrees()[changed]
-        rows = np.repeat(changed, counts)
-        within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        nbr = graph.indices[np.repeat(graph.indptr[changed], counts) + within]
+    changed = (new >= 0) & (new != own)
+    if changed.any():
+        # the neighbouring segment of the new colour that most neighbours belong to (ties: lower id)
         nbr_seg = segments[nbr]
-        match = colours[nbr_seg] == new[rows]
-        rows, nbr_seg = rows[match], nbr_seg[match]
-        if rows.size:
-            key = rows * (int(segments.max()) + 1) + nbr_seg
-            uniq, count = np.unique(key, return_counts=True)
-            v, s = np.divmod(uniq, int(segments.max()) + 1)
-            best = np.lexsort((s, -count, v))
+        match = changed[rows_local] & (colours[nbr_seg] == new[rows_local])
+        r, sg = rows_local[match], nbr_seg[match]
+        if r.size:
+            n_seg = int(segments.max()) + 1
+            uniq, count = np.unique(r * n_seg + sg, return_counts=True)
+            v, sg = np.divmod(uniq, n_seg)
+            best = np.lexsort((sg, -count, v))
             first = np.ones(best.size, bool)
             first[1:] = v[best][1:] != v[best][:-1]
-            out[v[best][first]] = s[best][first]
+            out[band[v[best][first]]] = sg[best][first]
     return out.astype(np.int32)
 
 

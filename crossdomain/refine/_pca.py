@@ -125,13 +125,14 @@ def _quad(a00, a01, a02, a11, a12, a22, x0, x1, x2, y0, y1, y2):
 
 
 @njit(cache=True, parallel=True)
-def pca_kernel(xyz, indptr, indices, order, up, eigenvalues, normals, counts):
+def pca_kernel(xyz_sorted, indptr, ranks, order, up, eigenvalues, normals, counts):
     """Covariance (divided by the neighbourhood size) and its eigen-decomposition per point.
 
-    Rows are visited in ``order`` (spatial order: neighbours stay in cache). One pass of sums
-    of offsets from the point itself (offsets of the size of the neighbourhood, so survey-sized
-    coordinates lose nothing; the cancellation in E[dd^T] - E[d]E[d]^T is of order
-    eps * radius^2).
+    Points are visited in spatial ``order``: ``xyz_sorted`` is ``xyz[order]`` and ``ranks``
+    the positions of the neighbours in it, so the coordinates read are close in memory.
+    Results go to the caller's row ``order[t]``. One pass of sums of offsets from the point
+    itself (offsets of the size of the neighbourhood, so survey-sized coordinates lose nothing;
+    the cancellation in E[dd^T] - E[d]E[d]^T is of order eps * radius^2).
     """
     n = order.shape[0]
     ux = up[0]
@@ -148,9 +149,9 @@ def pca_kernel(xyz, indptr, indices, order, up, eigenvalues, normals, counts):
                 eigenvalues[i, q] = np.nan
                 normals[i, q] = np.nan
             continue
-        ox = xyz[i, 0]
-        oy = xyz[i, 1]
-        oz = xyz[i, 2]
+        ox = xyz_sorted[t, 0]
+        oy = xyz_sorted[t, 1]
+        oz = xyz_sorted[t, 2]
         sx = 0.0
         sy = 0.0
         sz = 0.0
@@ -161,10 +162,10 @@ def pca_kernel(xyz, indptr, indices, order, up, eigenvalues, normals, counts):
         syz = 0.0
         szz = 0.0
         for q in range(s, e):
-            j = indices[q]
-            dx = xyz[j, 0] - ox
-            dy = xyz[j, 1] - oy
-            dz = xyz[j, 2] - oz
+            j = ranks[q]
+            dx = xyz_sorted[j, 0] - ox
+            dy = xyz_sorted[j, 1] - oy
+            dz = xyz_sorted[j, 2] - oz
             sx += dx
             sy += dy
             sz += dz

@@ -144,7 +144,8 @@ def compute_features(xyz: Any, *, k: int = 20, graph: NeighborGraph | None = Non
     eigenvalues = np.empty((n, 3), dtype=np.float64)
     normals = np.empty((n, 3), dtype=np.float64)
     counts = np.empty(n, dtype=np.int32)
-    _pca.pca_kernel(points, graph.indptr, graph.indices, graph.order, up_unit, eigenvalues, normals, counts)
+    _pca.pca_kernel(np.ascontiguousarray(points[graph.order]), graph.indptr, graph.ranks, graph.order, up_unit,
+                    eigenvalues, normals, counts)
     valid = (counts >= 3) & (eigenvalues[:, 0] > 0)
     eigenvalues[~valid] = np.nan
     normals[~valid] = np.nan

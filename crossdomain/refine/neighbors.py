@@ -29,6 +29,8 @@ class NeighborGraph:
     distances : (nnz,) float32 Euclidean distances in metres, ascending within a row.
     order : (N,) int64 spatial (Z-order) permutation of the rows; kernels visit points in this
         order so that neighbours are hot in cache. Any permutation is correct.
+    ranks : (nnz,) int32 position in ``order`` of each stored neighbour (``inverse(order)[indices]``),
+        so kernels can read per-point data from arrays sorted by ``order``; derived when None.
     k : neighbours per row (the point included) for a kNN graph, else None.
     radius_m : search radius for a radius graph, else None.
 
@@ -47,14 +49,20 @@ class NeighborGraph:
     order: np.ndarray
     k: int | None = None
     radius_m: float | None = None
+    ranks: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = self.indptr.shape[0] - 1
         if self.indptr.ndim != 1 or n < 0 or self.indices.shape != self.distances.shape \
-                or self.indptr[-1] != self.indices.shape[0] or self.order.shape != (n,):
+                or self.indptr[-1] != self.indices.shape[0] or self.order.shape != (n,) \
+                or (self.ranks is not None and self.ranks.shape != self.indices.shape):
             raise ValidationError(
                 f"NeighborGraph: inconsistent arrays (indptr {self.indptr.shape}, indices "
                 f"{self.indices.shape}, distances {self.distances.shape}, order {self.order.shape})")
+        if self.ranks is None:
+            rank = np.empty(n, dtype=np.int32)
+            rank[self.order] = np.arange(n, dtype=np.int32)
+            object.__setattr__(self, "ranks", rank[self.indices])
 
     def __len__(self) -> int:
         return int(self.indptr.shape[0] - 1)
@@ -187,17 +195,18 @@ def knn_graph(xyz: Any, *, k: int = 20) -> NeighborGraph:
     local = xyz - xyz.min(axis=0)
     grid = _Grid(local, _cell_size_for_knn(local, k))
     indices = np.empty((n, k), dtype=np.int32)
+    ranks = np.empty((n, k), dtype=np.int32)
     distances = np.empty((n, k), dtype=np.float32)
     pending = np.empty(n, dtype=np.bool_)
     _grid.knn_kernel(grid.points, grid.order, grid.start, grid.keys, grid.table, grid.bits, grid.h, k,
-                     _grid.block_offsets(1), _grid.MAX_RING, indices, distances, pending)
+                     _grid.block_offsets(1), _grid.MAX_RING, indices, ranks, distances, pending)
     if pending.any():
-        _finish_with_tree(grid, np.flatnonzero(pending), k, indices, distances)
+        _finish_with_tree(grid, np.flatnonzero(pending), k, indices, ranks, distances)
     indptr = np.arange(0, n * k + 1, k, dtype=np.int64)
-    return NeighborGraph(indptr, indices.reshape(-1), distances.reshape(-1), grid.order, k=k)
+    return NeighborGraph(indptr, indices.reshape(-1), distances.reshape(-1), grid.order, k=k, ranks=ranks.reshape(-1))
 
 
-def _finish_with_tree(grid: _Grid, sorted_rows: np.ndarray, k: int, indices: np.ndarray,
+def _finish_with_tree(grid: _Grid, sorted_rows: np.ndarray, k: int, indices: np.ndarray, ranks: np.ndarray,
                       distances: np.ndarray) -> None:
     """Exact kNN by cKDTree for the few points the grid rings did not certify (far outliers)."""
     from scipy.spatial import cKDTree
@@ -209,6 +218,7 @@ def _finish_with_tree(grid: _Grid, sorted_rows: np.ndarray, k: int, indices: np.
         row_j = np.concatenate([[t], j[r][others]])[:k]
         row_d = np.concatenate([[0.0], d[r][others]])[:k]
         indices[grid.order[t]] = grid.order[row_j]
+        ranks[grid.order[t]] = row_j
         distances[grid.order[t]] = row_d
 
 
@@ -253,10 +263,11 @@ def radius_graph(xyz: Any, *, radius_m: float, max_neighbors: int | None = None)
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
     indices = np.empty(indptr[-1], dtype=np.int32)
+    ranks = np.empty(indptr[-1], dtype=np.int32)
     distances = np.empty(indptr[-1], dtype=np.float32)
     _grid.radius_fill_kernel(grid.points, grid.order, grid.start, grid.keys, grid.table, grid.bits, grid.h, r2,
-                             offsets, counts_sorted, indptr, indices, distances)
-    return NeighborGraph(indptr, indices, distances, grid.order, radius_m=r)
+                             offsets, counts_sorted, indptr, indices, ranks, distances)
+    return NeighborGraph(indptr, indices, distances, grid.order, radius_m=r, ranks=ranks)
 
 
 # --- outlier removal ----------------------------------------------------------------------------

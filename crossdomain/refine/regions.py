@@ -54,45 +54,50 @@ def _root(parent, a):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _grow(indptr, indices, order, seeds, cv, valid, tc, tv, min_size):  # pragma: no cover - compiled
+def _grow(indptr, ranks, order, seed_ranks, cv, valid, tc, tv, min_size):  # pragma: no cover - compiled
     """Union-find over the passing pairs, then ids by seed order among components >= min_size.
 
-    ``cv`` (N, 2) float64 holds curvature and verticality side by side (one cache line per
-    neighbour), NaN where the features are invalid (NaN fails every comparison).
+    Works on spatial positions (``cv``, ``valid`` and the union-find forest are sorted by
+    ``order``; ``ranks`` are the neighbours' positions), so memory reads stay local. ``cv``
+    (N, 2) float64 holds curvature and verticality side by side, NaN where the features are
+    invalid (NaN fails every comparison). Returns ids in the caller's row order.
     """
     n = indptr.shape[0] - 1
     parent = np.arange(n)
     for t in range(n):
-        i = order[t]
-        ci = cv[i, 0]
-        vi = cv[i, 1]
-        if not valid[i]:
+        if not valid[t]:
             continue
+        i = order[t]
+        ct = cv[t, 0]
+        vt = cv[t, 1]
         for e in range(indptr[i], indptr[i + 1]):
-            j = indices[e]
-            if abs(ci - cv[j, 0]) < tc and abs(vi - cv[j, 1]) < tv and j != i:
-                a = _root(parent, i)
-                b = _root(parent, j)
+            r = ranks[e]
+            if abs(ct - cv[r, 0]) < tc and abs(vt - cv[r, 1]) < tv and r != t:
+                a = _root(parent, t)
+                b = _root(parent, r)
                 if a != b:
                     parent[max(a, b)] = min(a, b)
     size = np.zeros(n, np.int64)
-    for i in range(n):
-        if valid[i]:
-            size[_root(parent, i)] += 1
+    for t in range(n):
+        if valid[t]:
+            size[_root(parent, t)] += 1
     region = np.full(n, -2, np.int64)
     nxt = 0
-    for t in range(n):
-        r = _root(parent, seeds[t])
-        if valid[seeds[t]] and region[r] == -2:
+    for s in range(n):
+        t = seed_ranks[s]
+        if not valid[t]:
+            continue
+        r = _root(parent, t)
+        if region[r] == -2:
             if size[r] >= min_size:
                 region[r] = nxt
                 nxt += 1
             else:
                 region[r] = -1
     out = np.full(n, -1, np.int32)
-    for i in range(n):
-        if valid[i]:
-            out[i] = region[_root(parent, i)]
+    for t in range(n):
+        if valid[t]:
+            out[order[t]] = region[_root(parent, t)]
     return out
 
 
@@ -145,10 +150,14 @@ def region_growing(xyz: Any, *, graph: NeighborGraph | None = None, features: di
         if np.shape(features[name])[0] != len(points):
             raise ValidationError(f"features[{name!r}]: expected {len(points):,} rows, got {np.shape(features[name])}")
     valid = np.ascontiguousarray(features["valid"], dtype=bool)
-    cv = np.stack([np.asarray(features[curvature_feature], dtype=np.float64),
-                   np.asarray(features["verticality"], dtype=np.float64)], axis=1)
-    cv[~valid] = np.nan
-    return _grow(graph.indptr, graph.indices, graph.order, seed_order(features["planarity"]), cv, valid, tc, tv,
+    order = graph.order
+    cv = np.stack([np.asarray(features[curvature_feature], dtype=np.float64)[order],
+                   np.asarray(features["verticality"], dtype=np.float64)[order]], axis=1)
+    valid_sorted = valid[order]
+    cv[~valid_sorted] = np.nan
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    return _grow(graph.indptr, graph.ranks, order, rank[seed_order(features["planarity"])], cv, valid_sorted, tc, tv,
                  min_size)
 
 
