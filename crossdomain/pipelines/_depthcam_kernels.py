@@ -61,10 +61,10 @@ def window_knn_mean(grid, xyz, offsets, k, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def voxel_ids(cells, ids):  # pragma: no cover - compiled
-    """ids[i] = voxel of the integer cell (N, 3) of point i, numbered in order of first
-    appearance (open-addressing hash); returns the number of voxels."""
-    n = cells.shape[0]
+def voxel_ids(xyz, origin, size_m, ids):  # pragma: no cover - compiled
+    """ids[i] = voxel of point i (cube ``floor((p - origin) / size_m)``), numbered in order of
+    first appearance (open-addressing hash); returns the number of voxels."""
+    n = xyz.shape[0]
     size = 1
     while size < 2 * n:
         size *= 2
@@ -73,7 +73,9 @@ def voxel_ids(cells, ids):  # pragma: no cover - compiled
     table_id = np.full(size, -1, np.int64)
     count = 0
     for i in range(n):
-        a, b, c = cells[i, 0], cells[i, 1], cells[i, 2]
+        a = np.int64(np.floor((xyz[i, 0] - origin[0]) / size_m))
+        b = np.int64(np.floor((xyz[i, 1] - origin[1]) / size_m))
+        c = np.int64(np.floor((xyz[i, 2] - origin[2]) / size_m))
         h = (a * 73856093) ^ (b * 19349663) ^ (c * 83492791)
         slot = (h ^ (h >> 17)) & mask
         while True:
@@ -89,6 +91,23 @@ def voxel_ids(cells, ids):  # pragma: no cover - compiled
                 break
             slot = (slot + 1) & mask
     return count
+
+
+@njit(cache=True)
+def voxel_means(ids, n_voxels, values):  # pragma: no cover - compiled
+    """(V, C) mean of the rows of ``values`` (N, C) per voxel id, and (V,) counts."""
+    n, m = values.shape
+    sums = np.zeros((n_voxels, m))
+    counts = np.zeros(n_voxels)
+    for i in range(n):
+        v = ids[i]
+        counts[v] += 1.0
+        for a in range(m):
+            sums[v, a] += values[i, a]
+    for v in range(n_voxels):
+        for a in range(m):
+            sums[v, a] /= counts[v]
+    return sums, counts
 
 
 @njit(cache=True, parallel=True)

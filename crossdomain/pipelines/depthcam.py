@@ -287,12 +287,12 @@ def voxelize(xyz: np.ndarray, voxel_size_m: float) -> tuple[np.ndarray, int]:
 
     if len(xyz) == 0:
         return np.zeros(0, np.int64), 0
-    cells = np.floor((xyz - xyz.min(axis=0)) / voxel_size_m)
-    if cells.max() >= 2.0 ** 40:
+    lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+    if ((hi - lo) / voxel_size_m).max() >= 2.0 ** 40:
         raise ValidationError(f"voxel_size_m: {voxel_size_m} m is too small for a cloud of extent "
-                              f"{(xyz.max(axis=0) - xyz.min(axis=0)).round(3).tolist()} m")
+                              f"{(hi - lo).round(3).tolist()} m")
     ids = np.empty(len(xyz), np.int64)
-    n = K.voxel_ids(cells.astype(np.int64), ids)
+    n = K.voxel_ids(np.ascontiguousarray(xyz, dtype=np.float64), lo, float(voxel_size_m), ids)
     return ids, int(n)
 
 
@@ -511,7 +511,6 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     if (depth <= 0).any():
         raise ValidationError(f"cloud: {(depth <= 0).sum():,} points are on or behind the camera plane (depth <= 0)")
     colors = cloud.fields.get("colors")
-    colors01 = None if colors is None else colors.astype(np.float64) / 255.0
 
     # 1. statistical outlier removal
     grid = None
@@ -534,12 +533,10 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     if n_vox < config.graph_k:
         raise ValidationError(f"cloud: {n_vox} voxels of {config.voxel_size_m} m after outlier removal; "
                               f"expected at least graph_k = {config.graph_k}")
-    counts = np.bincount(voxel_kept, minlength=n_vox).astype(np.float64)
-    centroids = np.stack([np.bincount(voxel_kept, xyz[kept, a], n_vox) for a in range(3)], axis=1) / counts[:, None]
-    vdepth = np.bincount(voxel_kept, depth[kept], n_vox) / counts
-    vcolor = None
-    if colors01 is not None:
-        vcolor = np.stack([np.bincount(voxel_kept, colors01[kept, a], n_vox) for a in range(3)], axis=1) / counts[:, None]
+    columns = [xyz[kept], depth[kept, None]] + ([] if colors is None else [colors[kept] / 255.0])
+    means, counts = K.voxel_means(voxel_kept, n_vox, np.ascontiguousarray(np.hstack(columns)))
+    centroids, vdepth = np.ascontiguousarray(means[:, :3]), means[:, 3]
+    vcolor = None if colors is None else np.ascontiguousarray(means[:, 4:7])
     timings["voxel_grid"] = time.perf_counter() - t
 
     # 3-4. graph, normalised density, seeds

@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
 from crossdomain.core.errors import ValidationError
@@ -155,7 +156,6 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
         raise ValidationError(f"abs_tol_m, rel_tol: expected values >= 0, got {abs_tol_m}, {rel_tol}")
     proj = project_points(camera, cam_from_world, points_in_world)
     rows, cols, depth, valid = proj.rows, proj.cols, proj.depth, proj.valid
-    inside = np.flatnonzero(valid)
     if radius_px is None:
         if spacing is None:
             raise ValidationError("spacing: required when radius_px is None (automatic splat radius)")
@@ -167,35 +167,70 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
             gaps = focal * spacing.spacing_m[in_view] / depth[spacing.index[in_view]].astype(np.float64)
         radius_px = auto_radius_px(gaps, max_radius_px=max_radius_px)
     zb = zbuffer(camera, cam_from_world, points_in_world, radius_px=int(radius_px))
-    r, c, d = rows[inside], cols[inside], depth[inside].astype(np.float64)
-    tol = abs_tol_m + rel_tol * d
-    cos_incidence = None
+    focal = float(getattr(camera, "fx", 0.0))
     if normals is not None:
-        normals = np.asarray(normals)
-        if normals.shape != points_in_world.shape:
-            raise ValidationError(f"normals: expected shape {points_in_world.shape}, got {normals.shape}")
-        rays = points_in_world[inside] - cam_from_world.center
-        rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-12)
-        cos_incidence = np.abs(np.einsum("ij,ij->i", rays, normals[inside].astype(np.float64)))
-        focal = getattr(camera, "fx", None)
-        if radius_px and focal is not None:
-            winner = zb.index[r, c]
-            same = np.abs(np.einsum("ij,ij->i", normals[winner].astype(np.float64),
-                                    normals[inside].astype(np.float64))) >= np.cos(np.deg2rad(SAME_SURFACE_DEG))
-            with np.errstate(divide="ignore"):
-                tan = np.sqrt(np.maximum(1.0 - cos_incidence ** 2, 0.0)) / cos_incidence
-            tol = tol + same * (radius_px * d / focal * np.minimum(tan, MAX_SLOPE))
-    seen = d <= zb.depth[r, c] + tol
-    idx = inside[seen]
-    r, c, d = r[seen], c[seen], d[seen]
-    labels = np.asarray(label_image)[r, c].astype(np.int32)
-    weights = np.ones(idx.size)
-    if confidence_image is not None:
-        weights *= np.clip(np.asarray(confidence_image, dtype=np.float64)[r, c], 0.0, 1.0)
-    if incidence_weighting:
-        if cos_incidence is None:
-            raise ValidationError("normals: required for incidence_weighting (compute them with crossdomain.refine)")
-        weights *= cos_incidence[seen]
-    if distance_scale_m is not None:
-        weights /= 1.0 + (d / float(distance_scale_m)) ** 2
-    return ViewVotes(point_index=idx.astype(np.int64), labels=labels, weights=weights, radius_px=int(radius_px))
+        normals = np.ascontiguousarray(normals, dtype=np.float32)
+        if normals.shape != np.shape(points_in_world):
+            raise ValidationError(f"normals: expected shape {np.shape(points_in_world)}, got {normals.shape}")
+    elif incidence_weighting:
+        raise ValidationError("normals: required for incidence_weighting (compute them with crossdomain.refine)")
+    conf = np.zeros((0, 0), np.float32) if confidence_image is None else \
+        np.ascontiguousarray(confidence_image, dtype=np.float32)
+    idx, labels, weights = _visible_votes(
+        np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid, zb.depth, zb.index,
+        np.ascontiguousarray(label_image, dtype=np.int32), conf,
+        np.zeros((0, 3), np.float32) if normals is None else normals, cam_from_world.center.astype(np.float64),
+        int(radius_px), focal, float(abs_tol_m), float(rel_tol), float(np.cos(np.deg2rad(SAME_SURFACE_DEG))),
+        MAX_SLOPE, bool(incidence_weighting), -1.0 if distance_scale_m is None else float(distance_scale_m))
+    return ViewVotes(point_index=idx, labels=labels, weights=weights, radius_px=int(radius_px))
+
+
+@numba.njit(cache=True, nogil=True)
+def _visible_votes(points, rows, cols, depth, valid, zdepth, zindex, label_image, conf, normals, centre, radius,
+                   focal, abs_tol, rel_tol, cos_same, max_slope, incidence_weighting, distance_scale):  # pragma: no cover
+    """One pass over the points: visibility (with the slope allowance), label and weight."""
+    n = rows.shape[0]
+    has_normals = normals.shape[0] == n
+    has_conf = conf.shape[0] > 0
+    idx = np.empty(n, np.int64)
+    out_labels = np.empty(n, np.int32)
+    out_weights = np.empty(n, np.float64)
+    m = 0
+    for i in range(n):
+        if not valid[i]:
+            continue
+        r, c = rows[i], cols[i]
+        d = np.float64(depth[i])
+        tol = abs_tol + rel_tol * d
+        cos_inc = 1.0
+        if has_normals:
+            rx = points[i, 0] - centre[0]
+            ry = points[i, 1] - centre[1]
+            rz = points[i, 2] - centre[2]
+            norm = np.sqrt(rx * rx + ry * ry + rz * rz)
+            if norm > 1e-12:
+                cos_inc = abs(rx * normals[i, 0] + ry * normals[i, 1] + rz * normals[i, 2]) / norm
+            if radius > 0 and focal > 0:
+                w = zindex[r, c]
+                if w >= 0:
+                    same = abs(normals[w, 0] * normals[i, 0] + normals[w, 1] * normals[i, 1]
+                               + normals[w, 2] * normals[i, 2])
+                    if same >= cos_same:
+                        tan = max_slope
+                        if cos_inc > 0:
+                            tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
+                        tol += radius * d / focal * tan
+        if d > zdepth[r, c] + tol:
+            continue
+        weight = 1.0
+        if has_conf:
+            weight *= min(max(np.float64(conf[r, c]), 0.0), 1.0)
+        if incidence_weighting:
+            weight *= cos_inc
+        if distance_scale > 0:
+            weight /= 1.0 + (d / distance_scale) ** 2
+        idx[m] = i
+        out_labels[m] = label_image[r, c]
+        out_weights[m] = weight
+        m += 1
+    return idx[:m].copy(), out_labels[:m].copy(), out_weights[:m].copy()
