@@ -72,10 +72,14 @@ def voxel_ids(xyz, origin, size_m, ids):  # pragma: no cover - compiled
     table_key = np.empty((size, 3), np.int64)
     table_id = np.full(size, -1, np.int64)
     count = 0
+    la, lb, lc, lid = np.int64(-1), np.int64(-1), np.int64(-1), np.int64(-1)
     for i in range(n):
         a = np.int64(np.floor((xyz[i, 0] - origin[0]) / size_m))
         b = np.int64(np.floor((xyz[i, 1] - origin[1]) / size_m))
         c = np.int64(np.floor((xyz[i, 2] - origin[2]) / size_m))
+        if a == la and b == lb and c == lc:  # consecutive points (pixels of a row) share voxels
+            ids[i] = lid
+            continue
         h = (a * 73856093) ^ (b * 19349663) ^ (c * 83492791)
         slot = (h ^ (h >> 17)) & mask
         while True:
@@ -90,24 +94,34 @@ def voxel_ids(xyz, origin, size_m, ids):  # pragma: no cover - compiled
                 ids[i] = t
                 break
             slot = (slot + 1) & mask
+        la, lb, lc, lid = a, b, c, ids[i]
     return count
 
 
 @njit(cache=True)
-def voxel_means(ids, n_voxels, values):  # pragma: no cover - compiled
-    """(V, C) mean of the rows of ``values`` (N, C) per voxel id, and (V,) counts."""
-    n, m = values.shape
-    sums = np.zeros((n_voxels, m))
+def voxel_means(rows, ids, n_voxels, xyz, depth, colors):  # pragma: no cover - compiled
+    """Per voxel: mean xyz (V, 3), mean depth (V,), mean colour / 255 (V, 3) (zeros when
+    ``colors`` has no rows) and the point count (V,), over the points ``rows`` with voxel ``ids``."""
+    centroids = np.zeros((n_voxels, 3))
+    vdepth = np.zeros(n_voxels)
+    vcolor = np.zeros((n_voxels, 3))
     counts = np.zeros(n_voxels)
-    for i in range(n):
-        v = ids[i]
+    has_colors = colors.shape[0] > 0
+    for t in range(rows.shape[0]):
+        i = rows[t]
+        v = ids[t]
         counts[v] += 1.0
-        for a in range(m):
-            sums[v, a] += values[i, a]
+        vdepth[v] += depth[i]
+        for a in range(3):
+            centroids[v, a] += xyz[i, a]
+            if has_colors:
+                vcolor[v, a] += colors[i, a]
     for v in range(n_voxels):
-        for a in range(m):
-            sums[v, a] /= counts[v]
-    return sums, counts
+        vdepth[v] /= counts[v]
+        for a in range(3):
+            centroids[v, a] /= counts[v]
+            vcolor[v, a] /= 255.0 * counts[v]
+    return centroids, vdepth, vcolor, counts
 
 
 @njit(cache=True, parallel=True)

@@ -533,10 +533,10 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     if n_vox < config.graph_k:
         raise ValidationError(f"cloud: {n_vox} voxels of {config.voxel_size_m} m after outlier removal; "
                               f"expected at least graph_k = {config.graph_k}")
-    columns = [xyz[kept], depth[kept, None]] + ([] if colors is None else [colors[kept] / 255.0])
-    means, counts = K.voxel_means(voxel_kept, n_vox, np.ascontiguousarray(np.hstack(columns)))
-    centroids, vdepth = np.ascontiguousarray(means[:, :3]), means[:, 3]
-    vcolor = None if colors is None else np.ascontiguousarray(means[:, 4:7])
+    centroids, vdepth, vcolor, counts = K.voxel_means(kept, voxel_kept, n_vox, xyz, np.ascontiguousarray(depth),
+                                                      np.zeros((0, 3), np.uint8) if colors is None else colors)
+    if colors is None:
+        vcolor = None
     timings["voxel_grid"] = time.perf_counter() - t
 
     # 3-4. graph, normalised density, seeds

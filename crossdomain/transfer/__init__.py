@@ -16,6 +16,8 @@ _EXPORTS = {
     "view_votes": "crossdomain.transfer.visibility",
     "point_spacing": "crossdomain.transfer.visibility",
     "auto_radius_px": "crossdomain.transfer.visibility",
+    "merge_instances": "crossdomain.transfer.instances",
+    "InstanceResult": "crossdomain.transfer.instances",
 }
 
 __all__ = sorted(_EXPORTS)

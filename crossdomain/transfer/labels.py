@@ -30,6 +30,8 @@ class TransferConfig:
     distance_scale_m : down-weight far views by ``1 / (1 + (depth / scale)^2)``; None = off.
     min_votes : total vote weight a point needs for a label.
     min_agreement : share of the votes the winner needs, in [0, 1].
+    instance_min_iou : overlap two views' instances of one class need to be merged into one
+        object (instance segmenters only; :mod:`crossdomain.transfer.instances`).
     """
 
     radius_px: int | None = None
@@ -41,6 +43,7 @@ class TransferConfig:
     distance_scale_m: float | None = None
     min_votes: float = 1.0
     min_agreement: float = 0.5
+    instance_min_iou: float = 0.25
 
     def __post_init__(self) -> None:
         if self.weighting not in ("uniform", "confidence"):
@@ -115,11 +118,13 @@ def _image_source(images: Any) -> Callable[[Any], tuple[np.ndarray | None, Path 
 
 def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Iterable[Any], segmenter: Any,
                      images: Any, *, config: TransferConfig = TransferConfig(), normals: np.ndarray | None = None,
-                     spacing: PointSpacing | None = None, progress: bool = True) -> list[ViewReport]:
+                     spacing: PointSpacing | None = None, progress: bool = True,
+                     instances: list | None = None) -> list[ViewReport]:
     """Segment each view's photo and add its votes to ``table`` (in place).
 
     Views whose names ``table.views_done`` already lists are skipped, so a saved table resumes
-    where it stopped.
+    where it stopped. When ``instances`` is a list, the instance masks of each segmentation are
+    lifted to the points too and appended to it (see :mod:`crossdomain.transfer.instances`).
 
     ``views`` are objects with ``name``, ``camera`` and ``cam_from_world`` (``crossdomain.io.cameras.RigView``,
     synthetic views, ...). ``images`` is a folder holding ``view.name`` files or a mapping from
@@ -164,6 +169,10 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
             warnings.warn(f"view {view.name!r} sees no point of the cloud: check its pose and camera", stacklevel=2)
         table.add(vv.point_index, vv.labels, vv.weights)
         table.views_done.append(view.name)
+        if instances is not None and seg.instances:
+            from crossdomain.transfer.instances import lift_instances
+            instances.append(lift_instances(view, seg, points_in_world, radius_px=vv.radius_px, normals=normals,
+                                            abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol))
         reports.append(ViewReport(view.name, int(vv.point_index.size), int((vv.labels >= 0).sum()), vv.radius_px))
     return reports
 
@@ -188,19 +197,24 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     -------
     TransferResult whose cloud holds every input point with ``labels`` (int32, -1 where no view
     gave enough evidence), ``confidence`` (winner's vote share), ``votes`` (total weight) and
-    ``views`` (number of views that saw the point).
+    ``views`` (number of views that saw the point), and ``instance`` (int32 object id, -1 for
+    none) when the segmenter returns instance masks.
     """
     if table is None:
         table = VoteTable(len(cloud), len(segmenter.class_map))
     elif table.num_points != len(cloud):
         raise ValidationError(f"table: holds {table.num_points:,} points, the cloud {len(cloud):,}")
     normals = cloud.fields.get("normals")
+    lifted: list = []
     reports = accumulate_views(table, cloud.xyz, views, segmenter, images, config=config, normals=normals,
-                               progress=progress)
+                               progress=progress, instances=lifted)
     res = table.resolve(min_votes=config.min_votes, min_agreement=config.min_agreement)
     out = cloud.copy()
     out.set_field("labels", res.labels)
     out.set_field("confidence", res.confidence)
     out.set_field("votes", res.votes)
     out.set_field("views", res.views)
+    if lifted:
+        from crossdomain.transfer.instances import merge_lifted
+        out.set_field("instance", merge_lifted(len(cloud), lifted, min_iou=config.instance_min_iou).instance)
     return TransferResult(cloud=out, table=table, views=reports)

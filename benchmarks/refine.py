@@ -1,0 +1,294 @@
+"""Benchmark: kNN graph, PCA features and region growing, ours against the peers in one process.
+
+    python benchmarks/refine.py [--points 1000000] [--big 10000000] [--repeats 2] [--order shuffled]
+
+On the same synthetic survey (ground, walls, columns, vegetation; UTM-sized coordinates), k = 20:
+
+1. kNN graph: ours (``knn_graph``, numba grid) vs scipy ``cKDTree`` (``workers=-1``), pgeof's
+   nanoflann ``knn_search`` and Open3D's ``core.nns`` where installed.
+2. Features including the kNN: ours vs pgeof (``knn_search`` + ``compute_features``),
+   jakteristics (radius search, radius = our median 20-NN distance), Open3D
+   ``estimate_covariances`` + NumPy, and plain NumPy (cKDTree + batched ``eigh``).
+3. Features on a given graph: ours vs pgeof ``compute_features`` on the same CSR.
+4. Region growing: ours (kNN + features + growth, and the growth alone) vs cKDTree + NumPy
+   edge filter + ``scipy.sparse.csgraph.connected_components`` on our features.
+5. ``--big`` points (default 10M): ours only, end to end.
+
+Prints seconds (best of ``--repeats``, after a warm-up that compiles), million points per
+second, the peak resident memory above the stage's start (sampled every 5 ms) and the ratio
+peer / ours (> 1: ours is faster). ``--order sorted`` feeds the points in spatial order (as
+scanners roughly deliver them); ``shuffled`` is the worst case for every implementation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import gc
+import os
+import threading
+import time
+
+import numpy as np
+
+from crossdomain.refine import compute_features, knn_graph, region_growing
+
+K = 20
+
+
+def scene(n: int, seed: int = 0) -> np.ndarray:
+    """A bridge-like survey of n points: half ground, a wall, columns and vegetation clumps."""
+    rng = np.random.default_rng(seed)
+    s = np.sqrt(n / 1e6)
+    n_ground, n_wall, n_col = n // 2, n // 4, n // 8
+    n_veg = n - n_ground - n_wall - n_col
+    ground = np.c_[rng.uniform(0, 100 * s, n_ground), rng.uniform(0, 50 * s, n_ground), rng.normal(0, 0.005, n_ground)]
+    wall = np.c_[rng.uniform(0, 100 * s, n_wall), rng.normal(20 * s, 0.005, n_wall), rng.uniform(0, 25 * s, n_wall)]
+    theta = rng.uniform(0, 2 * np.pi, n_col)
+    which = rng.integers(0, 4, n_col)
+    cx, cy = 20 * s + 20 * s * which, 35 * s
+    col = np.c_[cx + 1.5 * np.cos(theta), cy + 1.5 * np.sin(theta), rng.uniform(0, 15 * s, n_col)]
+    centres = rng.uniform([0, 0, 1], [100 * s, 50 * s, 4], size=(max(1, n_veg // 20_000), 3))
+    veg = centres[rng.integers(0, len(centres), n_veg)] + rng.normal(0, [1.5, 1.5, 1.0], (n_veg, 3))
+    xyz = np.concatenate([ground, wall, col, veg]) + np.array([455_000.0, 5_400_000.0, 500.0])
+    return xyz[rng.permutation(n)]
+
+
+class PeakRSS:
+    """Peak resident set size above the value at entry, sampled by a thread (MB)."""
+
+    def __enter__(self):
+        self._page = os.sysconf("SC_PAGE_SIZE")
+        self.start = self.peak = self._rss()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+        return self
+
+    def _rss(self) -> int:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * self._page
+
+    def _run(self):
+        while not self._stop.is_set():
+            self.peak = max(self.peak, self._rss())
+            time.sleep(0.005)
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, self._rss())
+
+    @property
+    def mb(self) -> float:
+        return (self.peak - self.start) / 2 ** 20
+
+
+def _fixed_mmap_threshold() -> None:
+    """Make glibc hand every block >= 128 kB straight back to the system when freed, so that
+    the RSS peak of one stage is not hidden by memory an earlier stage freed into the heap."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 128 * 1024)  # M_MMAP_THRESHOLD (also stops its dynamic growth)
+        libc.mallopt(-1, 128 * 1024)  # M_TRIM_THRESHOLD
+    except OSError:
+        pass
+
+
+def measure(fn, repeats: int) -> tuple[float, float]:
+    best, peak = np.inf, 0.0
+    for _ in range(repeats):
+        gc.collect()
+        with PeakRSS() as mem:
+            t = time.perf_counter()
+            result = fn()
+            dt = time.perf_counter() - t
+            del result
+        best, peak = min(best, dt), max(peak, mem.mb)
+    return best, peak
+
+
+# --- peers ------------------------------------------------------------------------------------
+
+def ckdtree_knn(xyz):
+    from scipy.spatial import cKDTree
+    return cKDTree(xyz).query(xyz, k=K, workers=-1)
+
+
+def pgeof_knn(xyz):
+    import pgeof
+    local = (xyz - xyz.mean(axis=0)).astype(np.float32)
+    return pgeof.knn_search(local, local, K)
+
+
+def pgeof_features(xyz):
+    import pgeof
+    local = (xyz - xyz.mean(axis=0)).astype(np.float32)
+    nn, _ = pgeof.knn_search(local, local, K)
+    ptr = np.arange(0, nn.size + 1, K, dtype=np.uint32)
+    return pgeof.compute_features(local, nn.ravel(), ptr)
+
+
+def open3d_knn(xyz):
+    import open3d as o3d
+    local = o3d.core.Tensor((xyz - xyz.mean(axis=0)).astype(np.float32))
+    nns = o3d.core.nns.NearestNeighborSearch(local)
+    nns.knn_index()
+    return nns.knn_search(local, K)
+
+
+def numpy_features_from_covariances(cov: np.ndarray) -> dict:
+    w, v = np.linalg.eigh(cov)
+    l3, l2, l1 = w[:, 0], w[:, 1], w[:, 2]
+    normal = v[:, :, 0]
+    return {"planarity": (l2 - l3) / l1, "linearity": (l1 - l2) / l1, "surface_variation": l3 / (l1 + l2 + l3),
+            "verticality": np.degrees(np.arccos(np.abs(normal[:, 2])))}
+
+
+def open3d_features(xyz):
+    import open3d as o3d
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz - xyz.mean(axis=0)))
+    pc.estimate_covariances(o3d.geometry.KDTreeSearchParamKNN(K))
+    return numpy_features_from_covariances(np.asarray(pc.covariances))
+
+
+def numpy_features(xyz):
+    from scipy.spatial import cKDTree
+    local = xyz - xyz.mean(axis=0)
+    _, idx = cKDTree(local).query(local, k=K, workers=-1)
+    cov = np.empty((len(xyz), 3, 3))
+    for start in range(0, len(xyz), 200_000):  # chunks keep the (n, k, 3) gather bounded
+        nb = local[idx[start:start + 200_000]]
+        nb -= nb.mean(axis=1, keepdims=True)
+        cov[start:start + 200_000] = np.einsum("nki,nkj->nij", nb, nb) / K
+    return numpy_features_from_covariances(cov)
+
+
+def jakteristics_features(xyz, radius):
+    import jakteristics
+    local = np.ascontiguousarray(xyz - xyz.mean(axis=0))
+    return jakteristics.compute_features(local, search_radius=radius, max_k_neighbors=4 * K,
+                                         feature_names=["planarity", "linearity", "surface_variation", "verticality",
+                                                        "nx", "ny", "nz"])
+
+
+def csgraph_regions(xyz, features, tc=0.01, tv=5.0):
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+    _, idx = cKDTree(xyz).query(xyz, k=K, workers=-1)
+    rows = np.repeat(np.arange(len(xyz)), K)
+    cols = idx.ravel()
+    c, v = features["surface_variation"], features["verticality"]
+    ok = (np.abs(c[rows] - c[cols]) < tc) & (np.abs(v[rows] - v[cols]) < tv) & (rows != cols)
+    m = csr_matrix((np.ones(int(ok.sum()), np.int8), (rows[ok], cols[ok])), shape=(len(xyz), len(xyz)))
+    return connected_components(m, directed=True, connection="weak")
+
+
+# --- main -------------------------------------------------------------------------------------
+
+def available(name: str) -> bool:
+    try:
+        __import__(name)
+        return True
+    except ImportError:
+        return False
+
+
+def report(stage: str, rows: list[tuple[str, float, float]], n: int) -> None:
+    ours = rows[0][1]
+    print(f"\n{stage} ({n:,} points)")
+    print(f"  {'implementation':44s} {'seconds':>8s} {'Mpts/s':>7s} {'peak MB':>8s} {'peer/ours':>9s}")
+    for name, sec, mb in rows:
+        ratio = "" if name.startswith("ours") else f"{sec / ours:9.2f}"
+        print(f"  {name:44s} {sec:8.2f} {n / sec / 1e6:7.2f} {mb:8.0f} {ratio}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--points", type=int, default=1_000_000)
+    ap.add_argument("--big", type=int, default=10_000_000, help="points of the ours-only run (0: skip)")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--order", choices=("shuffled", "sorted"), default="shuffled")
+    ap.add_argument("--skip-slow-peers", action="store_true", help="skip cKDTree-based and Open3D peers")
+    args = ap.parse_args()
+    n, rep = args.points, args.repeats
+    _fixed_mmap_threshold()
+
+    warm = scene(20_000, seed=1)  # compile the kernels outside the timings
+    g = knn_graph(warm, k=K)
+    region_growing(warm, graph=g, features=compute_features(warm, graph=g))
+
+    xyz = scene(n)
+    if args.order == "sorted":
+        xyz = np.ascontiguousarray(xyz[knn_graph(xyz, k=1).order])
+    print(f"scene: {n:,} points, order {args.order}, k = {K}, {os.cpu_count()} CPUs")
+    graph = knn_graph(xyz, k=K)
+    feats = compute_features(xyz, graph=graph)
+
+    rows = [("ours knn_graph", *measure(lambda: knn_graph(xyz, k=K), rep))]
+    if not args.skip_slow_peers:
+        rows.append(("scipy cKDTree build + query (workers=-1)", *measure(lambda: ckdtree_knn(xyz), rep)))
+    if available("pgeof"):
+        rows.append(("pgeof knn_search (nanoflann, float32)", *measure(lambda: pgeof_knn(xyz), rep)))
+    if available("open3d") and not args.skip_slow_peers:
+        rows.append(("open3d core.nns knn_search (float32)", *measure(lambda: open3d_knn(xyz), rep)))
+    report("1. kNN graph", rows, n)
+
+    rows = [("ours knn_graph + compute_features", *measure(lambda: compute_features(xyz, k=K), rep))]
+    if available("pgeof"):
+        rows.append(("pgeof knn_search + compute_features", *measure(lambda: pgeof_features(xyz), rep)))
+    if available("jakteristics"):
+        radius = float(np.median(graph.as_dense()[1][:, -1]))
+        rows.append((f"jakteristics radius {radius:.3f} m", *measure(lambda: jakteristics_features(xyz, radius), rep)))
+    if available("open3d") and not args.skip_slow_peers:
+        rows.append(("open3d estimate_covariances + numpy eigh", *measure(lambda: open3d_features(xyz), rep)))
+    if not args.skip_slow_peers:
+        rows.append(("numpy: cKDTree + gather + batched eigh", *measure(lambda: numpy_features(xyz), rep)))
+    report("2. features including the kNN", rows, n)
+
+    rows = [("ours compute_features(graph=...)", *measure(lambda: compute_features(xyz, graph=graph), rep))]
+    if available("pgeof"):
+        import pgeof
+        local = (xyz - xyz.mean(axis=0)).astype(np.float32)
+        nn, ptr = graph.indices.astype(np.uint32), graph.indptr.astype(np.uint32)
+        rows.append(("pgeof compute_features (same CSR)", *measure(lambda: pgeof.compute_features(local, nn, ptr), rep)))
+    report("3. features on a given graph", rows, n)
+
+    def ours_end_to_end(points):
+        g = knn_graph(points, k=K)
+        return region_growing(points, graph=g, features=compute_features(points, graph=g))
+
+    rows = [("ours knn + features + region_growing", *measure(lambda: ours_end_to_end(xyz), rep)),
+            ("ours region_growing alone (graph, features)",
+             *measure(lambda: region_growing(xyz, graph=graph, features=feats), rep))]
+    if not args.skip_slow_peers:
+        rows.append(("cKDTree + edge filter + csgraph components", *measure(lambda: csgraph_regions(xyz, feats), rep)))
+    report("4. region growing", rows, n)
+    ids = region_growing(xyz, graph=graph, features=feats)
+    print(f"  regions: {ids.max() + 1}, points in none: {(ids < 0).mean():.1%}")
+
+    if args.big:
+        del graph, feats
+        big = scene(args.big, seed=2)
+        if args.order == "sorted":
+            big = np.ascontiguousarray(big[knn_graph(big, k=1).order])
+        stages = {}
+        with PeakRSS() as mem:
+            t = time.perf_counter()
+            g = knn_graph(big, k=K)
+            stages["knn_graph"] = time.perf_counter() - t
+            t = time.perf_counter()
+            f = compute_features(big, graph=g)
+            stages["compute_features"] = time.perf_counter() - t
+            t = time.perf_counter()
+            region_growing(big, graph=g, features=f)
+            stages["region_growing"] = time.perf_counter() - t
+        total = sum(stages.values())
+        print(f"\n5. ours at {args.big:,} points (one run): "
+              + ", ".join(f"{k} {v:.1f} s" for k, v in stages.items())
+              + f"; total {total:.1f} s ({args.big / total / 1e6:.2f} Mpts/s), peak +{mem.mb:,.0f} MB")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,145 @@
+"""Instance masks lifted to points and merged across views.
+
+Each view's instance masks become a per-pixel instance image (where masks overlap, the
+higher-scoring instance wins) and are looked up at the points the view sees, exactly like
+semantic labels (:func:`~crossdomain.transfer.visibility.view_votes`). Every (view, instance)
+pair then covers a set of points. The merge rule: two instances of **the same class** from
+different views are one object when their point sets overlap with an intersection over union of
+at least ``min_iou`` (default 0.25); objects are the connected components of that relation. A point
+takes the object that most of its views assign it to (ties: the smaller object id), and -1 when
+no view put it in an instance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from crossdomain.core.errors import ValidationError
+from crossdomain.core.segmentation import Segmentation
+from crossdomain.transfer.visibility import PointSpacing, point_spacing, view_votes
+
+
+@dataclass(eq=False)
+class InstanceResult:
+    """instance (N,) int32 object id per point (-1: none), instance_class (K,) int32 class of each
+    object, instance_score (K,) float32 mean detector score of its masks."""
+
+    instance: np.ndarray
+    instance_class: np.ndarray
+    instance_score: np.ndarray
+
+
+def instance_image(seg: Segmentation, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) int32 index into ``seg.instances``, -1 where no mask; higher scores win overlaps."""
+    out = np.full(shape, -1, np.int32)
+    best = np.full(shape, -np.inf, np.float32)
+    for k, inst in enumerate(seg.instances):
+        m = np.asarray(inst.mask, dtype=bool)
+        if m.shape != tuple(shape):
+            raise ValidationError(f"instance mask {k}: shape {m.shape}, expected {tuple(shape)}")
+        take = m & (inst.score > best)
+        out[take] = k
+        best[take] = inst.score
+    return out
+
+
+@dataclass(frozen=True)
+class LiftedInstances:
+    """The instances of one view at the points it sees: point_index (M,), local instance id (M,)
+    into ``classes`` / ``scores`` (K,) of that view."""
+
+    point_index: np.ndarray
+    local_id: np.ndarray
+    classes: np.ndarray
+    scores: np.ndarray
+
+
+def lift_instances(view: Any, seg: Segmentation, points_in_world: np.ndarray, *, radius_px: int | None = None,
+                   spacing: PointSpacing | None = None, normals: np.ndarray | None = None,
+                   abs_tol_m: float = 0.02, rel_tol: float = 0.005) -> LiftedInstances:
+    """Look one view's instance image up at the points the view sees (same visibility as labels)."""
+    shape = (view.camera.height, view.camera.width)
+    vv = view_votes(view.camera, view.cam_from_world, points_in_world, instance_image(seg, shape),
+                    radius_px=radius_px, spacing=spacing, normals=normals, abs_tol_m=abs_tol_m, rel_tol=rel_tol)
+    hit = vv.labels >= 0
+    return LiftedInstances(vv.point_index[hit], vv.labels[hit].astype(np.int64),
+                           np.array([int(i.label) for i in seg.instances], np.int32),
+                           np.array([float(i.score) for i in seg.instances], np.float32))
+
+
+def merge_instances(num_points: int, views: Sequence[Any], segmentations: Mapping[str, Segmentation],
+                    points_in_world: np.ndarray, *, min_iou: float = 0.25, radius_px: int | None = None,
+                    spacing: PointSpacing | None = None, normals: np.ndarray | None = None,
+                    abs_tol_m: float = 0.02, rel_tol: float = 0.005) -> InstanceResult:
+    """Per-point object ids from the instance masks of several views (rule in the module docstring).
+
+    Parameters
+    ----------
+    num_points : N.
+    views : objects with ``name``, ``camera``, ``cam_from_world``.
+    segmentations : view name -> Segmentation with ``instances``.
+    points_in_world : (N, 3) float64.
+    min_iou : overlap two same-class instances need to be merged, in (0, 1].
+    """
+    if not 0 < min_iou <= 1:
+        raise ValidationError(f"min_iou: expected a value in (0, 1], got {min_iou}")
+    if radius_px is None and spacing is None:
+        spacing = point_spacing(points_in_world)
+    lifted = [lift_instances(v, segmentations[v.name], points_in_world, radius_px=radius_px, spacing=spacing,
+                             normals=normals, abs_tol_m=abs_tol_m, rel_tol=rel_tol)
+              for v in views if v.name in segmentations and segmentations[v.name].instances]
+    return merge_lifted(num_points, lifted, min_iou=min_iou)
+
+
+def merge_lifted(num_points: int, lifted: Sequence[LiftedInstances], *, min_iou: float = 0.25) -> InstanceResult:
+    """Merge the lifted instances of several views into objects (rule in the module docstring)."""
+    from scipy.sparse import coo_matrix, csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    if not 0 < min_iou <= 1:
+        raise ValidationError(f"min_iou: expected a value in (0, 1], got {min_iou}")
+    pts_idx, node_idx, node_class, node_score = [], [], [], []
+    base = 0
+    for li in lifted:
+        pts_idx.append(li.point_index)
+        node_idx.append(li.local_id + base)
+        node_class.append(li.classes)
+        node_score.append(li.scores)
+        base += li.classes.size
+    if base == 0:
+        return InstanceResult(np.full(num_points, -1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32))
+    p = np.concatenate(pts_idx)
+    q = np.concatenate(node_idx)
+    k = base
+    cls = np.concatenate(node_class)
+    node_score = np.concatenate(node_score)
+    membership = csr_matrix((np.ones(p.size, np.float32), (p, q)), shape=(num_points, k))
+    inter = (membership.T @ membership).tocoo()
+    sizes = np.asarray(membership.sum(axis=0)).ravel()
+    iou = inter.data / (sizes[inter.row] + sizes[inter.col] - inter.data)
+    keep = (inter.row != inter.col) & (iou >= min_iou) & (cls[inter.row] == cls[inter.col])
+    graph = coo_matrix((np.ones(keep.sum()), (inter.row[keep], inter.col[keep])), shape=(k, k))
+    ncomp, comp = connected_components(graph, directed=False)
+    # drop objects that no point ended up in, renumber 0..K-1
+    votes = csr_matrix((np.ones(p.size, np.float32), (p, comp[q])), shape=(num_points, ncomp))
+    votes.sum_duplicates()
+    vc = votes.tocoo()
+    order = np.lexsort((vc.col, -vc.data, vc.row))  # per point: most votes first, then smaller id
+    rows_sorted = vc.row[order]
+    first = np.ones(order.size, bool)
+    first[1:] = rows_sorted[1:] != rows_sorted[:-1]
+    best = np.full(num_points, -1, np.int64)
+    best[rows_sorted[first]] = vc.col[order][first]
+    has = best >= 0
+    instance = np.where(has, best, -1)
+    used = np.unique(instance[instance >= 0])
+    remap = np.full(ncomp, -1, np.int64)
+    remap[used] = np.arange(used.size)
+    instance = np.where(instance >= 0, remap[np.maximum(instance, 0)], -1).astype(np.int32)
+    comp_class = np.zeros(ncomp, np.int32)
+    comp_class[comp] = cls
+    comp_score = np.bincount(comp, weights=np.asarray(node_score), minlength=ncomp) / np.bincount(comp, minlength=ncomp)
+    return InstanceResult(instance=instance, instance_class=comp_class[used], instance_score=comp_score[used].astype(np.float32))
