@@ -159,3 +159,19 @@ def _photo(key):
     img = np.zeros((48, 64, 3), np.uint8)
     img[0, 0, 0] = key
     return img
+
+
+def test_vote_weights_confidence_incidence_and_distance():
+    xyz = np.array([[0.0, 0.0, 2.0], [0.3, 0.0, 4.0]])
+    normals = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])
+    labels = np.ones((48, 64), np.int32)
+    conf = np.full((48, 64), 0.5, np.float32)
+    vv = view_votes(CAM, Rigid3.identity(), xyz, labels, conf, radius_px=0, normals=normals,
+                    incidence_weighting=True, distance_scale_m=2.0)
+    assert vv.point_index.tolist() == [0, 1]
+    cos1 = 4.0 / np.hypot(0.3, 4.0)
+    np.testing.assert_allclose(vv.weights, [0.5 * 1.0 / 2.0, 0.5 * cos1 / (1 + 4.0)], rtol=1e-6)
+    with pytest.raises(ValidationError, match="normals"):
+        view_votes(CAM, Rigid3.identity(), xyz, labels, radius_px=0, incidence_weighting=True)
+    with pytest.raises(ValidationError, match="spacing"):
+        view_votes(CAM, Rigid3.identity(), xyz, labels)

@@ -1,0 +1,107 @@
+"""``crossdomain transfer`` on files, as a user runs it: rig JSON or COLMAP folder, masks, refine."""
+
+import json
+
+import numpy as np
+import pytest
+
+from crossdomain.cli.main import main
+from crossdomain.io import read_cloud, write_cloud, write_image, write_mask
+from crossdomain.io.cameras import Rig, RigView, write_rig
+from crossdomain.pipelines.demo import small_demo_config
+from crossdomain.synthetic.bridge import BRIDGE_CLASSES, make_bridge_scene
+
+CLASSES = ",".join(BRIDGE_CLASSES.names)
+
+
+@pytest.fixture(scope="module")
+def survey(tmp_path_factory):
+    d = tmp_path_factory.mktemp("survey")
+    scene = make_bridge_scene(small_demo_config().scene)
+    (d / "photos").mkdir()
+    (d / "masks").mkdir()
+    views = []
+    for v in scene.views:
+        write_image(d / "photos" / f"{v.name}.png", v.image)
+        write_mask(d / "masks" / f"{v.name}.png", v.mask)
+        views.append(RigView(f"{v.name}.png", v.camera, v.cam_from_world))
+    write_rig(d / "rig.json", Rig(tuple(views)))
+    write_cloud(scene.cloud, d / "cloud.ply")
+    return d, scene
+
+
+def _run(capsys, *args):
+    code = main(["transfer", *map(str, args), "--no-progress"])
+    return code, capsys.readouterr()
+
+
+def test_transfer_with_masks_labels_what_the_photos_see(survey, capsys, tmp_path):
+    d, scene = survey
+    out = tmp_path / "labelled.las"
+    code, io = _run(capsys, "--cloud", d / "cloud.ply", "--rig", d / "rig.json", "--images", d / "photos",
+                    "--segmenter", f"masks:{d / 'masks'}", "--classes", CLASSES, "--out", out,
+                    "--truth-field", "labels", "--votes", tmp_path / "votes.npz")
+    assert code == 0, io.err
+    labelled = read_cloud(out)  # labels from the int32 label dimension (exact, -1 kept)
+    assert len(labelled) == len(scene.cloud)
+    seen = labelled.fields["views"] > 0
+    truth = scene.cloud.fields["labels"]
+    lab = labelled.fields["labels"]
+    assert 0.05 < seen.mean() < 0.9
+    assert (lab[~seen] == -1).all()
+    agree = (lab[seen & (lab > 0)] == truth[seen & (lab > 0)]).mean()
+    assert agree > 0.95
+    metrics = json.loads(out.with_suffix(".metrics.json").read_text())
+    assert metrics["projected"]["per_class"]["deck"]["precision"] > 0.9
+    assert (tmp_path / "votes.npz").is_file()
+    # resuming with the saved table: every view is already in it, the labels do not change
+    code, io = _run(capsys, "--cloud", d / "cloud.ply", "--rig", d / "rig.json", "--images", d / "photos",
+                    "--segmenter", f"masks:{d / 'masks'}", "--classes", CLASSES, "--out", tmp_path / "again.las",
+                    "--votes", tmp_path / "votes.npz")
+    assert code == 0 and "0 views" in io.out
+    np.testing.assert_array_equal(read_cloud(tmp_path / "again.las").fields["labels"], labelled.fields["labels"])
+
+
+def test_transfer_reads_a_colmap_model_and_refines(survey, capsys, tmp_path):
+    import pycolmap
+
+    from crossdomain.geometry.convert import camera_to_colmap, rigid_to_colmap
+
+    d, scene = survey
+    rec = pycolmap.Reconstruction()
+    rec.add_camera_with_trivial_rig(camera_to_colmap(scene.views[0].camera, camera_id=1))
+    for i, v in enumerate(scene.views, start=1):
+        image = pycolmap.Image(name=f"{v.name}.png", camera_id=1, image_id=i)
+        rec.add_image_with_trivial_frame(image, rigid_to_colmap(v.cam_from_world))
+    model = tmp_path / "sparse"
+    model.mkdir()
+    rec.write_binary(str(model))
+    out = tmp_path / "refined.ply"
+    code, io = _run(capsys, "--cloud", d / "cloud.ply", "--rig", model, "--images", d / "photos",
+                    "--segmenter", f"masks:{d / 'masks'}", "--classes", CLASSES, "--out", out, "--refine",
+                    "--truth-field", "labels")
+    assert code == 0, io.err
+    m = json.loads(out.with_suffix(".metrics.json").read_text())
+    assert set(m) >= {"projected", "region_growing", "filtered", "config"}
+    assert m["region_growing"]["per_class"]["deck"]["recall"] > m["projected"]["per_class"]["deck"]["recall"] + 0.2
+
+
+@pytest.mark.parametrize("change,message", [
+    ({"--images": "nope"}, "--images"),
+    ({"--rig": "missing.json"}, "missing.json"),
+    ({"--segmenter": "sam:vit"}, "unknown kind 'sam'"),
+    ({"--classes": "onlyone"}, "--classes"),
+    ({"--out": "no/such/dir/x.las"}, "--out"),
+    ({"--truth-field": "nothing"}, "--truth-field"),
+])
+def test_bad_arguments_are_one_line_and_exit_2(survey, capsys, tmp_path, change, message):
+    d, _ = survey
+    args = {"--cloud": d / "cloud.ply", "--rig": d / "rig.json", "--images": d / "photos",
+            "--segmenter": f"masks:{d / 'masks'}", "--classes": CLASSES, "--out": tmp_path / "x.las"}
+    for k, v in change.items():
+        args[k] = v if k in ("--segmenter", "--classes", "--truth-field") else tmp_path / v
+    flat = [x for kv in args.items() for x in kv]
+    code, io = _run(capsys, *flat)
+    lines = io.err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and message in lines[0], io.err
+    assert not (tmp_path / "x.las").exists()
