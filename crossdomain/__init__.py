@@ -30,6 +30,7 @@ _EXPORTS = {
     "UnsupportedFormatError": "crossdomain.core",
     "read_cloud": "crossdomain.io",
     "write_cloud": "crossdomain.io",
+    "read_rgbd": "crossdomain.io.rgbd",
     "zbuffer": "crossdomain.geometry",
     "visible": "crossdomain.geometry",
     "transfer_labels": "crossdomain.transfer",

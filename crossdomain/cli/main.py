@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "rig": ("calibration.cli", "rig", "Rig files (images, cameras, poses) from COLMAP or scanner mounts."),
     "demo": ("crossdomain.cli.demo", "demo", "The bridge workflow end to end on a built-in synthetic bridge."),
     "transfer": ("crossdomain.cli.transfer", "transfer", "Label a cloud from segmented photos by multi-view voting."),
+    "prelabel-rgbd": ("crossdomain.cli.prelabel", "prelabel", "Pre-label every frame of an RGB-D dataset with GPCP."),
 }
 
 

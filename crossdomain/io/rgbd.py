@@ -44,7 +44,9 @@ FORMATS = ("plain", "sunrgbd", "tum", "nyu")
 #: cy = 205.395); SUN RGB-D frames carry their own intrinsics.txt, which takes precedence.
 #: nyu: the NYU Depth v2 toolbox's *depth* camera (fx_d 582.62448, fy_d 582.69103, cx_d
 #: 313.04476, cy_d 238.44390), since raw depth is in the depth camera's frame.
+#: primesense: Open3D's ``PrimeSenseDefault`` (the same numbers as tum), for Redwood frames.
 PRESET_CAMERAS: dict[str, PinholeCamera] = {
+    "primesense": PinholeCamera(width=640, height=480, fx=525.0, fy=525.0, cx=319.5, cy=239.5),
     "tum": PinholeCamera(width=640, height=480, fx=525.0, fy=525.0, cx=319.5, cy=239.5),
     "sunrgbd": PinholeCamera(width=512, height=424, fx=365.456, fy=365.456, cx=254.878, cy=205.395),
     "nyu": PinholeCamera(width=640, height=480, fx=582.62448167737955, fy=582.69103270988637,

@@ -15,35 +15,38 @@ from numba import njit, prange
 
 
 @njit(cache=True, parallel=True)
-def window_knn_mean(grid, xyz, offsets, k, out):  # pragma: no cover - compiled
-    """out[i] = mean distance from point i to its k nearest points among the pixels at
-    ``offsets`` (dr, dc) around its own (sorted by pixel distance); NaN with fewer than k."""
-    h, w = grid.shape
-    n_off = offsets.shape[0]
-    for r in prange(h):
-        best = np.empty(k)
-        for c in range(w):
-            i = grid[r, c]
-            if i < 0:
+def window_knn_mean(image, flat_offsets, pad, k, out):  # pragma: no cover - compiled
+    """out[r, c] = mean distance from the point of pixel (r, c) to its k nearest points among
+    the pixels at ``flat_offsets`` around it (row-major offsets into the padded image, nearest
+    pixels first); NaN with fewer than k valid pixels there.
+
+    ``image`` (H + 2 pad, W + 2 pad, 3) float32 holds the points, z = 0 where there is none.
+    Distances are compared squared and rooted for the k kept only.
+    """
+    hp, wp, _ = image.shape
+    flat = image.reshape(hp * wp, 3)
+    n_off = flat_offsets.shape[0]
+    for r in prange(pad, hp - pad):
+        best = np.empty(k, np.float32)
+        for c in range(pad, wp - pad):
+            i = r * wp + c
+            z = flat[i, 2]
+            if not z > 0:
                 continue
+            x, y = flat[i, 0], flat[i, 1]
             m = 0
-            x, y, z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
+            worst = np.float32(np.inf)
             for o in range(n_off):
-                rr = r + offsets[o, 0]
-                cc = c + offsets[o, 1]
-                if rr < 0 or rr >= h or cc < 0 or cc >= w:
+                j = i + flat_offsets[o]
+                zj = flat[j, 2]
+                if not zj > 0:
                     continue
-                j = grid[rr, cc]
-                if j < 0:
-                    continue
-                dx = xyz[j, 0] - x
-                dy = xyz[j, 1] - y
-                dz = xyz[j, 2] - z
-                d = dx * dx + dy * dy + dz * dz      # squared until the k best are known
+                dx, dy, dz = flat[j, 0] - x, flat[j, 1] - y, zj - z
+                d = dx * dx + dy * dy + dz * dz
                 if m < k:
                     p = m
                     m += 1
-                elif d < best[k - 1]:
+                elif d < worst:
                     p = k - 1
                 else:
                     continue
@@ -51,50 +54,81 @@ def window_knn_mean(grid, xyz, offsets, k, out):  # pragma: no cover - compiled
                     best[p] = best[p - 1]
                     p -= 1
                 best[p] = d
+                if m == k:
+                    worst = best[k - 1]
             if m < k:
-                out[i] = np.nan
+                out[r - pad, c - pad] = np.nan
             else:
                 s = 0.0
                 for q in range(k):
-                    s += np.sqrt(best[q])
-                out[i] = s / k
+                    s += np.sqrt(np.float64(best[q]))
+                out[r - pad, c - pad] = s / k
 
 
 @njit(cache=True)
-def voxel_ids(xyz, origin, size_m, ids):  # pragma: no cover - compiled
-    """ids[i] = voxel of point i (cube ``floor((p - origin) / size_m)``), numbered in order of
-    first appearance (open-addressing hash); returns the number of voxels."""
+def _insert(table_key, table_id, key, vid):  # pragma: no cover - compiled
+    mask = table_key.shape[0] - 1
+    h = key * np.int64(-7046029254386353131)
+    slot = (h ^ (h >> 29)) & mask
+    while table_id[slot] >= 0:
+        if table_key[slot] == key:
+            return table_id[slot]
+        slot = (slot + 1) & mask
+    table_key[slot] = key
+    table_id[slot] = vid
+    return vid
+
+
+@njit(cache=True)
+def voxel_ids(xyz, size_m, ids):  # pragma: no cover - compiled
+    """ids[i] = voxel of point i (cube ``floor((p - min) / size_m)`` of the bounding box's
+    corner), numbered in order of first appearance (open-addressing hash of the packed cell,
+    doubled when half full); returns the number of voxels, -1 when an axis needs 2^21 voxels
+    or more."""
     n = xyz.shape[0]
-    size = 1
-    while size < 2 * n:
+    origin = np.empty(3)
+    top = np.empty(3)
+    for a in range(3):
+        origin[a] = xyz[0, a]
+        top[a] = xyz[0, a]
+    for i in range(n):
+        for a in range(3):
+            v = xyz[i, a]
+            if v < origin[a]:
+                origin[a] = v
+            elif v > top[a]:
+                top[a] = v
+    for a in range(3):
+        if (top[a] - origin[a]) / size_m >= 2.0 ** 21 - 1:
+            return -1
+    inv = 1.0 / size_m
+    size = 1024
+    while size < n // 4:
         size *= 2
-    mask = size - 1
-    table_key = np.empty((size, 3), np.int64)
+    table_key = np.empty(size, np.int64)
     table_id = np.full(size, -1, np.int64)
     count = 0
-    la, lb, lc, lid = np.int64(-1), np.int64(-1), np.int64(-1), np.int64(-1)
+    last_key, last_id = np.int64(-1), np.int64(-1)
     for i in range(n):
-        a = np.int64(np.floor((xyz[i, 0] - origin[0]) / size_m))
-        b = np.int64(np.floor((xyz[i, 1] - origin[1]) / size_m))
-        c = np.int64(np.floor((xyz[i, 2] - origin[2]) / size_m))
-        if a == la and b == lb and c == lc:  # consecutive points (pixels of a row) share voxels
-            ids[i] = lid
+        a = min(np.int64((xyz[i, 0] - origin[0]) * inv), np.int64(2 ** 21 - 1))
+        b = min(np.int64((xyz[i, 1] - origin[1]) * inv), np.int64(2 ** 21 - 1))
+        c = min(np.int64((xyz[i, 2] - origin[2]) * inv), np.int64(2 ** 21 - 1))
+        key = (a << 42) | (b << 21) | c
+        if key == last_key:  # consecutive points (pixels of a row) share voxels
+            ids[i] = last_id
             continue
-        h = (a * 73856093) ^ (b * 19349663) ^ (c * 83492791)
-        slot = (h ^ (h >> 17)) & mask
-        while True:
-            t = table_id[slot]
-            if t < 0:
-                table_id[slot] = count
-                table_key[slot, 0], table_key[slot, 1], table_key[slot, 2] = a, b, c
-                ids[i] = count
-                count += 1
-                break
-            if table_key[slot, 0] == a and table_key[slot, 1] == b and table_key[slot, 2] == c:
-                ids[i] = t
-                break
-            slot = (slot + 1) & mask
-        la, lb, lc, lid = a, b, c, ids[i]
+        vid = _insert(table_key, table_id, key, count)
+        if vid == count:
+            count += 1
+            if 2 * count > table_key.shape[0]:
+                old_key, old_id = table_key, table_id
+                table_key = np.empty(2 * old_key.shape[0], np.int64)
+                table_id = np.full(2 * old_key.shape[0], -1, np.int64)
+                for t in range(old_key.shape[0]):
+                    if old_id[t] >= 0:
+                        _insert(table_key, table_id, old_key[t], old_id[t])
+        ids[i] = vid
+        last_key, last_id = key, vid
     return count
 
 

@@ -60,6 +60,14 @@ import numpy as np
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.core.rigid import Rigid3
+from crossdomain.pipelines.depthcam_stages import (_compact, _image_shape, _statistical_rule,
+                                                  _window_mean_distance, colour_segments, crf_smooth_segments,
+                                                  normalised_density, organized_statistical_inliers, seed_scores,
+                                                  select_seeds, voxelize, window_offsets)
+
+__all__ = ["DepthCamConfig", "DepthCamResult", "NEIGHBOR_MODES", "cluster_cloud", "colour_segments",
+           "crf_smooth_segments", "evaluate_clusters", "normalised_density", "organized_statistical_inliers",
+           "seed_scores", "select_seeds", "voxelize", "window_offsets"]
 
 NEIGHBOR_MODES = ("auto", "organized", "knn")
 
@@ -111,8 +119,8 @@ class DepthCamConfig:
     color_threshold: float = 0.3
     min_segment_voxels: int = 25
     crf_pairwise_weight: float = 1.0
-    crf_iterations: int = 5
-    crf_unary_smoothing: float = 0.5
+    crf_iterations: int = 2
+    crf_unary_smoothing: float = 0.1
     label_outliers: bool = True
 
     def __post_init__(self) -> None:
@@ -187,277 +195,6 @@ class DepthCamResult:
         return int(self.clusters.max()) + 1 if self.clusters.size and self.clusters.max() >= 0 else 0
 
 
-# stage 1: statistical outlier removal ----------------------------------------------------------
-def _pixel_grid(rows: np.ndarray, cols: np.ndarray, image_shape: tuple[int, int] | None) -> np.ndarray | None:
-    """(H, W) int64 point index per pixel, or None when pixels are missing or shared."""
-    if rows.size == 0 or rows.min() < 0 or cols.min() < 0:
-        return None
-    h, w = (int(rows.max()) + 1, int(cols.max()) + 1) if image_shape is None else image_shape
-    if rows.max() >= h or cols.max() >= w:
-        return None
-    flat = rows.astype(np.int64) * w + cols
-    if np.bincount(flat, minlength=h * w).max() > 1:
-        return None
-    grid = np.full(h * w, -1, np.int64)
-    grid[flat] = np.arange(rows.size)
-    return grid.reshape(h, w)
-
-
-def window_offsets(window_px: int) -> np.ndarray:
-    """(M, 2) int64 pixel offsets (dr, dc) of the window without (0, 0), nearest first.
-
-    Examples
-    --------
-    >>> window_offsets(1)[:4].tolist()
-    [[-1, 0], [0, -1], [0, 1], [1, 0]]
-    """
-    r = np.arange(-window_px, window_px + 1)
-    dr, dc = np.meshgrid(r, r, indexing="ij")
-    off = np.stack([dr.ravel(), dc.ravel()], axis=1)
-    off = off[(off != 0).any(axis=1)]
-    order = np.lexsort((off[:, 1], off[:, 0], (off ** 2).sum(axis=1)))
-    return np.ascontiguousarray(off[order])
-
-
-def _statistical_rule(mean_dist: np.ndarray, std_ratio: float) -> np.ndarray:
-    ok = np.isfinite(mean_dist)
-    if ok.sum() < 2:
-        return ok
-    m = mean_dist[ok]
-    limit = m.mean() + std_ratio * m.std(ddof=1)
-    out = np.zeros(mean_dist.shape, bool)
-    out[ok] = m < limit
-    return out
-
-
-def organized_statistical_inliers(xyz: np.ndarray, rows: np.ndarray, cols: np.ndarray, *, k: int = 16,
-                                  std_ratio: float = 2.0, window_px: int = 3,
-                                  image_shape: tuple[int, int] | None = None) -> np.ndarray:
-    """Statistical outlier removal of an organised cloud, neighbours from a pixel window.
-
-    Parameters
-    ----------
-    xyz : (N, 3) float64 points, one per pixel.
-    rows, cols : (N,) int pixel of each point.
-    k : neighbourhood size, the point itself included (Open3D's ``nb_neighbors``): the mean is
-        over the ``k - 1`` nearest other points among the ``(2 window_px + 1)^2 - 1`` pixels
-        around the point's own.
-    std_ratio : a point is kept when its mean is below ``mean + std_ratio * std`` (sample std)
-        of the means; points with fewer than ``k - 1`` valid pixels in the window are dropped.
-    window_px : window half-width w.
-    image_shape : (H, W); from the largest row / col when None.
-
-    Returns
-    -------
-    (N,) bool inliers.
-
-    Examples
-    --------
-    >>> rows, cols = np.divmod(np.arange(25), 5)
-    >>> xyz = np.c_[cols * 0.01, rows * 0.01, np.ones(25)]
-    >>> xyz[12, 2] = 3.0   # a flying pixel in the middle
-    >>> np.flatnonzero(~organized_statistical_inliers(xyz, rows, cols, k=5, window_px=2)).tolist()
-    [12]
-    """
-    from crossdomain.pipelines import _depthcam_kernels as K
-
-    rows, cols = np.asarray(rows), np.asarray(cols)
-    grid = _pixel_grid(rows, cols, image_shape)
-    if grid is None:
-        raise ValidationError("rows, cols: expected one point per pixel (an organised cloud)")
-    mean = np.empty(len(xyz))
-    K.window_knn_mean(grid, np.ascontiguousarray(xyz, dtype=np.float64), window_offsets(window_px), int(k) - 1, mean)
-    return _statistical_rule(mean, std_ratio)
-
-
-# stage 2: voxel grid ---------------------------------------------------------------------------
-def voxelize(xyz: np.ndarray, voxel_size_m: float) -> tuple[np.ndarray, int]:
-    """Voxel id (N,) int64 of every point and the number of voxels V.
-
-    Voxel i is the cube ``floor((p - min) / voxel_size_m)`` of the cloud's bounding-box corner;
-    ids 0..V-1 are numbered in order of first appearance in ``xyz`` (a hash, O(N)).
-
-    Examples
-    --------
-    >>> ids, n = voxelize(np.array([[0.01, 0, 0], [0.5, 0, 0], [0.02, 0.01, 0]]), 0.1)
-    >>> ids.tolist(), n
-    ([0, 1, 0], 2)
-    """
-    from crossdomain.pipelines import _depthcam_kernels as K
-
-    if len(xyz) == 0:
-        return np.zeros(0, np.int64), 0
-    lo, hi = xyz.min(axis=0), xyz.max(axis=0)
-    if ((hi - lo) / voxel_size_m).max() >= 2.0 ** 40:
-        raise ValidationError(f"voxel_size_m: {voxel_size_m} m is too small for a cloud of extent "
-                              f"{(hi - lo).round(3).tolist()} m")
-    ids = np.empty(len(xyz), np.int64)
-    n = K.voxel_ids(np.ascontiguousarray(xyz, dtype=np.float64), lo, float(voxel_size_m), ids)
-    return ids, int(n)
-
-
-def normalised_density(counts: np.ndarray, depth: np.ndarray) -> np.ndarray:
-    """Range-corrected voxel density ``n z^2 / median(n z^2)`` (the module docstring's rho).
-
-    Examples
-    --------
-    >>> normalised_density(np.array([40, 10, 20]), np.array([1.0, 2.0, 1.0])).tolist()
-    [1.0, 1.0, 0.5]
-    """
-    corrected = counts * np.square(depth)
-    med = float(np.median(corrected)) if corrected.size else 1.0
-    return corrected / (med if med > 0 else 1.0)
-
-
-def seed_scores(surface_variation: np.ndarray, contrast: np.ndarray, density: np.ndarray) -> np.ndarray:
-    """``(1 - 3 sv) (1 - contrast) min(rho, 1)`` per voxel; 0 where the curvature is undefined.
-
-    Examples
-    --------
-    >>> seed_scores(np.array([0.0, 1 / 6, np.nan]), np.array([0.0, 0.5, 0.0]), np.array([2.0, 0.5, 1.0])).tolist()
-    [1.0, 0.125, 0.0]
-    """
-    flat = np.clip(1.0 - 3.0 * np.nan_to_num(surface_variation, nan=1.0 / 3.0), 0.0, 1.0)
-    return flat * np.clip(1.0 - contrast, 0.0, 1.0) * np.clip(density, 0.0, 1.0)
-
-
-def select_seeds(centroids: np.ndarray, scores: np.ndarray, eligible: np.ndarray, spacing_m: float) -> np.ndarray:
-    """The best-scoring eligible voxel of every cube of side ``spacing_m`` (voxel ids, (S,) int64).
-
-    Examples
-    --------
-    >>> c = np.array([[0.1, 0, 0], [0.2, 0, 0], [1.2, 0, 0], [1.3, 0, 0]])
-    >>> select_seeds(c, np.array([0.5, 0.9, 0.4, 0.3]), np.array([True, True, True, False]), 1.0).tolist()
-    [1, 2]
-    """
-    idx = np.flatnonzero(eligible & (scores > 0))
-    if idx.size == 0:
-        return np.zeros(0, np.int64)
-    cell = np.floor((centroids[idx] - centroids.min(axis=0)) / spacing_m).astype(np.int64)
-    dims = cell.max(axis=0) + 1
-    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
-    order = np.lexsort((idx, -scores[idx], key))
-    first = np.ones(order.size, bool)
-    first[1:] = key[order][1:] != key[order][:-1]
-    return np.sort(idx[order[first]]).astype(np.int64)
-
-
-# stage 7: CRF over a colouring of the segments ---------------------------------------------------
-def colour_segments(segments: np.ndarray, graph: Any) -> np.ndarray:
-    """(S,) int64 colour per segment id such that adjacent segments differ (greedy, largest first).
-
-    Examples
-    --------
-    >>> from crossdomain.refine.neighbors import knn_graph
-    >>> xyz = np.arange(6.0)[:, None] * np.array([[1.0, 0, 0]])
-    >>> colour_segments(np.array([0, 0, 1, 1, 2, 2]), knn_graph(xyz, k=2)).tolist()
-    [0, 1, 0]
-    """
-    from crossdomain.refine.merge import segment_adjacency
-
-    n_seg = int(segments.max()) + 1 if segments.size else 0
-    pairs = segment_adjacency(segments, graph)
-    adjacency: list[list[int]] = [[] for _ in range(n_seg)]
-    for a, b in pairs.tolist():
-        adjacency[a].append(b)
-        adjacency[b].append(a)
-    size = np.bincount(segments[segments >= 0], minlength=n_seg)
-    colours = np.full(n_seg, -1, np.int64)
-    for s in np.lexsort((np.arange(n_seg), -size)):
-        used = {colours[t] for t in adjacency[s]}
-        c = 0
-        while c in used:
-            c += 1
-        colours[s] = c
-    return colours
-
-
-def _band(segments: np.ndarray, graph: Any, rings: int) -> np.ndarray:
-    """(V,) bool: voxels with a graph neighbour in another segment, grown by ``rings`` rings."""
-    rows = graph.rows()
-    n = segments.size
-    band = np.bincount(rows, weights=segments[rows] != segments[graph.indices], minlength=n) > 0
-    for _ in range(rings):
-        band = np.bincount(rows, weights=band[graph.indices], minlength=n) > 0
-    return band
-
-
-def crf_smooth_segments(segments: np.ndarray, graph: Any, *, pairwise_weight: float, iterations: int,
-                        unary_smoothing: float, voxel_colors: np.ndarray | None = None,
-                        color_sigma: float = 0.15) -> np.ndarray:
-    """Potts CRF smoothing of segment ids (V,) over the graph (module docstring, step 7).
-
-    The unary evidence of voxel v for segment S (its own or a graph neighbour's) is 1 for its
-    own segment without colours, else ``exp(-|c_v - c_S|^2 / (2 color_sigma^2))`` with c_S
-    the segment's mean colour, so a voxel leaves its segment for a neighbouring one whose
-    colour it matches better when its neighbours agree. Voxels farther than ``iterations``
-    graph steps from a segment boundary cannot change in that many mean-field updates; the CRF
-    runs on the others only (the boundary band and its rings).
-
-    Examples
-    --------
-    >>> from crossdomain.refine.neighbors import knn_graph
-    >>> xyz = np.arange(7.0)[:, None] * np.array([[1.0, 0, 0]])
-    >>> crf_smooth_segments(np.array([0, 0, 0, 1, 0, 0, 0]), knn_graph(xyz, k=3), pairwise_weight=4.0,
-    ...                     iterations=3, unary_smoothing=0.5).tolist()
-    [0, 0, 0, 0, 0, 0, 0]
-    """
-    from crossdomain.refine.crf import crf_smooth
-
-    if iterations == 0 or pairwise_weight == 0 or segments.size == 0:
-        return segments.astype(np.int32)
-    colours = colour_segments(segments, graph)
-    n_colours = int(colours.max()) + 1
-    if n_colours < 2:
-        return segments.astype(np.int32)
-    band = np.flatnonzero(_band(segments, graph, iterations))
-    sub = graph.subgraph(np.isin(np.arange(segments.size), band, assume_unique=True))
-    own = colours[segments[band]]
-    votes = np.zeros((band.size, n_colours), np.float32)
-    counts = graph.degrees()[band]
-    rows_local = np.repeat(np.arange(band.size), counts)
-    within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    nbr = graph.indices[np.repeat(graph.indptr[band], counts) + within]   # rows start with the voxel itself
-    if voxel_colors is None:
-        votes[np.arange(band.size), own] = 1.0
-    else:
-        n_seg = int(segments.max()) + 1
-        size = np.bincount(segments, minlength=n_seg).astype(np.float64)
-        seg_color = np.stack([np.bincount(segments, voxel_colors[:, a], n_seg) for a in range(voxel_colors.shape[1])],
-                             axis=1) / np.maximum(size, 1)[:, None]
-        cand = segments[nbr]
-        d2 = np.square(voxel_colors[band[rows_local]] - seg_color[cand]).sum(axis=1)
-        affinity = np.exp(-d2 / (2.0 * color_sigma * color_sigma)).astype(np.float32)
-        np.maximum.at(votes, (rows_local, colours[cand]), affinity)
-    new, _ = crf_smooth(votes, sub, pairwise_weight=pairwise_weight, iterations=iterations,
-                        unary_smoothing=unary_smoothing)
-    out = segments.astype(np.int64).copy()
-    changed = (new >= 0) & (new != own)
-    if changed.any():
-        # the neighbouring segment of the new colour that most neighbours belong to (ties: lower id)
-        nbr_seg = segments[nbr]
-        match = changed[rows_local] & (colours[nbr_seg] == new[rows_local])
-        r, sg = rows_local[match], nbr_seg[match]
-        if r.size:
-            n_seg = int(segments.max()) + 1
-            uniq, count = np.unique(r * n_seg + sg, return_counts=True)
-            v, sg = np.divmod(uniq, n_seg)
-            best = np.lexsort((sg, -count, v))
-            first = np.ones(best.size, bool)
-            first[1:] = v[best][1:] != v[best][:-1]
-            out[band[v[best][first]]] = sg[best][first]
-    return out.astype(np.int32)
-
-
-def _compact(ids: np.ndarray) -> np.ndarray:
-    out = np.full(ids.shape, -1, np.int32)
-    ok = ids >= 0
-    if ok.any():
-        _, inv = np.unique(ids[ok], return_inverse=True)
-        out[ok] = inv.reshape(-1)
-    return out
-
-
 # the pipeline ------------------------------------------------------------------------------------
 def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(), cam_from_cloud: Rigid3 | None = None,
                   image_shape: tuple[int, int] | None = None) -> DepthCamResult:
@@ -507,20 +244,21 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     xyz = cloud.xyz
-    depth = xyz[:, 2] if cam_from_cloud is None else cam_from_cloud.apply(xyz)[:, 2]
+    points_in_cam = xyz if cam_from_cloud is None else cam_from_cloud.apply(xyz)
+    depth = points_in_cam[:, 2]
     if (depth <= 0).any():
         raise ValidationError(f"cloud: {(depth <= 0).sum():,} points are on or behind the camera plane (depth <= 0)")
     colors = cloud.fields.get("colors")
 
     # 1. statistical outlier removal
-    grid = None
+    shape = None
     if config.neighbors != "knn" and "row" in cloud.fields and "col" in cloud.fields:
-        grid = _pixel_grid(np.asarray(cloud.fields["row"]), np.asarray(cloud.fields["col"]), image_shape)
-    if config.neighbors == "organized" and grid is None:
+        rows, cols = np.asarray(cloud.fields["row"]), np.asarray(cloud.fields["col"])
+        shape = _image_shape(rows, cols, image_shape)
+    if config.neighbors == "organized" and shape is None:
         raise ValidationError("cloud: neighbors='organized' needs row / col fields with one point per pixel")
-    if grid is not None:
-        mean = np.empty(n)
-        K.window_knn_mean(grid, xyz, window_offsets(config.sor_window_px), config.sor_k - 1, mean)
+    if shape is not None:
+        mean = _window_mean_distance(points_in_cam, rows, cols, shape, config.sor_k - 1, config.sor_window_px)
         inliers = _statistical_rule(mean, config.sor_std_ratio)
     else:
         inliers = statistical_inliers(knn_graph(xyz, k=config.sor_k), std_ratio=config.sor_std_ratio)

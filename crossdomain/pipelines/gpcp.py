@@ -37,7 +37,6 @@ from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.core.rigid import Rigid3
 from crossdomain.io.rgbd import RGBDFrame
-from crossdomain.transfer.visibility import view_votes
 
 
 @dataclass(frozen=True)
@@ -241,6 +240,8 @@ def gpcp_label_cloud(cloud: PointCloud, camera: PinholeCamera, segmenter: Any, *
     ValidationError
         A cloud without ``colors``, a segmenter label outside its class map.
     """
+    from crossdomain.transfer.visibility import view_votes
+
     if not isinstance(cloud, PointCloud):
         raise ValidationError(f"cloud: expected a PointCloud, got {type(cloud).__name__}")
     if "colors" not in cloud.fields:

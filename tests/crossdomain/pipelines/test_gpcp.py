@@ -86,6 +86,13 @@ def test_agreement_degrades_smoothly_with_pose_noise(view):
     assert all(np.diff(means) < 0) and all(np.abs(np.diff(means)) < 0.08)
 
 
+def test_a_frame_without_valid_depth(view):
+    empty = RGBDFrame(view.frame.color, np.zeros_like(view.frame.depth), view.frame.camera)
+    res = label_frame(empty, _hash_segmenter())
+    assert len(res.cloud) == 0 and res.report["labelled"] == 0.0 and res.report["hole_fraction"] == 1.0
+    assert np.isnan(res.report["agreement"])
+
+
 def test_points_outside_the_virtual_image_get_minus_one(view):
     cloud = view.cloud()
     turned = Rigid3.from_euler_zyx(0.0, np.deg2rad(20.0), 0.0)   # the virtual camera looks 20 degrees aside
