@@ -1,12 +1,13 @@
 """Benchmark: our z-buffer (depth + index) against Open3D's ``project_to_depth_image`` (depth only).
 
 Same random points (uniform over a 1920x1080 view, depth 1-10 m), same process, warm-up first,
-best of ``--repeats`` runs. Prints points/s of both, their ratio, the memory-bandwidth floor
-(bytes the z-buffer must read and write / the measured NumPy copy speed), the peak memory of one
-call (tracemalloc: NumPy allocations, as a multiple of the input's size) and the cost of a 3x3
-splat (radius 1) relative to none.
+best of ``--repeats`` runs (ours with and without splat interleaved; Open3D, ten times slower, a
+third as often). Prints points/s of both, their ratio, the memory-bandwidth floor (bytes the
+z-buffer must read and write / the measured NumPy copy speed), the peak memory of one call
+(tracemalloc: NumPy allocations, as a multiple of the input's size) and the cost of a 3x3 splat
+(radius 1) relative to none.
 
-    python benchmarks/zbuffer.py [--sizes 1000000 10000000] [--repeats 7]
+    python benchmarks/zbuffer.py [--sizes 1000000 10000000] [--repeats 9]
 
 Targets (issue 3, on 2 cores): 10M points in <= 0.10 s and >= 5x Open3D, 1M in <= 15 ms,
 splat r=1 <= 1.5x none, peak memory < 3x the input.
@@ -80,7 +81,7 @@ def _cpu_pressure() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1_000_000, 10_000_000])
-    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--repeats", type=int, default=9)
     args = parser.parse_args()
 
     import open3d as o3d
@@ -104,7 +105,8 @@ def main() -> None:
         def theirs() -> None:
             cloud_o3d.project_to_depth_image(WIDTH, HEIGHT, intrinsics, extrinsics, depth_scale=1.0, depth_max=100.0)
 
-        best = best_of({"ours": ours, "splat": lambda: ours(1), "open3d": theirs}, args.repeats)
+        best = best_of({"ours": ours, "splat": lambda: ours(1)}, args.repeats)
+        best.update(best_of({"open3d": theirs}, max(2, args.repeats // 3)))
         (t_ours, cpu_ours), (t_splat, _), (t_o3d, cpu_o3d) = best["ours"], best["splat"], best["open3d"]
         moved = points.nbytes + WIDTH * HEIGHT * (4 + 8)  # read the points, write depth + index
         floor = moved / bandwidth

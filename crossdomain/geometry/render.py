@@ -29,7 +29,7 @@ def _index_image(camera, cam_from_world, cloud_or_points, radius_px, footprint) 
     cam_from_world = check_pose(cam_from_world)
     points = points_array(cloud_or_points, name="cloud_or_points")
     radius, footprint = check_radius(radius_px, footprint)
-    depth, index = zbuffer_arrays(camera, cam_from_world, points, radius, footprint)
+    depth, index = zbuffer_arrays(camera, cam_from_world, points, radius, footprint, name="cloud_or_points")
     return depth, index, points.shape[0]
 
 

@@ -8,7 +8,7 @@ Conventions (the same in :mod:`~crossdomain.geometry.visibility`, ``render`` and
   :data:`NEAR_PLANE_M` (1 micrometre; behind or on the camera) are ignored, as are points whose
   pixel is outside the image.
 - Distortion: beyond :attr:`PinholeCamera.valid_radius` (the normalised radius ``|(x, y)| / z``
-  where OpenCV's radial polynomial stops growing) the polynomial folds back and would put points
+  where OpenCV's model stops being one-to-one) the polynomial folds back and would put points
   far outside the field of view into the image. Those points are ignored (``camera.project``
   gives them NaN for the same reason).
 - The nearest point wins; at equal float32 depth the smallest point index wins, so the result
@@ -23,9 +23,9 @@ Conventions (the same in :mod:`~crossdomain.geometry.visibility`, ``render`` and
 
 How: one numba pass (``_zkernels``) transforms, projects, distorts and scatter-mins a packed
 uint64 key (float32 depth bits << 32 | point index) into one padded buffer per thread; the
-buffers are merged afterwards. Splats are not drawn point by point: a (2r + 1)-wide footprint
-of every point is the same as a min-filter of the one-pixel key raster with that footprint
-(min is associative), done with O(r) passes over the raster whatever the number of points.
+buffers are merged afterwards. Splats are not drawn point by point: the footprint around every
+point is the same as a min-filter of the one-pixel key raster with that footprint (min is
+associative), done in the merging pass whatever the number of points.
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ _PARALLEL_MIN_WORK = 2**17
 __all__ = ["FOOTPRINTS", "MAX_RADIUS_PX", "NEAR_PLANE_M", "zbuffer"]
 
 # Key rasters kept between calls, per Python thread: a fresh 17 MB array per thread buffer pays
-# its page faults on every call (a third of the 1M-point z-buffer on a 1920x1080 view).
+# its page faults on every call (milliseconds, as much as projecting 1M points).
 _SCRATCH = threading.local()
 #: Largest scratch array kept between calls, bytes; larger ones are allocated per call.
 _SCRATCH_KEEP_BYTES = 256 * 2**20
@@ -199,7 +199,7 @@ def zbuffer(camera: PinholeCamera | OrthographicCamera, cam_from_world: Rigid3, 
 
 
 def zbuffer_arrays(camera: PinholeCamera | OrthographicCamera, cam_from_world: Rigid3, points: np.ndarray,
-                   radius: int, footprint: str) -> tuple[np.ndarray, np.ndarray]:
+                   radius: int, footprint: str, *, name: str = "points_in_world") -> tuple[np.ndarray, np.ndarray]:
     """(depth, index) for validated arguments (``points`` from :func:`points_array`)."""
     from crossdomain.geometry import _zkernels as K
 
@@ -209,7 +209,7 @@ def zbuffer_arrays(camera: PinholeCamera | OrthographicCamera, cam_from_world: R
         parallel = points.shape[0] >= _POINTS_PER_PIXEL_FOR_THREADS * size
         keys = _scratch("keys", (threads, size + 1))[:threads if parallel else 1]  # + 1: slot of misses
         if K.scatter_keys(points, K.view_vector(camera, cam_from_world), width, height, pad, keys):
-            raise_nonfinite(points)
+            raise_nonfinite(points, name=name)
         depth = np.empty((height, width), np.float32)
         index = np.empty((height, width), np.int64)
         if radius == 0:

@@ -88,6 +88,8 @@ def test_cloud_fields_and_orthographic_view():
     (lambda c, t, p: render_depth(c, t, p, background="x"), r"background: expected a number"),
     (lambda c, t, p: render_depth(c, t, [[0.0, 0.0]]), r"cloud_or_points: expected shape \(N, 3\)"),
     (lambda c, t, p: render_depth(c, t, p, radius_px=-1), r"radius_px: expected an integer >= 0"),
+    (lambda c, t, p: render_depth(c, t, [[np.nan, 0.0, 1.0]]), r"cloud_or_points: 1 of 1 points have NaN"),
+    (lambda c, t, p: render_labels(c, t, p, [1, 2], background=2**40), r"background: expected an int32 label"),
 ])
 def test_bad_input(call, match):
     cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
