@@ -10,9 +10,7 @@ PointCloud(1 points; no fields)
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
+from crossdomain._lazy import lazy_exports
 __version__ = "0.1.0"
 
 # public name -> module that defines it
@@ -39,15 +37,4 @@ _EXPORTS = {
 
 __all__ = ["__version__", *_EXPORTS]
 
-
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'crossdomain' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

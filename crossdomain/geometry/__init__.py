@@ -10,9 +10,7 @@ True
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
+from crossdomain._lazy import lazy_exports
 # The function, bound eagerly: once the submodule of the same name is imported, the package
 # attribute would otherwise be the module. (zbuffer.py imports numba only when called.)
 from crossdomain.geometry.zbuffer import zbuffer  # noqa: E402
@@ -31,19 +29,28 @@ _EXPORTS = {
     "frustum_mask": "crossdomain.geometry.frustum",
     "boxes_in_frustum": "crossdomain.geometry.frustum",
     "frustum_planes": "crossdomain.geometry.frustum",
+    "look_at": "crossdomain.geometry.poses",
+    "depth_from_uint16": "crossdomain.geometry.depth",
+    "depth_to_uint16": "crossdomain.geometry.depth",
+    "unproject_depth": "crossdomain.geometry.depth",
+    "unproject_depth_valid": "crossdomain.geometry.depth",
+    "camera_from_colmap": "crossdomain.geometry.convert",
+    "camera_to_colmap": "crossdomain.geometry.convert",
+    "rigid_from_colmap": "crossdomain.geometry.convert",
+    "rigid_to_colmap": "crossdomain.geometry.convert",
+    "camera_from_open3d": "crossdomain.geometry.convert",
+    "camera_to_open3d": "crossdomain.geometry.convert",
+    "rigid_from_open3d_extrinsic": "crossdomain.geometry.convert",
+    "rigid_to_open3d_extrinsic": "crossdomain.geometry.convert",
+    "from_opengl_pose": "crossdomain.geometry.convert",
+    "to_opengl_pose": "crossdomain.geometry.convert",
+    "camera_from_projection": "crossdomain.geometry.convert",
+    "read_trajectory_log": "crossdomain.geometry.convert",
+    "parse_trajectory_log": "crossdomain.geometry.convert",
+    "format_trajectory_log": "crossdomain.geometry.convert",
+    "LogFrame": "crossdomain.geometry.convert",
 }
 
 __all__ = ["zbuffer", *_EXPORTS]
 
-
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'crossdomain.geometry' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -10,9 +10,7 @@ pye57 or plyfile; each format module imports its library inside the functions th
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
+from crossdomain._lazy import lazy_exports
 # public name -> module that defines it
 _EXPORTS = {
     "read_cloud": "crossdomain.io.clouds",
@@ -27,19 +25,20 @@ _EXPORTS = {
     "write_mask": "crossdomain.io.images",
     "list_images": "crossdomain.io.images",
     "write_atomic": "crossdomain.io.atomic",
+    "read_camera": "crossdomain.io.cameras",
+    "write_camera": "crossdomain.io.cameras",
+    "read_rig": "crossdomain.io.cameras",
+    "write_rig": "crossdomain.io.cameras",
+    "Rig": "crossdomain.io.cameras",
+    "RigView": "crossdomain.io.cameras",
+    "read_colmap": "crossdomain.io.colmap",
+    "read_colmap_points": "crossdomain.io.colmap",
+    "read_rgbd": "crossdomain.io.rgbd",
+    "RGBDFrame": "crossdomain.io.rgbd",
+    "load_config": "crossdomain.io.config",
+    "save_config": "crossdomain.io.config",
 }
 
 __all__ = sorted(_EXPORTS)
 
-
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'crossdomain.io' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
