@@ -14,8 +14,9 @@ On the same synthetic survey (ground, walls, columns, vegetation; UTM-sized coor
    edge filter + ``scipy.sparse.csgraph.connected_components`` on our features.
 5. ``--big`` points (default 10M): ours only, end to end.
 
-Prints seconds (best of ``--repeats``, after a warm-up that compiles), million points per
-second, the peak resident memory above the stage's start (sampled every 5 ms) and the ratio
+Prints seconds (best of ``--repeats`` in this process, after a warm-up that compiles), million
+points per second, the peak resident memory above the start of the call (one run in a fresh
+process, sampled every 2 ms, so no implementation inherits another's freed heap) and the ratio
 peer / ours (> 1: ours is faster). ``--order sorted`` feeds the points in spatial order (as
 scanners roughly deliver them); ``shuffled`` is the worst case for every implementation.
 """
@@ -26,12 +27,11 @@ import argparse
 import ctypes
 import gc
 import os
-import threading
 import time
 
 import numpy as np
 
-from crossdomain.refine import compute_features, knn_graph, region_growing
+from crossdomain.refine import compute_features, knn_graph, region_growing, spatial_order
 
 K = 20
 
@@ -54,34 +54,42 @@ def scene(n: int, seed: int = 0) -> np.ndarray:
     return xyz[rng.permutation(n)]
 
 
+def _sample(pid: int, conn) -> None:
+    page = os.sysconf("SC_PAGE_SIZE")
+    path = f"/proc/{pid}/statm"
+
+    def rss() -> int:
+        with open(path) as f:
+            return int(f.read().split()[1]) * page
+
+    while True:
+        conn.recv()  # start
+        start = peak = rss()
+        while not conn.poll(0.002):
+            peak = max(peak, rss())
+        conn.recv()  # stop
+        conn.send(max(peak, rss()) - start)
+
+
 class PeakRSS:
-    """Peak resident set size above the value at entry, sampled by a thread (MB)."""
+    """Peak resident set size above the value at entry, in MB, sampled every 2 ms by a separate
+    process (a thread would not run while a compiled kernel holds the GIL)."""
+
+    _conn = None
 
     def __enter__(self):
-        self._page = os.sysconf("SC_PAGE_SIZE")
-        self.start = self.peak = self._rss()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        if PeakRSS._conn is None:
+            import multiprocessing as mp
+            ours, theirs = mp.get_context("fork").Pipe()
+            mp.get_context("fork").Process(target=_sample, args=(os.getpid(), theirs), daemon=True).start()
+            PeakRSS._conn = ours
+        PeakRSS._conn.send("start")
+        time.sleep(0.01)
         return self
 
-    def _rss(self) -> int:
-        with open("/proc/self/statm") as f:
-            return int(f.read().split()[1]) * self._page
-
-    def _run(self):
-        while not self._stop.is_set():
-            self.peak = max(self.peak, self._rss())
-            time.sleep(0.005)
-
     def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join()
-        self.peak = max(self.peak, self._rss())
-
-    @property
-    def mb(self) -> float:
-        return (self.peak - self.start) / 2 ** 20
+        PeakRSS._conn.send("stop")
+        self.mb = PeakRSS._conn.recv() / 2 ** 20
 
 
 def _fixed_mmap_threshold() -> None:
@@ -103,7 +111,7 @@ def measure(fn, repeats: int) -> tuple[float, float]:
             t = time.perf_counter()
             result = fn()
             dt = time.perf_counter() - t
-            del result
+        del result
         best, peak = min(best, dt), max(peak, mem.mb)
     return best, peak
 
@@ -195,13 +203,109 @@ def available(name: str) -> bool:
         return False
 
 
+class Data:
+    """The scene and what the implementations need of it, built on first use."""
+
+    def __init__(self, n: int, order: str, seed: int = 0):
+        self.xyz = scene(n, seed)
+        if order == "sorted":
+            self.xyz = np.ascontiguousarray(self.xyz[spatial_order(self.xyz)])
+        self._graph = self._features = None
+
+    @property
+    def graph(self):
+        if self._graph is None:
+            self._graph = knn_graph(self.xyz, k=K)
+        return self._graph
+
+    @property
+    def features(self):
+        if self._features is None:
+            self._features = compute_features(self.xyz, graph=self.graph)
+        return self._features
+
+    @property
+    def radius(self) -> float:
+        return float(np.median(self.graph.as_dense()[1][:, -1]))
+
+
+def _ours_end_to_end(xyz):
+    g = knn_graph(xyz, k=K)
+    return region_growing(xyz, graph=g, features=compute_features(xyz, graph=g))
+
+
+def _pgeof_on_graph(d: Data):
+    import pgeof
+    local = (d.xyz - d.xyz.mean(axis=0)).astype(np.float32)
+    nn, ptr = d.graph.indices.astype(np.uint32), d.graph.indptr.astype(np.uint32)
+    return lambda: pgeof.compute_features(local, nn, ptr)
+
+
+#: stage -> [(label, required module or None, slow peer?, d -> zero-argument callable)]; ours first.
+STAGES = {
+    "1. kNN graph": [
+        ("ours knn_graph", None, False, lambda d: lambda: knn_graph(d.xyz, k=K)),
+        ("scipy cKDTree build + query (workers=-1)", None, True, lambda d: lambda: ckdtree_knn(d.xyz)),
+        ("pgeof knn_search (nanoflann, float32)", "pgeof", False, lambda d: lambda: pgeof_knn(d.xyz)),
+        ("open3d core.nns knn_search (float32)", "open3d", True, lambda d: lambda: open3d_knn(d.xyz)),
+    ],
+    "2. features including the kNN": [
+        ("ours knn_graph + compute_features", None, False, lambda d: lambda: compute_features(d.xyz, k=K)),
+        ("pgeof knn_search + compute_features", "pgeof", False, lambda d: lambda: pgeof_features(d.xyz)),
+        ("jakteristics (radius = median 20-NN distance)", "jakteristics", False,
+         lambda d: (lambda r: lambda: jakteristics_features(d.xyz, r))(d.radius)),
+        ("open3d estimate_covariances + numpy eigh", "open3d", True, lambda d: lambda: open3d_features(d.xyz)),
+        ("numpy: cKDTree + gather + batched eigh", None, True, lambda d: lambda: numpy_features(d.xyz)),
+    ],
+    "3. features on a given graph": [
+        ("ours compute_features(graph=...)", None, False,
+         lambda d: (lambda g: lambda: compute_features(d.xyz, graph=g))(d.graph)),
+        ("pgeof compute_features (same CSR)", "pgeof", False, _pgeof_on_graph),
+    ],
+    "4. region growing": [
+        ("ours knn + features + region_growing", None, False, lambda d: lambda: _ours_end_to_end(d.xyz)),
+        ("ours region_growing alone (graph, features)", None, False,
+         lambda d: (lambda g, f: lambda: region_growing(d.xyz, graph=g, features=f))(d.graph, d.features)),
+        ("cKDTree + edge filter + csgraph components", None, True,
+         lambda d: (lambda f: lambda: csgraph_regions(d.xyz, f))(d.features)),
+    ],
+}
+
+
+def _memory_worker(stage: str, index: int, n: int, order: str) -> None:
+    """Run one implementation once in this fresh process and print its peak RSS increase (MB)."""
+    _fixed_mmap_threshold()
+    _warm_up()
+    fn = STAGES[stage][index][3](Data(n, order))
+    fn()  # first call: loads libraries, fills caches
+    gc.collect()
+    with PeakRSS() as mem:
+        result = fn()
+    del result
+    print(f"{mem.mb:.1f}")
+
+
+def memory_in_subprocess(stage: str, index: int, n: int, order: str) -> float:
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, __file__, "--memory-of", stage, str(index), "--points", str(n),
+                          "--order", order], capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def _warm_up() -> None:
+    warm = scene(20_000, seed=1)  # compile (or load) the kernels outside the timings
+    g = knn_graph(warm, k=K)
+    region_growing(warm, graph=g, features=compute_features(warm, graph=g))
+
+
 def report(stage: str, rows: list[tuple[str, float, float]], n: int) -> None:
     ours = rows[0][1]
     print(f"\n{stage} ({n:,} points)")
-    print(f"  {'implementation':44s} {'seconds':>8s} {'Mpts/s':>7s} {'peak MB':>8s} {'peer/ours':>9s}")
+    print(f"  {'implementation':46s} {'seconds':>8s} {'Mpts/s':>7s} {'peak MB':>8s} {'peer/ours':>9s}")
     for name, sec, mb in rows:
         ratio = "" if name.startswith("ours") else f"{sec / ours:9.2f}"
-        print(f"  {name:44s} {sec:8.2f} {n / sec / 1e6:7.2f} {mb:8.0f} {ratio}")
+        print(f"  {name:46s} {sec:8.2f} {n / sec / 1e6:7.2f} {mb:8.0f} {ratio}")
 
 
 def main() -> None:
@@ -210,69 +314,33 @@ def main() -> None:
     ap.add_argument("--big", type=int, default=10_000_000, help="points of the ours-only run (0: skip)")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--order", choices=("shuffled", "sorted"), default="shuffled")
-    ap.add_argument("--skip-slow-peers", action="store_true", help="skip cKDTree-based and Open3D peers")
+    ap.add_argument("--skip-slow-peers", action="store_true", help="skip the cKDTree-based and Open3D peers")
+    ap.add_argument("--memory-of", nargs=2, metavar=("STAGE", "INDEX"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.memory_of:
+        _memory_worker(args.memory_of[0], int(args.memory_of[1]), args.points, args.order)
+        return
     n, rep = args.points, args.repeats
     _fixed_mmap_threshold()
-
-    warm = scene(20_000, seed=1)  # compile the kernels outside the timings
-    g = knn_graph(warm, k=K)
-    region_growing(warm, graph=g, features=compute_features(warm, graph=g))
-
-    xyz = scene(n)
-    if args.order == "sorted":
-        xyz = np.ascontiguousarray(xyz[knn_graph(xyz, k=1).order])
-    print(f"scene: {n:,} points, order {args.order}, k = {K}, {os.cpu_count()} CPUs")
-    graph = knn_graph(xyz, k=K)
-    feats = compute_features(xyz, graph=graph)
-
-    rows = [("ours knn_graph", *measure(lambda: knn_graph(xyz, k=K), rep))]
-    if not args.skip_slow_peers:
-        rows.append(("scipy cKDTree build + query (workers=-1)", *measure(lambda: ckdtree_knn(xyz), rep)))
-    if available("pgeof"):
-        rows.append(("pgeof knn_search (nanoflann, float32)", *measure(lambda: pgeof_knn(xyz), rep)))
-    if available("open3d") and not args.skip_slow_peers:
-        rows.append(("open3d core.nns knn_search (float32)", *measure(lambda: open3d_knn(xyz), rep)))
-    report("1. kNN graph", rows, n)
-
-    rows = [("ours knn_graph + compute_features", *measure(lambda: compute_features(xyz, k=K), rep))]
-    if available("pgeof"):
-        rows.append(("pgeof knn_search + compute_features", *measure(lambda: pgeof_features(xyz), rep)))
-    if available("jakteristics"):
-        radius = float(np.median(graph.as_dense()[1][:, -1]))
-        rows.append((f"jakteristics radius {radius:.3f} m", *measure(lambda: jakteristics_features(xyz, radius), rep)))
-    if available("open3d") and not args.skip_slow_peers:
-        rows.append(("open3d estimate_covariances + numpy eigh", *measure(lambda: open3d_features(xyz), rep)))
-    if not args.skip_slow_peers:
-        rows.append(("numpy: cKDTree + gather + batched eigh", *measure(lambda: numpy_features(xyz), rep)))
-    report("2. features including the kNN", rows, n)
-
-    rows = [("ours compute_features(graph=...)", *measure(lambda: compute_features(xyz, graph=graph), rep))]
-    if available("pgeof"):
-        import pgeof
-        local = (xyz - xyz.mean(axis=0)).astype(np.float32)
-        nn, ptr = graph.indices.astype(np.uint32), graph.indptr.astype(np.uint32)
-        rows.append(("pgeof compute_features (same CSR)", *measure(lambda: pgeof.compute_features(local, nn, ptr), rep)))
-    report("3. features on a given graph", rows, n)
-
-    def ours_end_to_end(points):
-        g = knn_graph(points, k=K)
-        return region_growing(points, graph=g, features=compute_features(points, graph=g))
-
-    rows = [("ours knn + features + region_growing", *measure(lambda: ours_end_to_end(xyz), rep)),
-            ("ours region_growing alone (graph, features)",
-             *measure(lambda: region_growing(xyz, graph=graph, features=feats), rep))]
-    if not args.skip_slow_peers:
-        rows.append(("cKDTree + edge filter + csgraph components", *measure(lambda: csgraph_regions(xyz, feats), rep)))
-    report("4. region growing", rows, n)
-    ids = region_growing(xyz, graph=graph, features=feats)
+    _warm_up()
+    data = Data(n, args.order)
+    print(f"scene: {n:,} points, order {args.order}, k = {K}, {os.cpu_count()} CPUs; "
+          "seconds: best of the repeats in this process; peak MB: one run in a fresh process")
+    for stage, impls in STAGES.items():
+        rows = []
+        for index, (label, module, slow, make) in enumerate(impls):
+            if (module and not available(module)) or (slow and args.skip_slow_peers):
+                continue
+            seconds = measure(make(data), rep)[0]
+            rows.append((label, seconds, memory_in_subprocess(stage, index, n, args.order)))
+        report(stage, rows, n)
+    ids = region_growing(data.xyz, graph=data.graph, features=data.features)
     print(f"  regions: {ids.max() + 1}, points in none: {(ids < 0).mean():.1%}")
 
     if args.big:
-        del graph, feats
-        big = scene(args.big, seed=2)
-        if args.order == "sorted":
-            big = np.ascontiguousarray(big[knn_graph(big, k=1).order])
+        del data
+        gc.collect()
+        big = Data(args.big, args.order, seed=2).xyz
         stages = {}
         with PeakRSS() as mem:
             t = time.perf_counter()

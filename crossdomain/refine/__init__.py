@@ -24,6 +24,7 @@ _EXPORTS = {
     "knn_graph": "crossdomain.refine.neighbors",
     "radius_graph": "crossdomain.refine.neighbors",
     "nearest_distance": "crossdomain.refine.neighbors",
+    "spatial_order": "crossdomain.refine.neighbors",
     "distance_inliers": "crossdomain.refine.neighbors",
     "statistical_inliers": "crossdomain.refine.neighbors",
     "radius_inliers": "crossdomain.refine.neighbors",

@@ -142,8 +142,9 @@ def knn_kernel(ps, order, start, keys, table, bits, h, k, offsets, max_ring, out
     """k nearest neighbours of every Z-sorted point, written in the caller's (unsorted) order.
 
     ``ps`` (N, 3) Z-sorted local points; ``order[t]`` is the caller's row of sorted point t.
-    Row ``order[t]`` of ``out_idx`` / ``out_rank`` / ``out_dist`` gets the caller's row ids,
-    the sorted positions and the distances, ascending, the point itself first. ``pending[t]`` is set where ``max_ring`` rings did not
+    Row ``order[t]`` of ``out_idx`` / ``out_dist`` gets the caller's row ids and distances,
+    ascending, the point itself first; row t of ``out_rank`` the same neighbours as sorted
+    positions. ``pending[t]`` is set where ``max_ring`` rings did not
     certify the result (the caller finishes those points another way).
     """
     ncell = start.shape[0] - 1
@@ -206,11 +207,11 @@ def knn_kernel(ps, order, start, keys, table, bits, h, k, offsets, max_ring, out
                 row = order[i]
                 for q in range(nfound):
                     out_idx[row, q] = order[bi[q]]
-                    out_rank[row, q] = bi[q]
+                    out_rank[i, q] = bi[q]
                     out_dist[row, q] = np.sqrt(bd[q])
                 for q in range(nfound, k):
                     out_idx[row, q] = -1
-                    out_rank[row, q] = -1
+                    out_rank[i, q] = -1
                     out_dist[row, q] = np.inf
 
 
@@ -245,12 +246,13 @@ def radius_count_kernel(ps, start, keys, table, bits, h, r2, offsets, counts):
 
 
 @njit(cache=True, parallel=True)
-def radius_fill_kernel(ps, order, start, keys, table, bits, h, r2, offsets, counts, indptr_out, out_idx, out_rank,
-                       out_dist):
+def radius_fill_kernel(ps, order, start, keys, table, bits, h, r2, offsets, counts, indptr_out, sorted_indptr,
+                       out_idx, out_rank, out_dist):
     """Fill CSR rows (caller's order): neighbours within the radius, ascending, the point first.
 
     ``counts[t]`` is the full count of sorted point t; rows keep the nearest
-    ``indptr_out[row + 1] - indptr_out[row]`` of them.
+    ``indptr_out[row + 1] - indptr_out[row]`` of them. ``out_rank`` gets the same rows as
+    sorted positions, in sorted row order (``sorted_indptr``).
     """
     ncell = start.shape[0] - 1
     inv = 1.0 / h
@@ -287,9 +289,10 @@ def radius_fill_kernel(ps, order, start, keys, table, bits, h, r2, offsets, coun
             _shell_sort(d, idx, n)
             row = order[i]
             base = indptr_out[row]
+            sbase = sorted_indptr[i]
             for q in range(indptr_out[row + 1] - base):
                 out_idx[base + q] = order[idx[q]]
-                out_rank[base + q] = idx[q]
+                out_rank[sbase + q] = idx[q]
                 out_dist[base + q] = np.sqrt(max(d[q], 0.0))
 
 

@@ -124,31 +124,76 @@ def _quad(a00, a01, a02, a11, a12, a22, x0, x1, x2, y0, y1, y2):
             + x2 * (a02 * y0 + a12 * y1 + a22 * y2))
 
 
-@njit(cache=True, parallel=True)
-def pca_kernel(xyz_sorted, indptr, ranks, order, up, eigenvalues, normals, counts):
-    """Covariance (divided by the neighbourhood size) and its eigen-decomposition per point.
+#: Rows of the ``features`` block the kernels fill (the scalar features of compute_features).
+FEATURE_ROWS = ("verticality", "linearity", "planarity", "sphericity", "anisotropy", "curvature",
+                "surface_variation", "omnivariance", "eigenentropy")
 
-    Points are visited in spatial ``order``: ``xyz_sorted`` is ``xyz[order]`` and ``ranks``
-    the positions of the neighbours in it, so the coordinates read are close in memory.
-    Results go to the caller's row ``order[t]``. One pass of sums of offsets from the point
-    itself (offsets of the size of the neighbourhood, so survey-sized coordinates lose nothing;
-    the cancellation in E[dd^T] - E[d]E[d]^T is of order eps * radius^2).
+
+@njit(cache=True)
+def ratios(l1, l2, l3, out, col):
+    """Write the eigenvalue features (FEATURE_ROWS[1:]) of l1 >= l2 >= l3 into ``out[1:, col]``.
+
+    The formulas of crossdomain.refine.features: linearity (l1 - l2) / l1, planarity
+    (l2 - l3) / l1, sphericity l3 / l1, anisotropy (l1 - l3) / l1, curvature l1 / S, surface
+    variation l3 / S, omnivariance (e1 e2 e3)^(1/3) and eigenentropy -sum e ln e, e = l / S.
+    """
+    if not l1 > 0.0:
+        for r in range(1, 9):
+            out[r, col] = np.nan
+        return
+    inv = 1.0 / l1
+    s = l1 + l2 + l3
+    e1 = l1 / s
+    e2 = l2 / s
+    e3 = l3 / s
+    out[1, col] = (l1 - l2) * inv
+    out[2, col] = (l2 - l3) * inv
+    out[3, col] = l3 * inv
+    out[4, col] = (l1 - l3) * inv
+    out[5, col] = e1
+    out[6, col] = e3
+    out[7, col] = np.cbrt(e1 * e2 * e3)
+    ent = -e1 * np.log(e1)
+    if e2 > 0.0:
+        ent -= e2 * np.log(e2)
+    if e3 > 0.0:
+        ent -= e3 * np.log(e3)
+    out[8, col] = ent
+
+
+@njit(cache=True, parallel=True)
+def ratios_kernel(eigenvalues, out):
+    """``ratios`` of every row of (N, 3) eigenvalues into the (9, N) block ``out``."""
+    for i in prange(eigenvalues.shape[0]):
+        ratios(eigenvalues[i, 0], eigenvalues[i, 1], eigenvalues[i, 2], out, i)
+
+
+@njit(cache=True, parallel=True)
+def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, up, viewpoints, eigenvalues, normals, features, counts,
+               valid):
+    """Covariance (divided by the neighbourhood size), eigen-decomposition and features per point.
+
+    Points are visited in spatial ``order``: ``xyz_sorted`` is ``xyz[order]`` and row t of
+    the sorted CSR lists the positions of point t's neighbours in it, so reads are sequential
+    or close in memory.
+    Results go to the caller's row ``order[t]`` (column of ``features``, a (9, N) block in
+    FEATURE_ROWS order). One pass of sums of offsets from the point itself (offsets of the
+    size of the neighbourhood, so survey-sized coordinates lose nothing; the cancellation in
+    E[dd^T] - E[d]E[d]^T is of order eps * radius^2). Normals face ``up`` when ``viewpoints``
+    is empty, else the viewpoint (one row for all, or one per point in caller's order).
+    Neighbourhoods of fewer than 3 points or of coincident points are invalid (NaN).
     """
     n = order.shape[0]
     ux = up[0]
     uy = up[1]
     uz = up[2]
+    nview = viewpoints.shape[0]
     for t in prange(n):
         i = order[t]
-        s = indptr[i]
-        e = indptr[i + 1]
+        s = sorted_indptr[t]
+        e = sorted_indptr[t + 1]
         m = e - s
         counts[i] = m
-        if m == 0:
-            for q in range(3):
-                eigenvalues[i, q] = np.nan
-                normals[i, q] = np.nan
-            continue
         ox = xyz_sorted[t, 0]
         oy = xyz_sorted[t, 1]
         oz = xyz_sorted[t, 2]
@@ -162,7 +207,7 @@ def pca_kernel(xyz_sorted, indptr, ranks, order, up, eigenvalues, normals, count
         syz = 0.0
         szz = 0.0
         for q in range(s, e):
-            j = ranks[q]
+            j = sorted_ranks[q]
             dx = xyz_sorted[j, 0] - ox
             dy = xyz_sorted[j, 1] - oy
             dz = xyz_sorted[j, 2] - oz
@@ -175,20 +220,34 @@ def pca_kernel(xyz_sorted, indptr, ranks, order, up, eigenvalues, normals, count
             syy += dy * dy
             syz += dy * dz
             szz += dz * dz
-        w = 1.0 / m
+        w = 1.0 / max(m, 1)
         mx = sx * w
         my = sy * w
         mz = sz * w
-        c00 = sxx * w - mx * mx
-        c01 = sxy * w - mx * my
-        c02 = sxz * w - mx * mz
-        c11 = syy * w - my * my
-        c12 = syz * w - my * mz
-        c22 = szz * w - mz * mz
-        l1, l2, l3, nx, ny, nz = eig3(c00, c01, c02, c11, c12, c22, ux, uy, uz)
+        l1, l2, l3, nx, ny, nz = eig3(sxx * w - mx * mx, sxy * w - mx * my, sxz * w - mx * mz, syy * w - my * my,
+                                      syz * w - my * mz, szz * w - mz * mz, ux, uy, uz)
+        ok = m >= 3 and l1 > 0.0
+        valid[i] = ok
+        if not ok:
+            for q in range(3):
+                eigenvalues[i, q] = np.nan
+                normals[i, q] = np.nan
+            for r in range(9):
+                features[r, i] = np.nan
+            continue
+        if nview == 0:
+            flip = nx * ux + ny * uy + nz * uz < 0.0
+        else:
+            v = 0 if nview == 1 else i
+            flip = nx * (viewpoints[v, 0] - ox) + ny * (viewpoints[v, 1] - oy) + nz * (viewpoints[v, 2] - oz) < 0.0
+        if flip:
+            nx, ny, nz = -nx, -ny, -nz
         eigenvalues[i, 0] = l1
         eigenvalues[i, 1] = l2
         eigenvalues[i, 2] = l3
         normals[i, 0] = nx
         normals[i, 1] = ny
         normals[i, 2] = nz
+        cos_up = min(abs(nx * ux + ny * uy + nz * uz), 1.0)
+        features[0, i] = np.degrees(np.arccos(cos_up))
+        ratios(l1, l2, l3, features, i)

@@ -55,14 +55,14 @@ from crossdomain.refine import _pca
 from crossdomain.refine.neighbors import NeighborGraph, _xyz, knn_graph
 
 #: Names of the scalar (N,) features that :func:`compute_features` returns.
-SCALAR_FEATURES = ("verticality", "linearity", "planarity", "sphericity", "anisotropy", "curvature",
-                   "surface_variation", "omnivariance", "eigenentropy")
+SCALAR_FEATURES = _pca.FEATURE_ROWS
 
 
 def eigenvalue_features(eigenvalues: Any) -> dict[str, np.ndarray]:
     """The eigenvalue ratios of the module table from (N, 3) eigenvalues l1 >= l2 >= l3.
 
-    Returns float32 (N,) arrays; NaN where l1 is 0 or NaN.
+    Returns float32 (N,) arrays (the :data:`SCALAR_FEATURES` but verticality); NaN where l1 is
+    0 or NaN. Same code as :func:`compute_features` uses.
 
     Examples
     --------
@@ -70,24 +70,10 @@ def eigenvalue_features(eigenvalues: Any) -> dict[str, np.ndarray]:
     >>> [round(float(v), 3) for v in f["planarity"]], [round(float(v), 3) for v in f["curvature"]]
     ([1.0, 0.0], [0.5, 1.0])
     """
-    lam = as_array(eigenvalues, name="eigenvalues", shape=(None, 3), finite=False)
-    l1, l2, l3 = lam[:, 0], lam[:, 1], lam[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv1 = np.where(l1 > 0, 1.0 / l1, np.nan)
-        s = l1 + l2 + l3
-        e = lam / s[:, None]
-        ent = -np.where(e > 0, e * np.log(np.where(e > 0, e, 1.0)), 0.0).sum(axis=1)
-        out = {
-            "linearity": (l1 - l2) * inv1,
-            "planarity": (l2 - l3) * inv1,
-            "sphericity": l3 * inv1,
-            "anisotropy": (l1 - l3) * inv1,
-            "curvature": l1 / s,
-            "surface_variation": l3 / s,
-            "omnivariance": np.cbrt(e[:, 0] * e[:, 1] * e[:, 2]),
-            "eigenentropy": np.where(np.isfinite(inv1), ent, np.nan),
-        }
-    return {k: v.astype(np.float32) for k, v in out.items()}
+    lam = np.ascontiguousarray(as_array(eigenvalues, name="eigenvalues", shape=(None, 3), finite=False))
+    block = np.empty((len(SCALAR_FEATURES), lam.shape[0]), dtype=np.float32)
+    _pca.ratios_kernel(lam, block)
+    return {name: block[r] for r, name in enumerate(SCALAR_FEATURES) if name != "verticality"}
 
 
 def _unit(v: Any, name: str) -> np.ndarray:
@@ -141,35 +127,21 @@ def compute_features(xyz: Any, *, k: int = 20, graph: NeighborGraph | None = Non
     if len(graph) != n:
         raise ValidationError(f"graph: built for {len(graph):,} points, the cloud has {n:,}")
     up_unit = _unit(up, "up")
+    if viewpoint is None:
+        viewpoints = np.zeros((0, 3))
+    else:
+        vp = np.asarray(viewpoint, dtype=np.float64)
+        viewpoints = as_array(vp, name="viewpoint", shape=(3,))[None] if vp.shape == (3,) else \
+            np.ascontiguousarray(as_array(vp, name="viewpoint", shape=(n, 3)))
     eigenvalues = np.empty((n, 3), dtype=np.float64)
-    normals = np.empty((n, 3), dtype=np.float64)
+    normals = np.empty((n, 3), dtype=np.float32)
+    block = np.empty((len(SCALAR_FEATURES), n), dtype=np.float32)
     counts = np.empty(n, dtype=np.int32)
-    _pca.pca_kernel(np.ascontiguousarray(points[graph.order]), graph.indptr, graph.ranks, graph.order, up_unit,
-                    eigenvalues, normals, counts)
-    valid = (counts >= 3) & (eigenvalues[:, 0] > 0)
-    eigenvalues[~valid] = np.nan
-    normals[~valid] = np.nan
-    normals = _orient(normals, points, up_unit, viewpoint)
-    out: dict[str, np.ndarray] = {"normals": normals.astype(np.float32), "eigenvalues": eigenvalues}
-    with np.errstate(invalid="ignore"):
-        cos_up = np.clip(np.abs(normals @ up_unit), 0.0, 1.0)
-    out["verticality"] = np.degrees(np.arccos(cos_up)).astype(np.float32)
-    out.update(eigenvalue_features(eigenvalues))
+    valid = np.empty(n, dtype=np.bool_)
+    _pca.pca_kernel(np.ascontiguousarray(points[graph.order]), graph.sorted_indptr, graph.sorted_ranks, graph.order,
+                    up_unit, viewpoints, eigenvalues, normals, block, counts, valid)
+    out: dict[str, np.ndarray] = {"normals": normals, "eigenvalues": eigenvalues}
+    out.update({name: block[r] for r, name in enumerate(SCALAR_FEATURES)})
     out["count"] = counts
     out["valid"] = valid
     return out
-
-
-def _orient(normals: np.ndarray, points: np.ndarray, up: np.ndarray, viewpoint: Any) -> np.ndarray:
-    if viewpoint is None:
-        ref = np.broadcast_to(up, normals.shape)
-    else:
-        vp = np.asarray(viewpoint, dtype=np.float64)
-        if vp.shape == (3,):
-            vp = as_array(vp, name="viewpoint", shape=(3,))
-        else:
-            vp = as_array(vp, name="viewpoint", shape=(points.shape[0], 3))
-        ref = vp - points
-    flip = np.einsum("ij,ij->i", normals, ref) < 0
-    normals[flip] *= -1.0
-    return normals

@@ -16,6 +16,10 @@ sequential grower in :mod:`crossdomain.testing.region_growing` is held to this e
 With the paper's one-way kNN lists instead (p only looks at its own k neighbours), growth
 follows directed edges and the partition *does* depend on seed order; the symmetric graph is
 the order-free version of the same rule.
+
+The components come from a compiled union-find over the passing pairs in spatial order:
+on 1M points it took a third of the time of building a scipy CSR matrix of the passing pairs
+and running ``scipy.sparse.csgraph.connected_components`` (``benchmarks/refine.py``).
 """
 
 from __future__ import annotations
@@ -54,24 +58,23 @@ def _root(parent, a):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _grow(indptr, ranks, order, seed_ranks, cv, valid, tc, tv, min_size):  # pragma: no cover - compiled
+def _grow(sorted_indptr, sorted_ranks, order, seed_ranks, cv, valid, tc, tv, min_size):  # pragma: no cover - compiled
     """Union-find over the passing pairs, then ids by seed order among components >= min_size.
 
-    Works on spatial positions (``cv``, ``valid`` and the union-find forest are sorted by
-    ``order``; ``ranks`` are the neighbours' positions), so memory reads stay local. ``cv``
+    Works on spatial positions (``cv``, ``valid``, the union-find forest and the CSR rows are
+    sorted by ``order``), so memory reads stay sequential or local. ``cv``
     (N, 2) float64 holds curvature and verticality side by side, NaN where the features are
     invalid (NaN fails every comparison). Returns ids in the caller's row order.
     """
-    n = indptr.shape[0] - 1
+    n = sorted_indptr.shape[0] - 1
     parent = np.arange(n)
     for t in range(n):
         if not valid[t]:
             continue
-        i = order[t]
         ct = cv[t, 0]
         vt = cv[t, 1]
-        for e in range(indptr[i], indptr[i + 1]):
-            r = ranks[e]
+        for e in range(sorted_indptr[t], sorted_indptr[t + 1]):
+            r = sorted_ranks[e]
             if abs(ct - cv[r, 0]) < tc and abs(vt - cv[r, 1]) < tv and r != t:
                 a = _root(parent, t)
                 b = _root(parent, r)
@@ -157,8 +160,8 @@ def region_growing(xyz: Any, *, graph: NeighborGraph | None = None, features: di
     cv[~valid_sorted] = np.nan
     rank = np.empty(len(order), dtype=np.int64)
     rank[order] = np.arange(len(order))
-    return _grow(graph.indptr, graph.ranks, order, rank[seed_order(features["planarity"])], cv, valid_sorted, tc, tv,
-                 min_size)
+    return _grow(graph.sorted_indptr, graph.sorted_ranks, order, rank[seed_order(features["planarity"])], cv,
+                 valid_sorted, tc, tv, min_size)
 
 
 def label_regions(region_ids: Any, labels: Any, *, min_labelled_points: int = 10,

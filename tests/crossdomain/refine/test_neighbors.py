@@ -171,3 +171,15 @@ def test_radius_inliers_match_open3d():
 def test_graph_validates_its_arrays():
     with pytest.raises(ValidationError, match="inconsistent arrays"):
         NeighborGraph(np.array([0, 2]), np.zeros(1, np.int32), np.zeros(1, np.float32), np.zeros(1, np.int64))
+
+
+@pytest.mark.parametrize("make", [lambda x: knn_graph(x, k=6), lambda x: radius_graph(x, radius_m=0.12, max_neighbors=9)])
+def test_sorted_csr_written_by_the_kernels_equals_the_derived_one(make):
+    xyz = np.random.default_rng(8).random((700, 3))
+    g = make(xyz)
+    derived = NeighborGraph(g.indptr, g.indices, g.distances, g.order, k=g.k, radius_m=g.radius_m)
+    np.testing.assert_array_equal(g.sorted_indptr, derived.sorted_indptr)
+    np.testing.assert_array_equal(g.sorted_ranks, derived.sorted_ranks)
+    t = 17
+    row = g.sorted_ranks[g.sorted_indptr[t]:g.sorted_indptr[t + 1]]
+    assert g.order[row].tolist() == g.neighbors(int(g.order[t])).tolist()
