@@ -92,14 +92,18 @@ def main() -> None:
     for pose, lab in list(zip(poses, labels))[:args.numpy_views]:
         numpy_view(cam, pose, pts, lab, votes)
     numpy_s = (time.perf_counter() - t) / args.numpy_views
-    same = np.array_equal(votes > 0, table.votes[:, :] * 0 + (votes > 0)) if False else None
     print(f"{args.points:,} points, {args.views} views of 1920x1080, {seen / args.views:,.0f} points seen per view")
     print(f"ours : {ours:.3f} s per view ({args.points / ours / 1e6:.1f} M points/s)")
     print(f"numpy: {numpy_s:.3f} s per view (first {args.numpy_views} views)")
     print(f"ratio numpy / ours: {numpy_s / ours:.1f}x")
+    # both count the same votes on the views they share
+    first = VoteTable(len(pts), 5)
+    for pose, lab in list(zip(poses, labels))[:args.numpy_views]:
+        vv = view_votes(cam, pose, pts, lab, radius_px=1)
+        first.add(vv.point_index, vv.labels)
+    print(f"same votes as NumPy on those views: {np.array_equal(first.votes, votes)}")
     print(f"input {input_mb:.0f} MiB; peak RSS before {rss0:.0f} MiB, after ours {rss1:.0f} MiB "
           f"(+{rss1 - rss0:.0f} MiB for votes + per-view buffers)")
-    del same
 
 
 if __name__ == "__main__":
