@@ -18,7 +18,7 @@ from numba import njit, prange
 
 #: Bits per axis in a Morton code; a grid has at most 2**21 cells along an axis.
 MORTON_BITS = 21
-#: Rings scanned around a point's cell before the rare leftovers go to cKDTree.
+#: Rings scanned around a point's cell before the search moves to 8x wider cells.
 MAX_RING = 8
 
 
@@ -213,6 +213,58 @@ def knn_kernel(ps, order, start, keys, table, bits, h, k, offsets, max_ring, out
                     out_idx[row, q] = -1
                     out_rank[i, q] = -1
                     out_dist[row, q] = np.inf
+
+
+@njit(cache=True, parallel=True)
+def knn_points_kernel(ps, order, queries, start, keys, table, bits, inv_h, h, shift, k, max_ring,
+                      out_idx, out_rank, out_dist, pending):
+    """k nearest neighbours of the sorted points ``queries`` on a coarser grid.
+
+    The coarse cells are the fine cells of side ``h`` grouped ``2**shift`` to a side (their
+    Morton codes are the fine codes shifted right by ``3 * shift``, so the fine sort order
+    serves them). Rings 0..``max_ring`` are scanned with box pruning; ``pending`` marks
+    queries still not certified. Outputs as :func:`knn_kernel`.
+    """
+    side = np.float64(1 << shift) * h
+    for qi in prange(queries.shape[0]):
+        i = queries[qi]
+        x = ps[i, 0]
+        y = ps[i, 1]
+        z = ps[i, 2]
+        a = np.int64(x * inv_h) >> shift
+        b = np.int64(y * inv_h) >> shift
+        c = np.int64(z * inv_h) >> shift
+        bd = np.empty(k, np.float64)
+        bi = np.empty(k, np.int64)
+        bd[0] = 0.0
+        bi[0] = i
+        nfound = 1
+        pending[qi] = True
+        for ring in range(max_ring + 1):
+            for da in range(-ring, ring + 1):
+                for db in range(-ring, ring + 1):
+                    edge = da == -ring or da == ring or db == -ring or db == ring
+                    dc = -ring
+                    while dc <= ring:
+                        ca = a + da
+                        cb = b + db
+                        cc = c + dc
+                        if ca >= 0 and cb >= 0 and cc >= 0 and (
+                                nfound < k or _box_d2(x, y, z, ca, cb, cc, side) < bd[k - 1]):
+                            cj = _find(_morton(ca, cb, cc), keys, table, bits)
+                            if cj >= 0:
+                                nfound = _scan(ps, i, x, y, z, start[cj], start[cj + 1], bd, bi, nfound, k)
+                        dc += 1 if edge else 2 * ring
+            safe = min(x - (a - ring) * side, (a + ring + 1) * side - x, y - (b - ring) * side,
+                       (b + ring + 1) * side - y, z - (c - ring) * side, (c + ring + 1) * side - z)
+            if nfound == k and bd[k - 1] <= safe * safe * (1.0 - 1e-9):
+                pending[qi] = False
+                break
+        row = order[i]
+        for q in range(nfound):
+            out_idx[row, q] = order[bi[q]]
+            out_rank[i, q] = bi[q]
+            out_dist[row, q] = np.sqrt(bd[q])
 
 
 @njit(cache=True, parallel=True)

@@ -146,7 +146,8 @@ class _Grid:
         codes = _grid.cell_codes(local, self.h)
         self.order = np.argsort(codes, kind="stable")
         self.points = np.ascontiguousarray(local[self.order])
-        self.start, self.keys, self.table, self.bits = _grid.build_cells(codes[self.order])
+        self.codes = codes[self.order]
+        self.start, self.keys, self.table, self.bits = _grid.build_cells(self.codes)
 
 
 def spatial_order(xyz: Any) -> np.ndarray:
@@ -230,8 +231,18 @@ def knn_graph(xyz: Any, *, k: int = 20) -> NeighborGraph:
     pending = np.empty(n, dtype=np.bool_)
     _grid.knn_kernel(grid.points, grid.order, grid.start, grid.keys, grid.table, grid.bits, grid.h, k,
                      _grid.block_offsets(1), _grid.MAX_RING, indices, ranks, distances, pending)
-    if pending.any():
-        _finish_with_tree(grid, np.flatnonzero(pending), k, indices, ranks, distances)
+    todo = np.flatnonzero(pending)
+    shift = 0
+    while todo.size and shift + 3 <= 18:
+        # far from everything: search again on cells 8x, 64x, ... wider (same sort order)
+        shift += 3
+        start, keys, table, bits = _grid.build_cells(grid.codes >> np.uint64(3 * shift))
+        still = np.empty(todo.size, dtype=np.bool_)
+        _grid.knn_points_kernel(grid.points, grid.order, todo, start, keys, table, bits, 1.0 / grid.h, grid.h, shift,
+                                k, _grid.MAX_RING, indices, ranks, distances, still)
+        todo = todo[still]
+    if todo.size:
+        _finish_with_tree(grid, todo, k, indices, ranks, distances)
     indptr = np.arange(0, n * k + 1, k, dtype=np.int64)
     return NeighborGraph(indptr, indices.reshape(-1), distances.reshape(-1), grid.order, k=k,
                          sorted_indptr=indptr, sorted_ranks=ranks.reshape(-1))

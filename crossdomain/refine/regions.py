@@ -27,7 +27,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from crossdomain.core.classmap import UNLABELLED
 from crossdomain.core.errors import ValidationError
@@ -57,50 +57,76 @@ def _root(parent, a):  # pragma: no cover - compiled
     return a
 
 
+@njit(cache=True, parallel=True)
+def _gather(curvature, verticality, planarity, valid, order):  # pragma: no cover - compiled
+    """(N, 3) float64 [curvature, verticality, planarity] and (N,) valid, permuted by ``order``;
+    NaN rows where the features are invalid (NaN fails every comparison)."""
+    n = order.shape[0]
+    cvp = np.empty((n, 3), np.float64)
+    ok = np.empty(n, np.bool_)
+    for t in prange(n):
+        i = order[t]
+        ok[t] = valid[i]
+        if valid[i]:
+            cvp[t, 0] = curvature[i]
+            cvp[t, 1] = verticality[i]
+            cvp[t, 2] = planarity[i]
+        else:
+            cvp[t, 0] = np.nan
+            cvp[t, 1] = np.nan
+            cvp[t, 2] = np.nan
+    return cvp, ok
+
+
 @njit(cache=True)
-def _grow(sorted_indptr, sorted_ranks, order, seed_ranks, cv, valid, tc, tv, min_size):  # pragma: no cover - compiled
+def _grow(sorted_indptr, sorted_ranks, order, cvp, valid, tc, tv, min_size):  # pragma: no cover - compiled
     """Union-find over the passing pairs, then ids by seed order among components >= min_size.
 
-    Works on spatial positions (``cv``, ``valid``, the union-find forest and the CSR rows are
-    sorted by ``order``), so memory reads stay sequential or local. ``cv``
-    (N, 2) float64 holds curvature and verticality side by side, NaN where the features are
-    invalid (NaN fails every comparison). Returns ids in the caller's row order.
+    Works on spatial positions (``cvp`` = [curvature, verticality, planarity], ``valid``, the
+    union-find forest and the CSR rows are sorted by ``order``), so memory reads stay
+    sequential or local. A component's seed is its most planar point (ties: the lowest
+    caller's row), the first of its points in the paper's seed order; components are numbered
+    by their seeds in that order. Returns ids in the caller's row order.
     """
     n = sorted_indptr.shape[0] - 1
     parent = np.arange(n)
     for t in range(n):
         if not valid[t]:
             continue
-        ct = cv[t, 0]
-        vt = cv[t, 1]
+        ct = cvp[t, 0]
+        vt = cvp[t, 1]
         for e in range(sorted_indptr[t], sorted_indptr[t + 1]):
             r = sorted_ranks[e]
-            if abs(ct - cv[r, 0]) < tc and abs(vt - cv[r, 1]) < tv and r != t:
+            if abs(ct - cvp[r, 0]) < tc and abs(vt - cvp[r, 1]) < tv and r != t:
                 a = _root(parent, t)
                 b = _root(parent, r)
                 if a != b:
                     parent[max(a, b)] = min(a, b)
+    # union by smaller position keeps parent[t] <= t, so one ascending pass flattens the forest
+    for t in range(n):
+        parent[t] = parent[parent[t]]
     size = np.zeros(n, np.int64)
+    seed_p = np.full(n, -np.inf)
+    seed_row = np.full(n, n, np.int64)
     for t in range(n):
         if valid[t]:
-            size[_root(parent, t)] += 1
-    region = np.full(n, -2, np.int64)
-    nxt = 0
-    for s in range(n):
-        t = seed_ranks[s]
-        if not valid[t]:
-            continue
-        r = _root(parent, t)
-        if region[r] == -2:
-            if size[r] >= min_size:
-                region[r] = nxt
-                nxt += 1
-            else:
-                region[r] = -1
+            r = parent[t]
+            size[r] += 1
+            p = cvp[t, 2]
+            row = order[t]
+            if p > seed_p[r] or (p == seed_p[r] and row < seed_row[r]):
+                seed_p[r] = p
+                seed_row[r] = row
+    roots = np.flatnonzero(size >= min_size)
+    by_row = roots[np.argsort(seed_row[roots], kind="mergesort")]
+    ranked = by_row[np.argsort(-seed_p[by_row], kind="mergesort")]
+    region = np.full(n, -1, np.int32)
+    for q in range(ranked.shape[0]):
+        region[ranked[q]] = q
     out = np.full(n, -1, np.int32)
     for t in range(n):
         if valid[t]:
-            out[order[t]] = region[_root(parent, t)]
+            out[order[t]] = region[parent[t]]
     return out
 
 
@@ -152,16 +178,9 @@ def region_growing(xyz: Any, *, graph: NeighborGraph | None = None, features: di
             raise ValidationError(f"features: missing {name!r}; expected the output of compute_features")
         if np.shape(features[name])[0] != len(points):
             raise ValidationError(f"features[{name!r}]: expected {len(points):,} rows, got {np.shape(features[name])}")
-    valid = np.ascontiguousarray(features["valid"], dtype=bool)
-    order = graph.order
-    cv = np.stack([np.asarray(features[curvature_feature], dtype=np.float64)[order],
-                   np.asarray(features["verticality"], dtype=np.float64)[order]], axis=1)
-    valid_sorted = valid[order]
-    cv[~valid_sorted] = np.nan
-    rank = np.empty(len(order), dtype=np.int64)
-    rank[order] = np.arange(len(order))
-    return _grow(graph.sorted_indptr, graph.sorted_ranks, order, rank[seed_order(features["planarity"])], cv,
-                 valid_sorted, tc, tv, min_size)
+    cvp, valid = _gather(np.asarray(features[curvature_feature]), np.asarray(features["verticality"]),
+                         np.asarray(features["planarity"]), np.asarray(features["valid"], dtype=bool), graph.order)
+    return _grow(graph.sorted_indptr, graph.sorted_ranks, graph.order, cvp, valid, tc, tv, min_size)
 
 
 def label_regions(region_ids: Any, labels: Any, *, min_labelled_points: int = 10,

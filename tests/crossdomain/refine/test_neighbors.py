@@ -183,3 +183,20 @@ def test_sorted_csr_written_by_the_kernels_equals_the_derived_one(make):
     t = 17
     row = g.sorted_ranks[g.sorted_indptr[t]:g.sorted_indptr[t + 1]]
     assert g.order[row].tolist() == g.neighbors(int(g.order[t])).tolist()
+
+
+def test_wider_cells_and_tree_fallback_stay_exact(monkeypatch):
+    """With no rings around a cell, nearly every point goes to the coarser grids, and what they
+    cannot certify to cKDTree: the result must not change."""
+    from crossdomain.refine import _grid
+    from crossdomain.refine import neighbors as nb
+    xyz = _mixed_cloud(n=1500, seed=2)
+    expected = knn_graph(xyz, k=9).as_dense()[1]
+    calls = []
+    finish = nb._finish_with_tree
+    monkeypatch.setattr(nb, "_finish_with_tree", lambda grid, rows, *a: (calls.append(len(rows)), finish(grid, rows, *a)))
+    monkeypatch.setattr(_grid, "MAX_RING", 0)
+    idx, dist = knn_graph(xyz, k=9).as_dense()
+    assert calls and calls[0] > 0
+    np.testing.assert_allclose(dist, expected, rtol=1e-6, atol=1e-6)
+    assert (idx[:, 0] == np.arange(len(xyz))).all()
