@@ -4,11 +4,12 @@ Points are shifted to a local origin, binned into cubic cells of side ``h``, and
 Morton code of their cell, so the points of one cell are contiguous and nearby cells lie close
 in memory. An open-addressing hash table maps a cell's code to its slice. The kNN search scans
 the 3x3x3 block around a point's cell and widens ring by ring until the k-th distance is
-certified (no unscanned cell can hold a nearer point).
+certified (no unscanned cell can hold a nearer point); points still open are searched on cells
+8x, 64x, ... wider, whose codes are the fine codes shifted, so no second sort is needed.
 
-Why not cKDTree: on 1M points from surfaces (2 cores) ``cKDTree.query(k=20, workers=-1)``
-took 4.5-9 s and nanoflann (pgeof) 1.5-4.9 s depending on the input order; this grid takes
-about 1 s including the sort (``benchmarks/refine.py``).
+Why not cKDTree: on 1M surface points on 2 cores ``cKDTree`` (build + ``query(k=20,
+workers=-1)``) took 2-4x as long as this grid, nanoflann (pgeof) 1.1-1.5x on shuffled input
+and 0.7-0.8x on spatially sorted input (``benchmarks/refine.py``).
 """
 
 from __future__ import annotations

@@ -3,9 +3,10 @@
 Eigenvalues come from the trigonometric solution of the characteristic cubic (Smith 1961),
 then the eigenvector of the better separated end of the spectrum from the largest cross product
 of two rows of ``C - l I`` and the other two eigenpairs from the 2x2 problem in the plane
-normal to it, which keeps full precision near double eigenvalues (lines, discs). Both are tested against ``numpy.linalg.eigh``. Why not ``eigh``: batched
-``np.linalg.eigh`` over 1M stacked 3x3 matrices costs about 1 s on top of the covariance
-gather, more than this whole kernel (``benchmarks/refine.py``).
+normal to it, which keeps full precision near double eigenvalues (lines, discs); tested
+against ``numpy.linalg.eigh``. Why not ``eigh``: the NumPy path (gather, covariance, batched
+``eigh``) took 8-13 s per 1M points here against 0.3-0.5 s for this kernel, and pgeof's C++
+kernel on the same graph 0.3-0.5 s (``benchmarks/refine.py``, stages 2 and 3).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _null_vector(r0x, r0y, r0z, r1x, r1y, r1z, r2x, r2y, r2z):
     """Unit vector orthogonal to the three rows (the largest pairwise cross product), and its
     squared norm before normalisation (0 when the rows have rank < 2)."""
