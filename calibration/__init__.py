@@ -9,8 +9,7 @@ pycolmap). Rig and camera files are read and written by :mod:`crossdomain.io.cam
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from crossdomain._lazy import lazy_exports
 
 _EXPORTS = {
     "CalibrationWarning": "calibration._common",
@@ -41,12 +40,4 @@ _EXPORTS = {
 
 __all__ = sorted(_EXPORTS)
 
-
-def __getattr__(name: str) -> Any:
-    if name not in _EXPORTS:
-        raise AttributeError(f"module 'calibration' has no attribute {name!r}")
-    return getattr(importlib.import_module(_EXPORTS[name]), name)
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

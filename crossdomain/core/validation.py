@@ -20,7 +20,7 @@ def describe(array: Any) -> str:
 
 
 def as_points(points: Any, *, name: str = "points", dtype: Any = np.float64,
-              allow_empty: bool = True) -> np.ndarray:
+              allow_empty: bool = True, finite: bool = True) -> np.ndarray:
     """Return ``points`` as a C-contiguous (N, 3) array of finite values.
 
     Parameters
@@ -29,6 +29,7 @@ def as_points(points: Any, *, name: str = "points", dtype: Any = np.float64,
     name : argument name used in the error message.
     dtype : output dtype (float64 unless a kernel asks otherwise).
     allow_empty : whether N == 0 is accepted.
+    finite : check for NaN / inf here (kernels that find them in their own pass set False).
 
     Raises
     ------
@@ -55,9 +56,11 @@ def as_points(points: Any, *, name: str = "points", dtype: Any = np.float64,
     if not allow_empty and a.shape[0] == 0:
         raise ValidationError(f"{name}: expected at least one point, got 0")
     a = np.ascontiguousarray(a, dtype=dtype)
-    finite = np.isfinite(a).all(axis=1)
-    if not finite.all():
-        bad = np.flatnonzero(~finite)
+    if not finite:
+        return a
+    ok = np.isfinite(a).all(axis=1)
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
         raise ValidationError(
             f"{name}: {bad.size:,} of {a.shape[0]:,} points have NaN or inf coordinates "
             f"(first at row {bad[0]})")

@@ -41,7 +41,7 @@ from crossdomain.core.camera import OrthographicCamera, PinholeCamera
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.core.rigid import Rigid3
-from crossdomain.core.validation import describe, positive_int
+from crossdomain.core.validation import as_points, positive_int
 from crossdomain.core.zbuffer import ZBuffer
 
 #: Camera-frame z (metres) at or below which points are ignored: at z -> 0 the pinhole division
@@ -121,17 +121,10 @@ def points_array(points: Any, *, name: str = "points_in_world") -> np.ndarray:
     """
     if isinstance(points, PointCloud):
         points = points.xyz
-    try:
-        a = np.asarray(points)
-    except Exception as exc:  # ragged lists and the like
-        raise ValidationError(f"{name}: expected an (N, 3) array, got {type(points).__name__} ({exc})") from None
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise ValidationError(f"{name}: expected shape (N, 3), got {describe(a)}")
-    if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
-        raise ValidationError(f"{name}: expected numeric coordinates, got dtype {a.dtype}")
+    a = as_points(points, name=name, finite=False)
     if a.shape[0] > MAX_POINTS:
         raise ValidationError(f"{name}: at most {MAX_POINTS:,} points per call, got {a.shape[0]:,}; tile the cloud")
-    return np.ascontiguousarray(a, dtype=np.float64)
+    return a
 
 
 def raise_nonfinite(points: np.ndarray, *, name: str = "points_in_world") -> None:

@@ -16,8 +16,7 @@ compiles on first call), so ``import crossdomain.refine`` is cheap.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from crossdomain._lazy import lazy_exports
 
 _EXPORTS = {
     "NeighborGraph": "crossdomain.refine.neighbors",
@@ -52,15 +51,4 @@ _EXPORTS = {
 
 __all__ = sorted(_EXPORTS)
 
-
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'crossdomain.refine' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
