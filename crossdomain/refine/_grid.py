@@ -40,13 +40,17 @@ def _morton(a, b, c):
 
 
 @njit(cache=True, parallel=True)
-def cell_codes(points, h):
-    """(N,) uint64 Morton code of each point's cell; ``points`` are >= 0 (local frame)."""
+def cell_codes(points, origin, h):
+    """(N,) uint64 Morton code of each point's cell; ``points - origin`` are >= 0."""
     n = points.shape[0]
     out = np.empty(n, np.uint64)
     inv = 1.0 / h
+    ox = origin[0]
+    oy = origin[1]
+    oz = origin[2]
     for i in prange(n):
-        out[i] = _morton(np.int64(points[i, 0] * inv), np.int64(points[i, 1] * inv), np.int64(points[i, 2] * inv))
+        out[i] = _morton(np.int64((points[i, 0] - ox) * inv), np.int64((points[i, 1] - oy) * inv),
+                         np.int64((points[i, 2] - oz) * inv))
     return out
 
 
@@ -138,87 +142,264 @@ def _box_d2(x, y, z, a, b, c, h):
     return ex * ex + ey * ey + ez * ez
 
 
-@njit(cache=True, parallel=True)
-def knn_kernel(ps, order, start, keys, table, bits, h, k, offsets, max_ring, out_idx, out_rank, out_dist, pending):
-    """k nearest neighbours of every Z-sorted point, written in the caller's (unsorted) order.
+#: Buckets of the selection in :func:`knn_kernel` (squared distances in [0, safe²]).
+SELECT_BUCKETS = 64
 
-    ``ps`` (N, 3) Z-sorted local points; ``order[t]`` is the caller's row of sorted point t.
-    Row ``order[t]`` of ``out_idx`` / ``out_dist`` gets the caller's row ids and distances,
-    ascending, the point itself first; row t of ``out_rank`` the same neighbours as sorted
-    positions. ``pending[t]`` is set where ``max_ring`` rings did not
-    certify the result (the caller finishes those points another way).
+
+@njit(cache=True)
+def _ring_search(ps, i, a, b, c, h, k, rs, re, nr, max_ring, keys, table, bits, start, bd, bi):
+    """Insertion top-k over the 3x3x3 block (slices ``rs``/``re``), widened ring by ring until
+    certified; returns (count found, still pending)."""
+    x = ps[i, 0]
+    y = ps[i, 1]
+    z = ps[i, 2]
+    bd[0] = 0.0
+    bi[0] = i
+    nfound = 1
+    for r in range(nr):
+        nfound = _scan(ps, i, x, y, z, rs[r], re[r], bd, bi, nfound, k)
+    ring = 1
+    while True:
+        safe = min(x - (a - ring) * h, (a + ring + 1) * h - x, y - (b - ring) * h,
+                   (b + ring + 1) * h - y, z - (c - ring) * h, (c + ring + 1) * h - z)
+        if nfound == k and bd[k - 1] <= safe * safe:
+            return nfound, False
+        ring += 1
+        if ring > max_ring:
+            return nfound, True
+        for da in range(-ring, ring + 1):
+            for db in range(-ring, ring + 1):
+                edge = da == -ring or da == ring or db == -ring or db == ring
+                dc = -ring
+                while dc <= ring:
+                    ca = a + da
+                    cb = b + db
+                    cc = c + dc
+                    if ca >= 0 and cb >= 0 and cc >= 0 and (
+                            nfound < k or _box_d2(x, y, z, ca, cb, cc, h) < bd[k - 1]):
+                        cj = _find(_morton(ca, cb, cc), keys, table, bits)
+                        if cj >= 0:
+                            nfound = _scan(ps, i, x, y, z, start[cj], start[cj + 1], bd, bi, nfound, k)
+                    dc += 1 if edge else 2 * ring
+
+
+@njit(cache=True)
+def _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj):
+    """The k smallest of ``fd[:cnt]`` (all <= t2, point ``i`` among them) into ``sd``/``sj``,
+    ascending by (distance, position), point ``i`` first.
+
+    A counting sort on SELECT_BUCKETS buckets of d² / t2 (on a surface d² is uniform, so the
+    buckets are even), cut at the bucket that reaches k, then an insertion sort of that
+    nearly sorted prefix: about 3 cnt + 3 k steps against ~k ln(cnt / k) shifted insertions.
     """
-    ncell = start.shape[0] - 1
+    nb = SELECT_BUCKETS
+    scale = nb / t2 if t2 > 0.0 else 0.0
+    for u in range(nb + 1):
+        hist[u] = 0
+    for u in range(cnt):
+        if fj[u] == i:
+            fd[u] = -1.0
+            bb = 0
+        else:
+            bb = min(np.int64(fd[u] * scale), nb - 1)
+        fb[u] = bb
+        hist[bb + 1] += 1
+    acc = 0
+    cut = nb - 1
+    for u in range(nb):
+        acc += hist[u + 1]
+        if acc >= k:
+            cut = u
+            break
+    for u in range(1, cut + 2):
+        hist[u] += hist[u - 1]
+    for u in range(cnt):
+        bb = fb[u]
+        if bb <= cut:
+            p = hist[bb]
+            hist[bb] = p + 1
+            sd[p] = fd[u]
+            sj[p] = fj[u]
+    for u in range(1, acc):
+        dv = sd[u]
+        jv = sj[u]
+        v = u
+        while v > 0 and (sd[v - 1] > dv or (sd[v - 1] == dv and sj[v - 1] > jv)):
+            sd[v] = sd[v - 1]
+            sj[v] = sj[v - 1]
+            v -= 1
+        sd[v] = dv
+        sj[v] = jv
+    sd[0] = 0.0
+
+
+@njit(cache=True)
+def _fast(x, y, z, i, cx, cy, cz, cj, m, a, b, c, h, k, fd, fj, fb, hist, sd, sj, out_rank, out_dist):
+    """Point ``i`` against the gathered 3x3x3 block (``cx..cj[:m]``) of its cell (a, b, c) of
+    side h: True and the result written when k candidates lie within the safe radius."""
+    safe = min(x - (a - 1) * h, (a + 2) * h - x, y - (b - 1) * h, (b + 2) * h - y, z - (c - 1) * h, (c + 2) * h - z)
+    t2 = safe * safe * (1.0 - 1e-12)  # cells are assigned by a rounded x / h
+    cnt = 0
+    for j in range(m):  # branch-free compaction of the candidates within the safe radius
+        dx = cx[j] - x
+        dy = cy[j] - y
+        dz = cz[j] - z
+        d = dx * dx + dy * dy + dz * dz
+        fd[cnt] = d
+        fj[cnt] = cj[j]
+        cnt += d <= t2
+    if cnt < k:
+        return False
+    _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj)
+    for u in range(k):
+        out_rank[i, u] = sj[u]
+        out_dist[i, u] = np.sqrt(sd[u])
+    return True
+
+
+@njit(cache=True, parallel=True)
+def knn_kernel(ps, h0, start_all, so, keys_all, ko, table_all, to, bits, child_all, k, offsets, max_ring,
+               descend, out_rank, out_dist, pending):
+    """k nearest neighbours of every Z-sorted point, as sorted positions, ascending, itself first.
+
+    The cells form ``L`` levels of side ``h0 * 2**l`` (level l groups level l - 1 by 2x2x2),
+    all contiguous ranges of the same Z-sorted points ``ps`` (N, 3); level l's arrays are the
+    slices ``so[l]:so[l + 1]`` of ``start_all`` (cell starts), ``ko`` / ``to`` of the keys
+    and hash tables, ``child_all[so[l]:...]`` its first child cell at level l - 1. A cell is
+    split into its children while its 3x3x3 block holds more than ``descend * k`` points
+    (dense parts of a cloud get small cells, sparse ones large cells). The block's points are
+    copied into one contiguous buffer; per point, the distances to all of them are taken and
+    those within the *safe* radius (the distance to the block's boundary, beyond which an
+    unscanned point could lie) kept. If k are kept they are the exact answer and
+    :func:`_select` picks them; otherwise the parent's block is tried, and at the top level
+    the ring search widens. Row t of ``out_rank`` / ``out_dist`` gets point t's neighbours;
+    ``pending[t]`` is set where ``max_ring`` rings did not certify the result.
+    """
+    nlev = bits.shape[0]
+    top = nlev - 1
     noff = offsets.shape[0]
-    block = 64
-    nblock = (ncell + block - 1) // block
-    inv = 1.0 / h
+    ncell_top = so[top + 1] - so[top] - 1
+    block = 16
+    nblock = (ncell_top + block - 1) // block
+    inv0 = 1.0 / h0
     for bk in prange(nblock):
-        rs = np.empty(noff, np.int64)
-        re = np.empty(noff, np.int64)
+        rs = np.empty((nlev, noff), np.int64)
+        re = np.empty((nlev, noff), np.int64)
+        nr = np.zeros(nlev, np.int64)
+        mm = np.zeros(nlev, np.int64)
+        la = np.zeros(nlev, np.int64)
+        lb = np.zeros(nlev, np.int64)
+        lc = np.zeros(nlev, np.int64)
         bd = np.empty(k, np.float64)
         bi = np.empty(k, np.int64)
-        for ci in range(bk * block, min(ncell, (bk + 1) * block)):
-            s0 = start[ci]
-            e0 = start[ci + 1]
-            a = np.int64(ps[s0, 0] * inv)
-            b = np.int64(ps[s0, 1] * inv)
-            c = np.int64(ps[s0, 2] * inv)
-            nr = 0
-            for o in range(noff):
-                cj = _find(_morton(a + offsets[o, 0], b + offsets[o, 1], c + offsets[o, 2]), keys, table, bits)
-                if cj >= 0:
-                    rs[nr] = start[cj]
-                    re[nr] = start[cj + 1]
-                    nr += 1
-            for i in range(s0, e0):
-                x = ps[i, 0]
-                y = ps[i, 1]
-                z = ps[i, 2]
-                bd[0] = 0.0
-                bi[0] = i
-                nfound = 1
-                for r in range(nr):
-                    nfound = _scan(ps, i, x, y, z, rs[r], re[r], bd, bi, nfound, k)
-                ring = 1
-                while True:
-                    safe = min(x - (a - ring) * h, (a + ring + 1) * h - x, y - (b - ring) * h,
-                               (b + ring + 1) * h - y, z - (c - ring) * h, (c + ring + 1) * h - z)
-                    if nfound == k and bd[k - 1] <= safe * safe:
+        hist = np.empty(SELECT_BUCKETS + 1, np.int64)
+        stack_l = np.empty(8 * nlev + 1, np.int64)
+        stack_c = np.empty(8 * nlev + 1, np.int64)
+        cap = 256
+        cx = np.empty((nlev, cap))
+        cy = np.empty((nlev, cap))
+        cz = np.empty((nlev, cap))
+        cj = np.empty((nlev, cap), np.int64)
+        fd = np.empty(cap)
+        fj = np.empty(cap, np.int64)
+        fb = np.empty(cap, np.int64)
+        sd = np.empty(cap)
+        sj = np.empty(cap, np.int64)
+        for ct in range(bk * block, min(ncell_top, (bk + 1) * block)):
+            sp = 0
+            stack_l[0] = top
+            stack_c[0] = ct
+            sp = 1
+            while sp > 0:
+                sp -= 1
+                lv = stack_l[sp]
+                ci = stack_c[sp]
+                start = start_all[so[lv]:so[lv + 1]]
+                keys = keys_all[ko[lv]:ko[lv + 1]]
+                table = table_all[to[lv]:to[lv + 1]]
+                s0 = start[ci]
+                e0 = start[ci + 1]
+                a = np.int64(ps[s0, 0] * inv0) >> lv
+                b = np.int64(ps[s0, 1] * inv0) >> lv
+                c = np.int64(ps[s0, 2] * inv0) >> lv
+                la[lv] = a
+                lb[lv] = b
+                lc[lv] = c
+                n_r = 0
+                m = 0
+                for o in range(noff):
+                    cn = _find(_morton(a + offsets[o, 0], b + offsets[o, 1], c + offsets[o, 2]), keys, table, bits[lv])
+                    if cn >= 0:
+                        rs[lv, n_r] = start[cn]
+                        re[lv, n_r] = start[cn + 1]
+                        m += start[cn + 1] - start[cn]
+                        n_r += 1
+                nr[lv] = n_r
+                mm[lv] = m
+                if m > cap:
+                    new = max(2 * m, 2 * cap)
+                    cx2 = np.empty((nlev, new))
+                    cy2 = np.empty((nlev, new))
+                    cz2 = np.empty((nlev, new))
+                    cj2 = np.empty((nlev, new), np.int64)
+                    for u in range(nlev):
+                        if u != lv:
+                            for q in range(min(mm[u], cap)):
+                                cx2[u, q] = cx[u, q]
+                                cy2[u, q] = cy[u, q]
+                                cz2[u, q] = cz[u, q]
+                                cj2[u, q] = cj[u, q]
+                    cx, cy, cz, cj = cx2, cy2, cz2, cj2
+                    cap = new
+                    fd = np.empty(cap)
+                    fj = np.empty(cap, np.int64)
+                    fb = np.empty(cap, np.int64)
+                    sd = np.empty(cap)
+                    sj = np.empty(cap, np.int64)
+                q = 0
+                for r in range(n_r):
+                    for j in range(rs[lv, r], re[lv, r]):
+                        cx[lv, q] = ps[j, 0]
+                        cy[lv, q] = ps[j, 1]
+                        cz[lv, q] = ps[j, 2]
+                        cj[lv, q] = j
+                        q += 1
+                if lv > 0 and m > descend * k:
+                    child = child_all[so[lv]:so[lv + 1]]
+                    for cc in range(child[ci + 1] - 1, child[ci] - 1, -1):  # first child on top
+                        stack_l[sp] = lv - 1
+                        stack_c[sp] = cc
+                        sp += 1
+                    continue
+                for i in range(s0, e0):
+                    x = ps[i, 0]
+                    y = ps[i, 1]
+                    z = ps[i, 2]
+                    done = False
+                    u = lv
+                    while not done and u <= top:
+                        done = _fast(x, y, z, i, cx[u], cy[u], cz[u], cj[u], mm[u], la[u], lb[u], lc[u],
+                                     h0 * (1 << u), k, fd, fj, fb, hist, sd, sj, out_rank, out_dist)
+                        u += 1
+                    if done:
                         pending[i] = False
-                        break
-                    ring += 1
-                    if ring > max_ring:
-                        pending[i] = True
-                        break
-                    for da in range(-ring, ring + 1):
-                        for db in range(-ring, ring + 1):
-                            edge = da == -ring or da == ring or db == -ring or db == ring
-                            dc = -ring
-                            while dc <= ring:
-                                ca = a + da
-                                cb = b + db
-                                cc = c + dc
-                                if ca >= 0 and cb >= 0 and cc >= 0 and (
-                                        nfound < k or _box_d2(x, y, z, ca, cb, cc, h) < bd[k - 1]):
-                                    cj = _find(_morton(ca, cb, cc), keys, table, bits)
-                                    if cj >= 0:
-                                        nfound = _scan(ps, i, x, y, z, start[cj], start[cj + 1], bd, bi, nfound, k)
-                                dc += 1 if edge else 2 * ring
-                row = order[i]
-                for q in range(nfound):
-                    out_idx[row, q] = order[bi[q]]
-                    out_rank[i, q] = bi[q]
-                    out_dist[row, q] = np.sqrt(bd[q])
-                for q in range(nfound, k):
-                    out_idx[row, q] = -1
-                    out_rank[i, q] = -1
-                    out_dist[row, q] = np.inf
+                        continue
+                    nfound, still = _ring_search(ps, i, la[top], lb[top], lc[top], h0 * (1 << top), k, rs[top],
+                                                 re[top], nr[top], max_ring, keys_all[ko[top]:ko[top + 1]],
+                                                 table_all[to[top]:to[top + 1]], bits[top],
+                                                 start_all[so[top]:so[top + 1]], bd, bi)
+                    pending[i] = still
+                    for u in range(nfound):
+                        out_rank[i, u] = bi[u]
+                        out_dist[i, u] = np.sqrt(bd[u])
+                    for u in range(nfound, k):
+                        out_rank[i, u] = -1
+                        out_dist[i, u] = np.inf
 
 
 @njit(cache=True, parallel=True)
-def knn_points_kernel(ps, order, queries, start, keys, table, bits, inv_h, h, shift, k, max_ring,
-                      out_idx, out_rank, out_dist, pending):
+def knn_points_kernel(ps, queries, start, keys, table, bits, inv_h, h, shift, k, max_ring, out_rank, out_dist,
+                      pending):
     """k nearest neighbours of the sorted points ``queries`` on a coarser grid.
 
     The coarse cells are the fine cells of side ``h`` grouped ``2**shift`` to a side (their
@@ -261,11 +442,84 @@ def knn_points_kernel(ps, order, queries, start, keys, table, bits, inv_h, h, sh
             if nfound == k and bd[k - 1] <= safe * safe * (1.0 - 1e-9):
                 pending[qi] = False
                 break
-        row = order[i]
         for q in range(nfound):
-            out_idx[row, q] = order[bi[q]]
             out_rank[i, q] = bi[q]
-            out_dist[row, q] = np.sqrt(bd[q])
+            out_dist[i, q] = np.sqrt(bd[q])
+
+
+@njit(cache=True, parallel=True)
+def radix_argsort(keys):
+    """(order, keys[order]) of (N,) uint64 keys: a stable LSD radix sort, 11 bits a pass.
+
+    Why not ``np.argsort``: 10M cell codes took 1.1 s (quicksort) / 1.6 s (stable) there and
+    0.3 s here on 2 cores (``benchmarks/refine.py`` grid stage); passes cover only the bits
+    the largest key uses.
+    """
+    n = keys.shape[0]
+    order = np.arange(n)
+    if n == 0:
+        return order, keys.copy()
+    top = keys.max()
+    nbits = 0
+    while nbits < 64 and (top >> np.uint64(nbits)) > np.uint64(0):
+        nbits += 1
+    radix = 11
+    nbucket = 1 << radix
+    mask = np.uint64(nbucket - 1)
+    nchunk = 16  # chunks scattered in parallel, in order (stable)
+    chunk = (n + nchunk - 1) // nchunk
+    counts = np.zeros((nchunk, nbucket), np.int64)
+    src_k = keys.copy()
+    dst_k = np.empty_like(keys)
+    src_i = order
+    dst_i = np.empty(n, np.int64)
+    shift = 0
+    while shift < nbits:
+        sh = np.uint64(shift)
+        for p in prange(nchunk):
+            for d in range(nbucket):
+                counts[p, d] = 0
+            for t in range(p * chunk, min(n, (p + 1) * chunk)):
+                counts[p, (src_k[t] >> sh) & mask] += 1
+        total = 0
+        for d in range(nbucket):
+            for p in range(nchunk):
+                c = counts[p, d]
+                counts[p, d] = total
+                total += c
+        for p in prange(nchunk):
+            for t in range(p * chunk, min(n, (p + 1) * chunk)):
+                d = (src_k[t] >> sh) & mask
+                pos = counts[p, d]
+                counts[p, d] = pos + 1
+                dst_k[pos] = src_k[t]
+                dst_i[pos] = src_i[t]
+        src_k, dst_k = dst_k, src_k
+        src_i, dst_i = dst_i, src_i
+        shift += radix
+    return src_i, src_k
+
+
+@njit(cache=True, parallel=True)
+def take_local(points, order, origin):
+    """``points[order] - origin`` of (N, 3) points (a parallel gather; NumPy's is serial)."""
+    out = np.empty((order.shape[0], 3), np.float64)
+    for t in prange(order.shape[0]):
+        i = order[t]
+        for c in range(3):
+            out[t, c] = points[i, c] - origin[c]
+    return out
+
+
+@njit(cache=True, parallel=True)
+def unsort_rows(ranks, dist, order, out_idx, out_dist):
+    """Caller-order rows of a sorted kNN graph: row ``order[t]`` gets ``order[ranks[t]]``."""
+    for t in prange(order.shape[0]):
+        row = order[t]
+        for q in range(ranks.shape[1]):
+            j = ranks[t, q]
+            out_idx[row, q] = order[j] if j >= 0 else -1
+            out_dist[row, q] = dist[t, q]
 
 
 @njit(cache=True, parallel=True)

@@ -170,15 +170,15 @@ def ratios_kernel(eigenvalues, out):
 
 
 @njit(cache=True, parallel=True)
-def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, up, viewpoints, eigenvalues, normals, features, counts,
-               valid):
+def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, to_caller, up, viewpoints, eigenvalues, normals,
+               features, counts, valid):
     """Covariance (divided by the neighbourhood size), eigen-decomposition and features per point.
 
     Points are visited in spatial ``order``: ``xyz_sorted`` is ``xyz[order]`` and row t of
     the sorted CSR lists the positions of point t's neighbours in it, so reads are sequential
     or close in memory.
-    Results go to the caller's row ``order[t]`` (column of ``features``, a (9, N) block in
-    FEATURE_ROWS order). One pass of sums of offsets from the point itself (offsets of the
+    Results go to the caller's row ``order[t]`` when ``to_caller``, else to row t (column of
+    ``features``, a (9, N) block in FEATURE_ROWS order). One pass of sums of offsets from the point itself (offsets of the
     size of the neighbourhood, so survey-sized coordinates lose nothing; the cancellation in
     E[dd^T] - E[d]E[d]^T is of order eps * radius^2). Normals face ``up`` when ``viewpoints``
     is empty, else the viewpoint (one row for all, or one per point in caller's order).
@@ -190,7 +190,7 @@ def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, up, viewpoints, e
     uz = up[2]
     nview = viewpoints.shape[0]
     for t in prange(n):
-        i = order[t]
+        i = order[t] if to_caller else np.int64(t)
         s = sorted_indptr[t]
         e = sorted_indptr[t + 1]
         m = e - s
@@ -239,7 +239,7 @@ def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, up, viewpoints, e
         if nview == 0:
             flip = nx * ux + ny * uy + nz * uz < 0.0
         else:
-            v = 0 if nview == 1 else i
+            v = 0 if nview == 1 else order[t]
             flip = nx * (viewpoints[v, 0] - ox) + ny * (viewpoints[v, 1] - oy) + nz * (viewpoints[v, 2] - oz) < 0.0
         if flip:
             nx, ny, nz = -nx, -ny, -nz

@@ -51,8 +51,8 @@ import numpy as np
 
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.validation import as_array
-from crossdomain.refine import _pca
-from crossdomain.refine.neighbors import NeighborGraph, _xyz, knn_graph
+from crossdomain.refine import _grid, _pca
+from crossdomain.refine.neighbors import NeighborGraph, _knn, _xyz
 
 #: Names of the scalar (N,) features that :func:`compute_features` returns.
 SCALAR_FEATURES = _pca.FEATURE_ROWS
@@ -119,27 +119,45 @@ def compute_features(xyz: Any, *, k: int = 20, graph: NeighborGraph | None = Non
     (1.0, 0.0, [0.0, 0.0, 1.0])
     """
     points = _xyz(xyz)
+    up_unit = _unit(up, "up")
+    graph, points_sorted = _graph_and_sorted_points(points, k, graph)
+    viewpoints = _viewpoints(viewpoint, len(points))
+    return _features(points_sorted, graph, up_unit, viewpoints, to_caller=True)
+
+
+def _graph_and_sorted_points(points: np.ndarray, k: int, graph: Any) -> tuple[NeighborGraph, np.ndarray]:
+    """The graph (built when None) and the points in its spatial order (any common shift)."""
     n = points.shape[0]
     if graph is None:
-        graph = knn_graph(points, k=k)
-    elif not isinstance(graph, NeighborGraph):
+        return _knn(points, k)
+    if not isinstance(graph, NeighborGraph):
         raise ValidationError(f"graph: expected a NeighborGraph, got {type(graph).__name__}")
     if len(graph) != n:
         raise ValidationError(f"graph: built for {len(graph):,} points, the cloud has {n:,}")
-    up_unit = _unit(up, "up")
+    return graph, _grid.take_local(points, graph.order, np.zeros(3))
+
+
+def _viewpoints(viewpoint: Any, n: int) -> np.ndarray:
     if viewpoint is None:
-        viewpoints = np.zeros((0, 3))
-    else:
-        vp = np.asarray(viewpoint, dtype=np.float64)
-        viewpoints = as_array(vp, name="viewpoint", shape=(3,))[None] if vp.shape == (3,) else \
-            np.ascontiguousarray(as_array(vp, name="viewpoint", shape=(n, 3)))
+        return np.zeros((0, 3))
+    vp = np.asarray(viewpoint, dtype=np.float64)
+    if vp.shape == (3,):
+        return as_array(vp, name="viewpoint", shape=(3,))[None]
+    return np.ascontiguousarray(as_array(vp, name="viewpoint", shape=(n, 3)))
+
+
+def _features(points_sorted: np.ndarray, graph: NeighborGraph, up_unit: np.ndarray, viewpoints: np.ndarray, *,
+              to_caller: bool) -> dict[str, np.ndarray]:
+    """:func:`compute_features` on a graph; rows in the caller's order, or in ``graph.order``
+    (what region growing reads, sparing two permutations) when ``to_caller`` is False."""
+    n = len(graph)
     eigenvalues = np.empty((n, 3), dtype=np.float64)
     normals = np.empty((n, 3), dtype=np.float32)
     block = np.empty((len(SCALAR_FEATURES), n), dtype=np.float32)
     counts = np.empty(n, dtype=np.int32)
     valid = np.empty(n, dtype=np.bool_)
-    _pca.pca_kernel(np.ascontiguousarray(points[graph.order]), graph.sorted_indptr, graph.sorted_ranks, graph.order,
-                    up_unit, viewpoints, eigenvalues, normals, block, counts, valid)
+    _pca.pca_kernel(points_sorted, graph.sorted_indptr, graph.sorted_ranks, graph.order, to_caller, up_unit,
+                    viewpoints, eigenvalues, normals, block, counts, valid)
     out: dict[str, np.ndarray] = {"normals": normals, "eigenvalues": eigenvalues}
     out.update({name: block[r] for r, name in enumerate(SCALAR_FEATURES)})
     out["count"] = counts

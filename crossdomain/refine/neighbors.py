@@ -7,7 +7,6 @@ Rows list the point itself first (distance 0), then its neighbours by increasing
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -18,7 +17,6 @@ from crossdomain.core.validation import as_points, positive, positive_int
 from crossdomain.refine import _grid
 
 
-@dataclass(frozen=True, eq=False)
 class NeighborGraph:
     """Per-point neighbour lists in CSR form: ``indices[indptr[i]:indptr[i + 1]]``.
 
@@ -29,12 +27,15 @@ class NeighborGraph:
     distances : (nnz,) float32 Euclidean distances in metres, ascending within a row.
     order : (N,) int64 spatial (Z-order) permutation of the rows; kernels visit points in this
         order so that neighbours are hot in cache. Any permutation is correct.
-    sorted_indptr, sorted_ranks : the same graph renumbered by ``order``: row t lists the
-        neighbours of point ``order[t]`` as positions in ``order``. Kernels walk these
-        sequentially over arrays permuted by ``order``, whatever the input order; derived
-        when None.
+    sorted_indptr, sorted_ranks, sorted_distances : the same graph renumbered by ``order``:
+        row t lists the neighbours of point ``order[t]`` as positions in ``order``. Kernels
+        walk these sequentially over arrays permuted by ``order``, whatever the input order.
     k : neighbours per row (the point included) for a kNN graph, else None.
     radius_m : search radius for a radius graph, else None.
+
+    A graph is built from either numbering and derives the other on first use:
+    :func:`knn_graph` writes only the sorted one (what the features and region growing read),
+    so ``indices`` and ``distances`` cost a permutation the first time they are read.
 
     Examples
     --------
@@ -45,34 +46,85 @@ class NeighborGraph:
     ([2, 1], 3)
     """
 
-    indptr: np.ndarray
-    indices: np.ndarray
-    distances: np.ndarray
-    order: np.ndarray
-    k: int | None = None
-    radius_m: float | None = None
-    sorted_indptr: np.ndarray | None = None
-    sorted_ranks: np.ndarray | None = None
+    __slots__ = ("indptr", "order", "k", "radius_m", "sorted_indptr", "_indices", "_distances", "_sorted_ranks",
+                 "_sorted_distances")
 
-    def __post_init__(self) -> None:
-        n = self.indptr.shape[0] - 1
-        if self.indptr.ndim != 1 or n < 0 or self.indices.shape != self.distances.shape \
-                or self.indptr[-1] != self.indices.shape[0] or self.order.shape != (n,) \
-                or (self.sorted_ranks is not None and self.sorted_ranks.shape != self.indices.shape) \
-                or (self.sorted_indptr is not None and self.sorted_indptr.shape != self.indptr.shape):
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray | None, distances: np.ndarray | None,
+                 order: np.ndarray, k: int | None = None, radius_m: float | None = None,
+                 sorted_indptr: np.ndarray | None = None, sorted_ranks: np.ndarray | None = None,
+                 sorted_distances: np.ndarray | None = None):
+        n = indptr.shape[0] - 1
+        nnz = int(indptr[-1]) if n >= 0 else -1
+        caller = indices is not None and distances is not None
+        spatial = sorted_indptr is not None and sorted_ranks is not None and sorted_distances is not None
+        shapes_ok = indptr.ndim == 1 and n >= 0 and order.shape == (n,) and (caller or spatial) and (
+            not caller or (indices.shape == distances.shape == (nnz,))) and (
+            sorted_ranks is None or sorted_ranks.shape == (nnz,)) and (
+            sorted_distances is None or sorted_distances.shape == (nnz,)) and (
+            sorted_indptr is None or sorted_indptr.shape == indptr.shape)
+        if not shapes_ok:
             raise ValidationError(
-                f"NeighborGraph: inconsistent arrays (indptr {self.indptr.shape}, indices "
-                f"{self.indices.shape}, distances {self.distances.shape}, order {self.order.shape})")
-        if self.sorted_indptr is None or self.sorted_ranks is None:
-            rank = np.empty(n, dtype=np.int32)
-            rank[self.order] = np.arange(n, dtype=np.int32)
-            deg = np.diff(self.indptr)[self.order]
+                f"NeighborGraph: inconsistent arrays (indptr {indptr.shape}, indices "
+                f"{None if indices is None else indices.shape}, distances "
+                f"{None if distances is None else distances.shape}, order {order.shape})")
+        for name, value in (("indptr", indptr), ("order", order), ("k", k), ("radius_m", radius_m),
+                            ("sorted_indptr", sorted_indptr), ("_indices", indices), ("_distances", distances),
+                            ("_sorted_ranks", sorted_ranks), ("_sorted_distances", sorted_distances)):
+            object.__setattr__(self, name, value)
+        if self.sorted_indptr is None:
+            deg = np.diff(indptr)[order]
             sorted_indptr = np.zeros(n + 1, dtype=np.int64)
             np.cumsum(deg, out=sorted_indptr[1:])
-            starts = np.repeat(self.indptr[:-1][self.order] - sorted_indptr[:-1], deg)
-            edges = np.arange(self.indices.shape[0], dtype=np.int64) + starts
             object.__setattr__(self, "sorted_indptr", sorted_indptr)
-            object.__setattr__(self, "sorted_ranks", rank[self.indices[edges]])
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"NeighborGraph is immutable: cannot set {name!r}")
+
+    def _caller_edges(self) -> np.ndarray:
+        """(nnz,) int64: position in the caller's CSR of each edge of the sorted CSR."""
+        deg = np.diff(self.sorted_indptr)
+        starts = np.repeat(self.indptr[:-1][self.order] - self.sorted_indptr[:-1], deg)
+        return np.arange(self.sorted_indptr[-1], dtype=np.int64) + starts
+
+    @property
+    def indices(self) -> np.ndarray:
+        if self._indices is None:
+            self._derive_caller()
+        return self._indices
+
+    @property
+    def distances(self) -> np.ndarray:
+        if self._distances is None:
+            self._derive_caller()
+        return self._distances
+
+    @property
+    def sorted_ranks(self) -> np.ndarray:
+        if self._sorted_ranks is None:
+            rank = np.empty(len(self), dtype=np.int32)
+            rank[self.order] = np.arange(len(self), dtype=np.int32)
+            object.__setattr__(self, "_sorted_ranks", rank[self._indices[self._caller_edges()]])
+        return self._sorted_ranks
+
+    @property
+    def sorted_distances(self) -> np.ndarray:
+        if self._sorted_distances is None:
+            object.__setattr__(self, "_sorted_distances", self._distances[self._caller_edges()])
+        return self._sorted_distances
+
+    def _derive_caller(self) -> None:
+        n, nnz = len(self), self.n_edges
+        indices = np.empty(nnz, dtype=np.int32)
+        distances = np.empty(nnz, dtype=np.float32)
+        if self.k is not None and nnz == n * self.k:
+            _grid.unsort_rows(self._sorted_ranks.reshape(n, self.k), self._sorted_distances.reshape(n, self.k),
+                              self.order, indices.reshape(n, self.k), distances.reshape(n, self.k))
+        else:
+            edges = self._caller_edges()
+            indices[edges] = self.order[self._sorted_ranks]
+            distances[edges] = self._sorted_distances
+        object.__setattr__(self, "_indices", indices)
+        object.__setattr__(self, "_distances", distances)
 
     def __len__(self) -> int:
         return int(self.indptr.shape[0] - 1)
@@ -80,7 +132,7 @@ class NeighborGraph:
     @property
     def n_edges(self) -> int:
         """Number of stored (row, neighbour) pairs, self pairs included."""
-        return int(self.indices.shape[0])
+        return int(self.indptr[-1])
 
     def degrees(self) -> np.ndarray:
         """(N,) int64 row lengths (the point itself included)."""
@@ -139,14 +191,12 @@ def _xyz(points: Any, name: str = "xyz") -> np.ndarray:
 class _Grid:
     """Z-sorted points in a local frame with their cells (shared by the kNN and radius search)."""
 
-    def __init__(self, local: np.ndarray, h: float):
-        extent = float(local.max()) if len(local) else 0.0
+    def __init__(self, xyz: np.ndarray, origin: np.ndarray, h: float):
+        extent = float((xyz.max(axis=0) - origin).max()) if len(xyz) else 0.0
         limit = 2 ** _grid.MORTON_BITS - 2 * (_grid.MAX_RING + 2)
         self.h = max(h, extent / limit, np.finfo(np.float64).tiny)
-        codes = _grid.cell_codes(local, self.h)
-        self.order = np.argsort(codes, kind="stable")
-        self.points = np.ascontiguousarray(local[self.order])
-        self.codes = codes[self.order]
+        self.order, self.codes = _grid.radix_argsort(_grid.cell_codes(xyz, origin, self.h))
+        self.points = _grid.take_local(xyz, self.order, origin)  # local frame: xyz - origin
         self.start, self.keys, self.table, self.bits = _grid.build_cells(self.codes)
 
 
@@ -165,19 +215,28 @@ def spatial_order(xyz: Any) -> np.ndarray:
     points = _xyz(xyz)
     if len(points) == 0:
         return np.zeros(0, dtype=np.int64)
-    local = points - points.min(axis=0)
-    extent = float(local.max())
+    origin = points.min(axis=0)
+    extent = float((points.max(axis=0) - origin).max())
     h = extent / (2 ** _grid.MORTON_BITS - 1) if extent > 0 else 1.0
-    return np.argsort(_grid.cell_codes(local, h), kind="stable")
+    return _grid.radix_argsort(_grid.cell_codes(points, origin, h))[0]
 
 
-def _cell_size_for_knn(local: np.ndarray, k: int) -> float:
+#: The kNN cells come in levels of side h / 4, h / 2, h and 2 h around the estimated h
+#: (:func:`_cell_size_for_knn`); a cell is split while its 3x3x3 block holds more than
+#: ``KNN_DESCEND * k`` points, so dense and sparse parts of a scan both get fitting cells.
+KNN_FINER_LEVELS = 2
+KNN_COARSER_LEVELS = 1
+KNN_DESCEND = 10
+
+
+def _cell_size_for_knn(xyz: np.ndarray, k: int) -> float:
     """A cell side close to the median k-NN radius (from a subsample: r scales as count^(1/d))."""
     from scipy.spatial import cKDTree
-    n = local.shape[0]
+    n = xyz.shape[0]
     rng = np.random.default_rng(0)
     m = min(n, 100_000)
-    sub = local[rng.choice(n, m, replace=False)] if m < n else local
+    sub = xyz[rng.choice(n, m, replace=False)] if m < n else xyz
+    sub = sub - sub.min(axis=0)
     tree = cKDTree(sub)
     queries = sub[rng.choice(m, min(m, 2000), replace=False)]
     k_sub = k * m / n
@@ -218,37 +277,50 @@ def knn_graph(xyz: Any, *, k: int = 20) -> NeighborGraph:
     >>> g.as_dense()[0].tolist()
     [[0, 1, 2], [1, 0, 2], [2, 1, 0], [3, 2, 1]]
     """
-    xyz = _xyz(xyz)
+    return _knn(_xyz(xyz), k)[0]
+
+
+def _knn(xyz: np.ndarray, k: int) -> tuple[NeighborGraph, np.ndarray]:
+    """:func:`knn_graph` and the (N, 3) points in its spatial order, shifted to a local origin."""
     n = xyz.shape[0]
     k = positive_int(k, name="k")
     if k > n:
         raise ValidationError(f"k: expected at most the number of points ({n:,}), got {k}")
-    local = xyz - xyz.min(axis=0)
-    grid = _Grid(local, _cell_size_for_knn(local, k))
-    indices = np.empty((n, k), dtype=np.int32)
+    grid = _Grid(xyz, xyz.min(axis=0), _cell_size_for_knn(xyz, k) / 2 ** KNN_FINER_LEVELS)
+    levels = [(grid.start, grid.keys, grid.table, grid.bits)]
+    for lv in range(1, KNN_FINER_LEVELS + KNN_COARSER_LEVELS + 1):
+        levels.append(_grid.build_cells(grid.codes >> np.uint64(3 * lv)))
+    children = [np.zeros_like(grid.start)] + [np.searchsorted(levels[lv - 1][0], levels[lv][0])
+                                              for lv in range(1, len(levels))]
+    so = np.cumsum([0] + [len(lev[0]) for lev in levels])
+    ko = np.cumsum([0] + [len(lev[1]) for lev in levels])
+    to = np.cumsum([0] + [len(lev[2]) for lev in levels])
     ranks = np.empty((n, k), dtype=np.int32)  # row t: point order[t]
     distances = np.empty((n, k), dtype=np.float32)
     pending = np.empty(n, dtype=np.bool_)
-    _grid.knn_kernel(grid.points, grid.order, grid.start, grid.keys, grid.table, grid.bits, grid.h, k,
-                     _grid.block_offsets(1), _grid.MAX_RING, indices, ranks, distances, pending)
+    _grid.knn_kernel(grid.points, grid.h, np.concatenate([lev[0] for lev in levels]), so,
+                     np.concatenate([lev[1] for lev in levels]), ko, np.concatenate([lev[2] for lev in levels]), to,
+                     np.array([lev[3] for lev in levels], dtype=np.int64), np.concatenate(children), k,
+                     _grid.block_offsets(1), _grid.MAX_RING, KNN_DESCEND, ranks, distances, pending)
     todo = np.flatnonzero(pending)
-    shift = 0
+    shift = len(levels) - 1
     while todo.size and shift + 3 <= 18:
         # far from everything: search again on cells 8x, 64x, ... wider (same sort order)
         shift += 3
         start, keys, table, bits = _grid.build_cells(grid.codes >> np.uint64(3 * shift))
         still = np.empty(todo.size, dtype=np.bool_)
-        _grid.knn_points_kernel(grid.points, grid.order, todo, start, keys, table, bits, 1.0 / grid.h, grid.h, shift,
-                                k, _grid.MAX_RING, indices, ranks, distances, still)
+        _grid.knn_points_kernel(grid.points, todo, start, keys, table, bits, 1.0 / grid.h, grid.h, shift,
+                                k, _grid.MAX_RING, ranks, distances, still)
         todo = todo[still]
     if todo.size:
-        _finish_with_tree(grid, todo, k, indices, ranks, distances)
+        _finish_with_tree(grid, todo, k, ranks, distances)
     indptr = np.arange(0, n * k + 1, k, dtype=np.int64)
-    return NeighborGraph(indptr, indices.reshape(-1), distances.reshape(-1), grid.order, k=k,
-                         sorted_indptr=indptr, sorted_ranks=ranks.reshape(-1))
+    graph = NeighborGraph(indptr, None, None, grid.order, k=k, sorted_indptr=indptr,
+                          sorted_ranks=ranks.reshape(-1), sorted_distances=distances.reshape(-1))
+    return graph, grid.points
 
 
-def _finish_with_tree(grid: _Grid, sorted_rows: np.ndarray, k: int, indices: np.ndarray, ranks: np.ndarray,
+def _finish_with_tree(grid: _Grid, sorted_rows: np.ndarray, k: int, ranks: np.ndarray,
                       distances: np.ndarray) -> None:
     """Exact kNN by cKDTree for the few points the grid rings did not certify (far outliers)."""
     from scipy.spatial import cKDTree
@@ -257,11 +329,8 @@ def _finish_with_tree(grid: _Grid, sorted_rows: np.ndarray, k: int, indices: np.
     d, j = d.reshape(len(sorted_rows), k), j.reshape(len(sorted_rows), k)
     for r, t in enumerate(sorted_rows):
         others = j[r] != t
-        row_j = np.concatenate([[t], j[r][others]])[:k]
-        row_d = np.concatenate([[0.0], d[r][others]])[:k]
-        indices[grid.order[t]] = grid.order[row_j]
-        ranks[t] = row_j
-        distances[grid.order[t]] = row_d
+        ranks[t] = np.concatenate([[t], j[r][others]])[:k]
+        distances[t] = np.concatenate([[0.0], d[r][others]])[:k]
 
 
 def radius_graph(xyz: Any, *, radius_m: float, max_neighbors: int | None = None) -> NeighborGraph:
@@ -292,7 +361,7 @@ def radius_graph(xyz: Any, *, radius_m: float, max_neighbors: int | None = None)
     if n == 0:
         return NeighborGraph(np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.float32),
                              np.zeros(0, np.int64), radius_m=r)
-    grid = _Grid(xyz - xyz.min(axis=0), r)  # cells at least as wide as the radius: 27 cover it
+    grid = _Grid(xyz, xyz.min(axis=0), r)  # cells at least as wide as the radius: 27 cover it
     offsets = _grid.block_offsets(1)
     r2 = r * r
     counts_sorted = np.empty(n, dtype=np.int64)
@@ -311,8 +380,11 @@ def radius_graph(xyz: Any, *, radius_m: float, max_neighbors: int | None = None)
     distances = np.empty(indptr[-1], dtype=np.float32)
     _grid.radius_fill_kernel(grid.points, grid.order, grid.start, grid.keys, grid.table, grid.bits, grid.h, r2,
                              offsets, counts_sorted, indptr, sorted_indptr, indices, ranks, distances)
-    return NeighborGraph(indptr, indices, distances, grid.order, radius_m=r, sorted_indptr=sorted_indptr,
-                         sorted_ranks=ranks)
+    sorted_distances = np.empty(indptr[-1], dtype=np.float32)
+    graph = NeighborGraph(indptr, indices, distances, grid.order, radius_m=r, sorted_indptr=sorted_indptr,
+                          sorted_ranks=ranks, sorted_distances=sorted_distances)
+    sorted_distances[:] = distances[graph._caller_edges()]
+    return graph
 
 
 # --- outlier removal ----------------------------------------------------------------------------

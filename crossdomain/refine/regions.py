@@ -32,7 +32,7 @@ from numba import njit, prange
 from crossdomain.core.classmap import UNLABELLED
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.validation import positive, positive_int
-from crossdomain.refine.features import compute_features
+from crossdomain.refine.features import _features, _graph_and_sorted_points
 from crossdomain.refine.neighbors import NeighborGraph, _xyz, knn_graph
 
 
@@ -79,6 +79,50 @@ def _gather(curvature, verticality, planarity, valid, order):  # pragma: no cove
 
 
 @njit(cache=True)
+def _passes(cvp, t, r, tc, tv):  # pragma: no cover - compiled
+    return abs(cvp[t, 0] - cvp[r, 0]) < tc and abs(cvp[t, 1] - cvp[r, 1]) < tv and r != t
+
+
+@njit(cache=True, parallel=True)
+def _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent):  # pragma: no cover - compiled
+    """Union the two ends of every passing edge (NaN rows fail every comparison).
+
+    The sorted positions are cut into chunks, one union-find per chunk in parallel over the
+    edges inside it (their roots stay inside, so the chunks never touch the same entries),
+    then the few edges between chunks (near the cuts of the Z-order) serially.
+    """
+    n = sorted_indptr.shape[0] - 1
+    nchunk = 16
+    size = (n + nchunk - 1) // nchunk
+    crossing = np.zeros(n, np.bool_)
+    for p in prange(nchunk):
+        lo = p * size
+        hi = min(n, lo + size)
+        for t in range(lo, hi):
+            if not valid[t]:
+                continue
+            for e in range(sorted_indptr[t], sorted_indptr[t + 1]):
+                r = sorted_ranks[e]
+                if _passes(cvp, t, r, tc, tv):
+                    if r < lo or r >= hi:
+                        crossing[t] = True
+                        continue
+                    a = _root(parent, t)
+                    b = _root(parent, r)
+                    if a != b:
+                        parent[max(a, b)] = min(a, b)
+    for t in range(n):
+        if crossing[t]:
+            for e in range(sorted_indptr[t], sorted_indptr[t + 1]):
+                r = sorted_ranks[e]
+                if _passes(cvp, t, r, tc, tv):
+                    a = _root(parent, t)
+                    b = _root(parent, r)
+                    if a != b:
+                        parent[max(a, b)] = min(a, b)
+
+
+@njit(cache=True)
 def _grow(sorted_indptr, sorted_ranks, order, cvp, valid, tc, tv, min_size):  # pragma: no cover - compiled
     """Union-find over the passing pairs, then ids by seed order among components >= min_size.
 
@@ -90,18 +134,7 @@ def _grow(sorted_indptr, sorted_ranks, order, cvp, valid, tc, tv, min_size):  # 
     """
     n = sorted_indptr.shape[0] - 1
     parent = np.arange(n)
-    for t in range(n):
-        if not valid[t]:
-            continue
-        ct = cvp[t, 0]
-        vt = cvp[t, 1]
-        for e in range(sorted_indptr[t], sorted_indptr[t + 1]):
-            r = sorted_ranks[e]
-            if abs(ct - cvp[r, 0]) < tc and abs(vt - cvp[r, 1]) < tv and r != t:
-                a = _root(parent, t)
-                b = _root(parent, r)
-                if a != b:
-                    parent[max(a, b)] = min(a, b)
+    _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent)
     # union by smaller position keeps parent[t] <= t, so one ascending pass flattens the forest
     for t in range(n):
         parent[t] = parent[parent[t]]
@@ -167,12 +200,17 @@ def region_growing(xyz: Any, *, graph: NeighborGraph | None = None, features: di
     tc = positive(curvature_threshold, name="curvature_threshold")
     tv = positive(verticality_threshold_deg, name="verticality_threshold_deg")
     min_size = positive_int(min_region_size, name="min_region_size")
+    if features is None:
+        # features in the graph's spatial order: no permutation to the caller's order and back
+        graph, points_sorted = _graph_and_sorted_points(points, k, graph)
+        feats = _features(points_sorted, graph, np.array([0.0, 0.0, 1.0]), np.zeros((0, 3)), to_caller=False)
+        cvp, valid = _gather(feats[curvature_feature], feats["verticality"], feats["planarity"], feats["valid"],
+                             np.arange(len(points)))
+        return _grow(graph.sorted_indptr, graph.sorted_ranks, graph.order, cvp, valid, tc, tv, min_size)
     if graph is None:
         graph = knn_graph(points, k=k)
     if len(graph) != len(points):
         raise ValidationError(f"graph: built for {len(graph):,} points, the cloud has {len(points):,}")
-    if features is None:
-        features = compute_features(points, graph=graph)
     for name in ("planarity", "verticality", "valid", curvature_feature):
         if name not in features:
             raise ValidationError(f"features: missing {name!r}; expected the output of compute_features")
