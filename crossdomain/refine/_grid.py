@@ -59,36 +59,46 @@ def _slot(key, shift):
     return (key * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(shift)
 
 
-@njit(cache=True)
-def build_cells(codes_sorted):
-    """Cell slices of Z-sorted codes: ``start`` (C+1,), ``keys`` (C,), hash ``table``, its bit width."""
+@njit(cache=True, parallel=True)
+def _cell_starts(codes_sorted, shift):
+    """(N,) bool: True where a cell of ``codes_sorted >> shift`` begins."""
     n = codes_sorted.shape[0]
-    ncell = 1 if n else 0
-    for i in range(1, n):
-        if codes_sorted[i] != codes_sorted[i - 1]:
-            ncell += 1
-    start = np.empty(ncell + 1, np.int64)
-    keys = np.empty(ncell, np.uint64)
-    start[ncell] = n
-    if n:
-        start[0] = 0
-        keys[0] = codes_sorted[0]
-    c = 0
-    for i in range(1, n):
-        if codes_sorted[i] != codes_sorted[i - 1]:
-            c += 1
-            start[c] = i
-            keys[c] = codes_sorted[i]
+    out = np.empty(n, np.bool_)
+    sh = np.uint64(shift)
+    for i in prange(n):
+        out[i] = i == 0 or (codes_sorted[i] >> sh) != (codes_sorted[i - 1] >> sh)
+    return out
+
+
+@njit(cache=True)
+def _hash_cells(keys):
+    """Open-addressing table (load <= 1/2) of cell ids by key, and its bit width."""
+    ncell = keys.shape[0]
     bits = 1
     while (1 << bits) < 2 * ncell:
         bits += 1
-    table = np.full(1 << bits, -1, np.int64)
+    table = np.full(1 << bits, -1, np.int32)
     mask = np.uint64((1 << bits) - 1)
     for ci in range(ncell):
         s = _slot(keys[ci], 64 - bits)
         while table[s] != -1:
             s = (s + np.uint64(1)) & mask
-        table[s] = ci
+        table[s] = np.int32(ci)
+    return table, bits
+
+
+def cell_slices(codes_sorted: np.ndarray, shift: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Cells of Z-sorted codes grouped ``2**shift`` to a side (their codes shifted right by
+    ``3 * shift``): ``start`` (C+1,) int64 and ``keys`` (C,) uint64."""
+    start = np.flatnonzero(_cell_starts(codes_sorted, 3 * shift))
+    keys = codes_sorted[start] >> np.uint64(3 * shift)
+    return np.append(start, codes_sorted.shape[0]).astype(np.int64), keys
+
+
+def build_cells(codes_sorted: np.ndarray, shift: int = 0):
+    """:func:`cell_slices` and their hash ``table`` with its bit width."""
+    start, keys = cell_slices(codes_sorted, shift)
+    table, bits = _hash_cells(keys)
     return start, keys, table, bits
 
 
@@ -101,6 +111,23 @@ def _find(key, keys, table, bits):
         if ci == -1 or keys[ci] == key:
             return ci
         s = (s + np.uint64(1)) & mask
+
+
+#: Entries of the per-thread cache of recent cell lookups (indexed by the code's low bits).
+LOOKUP_CACHE = 1024
+
+
+@njit(cache=True)
+def _find_cached(key, keys, table, bits, cache_keys, cache_ids):
+    """:func:`_find` through a small direct-mapped cache: cells in Z-order share most of their
+    27 neighbours with the cell before, and the hash table of a large grid is out of cache."""
+    s = key & np.uint64(LOOKUP_CACHE - 1)
+    if cache_keys[s] == key:
+        return cache_ids[s]
+    ci = _find(key, keys, table, bits)
+    cache_keys[s] = key
+    cache_ids[s] = ci
+    return ci
 
 
 @njit(cache=True)
@@ -258,33 +285,47 @@ def _fast(x, y, z, i, cx, cy, cz, cj, m, a, b, c, h, k, fd, fj, fb, hist, sd, sj
 
 
 @njit(cache=True, parallel=True)
-def knn_kernel(ps, h0, start_all, so, keys_all, ko, table_all, to, bits, child_all, k, offsets, max_ring,
-               descend, out_rank, out_dist, pending):
+def child_table(parent_keys_start, child_keys):
+    """(C_parent * 8,) int32: the child cell in each octant (``child key & 7``) of every parent
+    cell, -1 where empty; ``parent_keys_start`` (C_parent + 1,) first child of each parent."""
+    npar = parent_keys_start.shape[0] - 1
+    out = np.full(npar * 8, -1, np.int32)
+    for p in prange(npar):
+        for c in range(parent_keys_start[p], parent_keys_start[p + 1]):
+            out[p * 8 + np.int64(child_keys[c] & np.uint64(7))] = c
+    return out
+
+
+@njit(cache=True, parallel=True)
+def knn_kernel(ps, h0, start_all, so, child_all, co, keys_top, table_top, bits_top, k, max_ring, descend,
+               out_rank, out_dist, pending):
     """k nearest neighbours of every Z-sorted point, as sorted positions, ascending, itself first.
 
     The cells form ``L`` levels of side ``h0 * 2**l`` (level l groups level l - 1 by 2x2x2),
-    all contiguous ranges of the same Z-sorted points ``ps`` (N, 3); level l's arrays are the
-    slices ``so[l]:so[l + 1]`` of ``start_all`` (cell starts), ``ko`` / ``to`` of the keys
-    and hash tables, ``child_all[so[l]:...]`` its first child cell at level l - 1. A cell is
-    split into its children while its 3x3x3 block holds more than ``descend * k`` points
-    (dense parts of a cloud get small cells, sparse ones large cells). The block's points are
-    copied into one contiguous buffer; per point, the distances to all of them are taken and
-    those within the *safe* radius (the distance to the block's boundary, beyond which an
-    unscanned point could lie) kept. If k are kept they are the exact answer and
-    :func:`_select` picks them; otherwise the parent's block is tried, and at the top level
-    the ring search widens. Row t of ``out_rank`` / ``out_dist`` gets point t's neighbours;
-    ``pending[t]`` is set where ``max_ring`` rings did not certify the result.
+    all contiguous ranges of the same Z-sorted points ``ps`` (N, 3): level l's cell starts are
+    ``start_all[so[l]:so[l + 1]]`` and, for l >= 1, ``child_all[co[l]:co[l + 1]]`` its
+    children by octant (:func:`child_table`). Only the top level is hashed (``keys_top``,
+    ``table_top``); a child's 27 neighbours are children of its parent's 27 neighbours.
+    Top cells are split into their children while their 3x3x3 block holds more than
+    ``descend * k`` points (dense parts of a cloud get small cells, sparse ones large cells).
+    The block's points are copied into one contiguous buffer; per point, the distances to all
+    of them are taken and those within the *safe* radius (the distance to the block's
+    boundary, beyond which an unscanned point could lie) kept. If k are kept they are the
+    exact answer and :func:`_select` picks them; otherwise the parent's block is tried, and at
+    the top level the ring search widens. Row t of ``out_rank`` / ``out_dist`` gets point t's
+    neighbours; ``pending[t]`` is set where ``max_ring`` rings did not certify the result.
     """
-    nlev = bits.shape[0]
+    nlev = so.shape[0] - 1
     top = nlev - 1
-    noff = offsets.shape[0]
-    ncell_top = so[top + 1] - so[top] - 1
-    block = 16
+    start_top = start_all[so[top]:so[top + 1]]
+    ncell_top = start_top.shape[0] - 1
+    block = 64
     nblock = (ncell_top + block - 1) // block
     inv0 = 1.0 / h0
     for bk in prange(nblock):
-        rs = np.empty((nlev, noff), np.int64)
-        re = np.empty((nlev, noff), np.int64)
+        nbr = np.empty((nlev, 27), np.int64)  # neighbour cell ids of the node open at each level
+        rs = np.empty((nlev, 27), np.int64)
+        re = np.empty((nlev, 27), np.int64)
         nr = np.zeros(nlev, np.int64)
         mm = np.zeros(nlev, np.int64)
         la = np.zeros(nlev, np.int64)
@@ -295,6 +336,7 @@ def knn_kernel(ps, h0, start_all, so, keys_all, ko, table_all, to, bits, child_a
         hist = np.empty(SELECT_BUCKETS + 1, np.int64)
         stack_l = np.empty(8 * nlev + 1, np.int64)
         stack_c = np.empty(8 * nlev + 1, np.int64)
+        stack_o = np.empty(8 * nlev + 1, np.int64)
         cap = 256
         cx = np.empty((nlev, cap))
         cy = np.empty((nlev, cap))
@@ -306,17 +348,15 @@ def knn_kernel(ps, h0, start_all, so, keys_all, ko, table_all, to, bits, child_a
         sd = np.empty(cap)
         sj = np.empty(cap, np.int64)
         for ct in range(bk * block, min(ncell_top, (bk + 1) * block)):
-            sp = 0
             stack_l[0] = top
             stack_c[0] = ct
+            stack_o[0] = 0
             sp = 1
             while sp > 0:
                 sp -= 1
                 lv = stack_l[sp]
                 ci = stack_c[sp]
                 start = start_all[so[lv]:so[lv + 1]]
-                keys = keys_all[ko[lv]:ko[lv + 1]]
-                table = table_all[to[lv]:to[lv + 1]]
                 s0 = start[ci]
                 e0 = start[ci + 1]
                 a = np.int64(ps[s0, 0] * inv0) >> lv
@@ -325,10 +365,34 @@ def knn_kernel(ps, h0, start_all, so, keys_all, ko, table_all, to, bits, child_a
                 la[lv] = a
                 lb[lv] = b
                 lc[lv] = c
+                if lv == top:
+                    q = 0
+                    for dx in range(-1, 2):
+                        for dy in range(-1, 2):
+                            for dz in range(-1, 2):
+                                nbr[lv, q] = _find(_morton(a + dx, b + dy, c + dz), keys_top, table_top, bits_top) \
+                                    if a + dx >= 0 and b + dy >= 0 and c + dz >= 0 else -1
+                                q += 1
+                else:
+                    oc = stack_o[sp]
+                    ox = oc & 1
+                    oy = (oc >> 1) & 1
+                    oz = (oc >> 2) & 1
+                    kids = child_all[co[lv + 1]:co[lv + 2]]
+                    q = 0
+                    for dx in range(-1, 2):
+                        tx = ox + dx
+                        for dy in range(-1, 2):
+                            ty = oy + dy
+                            for dz in range(-1, 2):
+                                tz = oz + dz
+                                p = nbr[lv + 1, ((tx >> 1) + 1) * 9 + ((ty >> 1) + 1) * 3 + (tz >> 1) + 1]
+                                nbr[lv, q] = kids[p * 8 + (tx & 1) + 2 * (ty & 1) + 4 * (tz & 1)] if p >= 0 else -1
+                                q += 1
                 n_r = 0
                 m = 0
-                for o in range(noff):
-                    cn = _find(_morton(a + offsets[o, 0], b + offsets[o, 1], c + offsets[o, 2]), keys, table, bits[lv])
+                for q in range(27):
+                    cn = nbr[lv, q]
                     if cn >= 0:
                         rs[lv, n_r] = start[cn]
                         re[lv, n_r] = start[cn + 1]
@@ -365,11 +429,14 @@ def knn_kernel(ps, h0, start_all, so, keys_all, ko, table_all, to, bits, child_a
                         cj[lv, q] = j
                         q += 1
                 if lv > 0 and m > descend * k:
-                    child = child_all[so[lv]:so[lv + 1]]
-                    for cc in range(child[ci + 1] - 1, child[ci] - 1, -1):  # first child on top
-                        stack_l[sp] = lv - 1
-                        stack_c[sp] = cc
-                        sp += 1
+                    kids = child_all[co[lv]:co[lv + 1]]
+                    for o in range(7, -1, -1):  # first child on top of the stack
+                        cc = kids[ci * 8 + o]
+                        if cc >= 0:
+                            stack_l[sp] = lv - 1
+                            stack_c[sp] = cc
+                            stack_o[sp] = o
+                            sp += 1
                     continue
                 for i in range(s0, e0):
                     x = ps[i, 0]
@@ -385,9 +452,8 @@ def knn_kernel(ps, h0, start_all, so, keys_all, ko, table_all, to, bits, child_a
                         pending[i] = False
                         continue
                     nfound, still = _ring_search(ps, i, la[top], lb[top], lc[top], h0 * (1 << top), k, rs[top],
-                                                 re[top], nr[top], max_ring, keys_all[ko[top]:ko[top + 1]],
-                                                 table_all[to[top]:to[top + 1]], bits[top],
-                                                 start_all[so[top]:so[top + 1]], bd, bi)
+                                                 re[top], nr[top], max_ring, keys_top, table_top, bits_top,
+                                                 start_top, bd, bi)
                     pending[i] = still
                     for u in range(nfound):
                         out_rank[i, u] = bi[u]

@@ -169,6 +169,53 @@ def ratios_kernel(eigenvalues, out):
         ratios(eigenvalues[i, 0], eigenvalues[i, 1], eigenvalues[i, 2], out, i)
 
 
+@njit(cache=True)
+def neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, t, ux, uy, uz):
+    """Covariance of sorted point t's neighbourhood (divided by its size m) and :func:`eig3`:
+    (m, l1, l2, l3, nx, ny, nz).
+
+    One pass of sums of offsets from the point itself (offsets of the size of the
+    neighbourhood, so survey-sized coordinates lose nothing; the cancellation in
+    E[dd^T] - E[d]E[d]^T is of order eps * radius^2).
+    """
+    s = sorted_indptr[t]
+    e = sorted_indptr[t + 1]
+    ox = xyz_sorted[t, 0]
+    oy = xyz_sorted[t, 1]
+    oz = xyz_sorted[t, 2]
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    sxx = 0.0
+    sxy = 0.0
+    sxz = 0.0
+    syy = 0.0
+    syz = 0.0
+    szz = 0.0
+    for q in range(s, e):
+        j = sorted_ranks[q]
+        dx = xyz_sorted[j, 0] - ox
+        dy = xyz_sorted[j, 1] - oy
+        dz = xyz_sorted[j, 2] - oz
+        sx += dx
+        sy += dy
+        sz += dz
+        sxx += dx * dx
+        sxy += dx * dy
+        sxz += dx * dz
+        syy += dy * dy
+        syz += dy * dz
+        szz += dz * dz
+    m = e - s
+    w = 1.0 / max(m, 1)
+    mx = sx * w
+    my = sy * w
+    mz = sz * w
+    l1, l2, l3, nx, ny, nz = eig3(sxx * w - mx * mx, sxy * w - mx * my, sxz * w - mx * mz, syy * w - my * my,
+                                  syz * w - my * mz, szz * w - mz * mz, ux, uy, uz)
+    return m, l1, l2, l3, nx, ny, nz
+
+
 @njit(cache=True, parallel=True)
 def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, to_caller, up, viewpoints, eigenvalues, normals,
                features, counts, valid):
@@ -176,13 +223,11 @@ def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, to_caller, up, vi
 
     Points are visited in spatial ``order``: ``xyz_sorted`` is ``xyz[order]`` and row t of
     the sorted CSR lists the positions of point t's neighbours in it, so reads are sequential
-    or close in memory.
-    Results go to the caller's row ``order[t]`` when ``to_caller``, else to row t (column of
-    ``features``, a (9, N) block in FEATURE_ROWS order). One pass of sums of offsets from the point itself (offsets of the
-    size of the neighbourhood, so survey-sized coordinates lose nothing; the cancellation in
-    E[dd^T] - E[d]E[d]^T is of order eps * radius^2). Normals face ``up`` when ``viewpoints``
-    is empty, else the viewpoint (one row for all, or one per point in caller's order).
-    Neighbourhoods of fewer than 3 points or of coincident points are invalid (NaN).
+    or close in memory (:func:`neighbourhood_pca`). Results go to the caller's row
+    ``order[t]`` when ``to_caller``, else to row t (column of ``features``, a (9, N) block
+    in FEATURE_ROWS order). Normals face ``up`` when ``viewpoints`` is empty, else the
+    viewpoint (one row for all, or one per point in caller's order). Neighbourhoods of fewer
+    than 3 points or of coincident points are invalid (NaN).
     """
     n = order.shape[0]
     ux = up[0]
@@ -191,42 +236,8 @@ def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, to_caller, up, vi
     nview = viewpoints.shape[0]
     for t in prange(n):
         i = order[t] if to_caller else np.int64(t)
-        s = sorted_indptr[t]
-        e = sorted_indptr[t + 1]
-        m = e - s
+        m, l1, l2, l3, nx, ny, nz = neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, t, ux, uy, uz)
         counts[i] = m
-        ox = xyz_sorted[t, 0]
-        oy = xyz_sorted[t, 1]
-        oz = xyz_sorted[t, 2]
-        sx = 0.0
-        sy = 0.0
-        sz = 0.0
-        sxx = 0.0
-        sxy = 0.0
-        sxz = 0.0
-        syy = 0.0
-        syz = 0.0
-        szz = 0.0
-        for q in range(s, e):
-            j = sorted_ranks[q]
-            dx = xyz_sorted[j, 0] - ox
-            dy = xyz_sorted[j, 1] - oy
-            dz = xyz_sorted[j, 2] - oz
-            sx += dx
-            sy += dy
-            sz += dz
-            sxx += dx * dx
-            sxy += dx * dy
-            sxz += dx * dz
-            syy += dy * dy
-            syz += dy * dz
-            szz += dz * dz
-        w = 1.0 / max(m, 1)
-        mx = sx * w
-        my = sy * w
-        mz = sz * w
-        l1, l2, l3, nx, ny, nz = eig3(sxx * w - mx * mx, sxy * w - mx * my, sxz * w - mx * mz, syy * w - my * my,
-                                      syz * w - my * mz, szz * w - mz * mz, ux, uy, uz)
         ok = m >= 3 and l1 > 0.0
         valid[i] = ok
         if not ok:
@@ -240,7 +251,8 @@ def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, to_caller, up, vi
             flip = nx * ux + ny * uy + nz * uz < 0.0
         else:
             v = 0 if nview == 1 else order[t]
-            flip = nx * (viewpoints[v, 0] - ox) + ny * (viewpoints[v, 1] - oy) + nz * (viewpoints[v, 2] - oz) < 0.0
+            flip = nx * (viewpoints[v, 0] - xyz_sorted[t, 0]) + ny * (viewpoints[v, 1] - xyz_sorted[t, 1]) \
+                + nz * (viewpoints[v, 2] - xyz_sorted[t, 2]) < 0.0
         if flip:
             nx, ny, nz = -nx, -ny, -nz
         eigenvalues[i, 0] = l1
@@ -252,3 +264,27 @@ def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, to_caller, up, vi
         cos_up = min(abs(nx * ux + ny * uy + nz * uz), 1.0)
         features[0, i] = np.degrees(np.arccos(cos_up))
         ratios(l1, l2, l3, features, i)
+
+
+@njit(cache=True, parallel=True)
+def growth_features_kernel(xyz_sorted, sorted_indptr, sorted_ranks, up, use_l1, cvp, valid):
+    """Row t of (N, 3) ``cvp`` = [curvature, verticality (degrees), planarity] of sorted point
+    t, the three features region growing reads (curvature l1 / S when ``use_l1``, else the
+    surface variation l3 / S), and ``valid``; NaN rows where invalid. The values equal
+    :func:`pca_kernel`'s (float32 there)."""
+    ux = up[0]
+    uy = up[1]
+    uz = up[2]
+    for t in prange(sorted_indptr.shape[0] - 1):
+        m, l1, l2, l3, nx, ny, nz = neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, t, ux, uy, uz)
+        ok = m >= 3 and l1 > 0.0
+        valid[t] = ok
+        if not ok:
+            cvp[t, 0] = np.nan
+            cvp[t, 1] = np.nan
+            cvp[t, 2] = np.nan
+            continue
+        sum_l = l1 + l2 + l3  # the expressions of ratios(), so the float32 values are the same
+        cvp[t, 0] = np.float32((l1 if use_l1 else l3) / sum_l)
+        cvp[t, 1] = np.float32(np.degrees(np.arccos(min(abs(nx * ux + ny * uy + nz * uz), 1.0))))
+        cvp[t, 2] = np.float32((l2 - l3) * (1.0 / l1))

@@ -191,13 +191,14 @@ def _xyz(points: Any, name: str = "xyz") -> np.ndarray:
 class _Grid:
     """Z-sorted points in a local frame with their cells (shared by the kNN and radius search)."""
 
-    def __init__(self, xyz: np.ndarray, origin: np.ndarray, h: float):
+    def __init__(self, xyz: np.ndarray, origin: np.ndarray, h: float, hashed: bool = True):
         extent = float((xyz.max(axis=0) - origin).max()) if len(xyz) else 0.0
         limit = 2 ** _grid.MORTON_BITS - 2 * (_grid.MAX_RING + 2)
         self.h = max(h, extent / limit, np.finfo(np.float64).tiny)
         self.order, self.codes = _grid.radix_argsort(_grid.cell_codes(xyz, origin, self.h))
         self.points = _grid.take_local(xyz, self.order, origin)  # local frame: xyz - origin
-        self.start, self.keys, self.table, self.bits = _grid.build_cells(self.codes)
+        if hashed:
+            self.start, self.keys, self.table, self.bits = _grid.build_cells(self.codes)
 
 
 def spatial_order(xyz: Any) -> np.ndarray:
@@ -224,7 +225,7 @@ def spatial_order(xyz: Any) -> np.ndarray:
 #: The kNN cells come in levels of side h / 4, h / 2, h and 2 h around the estimated h
 #: (:func:`_cell_size_for_knn`); a cell is split while its 3x3x3 block holds more than
 #: ``KNN_DESCEND * k`` points, so dense and sparse parts of a scan both get fitting cells.
-KNN_FINER_LEVELS = 2
+KNN_FINER_LEVELS = 1
 KNN_COARSER_LEVELS = 1
 KNN_DESCEND = 10
 
@@ -286,28 +287,25 @@ def _knn(xyz: np.ndarray, k: int) -> tuple[NeighborGraph, np.ndarray]:
     k = positive_int(k, name="k")
     if k > n:
         raise ValidationError(f"k: expected at most the number of points ({n:,}), got {k}")
-    grid = _Grid(xyz, xyz.min(axis=0), _cell_size_for_knn(xyz, k) / 2 ** KNN_FINER_LEVELS)
-    levels = [(grid.start, grid.keys, grid.table, grid.bits)]
-    for lv in range(1, KNN_FINER_LEVELS + KNN_COARSER_LEVELS + 1):
-        levels.append(_grid.build_cells(grid.codes >> np.uint64(3 * lv)))
-    children = [np.zeros_like(grid.start)] + [np.searchsorted(levels[lv - 1][0], levels[lv][0])
-                                              for lv in range(1, len(levels))]
-    so = np.cumsum([0] + [len(lev[0]) for lev in levels])
-    ko = np.cumsum([0] + [len(lev[1]) for lev in levels])
-    to = np.cumsum([0] + [len(lev[2]) for lev in levels])
+    grid = _Grid(xyz, xyz.min(axis=0), _cell_size_for_knn(xyz, k) / 2 ** KNN_FINER_LEVELS, hashed=False)
+    nlev = KNN_FINER_LEVELS + KNN_COARSER_LEVELS + 1
+    levels = [_grid.cell_slices(grid.codes, lv) for lv in range(nlev)]
+    children = [np.zeros(0, np.int32)] + [
+        _grid.child_table(np.searchsorted(levels[lv - 1][0], levels[lv][0]), levels[lv - 1][1]) for lv in range(1, nlev)]
+    so = np.cumsum([0] + [len(start) for start, _ in levels])
+    co = np.cumsum([0] + [len(c) for c in children])
+    top_table, top_bits = _grid._hash_cells(levels[-1][1])
     ranks = np.empty((n, k), dtype=np.int32)  # row t: point order[t]
     distances = np.empty((n, k), dtype=np.float32)
     pending = np.empty(n, dtype=np.bool_)
-    _grid.knn_kernel(grid.points, grid.h, np.concatenate([lev[0] for lev in levels]), so,
-                     np.concatenate([lev[1] for lev in levels]), ko, np.concatenate([lev[2] for lev in levels]), to,
-                     np.array([lev[3] for lev in levels], dtype=np.int64), np.concatenate(children), k,
-                     _grid.block_offsets(1), _grid.MAX_RING, KNN_DESCEND, ranks, distances, pending)
+    _grid.knn_kernel(grid.points, grid.h, np.concatenate([start for start, _ in levels]), so, np.concatenate(children),
+                     co, levels[-1][1], top_table, top_bits, k, _grid.MAX_RING, KNN_DESCEND, ranks, distances, pending)
     todo = np.flatnonzero(pending)
-    shift = len(levels) - 1
+    shift = nlev - 1
     while todo.size and shift + 3 <= 18:
         # far from everything: search again on cells 8x, 64x, ... wider (same sort order)
         shift += 3
-        start, keys, table, bits = _grid.build_cells(grid.codes >> np.uint64(3 * shift))
+        start, keys, table, bits = _grid.build_cells(grid.codes, shift)
         still = np.empty(todo.size, dtype=np.bool_)
         _grid.knn_points_kernel(grid.points, todo, start, keys, table, bits, 1.0 / grid.h, grid.h, shift,
                                 k, _grid.MAX_RING, ranks, distances, still)

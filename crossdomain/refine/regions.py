@@ -32,7 +32,8 @@ from numba import njit, prange
 from crossdomain.core.classmap import UNLABELLED
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.validation import positive, positive_int
-from crossdomain.refine.features import _features, _graph_and_sorted_points
+from crossdomain.refine import _pca
+from crossdomain.refine.features import _graph_and_sorted_points
 from crossdomain.refine.neighbors import NeighborGraph, _xyz, knn_graph
 
 
@@ -201,11 +202,15 @@ def region_growing(xyz: Any, *, graph: NeighborGraph | None = None, features: di
     tv = positive(verticality_threshold_deg, name="verticality_threshold_deg")
     min_size = positive_int(min_region_size, name="min_region_size")
     if features is None:
-        # features in the graph's spatial order: no permutation to the caller's order and back
+        if curvature_feature not in ("surface_variation", "curvature"):
+            raise ValidationError(f"curvature_feature: expected 'surface_variation' or 'curvature', got "
+                                  f"{curvature_feature!r}")
+        # the three features in the graph's spatial order: no permutation to the caller's order and back
         graph, points_sorted = _graph_and_sorted_points(points, k, graph)
-        feats = _features(points_sorted, graph, np.array([0.0, 0.0, 1.0]), np.zeros((0, 3)), to_caller=False)
-        cvp, valid = _gather(feats[curvature_feature], feats["verticality"], feats["planarity"], feats["valid"],
-                             np.arange(len(points)))
+        cvp = np.empty((len(points), 3), dtype=np.float64)
+        valid = np.empty(len(points), dtype=np.bool_)
+        _pca.growth_features_kernel(points_sorted, graph.sorted_indptr, graph.sorted_ranks, np.array([0.0, 0.0, 1.0]),
+                                    curvature_feature == "curvature", cvp, valid)
         return _grow(graph.sorted_indptr, graph.sorted_ranks, graph.order, cvp, valid, tc, tv, min_size)
     if graph is None:
         graph = knn_graph(points, k=k)

@@ -81,6 +81,27 @@ def test_matches_reference_property(seed, k, tc, tv, min_size):
     np.testing.assert_array_equal(fast, slow)
 
 
+@pytest.mark.parametrize("feature", ["surface_variation", "curvature"])
+def test_features_computed_inside_equal_the_public_features(feature):
+    """region_growing without features takes a fused kernel in spatial order and a chunked
+    parallel union-find; it must give the ids of the path through compute_features, on a
+    shuffled cloud large enough that regions cross the chunk cuts."""
+    rng = np.random.default_rng(11)
+    floor = np.c_[rng.uniform(0, 20, 12_000), rng.uniform(0, 20, 12_000), rng.normal(0, 0.002, 12_000)]
+    wall = np.c_[rng.uniform(0, 20, 6_000), rng.normal(20, 0.002, 6_000), rng.uniform(0, 8, 6_000)]
+    clutter = rng.normal([10, 10, 3], 1.0, (2_000, 3))
+    xyz = rng.permutation(np.concatenate([floor, wall, clutter]))
+    g = knn_graph(xyz, k=12)
+    inside = region_growing(xyz, graph=g, curvature_feature=feature)
+    public = region_growing(xyz, graph=g, features=compute_features(xyz, graph=g), curvature_feature=feature)
+    np.testing.assert_array_equal(inside, public)
+    np.testing.assert_array_equal(region_growing(xyz, k=12, curvature_feature=feature), public)
+    if feature == "surface_variation":  # the floor and the wall are found (not a vacuous equality)
+        assert len(np.unique(inside[inside >= 0])) >= 2 and (inside >= 0).mean() > 0.8
+    with pytest.raises(ValidationError, match="curvature_feature"):
+        region_growing(xyz, graph=g, curvature_feature="linearity")
+
+
 def test_region_ids_follow_seed_planarity(shapes):
     xyz, _ = shapes.floor_and_wall(20)
     g = knn_graph(xyz, k=12)
