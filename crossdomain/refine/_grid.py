@@ -215,38 +215,32 @@ def _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj):
     """The k smallest of ``fd[:cnt]`` (all <= t2, point ``i`` among them) into ``sd``/``sj``,
     ascending by (distance, position), point ``i`` first.
 
-    A counting sort on SELECT_BUCKETS buckets of d² / t2 (on a surface d² is uniform, so the
-    buckets are even), cut at the bucket that reaches k, then an insertion sort of that
-    nearly sorted prefix: about 3 cnt + 3 k steps against ~k ln(cnt / k) shifted insertions.
+    A branch-free counting sort on SELECT_BUCKETS buckets of d² / t2 (on a surface d² is
+    uniform, so the buckets are even), then an insertion sort of the nearly sorted buckets
+    up to the one that reaches k: 2-3x faster than keeping a sorted top-k list by insertion
+    on 40-100 candidates (``benchmarks/refine.py`` kNN stage).
     """
     nb = SELECT_BUCKETS
     scale = nb / t2 if t2 > 0.0 else 0.0
     for u in range(nb + 1):
         hist[u] = 0
     for u in range(cnt):
-        if fj[u] == i:
-            fd[u] = -1.0
-            bb = 0
-        else:
-            bb = min(np.int64(fd[u] * scale), nb - 1)
+        bb = min(np.int64(fd[u] * scale), nb - 1)
         fb[u] = bb
         hist[bb + 1] += 1
-    acc = 0
-    cut = nb - 1
-    for u in range(nb):
-        acc += hist[u + 1]
-        if acc >= k:
-            cut = u
-            break
-    for u in range(1, cut + 2):
+    for u in range(1, nb + 1):
         hist[u] += hist[u - 1]
     for u in range(cnt):
         bb = fb[u]
-        if bb <= cut:
-            p = hist[bb]
-            hist[bb] = p + 1
-            sd[p] = fd[u]
-            sj[p] = fj[u]
+        p = hist[bb]
+        hist[bb] = p + 1
+        sd[p] = fd[u]
+        sj[p] = fj[u]
+    acc = cnt  # hist[b] is now the end of bucket b
+    for u in range(nb):
+        if hist[u] >= k:
+            acc = hist[u]
+            break
     for u in range(1, acc):
         dv = sd[u]
         jv = sj[u]
@@ -257,7 +251,15 @@ def _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj):
             v -= 1
         sd[v] = dv
         sj[v] = jv
+    u = 0  # the point itself first among coincident points (it lies in bucket 0)
+    while sj[u] != i:
+        u += 1
+    while u > 0:
+        sd[u] = sd[u - 1]
+        sj[u] = sj[u - 1]
+        u -= 1
     sd[0] = 0.0
+    sj[0] = i
 
 
 @njit(cache=True)

@@ -102,16 +102,17 @@ def _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent):  # 
         for t in range(lo, hi):
             if not valid[t]:
                 continue
+            a = _root(parent, t)  # t's root; after a union the smaller of the two roots
             for e in range(sorted_indptr[t], sorted_indptr[t + 1]):
                 r = sorted_ranks[e]
                 if _passes(cvp, t, r, tc, tv):
                     if r < lo or r >= hi:
                         crossing[t] = True
                         continue
-                    a = _root(parent, t)
                     b = _root(parent, r)
                     if a != b:
                         parent[max(a, b)] = min(a, b)
+                        a = min(a, b)
     for t in range(n):
         if crossing[t]:
             for e in range(sorted_indptr[t], sorted_indptr[t + 1]):
