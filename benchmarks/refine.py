@@ -4,15 +4,17 @@
 
 On the same synthetic survey (ground, walls, columns, vegetation; UTM-sized coordinates), k = 20:
 
-1. kNN graph: ours (``knn_graph``, numba grid) vs scipy ``cKDTree`` (``workers=-1``), pgeof's
-   nanoflann ``knn_search`` and Open3D's ``core.nns`` where installed.
+1. kNN graph: ours (``knn_graph``, numba grid; the graph as the kernels read it, and with the
+   permutation to the caller's rows that ``.indices`` costs on first use) vs scipy ``cKDTree``
+   (``workers=-1``), pgeof's nanoflann ``knn_search`` and Open3D's ``core.nns`` where installed.
 2. Features including the kNN: ours vs pgeof (``knn_search`` + ``compute_features``),
    jakteristics (radius search, radius = our median 20-NN distance), Open3D
    ``estimate_covariances`` + NumPy, and plain NumPy (cKDTree + batched ``eigh``).
 3. Features on a given graph: ours vs pgeof ``compute_features`` on the same CSR.
-4. Region growing: ours (kNN + features + growth, and the growth alone) vs cKDTree + NumPy
-   edge filter + ``scipy.sparse.csgraph.connected_components`` on our features.
-5. ``--big`` points (default 10M): ours only, end to end.
+4. Region growing: ours (``region_growing(xyz, k=20)``, which keeps everything in spatial
+   order; the three public steps; the growth alone) vs cKDTree + NumPy edge filter +
+   ``scipy.sparse.csgraph.connected_components`` on our features.
+5. ``--big`` points (default 10M): ours only: region growing end to end, kNN, features.
 
 Prints seconds (best of ``--repeats`` in this process, after a warm-up that compiles), million
 points per second, the peak resident memory above the start of the call (one run in a fresh
@@ -229,9 +231,14 @@ class Data:
         return float(np.median(self.graph.as_dense()[1][:, -1]))
 
 
-def _ours_end_to_end(xyz):
+def _ours_public_steps(xyz):
     g = knn_graph(xyz, k=K)
     return region_growing(xyz, graph=g, features=compute_features(xyz, graph=g))
+
+
+def _ours_knn_caller_order(xyz):
+    g = knn_graph(xyz, k=K)
+    return g.indices, g.distances  # the permutation to the caller's rows, as cKDTree returns them
 
 
 def _pgeof_on_graph(d: Data):
@@ -244,7 +251,8 @@ def _pgeof_on_graph(d: Data):
 #: stage -> [(label, required module or None, slow peer?, d -> zero-argument callable)]; ours first.
 STAGES = {
     "1. kNN graph": [
-        ("ours knn_graph", None, False, lambda d: lambda: knn_graph(d.xyz, k=K)),
+        ("ours knn_graph (spatial order, what kernels read)", None, False, lambda d: lambda: knn_graph(d.xyz, k=K)),
+        ("ours knn_graph + .indices (caller's order)", None, False, lambda d: lambda: _ours_knn_caller_order(d.xyz)),
         ("scipy cKDTree build + query (workers=-1)", None, True, lambda d: lambda: ckdtree_knn(d.xyz)),
         ("pgeof knn_search (nanoflann, float32)", "pgeof", False, lambda d: lambda: pgeof_knn(d.xyz)),
         ("open3d core.nns knn_search (float32)", "open3d", True, lambda d: lambda: open3d_knn(d.xyz)),
@@ -263,7 +271,8 @@ STAGES = {
         ("pgeof compute_features (same CSR)", "pgeof", False, _pgeof_on_graph),
     ],
     "4. region growing": [
-        ("ours knn + features + region_growing", None, False, lambda d: lambda: _ours_end_to_end(d.xyz)),
+        ("ours region_growing(xyz, k=20): all inside", None, False, lambda d: lambda: region_growing(d.xyz, k=K)),
+        ("ours knn_graph + compute_features + growing", None, False, lambda d: lambda: _ours_public_steps(d.xyz)),
         ("ours region_growing alone (graph, features)", None, False,
          lambda d: (lambda g, f: lambda: region_growing(d.xyz, graph=g, features=f))(d.graph, d.features)),
         ("cKDTree + edge filter + csgraph components", None, True,
@@ -341,21 +350,12 @@ def main() -> None:
         del data
         gc.collect()
         big = Data(args.big, args.order, seed=2).xyz
-        stages = {}
-        with PeakRSS() as mem:
-            t = time.perf_counter()
-            g = knn_graph(big, k=K)
-            stages["knn_graph"] = time.perf_counter() - t
-            t = time.perf_counter()
-            f = compute_features(big, graph=g)
-            stages["compute_features"] = time.perf_counter() - t
-            t = time.perf_counter()
-            region_growing(big, graph=g, features=f)
-            stages["region_growing"] = time.perf_counter() - t
-        total = sum(stages.values())
-        print(f"\n5. ours at {args.big:,} points (one run): "
-              + ", ".join(f"{k} {v:.1f} s" for k, v in stages.items())
-              + f"; total {total:.1f} s ({args.big / total / 1e6:.2f} Mpts/s), peak +{mem.mb:,.0f} MB")
+        print(f"\n5. ours at {args.big:,} points (best of {rep} in this process; peak: the first run)")
+        for label, fn in [("region_growing(xyz, k=20), all inside", lambda: region_growing(big, k=K)),
+                          ("knn_graph", lambda: knn_graph(big, k=K)),
+                          ("compute_features(xyz, k=20)", lambda: compute_features(big, k=K))]:
+            seconds, peak = measure(fn, rep)
+            print(f"  {label:46s} {seconds:8.2f} s {args.big / seconds / 1e6:7.2f} Mpts/s  peak +{peak:,.0f} MB")
 
 
 if __name__ == "__main__":

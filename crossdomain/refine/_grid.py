@@ -1,15 +1,22 @@
-"""Compiled spatial hashing for neighbour search: a uniform grid of cells in Z-order.
+"""Compiled spatial hashing for neighbour search: uniform grids of cells in Z-order.
 
 Points are shifted to a local origin, binned into cubic cells of side ``h``, and sorted by the
-Morton code of their cell, so the points of one cell are contiguous and nearby cells lie close
-in memory. An open-addressing hash table maps a cell's code to its slice. The kNN search scans
-the 3x3x3 block around a point's cell and widens ring by ring until the k-th distance is
-certified (no unscanned cell can hold a nearer point); points still open are searched on cells
-8x, 64x, ... wider, whose codes are the fine codes shifted, so no second sort is needed.
+Morton code of their cell (a parallel radix sort), so the points of one cell are contiguous
+and nearby cells lie close in memory. Cells 2x, 4x, ... wider are the same sorted points
+grouped by shifted codes, so one sort serves a hierarchy of levels.
+
+kNN (:func:`knn_kernel`): per cell, the points of its 3x3x3 block are copied into one buffer;
+per point, the candidates within the *safe* radius (the distance to the block's boundary) are
+kept and, when at least k, the k nearest of them picked by a counting sort on squared distance
+(:func:`_select`): they are exact, nothing outside the block can be nearer. Cells whose block
+holds many points are split into their 8 children (dense parts of a scan get small cells);
+a point a small cell cannot certify tries its parent's block, then rings widen around the top
+cell, then cells 8x, 64x, ... wider, then cKDTree (far outliers). An open-addressing hash
+maps top-level codes to cells; a child's neighbours are the children of its parent's.
 
 Why not cKDTree: on 1M surface points on 2 cores ``cKDTree`` (build + ``query(k=20,
-workers=-1)``) took 2-4x as long as this grid, nanoflann (pgeof) 1.1-1.5x on shuffled input
-and 0.7-0.8x on spatially sorted input (``benchmarks/refine.py``).
+workers=-1)``) took 5-14x as long as this grid, nanoflann (pgeof) 2-8x
+(``benchmarks/refine.py``, docs/refine.md).
 """
 
 from __future__ import annotations
@@ -71,7 +78,7 @@ def _cell_starts(codes_sorted, shift):
 
 
 @njit(cache=True)
-def _hash_cells(keys):
+def hash_cells(keys):
     """Open-addressing table (load <= 1/2) of cell ids by key, and its bit width."""
     ncell = keys.shape[0]
     bits = 1
@@ -98,7 +105,7 @@ def cell_slices(codes_sorted: np.ndarray, shift: int = 0) -> tuple[np.ndarray, n
 def build_cells(codes_sorted: np.ndarray, shift: int = 0):
     """:func:`cell_slices` and their hash ``table`` with its bit width."""
     start, keys = cell_slices(codes_sorted, shift)
-    table, bits = _hash_cells(keys)
+    table, bits = hash_cells(keys)
     return start, keys, table, bits
 
 
@@ -111,23 +118,6 @@ def _find(key, keys, table, bits):
         if ci == -1 or keys[ci] == key:
             return ci
         s = (s + np.uint64(1)) & mask
-
-
-#: Entries of the per-thread cache of recent cell lookups (indexed by the code's low bits).
-LOOKUP_CACHE = 1024
-
-
-@njit(cache=True)
-def _find_cached(key, keys, table, bits, cache_keys, cache_ids):
-    """:func:`_find` through a small direct-mapped cache: cells in Z-order share most of their
-    27 neighbours with the cell before, and the hash table of a large grid is out of cache."""
-    s = key & np.uint64(LOOKUP_CACHE - 1)
-    if cache_keys[s] == key:
-        return cache_ids[s]
-    ci = _find(key, keys, table, bits)
-    cache_keys[s] = key
-    cache_ids[s] = ci
-    return ci
 
 
 @njit(cache=True)
@@ -174,6 +164,29 @@ SELECT_BUCKETS = 64
 
 
 @njit(cache=True)
+def _scan_shell(ps, i, a, b, c, ring, h, keys, table, bits, start, bd, bi, nfound, k):
+    """Insertion top-k over the cells of the shell at Chebyshev distance ``ring`` around cell
+    (a, b, c) of side h, skipping cells farther than the current k-th distance."""
+    x = ps[i, 0]
+    y = ps[i, 1]
+    z = ps[i, 2]
+    for da in range(-ring, ring + 1):
+        for db in range(-ring, ring + 1):
+            edge = da == -ring or da == ring or db == -ring or db == ring
+            dc = -ring
+            while dc <= ring:
+                ca = a + da
+                cb = b + db
+                cc = c + dc
+                if ca >= 0 and cb >= 0 and cc >= 0 and (nfound < k or _box_d2(x, y, z, ca, cb, cc, h) < bd[k - 1]):
+                    cj = _find(_morton(ca, cb, cc), keys, table, bits)
+                    if cj >= 0:
+                        nfound = _scan(ps, i, x, y, z, start[cj], start[cj + 1], bd, bi, nfound, k)
+                dc += 1 if edge else 2 * ring
+    return nfound
+
+
+@njit(cache=True)
 def _ring_search(ps, i, a, b, c, h, k, rs, re, nr, max_ring, keys, table, bits, start, bd, bi):
     """Insertion top-k over the 3x3x3 block (slices ``rs``/``re``), widened ring by ring until
     certified; returns (count found, still pending)."""
@@ -189,25 +202,12 @@ def _ring_search(ps, i, a, b, c, h, k, rs, re, nr, max_ring, keys, table, bits, 
     while True:
         safe = min(x - (a - ring) * h, (a + ring + 1) * h - x, y - (b - ring) * h,
                    (b + ring + 1) * h - y, z - (c - ring) * h, (c + ring + 1) * h - z)
-        if nfound == k and bd[k - 1] <= safe * safe:
+        if nfound == k and bd[k - 1] <= safe * safe * (1.0 - 1e-12):  # cells come from a rounded x / h
             return nfound, False
         ring += 1
         if ring > max_ring:
             return nfound, True
-        for da in range(-ring, ring + 1):
-            for db in range(-ring, ring + 1):
-                edge = da == -ring or da == ring or db == -ring or db == ring
-                dc = -ring
-                while dc <= ring:
-                    ca = a + da
-                    cb = b + db
-                    cc = c + dc
-                    if ca >= 0 and cb >= 0 and cc >= 0 and (
-                            nfound < k or _box_d2(x, y, z, ca, cb, cc, h) < bd[k - 1]):
-                        cj = _find(_morton(ca, cb, cc), keys, table, bits)
-                        if cj >= 0:
-                            nfound = _scan(ps, i, x, y, z, start[cj], start[cj + 1], bd, bi, nfound, k)
-                    dc += 1 if edge else 2 * ring
+        nfound = _scan_shell(ps, i, a, b, c, ring, h, keys, table, bits, start, bd, bi, nfound, k)
 
 
 @njit(cache=True)
@@ -491,23 +491,10 @@ def knn_points_kernel(ps, queries, start, keys, table, bits, inv_h, h, shift, k,
         nfound = 1
         pending[qi] = True
         for ring in range(max_ring + 1):
-            for da in range(-ring, ring + 1):
-                for db in range(-ring, ring + 1):
-                    edge = da == -ring or da == ring or db == -ring or db == ring
-                    dc = -ring
-                    while dc <= ring:
-                        ca = a + da
-                        cb = b + db
-                        cc = c + dc
-                        if ca >= 0 and cb >= 0 and cc >= 0 and (
-                                nfound < k or _box_d2(x, y, z, ca, cb, cc, side) < bd[k - 1]):
-                            cj = _find(_morton(ca, cb, cc), keys, table, bits)
-                            if cj >= 0:
-                                nfound = _scan(ps, i, x, y, z, start[cj], start[cj + 1], bd, bi, nfound, k)
-                        dc += 1 if edge else 2 * ring
+            nfound = _scan_shell(ps, i, a, b, c, ring, side, keys, table, bits, start, bd, bi, nfound, k)
             safe = min(x - (a - ring) * side, (a + ring + 1) * side - x, y - (b - ring) * side,
                        (b + ring + 1) * side - y, z - (c - ring) * side, (c + ring + 1) * side - z)
-            if nfound == k and bd[k - 1] <= safe * safe * (1.0 - 1e-9):
+            if nfound == k and bd[k - 1] <= safe * safe * (1.0 - 1e-12):
                 pending[qi] = False
                 break
         for q in range(nfound):

@@ -294,7 +294,7 @@ def _knn(xyz: np.ndarray, k: int) -> tuple[NeighborGraph, np.ndarray]:
         _grid.child_table(np.searchsorted(levels[lv - 1][0], levels[lv][0]), levels[lv - 1][1]) for lv in range(1, nlev)]
     so = np.cumsum([0] + [len(start) for start, _ in levels])
     co = np.cumsum([0] + [len(c) for c in children])
-    top_table, top_bits = _grid._hash_cells(levels[-1][1])
+    top_table, top_bits = _grid.hash_cells(levels[-1][1])
     ranks = np.empty((n, k), dtype=np.int32)  # row t: point order[t]
     distances = np.empty((n, k), dtype=np.float32)
     pending = np.empty(n, dtype=np.bool_)

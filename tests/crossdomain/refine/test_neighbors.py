@@ -200,3 +200,19 @@ def test_wider_cells_and_tree_fallback_stay_exact(monkeypatch):
     assert calls and calls[0] > 0
     np.testing.assert_allclose(dist, expected, rtol=1e-6, atol=1e-6)
     assert (idx[:, 0] == np.arange(len(xyz))).all()
+
+
+@pytest.mark.parametrize("finer, coarser, descend", [(0, 0, 10), (1, 1, 0.5), (3, 1, 0.5), (1, 2, 1e9), (2, 1, 10)])
+def test_cell_levels_stay_exact(monkeypatch, finer, coarser, descend):
+    """Whatever levels the cells come in and however eagerly dense cells are split (0.5: down
+    to the finest level everywhere; 1e9: never), the graph is the exact kNN graph."""
+    from crossdomain.refine import neighbors as nb
+    monkeypatch.setattr(nb, "KNN_FINER_LEVELS", finer)
+    monkeypatch.setattr(nb, "KNN_COARSER_LEVELS", coarser)
+    monkeypatch.setattr(nb, "KNN_DESCEND", descend)
+    xyz = _mixed_cloud(n=2500, seed=5)
+    idx, dist = knn_graph(xyz, k=11).as_dense()
+    ref, _ = cKDTree(xyz).query(xyz, k=11)
+    np.testing.assert_allclose(dist, ref, rtol=1e-6, atol=1e-6)
+    assert (idx[:, 0] == np.arange(len(xyz))).all()
+    np.testing.assert_allclose(np.linalg.norm(xyz[idx] - xyz[:, None, :], axis=2), dist, rtol=1e-6, atol=1e-6)
