@@ -105,17 +105,25 @@ def _fixed_mmap_threshold() -> None:
         pass
 
 
-def measure(fn, repeats: int) -> tuple[float, float]:
-    best, peak = np.inf, 0.0
+def measure(fn, repeats: int) -> float:
+    """Best wall time of ``repeats`` calls (no memory sampler running: it would take CPU)."""
+    best = np.inf
     for _ in range(repeats):
         gc.collect()
-        with PeakRSS() as mem:
-            t = time.perf_counter()
-            result = fn()
-            dt = time.perf_counter() - t
+        t = time.perf_counter()
+        result = fn()
+        best = min(best, time.perf_counter() - t)
         del result
-        best, peak = min(best, dt), max(peak, mem.mb)
-    return best, peak
+    return best
+
+
+def peak_of_one_call(fn) -> float:
+    """Peak RSS increase in MB of one call of ``fn``."""
+    gc.collect()
+    with PeakRSS() as mem:
+        result = fn()
+    del result
+    return mem.mb
 
 
 # --- peers ------------------------------------------------------------------------------------
@@ -251,8 +259,8 @@ def _pgeof_on_graph(d: Data):
 #: stage -> [(label, required module or None, slow peer?, d -> zero-argument callable)]; ours first.
 STAGES = {
     "1. kNN graph": [
-        ("ours knn_graph (spatial order, what kernels read)", None, False, lambda d: lambda: knn_graph(d.xyz, k=K)),
         ("ours knn_graph + .indices (caller's order)", None, False, lambda d: lambda: _ours_knn_caller_order(d.xyz)),
+        ("ours knn_graph (spatial order, what kernels read)", None, False, lambda d: lambda: knn_graph(d.xyz, k=K)),
         ("scipy cKDTree build + query (workers=-1)", None, True, lambda d: lambda: ckdtree_knn(d.xyz)),
         ("pgeof knn_search (nanoflann, float32)", "pgeof", False, lambda d: lambda: pgeof_knn(d.xyz)),
         ("open3d core.nns knn_search (float32)", "open3d", True, lambda d: lambda: open3d_knn(d.xyz)),
@@ -340,7 +348,7 @@ def main() -> None:
         for index, (label, module, slow, make) in enumerate(impls):
             if (module and not available(module)) or (slow and args.skip_slow_peers):
                 continue
-            seconds = measure(make(data), rep)[0]
+            seconds = measure(make(data), rep)
             rows.append((label, seconds, memory_in_subprocess(stage, index, n, args.order)))
         report(stage, rows, n)
     ids = region_growing(data.xyz, graph=data.graph, features=data.features)
@@ -350,11 +358,12 @@ def main() -> None:
         del data
         gc.collect()
         big = Data(args.big, args.order, seed=2).xyz
-        print(f"\n5. ours at {args.big:,} points (best of {rep} in this process; peak: the first run)")
+        print(f"\n5. ours at {args.big:,} points (best of {rep} in this process; peak: one more run)")
         for label, fn in [("region_growing(xyz, k=20), all inside", lambda: region_growing(big, k=K)),
                           ("knn_graph", lambda: knn_graph(big, k=K)),
                           ("compute_features(xyz, k=20)", lambda: compute_features(big, k=K))]:
-            seconds, peak = measure(fn, rep)
+            seconds = measure(fn, rep)
+            peak = peak_of_one_call(fn)
             print(f"  {label:46s} {seconds:8.2f} s {args.big / seconds / 1e6:7.2f} Mpts/s  peak +{peak:,.0f} MB")
 
 

@@ -56,7 +56,7 @@ def as_points(points: Any, *, name: str = "points", dtype: Any = np.float64,
     if not allow_empty and a.shape[0] == 0:
         raise ValidationError(f"{name}: expected at least one point, got 0")
     a = np.ascontiguousarray(a, dtype=dtype)
-    if not finite:
+    if not finite or np.isfinite(a).all():  # one flat pass; a per-row reduction is 5x slower
         return a
     ok = np.isfinite(a).all(axis=1)
     if not ok.all():

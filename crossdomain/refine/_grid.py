@@ -61,6 +61,56 @@ def cell_codes(points, origin, h):
     return out
 
 
+@njit(cache=True, parallel=True)
+def bounds(points):
+    """(lower, upper) (3,) corners of the bounding box of (N >= 1, 3) points.
+
+    Why not ``points.min(axis=0)``: NumPy reduces a C-ordered (N, 3) array along axis 0 with
+    a strided inner loop, 0.37 s for 10M points here against 0.02 s for this.
+    """
+    nchunk = 16
+    size = (points.shape[0] + nchunk - 1) // nchunk
+    lo = np.full((nchunk, 3), np.inf)
+    hi = np.full((nchunk, 3), -np.inf)
+    for p in prange(nchunk):
+        for i in range(p * size, min(points.shape[0], (p + 1) * size)):
+            for c in range(3):
+                v = points[i, c]
+                if v < lo[p, c]:
+                    lo[p, c] = v
+                if v > hi[p, c]:
+                    hi[p, c] = v
+    lower = np.empty(3)
+    upper = np.empty(3)
+    for c in range(3):
+        lower[c] = lo[:, c].min()
+        upper[c] = hi[:, c].max()
+    return lower, upper
+
+
+@njit(cache=True, parallel=True)
+def cube_sample(points, origin, rotation, side, keep_fraction):
+    """(N,) bool: the points of a pseudo-random ``keep_fraction`` of the cubes of side ``side``
+    of a rotated lattice (cube of p: floor(rotation @ (p - origin) / side), a hash of which
+    decides), so every kept point keeps all its neighbours closer than its distance to the
+    faces of its cube. The rotation keeps axis-aligned floors and walls off the cube faces."""
+    n = points.shape[0]
+    out = np.empty(n, np.bool_)
+    limit = np.uint64(min(keep_fraction, 1.0) * 1.8446744073709552e19)
+    inv = 1.0 / side
+    for i in prange(n):
+        dx = points[i, 0] - origin[0]
+        dy = points[i, 1] - origin[1]
+        dz = points[i, 2] - origin[2]
+        a = np.int64(np.floor((rotation[0, 0] * dx + rotation[0, 1] * dy + rotation[0, 2] * dz) * inv))
+        b = np.int64(np.floor((rotation[1, 0] * dx + rotation[1, 1] * dy + rotation[1, 2] * dz) * inv))
+        c = np.int64(np.floor((rotation[2, 0] * dx + rotation[2, 1] * dy + rotation[2, 2] * dz) * inv))
+        key = np.uint64(a * 73856093) ^ np.uint64(b * 19349663) ^ np.uint64(c * 83492791)
+        key = (key ^ (key >> np.uint64(31))) * np.uint64(0x9E3779B97F4A7C15)
+        out[i] = (key ^ (key >> np.uint64(29))) < limit
+    return out
+
+
 @njit(cache=True)
 def _slot(key, shift):
     return (key * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(shift)
@@ -263,6 +313,17 @@ def _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj):
 
 
 @njit(cache=True)
+def _write_row(out_rank, out_dist, i, bd, bi, nfound):
+    """Row i of the outputs from an insertion top-k list (-1 / inf past ``nfound``)."""
+    k = out_rank.shape[1]
+    for u in range(k):
+        out_rank[i, u] = bi[u] if u < nfound else -1
+    if out_dist.shape[0]:
+        for u in range(k):
+            out_dist[i, u] = np.sqrt(bd[u]) if u < nfound else np.inf
+
+
+@njit(cache=True)
 def _fast(x, y, z, i, cx, cy, cz, cj, m, a, b, c, h, k, fd, fj, fb, hist, sd, sj, out_rank, out_dist):
     """Point ``i`` against the gathered 3x3x3 block (``cx..cj[:m]``) of its cell (a, b, c) of
     side h: True and the result written when k candidates lie within the safe radius."""
@@ -282,7 +343,9 @@ def _fast(x, y, z, i, cx, cy, cz, cj, m, a, b, c, h, k, fd, fj, fb, hist, sd, sj
     _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj)
     for u in range(k):
         out_rank[i, u] = sj[u]
-        out_dist[i, u] = np.sqrt(sd[u])
+    if out_dist.shape[0]:  # (0, k): the caller needs no distances
+        for u in range(k):
+            out_dist[i, u] = np.sqrt(sd[u])
     return True
 
 
@@ -314,7 +377,8 @@ def knn_kernel(ps, h0, start_all, so, child_all, co, keys_top, table_top, bits_t
     of them are taken and those within the *safe* radius (the distance to the block's
     boundary, beyond which an unscanned point could lie) kept. If k are kept they are the
     exact answer and :func:`_select` picks them; otherwise the parent's block is tried, and at
-    the top level the ring search widens. Row t of ``out_rank`` / ``out_dist`` gets point t's
+    the top level the ring search widens (an ``out_dist`` of shape (0, k): no distances written).
+    Row t of ``out_rank`` / ``out_dist`` gets point t's
     neighbours; ``pending[t]`` is set where ``max_ring`` rings did not certify the result.
     """
     nlev = so.shape[0] - 1
@@ -457,12 +521,7 @@ def knn_kernel(ps, h0, start_all, so, child_all, co, keys_top, table_top, bits_t
                                                  re[top], nr[top], max_ring, keys_top, table_top, bits_top,
                                                  start_top, bd, bi)
                     pending[i] = still
-                    for u in range(nfound):
-                        out_rank[i, u] = bi[u]
-                        out_dist[i, u] = np.sqrt(bd[u])
-                    for u in range(nfound, k):
-                        out_rank[i, u] = -1
-                        out_dist[i, u] = np.inf
+                    _write_row(out_rank, out_dist, i, bd, bi, nfound)
 
 
 @njit(cache=True, parallel=True)
@@ -497,9 +556,7 @@ def knn_points_kernel(ps, queries, start, keys, table, bits, inv_h, h, shift, k,
             if nfound == k and bd[k - 1] <= safe * safe * (1.0 - 1e-12):
                 pending[qi] = False
                 break
-        for q in range(nfound):
-            out_rank[i, q] = bi[q]
-            out_dist[i, q] = np.sqrt(bd[q])
+        _write_row(out_rank, out_dist, i, bd, bi, nfound)
 
 
 @njit(cache=True, parallel=True)

@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _null_vector(r0x, r0y, r0z, r1x, r1y, r1z, r2x, r2y, r2z):
     """Unit vector orthogonal to the three rows (the largest pairwise cross product), and its
     squared norm before normalisation (0 when the rows have rank < 2)."""
@@ -43,7 +43,7 @@ def _null_vector(r0x, r0y, r0z, r1x, r1y, r1z, r2x, r2y, r2z):
     return np.nan, np.nan, np.nan, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def eig3(a00, a01, a02, a11, a12, a22, ux, uy, uz):
     """Eigenvalues l1 >= l2 >= l3 of a symmetric 3x3 matrix and a unit eigenvector of l3.
 
@@ -118,7 +118,7 @@ def eig3(a00, a01, a02, a11, a12, a22, ux, uy, uz):
     return l1, max(l2, 0.0), max(l3, 0.0), nx * s, ny * s, nz * s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _quad(a00, a01, a02, a11, a12, a22, x0, x1, x2, y0, y1, y2):
     """x^T A y for the symmetric A."""
     return (x0 * (a00 * y0 + a01 * y1 + a02 * y2) + x1 * (a01 * y0 + a11 * y1 + a12 * y2)
@@ -130,7 +130,7 @@ FEATURE_ROWS = ("verticality", "linearity", "planarity", "sphericity", "anisotro
                 "surface_variation", "omnivariance", "eigenentropy")
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def ratios(l1, l2, l3, out, col):
     """Write the eigenvalue features (FEATURE_ROWS[1:]) of l1 >= l2 >= l3 into ``out[1:, col]``.
 
@@ -162,14 +162,14 @@ def ratios(l1, l2, l3, out, col):
     out[8, col] = ent
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def ratios_kernel(eigenvalues, out):
     """``ratios`` of every row of (N, 3) eigenvalues into the (9, N) block ``out``."""
     for i in prange(eigenvalues.shape[0]):
         ratios(eigenvalues[i, 0], eigenvalues[i, 1], eigenvalues[i, 2], out, i)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, t, ux, uy, uz):
     """Covariance of sorted point t's neighbourhood (divided by its size m) and :func:`eig3`:
     (m, l1, l2, l3, nx, ny, nz).
@@ -216,7 +216,7 @@ def neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, t, ux, uy, uz):
     return m, l1, l2, l3, nx, ny, nz
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, to_caller, up, viewpoints, eigenvalues, normals,
                features, counts, valid):
     """Covariance (divided by the neighbourhood size), eigen-decomposition and features per point.
@@ -266,7 +266,7 @@ def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, to_caller, up, vi
         ratios(l1, l2, l3, features, i)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def growth_features_kernel(xyz_sorted, sorted_indptr, sorted_ranks, up, use_l1, cvp, valid):
     """Row t of (N, 3) ``cvp`` = [curvature, verticality (degrees), planarity] of sorted point
     t, the three features region growing reads (curvature l1 / S when ``use_l1``, else the

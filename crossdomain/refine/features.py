@@ -125,11 +125,12 @@ def compute_features(xyz: Any, *, k: int = 20, graph: NeighborGraph | None = Non
     return _features(points_sorted, graph, up_unit, viewpoints, to_caller=True)
 
 
-def _graph_and_sorted_points(points: np.ndarray, k: int, graph: Any) -> tuple[NeighborGraph, np.ndarray]:
-    """The graph (built when None) and the points in its spatial order (any common shift)."""
+def _graph_and_sorted_points(points: np.ndarray, k: int, graph: Any) -> tuple[Any, np.ndarray]:
+    """The graph (a distance-free one when None is given) and the points in its spatial order
+    (any common shift)."""
     n = points.shape[0]
     if graph is None:
-        return _knn(points, k)
+        return _knn(points, k, distances=False)
     if not isinstance(graph, NeighborGraph):
         raise ValidationError(f"graph: expected a NeighborGraph, got {type(graph).__name__}")
     if len(graph) != n:
@@ -146,7 +147,7 @@ def _viewpoints(viewpoint: Any, n: int) -> np.ndarray:
     return np.ascontiguousarray(as_array(vp, name="viewpoint", shape=(n, 3)))
 
 
-def _features(points_sorted: np.ndarray, graph: NeighborGraph, up_unit: np.ndarray, viewpoints: np.ndarray, *,
+def _features(points_sorted: np.ndarray, graph: Any, up_unit: np.ndarray, viewpoints: np.ndarray, *,
               to_caller: bool) -> dict[str, np.ndarray]:
     """:func:`compute_features` on a graph; rows in the caller's order, or in ``graph.order``
     (what region growing reads, sparing two permutations) when ``to_caller`` is False."""

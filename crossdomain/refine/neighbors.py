@@ -7,7 +7,7 @@ Rows list the point itself first (distance 0), then its neighbours by increasing
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -182,6 +182,18 @@ class NeighborGraph:
                              k=None, radius_m=self.radius_m)
 
 
+class SpatialGraph(NamedTuple):
+    """The neighbour lists of a graph in its spatial numbering only (what the compiled
+    kernels read; see :class:`NeighborGraph`), for internal searches that need no more."""
+
+    order: np.ndarray
+    sorted_indptr: np.ndarray
+    sorted_ranks: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.order.shape[0])
+
+
 def _xyz(points: Any, name: str = "xyz") -> np.ndarray:
     if isinstance(points, PointCloud):
         return points.xyz
@@ -191,8 +203,9 @@ def _xyz(points: Any, name: str = "xyz") -> np.ndarray:
 class _Grid:
     """Z-sorted points in a local frame with their cells (shared by the kNN and radius search)."""
 
-    def __init__(self, xyz: np.ndarray, origin: np.ndarray, h: float, hashed: bool = True):
-        extent = float((xyz.max(axis=0) - origin).max()) if len(xyz) else 0.0
+    def __init__(self, xyz: np.ndarray, h: float, hashed: bool = True):
+        origin, upper = _grid.bounds(xyz) if len(xyz) else (np.zeros(3), np.zeros(3))
+        extent = float((upper - origin).max())
         limit = 2 ** _grid.MORTON_BITS - 2 * (_grid.MAX_RING + 2)
         self.h = max(h, extent / limit, np.finfo(np.float64).tiny)
         self.order, self.codes = _grid.radix_argsort(_grid.cell_codes(xyz, origin, self.h))
@@ -216,8 +229,8 @@ def spatial_order(xyz: Any) -> np.ndarray:
     points = _xyz(xyz)
     if len(points) == 0:
         return np.zeros(0, dtype=np.int64)
-    origin = points.min(axis=0)
-    extent = float((points.max(axis=0) - origin).max())
+    origin, upper = _grid.bounds(points)
+    extent = float((upper - origin).max())
     h = extent / (2 ** _grid.MORTON_BITS - 1) if extent > 0 else 1.0
     return _grid.radix_argsort(_grid.cell_codes(points, origin, h))[0]
 
@@ -231,25 +244,50 @@ KNN_DESCEND = 10
 
 
 def _cell_size_for_knn(xyz: np.ndarray, k: int) -> float:
-    """A cell side close to the median k-NN radius (from a subsample: r scales as count^(1/d))."""
+    """A cell side of 1.25 median k-NN radius, measured exactly on a sample of the points.
+
+    Up to 200k points: the k-th distance of 2000 random points. Beyond, a random 1 % of the
+    points cannot tell (its spacing is 10x the one sought, and extrapolating by a fitted
+    dimension came out 20 % short at 10M points of surfaces and clutter), so whole cubes are
+    sampled instead: about 100k points in randomly chosen cubes of side 12 guessed radii,
+    queried from their inner halves, where the full-density neighbourhood is complete.
+    """
     from scipy.spatial import cKDTree
     n = xyz.shape[0]
     rng = np.random.default_rng(0)
-    m = min(n, 100_000)
-    sub = xyz[rng.choice(n, m, replace=False)] if m < n else xyz
-    sub = sub - sub.min(axis=0)
-    tree = cKDTree(sub)
-    queries = sub[rng.choice(m, min(m, 2000), replace=False)]
-    k_sub = k * m / n
-    if k_sub >= 3:
-        d, _ = tree.query(queries, k=min(m, int(round(k_sub))))
-        r = float(np.median(d[:, -1]))
-    else:
-        d, _ = tree.query(queries, k=min(m, 17))
-        r4, r16 = float(np.median(d[:, min(4, d.shape[1] - 1)])), float(np.median(d[:, -1]))
-        dim = np.clip(np.log(4.0) / np.log(r16 / r4), 1.0, 3.0) if r4 > 0 and r16 > r4 else 2.0
-        r = r4 * (k_sub / 4.0) ** (1.0 / dim)
-    return 1.25 * r if np.isfinite(r) and r > 0 else 1.0
+    k = min(k, n)
+    if n <= 200_000:
+        return 1.25 * _median_kth(cKDTree(xyz), xyz[rng.choice(n, min(n, 2000), replace=False)], k)
+    guess = _extrapolated_kth(xyz, k, rng)
+    origin = _grid.bounds(xyz)[0]
+    side = 12.0 * guess
+    rotation = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    sub = xyz[_grid.cube_sample(xyz, origin, rotation, side, 100_000 / n)]
+    frac = (((sub - origin) @ rotation.T) / side) % 1.0
+    inner = sub[(np.abs(frac - 0.5) < 0.25).all(axis=1)]
+    if len(sub) < k or len(inner) < 200:
+        return 1.25 * guess
+    r = _median_kth(cKDTree(sub), inner[rng.choice(len(inner), min(len(inner), 2000), replace=False)], k)
+    return 1.25 * (r if r < 0.25 * side else guess)
+
+
+def _median_kth(tree: Any, queries: np.ndarray, k: int) -> float:
+    d, _ = tree.query(queries, k=k)
+    r = float(np.median(np.asarray(d).reshape(len(queries), k)[:, -1]))
+    return r if np.isfinite(r) and r > 0 else 1.0
+
+
+def _extrapolated_kth(xyz: np.ndarray, k: int, rng: np.random.Generator) -> float:
+    """Median k-NN radius guessed from a random 100k subsample (r scales as count^(1/d))."""
+    from scipy.spatial import cKDTree
+    n = xyz.shape[0]
+    m = 100_000
+    sub = xyz[rng.choice(n, m, replace=False)]
+    d, _ = cKDTree(sub - sub.min(axis=0)).query(sub[rng.choice(m, 2000, replace=False)] - sub.min(axis=0), k=17)
+    r4, r16 = float(np.median(d[:, 4])), float(np.median(d[:, 16]))
+    dim = np.clip(np.log(4.0) / np.log(r16 / r4), 1.0, 3.0) if r4 > 0 and r16 > r4 else 2.0
+    r = r4 * (k * m / n / 4.0) ** (1.0 / dim)
+    return r if np.isfinite(r) and r > 0 else 1.0
 
 
 def knn_graph(xyz: Any, *, k: int = 20) -> NeighborGraph:
@@ -281,13 +319,17 @@ def knn_graph(xyz: Any, *, k: int = 20) -> NeighborGraph:
     return _knn(_xyz(xyz), k)[0]
 
 
-def _knn(xyz: np.ndarray, k: int) -> tuple[NeighborGraph, np.ndarray]:
-    """:func:`knn_graph` and the (N, 3) points in its spatial order, shifted to a local origin."""
+def _knn(xyz: np.ndarray, k: int, *, distances: bool = True) -> tuple[Any, np.ndarray]:
+    """:func:`knn_graph` and the (N, 3) points in its spatial order, shifted to a local origin.
+
+    With ``distances=False`` (kernels that only read the neighbour lists) no distance is
+    stored and a :class:`SpatialGraph` comes back instead (10M points: 800 MB less).
+    """
     n = xyz.shape[0]
     k = positive_int(k, name="k")
     if k > n:
         raise ValidationError(f"k: expected at most the number of points ({n:,}), got {k}")
-    grid = _Grid(xyz, xyz.min(axis=0), _cell_size_for_knn(xyz, k) / 2 ** KNN_FINER_LEVELS, hashed=False)
+    grid = _Grid(xyz, _cell_size_for_knn(xyz, k) / 2 ** KNN_FINER_LEVELS, hashed=False)
     nlev = KNN_FINER_LEVELS + KNN_COARSER_LEVELS + 1
     levels = [_grid.cell_slices(grid.codes, lv) for lv in range(nlev)]
     children = [np.zeros(0, np.int32)] + [
@@ -296,10 +338,10 @@ def _knn(xyz: np.ndarray, k: int) -> tuple[NeighborGraph, np.ndarray]:
     co = np.cumsum([0] + [len(c) for c in children])
     top_table, top_bits = _grid.hash_cells(levels[-1][1])
     ranks = np.empty((n, k), dtype=np.int32)  # row t: point order[t]
-    distances = np.empty((n, k), dtype=np.float32)
+    dist = np.empty((n if distances else 0, k), dtype=np.float32)
     pending = np.empty(n, dtype=np.bool_)
     _grid.knn_kernel(grid.points, grid.h, np.concatenate([start for start, _ in levels]), so, np.concatenate(children),
-                     co, levels[-1][1], top_table, top_bits, k, _grid.MAX_RING, KNN_DESCEND, ranks, distances, pending)
+                     co, levels[-1][1], top_table, top_bits, k, _grid.MAX_RING, KNN_DESCEND, ranks, dist, pending)
     todo = np.flatnonzero(pending)
     shift = nlev - 1
     while todo.size and shift + 3 <= 18:
@@ -308,13 +350,15 @@ def _knn(xyz: np.ndarray, k: int) -> tuple[NeighborGraph, np.ndarray]:
         start, keys, table, bits = _grid.build_cells(grid.codes, shift)
         still = np.empty(todo.size, dtype=np.bool_)
         _grid.knn_points_kernel(grid.points, todo, start, keys, table, bits, 1.0 / grid.h, grid.h, shift,
-                                k, _grid.MAX_RING, ranks, distances, still)
+                                k, _grid.MAX_RING, ranks, dist, still)
         todo = todo[still]
     if todo.size:
-        _finish_with_tree(grid, todo, k, ranks, distances)
+        _finish_with_tree(grid, todo, k, ranks, dist)
     indptr = np.arange(0, n * k + 1, k, dtype=np.int64)
+    if not distances:
+        return SpatialGraph(grid.order, indptr, ranks.reshape(-1)), grid.points
     graph = NeighborGraph(indptr, None, None, grid.order, k=k, sorted_indptr=indptr,
-                          sorted_ranks=ranks.reshape(-1), sorted_distances=distances.reshape(-1))
+                          sorted_ranks=ranks.reshape(-1), sorted_distances=dist.reshape(-1))
     return graph, grid.points
 
 
@@ -328,7 +372,8 @@ def _finish_with_tree(grid: _Grid, sorted_rows: np.ndarray, k: int, ranks: np.nd
     for r, t in enumerate(sorted_rows):
         others = j[r] != t
         ranks[t] = np.concatenate([[t], j[r][others]])[:k]
-        distances[t] = np.concatenate([[0.0], d[r][others]])[:k]
+        if len(distances):
+            distances[t] = np.concatenate([[0.0], d[r][others]])[:k]
 
 
 def radius_graph(xyz: Any, *, radius_m: float, max_neighbors: int | None = None) -> NeighborGraph:
@@ -359,7 +404,7 @@ def radius_graph(xyz: Any, *, radius_m: float, max_neighbors: int | None = None)
     if n == 0:
         return NeighborGraph(np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.float32),
                              np.zeros(0, np.int64), radius_m=r)
-    grid = _Grid(xyz, xyz.min(axis=0), r)  # cells at least as wide as the radius: 27 cover it
+    grid = _Grid(xyz, r)  # cells at least as wide as the radius: 27 cover it
     offsets = _grid.block_offsets(1)
     r2 = r * r
     counts_sorted = np.empty(n, dtype=np.int64)

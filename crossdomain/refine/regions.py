@@ -50,7 +50,7 @@ def seed_order(planarity: Any) -> np.ndarray:
     return np.argsort(key, kind="stable")
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _root(parent, a):  # pragma: no cover - compiled
     while parent[a] != a:
         parent[a] = parent[parent[a]]
@@ -58,7 +58,7 @@ def _root(parent, a):  # pragma: no cover - compiled
     return a
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _gather(curvature, verticality, planarity, valid, order):  # pragma: no cover - compiled
     """(N, 3) float64 [curvature, verticality, planarity] and (N,) valid, permuted by ``order``;
     NaN rows where the features are invalid (NaN fails every comparison)."""
@@ -79,12 +79,12 @@ def _gather(curvature, verticality, planarity, valid, order):  # pragma: no cove
     return cvp, ok
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _passes(cvp, t, r, tc, tv):  # pragma: no cover - compiled
     return abs(cvp[t, 0] - cvp[r, 0]) < tc and abs(cvp[t, 1] - cvp[r, 1]) < tv and r != t
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent):  # pragma: no cover - compiled
     """Union the two ends of every passing edge (NaN rows fail every comparison).
 
@@ -124,7 +124,7 @@ def _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent):  # 
                         parent[max(a, b)] = min(a, b)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _grow(sorted_indptr, sorted_ranks, order, cvp, valid, tc, tv, min_size):  # pragma: no cover - compiled
     """Union-find over the passing pairs, then ids by seed order among components >= min_size.
 
