@@ -15,8 +15,8 @@ cell, then cells 8x, 64x, ... wider, then cKDTree (far outliers). An open-addres
 maps top-level codes to cells; a child's neighbours are the children of its parent's.
 
 Why not cKDTree: on 1M surface points on 2 cores ``cKDTree`` (build + ``query(k=20,
-workers=-1)``) took 5-14x as long as this grid, nanoflann (pgeof) 2-8x
-(``benchmarks/refine.py``, docs/refine.md).
+workers=-1)``) took 6.2x as long as this grid, nanoflann (pgeof) 5.6x on shuffled and 1.3x on
+spatially sorted input (``benchmarks/refine.py``, docs/refine.md).
 """
 
 from __future__ import annotations
