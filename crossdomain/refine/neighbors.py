@@ -218,8 +218,9 @@ def spatial_order(xyz: Any) -> np.ndarray:
     """(N,) int64 permutation that sorts the points along a Z-order (Morton) curve.
 
     A cloud sorted once, ``cloud = cloud[spatial_order(cloud)]``, keeps neighbours close in
-    memory, and every kernel of this module reads less scattered data (about 1.5x faster
-    features and region growing on 1M points, ``benchmarks/refine.py --order sorted``).
+    memory for code that walks the caller's rows. This module's kernels already work in this
+    order internally, so for them it changes little (1M points: ``compute_features`` on a
+    given graph 0.22 s instead of 0.27 s, ``benchmarks/refine.py --order sorted``).
 
     Examples
     --------
