@@ -92,6 +92,16 @@ def test_features_computed_inside_equal_the_public_features(feature):
     clutter = rng.normal([10, 10, 3], 1.0, (2_000, 3))
     xyz = rng.permutation(np.concatenate([floor, wall, clutter]))
     g = knn_graph(xyz, k=12)
+    from crossdomain.refine import _pca
+    from crossdomain.refine.features import _graph_and_sorted_points
+    graph, sorted_points = _graph_and_sorted_points(xyz, 12, g)
+    cvp, valid = np.empty((len(xyz), 3)), np.empty(len(xyz), bool)
+    _pca.growth_features_kernel(sorted_points, graph.sorted_indptr, graph.sorted_ranks, np.array([0.0, 0, 1]),
+                                feature == "curvature", cvp, valid)
+    f = compute_features(xyz, graph=g)
+    expected = np.stack([f[feature], f["verticality"], f["planarity"]], axis=1)[g.order]
+    np.testing.assert_array_equal(cvp, expected)  # the same float32 values, bit for bit
+    np.testing.assert_array_equal(valid, f["valid"][g.order])
     inside = region_growing(xyz, graph=g, curvature_feature=feature)
     public = region_growing(xyz, graph=g, features=compute_features(xyz, graph=g), curvature_feature=feature)
     np.testing.assert_array_equal(inside, public)
