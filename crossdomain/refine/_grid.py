@@ -624,6 +624,27 @@ def take_local(points, order, origin):
 
 
 @njit(cache=True, parallel=True)
+def scatter(src, order, dst):
+    """``dst[order[t]] = src[t]`` for 1-D arrays, in parallel.
+
+    Kernels write in spatial order and the results go to the caller's rows array by array:
+    at 10M points this took 2.7 s for compute_features' outputs against 3.2 s for writing
+    the caller's rows from the kernel directly (thirteen scattered streams at once).
+    """
+    for t in prange(order.shape[0]):
+        dst[order[t]] = src[t]
+
+
+@njit(cache=True, parallel=True)
+def scatter_rows(src, order, dst):
+    """:func:`scatter` of the rows of 2-D arrays (element loops: a row slice per point is slower)."""
+    for t in prange(order.shape[0]):
+        i = order[t]
+        for c in range(src.shape[1]):
+            dst[i, c] = src[t, c]
+
+
+@njit(cache=True, parallel=True)
 def unsort_rows(ranks, dist, order, out_idx, out_dist):
     """Caller-order rows of a sorted kNN graph: row ``order[t]`` gets ``order[ranks[t]]``."""
     for t in prange(order.shape[0]):

@@ -217,15 +217,14 @@ def neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, t, ux, uy, uz):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, to_caller, up, viewpoints, eigenvalues, normals,
-               features, counts, valid):
+def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, up, viewpoints, eigenvalues, normals, features,
+               counts, valid):
     """Covariance (divided by the neighbourhood size), eigen-decomposition and features per point.
 
     Points are visited in spatial ``order``: ``xyz_sorted`` is ``xyz[order]`` and row t of
     the sorted CSR lists the positions of point t's neighbours in it, so reads are sequential
-    or close in memory (:func:`neighbourhood_pca`). Results go to the caller's row
-    ``order[t]`` when ``to_caller``, else to row t (column of ``features``, a (9, N) block
-    in FEATURE_ROWS order). Normals face ``up`` when ``viewpoints`` is empty, else the
+    or close in memory (:func:`neighbourhood_pca`). Results go to row t, in spatial order
+    (column t of ``features``, a (9, N) block in FEATURE_ROWS order). Normals face ``up`` when ``viewpoints`` is empty, else the
     viewpoint (one row for all, or one per point in caller's order). Neighbourhoods of fewer
     than 3 points or of coincident points are invalid (NaN).
     """
@@ -235,7 +234,7 @@ def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, to_caller, up, vi
     uz = up[2]
     nview = viewpoints.shape[0]
     for t in prange(n):
-        i = order[t] if to_caller else np.int64(t)
+        i = t
         m, l1, l2, l3, nx, ny, nz = neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, t, ux, uy, uz)
         counts[i] = m
         ok = m >= 3 and l1 > 0.0

@@ -122,7 +122,7 @@ def compute_features(xyz: Any, *, k: int = 20, graph: NeighborGraph | None = Non
     up_unit = _unit(up, "up")
     graph, points_sorted = _graph_and_sorted_points(points, k, graph)
     viewpoints = _viewpoints(viewpoint, len(points))
-    return _features(points_sorted, graph, up_unit, viewpoints, to_caller=True)
+    return _features(points_sorted, graph, up_unit, viewpoints)
 
 
 def _graph_and_sorted_points(points: np.ndarray, k: int, graph: Any) -> tuple[Any, np.ndarray]:
@@ -147,20 +147,23 @@ def _viewpoints(viewpoint: Any, n: int) -> np.ndarray:
     return np.ascontiguousarray(as_array(vp, name="viewpoint", shape=(n, 3)))
 
 
-def _features(points_sorted: np.ndarray, graph: Any, up_unit: np.ndarray, viewpoints: np.ndarray, *,
-              to_caller: bool) -> dict[str, np.ndarray]:
-    """:func:`compute_features` on a graph; rows in the caller's order, or in ``graph.order``
-    (what region growing reads, sparing two permutations) when ``to_caller`` is False."""
+def _features(points_sorted: np.ndarray, graph: Any, up_unit: np.ndarray,
+              viewpoints: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`compute_features` on a graph: computed in ``graph.order``, returned in the
+    caller's rows (one parallel scatter per array)."""
     n = len(graph)
     eigenvalues = np.empty((n, 3), dtype=np.float64)
     normals = np.empty((n, 3), dtype=np.float32)
     block = np.empty((len(SCALAR_FEATURES), n), dtype=np.float32)
     counts = np.empty(n, dtype=np.int32)
     valid = np.empty(n, dtype=np.bool_)
-    _pca.pca_kernel(points_sorted, graph.sorted_indptr, graph.sorted_ranks, graph.order, to_caller, up_unit,
-                    viewpoints, eigenvalues, normals, block, counts, valid)
+    _pca.pca_kernel(points_sorted, graph.sorted_indptr, graph.sorted_ranks, graph.order, up_unit, viewpoints,
+                    eigenvalues, normals, block, counts, valid)
     out: dict[str, np.ndarray] = {"normals": normals, "eigenvalues": eigenvalues}
     out.update({name: block[r] for r, name in enumerate(SCALAR_FEATURES)})
     out["count"] = counts
     out["valid"] = valid
+    for name, values in out.items():
+        out[name] = np.empty_like(values)
+        (_grid.scatter_rows if values.ndim == 2 else _grid.scatter)(values, graph.order, out[name])
     return out
