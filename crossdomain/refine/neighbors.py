@@ -236,7 +236,7 @@ def spatial_order(xyz: Any) -> np.ndarray:
     return _grid.radix_argsort(_grid.cell_codes(points, origin, h))[0]
 
 
-#: The kNN cells come in levels of side h / 4, h / 2, h and 2 h around the estimated h
+#: The kNN cells come in levels of side h / 2, h and 2 h around the estimated h
 #: (:func:`_cell_size_for_knn`); a cell is split while its 3x3x3 block holds more than
 #: ``KNN_DESCEND * k`` points, so dense and sparse parts of a scan both get fitting cells.
 KNN_FINER_LEVELS = 1
