@@ -291,6 +291,30 @@ def _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj):
         if hist[u] >= k:
             acc = hist[u]
             break
+    if acc > 4 * k:
+        # most candidates share one bucket (a dense clump in a cell the grid could not make
+        # smaller): keep the k best by insertion, O(acc k) at worst, not an O(acc²) sort
+        fd[0] = 0.0
+        fj[0] = i
+        nf = 1
+        for u in range(acc):
+            jv = sj[u]
+            dv = sd[u]
+            if jv == i or (nf == k and not (dv < fd[k - 1] or (dv == fd[k - 1] and jv < fj[k - 1]))):
+                continue
+            q = nf if nf < k else k - 1
+            if nf < k:
+                nf += 1
+            while q > 1 and (fd[q - 1] > dv or (fd[q - 1] == dv and fj[q - 1] > jv)):
+                fd[q] = fd[q - 1]
+                fj[q] = fj[q - 1]
+                q -= 1
+            fd[q] = dv
+            fj[q] = jv
+        for u in range(k):
+            sd[u] = fd[u]
+            sj[u] = fj[u]
+        return
     for u in range(1, acc):
         dv = sd[u]
         jv = sj[u]

@@ -216,3 +216,15 @@ def test_cell_levels_stay_exact(monkeypatch, finer, coarser, descend):
     np.testing.assert_allclose(dist, ref, rtol=1e-6, atol=1e-6)
     assert (idx[:, 0] == np.arange(len(xyz))).all()
     np.testing.assert_allclose(np.linalg.norm(xyz[idx] - xyz[:, None, :], axis=2), dist, rtol=1e-6, atol=1e-6)
+
+
+def test_dense_clump_in_one_cell_stays_exact():
+    """A 200 km extent forces cells of 10 cm: a 1 mm clump of 3000 points shares one cell, so
+    most candidates fall in one selection bucket (the insertion fallback of _select)."""
+    rng = np.random.default_rng(9)
+    xyz = np.concatenate([rng.normal(0, 0.001, (3000, 3)), rng.uniform(-1e5, 1e5, (40, 3)),
+                          np.zeros((30, 3))])  # and 30 duplicates of one point inside the clump
+    idx, dist = knn_graph(xyz, k=20).as_dense()
+    ref, _ = cKDTree(xyz).query(xyz, k=20)
+    np.testing.assert_allclose(dist, ref, rtol=1e-6, atol=1e-9)
+    assert (idx[:, 0] == np.arange(len(xyz))).all()
