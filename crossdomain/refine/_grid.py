@@ -300,7 +300,7 @@ def _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj):
         for u in range(acc):
             jv = sj[u]
             dv = sd[u]
-            if jv == i or (nf == k and not (dv < fd[k - 1] or (dv == fd[k - 1] and jv < fj[k - 1]))):
+            if jv == i or k == 1 or (nf == k and not (dv < fd[k - 1] or (dv == fd[k - 1] and jv < fj[k - 1]))):
                 continue
             q = nf if nf < k else k - 1
             if nf < k:

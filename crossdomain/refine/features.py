@@ -120,8 +120,11 @@ def compute_features(xyz: Any, *, k: int = 20, graph: NeighborGraph | None = Non
     """
     points = _xyz(xyz)
     up_unit = _unit(up, "up")
+    graph_given = graph
     graph, points_sorted = _graph_and_sorted_points(points, k, graph)
     viewpoints = _viewpoints(viewpoint, len(points))
+    if graph_given is None and len(viewpoints):
+        viewpoints = viewpoints - _grid.bounds(points)[0]  # the search's points are in its local frame
     return _features(points_sorted, graph, up_unit, viewpoints)
 
 

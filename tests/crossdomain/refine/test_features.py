@@ -161,3 +161,11 @@ def test_mapping_to_pgeof_names():
     np.testing.assert_allclose(theirs[:, 1], (s[:, 1] - s[:, 2]) / (s[:, 0] + 1e-3), atol=2e-4)  # Planarity
     np.testing.assert_allclose(theirs[:, 10], s[:, 2] / (s.sum(axis=1) + 1e-3), atol=2e-4)  # Curvature
     np.testing.assert_allclose(np.abs(theirs[:, 6]), np.abs(ours["normals"][:, 2]), atol=1e-4)  # Normal_z
+
+
+def test_viewpoint_orientation_without_a_graph_at_survey_coordinates():
+    rng = np.random.default_rng(0)
+    xyz = np.c_[rng.random((3000, 2)) * 10 + [1000.0, 2000.0], 10 + rng.normal(0, 1e-3, 3000)]
+    vp = np.array([1005.0, 2005.0, 5.0])  # below the plane
+    for f in (compute_features(xyz, k=10, viewpoint=vp), compute_features(xyz, graph=knn_graph(xyz, k=10), viewpoint=vp)):
+        assert (((vp - xyz) * f["normals"]).sum(axis=1) >= 0).all()

@@ -228,3 +228,8 @@ def test_dense_clump_in_one_cell_stays_exact():
     ref, _ = cKDTree(xyz).query(xyz, k=20)
     np.testing.assert_allclose(dist, ref, rtol=1e-6, atol=1e-9)
     assert (idx[:, 0] == np.arange(len(xyz))).all()
+
+
+def test_k1_with_duplicates_keeps_the_point_itself():
+    idx, dist = knn_graph(np.zeros((50, 3)), k=1).as_dense()
+    assert idx[:, 0].tolist() == list(range(50)) and dist.max() == 0
