@@ -297,20 +297,9 @@ def _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj):
         fd[0] = 0.0
         fj[0] = i
         nf = 1
-        for u in range(acc):
-            jv = sj[u]
-            dv = sd[u]
-            if jv == i or k == 1 or (nf == k and not (dv < fd[k - 1] or (dv == fd[k - 1] and jv < fj[k - 1]))):
-                continue
-            q = nf if nf < k else k - 1
-            if nf < k:
-                nf += 1
-            while q > 1 and (fd[q - 1] > dv or (fd[q - 1] == dv and fj[q - 1] > jv)):
-                fd[q] = fd[q - 1]
-                fj[q] = fj[q - 1]
-                q -= 1
-            fd[q] = dv
-            fj[q] = jv
+        for u in range(acc):  # slot 0 stays the point itself (so k == 1 takes nothing)
+            if sj[u] != i and k > 1 and (nf < k or sd[u] < fd[k - 1]):
+                nf = _insert(sd[u], sj[u], fd, fj, nf, k)
         for u in range(k):
             sd[u] = fd[u]
             sj[u] = fj[u]
