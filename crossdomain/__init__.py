@@ -10,8 +10,13 @@ PointCloud(1 points; no fields)
 
 from __future__ import annotations
 
+from crossdomain._cache import use_user_numba_cache
 from crossdomain._lazy import lazy_exports
+
 __version__ = "0.1.0"
+
+# compiled kernels go to a per-user cache folder, not into the installed package (see _cache)
+use_user_numba_cache()
 
 # public name -> module that defines it
 _EXPORTS = {
