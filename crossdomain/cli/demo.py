@@ -21,8 +21,14 @@ def demo(out_dir, small, progress) -> None:
     z-buffer with multi-view voting, refines with region growing and quantile filtering, and
     scores every stage against the ground truth.
     """
+    from crossdomain.core.errors import ValidationError
     from crossdomain.pipelines.demo import DemoConfig, run_demo, small_demo_config
 
+    if out_dir is not None and Path(out_dir).exists():
+        if not Path(out_dir).is_dir():
+            raise ValidationError(f"--out: {out_dir} is a file; give a folder (new or empty)")
+        if any(Path(out_dir).iterdir()):
+            raise ValidationError(f"--out: {out_dir} exists and is not empty; choose a new folder")
     if out_dir is None:
         i = 1
         while Path(f"crossdomain-demo-{i}").exists():

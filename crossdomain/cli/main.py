@@ -8,7 +8,9 @@ exit code 2.
 from __future__ import annotations
 
 import importlib
+import re
 import sys
+from typing import Sequence
 
 import click
 
@@ -50,19 +52,53 @@ def app() -> None:
     """Label 3D point clouds from 2D images (camera models, z-buffer, multi-view voting)."""
 
 
+#: Python parameter names in library messages -> the option that sets them, where the names differ
+#: (an underscore name ``a_b`` of an option ``--a-b`` is translated without being listed).
+PYTHON_NAMES = {"class_map": "classes", "columns=": "columns"}
+
+
+def in_cli_terms(message: str, argv: Sequence[str]) -> str:
+    """``message`` with the Python parameter names of the invoked command's options replaced by
+    their flags (``min_agreement`` -> ``--min-agreement``, ``class_map`` -> ``--classes``).
+
+    Examples
+    --------
+    >>> in_cli_terms("min_agreement: expected a value in [0, 1]; or pass class_map", ["transfer", "--cloud", "a.las"])
+    '--min-agreement: expected a value in [0, 1]; or pass --classes'
+    """
+    command: click.Command = app
+    ctx = click.Context(app)
+    for token in argv:
+        if not isinstance(command, click.Group):
+            break
+        sub = command.get_command(ctx, token) if not token.startswith("-") else None
+        if sub is None:
+            break
+        command = sub
+    flags = {p.name: next((o for o in p.opts if o.startswith("--")), p.opts[0])
+             for p in command.params if isinstance(p, click.Option) and p.name}
+    for python_name, option in [*PYTHON_NAMES.items(), *((n, n) for n in flags if "_" in n)]:
+        if option in flags:
+            message = re.sub(rf"(?<![\w-]){re.escape(python_name)}(?![\w])", flags[option], message)
+    return message
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (2 for bad input, with one line on stderr)."""
     from crossdomain.core.errors import CrossdomainError
+    args = sys.argv[1:] if argv is None else list(argv)
     try:
-        app.main(args=argv, prog_name="crossdomain", standalone_mode=False)
+        app.main(args=args, prog_name="crossdomain", standalone_mode=False)
     except click.exceptions.Abort:
         print("crossdomain: aborted", file=sys.stderr)
         return 130
     except click.ClickException as exc:  # usage errors: click's own one-line message
         print(f"crossdomain: error: {exc.format_message()}", file=sys.stderr)
         return exc.exit_code if exc.exit_code else 2
-    except (CrossdomainError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        print(f"crossdomain: error: {exc}", file=sys.stderr)
+    except (CrossdomainError, ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError,
+            PermissionError) as exc:
+        message = "; ".join(line.strip() for line in str(exc).strip().splitlines() if line.strip())
+        print(f"crossdomain: error: {in_cli_terms(message, args)}", file=sys.stderr)
         return 2
     except click.exceptions.Exit as exc:
         return exc.exit_code

@@ -6,7 +6,7 @@ import click
 
 from crossdomain.cli.options import parse_classes
 
-SPEC_HELP = ("Segmenter SPEC: torchvision:NAME:WEIGHTS_FILE|pretrained (the paper's model is "
+SPEC_HELP = ("Segmenter SPEC: torchvision:NAME:WEIGHTS_FILE|pretrained|random (the paper's model is "
              "torchvision:deeplabv3_resnet101:pretrained, downloaded once), pixel-rf:MODEL_FILE, masks:DIR, "
              "python:MODULE:CALLABLE.")
 
@@ -14,7 +14,7 @@ SPEC_HELP = ("Segmenter SPEC: torchvision:NAME:WEIGHTS_FILE|pretrained (the pape
 @click.command("prelabel-rgbd")
 @click.argument("frames_dir", type=click.Path())
 @click.option("--format", "fmt", type=click.Choice(["plain", "tum", "sunrgbd", "nyu"]), default="plain",
-              show_default=True, help="Dataset layout (see below).")
+              show_default=True, help="Dataset layout (listed above).")
 @click.option("--segmenter", "spec", required=True, help=SPEC_HELP)
 @click.option("--out", "out_dir", required=True, type=click.Path(), help="Output folder (created; resumed when it exists).")
 @click.option("--classes", default=None, help="Class names of masks: / python: SPECs: a JSON/YAML file or 'background,a,b'.")

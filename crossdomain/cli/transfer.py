@@ -11,7 +11,8 @@ from crossdomain.cli.options import parse_classes, read_views
 
 SPEC_HELP = (
     "Segmenter SPEC: masks:DIR (one mask PNG per photo, same file stem, pixel value = class id), "
-    "torchvision:NAME[:WEIGHTS_FILE|pretrained] (e.g. torchvision:deeplabv3_resnet50:weights.pt), "
+    "torchvision:NAME:WEIGHTS_FILE|pretrained|random (e.g. torchvision:deeplabv3_resnet50:weights.pt; random: "
+    "untrained, for smoke tests), "
     "pixel-rf:MODEL_FILE (a trained pixel classifier), python:MODULE:CALLABLE."
 )
 

@@ -7,7 +7,6 @@ Options that a format does not use are ignored, so a pipeline can pass ``class_m
 
 from __future__ import annotations
 
-import errno
 import os
 from pathlib import Path
 from typing import Sequence
@@ -49,6 +48,27 @@ def cloud_format(path: str | os.PathLike) -> str:
     return FORMATS[suffix]
 
 
+#: The files of a COLMAP sparse model (binary and text): parts of a model, never a cloud alone.
+COLMAP_MODEL_FILES = frozenset(f"{stem}{ext}" for stem in ("cameras", "images", "points3d", "rigs", "frames")
+                               for ext in (".bin", ".txt"))
+
+
+def _refuse_colmap_model_file(path: Path) -> None:
+    """A COLMAP model file (``points3D.bin``, ``images.txt``, ...) is no KITTI scan or text table:
+    say what it is and point to the model folder.
+
+    Examples
+    --------
+    >>> _refuse_colmap_model_file(Path("sparse/0/points3D.bin"))
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.UnsupportedFormatError: sparse/0/points3D.bin: a file of the COLMAP model in sparse/0, not a point cloud on its own; give the model folder sparse/0
+    """
+    if path.name.lower() in COLMAP_MODEL_FILES:
+        raise UnsupportedFormatError(f"{path}: a file of the COLMAP model in {path.parent}, not a point cloud on its own; "
+                                     f"give the model folder {path.parent}")
+
+
 def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None = None,
                class_map: ClassMap | None = None, label_path: str | os.PathLike | None = None,
                crs: str | None = None, delimiter: str | None = None, skip_rows: int = 0) -> PointCloud:
@@ -76,6 +96,8 @@ def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None =
         Unknown extension (the message lists the supported ones).
     FileNotFoundError
         No such file.
+    IsADirectoryError
+        A folder.
     FileFormatError
         A file that cannot be what its extension says (truncated, inconsistent header, ...).
 
@@ -87,12 +109,13 @@ def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None =
     >>> read_cloud(path)
     PointCloud(1 points; intensity: float32)
     """
-    fmt = cloud_format(path)
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), str(path))
+        raise FileNotFoundError(f"{path}: no such file")
     if path.is_dir():
-        raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
+        raise IsADirectoryError(f"{path}: is a folder, expected a point-cloud file ({', '.join(SUPPORTED_EXTENSIONS)})")
+    _refuse_colmap_model_file(path)
+    fmt = cloud_format(path)
     if fmt == "ply":
         from crossdomain.io.ply import read_ply
         return read_ply(path)

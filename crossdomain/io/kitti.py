@@ -14,7 +14,6 @@ writing refuses coordinates whose float32 rounding exceeds :data:`MAX_ROUNDING_M
 
 from __future__ import annotations
 
-import errno
 import os
 import warnings
 from pathlib import Path
@@ -95,7 +94,7 @@ def _uint16(values, name: str) -> np.ndarray:
 def _existing(path: str | os.PathLike) -> Path:
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), str(path))
+        raise FileNotFoundError(f"{path}: no such file")
     return path
 
 
@@ -137,7 +136,8 @@ def read_kitti(path: str | os.PathLike, *, label_path: str | os.PathLike | None 
     Raises
     ------
     FileFormatError
-        A file size that is not a multiple of 16 bytes, or a label file for a different count.
+        A file size that is not a multiple of 16 bytes, non-finite values, or a label file for a
+        different count.
 
     Examples
     --------
@@ -150,6 +150,10 @@ def read_kitti(path: str | os.PathLike, *, label_path: str | os.PathLike | None 
     """
     path = Path(path)
     raw = _read_array(path, "<f4", 4, "float32 x y z reflectance").reshape(-1, 4)
+    bad = int((~np.isfinite(raw)).any(axis=1).sum())
+    if bad:
+        raise FileFormatError(f"{path}: {bad:,} of {len(raw):,} points hold NaN or infinite values; not a KITTI "
+                              "scan (float32 x y z reflectance per point)")
     fields = {"intensity": raw[:, 3].copy()}
     labels_file = label_path_for(path) if label_path is None else _existing(label_path)
     if labels_file is not None:

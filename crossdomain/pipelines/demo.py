@@ -79,8 +79,10 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
 
     t0 = time.perf_counter()
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValidationError(f"out_dir: {out} is a file; give a folder (new or empty)")
     if out.exists() and any(out.iterdir()):
-        raise ValidationError(f"--out: {out} exists and is not empty; choose a new folder")
+        raise ValidationError(f"out_dir: {out} exists and is not empty; choose a new folder")
     n_views = len(config.scene.scan_positions_xy) * len(config.scene.yaw_offsets_deg)
     if not config.train_views or any(not 0 <= i < n_views for i in config.train_views):
         raise ValidationError(f"train_views: expected indices in 0..{n_views - 1}, got {list(config.train_views)}")

@@ -8,11 +8,58 @@ from __future__ import annotations
 import os
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlparse
 
 import numpy as np
 
-from crossdomain.core.errors import FileFormatError, ValidationError
+from crossdomain.core.errors import FileFormatError, MissingDependencyError, ValidationError
 from crossdomain.segmenters.base import check_device
+
+#: The install extra that brings PyTorch and torchvision.
+TORCH_EXTRA = "crossdomain[torch]"
+
+
+def require_torch(what: str) -> None:
+    """Import torch and torchvision, or say in one line which extra installs them.
+
+    Raises
+    ------
+    MissingDependencyError
+        torch or torchvision is not installed (``what`` names the feature that needs them).
+    """
+    try:
+        import torch  # noqa: F401
+        import torchvision  # noqa: F401
+    except ImportError as exc:
+        missing = getattr(exc, "name", None) or "torch"
+        raise MissingDependencyError(
+            f"{what} needs PyTorch and torchvision ({missing} is not installed): "
+            f"pip install '{TORCH_EXTRA}'") from None
+
+
+def fetch_pretrained(weights: Any, *, name: str) -> None:
+    """Make sure torchvision's pretrained ``weights`` (a ``WeightsEnum`` member) are in the local
+    torch cache, downloading them once; a clear error when they are not there and cannot be
+    downloaded (no network), saying where the file belongs and how to use a local file instead.
+    """
+    import urllib.error
+
+    import torch.hub
+
+    filename = os.path.basename(urlparse(weights.url).path)
+    cached = Path(torch.hub.get_dir()) / "checkpoints" / filename
+    if cached.is_file():
+        return
+    try:
+        torch.hub.load_state_dict_from_url(weights.url, map_location="cpu", weights_only=True, progress=False)
+    except (urllib.error.URLError, OSError, RuntimeError) as exc:
+        text = str(getattr(exc, "reason", None) or exc).strip()
+        reason = text.splitlines()[0] if text else type(exc).__name__
+        raise FileNotFoundError(
+            f"torchvision's pretrained weights of {name} are not in the local torch cache ({cached}) and could not "
+            f"be downloaded from {weights.url} ({reason}); copy that file there (TORCH_HOME moves the cache), or "
+            "give a local weights file instead of 'pretrained'") from None
+
 
 #: ImageNet channel mean and standard deviation (RGB, on [0, 1] intensities).
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -57,8 +104,8 @@ def load_state_dict_file(path: str | os.PathLike) -> dict[str, Any]:
     try:
         data = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises UnpicklingError, RuntimeError, EOFError, ... by file
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise FileFormatError(f"{p}: not a torch weights file that loads with weights_only=True ({first})") from None
+        raise FileFormatError(f"{p}: not a PyTorch weights file (expected a state dict saved with torch.save, "
+                              f"such as crossdomain train writes; torch.load failed with {type(exc).__name__})") from None
     if isinstance(data, dict):
         for key in ("model", "state_dict"):
             if key in data and isinstance(data[key], dict):

@@ -23,7 +23,7 @@ from crossdomain.core.classmap import ClassMap
 from crossdomain.core.errors import FileFormatError, ValidationError
 from crossdomain.core.segmentation import InstanceMask, Segmentation
 from crossdomain.core.validation import positive, positive_int
-from crossdomain.segmenters._torch import load_into, load_state_dict_file, torch_device
+from crossdomain.segmenters._torch import fetch_pretrained, load_into, load_state_dict_file, torch_device
 from crossdomain.segmenters.base import BaseSegmenter, as_image, check_segmentation
 from crossdomain.segmenters.classes import class_map_from_categories, generic_class_map
 from crossdomain.segmenters.torchvision_models import PRETRAINED, check_model_name, resolve_class_map
@@ -46,6 +46,7 @@ def load_maskrcnn(name: str, weights: str | os.PathLike | None, *, class_map: Cl
         return builder(weights=None, weights_backbone=None, num_classes=n), class_map or generic_class_map(n)
     if str(weights) == PRETRAINED:
         w = get_model_weights(name).DEFAULT
+        fetch_pretrained(w, name=name)
         own = class_map_from_categories(w.meta["categories"])
         if class_map is not None and len(class_map) != len(own):
             raise ValidationError(f"class_map: torchvision's pretrained {name} has {len(own)} COCO classes, got {len(class_map)}; "

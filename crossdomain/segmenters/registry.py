@@ -6,7 +6,7 @@ SPEC                                   segmenter
 ``masks:DIR``                          a mask per photo in DIR, same file stem, value = class id
 ``torchvision:NAME:WEIGHTS_FILE``      torchvision model NAME with a local state dict
 ``torchvision:NAME:pretrained``        ... with torchvision's weights (downloads on this request)
-``torchvision:NAME:random``            ... untrained (tests only)
+``torchvision:NAME:random``            ... untrained (smoke tests)
 ``pixel-rf:MODEL_FILE``                a pixel random forest saved by ``PixelRFSegmenter.save``
 ``python:module:callable``             a Python callable or segmenter object (``module`` may be
                                        a ``path/file.py``)
@@ -153,16 +153,19 @@ def _masks(arg: str, *, device: str, class_map: ClassMap | None, tiling: Tiling 
 
 @register_segmenter("torchvision", help="torchvision:NAME:WEIGHTS_FILE|pretrained|random - DeepLabV3, FCN, LR-ASPP or Mask R-CNN")
 def _torchvision(arg: str, *, device: str, class_map: ClassMap | None, tiling: Tiling | None) -> Segmenter:
+    from crossdomain.segmenters._torch import require_torch
     from crossdomain.segmenters.maskrcnn import INSTANCE_MODELS, MaskRCNNSegmenter
     from crossdomain.segmenters.torchvision_models import PRETRAINED, SEMANTIC_MODELS, TorchvisionSegmenter
 
     name, _, weights_arg = arg.partition(":")
+    require_torch(f"segmenter spec torchvision:{arg}")
     if name not in SEMANTIC_MODELS + INSTANCE_MODELS:
         raise ValidationError(f"torchvision:{arg}: unknown model {name!r}; expected one of {list(SEMANTIC_MODELS + INSTANCE_MODELS)}")
     if not weights_arg:
         raise ValidationError(
             f"torchvision:{name}: say which weights: torchvision:{name}:PATH (a local state dict), "
-            f"torchvision:{name}:{PRETRAINED} (torchvision's, downloaded once) or torchvision:{name}:random (untrained)")
+            f"torchvision:{name}:{PRETRAINED} (torchvision's, downloaded once) or torchvision:{name}:random "
+            "(untrained, for smoke tests)")
     weights = None if weights_arg == "random" else weights_arg
     num_classes = None
     if weights is None and class_map is None:  # as many classes as the pretrained weights have

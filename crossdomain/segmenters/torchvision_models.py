@@ -1,4 +1,4 @@
-"""torchvision semantic segmentation models as segmenters (``torchvision:NAME[:WEIGHTS]``).
+"""torchvision semantic segmentation models as segmenters (``torchvision:NAME:WEIGHTS``).
 
 Models: DeepLabV3 (ResNet-50, ResNet-101, MobileNetV3-Large), FCN (ResNet-50, ResNet-101) and
 LR-ASPP (MobileNetV3-Large). Input is ImageNet-normalised (mean 0.485 0.456 0.406, std 0.229
@@ -28,7 +28,7 @@ from crossdomain.core.classmap import ClassMap
 from crossdomain.core.errors import FileFormatError, UnsupportedFormatError, ValidationError
 from crossdomain.core.segmentation import Segmentation
 from crossdomain.core.validation import positive_int
-from crossdomain.segmenters._torch import load_into, load_state_dict_file, to_normalised_batch, torch_device
+from crossdomain.segmenters._torch import fetch_pretrained, load_into, load_state_dict_file, to_normalised_batch, torch_device
 from crossdomain.segmenters.base import BaseSegmenter, check_segmentation
 from crossdomain.segmenters.classes import class_map_from_categories, generic_class_map, load_class_map
 from crossdomain.segmenters.tiling import ScoresFn, Tiling, segment_tiled
@@ -102,6 +102,7 @@ def pretrained_semantic_model(name: str) -> tuple[Any, ClassMap]:
 
     check_model_name(name, SEMANTIC_MODELS)
     weights = get_model_weights(name).DEFAULT
+    fetch_pretrained(weights, name=name)
     model = getattr(tvseg, name)(weights=weights)
     return model, class_map_from_categories(weights.meta["categories"])
 

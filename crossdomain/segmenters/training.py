@@ -28,7 +28,7 @@ from crossdomain.core.classmap import ClassMap
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.validation import positive, positive_int
 from crossdomain.io.atomic import write_atomic
-from crossdomain.segmenters._torch import load_into, load_state_dict_file, to_normalised_batch, torch_device
+from crossdomain.segmenters._torch import load_into, require_torch, load_state_dict_file, to_normalised_batch, torch_device
 from crossdomain.segmenters.datasets import (LabelledImage, pair_images_and_masks, random_crop_flip, read_coco_samples,
                                              split_train_val)
 from crossdomain.segmenters.tiling import Tiling, segment_tiled
@@ -167,7 +167,10 @@ def finetune_samples(samples: Sequence[LabelledImage], out_path: str | os.PathLi
     ValidationError
         Fewer than 2 classes, labels outside the class map, too few images for the split,
         an existing folder at ``out_path``.
+    MissingDependencyError
+        PyTorch / torchvision are not installed (the ``crossdomain[torch]`` extra).
     """
+    require_torch("training a torchvision model")
     import torch
     from tqdm import tqdm
 
