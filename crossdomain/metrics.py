@@ -8,6 +8,10 @@ Definitions (Martens, Blut, Blankenbach, eqs. 4-9; one class against the rest):
 - OA = correctly labelled points / evaluated points, MCA = mean of the per-class recalls,
   mIoU = mean of the per-class IoUs.
 
+The metrics files of the demo and of ``crossdomain transfer`` come from :func:`metrics_document`:
+one shape (the JSON Schema ``metrics.schema.json`` beside this module), means over every class
+but background, and the definitions written into the file itself.
+
 Points whose ground truth is -1 are not evaluated. A prediction of -1 (no evidence) is wrong for
 every class: it counts as a false negative of its true class and a positive of none. A class with
 no ground-truth point and no prediction has undefined scores (NaN) and is left out of the means.
@@ -15,7 +19,8 @@ no ground-truth point and no prediction has undefined scores (NaN) and is left o
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from pathlib import Path
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -124,6 +129,101 @@ def segmentation_scores(predicted: Any, truth: Any, *, num_classes: int,
             raise ValidationError(f"seen: expected shape {np.shape(truth)}, got {s.shape}")
         out["coverage"] = float(s.mean()) if s.size else float("nan")
     return out
+
+
+#: ``schema`` of the metrics documents; their JSON Schema is :data:`METRICS_SCHEMA_PATH`.
+METRICS_SCHEMA = "crossdomain-metrics/1"
+METRICS_SCHEMA_PATH = Path(__file__).with_name("metrics.schema.json")
+
+#: The definitions a metrics document states about itself (one definition of each score).
+DEFINITIONS = {
+    "per_class": "one class against the rest: precision = TP / (TP + FP), recall = TP / (TP + FN), "
+                 "accuracy = (TP + TN) / evaluated, iou = TP / (TP + FP + FN); support = evaluated points of the "
+                 "class; null where undefined (no point of the class in truth or prediction)",
+    "mean": "each of mean.precision, mean.recall, mean.accuracy, mean.iou is the unweighted mean of that "
+            "per-class score over the mean_over classes (every class but background, class 0), leaving out "
+            "undefined (null) ones",
+    "miou": "mean.iou",
+    "mca": "mean.recall (mean class accuracy)",
+    "oa": "correctly labelled points / evaluated points, every class including background",
+    "evaluated": "points whose ground truth is a class (truth >= 0); a prediction of -1 (unlabelled) "
+                 "counts as wrong, a false negative of the true class",
+    "coverage": "share of all points seen by at least one photo",
+    "confusion": "counts, row = true class, column = predicted class, last column = unlabelled (-1)",
+}
+
+
+def _nan_to_none(value: Any) -> Any:
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _nan_to_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_nan_to_none(v) for v in value]
+    return value
+
+
+def metrics_document(stages: Mapping[str, Any], truth: Any, *, class_names: Sequence[str], seen: Any = None,
+                     views: int | None = None, config: Mapping | None = None) -> dict:
+    """The metrics of a run, one document shape for every writer (see :data:`METRICS_SCHEMA_PATH`).
+
+    Parameters
+    ----------
+    stages : stage name -> (N,) int predicted labels, in pipeline order.
+    truth : (N,) int ground truth, -1 = not evaluated.
+    class_names : names by class id, background (0) first; the means are over the others.
+    seen : optional (N,) bool, points seen by a photo (gives each stage's ``coverage``).
+    views, config : recorded as they are (photo count, the run's settings).
+
+    Returns
+    -------
+    dict with ``schema``, ``definitions`` (how each score and mean is computed), ``classes``,
+    ``mean_over``, ``points``, ``views``, ``stages`` {name: :func:`segmentation_scores`} and
+    ``config``; undefined scores are None (JSON null). Callers may add keys to a stage.
+
+    Examples
+    --------
+    >>> doc = metrics_document({"projected": [0, 1, 2, -1]}, [0, 1, 1, 2], class_names=["background", "a", "b"])
+    >>> doc["mean_over"], doc["stages"]["projected"]["miou"], doc["stages"]["projected"]["oa"]
+    (['a', 'b'], 0.25, 0.5)
+    """
+    names = [str(n) for n in class_names]
+    over = list(range(1, len(names))) if len(names) > 1 else [0]
+    t = np.asarray(truth)
+    doc: dict = {
+        "schema": METRICS_SCHEMA,
+        "definitions": dict(DEFINITIONS),
+        "classes": names,
+        "mean_over": [names[c] for c in over],
+        "points": int(t.shape[0]),
+    }
+    if views is not None:
+        doc["views"] = int(views)
+    doc["stages"] = {name: segmentation_scores(labels, t, num_classes=len(names), class_names=names,
+                                               mean_over=over, seen=seen)
+                     for name, labels in stages.items()}
+    if config is not None:
+        doc["config"] = dict(config)
+    return _nan_to_none(doc)
+
+
+def validate_metrics(doc: Mapping) -> None:
+    """Check a metrics document against the JSON Schema (needs the ``jsonschema`` package).
+
+    Raises
+    ------
+    ValidationError
+        The first violation, with its path in the document.
+    """
+    import json
+
+    import jsonschema
+
+    schema = json.loads(METRICS_SCHEMA_PATH.read_text())
+    error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(doc))
+    if error is not None:
+        where = "/".join(map(str, error.absolute_path)) or "(top)"
+        raise ValidationError(f"metrics document: at {where}: {error.message}")
 
 
 def clustering_scores(predicted: Any, truth: Any) -> dict:

@@ -7,8 +7,32 @@ import json
 import click
 
 
-def cloud_info(cloud) -> dict:
-    """The summary ``crossdomain info --json`` prints: points, fields, bounds (None when empty), crs.
+def rounded_bounds(bounds, scales=None) -> list[list[float]]:
+    """(2, 3) bounds at the precision the file stores: LAS ``scales`` (the decimals of each axis's
+    scale factor), else float32 values at their shortest float32 decimal, else float64 as is.
+
+    Examples
+    --------
+    >>> rounded_bounds([[-227 * 0.001, 0.1, 2.0], [1.5, 3.0, 4.0]], scales=[0.001, 0.001, 0.01])
+    [[-0.227, 0.1, 2.0], [1.5, 3.0, 4.0]]
+    >>> import numpy as np
+    >>> rounded_bounds(np.float32([[0.1, 0.2, 0.3], [1.1, 1.2, 1.3]]).astype(float))
+    [[0.1, 0.2, 0.3], [1.1, 1.2, 1.3]]
+    """
+    import numpy as np
+
+    b = np.asarray(bounds, dtype=np.float64)
+    if scales is not None:
+        decimals = [len(np.format_float_positional(float(s), trim="-").partition(".")[2]) for s in scales]
+        return [[round(float(v), d) for v, d in zip(row, decimals)] for row in b]
+    if np.array_equal(b.astype(np.float32).astype(np.float64), b):  # the file held float32 coordinates
+        return [[float(np.format_float_positional(np.float32(v), unique=True)) for v in row] for row in b]
+    return b.tolist()
+
+
+def cloud_info(cloud, *, scales=None) -> dict:
+    """The summary ``crossdomain info --json`` prints: points, fields, bounds (None when empty;
+    rounded by :func:`rounded_bounds`), crs.
 
     Examples
     --------
@@ -22,9 +46,21 @@ def cloud_info(cloud) -> dict:
     return {
         "points": len(cloud),
         "fields": field_summary(cloud.fields),
-        "bounds": cloud.bounds().tolist() if len(cloud) else None,
+        "bounds": rounded_bounds(cloud.bounds(), scales) if len(cloud) else None,
         "crs": label(cloud.crs),
     }
+
+
+def _las_scales(path: str):
+    """The LAS header's scale factors, or None for other formats."""
+    from crossdomain.io.clouds import cloud_format
+
+    if cloud_format(path) != "las":
+        return None
+    import laspy
+
+    with laspy.open(path) as reader:
+        return [float(s) for s in reader.header.scales]
 
 
 @click.command("info")
@@ -39,7 +75,7 @@ def info(file: str, as_json: bool, columns: str | None) -> None:
     from crossdomain.io.clouds import read_cloud
 
     cloud = read_cloud(file, columns=columns)
-    summary = cloud_info(cloud)
+    summary = cloud_info(cloud, scales=_las_scales(file))
     if as_json:
         click.echo(json.dumps(summary))
         return

@@ -91,14 +91,16 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
     click.echo(f"{out}: {len(labelled):,} points, {int(seen.sum()):,} seen by a view, "
                f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.views)} views")
     if truth is not None:
-        from crossdomain.metrics import segmentation_scores
+        from crossdomain.metrics import metrics_document
 
-        names = segmenter.class_map.names
-        metrics = {stage: segmentation_scores(lab, truth, num_classes=len(names), class_names=names, seen=seen)
-                   for stage, lab in stages.items()}
-        metrics["config"] = meta
+        doc = metrics_document(stages, truth, class_names=segmenter.class_map.names, seen=seen, views=len(views),
+                               config=meta)
         mpath = Path(metrics_path) if metrics_path else out.with_suffix(".metrics.json")
-        write_atomic(mpath, lambda tmp: tmp.write_text(json.dumps(metrics, indent=2)))
-        for stage, m in metrics.items():
-            if stage != "config":
-                click.echo(f"{stage:>22}: OA {m['oa']:.3f}  mIoU {m['miou']:.3f}  mean recall {m['mean']['recall']:.3f}")
+        write_atomic(mpath, lambda tmp: tmp.write_text(json.dumps(doc, indent=2)))
+
+        def f3(v) -> str:
+            return "n/a" if v is None else f"{v:.3f}"
+
+        for stage, m in doc["stages"].items():
+            click.echo(f"{stage:>22}: OA {f3(m['oa'])}  mIoU {f3(m['miou'])}  mean recall {f3(m['mean']['recall'])}"
+                       "  (means over the classes but background)")

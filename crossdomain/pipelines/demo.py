@@ -22,7 +22,7 @@ import numpy as np
 
 from crossdomain.core.errors import ValidationError
 from crossdomain.io.config import config_to_dict
-from crossdomain.metrics import segmentation_scores
+from crossdomain.metrics import metrics_document
 from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
 from crossdomain.refine.filters import FilterRule
 from crossdomain.pipelines.report import confusion_image, overview_cameras, render_labelled, stage_table
@@ -66,7 +66,7 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
 
     Writes ``labelled.las`` and ``labelled.ply`` (every point with ``labels`` = final stage,
     ``labels_<stage>`` for each stage, ``truth``, ``confidence``, ``votes``, ``views``),
-    ``metrics.json`` (one object per stage), ``confusion.png`` (final stage),
+    ``metrics.json`` (a :func:`~crossdomain.metrics.metrics_document`), ``confusion.png`` (final stage),
     ``feature_histograms.png``, ``render_aerial.png`` / ``render_side.png`` (final labels) and
     ``truth_aerial.png``, ``photos.png`` (the photos with their predicted masks) and
     ``config.yaml`` (everything that made the run).
@@ -118,9 +118,8 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
               **ref.stages}
     seen = pred.cloud.fields["views"] > 0
     components = list(range(1, len(cm)))
-    metrics = {name: segmentation_scores(lab, truth, num_classes=len(cm), class_names=cm.names,
-                                         mean_over=components, seen=seen)
-               for name, lab in stages.items()}
+    doc = metrics_document(stages, truth, class_names=cm.names, seen=seen, views=len(views))
+    metrics = doc["stages"]
     table = stage_table(metrics, cm.names, classes=components)
 
     say("writing results...")
@@ -133,8 +132,6 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     labelled.set_field("region", ref.regions.astype(np.int32))
     for suffix in (".las", ".ply"):
         files.append(write_cloud(labelled, out / f"labelled{suffix}", class_map=cm))
-    doc = {"stages": metrics, "classes": list(cm.names), "mean_over": [cm.names[c] for c in components],
-           "points": len(cloud), "views": len(views)}
     files.append(write_atomic(out / "metrics.json", lambda tmp: tmp.write_text(json.dumps(doc, indent=2))))
     files.append(write_image(out / "confusion.png", confusion_image(metrics["filtered"]["confusion"], cm.names)))
     files.append(write_feature_histograms(features, out / "feature_histograms.png"))

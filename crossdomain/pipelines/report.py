@@ -81,10 +81,12 @@ def stage_table(metrics: Mapping[str, Mapping], class_names: Sequence[str], *, c
     names = [class_names[c] for c in classes]
     head = f"{'stage':<22}" + "".join(f"{n[:9]:>10}" for n in names) + f"{'prec':>8}{'recall':>8}{'acc':>8}{'mIoU':>8}{'cover':>8}"
     lines = [head, "-" * len(head)]
+    def num(v) -> float:  # undefined scores are None in a metrics document
+        return float("nan") if v is None else v
+
     for stage, m in metrics.items():
-        row = f"{stage:<22}" + "".join(f"{m['per_class'][n]['iou']:>10.3f}" for n in names)
-        cov = m.get("coverage")
-        row += (f"{m['mean']['precision']:>8.3f}{m['mean']['recall']:>8.3f}{m['mean']['accuracy']:>8.3f}"
-                f"{m['miou']:>8.3f}{(cov if cov is not None else float('nan')):>8.3f}")
+        row = f"{stage:<22}" + "".join(f"{num(m['per_class'][n]['iou']):>10.3f}" for n in names)
+        row += (f"{num(m['mean']['precision']):>8.3f}{num(m['mean']['recall']):>8.3f}{num(m['mean']['accuracy']):>8.3f}"
+                f"{num(m['miou']):>8.3f}{num(m.get('coverage')):>8.3f}")
         lines.append(row)
     return "\n".join(lines) + "\n(per-class columns: IoU; means over the listed classes)"

@@ -52,3 +52,29 @@ def test_clustering_scores_and_majority_vote():
     c = clustering_scores(clusters, truth)
     assert c["ari"] == pytest.approx(skm.adjusted_rand_score(truth, clusters))
     assert majority_class_per_cluster(clusters, truth).tolist() == [0, 0, 1, 1, 1, -1]
+
+
+def test_metrics_document_follows_its_schema_and_states_its_means():
+    import json
+
+    from crossdomain.metrics import DEFINITIONS, METRICS_SCHEMA_PATH, metrics_document, validate_metrics
+    from crossdomain.core.errors import ValidationError
+
+    truth = np.array([0, 0, 1, 1, 2, 2, -1])
+    doc = metrics_document({"projected": np.array([0, 1, 1, -1, 2, 2, 0]), "filtered": np.array([0, 0, 1, 1, 2, 1, 1])},
+                           truth, class_names=["background", "a", "b", "c"], seen=np.ones(7, bool), views=3,
+                           config={"k": 1})
+    validate_metrics(json.loads(json.dumps(doc)))  # strict JSON: undefined scores are null, not NaN
+    assert doc["mean_over"] == ["a", "b", "c"] and doc["definitions"] == DEFINITIONS
+    p = doc["stages"]["projected"]
+    assert p["per_class"]["c"]["iou"] is None and p["per_class"]["a"]["iou"] == pytest.approx(1 / 3)
+    assert p["miou"] == pytest.approx((1 / 3 + 1.0) / 2)  # c is undefined, background is not averaged
+    assert p["oa"] == pytest.approx(4 / 6) and p["mca"] == pytest.approx((0.5 + 1.0) / 2)
+    doc["stages"]["filtered"]["removed_by_rule"] = {"deck surface_variation": 12}  # extra per-stage keys are fine
+    validate_metrics(doc)
+    assert json.loads(METRICS_SCHEMA_PATH.read_text())["properties"]["schema"]["const"] == doc["schema"]
+    del doc["stages"]["filtered"]["miou"]
+    with pytest.raises(ValidationError, match="at stages/filtered: 'miou' is a required property"):
+        validate_metrics(doc)
+    with pytest.raises(ValidationError, match="at schema"):
+        validate_metrics({**doc, "schema": "other"})

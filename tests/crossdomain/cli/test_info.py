@@ -51,12 +51,24 @@ def test_empty_cloud_and_no_crs(tmp_path, capsys):
 def test_columns_for_text_files(tmp_path, capsys):
     (tmp_path / "rows.txt").write_text("1 2 3 7 0.5\n4 5 6 8 0.25\n")
     assert main(["info", str(tmp_path / "rows.txt")]) == 2
-    assert "give columns=" in capsys.readouterr().err
+    assert "give --columns (e.g." in capsys.readouterr().err
     assert main(["info", "--json", "--columns", "x y z label intensity", str(tmp_path / "rows.txt")]) == 0
     assert json.loads(capsys.readouterr().out)["fields"] == {"labels": "int32", "intensity": "float32"}
     (tmp_path / "geo.csv").write_text("lat,lon,alt\n-33.4,-70.6,500\n")
     assert main(["info", "--json", str(tmp_path / "geo.csv")]) == 0
     assert json.loads(capsys.readouterr().out)["crs"] == "EPSG:32719"
+
+
+def test_json_bounds_at_the_files_precision(tmp_path, capsys):
+    xyz = np.array([[-0.227, 1.1, 2.3], [0.3, 4.7, -5.9]])
+    write_cloud(PointCloud(xyz), tmp_path / "a.las", scale_m=0.001)
+    write_cloud(PointCloud(xyz.astype(np.float32).astype(np.float64)), tmp_path / "a.ply")
+    write_cloud(PointCloud(xyz + 1e-9), tmp_path / "b.ply")  # float64 in the file: kept as is
+    for name, expected in (("a.las", [[-0.227, 1.1, -5.9], [0.3, 4.7, 2.3]]), ("a.ply", [[-0.227, 1.1, -5.9], [0.3, 4.7, 2.3]]),
+                           ("b.ply", (xyz + 1e-9).min(axis=0).tolist())):
+        assert main(["info", "--json", str(tmp_path / name)]) == 0
+        bounds = json.loads(capsys.readouterr().out)["bounds"]
+        assert (bounds if name != "b.ply" else bounds[0]) == expected, name
 
 
 def _bad_files(tmp_path, las_file):

@@ -8,6 +8,7 @@ import pytest
 from crossdomain.cli.main import main
 from crossdomain.io import read_cloud, write_cloud, write_image, write_mask
 from crossdomain.io.cameras import Rig, RigView, write_rig
+from crossdomain.metrics import validate_metrics
 from crossdomain.pipelines.demo import small_demo_config
 from crossdomain.synthetic.bridge import BRIDGE_CLASSES, make_bridge_scene
 
@@ -52,7 +53,7 @@ def test_transfer_with_masks_labels_what_the_photos_see(survey, capsys, tmp_path
     agree = (lab[seen & (lab > 0)] == truth[seen & (lab > 0)]).mean()
     assert agree > 0.95
     metrics = json.loads(out.with_suffix(".metrics.json").read_text())
-    assert metrics["projected"]["per_class"]["deck"]["precision"] > 0.9
+    assert metrics["stages"]["projected"]["per_class"]["deck"]["precision"] > 0.9
     assert (tmp_path / "votes.npz").is_file()
     # resuming with the saved table: every view is already in it, the labels do not change
     code, io = _run(capsys, "--cloud", d / "cloud.ply", "--rig", d / "rig.json", "--images", d / "photos",
@@ -82,8 +83,13 @@ def test_transfer_reads_a_colmap_model_and_refines(survey, capsys, tmp_path):
                     "--truth-field", "labels")
     assert code == 0, io.err
     m = json.loads(out.with_suffix(".metrics.json").read_text())
-    assert set(m) >= {"projected", "region_growing", "filtered", "config"}
-    assert m["region_growing"]["per_class"]["deck"]["recall"] > m["projected"]["per_class"]["deck"]["recall"] + 0.2
+    assert set(m["stages"]) >= {"projected", "region_growing", "filtered"} and "bridge" in m["config"]
+    validate_metrics(m)
+    for stage in m["stages"].values():  # the one definition of the means: every class but background
+        ious = [stage["per_class"][n]["iou"] for n in m["mean_over"] if stage["per_class"][n]["iou"] is not None]
+        assert m["mean_over"] == list(BRIDGE_CLASSES.names[1:]) and stage["miou"] == pytest.approx(np.mean(ious))
+    stages = m["stages"]
+    assert stages["region_growing"]["per_class"]["deck"]["recall"] > stages["projected"]["per_class"]["deck"]["recall"] + 0.2
 
 
 @pytest.mark.parametrize("change,message", [

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from crossdomain.cli.main import main
-from crossdomain.metrics import segmentation_scores
+from crossdomain.metrics import segmentation_scores, validate_metrics
 from crossdomain.pipelines.bridge import BridgeConfig, run_bridge
 from crossdomain.pipelines.demo import DEMO_STAGES, run_demo, small_demo_config
 from crossdomain.refine.filters import FilterRule
@@ -41,6 +41,8 @@ def test_demo_writes_every_output(demo_run):
     assert {"labelled.las", "labelled.ply", "metrics.json", "confusion.png", "feature_histograms.png",
             "render_aerial.png", "render_side.png", "config.yaml"} <= names
     doc = json.loads((out / "metrics.json").read_text())
+    validate_metrics(doc)
+    assert doc["mean_over"] == ["abutment", "deck", "railing", "column"]
     assert tuple(doc["stages"]) == DEMO_STAGES
     for stage in doc["stages"].values():
         assert {"per_class", "mean", "oa", "mca", "miou", "coverage"} <= set(stage)
