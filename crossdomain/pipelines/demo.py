@@ -25,7 +25,7 @@ from crossdomain.io.config import config_to_dict
 from crossdomain.metrics import metrics_document
 from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
 from crossdomain.refine.filters import FilterRule
-from crossdomain.pipelines.report import confusion_image, overview_cameras, render_labelled, stage_table
+from crossdomain.pipelines.report import confusion_image, labelled_figure, overview_cameras, photos_figure, stage_table
 from crossdomain.synthetic.bridge import BridgeSceneConfig, make_bridge_scene
 from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
 
@@ -68,7 +68,7 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     ``labels_<stage>`` for each stage, ``truth``, ``confidence``, ``votes``, ``views``),
     ``metrics.json`` (a :func:`~crossdomain.metrics.metrics_document`), ``confusion.png`` (final stage),
     ``feature_histograms.png``, ``render_aerial.png`` / ``render_side.png`` (final labels) and
-    ``truth_aerial.png``, ``photos.png`` (the photos with their predicted masks) and
+    ``truth_aerial.png``, ``photos.png`` (every photo with its predicted mask) and
     ``config.yaml`` (everything that made the run).
     """
     from crossdomain.io import write_cloud, write_image
@@ -133,15 +133,23 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     for suffix in (".las", ".ply"):
         files.append(write_cloud(labelled, out / f"labelled{suffix}", class_map=cm))
     files.append(write_atomic(out / "metrics.json", lambda tmp: tmp.write_text(json.dumps(doc, indent=2))))
-    files.append(write_image(out / "confusion.png", confusion_image(metrics["filtered"]["confusion"], cm.names)))
+    files.append(write_image(out / "confusion.png", confusion_image(metrics["filtered"]["confusion"], cm.names,
+                                                                     stage="filtered")))
     files.append(write_feature_histograms(features, out / "feature_histograms.png"))
+    n = len(cloud)
     for name, cam, pose in overview_cameras(cloud.xyz):
-        files.append(write_image(out / f"render_{name}.png", render_labelled(cloud.xyz, ref.labels, cm, cam, pose,
-                                                                                   colors=cloud.fields["colors"])))
+        files.append(write_image(out / f"render_{name}.png", labelled_figure(
+            cloud.xyz, ref.labels, cm, cam, pose, colors=cloud.fields["colors"],
+            title=f"Final labels (stage 'filtered') of the {n:,} points, {name} view")))
         if name == "aerial":
-            files.append(write_image(out / "truth_aerial.png", render_labelled(cloud.xyz, truth, cm, cam, pose)))
-    strip = [np.concatenate([v.image, cm.colorize(predicted[v.name])], axis=0) for v in views[:6]]
-    files.append(write_image(out / "photos.png", np.concatenate(strip, axis=1)))
+            files.append(write_image(out / "truth_aerial.png", labelled_figure(
+                cloud.xyz, truth, cm, cam, pose, title=f"Ground-truth labels of the {n:,} points, {name} view")))
+    trained = ", ".join(views[i].name for i in config.train_views)
+    files.append(write_image(out / "photos.png", photos_figure(
+        [v.image for v in views], [predicted[v.name] for v in views],
+        [v.name + (" (training)" if i in config.train_views else "") for i, v in enumerate(views)], cm,
+        title=f"All {len(views)} photos (top) and their predicted masks (bottom): the pixel classifier trained on "
+              f"the ground-truth masks of {trained}")))
     files.append(save_config(config, out / "config.yaml"))
     (out / "summary.txt").write_text(table + "\n")
     files.append(out / "summary.txt")

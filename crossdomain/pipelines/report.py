@@ -11,36 +11,64 @@ from crossdomain.core.classmap import ClassMap
 from crossdomain.geometry.poses import look_at
 
 
-def confusion_image(confusion: Any, class_names: Sequence[str], *, cell_px: int = 64) -> np.ndarray:
+def _share_color(share: float, correct: bool) -> tuple[int, int, int]:
+    """RGB of a confusion cell: white at 0 % of the true class, full green (correct) or red at 100 %."""
+    full = (44, 160, 44) if correct else (214, 39, 40)
+    return tuple(int(round(255 + (f - 255) * share)) for f in full)  # type: ignore[return-value]
+
+
+def confusion_image(confusion: Any, class_names: Sequence[str], *, stage: str, cell_px: int = 84) -> np.ndarray:
     """(H, W, 3) uint8 RGB picture of a (C, C + 1) confusion matrix (last column: unlabelled).
 
-    Rows are normalised to the true class's count (the colour), cells print the counts.
+    Titled with ``stage``; each cell prints its point count and its share of the true class
+    (the row), and is coloured by that share: green on the diagonal (correct), red off it, with
+    a colour key under the matrix.
+
+    Examples
+    --------
+    >>> img = confusion_image([[5, 1, 0], [2, 8, 4]], ["background", "deck"], stage="filtered")
+    >>> img.dtype, img.shape[2]
+    (dtype('uint8'), 3)
     """
     import cv2
+
+    from crossdomain.io.figure import put_text, stack, text_band, text_width
 
     cm = np.asarray(confusion, dtype=np.int64)
     c = cm.shape[0]
     cols = [*class_names, "unlabelled"]
-    margin_l, margin_t = 120, 90
-    h, w = margin_t + c * cell_px + 10, margin_l + (c + 1) * cell_px + 10
-    img = np.full((h, w, 3), 255, np.uint8)
+    cell_h = 44
+    margin_l = max(text_width(str(n)) for n in class_names) + 16
+    margin_t = 24
     share = cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)
-    font = cv2.FONT_HERSHEY_SIMPLEX
-    for i in range(c):
-        for j in range(c + 1):
-            x0, y0 = margin_l + j * cell_px, margin_t + i * cell_px
-            v = share[i, j]
-            color = (int(255 - 200 * v), int(255 - 120 * v), 255) if i != j else (int(255 - 200 * v), 255, int(255 - 200 * v))
-            cv2.rectangle(img, (x0, y0), (x0 + cell_px - 2, y0 + cell_px - 2), color[::-1], -1)
-            txt = f"{cm[i, j]:,}" if cm[i, j] < 100000 else f"{cm[i, j] / 1000:.0f}k"
-            cv2.putText(img, txt, (x0 + 4, y0 + cell_px // 2 + 4), font, 0.38, (0, 0, 0), 1, cv2.LINE_AA)
-        cv2.putText(img, str(class_names[i])[:14], (4, margin_t + i * cell_px + cell_px // 2 + 4), font, 0.42,
-                    (0, 0, 0), 1, cv2.LINE_AA)
+    grid = np.full((margin_t + c * cell_h + 4, margin_l + (c + 1) * cell_px + 4, 3), 255, np.uint8)
     for j, name in enumerate(cols):
-        x = margin_l + j * cell_px + 4
-        cv2.putText(img, str(name)[:10], (x, margin_t - 10 - (j % 2) * 16), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(img, "true (rows) vs predicted (columns)", (4, 18), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    return img
+        label = str(name)
+        while text_width(label, 0.4) > cell_px - 6 and len(label) > 3:
+            label = label[:-1]
+        put_text(grid, label, margin_l + j * cell_px + (cell_px - text_width(label, 0.4)) // 2, margin_t - 8, scale=0.4)
+    for i in range(c):
+        put_text(grid, str(class_names[i]), 6, margin_t + i * cell_h + cell_h // 2 + 5)
+        for j in range(c + 1):
+            x0, y0 = margin_l + j * cell_px, margin_t + i * cell_h
+            cv2.rectangle(grid, (x0, y0), (x0 + cell_px - 2, y0 + cell_h - 2), _share_color(share[i, j], i == j), -1)
+            for k, txt in enumerate((f"{cm[i, j]:,}", f"{100 * share[i, j]:.1f} %")):
+                put_text(grid, txt, x0 + (cell_px - 2 - text_width(txt, 0.4)) // 2, y0 + 18 + 17 * k, scale=0.4)
+    width = grid.shape[1]
+    key = np.full((40, width, 3), 255, np.uint8)
+    bar_w = max((width - margin_l - 40) // 2, 60)
+    for b, (correct, what) in enumerate(((True, "correct (diagonal)"), (False, "confused or unlabelled"))):
+        x0 = margin_l + b * (bar_w + 30)
+        for x in range(bar_w):
+            cv2.line(key, (x0 + x, 4), (x0 + x, 16), _share_color(x / (bar_w - 1), correct), 1)
+        cv2.rectangle(key, (x0, 4), (x0 + bar_w - 1, 16), (90, 90, 90), 1)
+        put_text(key, "0 %", x0, 30, scale=0.38)
+        put_text(key, "100 %", x0 + bar_w - text_width("100 %", 0.38), 30, scale=0.38)
+        put_text(key, what, x0 + (bar_w - text_width(what, 0.38)) // 2, 30, scale=0.38)
+    put_text(key, "row share", 6, 14, scale=0.38)
+    title = text_band(f"Confusion matrix, stage '{stage}' ({int(cm.sum()):,} points with ground truth)\n"
+                      "rows: true class; columns: predicted class; cells: points and share of the true class", width)
+    return stack([title, grid, key])
 
 
 def overview_cameras(points_in_world: np.ndarray, *, width: int = 640, height: int = 480,
@@ -74,6 +102,51 @@ def render_labelled(points_in_world: np.ndarray, labels: np.ndarray, class_map: 
         pale = (150 + 0.4 * grey).astype(np.uint8).repeat(3, axis=1)
         rgb = np.where((np.asarray(labels) < 0)[:, None], pale, rgb)
     return render_colors(camera, cam_from_world, points_in_world, rgb, radius_px=radius_px, background=(255, 255, 255))
+
+
+def labelled_figure(points_in_world: np.ndarray, labels: np.ndarray, class_map: ClassMap, camera: PinholeCamera,
+                    cam_from_world: Any, *, title: str, colors: np.ndarray | None = None) -> np.ndarray:
+    """:func:`render_labelled` cut to the cloud, with a title band and a legend of the classes
+    (and of the unlabelled points, drawn pale grey or, without ``colors``, black)."""
+    from crossdomain.core.classmap import UNLABELLED_COLOR
+    from crossdomain.io.figure import crop_to_content, legend_band, stack, text_band
+
+    image = crop_to_content(render_labelled(points_in_world, labels, class_map, camera, cam_from_world, colors=colors),
+                            (255, 255, 255))
+    width = max(image.shape[1], 420)
+    unlabelled = (205, 205, 205) if colors is not None else tuple(int(v) for v in UNLABELLED_COLOR)
+    entries = [(name, tuple(int(v) for v in class_map.colors[k])) for k, name in enumerate(class_map.names)]
+    entries.append(("unlabelled (no label reached it)", unlabelled))
+    return stack([text_band(title, width), image, legend_band(entries, width)])
+
+
+def photos_figure(images: Sequence[np.ndarray], masks: Sequence[np.ndarray], names: Sequence[str],
+                  class_map: ClassMap, *, title: str, columns: int = 4, tile_width: int = 240) -> np.ndarray:
+    """Every photo above its mask (class colours), named, in a grid of ``columns``, titled,
+    with the colour key of the classes."""
+    import cv2
+
+    from crossdomain.io.figure import legend_band, put_text, stack, text_band, text_width
+
+    tiles = []
+    for image, mask, name in zip(images, masks, names):
+        h, w = image.shape[:2]
+        size = (tile_width, max(int(round(h * tile_width / w)), 1))
+        pair = np.concatenate([cv2.resize(image, size, interpolation=cv2.INTER_AREA),
+                               cv2.resize(class_map.colorize(mask), size, interpolation=cv2.INTER_NEAREST)], axis=0)
+        label = np.full((20, tile_width, 3), 255, np.uint8)
+        put_text(label, name if text_width(name) <= tile_width - 4 else name[:24], 2, 15)
+        tiles.append(np.pad(stack([label, pair]), ((0, 6), (0, 6), (0, 0)), constant_values=255))
+    th, tw = tiles[0].shape[:2]
+    rows = []
+    for r in range(0, len(tiles), columns):
+        row = tiles[r:r + columns]
+        row += [np.full((th, tw, 3), 255, np.uint8)] * (columns - len(row))
+        rows.append(np.concatenate(row, axis=1))
+    grid = np.concatenate(rows, axis=0)
+    legend = legend_band([(n, tuple(int(v) for v in class_map.colors[k])) for k, n in enumerate(class_map.names)]
+                         + [("unlabelled", (0, 0, 0))], grid.shape[1])
+    return stack([text_band(title, grid.shape[1]), grid, legend])
 
 
 def stage_table(metrics: Mapping[str, Mapping], class_names: Sequence[str], *, classes: Sequence[int]) -> str:

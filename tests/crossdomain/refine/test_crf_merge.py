@@ -137,7 +137,7 @@ def test_histogram_png(tmp_path):
              "surface_variation": np.r_[np.zeros(400), np.full(100, np.nan)]}
     path = write_feature_histograms(feats, tmp_path / "features.png")
     image = cv2.imread(str(path))
-    assert image.shape == (240, 3 * 360, 3)
+    assert image.shape[1:] == (3 * 360, 3) and 240 < image.shape[0] < 400  # a title band over the panels
     rgb = histogram_image(feats)
     np.testing.assert_array_equal(image[..., ::-1], rgb)
     bar = np.all(rgb == [31, 119, 180], axis=2)
