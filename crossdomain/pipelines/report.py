@@ -144,8 +144,10 @@ def photos_figure(images: Sequence[np.ndarray], masks: Sequence[np.ndarray], nam
         row += [np.full((th, tw, 3), 255, np.uint8)] * (columns - len(row))
         rows.append(np.concatenate(row, axis=1))
     grid = np.concatenate(rows, axis=0)
-    legend = legend_band([(n, tuple(int(v) for v in class_map.colors[k])) for k, n in enumerate(class_map.names)]
-                         + [("unlabelled", (0, 0, 0))], grid.shape[1])
+    entries = [(n, tuple(int(v) for v in class_map.colors[k])) for k, n in enumerate(class_map.names)]
+    if any((np.asarray(m) < 0).any() for m in masks):
+        entries.append(("unlabelled", (0, 0, 0)))
+    legend = legend_band(entries, grid.shape[1])
     return stack([text_band(title, grid.shape[1]), grid, legend])
 
 
