@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -94,6 +95,10 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     truth = cloud.fields["labels"].astype(np.int64)
     say(f"  {len(cloud):,} points")
 
+    # the classifier's training and the photos' segmentation hold one core and no numba kernel:
+    # meanwhile the kernels of the later stages compile on the other (joined before their first use)
+    compiling = _compile_later_kernels(cloud, views, cm, config)
+
     say(f"training the pixel classifier on photos {', '.join(views[i].name for i in config.train_views)}...")
     segmenter = train_pixel_classifier([views[i].image for i in config.train_views],
                                        [views[i].mask for i in config.train_views], class_map=cm,
@@ -102,6 +107,7 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     predicted = {v.name: segmenter.segment(v.image).label_image()
                  for v in tqdm(views, desc="segmenting", unit="photo", disable=not progress)}
 
+    compiling.join()
     say("projecting labels (z-buffer visibility, multi-view voting)...")
     tcfg = config.bridge.transfer
     gt = transfer_labels(cloud, views, PrecomputedSegmentations(cm, {v.name: v.mask for v in views}),
@@ -154,6 +160,31 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     (out / "summary.txt").write_text(table + "\n")
     files.append(out / "summary.txt")
     return DemoResult(out_dir=out, metrics=metrics, table=table, files=files, seconds=time.perf_counter() - t0)
+
+
+def _compile_later_kernels(cloud, views, class_map, config: DemoConfig, *, every: int = 100) -> threading.Thread:
+    """Start a thread that runs transfer, kNN, features and refinement on every ``every``-th point
+    with the ground-truth masks: numba compiles (and caches) the kernels of those stages with the
+    demo's own argument types, while the caller does other work. The caller must ``join()`` it
+    before it runs numba kernels itself (two threads never run parallel kernels at once). A
+    failure here only means the kernels compile later, on first use."""
+    from crossdomain.refine import compute_features, knn_graph
+
+    def work() -> None:
+        try:
+            sub = cloud[np.arange(0, len(cloud), every)]
+            res = transfer_labels(sub, views, PrecomputedSegmentations(class_map, {v.name: v.mask for v in views}),
+                                  config=config.bridge.transfer, progress=False)
+            graph = knn_graph(sub.xyz, k=config.bridge.k)
+            features = compute_features(sub.xyz, graph=graph)
+            refine_labels(res.cloud, class_map, config=config.bridge, labels=res.cloud.fields["labels"],
+                          features=features, graph=graph)
+        except Exception:  # noqa: BLE001 - compiling ahead is an optimisation only
+            pass
+
+    thread = threading.Thread(target=work, name="crossdomain-compile", daemon=True)
+    thread.start()
+    return thread
 
 
 def small_demo_config() -> DemoConfig:

@@ -125,15 +125,9 @@ def _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent):  # 
 
 
 @njit(cache=True, error_model="numpy")
-def _grow(sorted_indptr, sorted_ranks, order, cvp, valid, tc, tv, min_size):  # pragma: no cover - compiled
-    """Union-find over the passing pairs, then ids by seed order among components >= min_size.
-
-    Works on spatial positions (``cvp`` = [curvature, verticality, planarity], ``valid``, the
-    union-find forest and the CSR rows are sorted by ``order``), so memory reads stay
-    sequential or local. A component's seed is its most planar point (ties: the lowest
-    caller's row), the first of its points in the paper's seed order; components are numbered
-    by their seeds in that order. Returns ids in the caller's row order.
-    """
+def _components(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, order):  # pragma: no cover - compiled
+    """Union-find over the passing pairs: (root per position, component sizes, seed planarity
+    and seed row per root)."""
     n = sorted_indptr.shape[0] - 1
     parent = np.arange(n)
     _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent)
@@ -152,16 +146,28 @@ def _grow(sorted_indptr, sorted_ranks, order, cvp, valid, tc, tv, min_size):  # 
             if p > seed_p[r] or (p == seed_p[r] and row < seed_row[r]):
                 seed_p[r] = p
                 seed_row[r] = row
+    return parent, size, seed_p, seed_row
+
+
+def _grow(sorted_indptr, sorted_ranks, order, cvp, valid, tc, tv, min_size):
+    """Union-find over the passing pairs, then ids by seed order among components >= min_size.
+
+    Works on spatial positions (``cvp`` = [curvature, verticality, planarity], ``valid``, the
+    union-find forest and the CSR rows are sorted by ``order``), so memory reads stay
+    sequential or local. A component's seed is its most planar point (ties: the lowest
+    caller's row), the first of its points in the paper's seed order; components are numbered
+    by their seeds in that order. Returns ids in the caller's row order. The numbering is
+    NumPy's (stable sorts compiled in numba would cost seconds of compile time for nothing).
+    """
+    n = sorted_indptr.shape[0] - 1
+    parent, size, seed_p, seed_row = _components(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, order)
     roots = np.flatnonzero(size >= min_size)
-    by_row = roots[np.argsort(seed_row[roots], kind="mergesort")]
-    ranked = by_row[np.argsort(-seed_p[by_row], kind="mergesort")]
+    by_row = roots[np.argsort(seed_row[roots], kind="stable")]
+    ranked = by_row[np.argsort(-seed_p[by_row], kind="stable")]
     region = np.full(n, -1, np.int32)
-    for q in range(ranked.shape[0]):
-        region[ranked[q]] = q
+    region[ranked] = np.arange(ranked.shape[0], dtype=np.int32)
     out = np.full(n, -1, np.int32)
-    for t in range(n):
-        if valid[t]:
-            out[order[t]] = region[parent[t]]
+    out[order[valid]] = region[parent[valid]]
     return out
 
 
