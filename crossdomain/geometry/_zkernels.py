@@ -329,7 +329,7 @@ def project_kernel(points, v, width, height, rows, cols, depth, valid):
         b0 = b * BLOCK
         m = min(BLOCK, n - b0)
         _project_block(points[b0:b0 + m], v, zs, us, vs)
-        _pixel_block(zs, us, vs, m, width, height, 0, pix, depth32)
+        _pixel_block(zs, us, vs, m, width, height, np.int64(0), pix, depth32)
         bad = 0
         for j in range(m):
             z = zs[j]
@@ -362,7 +362,7 @@ def visible_kernel(points, v, width, height, zdepth, abs_tol, rel_tol, out):
         b0 = b * BLOCK
         m = min(BLOCK, n - b0)
         _project_block(points[b0:b0 + m], v, zs, us, vs)
-        _pixel_block(zs, us, vs, m, width, height, 0, pix, depth32)
+        _pixel_block(zs, us, vs, m, width, height, np.int64(0), pix, depth32)
         bad = 0
         for j in range(m):
             z = zs[j]

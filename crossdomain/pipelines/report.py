@@ -61,7 +61,7 @@ def confusion_image(confusion: Any, class_names: Sequence[str], *, stage: str, c
         x0 = margin_l + b * (bar_w + 30)
         for x in range(bar_w):
             cv2.line(key, (x0 + x, 4), (x0 + x, 16), _share_color(x / (bar_w - 1), correct), 1)
-        cv2.rectangle(key, (x0, 4), (x0 + bar_w - 1, 16), (90, 90, 90), 1)
+        cv2.rectangle(key, (x0 - 1, 3), (x0 + bar_w, 17), (90, 90, 90), 1)  # a frame around the ramp
         put_text(key, "0 %", x0, 30, scale=0.38)
         put_text(key, "100 %", x0 + bar_w - text_width("100 %", 0.38), 30, scale=0.38)
         put_text(key, what, x0 + (bar_w - text_width(what, 0.38)) // 2, 30, scale=0.38)

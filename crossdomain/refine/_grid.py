@@ -245,7 +245,7 @@ def _ring_search(ps, i, a, b, c, h, k, rs, re, nr, max_ring, keys, table, bits, 
     z = ps[i, 2]
     bd[0] = 0.0
     bi[0] = i
-    nfound = 1
+    nfound = np.int64(1)
     for r in range(nr):
         nfound = _scan(ps, i, x, y, z, rs[r], re[r], bd, bi, nfound, k)
     ring = 1
@@ -296,7 +296,7 @@ def _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj):
         # smaller): keep the k best by insertion, O(acc k) at worst, not an O(acc²) sort
         fd[0] = 0.0
         fj[0] = i
-        nf = 1
+        nf = np.int64(1)
         for u in range(acc):  # slot 0 stays the point itself (so k == 1 takes nothing)
             if sj[u] != i and k > 1 and (nf < k or sd[u] < fd[k - 1]):
                 nf = _insert(sd[u], sj[u], fd, fj, nf, k)
@@ -342,7 +342,7 @@ def _fast(x, y, z, i, cx, cy, cz, cj, m, a, b, c, h, k, fd, fj, fb, hist, sd, sj
     side h: True and the result written when k candidates lie within the safe radius."""
     safe = min(x - (a - 1) * h, (a + 2) * h - x, y - (b - 1) * h, (b + 2) * h - y, z - (c - 1) * h, (c + 2) * h - z)
     t2 = safe * safe * (1.0 - 1e-12)  # cells are assigned by a rounded x / h
-    cnt = 0
+    cnt = np.int64(0)
     for j in range(m):  # branch-free compaction of the candidates within the safe radius
         dx = cx[j] - x
         dy = cy[j] - y
@@ -560,7 +560,7 @@ def knn_points_kernel(ps, queries, start, keys, table, bits, inv_h, h, shift, k,
         bi = np.empty(k, np.int64)
         bd[0] = 0.0
         bi[0] = i
-        nfound = 1
+        nfound = np.int64(1)
         pending[qi] = True
         for ring in range(max_ring + 1):
             nfound = _scan_shell(ps, i, a, b, c, ring, side, keys, table, bits, start, bd, bi, nfound, k)

@@ -166,7 +166,7 @@ def ratios(l1, l2, l3, out, col):
 def ratios_kernel(eigenvalues, out):
     """``ratios`` of every row of (N, 3) eigenvalues into the (9, N) block ``out``."""
     for i in prange(eigenvalues.shape[0]):
-        ratios(eigenvalues[i, 0], eigenvalues[i, 1], eigenvalues[i, 2], out, i)
+        ratios(eigenvalues[i, 0], eigenvalues[i, 1], eigenvalues[i, 2], out, np.int64(i))
 
 
 @njit(cache=True, error_model="numpy")
@@ -235,7 +235,7 @@ def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, up, viewpoints, e
     nview = viewpoints.shape[0]
     for t in prange(n):
         i = t
-        m, l1, l2, l3, nx, ny, nz = neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, t, ux, uy, uz)
+        m, l1, l2, l3, nx, ny, nz = neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, np.int64(t), ux, uy, uz)
         counts[i] = m
         ok = m >= 3 and l1 > 0.0
         valid[i] = ok
@@ -262,7 +262,7 @@ def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, up, viewpoints, e
         normals[i, 2] = nz
         cos_up = min(abs(nx * ux + ny * uy + nz * uz), 1.0)
         features[0, i] = np.degrees(np.arccos(cos_up))
-        ratios(l1, l2, l3, features, i)
+        ratios(l1, l2, l3, features, np.int64(i))  # int64 everywhere: one compiled version
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -275,7 +275,7 @@ def growth_features_kernel(xyz_sorted, sorted_indptr, sorted_ranks, up, use_l1, 
     uy = up[1]
     uz = up[2]
     for t in prange(sorted_indptr.shape[0] - 1):
-        m, l1, l2, l3, nx, ny, nz = neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, t, ux, uy, uz)
+        m, l1, l2, l3, nx, ny, nz = neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, np.int64(t), ux, uy, uz)
         ok = m >= 3 and l1 > 0.0
         valid[t] = ok
         if not ok:

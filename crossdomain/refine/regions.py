@@ -109,7 +109,7 @@ def _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent):  # 
                     if r < lo or r >= hi:
                         crossing[t] = True
                         continue
-                    b = _root(parent, r)
+                    b = _root(parent, np.int64(r))
                     if a != b:
                         parent[max(a, b)] = min(a, b)
                         a = min(a, b)
@@ -119,7 +119,7 @@ def _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent):  # 
                 r = sorted_ranks[e]
                 if _passes(cvp, t, r, tc, tv):
                     a = _root(parent, t)
-                    b = _root(parent, r)
+                    b = _root(parent, np.int64(r))
                     if a != b:
                         parent[max(a, b)] = min(a, b)
 

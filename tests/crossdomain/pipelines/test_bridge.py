@@ -1,4 +1,5 @@
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -14,8 +15,15 @@ from crossdomain.transfer.labels import PrecomputedSegmentations, TransferConfig
 
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
+    """The small demo, run as if torch and torchvision were not installed (the base install)."""
     out = tmp_path_factory.mktemp("demo") / "run"
-    return run_demo(out, config=small_demo_config(), progress=False, say=lambda s: None)
+    hidden = {m: sys.modules.pop(m) for m in list(sys.modules) if m.split(".")[0] in ("torch", "torchvision")}
+    sys.modules["torch"] = sys.modules["torchvision"] = None  # import torch raises ImportError
+    try:
+        return run_demo(out, config=small_demo_config(), progress=False, say=lambda s: None)
+    finally:
+        del sys.modules["torch"], sys.modules["torchvision"]
+        sys.modules.update(hidden)
 
 
 def test_idealised_masks_label_visible_points_precisely(demo_run):
