@@ -95,14 +95,15 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     truth = cloud.fields["labels"].astype(np.int64)
     say(f"  {len(cloud):,} points")
 
-    # the classifier's training and the photos' segmentation hold one core and no numba kernel:
+    # the classifier's training and the photos' segmentation run no numba kernel:
     # meanwhile the kernels of the later stages compile on the other (joined before their first use)
     compiling = _compile_later_kernels(cloud, views, cm, config)
 
     say(f"training the pixel classifier on photos {', '.join(views[i].name for i in config.train_views)}...")
     segmenter = train_pixel_classifier([views[i].image for i in config.train_views],
                                        [views[i].mask for i in config.train_views], class_map=cm,
-                                       n_estimators=config.rf_estimators, seed=config.scene.seed)
+                                       n_estimators=config.rf_estimators, seed=config.scene.seed, n_jobs=2)
+    segmenter.classifier.set_params(n_jobs=None)  # trees fit in parallel (same trees); predictions in one order
     from tqdm.auto import tqdm
     predicted = {v.name: segmenter.segment(v.image).label_image()
                  for v in tqdm(views, desc="segmenting", unit="photo", disable=not progress)}
