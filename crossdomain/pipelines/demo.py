@@ -96,7 +96,7 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     say(f"  {len(cloud):,} points")
 
     # the classifier's training and the photos' segmentation run no numba kernel:
-    # meanwhile the kernels of the later stages compile on the other (joined before their first use)
+    # meanwhile the kernels of the later stages compile in a thread (joined before their first use)
     compiling = _compile_later_kernels(cloud, views, cm, config)
 
     say(f"training the pixel classifier on photos {', '.join(views[i].name for i in config.train_views)}...")
