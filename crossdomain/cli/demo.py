@@ -12,7 +12,9 @@ import click
               help="Output folder (must be new or empty); default: crossdomain-demo-N in the current folder.")
 @click.option("--small", is_flag=True, help="A reduced scene (a tenth of the points, 6 photos) that runs in seconds.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
-def demo(out_dir, small, progress) -> None:
+@click.option("--report/--no-report", default=True, show_default=True,
+              help="Write report.html (interactive 3D viewer, scores, pictures) beside the outputs.")
+def demo(out_dir, small, progress, report) -> None:
     """Label a synthetic bridge from its photos and show what each stage gains.
 
     Builds the bridge (deck, abutments, columns, railings, ground, vegetation) sampled like a
@@ -32,6 +34,10 @@ def demo(out_dir, small, progress) -> None:
     click.echo("")
     click.echo(res.table)
     click.echo("")
+    if report:
+        from crossdomain.report import build_report
+
+        res.files.append(build_report(res.out_dir))
     click.echo(f"wrote {len(res.files)} files to {res.out_dir}/ in {res.seconds:.0f} s:")
     for f in res.files:
         click.echo(f"  {f.name}")

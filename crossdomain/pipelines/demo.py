@@ -78,6 +78,7 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     from crossdomain.segmenters.pixel_rf import train_pixel_classifier
 
     t0 = time.perf_counter()
+    clock = _StageClock()
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
         raise ValidationError(f"--out: {out} exists and is not empty; choose a new folder")
@@ -91,6 +92,7 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     cloud, cm, views = scene.cloud, scene.class_map, scene.views
     truth = cloud.fields["labels"].astype(np.int64)
     say(f"  {len(cloud):,} points")
+    clock.lap("scene")
 
     say(f"training the pixel classifier on photos {', '.join(views[i].name for i in config.train_views)}...")
     segmenter = train_pixel_classifier([views[i].image for i in config.train_views],
@@ -99,18 +101,21 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     from tqdm.auto import tqdm
     predicted = {v.name: segmenter.segment(v.image).label_image()
                  for v in tqdm(views, desc="segmenting", unit="photo", disable=not progress)}
+    clock.lap("training and segmentation")
 
     say("projecting labels (z-buffer visibility, multi-view voting)...")
     tcfg = config.bridge.transfer
     gt = transfer_labels(cloud, views, PrecomputedSegmentations(cm, {v.name: v.mask for v in views}),
                          config=tcfg, progress=progress)
     pred = transfer_labels(cloud, views, PrecomputedSegmentations(cm, predicted), config=tcfg, progress=progress)
+    clock.lap("projection and voting")
 
     say("refining: features, region growing, quantile filtering...")
     graph = knn_graph(cloud.xyz, k=config.bridge.k)
     features = compute_features(cloud.xyz, graph=graph)
     ref = refine_labels(pred.cloud, cm, config=config.bridge, labels=pred.cloud.fields["labels"],
                         features=features, graph=graph)
+    clock.lap("refinement")
 
     stages = {"gt_masks_projected": gt.cloud.fields["labels"], "predicted_projected": pred.cloud.fields["labels"],
               **ref.stages}
@@ -146,7 +151,47 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     files.append(save_config(config, out / "config.yaml"))
     (out / "summary.txt").write_text(table + "\n")
     files.append(out / "summary.txt")
+    clock.lap("writing results")
+    files.append(_write_manifest(out, files, cloud, cm, views, predicted, clock.laps))
     return DemoResult(out_dir=out, metrics=metrics, table=table, files=files, seconds=time.perf_counter() - t0)
+
+
+class _StageClock:
+    """Seconds per stage, in the order the stages ran."""
+
+    def __init__(self) -> None:
+        self.laps: dict[str, float] = {}
+        self._t = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.laps[stage] = now - self._t
+        self._t = now
+
+
+#: Titles of the demo's pictures in its run manifest (and so in its report).
+_PICTURE_TITLES = {
+    "confusion.png": "Confusion matrix of the final (filtered) stage",
+    "feature_histograms.png": "PCA features of the cloud with the filter thresholds",
+    "render_aerial.png": "Final labels, aerial view",
+    "render_side.png": "Final labels, side view",
+    "truth_aerial.png": "Ground truth, aerial view",
+    "photos.png": "Photos with their predicted masks",
+}
+
+
+def _write_manifest(out: Path, files: list[Path], cloud, class_map, views, predicted: dict, timings: dict) -> Path:
+    from crossdomain.io.runs import view_entry, write_run_manifest, write_view_thumbnails
+
+    entries = []
+    for v in views:
+        photo, mask = write_view_thumbnails(out / "views", v.name, v.image, predicted[v.name], class_map)
+        entries.append(view_entry(v, image=photo, mask=mask, mask_source="predicted by the pixel classifier"))
+    pictures = [(f, _PICTURE_TITLES[f.name]) for f in files if f.name in _PICTURE_TITLES]
+    return write_run_manifest(out / "run.json", command="demo", class_map=class_map, cloud=out / "labelled.ply",
+                              inputs=[{"path": "synthetic bridge (crossdomain.synthetic.bridge)", "points": len(cloud)}],
+                              views=entries, metrics=out / "metrics.json", config=out / "config.yaml",
+                              pictures=pictures, timings_s=timings)
 
 
 def small_demo_config() -> DemoConfig:

@@ -1,0 +1,204 @@
+"""The record of a run: ``run.json`` beside a run's outputs, read by ``crossdomain report``.
+
+Every run command writes one manifest describing what it made, so that the report (and any
+other tool) can find the labelled cloud, the class map, the photos with their cameras, poses
+and masks, the metrics, the config, the pictures and the timings without guessing file names.
+Paths inside the manifest are relative to the manifest's folder, so a run folder can be moved
+or copied as a whole.
+
+Schema (``"format": "crossdomain-run/1"``)::
+
+    command      str                       "demo", "transfer", "prelabel-rgbd", ...
+    version      str                       toolkit version that wrote it
+    created      str                       UTC time, ISO 8601
+    cloud        str | null                labelled cloud file (fields ``labels`` and others)
+    class_map    {names, colors, asprs_codes?}
+    inputs       [{path, points?, crs?}]   what the run read
+    views        [{name, camera, cam_from_world, image?, mask?, mask_source?}]
+                                           camera: PinholeCamera.to_dict(); cam_from_world:
+                                           Rigid3.to_dict(); image / mask: thumbnails written
+                                           by :func:`write_view_thumbnails`
+    metrics      str | null                metrics JSON file
+    config       str | null                config file (YAML / JSON)
+    pictures     [{file, title}]           PNGs of the run
+    timings_s    {stage: seconds}
+    notes        [str]                     anything a reader must know (e.g. resumed votes)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from crossdomain.core.errors import FileFormatError, ValidationError
+from crossdomain.io.atomic import write_atomic
+
+RUN_FORMAT = "crossdomain-run/1"
+#: Longest side of the photo / mask thumbnails a run keeps for its report, in pixels.
+THUMBNAIL_MAX_PX = 640
+
+
+def _relative(path: str | os.PathLike | None, folder: Path) -> str | None:
+    if path is None:
+        return None
+    p = Path(path)
+    try:
+        return os.path.relpath(p.resolve(), folder.resolve())
+    except ValueError:  # another drive (Windows)
+        return str(p.resolve())
+
+
+def view_entry(view: Any, *, image: str | os.PathLike | None = None, mask: str | os.PathLike | None = None,
+               mask_source: str | None = None) -> dict:
+    """Manifest entry of one view (an object with ``name``, ``camera``, ``cam_from_world``)."""
+    entry: dict = {"name": str(view.name), "camera": view.camera.to_dict(),
+                   "cam_from_world": view.cam_from_world.to_dict()}
+    if image is not None:
+        entry["image"] = image
+    if mask is not None:
+        entry["mask"] = mask
+    if mask_source is not None:
+        entry["mask_source"] = mask_source
+    return entry
+
+
+def write_view_thumbnails(folder: str | os.PathLike, name: str, image_rgb: np.ndarray | None, labels: np.ndarray,
+                          class_map: Any, *, max_px: int = THUMBNAIL_MAX_PX) -> tuple[Path | None, Path]:
+    """Write a JPEG thumbnail of a photo and a PNG of its mask in class colours into ``folder``.
+
+    Parameters
+    ----------
+    image_rgb : (H, W, 3) uint8 RGB photo, or None when the photo is not at hand.
+    labels : (H, W) int class ids of the photo, -1 = unlabelled (drawn black).
+    class_map : ClassMap giving the colours.
+    max_px : longest side of both thumbnails; smaller images are kept at their size.
+
+    Returns
+    -------
+    (photo path or None, mask path). File names come from ``name`` with path separators
+    replaced, so views ``cam0/000001.png`` and ``cam1/000001.png`` do not collide.
+    """
+    import cv2
+
+    from crossdomain.io.images import write_image
+
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = str(name).replace("/", "__").replace("\\", "__")
+    labels = np.asarray(labels)
+    h, w = labels.shape
+    scale = min(1.0, max_px / max(h, w))
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    mask_rgb = class_map.colorize(labels)
+    if scale < 1.0:
+        mask_rgb = cv2.resize(mask_rgb, size, interpolation=cv2.INTER_NEAREST)
+    mask_path = write_image(out / f"{stem}.mask.png", mask_rgb)
+    photo_path = None
+    if image_rgb is not None:
+        img = np.asarray(image_rgb)
+        if scale < 1.0:
+            img = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+        photo_path = write_image(out / f"{stem}.jpg", img, jpeg_quality=85)
+    return photo_path, mask_path
+
+
+def write_run_manifest(path: str | os.PathLike, *, command: str, class_map: Any, cloud: str | os.PathLike | None,
+                       inputs: Sequence[dict] = (), views: Sequence[dict] = (),
+                       metrics: str | os.PathLike | None = None, config: str | os.PathLike | None = None,
+                       pictures: Sequence[tuple[str | os.PathLike, str]] = (),
+                       timings_s: dict[str, float] | None = None, notes: Sequence[str] = ()) -> Path:
+    """Write a run manifest (JSON, atomically); file paths are stored relative to its folder.
+
+    ``views`` entries come from :func:`view_entry`; their ``image`` / ``mask`` paths are made
+    relative here. ``pictures`` are ``(png_path, title)`` pairs.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.core.classmap import ClassMap
+    >>> d = Path(tempfile.mkdtemp())
+    >>> p = write_run_manifest(d / "run.json", command="demo", class_map=ClassMap(("background", "deck")),
+    ...                        cloud=d / "labelled.ply", timings_s={"voting": 1.5})
+    >>> m = read_run_manifest(p)
+    >>> m["cloud"], m["class_map"]["names"], m["timings_s"]
+    ('labelled.ply', ['background', 'deck'], {'voting': 1.5})
+    """
+    from crossdomain import __version__
+
+    path = Path(path)
+    folder = path.parent
+    rel_views = []
+    for v in views:
+        v = dict(v)
+        for key in ("image", "mask"):
+            if v.get(key) is not None:
+                v[key] = _relative(v[key], folder)
+        rel_views.append(v)
+    doc = {
+        "format": RUN_FORMAT,
+        "command": command,
+        "version": __version__,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "cloud": _relative(cloud, folder),
+        "class_map": class_map.to_dict(),
+        "inputs": [dict(i) for i in inputs],
+        "views": rel_views,
+        "metrics": _relative(metrics, folder),
+        "config": _relative(config, folder),
+        "pictures": [{"file": _relative(f, folder), "title": str(t)} for f, t in pictures],
+        "timings_s": {k: round(float(s), 3) for k, s in (timings_s or {}).items()},
+        "notes": [str(n) for n in notes],
+    }
+    return write_atomic(path, lambda tmp: tmp.write_text(json.dumps(doc, indent=2)))
+
+
+def find_run_manifest(run: str | os.PathLike) -> Path:
+    """The manifest of a run: ``run`` itself when it is a file, else the one ``*run.json`` in the folder.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such path, or a folder with no manifest.
+    ValidationError
+        A folder with several manifests (name the one you mean).
+    """
+    p = Path(run)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such file or folder")
+    if p.is_file():
+        return p
+    found = sorted(p.glob("*run.json"))
+    if not found:
+        raise FileNotFoundError(f"{p}: no run manifest (run.json) in this folder; is it the output folder of a "
+                                "crossdomain run (demo, transfer, ...)?")
+    if len(found) > 1:
+        raise ValidationError(f"{p}: holds {len(found)} run manifests ({', '.join(f.name for f in found)}); "
+                              "pass the one you mean")
+    return found[0]
+
+
+def read_run_manifest(path: str | os.PathLike) -> dict:
+    """Read and check a run manifest; paths stay relative (resolve them against its folder)."""
+    p = find_run_manifest(path)
+    try:
+        doc = json.loads(p.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FileFormatError(f"{p}: not a run manifest (invalid JSON: {exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != RUN_FORMAT:
+        got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise FileFormatError(f"{p}: not a run manifest (format {got!r}, expected {RUN_FORMAT!r})")
+    for key in ("command", "class_map", "views", "pictures", "timings_s", "inputs", "notes"):
+        if key not in doc:
+            raise FileFormatError(f"{p}: run manifest without {key!r}")
+    if not isinstance(doc["views"], list):
+        raise ValidationError(f"{p}: 'views' must be a list")
+    return doc
+
+
+__all__ = ["RUN_FORMAT", "THUMBNAIL_MAX_PX", "find_run_manifest", "read_run_manifest", "view_entry",
+           "write_run_manifest", "write_view_thumbnails"]
