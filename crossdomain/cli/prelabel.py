@@ -39,9 +39,11 @@ SPEC_HELP = ("Segmenter SPEC: torchvision:NAME:WEIGHTS_FILE|pretrained (the pape
 @click.option("--skip-bad", is_flag=True, help="Record unreadable frames as failed in summary.csv and go on.")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda for torch segmenters.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
+@click.option("--report/--no-report", default=True, show_default=True,
+              help="Write report.html (the first labelled frame in a 3D viewer, the per-frame table) in --out.")
 def prelabel(frames_dir, fmt, spec, out_dir, classes, camera_path, camera_preset, depth_units_per_m, config_path,
              rotation_noise_deg, translation_noise_m, seed, color_by, render, agreement, assume_registered, max_dt,
-             sun_depth, skip_bad, device, progress) -> None:
+             sun_depth, skip_bad, device, progress, report) -> None:
     """Label every RGB-D frame of FRAMES_DIR with GPCP: one labelled PLY per frame, summary.csv.
 
     Each frame becomes a cloud, is projected into a virtual image, segmented, and every point
@@ -98,5 +100,55 @@ def prelabel(frames_dir, fmt, spec, out_dir, classes, camera_path, camera_preset
                                skip_bad=skip_bad, progress=progress)
     click.echo(f"prelabel-rgbd: {summary.written} frames labelled, {summary.skipped} already done, "
                f"{summary.failed} failed -> {out_dir}")
+    if report and any(r.get("status") == "labelled" for r in summary.rows):
+        click.echo(f"{_write_report(out_dir, frames, summary, segmenter, options, camera, spec)}: report")
     if summary.failed:
         click.echo(f"crossdomain: {summary.failed} frames failed, see {out_dir}/summary.csv", err=True)
+
+
+def _write_report(out_dir, frames, summary, segmenter, options, camera, spec):
+    """Manifest + report of a pre-labelling run: the first labelled frame in the viewer, every frame in a table."""
+    from pathlib import Path
+
+    from crossdomain.core.rigid import Rigid3
+    from crossdomain.geometry.render import render_labels
+    from crossdomain.io import read_cloud
+    from crossdomain.io.rgbd import read_rgbd
+    from crossdomain.io.runs import view_entry, write_run_manifest, write_view_thumbnails
+    from crossdomain.pipelines.prelabel import SUMMARY_COLUMNS
+    from crossdomain.report import build_report
+
+    out = Path(out_dir)
+    first = next(r for r in summary.rows if r.get("status") == "labelled")
+    pair = next(p for p in frames if p.name == first["name"])
+    frame = read_rgbd(pair.color, pair.depth, format=options.format, camera=camera,
+                      depth_units_per_m=options.depth_units_per_m if options.format == "plain" else None)
+    cloud = read_cloud(out / f"{pair.name}.ply")
+
+    class _View:  # the frame's own camera at the origin of its cloud's frame
+        name, camera, cam_from_world = pair.name, frame.camera, Rigid3.identity()
+
+    mask = render_labels(frame.camera, Rigid3.identity(), cloud, cloud.fields["labels"], radius_px=1)
+    photo, mask_file = write_view_thumbnails(out / "report_views", pair.name, frame.color, mask, segmenter.class_map)
+    view = view_entry(_View, image=photo, mask=mask_file, mask_source="the frame's labelled points drawn in its photo")
+    columns = [c for c in SUMMARY_COLUMNS if c not in ("color", "depth")]
+    rows = [[_number(r.get(c)) for c in columns] for r in summary.rows]
+    return build_report(write_run_manifest(
+        out / "run.json", command="prelabel-rgbd", class_map=segmenter.class_map, cloud=out / f"{pair.name}.ply",
+        inputs=[{"path": str(p.color), "points": None} for p in frames[:1]] + [{"path": f"{len(frames)} frames"}],
+        views=[view], config=out / "prelabel.json", up=(0.0, -1.0, 0.0),
+        tables=[{"title": f"Frames ({len(summary.rows)}; segmenter {spec})", "columns": columns, "rows": rows}],
+        notes=[f"The viewer shows frame {pair.name} in its camera frame; summary.csv lists every frame."]))
+
+
+def _number(value):
+    """summary.csv values are text: numbers back to numbers for the report's table."""
+    if value in (None, ""):
+        return None
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            return value

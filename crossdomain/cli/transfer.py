@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import click
@@ -34,8 +35,10 @@ SPEC_HELP = (
 @click.option("--metrics", "metrics_path", default=None, type=click.Path(), help="Metrics JSON (default: beside --out).")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda for torch segmenters.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
+@click.option("--report/--no-report", default=True, show_default=True,
+              help="Write OUT_STEM.report.html (3D viewer, scores, photos with masks) and OUT_STEM.run.json beside --out.")
 def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, config_path, radius_px, min_agreement,
-             weighting, votes_path, truth_field, metrics_path, device, progress) -> None:
+             weighting, votes_path, truth_field, metrics_path, device, progress, report) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
     Each photo is segmented, the points it really sees (z-buffer visibility) take the label at
@@ -72,7 +75,17 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
     if votes_path is not None and Path(votes_path).exists():
         table = VoteTable.load(votes_path)
     config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, weighting=weighting)
-    res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table, progress=progress)
+    clock = {"start": time.perf_counter()}
+    thumbs: dict[str, tuple] = {}
+
+    def keep_thumbnails(view, image, labels) -> None:
+        from crossdomain.io.runs import write_view_thumbnails
+        thumbs[view.name] = write_view_thumbnails(out.with_name(f"{out.stem}_views"), view.name, image, labels,
+                                                  segmenter.class_map)
+
+    res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table, progress=progress,
+                          on_view=keep_thumbnails if report else None)
+    timings = {"segmentation, projection and voting": time.perf_counter() - clock["start"]}
     if votes_path is not None:
         res.table.save(votes_path)
     labelled = res.cloud
@@ -81,10 +94,17 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
     if refine:
         from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
         bridge_cfg = BridgeConfig.load(config_path) if config_path else BridgeConfig()
+        t_refine = time.perf_counter()
         refined = refine_labels(labelled, segmenter.class_map, config=bridge_cfg, progress=progress)
+        timings["refinement"] = time.perf_counter() - t_refine
         stages.update(refined.stages)
         labelled.set_field("labels", refined.labels)
         meta["bridge"] = bridge_cfg.to_dict()
+    if len(stages) > 1:
+        for stage, lab in stages.items():
+            labelled.set_field(f"labels_{stage}", lab)
+    if truth is not None:
+        labelled.set_field("truth", truth.astype("int32"))
     write_cloud(labelled, out, class_map=segmenter.class_map)
     seen = labelled.fields["views"] > 0
     click.echo(f"{out}: {len(labelled):,} points, {int(seen.sum()):,} seen by a view, "
@@ -101,3 +121,18 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
         for stage, m in metrics.items():
             if stage != "config":
                 click.echo(f"{stage:>22}: OA {m['oa']:.3f}  mIoU {m['miou']:.3f}  mean recall {m['mean']['recall']:.3f}")
+    if report:
+        from crossdomain.io.runs import view_entry, write_run_manifest
+        from crossdomain.report import build_report
+
+        source = f"segmenter {spec}"
+        entries = [view_entry(v, image=thumbs[v.name][0], mask=thumbs[v.name][1], mask_source=source)
+                   if v.name in thumbs else view_entry(v) for v in views]
+        notes = [] if len(thumbs) == len(views) else [
+            f"{len(views) - len(thumbs)} views came from the resumed vote table {votes_path}; their photos are not shown."]
+        manifest = write_run_manifest(
+            out.with_name(f"{out.stem}.run.json"), command="transfer", class_map=segmenter.class_map, cloud=out,
+            inputs=[{"path": str(cloud_path), "points": len(cloud), **({"crs": str(cloud.crs)} if cloud.crs else {})},
+                    {"path": str(rig), "views": len(views)}],
+            views=entries, metrics=mpath if truth is not None else None, config=None, timings_s=timings, notes=notes)
+        click.echo(f"{build_report(manifest)}: report")

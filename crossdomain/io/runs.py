@@ -23,6 +23,10 @@ Schema (``"format": "crossdomain-run/1"``)::
     pictures     [{file, title}]           PNGs of the run
     timings_s    {stage: seconds}
     notes        [str]                     anything a reader must know (e.g. resumed votes)
+    tables       [{title, columns, rows}]  further tables (per frame, per lane, per scan, ...)
+    up           [x, y, z]                 the cloud's up direction for viewers ([0, 0, 1]
+                                           for surveys and lidar, [0, -1, 0] for clouds in an
+                                           OpenCV camera frame)
 """
 
 from __future__ import annotations
@@ -111,11 +115,13 @@ def write_run_manifest(path: str | os.PathLike, *, command: str, class_map: Any,
                        inputs: Sequence[dict] = (), views: Sequence[dict] = (),
                        metrics: str | os.PathLike | None = None, config: str | os.PathLike | None = None,
                        pictures: Sequence[tuple[str | os.PathLike, str]] = (),
-                       timings_s: dict[str, float] | None = None, notes: Sequence[str] = ()) -> Path:
+                       timings_s: dict[str, float] | None = None, notes: Sequence[str] = (),
+                       tables: Sequence[dict] = (), up: Sequence[float] = (0.0, 0.0, 1.0)) -> Path:
     """Write a run manifest (JSON, atomically); file paths are stored relative to its folder.
 
     ``views`` entries come from :func:`view_entry`; their ``image`` / ``mask`` paths are made
-    relative here. ``pictures`` are ``(png_path, title)`` pairs.
+    relative here. ``pictures`` are ``(png_path, title)`` pairs; ``tables`` are
+    ``{"title": str, "columns": [str], "rows": [[value, ...]]}``.
 
     Examples
     --------
@@ -153,6 +159,9 @@ def write_run_manifest(path: str | os.PathLike, *, command: str, class_map: Any,
         "pictures": [{"file": _relative(f, folder), "title": str(t)} for f, t in pictures],
         "timings_s": {k: round(float(s), 3) for k, s in (timings_s or {}).items()},
         "notes": [str(n) for n in notes],
+        "tables": [{"title": str(t["title"]), "columns": [str(c) for c in t["columns"]],
+                    "rows": [list(r) for r in t["rows"]]} for t in tables],
+        "up": [float(u) for u in up],
     }
     return write_atomic(path, lambda tmp: tmp.write_text(json.dumps(doc, indent=2)))
 

@@ -146,7 +146,7 @@ def report_data(run: str | os.PathLike, *, max_points: int = DEFAULT_MAX_POINTS,
     dict with ``run`` (command, version, created, inputs, notes), ``classes`` (names, colours),
     ``points`` (positions and attributes, see :func:`_point_payload`), ``views``, ``stages``
     (per-stage scores), ``counts`` (per-stage points per class, unlabelled last), ``timings_s``,
-    ``config`` (text) and ``pictures`` (title + data URI).
+    ``config`` (text), ``pictures`` (title + data URI), ``tables`` and ``up`` (the viewer's up axis).
     """
     from crossdomain.io import read_cloud
     from crossdomain.io.runs import find_run_manifest, read_run_manifest
@@ -191,6 +191,8 @@ def report_data(run: str | os.PathLike, *, max_points: int = DEFAULT_MAX_POINTS,
         "timings_s": manifest["timings_s"],
         "config": config_text,
         "pictures": pictures,
+        "tables": manifest.get("tables", []),
+        "up": manifest.get("up", [0.0, 0.0, 1.0]),
     }
 
 

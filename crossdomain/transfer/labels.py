@@ -119,12 +119,15 @@ def _image_source(images: Any) -> Callable[[Any], tuple[np.ndarray | None, Path 
 def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Iterable[Any], segmenter: Any,
                      images: Any, *, config: TransferConfig = TransferConfig(), normals: np.ndarray | None = None,
                      spacing: PointSpacing | None = None, progress: bool = True,
-                     instances: list | None = None) -> list[ViewReport]:
+                     instances: list | None = None,
+                     on_view: Callable[[Any, np.ndarray | None, np.ndarray], None] | None = None) -> list[ViewReport]:
     """Segment each view's photo and add its votes to ``table`` (in place).
 
     Views whose names ``table.views_done`` already lists are skipped, so a saved table resumes
     where it stopped. When ``instances`` is a list, the instance masks of each segmentation are
     lifted to the points too and appended to it (see :mod:`crossdomain.transfer.instances`).
+    ``on_view(view, image_rgb, labels)`` is called for each view segmented (``image_rgb`` is None
+    for precomputed segmentations), e.g. to keep thumbnails of the photos and masks.
 
     ``views`` are objects with ``name``, ``camera`` and ``cam_from_world`` (``crossdomain.io.cameras.RigView``,
     synthetic views, ...). ``images`` is a folder holding ``view.name`` files or a mapping from
@@ -143,6 +146,7 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
     from tqdm.auto import tqdm
 
     for view in tqdm(views, desc="views", unit="view", disable=not progress):
+        image = None
         if precomputed:
             seg = segmenter.for_view(view.name)
             view.camera.check_image(seg.label_image(), name=f"segmentation of view {view.name!r}")
@@ -160,6 +164,8 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
         if labels.size and (labels.max() >= table.num_classes or labels.min() < -1):
             raise ValidationError(f"segmenter: labels {labels.min()}..{labels.max()} for view {view.name!r} lie outside "
                                   f"its class map (-1..{table.num_classes - 1})")
+        if on_view is not None:
+            on_view(view, image, labels)
         vv = view_votes(view.camera, view.cam_from_world, points_in_world, labels,
                         seg.confidence_image() if config.weighting == "confidence" else None,
                         radius_px=config.radius_px, spacing=spacing, max_radius_px=config.max_radius_px,
@@ -179,7 +185,8 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
 
 def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, images: Any = None,
                     config: TransferConfig = TransferConfig(), table: VoteTable | None = None,
-                    progress: bool = True) -> TransferResult:
+                    progress: bool = True,
+                    on_view: Callable[[Any, np.ndarray | None, np.ndarray], None] | None = None) -> TransferResult:
     """Label a cloud from segmented photos by multi-view majority voting.
 
     Parameters
@@ -192,6 +199,7 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
         with precomputed segmentations).
     config : TransferConfig.
     table : a saved :class:`VoteTable` to resume from (its votes are kept and added to).
+    on_view : called as ``on_view(view, image_rgb, labels)`` after each view is segmented.
 
     Returns
     -------
@@ -207,7 +215,7 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     normals = cloud.fields.get("normals")
     lifted: list = []
     reports = accumulate_views(table, cloud.xyz, views, segmenter, images, config=config, normals=normals,
-                               progress=progress, instances=lifted)
+                               progress=progress, instances=lifted, on_view=on_view)
     res = table.resolve(min_votes=config.min_votes, min_agreement=config.min_agreement)
     out = cloud.copy()
     out.set_field("labels", res.labels)

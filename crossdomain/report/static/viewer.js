@@ -53,12 +53,17 @@
 
   const inputs = run.inputs || [];
   document.getElementById("inputs").appendChild(table("Inputs", ["file", "points", "CRS"],
-    inputs.map((i) => [i.path, i.points !== undefined ? int(i.points) : "–", i.crs || "–"])));
+    inputs.map((i) => [i.path, i.points != null ? int(i.points) : "–", i.crs || "–"])));
   const timings = Object.entries(data.timings_s || {});
   if (timings.length) {
     const total = timings.reduce((s, [, v]) => s + v, 0);
     document.getElementById("timings").appendChild(table("Time per stage", ["stage", "seconds"],
       [...timings.map(([k, v]) => [k, fmt(v, 2)]), ["total", fmt(total, 2)]]));
+  }
+  for (const t of data.tables || []) {
+    document.getElementById("tables-section").hidden = false;
+    document.getElementById("tables").appendChild(table(t.title, t.columns,
+      t.rows.map((r) => r.map((c) => (c === null || c === undefined) ? "–" : typeof c === "number" ? (Number.isInteger(c) ? int(c) : fmt(c)) : String(c)))));
   }
   document.getElementById("config").textContent = data.config || "(no config file recorded)";
   const pics = document.getElementById("pictures");
@@ -195,7 +200,8 @@
   const scene = new THREE.Scene();
   const extent = Math.max(...P.extent, 1e-6);
   const camera = new THREE.PerspectiveCamera(50, 1, extent * 1e-3, extent * 20);
-  camera.up.set(0, 0, 1);   // clouds are z-up (survey and lidar convention)
+  const up = new THREE.Vector3(...data.up).normalize();   // z for surveys and lidar, -y for camera-frame clouds
+  camera.up.copy(up);
   const geometry = new THREE.BufferGeometry();
   geometry.setAttribute("position", new THREE.BufferAttribute(positions, 3));
   geometry.setAttribute("color", new THREE.BufferAttribute(colors, 3));
@@ -231,7 +237,10 @@
 
   const controls = new THREE.OrbitControls(camera, canvas);
   const radius = 0.5 * Math.hypot(...P.extent);
-  camera.position.set(-0.9 * radius, -1.6 * radius, 1.1 * radius);
+  // an oblique view from above: back along the scene's horizontal axis, raised along up
+  const side = Math.abs(up.z) > 0.9 ? new THREE.Vector3(-0.5, -1, 0) : new THREE.Vector3(0.35, 0, -1);
+  side.sub(up.clone().multiplyScalar(side.dot(up))).normalize();
+  camera.position.copy(side.multiplyScalar(1.9 * radius).add(up.clone().multiplyScalar(1.1 * radius)));
   controls.target.set(0, 0, 0);
   controls.update();
 

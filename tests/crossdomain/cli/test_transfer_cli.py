@@ -105,3 +105,23 @@ def test_bad_arguments_are_one_line_and_exit_2(survey, capsys, tmp_path, change,
     lines = io.err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and message in lines[0], io.err
     assert not (tmp_path / "x.las").exists()
+
+
+def test_transfer_writes_a_report_with_each_photo_and_its_mask(survey, capsys, tmp_path):
+    from crossdomain.report import report_data
+
+    d, scene = survey
+    out = tmp_path / "lab.ply"
+    code, io = _run(capsys, "--cloud", d / "cloud.ply", "--rig", d / "rig.json", "--images", d / "photos",
+                    "--segmenter", f"masks:{d / 'masks'}", "--classes", CLASSES, "--out", out,
+                    "--truth-field", "labels")
+    assert code == 0, io.err
+    assert (tmp_path / "lab.report.html").is_file() and (tmp_path / "lab.run.json").is_file()
+    data = report_data(tmp_path / "lab.run.json")
+    assert [v["name"] for v in data["views"]] == [f"{v.name}.png" for v in scene.views]
+    assert all(v["image"] and v["mask"] for v in data["views"])
+    assert list(data["stages"]) == ["projected"] and data["classes"]["names"] == list(BRIDGE_CLASSES.names)
+    code, io = _run(capsys, "--cloud", d / "cloud.ply", "--rig", d / "rig.json", "--images", d / "photos",
+                    "--segmenter", f"masks:{d / 'masks'}", "--classes", CLASSES, "--out", tmp_path / "quiet.ply",
+                    "--no-report")
+    assert code == 0 and not (tmp_path / "quiet.report.html").exists() and not (tmp_path / "quiet_views").exists()
