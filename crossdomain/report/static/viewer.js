@@ -132,7 +132,8 @@
   const select = document.getElementById("color-mode");
   for (const [v, t] of modes) select.appendChild(el("option", { value: v }, t));
 
-  const maxViews = attrs.views ? Math.max(1, ...attrs.views) : 1;
+  // (no spread: Math.max(...array) overflows the call stack beyond ~100k points)
+  const maxViews = attrs.views ? attrs.views.reduce((m, v) => (v > m ? v : m), 1) : 1;
   function ramp(t) {  // viridis, five stops
     const s = [[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]];
     const x = Math.min(Math.max(t, 0), 1) * (s.length - 1), i = Math.min(Math.floor(x), s.length - 2), f = x - i;
@@ -240,7 +241,7 @@
   // an oblique view from above: back along the scene's horizontal axis, raised along up
   const side = Math.abs(up.z) > 0.9 ? new THREE.Vector3(-0.5, -1, 0) : new THREE.Vector3(0.35, 0, -1);
   side.sub(up.clone().multiplyScalar(side.dot(up))).normalize();
-  camera.position.copy(side.multiplyScalar(1.9 * radius).add(up.clone().multiplyScalar(1.1 * radius)));
+  camera.position.copy(side.multiplyScalar(1.45 * radius).add(up.clone().multiplyScalar(0.85 * radius)));
   controls.target.set(0, 0, 0);
   controls.update();
 

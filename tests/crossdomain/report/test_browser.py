@@ -16,22 +16,32 @@ ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftsha
 
 
 @pytest.fixture(scope="module")
-def page(demo_run):
+def browser():
     sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright for Python is not installed (pip install '.[test]')")
     if not Path(CHROMIUM).is_file():
         pytest.skip("no Chromium executable (apt-get install chromium); .ci/run installs it")
-    html = build_report(demo_run)
     with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        pg = browser.new_page(viewport={"width": 1280, "height": 900})
-        errors: list[str] = []
-        pg.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-        pg.on("pageerror", lambda e: errors.append(str(e)))
-        pg.goto(html.resolve().as_uri())
-        pg.wait_for_function("window.crossdomainReport && window.crossdomainReport.ready", timeout=120_000)
-        pg.errors = errors
-        yield pg
-        browser.close()
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+def _open(browser, html):
+    pg = browser.new_page(viewport={"width": 1280, "height": 900})
+    errors: list[str] = []
+    pg.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(html.resolve().as_uri())
+    pg.wait_for_function("window.crossdomainReport && window.crossdomainReport.ready", timeout=120_000)
+    pg.errors = errors
+    return pg
+
+
+@pytest.fixture(scope="module")
+def page(browser, demo_run):
+    pg = _open(browser, build_report(demo_run))
+    yield pg
+    pg.close()
 
 
 def test_the_report_loads_from_file_without_errors_and_lists_the_classes(page):
@@ -75,3 +85,23 @@ def test_clicking_a_frustum_shows_its_photo_and_mask(page):
     for img in ("#photo-image", "#photo-mask"):
         assert page.get_attribute(img, "src").startswith("data:image/")
         assert page.evaluate(f"document.querySelector('{img}').naturalWidth") > 0
+
+
+def test_a_cloud_of_several_hundred_thousand_points_loads(browser, tmp_path):
+    """Per-point arrays are reduced without spreading them into arguments (which overflows the stack)."""
+    from crossdomain.core.classmap import ClassMap
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.io import write_cloud
+    from crossdomain.io.runs import write_run_manifest
+
+    rng = np.random.default_rng(0)
+    n = 300_000
+    cloud = PointCloud(rng.uniform(0, 10, (n, 3)), {"labels": rng.integers(-1, 2, n).astype(np.int32),
+                                                    "views": rng.integers(0, 9, n).astype(np.int32)})
+    write_cloud(cloud, tmp_path / "c.ply")
+    write_run_manifest(tmp_path / "run.json", command="transfer", class_map=ClassMap(("background", "a")),
+                       cloud=tmp_path / "c.ply")
+    pg = _open(browser, build_report(tmp_path))
+    pg.evaluate("window.crossdomainReport.setColorMode('views')")
+    assert pg.errors == [] and "1 … 8" in pg.inner_text("#legend")
+    pg.close()
