@@ -1,0 +1,215 @@
+"""Label transfer with the views spread over Dask tasks, checkpointed, identical to one process.
+
+The expensive part of transfer is per view (segment the photo, z-buffer, look labels up); the
+vote table is a sum over views. Each view therefore becomes one Dask task that returns its
+sparse votes (the rows of the points it saw), and the driver adds them to the table **in the
+views' order**. A view adds at most one vote per (point, class), so adding a view's partial
+table (``0 + w = w`` exactly) to the running table is the same floating-point operation as
+accumulating that view in place: the table, and so every label, is bit for bit the one a
+single-process :func:`~crossdomain.transfer.labels.transfer_labels` gives, whatever the
+scheduler, the number of workers or the order in which tasks finish.
+
+Schedulers (``scheduler=``): ``"sync"`` (one thread, for debugging and small inputs),
+``"threads"`` (a thread pool in this process; the kernels release the GIL), ``"local"`` (a
+``dask.distributed`` LocalCluster of worker processes on this machine) or ``"tcp://HOST:PORT"``
+(an existing distributed scheduler: its workers must see the image folder at the same path).
+Lost workers are handled by Dask itself: their tasks are recomputed elsewhere, and since a
+task is a pure function of its inputs the result does not change.
+
+Checkpoints: with ``checkpoint=DIR`` the table is saved atomically after every batch of views
+(``DIR/votes.npz``) beside a fingerprint of the inputs (``DIR/checkpoint.json``: the cloud's
+size and a hash of its coordinates, the views, the segmenter and the transfer config). A run
+killed at any moment and started again with the same inputs resumes after the last saved batch
+and ends with the same table; other inputs are refused with one line.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+import numpy as np
+
+from crossdomain.core.errors import ValidationError
+from crossdomain.transfer.labels import TransferConfig, ViewReport, accumulate_views
+from crossdomain.transfer.votes import VoteTable
+
+SCHEDULERS = ("sync", "threads", "local")
+
+
+@dataclass(frozen=True)
+class SegmenterSpec:
+    """A segmenter named by its SPEC, built once per worker process instead of being shipped to it."""
+
+    spec: str
+    device: str = "cpu"
+    class_names: tuple[str, ...] | None = None
+
+    def build(self) -> Any:
+        return _build_segmenter(self.spec, self.device, self.class_names)
+
+
+@lru_cache(maxsize=4)
+def _build_segmenter(spec: str, device: str, class_names: tuple[str, ...] | None) -> Any:
+    from crossdomain.core.classmap import ClassMap
+    from crossdomain.segmenters import get_segmenter
+
+    return get_segmenter(spec, device=device, class_map=ClassMap(class_names) if class_names else None)
+
+
+def _view_task(points_in_world: np.ndarray, view: Any, segmenter: Any, images: Any, config: TransferConfig,
+               normals: np.ndarray | None, spacing: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, ViewReport]:
+    """One view's votes as the rows it touched: (rows, votes (R, C) float64, seen (R,) int32, report)."""
+    seg = segmenter.build() if isinstance(segmenter, SegmenterSpec) else segmenter
+    table = VoteTable(len(points_in_world), len(seg.class_map))
+    [report] = accumulate_views(table, points_in_world, [view], seg, images, config=config, normals=normals,
+                                spacing=spacing, progress=False)
+    rows = np.flatnonzero(table.views)
+    return rows, table.votes[rows], table.views[rows], report
+
+
+def cloud_fingerprint(points_in_world: np.ndarray) -> dict:
+    """Size and SHA-1 of the coordinates (any reordering or edit of the cloud changes it)."""
+    xyz = np.ascontiguousarray(points_in_world, dtype=np.float64)
+    return {"points": int(len(xyz)), "xyz_sha1": hashlib.sha1(xyz.tobytes()).hexdigest()}
+
+
+def _fingerprint(points_in_world, views, segmenter, config: TransferConfig) -> dict:
+    seg = segmenter.spec if isinstance(segmenter, SegmenterSpec) else type(segmenter).__name__
+    return {"format": "crossdomain.checkpoint/1", "cloud": cloud_fingerprint(points_in_world),
+            "views": [{"name": v.name, "camera": v.camera.to_dict(), "cam_from_world": v.cam_from_world.to_dict()}
+                      for v in views],
+            "segmenter": seg, "transfer": config.to_dict()}
+
+
+def _load_checkpoint(folder: Path, fingerprint: dict, num_points: int, num_classes: int) -> VoteTable:
+    from crossdomain.io.atomic import write_atomic
+
+    folder.mkdir(parents=True, exist_ok=True)
+    meta, votes = folder / "checkpoint.json", folder / "votes.npz"
+    if meta.is_file():
+        try:
+            old = json.loads(meta.read_text())
+        except json.JSONDecodeError:
+            raise ValidationError(f"--checkpoint: {meta} is not a crossdomain checkpoint (invalid JSON)") from None
+        if old != fingerprint:
+            what = [k for k in fingerprint if old.get(k) != fingerprint[k]]
+            raise ValidationError(f"--checkpoint: {folder} holds a run with other inputs ({', '.join(what)} differ); "
+                                  "use another folder or delete it")
+        if votes.is_file():
+            table = VoteTable.load(votes)
+            if (table.num_points, table.num_classes) != (num_points, num_classes):
+                raise ValidationError(f"--checkpoint: {votes} holds {table.num_points} x {table.num_classes} votes, "
+                                      f"expected {num_points} x {num_classes}")
+            return table
+    else:
+        write_atomic(meta, lambda tmp: tmp.write_text(json.dumps(fingerprint, indent=1)))
+    return VoteTable(num_points, num_classes)
+
+
+@contextlib.contextmanager
+def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tuple]], list]]:
+    """A function that runs a list of ``_view_task`` argument tuples and returns results in order."""
+    if scheduler in ("sync", "threads"):
+        import dask
+
+        def run(calls):
+            tasks = [dask.delayed(_view_task, pure=False)(*args) for args in calls]
+            return list(dask.compute(*tasks, scheduler=scheduler, num_workers=workers))
+        yield run
+        return
+    from distributed import Client, LocalCluster
+
+    if scheduler == "local":
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    elif scheduler.startswith("tcp://"):
+        cluster, client = None, Client(scheduler)
+    else:
+        raise ValidationError(f"--scheduler: {scheduler!r}: expected one of {list(SCHEDULERS)} or tcp://HOST:PORT")
+    scattered: dict[int, Any] = {}
+
+    def run(calls):
+        futures = []
+        for args in calls:
+            points = args[0]
+            if id(points) not in scattered:  # the cloud travels to each worker once
+                scattered[id(points)] = client.scatter(points, broadcast=True)
+            futures.append(client.submit(_view_task, scattered[id(points)], *args[1:], pure=False, retries=2))
+        return client.gather(futures)
+    try:
+        yield run
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray, views: Sequence[Any], segmenter: Any,
+                            images: Any, *, config: TransferConfig = TransferConfig(), normals: np.ndarray | None = None,
+                            scheduler: str = "sync", workers: int | None = None, batch_size: int = 8,
+                            checkpoint: str | os.PathLike | None = None,
+                            progress: bool = True) -> tuple[VoteTable, list[ViewReport]]:
+    """Accumulate the votes of ``views`` with Dask (module docstring); the result equals one process's.
+
+    Parameters
+    ----------
+    table : a table to add to (a resumed ``--votes`` file), or None for a new one.
+    points_in_world : (N, 3) float64.
+    views : objects with ``name``, ``camera``, ``cam_from_world``.
+    segmenter : a segmenter object (threads / sync / picklable ones on a cluster) or a
+        :class:`SegmenterSpec` that each worker builds for itself.
+    images : folder of the photos (the same path on every worker) or a name -> RGB mapping.
+    scheduler : ``"sync"``, ``"threads"``, ``"local"`` or ``"tcp://HOST:PORT"``.
+    workers : threads or worker processes (``"threads"`` / ``"local"``); default: one per core.
+    batch_size : views per batch; the checkpoint is written after each batch.
+    checkpoint : folder for the checkpoint; None keeps nothing.
+
+    Returns
+    -------
+    (table, reports of the views computed in this call, in view order).
+    """
+    from tqdm.auto import tqdm
+
+    from crossdomain.core.validation import as_points
+    from crossdomain.transfer.visibility import point_spacing
+
+    points_in_world = as_points(points_in_world, name="points_in_world")
+    if batch_size < 1:
+        raise ValidationError(f"batch_size: expected >= 1, got {batch_size}")
+    class_map = (segmenter.build() if isinstance(segmenter, SegmenterSpec) else segmenter).class_map
+    if checkpoint is not None:
+        saved = _load_checkpoint(Path(checkpoint), _fingerprint(points_in_world, views, segmenter, config),
+                                 len(points_in_world), len(class_map))
+        if table is None or saved.views_done:
+            table = saved
+    if table is None:
+        table = VoteTable(len(points_in_world), len(class_map))
+    pending = [v for v in views if v.name not in table.views_done]
+    spacing = point_spacing(points_in_world) if config.radius_px is None and pending else None
+    reports: list[ViewReport] = []
+    bar = tqdm(total=len(views), initial=len(views) - len(pending), desc="views", unit="view", disable=not progress)
+    with _runner(scheduler, workers) as run:
+        for start in range(0, len(pending), batch_size):
+            batch = pending[start:start + batch_size]
+            results = run([(points_in_world, v, segmenter, images, config, normals, spacing) for v in batch])
+            for view, (rows, votes, seen, report) in zip(batch, results):
+                table.votes[rows] += votes
+                table.views[rows] += seen
+                table.views_done.append(view.name)
+                reports.append(report)
+            if checkpoint is not None:
+                table.save(Path(checkpoint) / "votes.npz")
+            bar.update(len(batch))
+    bar.close()
+    return table, reports
+
+
+__all__ = ["SCHEDULERS", "SegmenterSpec", "cloud_fingerprint", "transfer_votes_parallel"]
