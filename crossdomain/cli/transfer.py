@@ -35,10 +35,19 @@ SPEC_HELP = (
 @click.option("--metrics", "metrics_path", default=None, type=click.Path(), help="Metrics JSON (default: beside --out).")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda for torch segmenters.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
+@click.option("--scheduler", default=None,
+              help="Run the views as Dask tasks: sync, threads, local (worker processes on this machine) or "
+                   "tcp://HOST:PORT (a dask.distributed scheduler; its workers must see --images at the same path). "
+                   "Same labels as the default in-process run, bit for bit.")
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Threads or worker processes [default: one per core].")
+@click.option("--checkpoint", "checkpoint_dir", default=None, type=click.Path(),
+              help="Folder: the vote table after every batch of views; the same command run again resumes there.")
+@click.option("--batch-size", type=click.IntRange(min=1), default=8, show_default=True, help="Views per batch (checkpoint interval).")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write OUT_STEM.report.html (3D viewer, scores, photos with masks) and OUT_STEM.run.json beside --out.")
 def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, config_path, radius_px, min_agreement,
-             weighting, votes_path, truth_field, metrics_path, device, progress, report) -> None:
+             weighting, votes_path, truth_field, metrics_path, device, progress, scheduler, workers, checkpoint_dir,
+             batch_size, report) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
     Each photo is segmented, the points it really sees (z-buffer visibility) take the label at
@@ -83,8 +92,12 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
         thumbs[view.name] = write_view_thumbnails(out.with_name(f"{out.stem}_views"), view.name, image, labels,
                                                   segmenter.class_map)
 
-    res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table, progress=progress,
-                          on_view=keep_thumbnails if report else None)
+    if scheduler is None and checkpoint_dir is None:
+        res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table, progress=progress,
+                              on_view=keep_thumbnails if report else None)
+    else:
+        res = _transfer_parallel(cloud, views, segmenter, spec, device, class_map, images_dir, config, table,
+                                 scheduler or "sync", workers, batch_size, checkpoint_dir, progress)
     timings = {"segmentation, projection and voting": time.perf_counter() - clock["start"]}
     if votes_path is not None:
         res.table.save(votes_path)
@@ -136,3 +149,18 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
                     {"path": str(rig), "views": len(views)}],
             views=entries, metrics=mpath if truth is not None else None, config=None, timings_s=timings, notes=notes)
         click.echo(f"{build_report(manifest)}: report")
+
+
+def _transfer_parallel(cloud, views, segmenter, spec, device, class_map, images_dir, config, table, scheduler, workers,
+                       batch_size, checkpoint_dir, progress):
+    """transfer_labels with the views as Dask tasks (crossdomain.parallel.views); same result."""
+    from crossdomain.parallel.views import SegmenterSpec, transfer_votes_parallel
+    from crossdomain.transfer.labels import TransferResult, resolve_cloud
+
+    # in this process the segmenter is shared; worker processes build their own from the SPEC
+    seg = segmenter if scheduler in ("sync", "threads") else \
+        SegmenterSpec(spec, device, None if class_map is None else tuple(class_map.names))
+    table, reports = transfer_votes_parallel(table, cloud.xyz, views, seg, images_dir, config=config,
+                                             normals=cloud.fields.get("normals"), scheduler=scheduler, workers=workers,
+                                             batch_size=batch_size, checkpoint=checkpoint_dir, progress=progress)
+    return TransferResult(cloud=resolve_cloud(cloud, table, config=config), table=table, views=reports)

@@ -116,8 +116,12 @@ def _load_checkpoint(folder: Path, fingerprint: dict, num_points: int, num_class
 @contextlib.contextmanager
 def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tuple]], list]]:
     """A function that runs a list of ``_view_task`` argument tuples and returns results in order."""
-    if scheduler in ("sync", "threads"):
+    try:
         import dask
+        import distributed  # noqa: F401
+    except ImportError:
+        raise ValidationError("--scheduler: Dask is not installed; pip install 'crossdomain[dask]'") from None
+    if scheduler in ("sync", "threads"):
 
         def run(calls):
             tasks = [dask.delayed(_view_task, pure=False)(*args) for args in calls]

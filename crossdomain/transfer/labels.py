@@ -183,6 +183,18 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
     return reports
 
 
+def resolve_cloud(cloud: PointCloud, table: VoteTable, *, config: TransferConfig = TransferConfig()) -> PointCloud:
+    """A copy of ``cloud`` with the fields ``labels``, ``confidence``, ``votes`` and ``views`` of
+    ``table`` resolved under ``config``'s thresholds (see :func:`transfer_labels`)."""
+    res = table.resolve(min_votes=config.min_votes, min_agreement=config.min_agreement)
+    out = cloud.copy()
+    out.set_field("labels", res.labels)
+    out.set_field("confidence", res.confidence)
+    out.set_field("votes", res.votes)
+    out.set_field("views", res.views)
+    return out
+
+
 def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, images: Any = None,
                     config: TransferConfig = TransferConfig(), table: VoteTable | None = None,
                     progress: bool = True,
@@ -216,12 +228,7 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     lifted: list = []
     reports = accumulate_views(table, cloud.xyz, views, segmenter, images, config=config, normals=normals,
                                progress=progress, instances=lifted, on_view=on_view)
-    res = table.resolve(min_votes=config.min_votes, min_agreement=config.min_agreement)
-    out = cloud.copy()
-    out.set_field("labels", res.labels)
-    out.set_field("confidence", res.confidence)
-    out.set_field("votes", res.votes)
-    out.set_field("views", res.views)
+    out = resolve_cloud(cloud, table, config=config)
     if lifted:
         from crossdomain.transfer.instances import merge_lifted
         out.set_field("instance", merge_lifted(len(cloud), lifted, min_iou=config.instance_min_iou).instance)

@@ -1,0 +1,119 @@
+"""``crossdomain transfer --scheduler/--checkpoint`` as a user runs it: same file as one process, kill -9 resumes."""
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from crossdomain.cli.main import main
+from crossdomain.io import write_cloud, write_image
+from crossdomain.io.cameras import Rig, RigView, write_rig
+from crossdomain.pipelines.demo import small_demo_config
+from crossdomain.synthetic.bridge import make_bridge_scene
+from crossdomain.transfer.votes import VoteTable
+
+# a segmenter slow enough (0.4 s a photo) for a run to be interrupted between views
+SLOW = """
+import time
+import numpy as np
+
+def segment(image):
+    time.sleep(0.4)
+    return (image[..., 0] > 110).astype(np.int32) + (image[..., 2] > 150).astype(np.int32)
+"""
+
+
+@pytest.fixture(scope="module")
+def survey(tmp_path_factory):
+    d = tmp_path_factory.mktemp("scale")
+    scene = make_bridge_scene(small_demo_config().scene)
+    (d / "photos").mkdir()
+    views = []
+    for i in range(2):   # every photo twice under another name: 12 views
+        for v in scene.views:
+            write_image(d / "photos" / f"{i}_{v.name}.png", v.image)
+            views.append(RigView(f"{i}_{v.name}.png", v.camera, v.cam_from_world))
+    write_rig(d / "rig.json", Rig(tuple(views)))
+    write_cloud(scene.cloud, d / "cloud.ply")
+    (d / "slow_seg.py").write_text(SLOW)
+    return d
+
+
+def _args(d, out, *extra):
+    return ["transfer", "--cloud", str(d / "cloud.ply"), "--rig", str(d / "rig.json"), "--images", str(d / "photos"),
+            "--segmenter", f"python:{d / 'slow_seg.py'}:segment", "--classes", "background,red,blue",
+            "--out", str(out), "--no-progress", "--no-report", *extra]
+
+
+@pytest.fixture(scope="module")
+def single(survey, tmp_path_factory):
+    out = tmp_path_factory.mktemp("single") / "labelled.ply"
+    assert main(_args(survey, out)) == 0
+    return out.read_bytes()
+
+
+@pytest.mark.parametrize("extra", [["--scheduler", "threads", "--workers", "2"],
+                                   ["--scheduler", "local", "--workers", "2", "--batch-size", "5"]])
+def test_a_dask_run_writes_the_same_file_as_one_process(survey, single, tmp_path, extra):
+    out = tmp_path / "labelled.ply"
+    assert main(_args(survey, out, *extra)) == 0
+    assert out.read_bytes() == single
+
+
+def test_kill_9_mid_run_then_the_same_command_gives_the_same_file(survey, single, tmp_path):
+    out, ck = tmp_path / "labelled.ply", tmp_path / "ck"
+    args = _args(survey, out, "--checkpoint", str(ck), "--batch-size", "1")
+    code = "import sys; from crossdomain.cli.main import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.Popen([sys.executable, "-c", code, *args], env=os.environ.copy())
+    try:
+        deadline = time.monotonic() + 300
+        done = 0
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (ck / "votes.npz").is_file():
+                done = len(VoteTable.load(ck / "votes.npz").views_done)
+                if done >= 3:
+                    break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    done = len(VoteTable.load(ck / "votes.npz").views_done)
+    assert 3 <= done < 12 and not out.exists()   # killed between views, nothing written yet
+    assert main(args) == 0
+    assert out.read_bytes() == single
+
+
+def test_a_worker_killed_mid_run_changes_nothing(survey, single, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        pids = client.run(os.getpid)   # worker address -> process id
+        killed = []
+
+        def kill_a_busy_worker():
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                busy = [w for w, keys in client.processing().items() if any("_view_task" in str(k) for k in keys)]
+                if busy:
+                    time.sleep(0.3)   # inside a view's segmentation
+                    os.kill(pids[busy[0]], signal.SIGKILL)
+                    killed.append(busy[0])
+                    return
+                time.sleep(0.02)
+        killer = threading.Thread(target=kill_a_busy_worker)
+        killer.start()
+        out = tmp_path / "labelled.ply"
+        assert main(_args(survey, out, "--scheduler", cluster.scheduler_address, "--batch-size", "12")) == 0
+        killer.join()
+        assert killed and out.read_bytes() == single
+
+
+def test_a_bad_scheduler_is_one_line_and_exit_2(survey, tmp_path, capsys):
+    assert main(_args(survey, tmp_path / "x.ply", "--scheduler", "mpi://x")) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--scheduler" in err and "tcp://HOST:PORT" in err
