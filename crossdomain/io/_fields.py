@@ -81,30 +81,39 @@ def columns(fields: Mapping[str, np.ndarray], *, fmt: str, wide: Mapping[str, tu
 
 
 def group(cols: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Join runs of columns ``name_0 .. name_{K-1}`` (K >= 2, one dtype) into (N, K) fields.
+    """Join columns ``name_0 .. name_{K-1}`` (K >= 2, one dtype) into (N, K) fields, in index order
+    wherever they stand (Open3D writes a PCD's columns in hash order).
+
+    The field takes the place of its first column; a set of columns with a gap in its indices,
+    mixed dtypes, or a base name that is itself a column stays as separate columns.
 
     Examples
     --------
-    >>> g = group({"a_0": np.zeros(2), "a_1": np.ones(2), "b_1": np.ones(2), "c": np.ones(2)})
-    >>> {k: v.shape for k, v in g.items()}
-    {'a': (2, 2), 'b_1': (2,), 'c': (2,)}
+    >>> g = group({"a_1": np.ones(2), "c": np.ones(2), "a_0": np.zeros(2), "b_1": np.ones(2)})
+    >>> {k: v.shape for k, v in g.items()}, g["a"][0].tolist()
+    ({'a': (2, 2), 'c': (2,), 'b_1': (2,)}, [0.0, 1.0])
     """
+    members: dict[str, dict[int, str]] = {}
+    for name in cols:
+        m = _INDEXED.match(name)
+        if m and (m.group(2) == "0" or not m.group(2).startswith("0")):
+            members.setdefault(m.group(1), {})[int(m.group(2))] = name
+    joined: dict[str, str] = {}  # first column -> base name
+    for base, by_index in members.items():
+        names = [by_index.get(k) for k in range(len(by_index))]
+        if (len(names) >= 2 and None not in names and base not in cols
+                and len({cols[c].dtype for c in names}) == 1):
+            joined[next(c for c in cols if c in names)] = base
+        else:
+            members[base] = {}
+    taken = {c for base, by_index in members.items() for c in by_index.values()}
     out: dict[str, np.ndarray] = {}
-    names = list(cols)
-    i = 0
-    while i < len(names):
-        m = _INDEXED.match(names[i])
-        if m and m.group(2) == "0":
-            base, run = m.group(1), [names[i]]
-            while (i + len(run) < len(names) and names[i + len(run)] == f"{base}_{len(run)}"
-                   and cols[names[i + len(run)]].dtype == cols[names[i]].dtype):
-                run.append(names[i + len(run)])
-            if len(run) >= 2 and base not in cols and base not in out:
-                out[base] = np.column_stack([cols[c] for c in run])
-                i += len(run)
-                continue
-        out[names[i]] = cols[names[i]]
-        i += 1
+    for name in cols:
+        if name in joined:
+            base = joined[name]
+            out[base] = np.column_stack([cols[members[base][k]] for k in range(len(members[base]))])
+        elif name not in taken:
+            out[name] = cols[name]
     return out
 
 
@@ -158,7 +167,11 @@ def xyz_dtype(xyz: np.ndarray) -> np.dtype:
 
 
 def colors_uint8(values: np.ndarray, *, source: str) -> np.ndarray:
-    """(N, 3) colours from a file as uint8: 16-bit ranges are divided by 257, 0..1 floats times 255.
+    """(N, 3) colours from a file as uint8, scaled by the property's type and range (as Open3D does).
+
+    Floats within 0..1 are 0..1 colours (times 255), whole numbers or not, so a class-coloured
+    cloud of pure white / red / black stays that; floats beyond 1 are 0..255 (or 0..65535) values.
+    Integer and float ranges beyond 255 are 16-bit colours, divided by 257.
 
     Examples
     --------
@@ -166,6 +179,8 @@ def colors_uint8(values: np.ndarray, *, source: str) -> np.ndarray:
     [[255, 1, 0]]
     >>> colors_uint8(np.array([[1.0, 0.5, 0.0]]), source="x").tolist()
     [[255, 128, 0]]
+    >>> colors_uint8(np.array([[1.0, 1.0, 1.0], [1.0, 0.0, 0.0]], np.float32), source="x").tolist()
+    [[255, 255, 255], [255, 0, 0]]
     """
     a = np.asarray(values)
     if a.dtype == np.uint8:
@@ -173,31 +188,50 @@ def colors_uint8(values: np.ndarray, *, source: str) -> np.ndarray:
     if a.size == 0:
         return a.astype(np.uint8)
     lo, hi = (0, int(a.max())) if a.dtype.kind == "u" else (float(a.min()), float(a.max()))
-    if a.dtype.kind == "f" and lo >= 0.0 and hi <= 1.0 and not np.array_equal(a, np.round(a)):
-        return np.round(a * 255.0).astype(np.uint8)
+    if a.dtype.kind == "f" and not np.isfinite(a).all():
+        raise FileFormatError(f"{source}: colour values include NaN or inf")
+    if a.dtype.kind == "f" and lo >= 0.0 and hi <= 1.0:
+        return np.round(a.astype(np.float64) * 255.0).astype(np.uint8)
     if lo < 0 or hi > 65535:
         raise FileFormatError(f"{source}: colour values {lo}..{hi} are outside 0..65535")
     if hi > 255:
         if a.dtype.kind in "ui":
             return ((a.astype(np.uint32) + 128) // 257).astype(np.uint8)  # round(a / 257), exactly
         return np.round(a.astype(np.float64) / 257.0).astype(np.uint8)
-    return a.astype(np.uint8)
+    return np.round(a).astype(np.uint8) if a.dtype.kind == "f" else a.astype(np.uint8)
 
 
 def integral(values: np.ndarray) -> bool:
-    """Whether a column holds only whole numbers (so it can become an int32 field)."""
+    """Whether a column holds only whole numbers within int32 (so it can become an int32 field).
+
+    Examples
+    --------
+    >>> integral(np.array([1, 2], np.uint32)), integral(np.array([2 ** 31], np.uint32)), integral([0.5])
+    (True, False, False)
+    """
     a = np.asarray(values)
+    if a.size == 0:
+        return bool(np.issubdtype(a.dtype, np.number))
     if np.issubdtype(a.dtype, np.integer):
-        return True
-    return bool(np.isfinite(a).all() and np.array_equal(a, np.round(a))
-                and (a.size == 0 or np.abs(a).max() < 2 ** 31))
+        return bool(-2 ** 31 <= int(a.min()) and int(a.max()) < 2 ** 31)
+    return bool(np.isfinite(a).all() and np.array_equal(a, np.round(a)) and np.abs(a).max() < 2 ** 31)
 
 
-def named_fields(cols: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+def named_fields(cols: Mapping[str, np.ndarray], *, source: str = "") -> dict[str, np.ndarray]:
     """File columns -> cloud fields: canonical names, integer fields only from whole numbers, groups.
 
-    A column that would become an integer field (``label`` -> ``labels``) but holds fractions
-    keeps its own name and values.
+    A column that would become an int32 field (``label`` -> ``labels``) but holds fractions
+    keeps its own name and values; one whose integers lie beyond int32 (PCL's uint32 labels,
+    packed ``instance << 16 | class`` ids) keeps its own name (``<name>_raw`` when that is the
+    field's name itself), dtype and values, with a warning, instead of wrapping negative.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> with warnings.catch_warnings(record=True):
+    ...     f = named_fields({"label": np.array([1, 2 ** 32 - 1], np.uint32)})
+    >>> list(f), f["label"].tolist()
+    (['label'], [1, 4294967295])
     """
     renamed: dict[str, np.ndarray] = {}
     for col, values in cols.items():
@@ -206,7 +240,13 @@ def named_fields(cols: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
             if integral(values):
                 values = np.asarray(values).astype(INTEGER_FIELDS[name])
             else:
-                name = col
+                wide = np.issubdtype(np.asarray(values).dtype, np.integer)
+                name = f"{col}_raw" if col == canonical(col) else col
+                if wide:
+                    import warnings
+                    warnings.warn(f"{source + ': ' if source else ''}column {col!r} holds values up to "
+                                  f"{int(np.max(values)):,}, beyond int32 {canonical(col)}; kept as field {name!r} "
+                                  f"({np.asarray(values).dtype})", stacklevel=3)
         if name in renamed:
             name = col
         renamed[name] = values

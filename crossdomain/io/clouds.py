@@ -114,7 +114,8 @@ def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None =
 
 def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap | None = None,
                 crs: str | None = None, binary: bool = True, scale_m: float = 0.001,
-                las_version: str = "1.4", delimiter: str | None = None) -> Path:
+                las_version: str = "1.4", delimiter: str | None = None,
+                las_template: str | os.PathLike | None = None) -> Path:
     """Write a point cloud atomically; the extension (any case) picks the format.
 
     Parameters
@@ -129,6 +130,8 @@ def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassM
     scale_m : LAS/LAZ coordinate resolution in metres.
     las_version : LAS/LAZ: ``"1.2"``, ``"1.3"`` or ``"1.4"``.
     delimiter : text: column separator (``,`` for ``.csv``, space otherwise, when None).
+    las_template : LAS/LAZ: a LAS/LAZ file whose version, point format, scales, offsets and VLRs
+        to keep (re-exporting a scan without moving its points; :mod:`crossdomain.io.las`).
 
     Returns
     -------
@@ -163,7 +166,8 @@ def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassM
         return write_pcd(cloud, path, binary=binary)
     if fmt == "las":
         from crossdomain.io.las import write_las
-        return write_las(cloud, path, class_map=class_map, crs=crs, scale_m=scale_m, las_version=las_version)
+        return write_las(cloud, path, class_map=class_map, crs=crs, scale_m=scale_m, las_version=las_version,
+                         las_template=las_template)
     if fmt == "e57":
         from crossdomain.io.e57 import write_e57
         return write_e57(cloud, path, crs=crs)

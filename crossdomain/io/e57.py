@@ -96,8 +96,7 @@ def _read_scan(e57, index: int, path: Path) -> PointCloud:
         if {"rowIndex", "columnIndex"} <= present:
             fields["row_index"] = fields["column_index"] = np.zeros(0, np.int32)
         return PointCloud(np.zeros((0, 3)), fields)
-    data = e57.read_scan(index, intensity=True, colors=True, row_column=True, transform=True,
-                         ignore_missing_fields=True)
+    data = _read_points(e57, header, present)
     xyz = np.column_stack([data[c] for c in _XYZ]).astype(np.float64)
     fields = {"scan_index": np.full(len(xyz), index, np.int32)}
     if "intensity" in data:
@@ -110,6 +109,47 @@ def _read_scan(e57, index: int, path: Path) -> PointCloud:
     if not np.isfinite(xyz).all():
         raise FileFormatError(f"{path}: scan {index} has NaN or inf coordinates not flagged invalid")
     return PointCloud(xyz, fields)
+
+
+#: Buffer dtypes for the point fields we read; pye57's own reader uses uint16 for the row and
+#: column indices, which fails on the column indices of a full-dome scan (> 65,535).
+_BUFFERS = {**{c: "d" for c in _XYZ}, "sphericalRange": "d", "sphericalAzimuth": "d", "sphericalElevation": "d",
+            "intensity": "f", **{c: "B" for c in _RGB}, "rowIndex": "q", "columnIndex": "q",
+            "cartesianInvalidState": "b", "sphericalInvalidState": "b"}
+
+
+def _read_points(e57, header, present: set[str]) -> dict[str, np.ndarray]:
+    """The scan's points (valid ones only) in the world frame, read through our own buffers."""
+    from pye57 import libe57
+    from pye57.utils import convert_spherical_to_cartesian
+
+    n = header.point_count
+    cartesian = set(_XYZ) <= present
+    names = [c for c in _BUFFERS if c in present
+             and (cartesian or not (c.startswith("cartesian") and c != "cartesianInvalidState"))]
+    data = {c: np.zeros(n, np.dtype(_BUFFERS[c])) for c in names}
+    buffers = libe57.VectorSourceDestBuffer()
+    for c in names:
+        buffers.append(libe57.SourceDestBuffer(e57.image_file, c, data[c], n, True, True))
+    reader = header.points.reader(buffers)
+    try:
+        reader.read()
+    finally:
+        reader.close()
+    state = data.pop("cartesianInvalidState" if cartesian else "sphericalInvalidState", None)
+    data.pop("cartesianInvalidState", None)
+    if state is not None:
+        data = {c: v[state == 0] for c, v in data.items()}
+    if cartesian:
+        xyz = np.column_stack([data[c] for c in _XYZ])
+    else:
+        xyz = convert_spherical_to_cartesian(np.column_stack(
+            [data.pop(c) for c in ("sphericalRange", "sphericalAzimuth", "sphericalElevation")]))
+    if header.has_pose():
+        xyz = e57.to_global(xyz, header.rotation, header.translation)
+    for k, c in enumerate(_XYZ):
+        data[c] = xyz[:, k]
+    return data
 
 
 def write_e57(cloud: PointCloud, path: str | os.PathLike, *, crs: str | None = None) -> Path:
@@ -144,6 +184,10 @@ def write_e57(cloud: PointCloud, path: str | os.PathLike, *, crs: str | None = N
     for key in ("row_index", "column_index"):
         if key in cloud.fields and len(cloud) and np.min(cloud.fields[key]) < 0:
             raise ValidationError(f"field {key!r}: expected indices >= 0, got minimum {np.min(cloud.fields[key])}")
+    if "intensity" in cloud.fields and not np.isfinite(cloud.fields["intensity"]).all():
+        bad = int((~np.isfinite(cloud.fields["intensity"])).sum())
+        raise ValidationError(f"field 'intensity': {bad:,} NaN or inf values; E57 stores finite intensities only "
+                              "(drop those points or set a value)")
     wkt = _crs.wkt(crs if crs is not None else cloud.crs) or ""
     return write_atomic(path, lambda tmp: _write(tmp, [cloud[p] for p in parts], wkt))
 

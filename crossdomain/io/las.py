@@ -14,14 +14,24 @@ Fields
     ``colors`` <-> red/green/blue (uint16): written as ``c * 257``; read back divided by 257 when
     any value exceeds 255, else taken as 8-bit values. ``labels`` <-> classification through the
     ClassMap's ASPRS codes when a ``class_map`` is given, and always the extra dimension
-    ``label`` (int32) so labels survive without one. Fields named after a standard dimension of
+    ``labels`` (int32) so labels survive without one (files of other tools that call it ``label``
+    are read too). When the class map overwrites a ``classification`` the cloud already has
+    (a classified scan being labelled), that input classification is kept in the extra
+    dimension ``classification_in`` (uint8). Fields named after a standard dimension of
     the point format (``gps_time``, ``return_number``, ``classification``, ``point_source_id``,
     ...) go to that dimension, range-checked; ``normals`` to extra dimensions ``NormalX NormalY
     NormalZ`` (PDAL's names); every other numeric field to an extra dimension of its dtype
     (a (N, K) field as ``name_0 ..``).
 
-    On read, the standard dimensions other than x, y, z come back as fields when the file says it
-    wrote them (a ``crossdomain`` VLR lists them) or, in other files, when they are not all zero.
+    On read, the standard dimensions other than x, y, z come back as fields when they are not all
+    zero, or when the file says it wrote them (a ``crossdomain`` VLR lists them): the point
+    records are the truth, so dimensions another tool filled in after us are read too.
+
+Re-export
+    ``las_template`` (a LAS/LAZ file, typically the input of a run) makes the writer keep that
+    file's version, point format (raised to one with RGB or GPS time only when the cloud has
+    colours or ``gps_time`` the format lacks), scales, offsets and VLRs, so a 0.1 mm scan stays a
+    0.1 mm scan and points do not move.
 
 Point formats
     Version 1.4: format 6, or 7 with colours. Versions 1.2 and 1.3: format 0, +1 with
@@ -53,6 +63,7 @@ _EXTRA_DTYPES = ("u1", "i1", "u2", "i2", "u4", "i4", "u8", "i8", "f4", "f8")
 _NORMALS = ("NormalX", "NormalY", "NormalZ")
 _NORMALS_READ = (_NORMALS, ("normal_x", "normal_y", "normal_z"), ("nx", "ny", "nz"))
 _INTENSITY_EXACT = "intensity_float32"
+_CLASS_IN = "classification_in"
 _VLR_USER = "crossdomain"
 _VLR_FIELDS = 1
 _VERSIONS = ("1.2", "1.3", "1.4")
@@ -66,8 +77,8 @@ def read_las(path: str | os.PathLike, *, class_map: ClassMap | None = None) -> P
     ----------
     path : an existing ``.las`` / ``.laz`` file.
     class_map : when given, ``labels`` come from the classification codes through
-        ``class_map.from_asprs`` (codes not in the map become -1); otherwise from the ``label``
-        extra dimension when the file has one.
+        ``class_map.from_asprs`` (codes not in the map become -1); otherwise from the ``labels``
+        (or ``label``) extra dimension when the file has one.
 
     Returns
     -------
@@ -102,10 +113,8 @@ def read_las(path: str | os.PathLike, *, class_map: ClassMap | None = None) -> P
     listed = _listed_fields(las)
     standard = set(las.point_format.standard_dimension_names)
 
-    def wanted(dim: str) -> bool:
-        if listed is not None:
-            return dim in listed
-        return n > 0 and bool(np.any(np.asarray(las[dim])))
+    def wanted(dim: str) -> bool:  # the point records are the truth; our VLR only adds names
+        return (listed is not None and dim in listed) or (n > 0 and bool(np.any(np.asarray(las[dim]))))
 
     fields: dict[str, np.ndarray] = {}
     extra = {d: np.asarray(las[d]) for d in las.point_format.extra_dimension_names}
@@ -129,7 +138,7 @@ def read_las(path: str | os.PathLike, *, class_map: ClassMap | None = None) -> P
             normals = [extra.pop(c) for c in triple]
             fields["normals"] = np.column_stack(normals) if n else np.zeros((0, 3), np.float32)
             break
-    fields.update(_fields.named_fields(extra))
+    fields.update(_fields.named_fields(extra, source=str(path)))
     if class_map is not None:
         fields["labels"] = class_map.from_asprs(classification)
     try:
@@ -166,8 +175,43 @@ def _point_format(version: str, *, colors: bool, gps_time: bool) -> int:
     return (2 if colors else 0) + (1 if gps_time else 0)
 
 
+#: Point format -> the same format with RGB, and with GPS time (LAS 1.2-1.4).
+_WITH_RGB = {0: 2, 1: 3, 4: 5, 6: 7, 9: 10}
+_WITH_GPS = {0: 1, 2: 3}
+_CRS_VLRS = ("WktCoordinateSystemVlr", "GeoKeyDirectoryVlr", "GeoAsciiParamsVlr", "GeoDoubleParamsVlr")
+
+
+def _template_header(template: str | os.PathLike, *, colors: bool, gps_time: bool):
+    """A new header with ``template``'s version, point format, scales, offsets and VLRs."""
+    import laspy
+
+    path = Path(template)
+    try:
+        with laspy.open(str(path)) as f:
+            src = f.header
+    except Exception as exc:  # laspy and lazrs raise their own types for missing or bad files
+        raise ValidationError(f"las_template: {path} is not a readable LAS/LAZ file ({type(exc).__name__}: {exc})") \
+            from None
+    fmt = src.point_format.id
+    names = set(src.point_format.standard_dimension_names)
+    if colors and "red" not in names:
+        fmt = _WITH_RGB.get(fmt, fmt)
+    if gps_time and "gps_time" not in names:
+        fmt = _WITH_GPS.get(fmt, fmt)
+    header = laspy.LasHeader(point_format=fmt, version=src.version)
+    header.offsets, header.scales = np.array(src.offsets), np.array(src.scales)
+    header.system_identifier, header.file_source_id = src.system_identifier, src.file_source_id
+    for vlr in src.vlrs:
+        if type(vlr).__name__ != "ExtraBytesVlr" and not (vlr.user_id == _VLR_USER and vlr.record_id == _VLR_FIELDS):
+            header.vlrs.append(vlr)
+    if any(type(v).__name__ == "WktCoordinateSystemVlr" for v in header.vlrs):
+        header.global_encoding.wkt = True
+    return header
+
+
 def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap | None = None,
-              crs: str | None = None, scale_m: float = 0.001, las_version: str = "1.4") -> Path:
+              crs: str | None = None, scale_m: float = 0.001, las_version: str = "1.4",
+              las_template: str | os.PathLike | None = None) -> Path:
     """Write ``cloud`` as LAS, or LAZ when the suffix is ``.laz`` (see the module notes).
 
     Parameters
@@ -179,11 +223,14 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
     crs : CRS to record; ``cloud.crs`` when None.
     scale_m : coordinate resolution in metres (LAS scale factor), the same on all three axes.
     las_version : "1.2", "1.3" or "1.4".
+    las_template : a LAS/LAZ file whose version, point format, scales, offsets and VLRs the
+        output keeps (``scale_m`` and ``las_version`` are then not used); see the module notes.
 
     Raises
     ------
     ValidationError
-        A coordinate extent that int32 at ``scale_m`` cannot span, a field value outside its LAS
+        A coordinate extent that int32 at ``scale_m`` (or the template's grid) cannot span, an
+        unreadable ``las_template``, a field value outside its LAS
         dimension's range, a class map that does not cover the labels, or a CRS without an EPSG
         code for LAS 1.2/1.3.
     """
@@ -195,15 +242,24 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
         raise ValidationError(f"las_version: expected one of {list(_VERSIONS)}, got {las_version!r}")
     fields = dict(cloud.fields)
     n = len(cloud)
-    fmt = _point_format(las_version, colors="colors" in fields, gps_time="gps_time" in fields)
-    header = laspy.LasHeader(point_format=fmt, version=las_version)
-    offset = np.floor(cloud.xyz.min(axis=0)) if n else np.zeros(3)
-    span = (cloud.xyz.max(axis=0) - offset) / scale_m if n else np.zeros(3)
-    if span.max() > np.iinfo(np.int32).max:
-        raise ValidationError(f"scale_m: an extent of {span.max() * scale_m:,.0f} m does not fit LAS int32 "
-                              f"coordinates at {scale_m} m; give a larger scale_m")
-    header.offsets = offset
-    header.scales = np.full(3, scale_m)
+    if las_template is not None:
+        header = _template_header(las_template, colors="colors" in fields, gps_time="gps_time" in fields)
+        fmt, las_version = header.point_format.id, f"{header.version.major}.{header.version.minor}"
+        grid = np.round((cloud.xyz - header.offsets) / header.scales) if n else np.zeros((0, 3))
+        info = np.iinfo(np.int32)
+        if n and (grid.min() < info.min or grid.max() > info.max):
+            raise ValidationError(f"las_template: the cloud does not fit the int32 grid of {las_template} (scales "
+                                  f"{list(header.scales)}, offsets {list(header.offsets)}); write without a template")
+    else:
+        fmt = _point_format(las_version, colors="colors" in fields, gps_time="gps_time" in fields)
+        header = laspy.LasHeader(point_format=fmt, version=las_version)
+        offset = np.floor(cloud.xyz.min(axis=0)) if n else np.zeros(3)
+        span = (cloud.xyz.max(axis=0) - offset) / scale_m if n else np.zeros(3)
+        if span.max() > np.iinfo(np.int32).max:
+            raise ValidationError(f"scale_m: an extent of {span.max() * scale_m:,.0f} m does not fit LAS int32 "
+                                  f"coordinates at {scale_m} m; give a larger scale_m")
+        header.offsets = offset
+        header.scales = np.full(3, scale_m)
 
     standard = set(header.point_format.standard_dimension_names) - _SKIP
     dims: dict[str, np.ndarray] = {}
@@ -220,7 +276,9 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
     labels = fields.get("labels")
     if labels is not None and class_map is not None:
         dims["classification"] = class_map.to_asprs(labels)
-        fields.pop("classification", None)
+        given = fields.pop("classification", None)
+        if given is not None and _CLASS_IN not in fields:  # keep the input's classes (the first input's)
+            fields[_CLASS_IN] = np.asarray(given).astype(np.uint8)
     elif "classification" in fields:
         dims["classification"] = fields.pop("classification")
         listed.append("classification")
@@ -228,7 +286,7 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
         if fields[name].ndim == 1:
             dims[name] = fields.pop(name)
             listed.append(name)
-    extra += _fields.columns(fields, fmt="LAS", wide={"normals": _NORMALS}, rename={"labels": "label"},
+    extra += _fields.columns(fields, fmt="LAS", wide={"normals": _NORMALS},
                              reserved=set(header.point_format.dimension_names) | {_INTENSITY_EXACT})
     extra = [(name, _fields.storable(v, name=name, fmt="LAS extra bytes", allowed=_EXTRA_DTYPES))
              for name, v in extra]

@@ -174,7 +174,7 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
     if "normals" in attrs:
         fields["normals"] = attrs.pop("normals")
     rest = {k: (v[:, 0] if v.ndim == 2 and v.shape[1] == 1 else v) for k, v in attrs.items()}
-    fields.update(_fields.named_fields({k: v for k, v in rest.items() if v.ndim == 1}))
+    fields.update(_fields.named_fields({k: v for k, v in rest.items() if v.ndim == 1}, source=str(path)))
     fields.update({k: v for k, v in rest.items() if v.ndim == 2})
     return PointCloud(xyz, fields)
 

@@ -83,7 +83,7 @@ def read_ply(path: str | os.PathLike) -> PointCloud:
                 break
     rest = {(p[len("scalar_"):] if p.lower().startswith("scalar_") and len(p) > 7 else p): vertex[p]
             for p in props if p not in used}
-    fields.update(_fields.named_fields(rest))
+    fields.update(_fields.named_fields(rest, source=str(path)))
     crs = next((c[len(_CRS_COMMENT):] for c in ply.comments if c.startswith(_CRS_COMMENT)), None)
     if crs is not None:
         try:

@@ -205,7 +205,7 @@ def _cloud(cols: dict[str, np.ndarray], *, path: Path, crs: str | None) -> Point
                                                 source=str(path))
     if {"nx", "ny", "nz"} <= set(cols):
         fields["normals"] = np.column_stack([cols.pop(c) for c in ("nx", "ny", "nz")])
-    fields.update(_fields.named_fields(cols))
+    fields.update(_fields.named_fields(cols, source=str(path)))
     return PointCloud(xyz, fields, cloud_crs)
 
 

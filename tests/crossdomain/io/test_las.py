@@ -29,7 +29,7 @@ def test_laspy_reads_our_file(tmp_path, make_cloud, ext, version, fmt):
     np.testing.assert_allclose(np.column_stack([las.x, las.y, las.z]), cloud.xyz, rtol=0, atol=0.0005 + 1e-9)
     np.testing.assert_array_equal(las.classification, CLASSES.to_asprs(cloud.fields["labels"]))
     np.testing.assert_array_equal(las.red, cloud.fields["colors"][:, 0].astype(np.uint16) * 257)
-    np.testing.assert_array_equal(las.label, cloud.fields["labels"])
+    np.testing.assert_array_equal(las.labels, cloud.fields["labels"])
     np.testing.assert_array_equal(las.instance, cloud.fields["instance"])
     np.testing.assert_array_equal(las.confidence, cloud.fields["confidence"])
     np.testing.assert_array_equal(np.column_stack([las.NormalX, las.NormalY, las.NormalZ]), cloud.fields["normals"])
@@ -69,7 +69,7 @@ def test_classification_round_trip_through_the_class_map(tmp_path):
     cloud = PointCloud(np.zeros((5, 3)), {"labels": [-1, 0, 1, 2, 3]})
     path = write_cloud(cloud, tmp_path / "c.las", class_map=CLASSES)
     assert read_cloud(path, class_map=CLASSES).fields["labels"].tolist() == [-1, 0, 1, 2, 3]
-    assert read_cloud(path).fields["labels"].tolist() == [-1, 0, 1, 2, 3]  # the label extra dimension
+    assert read_cloud(path).fields["labels"].tolist() == [-1, 0, 1, 2, 3]  # the labels extra dimension
     # without a class map, classification is 0 ('never classified') and labels still survive
     import laspy
     path = write_cloud(cloud, tmp_path / "d.las")
