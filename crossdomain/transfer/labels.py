@@ -12,7 +12,7 @@ import numpy as np
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.transfer.visibility import PointSpacing, point_spacing, view_votes
-from crossdomain.transfer.votes import VoteTable
+from crossdomain.transfer.votes import VoteTable, view_fingerprint
 
 
 @dataclass(frozen=True)
@@ -28,7 +28,8 @@ class TransferConfig:
     weighting : ``"uniform"`` (one vote per view) or ``"confidence"`` (the segmenter's).
     incidence_weighting : down-weight grazing views by ``|cos(incidence)|`` (needs ``normals``).
     distance_scale_m : down-weight far views by ``1 / (1 + (depth / scale)^2)``; None = off.
-    min_votes : total vote weight a point needs for a label.
+    min_votes : number of views that must vote for a class at a point before it gets a label
+        (a count of views under either weighting, so one confident view labels a point).
     min_agreement : share of the votes the winner needs, in [0, 1].
     instance_min_iou : overlap two views' instances of one class need to be merged into one
         object (instance segmenters only; :mod:`crossdomain.transfer.instances`).
@@ -41,7 +42,7 @@ class TransferConfig:
     weighting: str = "uniform"
     incidence_weighting: bool = False
     distance_scale_m: float | None = None
-    min_votes: float = 1.0
+    min_votes: int = 1
     min_agreement: float = 0.5
     instance_min_iou: float = 0.25
 
@@ -52,6 +53,8 @@ class TransferConfig:
             raise ValidationError(f"radius_px: expected >= 0 or None, got {self.radius_px}")
         if not 0 <= self.min_agreement <= 1:
             raise ValidationError(f"min_agreement: expected a value in [0, 1], got {self.min_agreement}")
+        if isinstance(self.min_votes, bool) or float(self.min_votes) != int(self.min_votes) or self.min_votes < 1:
+            raise ValidationError(f"min_votes: expected a whole number of views >= 1, got {self.min_votes}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -123,7 +126,8 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
     """Segment each view's photo and add its votes to ``table`` (in place).
 
     Views whose names ``table.views_done`` already lists are skipped, so a saved table resumes
-    where it stopped. When ``instances`` is a list, the instance masks of each segmentation are
+    where it stopped; the table is checked first (:meth:`VoteTable.check`: same cloud, class
+    names and, for the views it holds, the same camera and pose) and a mismatch is an error. When ``instances`` is a list, the instance masks of each segmentation are
     lifted to the points too and appended to it (see :mod:`crossdomain.transfer.instances`).
 
     ``views`` are objects with ``name``, ``camera`` and ``cam_from_world`` (``crossdomain.io.cameras.RigView``,
@@ -134,6 +138,9 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
 
     if table.num_classes != len(segmenter.class_map):
         raise ValidationError(f"segmenter: {len(segmenter.class_map)} classes, the vote table has {table.num_classes}")
+    views = list(views)
+    table.bind(points_in_world, segmenter.class_map)
+    table.check(views=views)
     if config.radius_px is None and spacing is None:
         spacing = point_spacing(points_in_world)
     precomputed = isinstance(segmenter, PrecomputedSegmentations)
@@ -169,6 +176,7 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
             warnings.warn(f"view {view.name!r} sees no point of the cloud: check its pose and camera", stacklevel=2)
         table.add(vv.point_index, vv.labels, vv.weights)
         table.views_done.append(view.name)
+        table.view_fingerprints[view.name] = view_fingerprint(view)
         if instances is not None and seg.instances:
             from crossdomain.transfer.instances import lift_instances
             instances.append(lift_instances(view, seg, points_in_world, radius_px=vv.radius_px, normals=normals,
@@ -191,7 +199,8 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     images : folder with one file per ``view.name``, or a mapping name -> RGB array (not needed
         with precomputed segmentations).
     config : TransferConfig.
-    table : a saved :class:`VoteTable` to resume from (its votes are kept and added to).
+    table : a saved :class:`VoteTable` to resume from (its votes are kept and added to); it must
+        be of this cloud, class map and, for the views it holds, these cameras and poses.
 
     Returns
     -------
@@ -202,8 +211,8 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     """
     if table is None:
         table = VoteTable(len(cloud), len(segmenter.class_map))
-    elif table.num_points != len(cloud):
-        raise ValidationError(f"table: holds {table.num_points:,} points, the cloud {len(cloud):,}")
+    else:
+        table.check(cloud.xyz, segmenter.class_map, views)
     normals = cloud.fields.get("normals")
     lifted: list = []
     reports = accumulate_views(table, cloud.xyz, views, segmenter, images, config=config, normals=normals,

@@ -9,6 +9,8 @@ accumulation avoids by summing in float64.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,9 +21,11 @@ import numpy as np
 
 from crossdomain.core.errors import FileFormatError, ValidationError
 
+_FORMAT = "crossdomain.VoteTable/2"
+
 
 @numba.njit(cache=True, nogil=True)
-def _accumulate(votes, seen, point_index, labels, weights):  # pragma: no cover - compiled
+def _accumulate(votes, seen, voters, point_index, labels, weights):  # pragma: no cover - compiled
     n, c = votes.shape
     for i in range(point_index.shape[0]):
         p = point_index[i]
@@ -31,7 +35,50 @@ def _accumulate(votes, seen, point_index, labels, weights):  # pragma: no cover 
         seen[p] += 1
         if lab < 0 or lab >= c:
             continue
+        voters[p] += 1
         votes[p, lab] += weights[i]
+
+
+def cloud_fingerprint(points_in_world: np.ndarray) -> dict:
+    """What identifies a cloud for a vote table: point count, bounds, and a hash of the
+    coordinates of up to 4,096 points spread over the rows (so a re-export with its points in
+    another order, or moved, does not match).
+
+    Examples
+    --------
+    >>> a = np.arange(12.0).reshape(4, 3)
+    >>> cloud_fingerprint(a) == cloud_fingerprint(a.copy()), cloud_fingerprint(a) == cloud_fingerprint(a[::-1])
+    (True, False)
+    """
+    xyz = np.ascontiguousarray(points_in_world, dtype=np.float64)
+    n = len(xyz)
+    rows = np.unique(np.linspace(0, n - 1, min(n, 4096)).astype(np.int64)) if n else np.zeros(0, np.int64)
+    bounds = np.concatenate([xyz.min(axis=0), xyz.max(axis=0)]).tolist() if n else []
+    return {"points": int(n), "bounds": bounds, "sample_sha256": hashlib.sha256(xyz[rows].tobytes()).hexdigest()}
+
+
+def view_fingerprint(view: Any) -> str:
+    """A hash of a view's name, camera (every parameter) and ``cam_from_world`` pose."""
+    import dataclasses
+
+    cam = view.camera
+    params = dataclasses.asdict(cam) if dataclasses.is_dataclass(cam) else dict(vars(cam))
+    pose = np.asarray(view.cam_from_world.matrix(), np.float64)
+    text = json.dumps([str(view.name), type(cam).__name__, _plain(params)], sort_keys=True)
+    return hashlib.sha256(text.encode() + pose.tobytes()).hexdigest()
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_plain(v) for v in np.asarray(value, dtype=object).ravel().tolist()] \
+            if isinstance(value, np.ndarray) else [_plain(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return float(value).hex()
+    if isinstance(value, (np.integer, int, bool, str)) or value is None:
+        return value.item() if isinstance(value, np.generic) else value
+    return repr(value)
 
 
 @dataclass(eq=False)
@@ -42,16 +89,23 @@ class Resolution:
     confidence : (N,) float32, winning class's share of the votes (0 where no votes).
     votes : (N,) float32, total vote weight.
     views : (N,) int32, number of views that saw the point (labelled or not).
+    voters : (N,) int32, number of views that cast a class vote for the point.
     """
 
     labels: np.ndarray
     confidence: np.ndarray
     votes: np.ndarray
     views: np.ndarray
+    voters: np.ndarray
 
 
 class VoteTable:
-    """(N, C) float64 accumulated votes plus (N,) int32 view counts.
+    """(N, C) float64 accumulated votes plus (N,) int32 counts of the views that saw each point
+    and of those that voted for a class.
+
+    A table remembers what its votes belong to: the cloud (:func:`cloud_fingerprint`), the
+    class names and each view done (:func:`view_fingerprint`); :meth:`check` refuses a cloud,
+    class map or re-posed view that differs, so a resumed table never votes for the wrong points.
 
     Examples
     --------
@@ -68,8 +122,14 @@ class VoteTable:
             raise ValidationError(f"VoteTable: expected num_points >= 0 and num_classes >= 1, got {num_points}, {num_classes}")
         self.votes = np.zeros((int(num_points), int(num_classes)), dtype=np.float64)
         self.views = np.zeros(int(num_points), dtype=np.int32)
+        self.voters = np.zeros(int(num_points), dtype=np.int32)
         #: Names of the views whose votes the table holds (resuming skips them).
         self.views_done: list[str] = []
+        #: view name -> :func:`view_fingerprint` of the views done (when known).
+        self.view_fingerprints: dict[str, str] = {}
+        #: :func:`cloud_fingerprint` of the cloud the votes are for, and the class names (once bound).
+        self.cloud: dict | None = None
+        self.class_names: list[str] | None = None
 
     @property
     def num_points(self) -> int:
@@ -100,14 +160,73 @@ class VoteTable:
         w = np.ones(idx.size) if weights is None else np.ascontiguousarray(weights, dtype=np.float64)
         if w.shape != idx.shape or not np.isfinite(w).all() or (w.size and w.min() < 0):
             raise ValidationError(f"weights: expected ({idx.size},) finite values >= 0, got shape {w.shape}")
-        _accumulate(self.votes, self.views, idx, lab, w)
+        _accumulate(self.votes, self.views, self.voters, idx, lab, w)
+
+    def bind(self, points_in_world: np.ndarray | None = None, class_map: Any = None, *, name: str = "table") -> None:
+        """Check the table against a cloud and class map (:meth:`check`) and record them where
+        it does not know them yet."""
+        self.check(points_in_world, class_map, name=name)
+        if points_in_world is not None and self.cloud is None:
+            self.cloud = cloud_fingerprint(points_in_world)
+        if class_map is not None and self.class_names is None:
+            self.class_names = [str(n) for n in class_map.names]
+
+    def check(self, points_in_world: np.ndarray | None = None, class_map: Any = None, views: Any = (), *,
+              name: str = "table") -> None:
+        """Refuse a cloud, class map or views that differ from those the votes were cast for.
+
+        Parameters
+        ----------
+        points_in_world : (N, 3) the cloud to resume on; compared by :func:`cloud_fingerprint`.
+        class_map : its names must be the table's, in the same order.
+        views : views whose names the table has done must have the same camera and pose.
+        name : how messages call the table (the CLI passes ``--votes PATH``).
+
+        Raises
+        ------
+        ValidationError
+            One line naming what differs.
+        """
+        if points_in_world is not None and len(points_in_world) != self.num_points:
+            raise ValidationError(f"{name}: holds votes for {self.num_points:,} points, the cloud has "
+                                  f"{len(points_in_world):,}")
+        if points_in_world is not None and self.cloud is not None:
+            got = cloud_fingerprint(points_in_world)
+            if got != self.cloud:
+                what = "other bounds" if got["bounds"] != self.cloud["bounds"] else \
+                    "the same count and bounds but other coordinates or point order (a re-export?)"
+                raise ValidationError(f"{name}: its votes were cast on another cloud ({what}); "
+                                      "use the cloud they were cast on, or another vote file")
+        if class_map is not None and self.class_names is not None \
+                and [str(n) for n in class_map.names] != self.class_names:
+            raise ValidationError(f"{name}: its classes are {self.class_names}, the segmenter's are "
+                                  f"{list(class_map.names)}")
+        if class_map is not None and len(class_map) != self.num_classes:
+            raise ValidationError(f"{name}: holds {self.num_classes} classes, the segmenter has {len(class_map)}")
+        for view in views:
+            known = self.view_fingerprints.get(view.name)
+            if known is not None and known != view_fingerprint(view):
+                raise ValidationError(f"{name}: view {view.name!r} was voted with another camera or pose; "
+                                      "use another vote file to vote with the new one")
 
     def __iadd__(self, other: "VoteTable") -> "VoteTable":
         if other.votes.shape != self.votes.shape:
             raise ValidationError(f"VoteTable: cannot add a {other.votes.shape} table to a {self.votes.shape} one")
+        shared = sorted(set(self.views_done) & set(other.views_done))
+        if shared:
+            raise ValidationError(f"VoteTable: both tables hold the votes of views {shared[:5]}"
+                                  f"{' ...' if len(shared) > 5 else ''}; adding them would count those views twice")
+        if self.cloud is not None and other.cloud is not None and self.cloud != other.cloud:
+            raise ValidationError("VoteTable: the tables hold votes for different clouds")
+        if self.class_names is not None and other.class_names is not None and self.class_names != other.class_names:
+            raise ValidationError(f"VoteTable: classes {self.class_names} and {other.class_names} differ")
         self.votes += other.votes
         self.views += other.views
-        self.views_done += [v for v in other.views_done if v not in self.views_done]
+        self.voters += other.voters
+        self.views_done += other.views_done
+        self.view_fingerprints.update(other.view_fingerprints)
+        self.cloud = self.cloud if self.cloud is not None else other.cloud
+        self.class_names = self.class_names if self.class_names is not None else other.class_names
         return self
 
     def __add__(self, other: "VoteTable") -> "VoteTable":
@@ -119,19 +238,27 @@ class VoteTable:
         out = VoteTable(self.num_points, self.num_classes)
         out.votes[:] = self.votes
         out.views[:] = self.views
+        out.voters[:] = self.voters
         out.views_done = list(self.views_done)
+        out.view_fingerprints = dict(self.view_fingerprints)
+        out.cloud = None if self.cloud is None else dict(self.cloud)
+        out.class_names = None if self.class_names is None else list(self.class_names)
         return out
 
-    def resolve(self, *, min_votes: float = 1.0, min_agreement: float = 0.0) -> Resolution:
+    def resolve(self, *, min_votes: int = 1, min_agreement: float = 0.0) -> Resolution:
         """Per-point winner: argmax of the votes (ties: the smaller class id).
 
         Parameters
         ----------
-        min_votes : total vote weight a point needs to get a label.
-        min_agreement : share of its votes the winning class needs, in [0, 1].
+        min_votes : number of views that must cast a class vote for a point before it gets a
+            label. A count, so it means the same whatever the weights are (one vote per view,
+            the segmenter's confidence, incidence or distance weights).
+        min_agreement : share of its vote weight the winning class needs, in [0, 1].
         """
         if not 0.0 <= float(min_agreement) <= 1.0:
             raise ValidationError(f"min_agreement: expected a value in [0, 1], got {min_agreement}")
+        if float(min_votes) != int(min_votes) or int(min_votes) < 0:
+            raise ValidationError(f"min_votes: expected a whole number of views >= 0, got {min_votes}")
         total = self.votes.sum(axis=1)
         if self.num_points == 0:
             winner = np.zeros(0, dtype=np.int64)
@@ -141,44 +268,71 @@ class VoteTable:
             top = self.votes[np.arange(self.num_points), winner]
         with np.errstate(invalid="ignore", divide="ignore"):
             share = np.where(total > 0, top / np.where(total > 0, total, 1.0), 0.0)
-        ok = (total >= float(min_votes)) & (total > 0) & (share >= float(min_agreement))
+        ok = (self.voters >= int(min_votes)) & (total > 0) & (share >= float(min_agreement))
         return Resolution(labels=np.where(ok, winner, -1).astype(np.int32),
                           confidence=share.astype(np.float32), votes=total.astype(np.float32),
-                          views=self.views.copy())
+                          views=self.views.copy(), voters=self.voters.copy())
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write the table as ``.npz`` atomically (resume later with :meth:`load`)."""
+        """Write the table and what it belongs to as ``.npz`` atomically (resume with :meth:`load`)."""
         from crossdomain.io.atomic import write_atomic
 
         p = Path(path)
         if p.suffix != ".npz":
             raise ValidationError(f"{p}: vote tables are saved as .npz")
+        meta = {"cloud": self.cloud, "class_names": self.class_names, "view_fingerprints": self.view_fingerprints}
 
         def write(tmp: Path) -> None:
             with open(tmp, "wb") as f:
-                np.savez(f, votes=self.votes, views=self.views, views_done=np.array(self.views_done, dtype=str),
-                         format=np.array("crossdomain.VoteTable/1"))
+                np.savez(f, votes=self.votes, views=self.views, voters=self.voters,
+                         views_done=np.array(self.views_done, dtype=str), meta=np.array(json.dumps(meta)),
+                         format=np.array(_FORMAT))
         return write_atomic(p, write)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "VoteTable":
+        """Read a table written by :meth:`save`.
+
+        Raises
+        ------
+        FileNotFoundError
+            No such file.
+        FileFormatError
+            Not a vote table (any other file, or one from a crossdomain without fingerprints).
+        """
+        import zipfile
+
         p = Path(path)
         if not p.is_file():
             raise FileNotFoundError(f"{p}: no such vote table")
+        expected = "expected a vote table (.npz) written by `crossdomain transfer --votes` or VoteTable.save"
+        if not zipfile.is_zipfile(p):
+            raise FileFormatError(f"{p}: not a vote table; {expected}")
         try:
             with np.load(p, allow_pickle=False) as z:
-                if str(z["format"]) != "crossdomain.VoteTable/1":
-                    raise FileFormatError(f"{p}: not a crossdomain vote table (format {z['format']!s})")
-                votes, views = z["votes"], z["views"]
-                done = [str(v) for v in z["views_done"]] if "views_done" in z else []
-        except (KeyError, ValueError, OSError) as exc:
+                fmt = str(z["format"]) if "format" in z else "none"
+                if fmt != _FORMAT:
+                    old = fmt == "crossdomain.VoteTable/1"
+                    raise FileFormatError(
+                        f"{p}: a vote table of an older crossdomain, without the fingerprints that keep a resumed run "
+                        "on the same cloud and views; start a new one" if old else
+                        f"{p}: not a vote table (format {fmt}); {expected}")
+                votes, views, voters = z["votes"], z["views"], z["voters"]
+                done = [str(v) for v in z["views_done"]]
+                meta = json.loads(str(z["meta"]))
+        except (KeyError, ValueError, OSError, zipfile.BadZipFile) as exc:
             if isinstance(exc, FileFormatError):
                 raise
-            raise FileFormatError(f"{p}: not a readable vote table ({exc})") from None
-        if votes.ndim != 2 or views.shape != (votes.shape[0],):
-            raise FileFormatError(f"{p}: votes {votes.shape} and views {views.shape} disagree")
+            raise FileFormatError(f"{p}: not a readable vote table ({type(exc).__name__}: "
+                                  f"{str(exc).splitlines()[0] if str(exc) else ''}); {expected}") from None
+        if votes.ndim != 2 or views.shape != (votes.shape[0],) or voters.shape != views.shape:
+            raise FileFormatError(f"{p}: votes {votes.shape}, views {views.shape} and voters {voters.shape} disagree")
         t = cls(*votes.shape)
         t.votes[:] = votes
         t.views[:] = views
+        t.voters[:] = voters
         t.views_done = done
+        t.view_fingerprints = {str(k): str(v) for k, v in (meta.get("view_fingerprints") or {}).items()}
+        t.cloud = meta.get("cloud")
+        t.class_names = meta.get("class_names")
         return t
