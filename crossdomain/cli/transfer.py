@@ -28,19 +28,24 @@ SPEC_HELP = (
 @click.option("--config", "config_path", default=None, type=click.Path(), help="Bridge pipeline config (YAML/JSON) for --refine.")
 @click.option("--radius-px", type=int, default=None, help="Z-buffer splat radius; default: chosen per view from the point density.")
 @click.option("--min-agreement", type=float, default=0.5, show_default=True, help="Share of votes the winning class needs.")
+@click.option("--min-votes", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Views that must vote for a class at a point before it gets a label (a count, whatever --weighting).")
 @click.option("--weighting", type=click.Choice(["uniform", "confidence"]), default="uniform", show_default=True)
-@click.option("--votes", "votes_path", default=None, type=click.Path(), help="Vote table .npz: resumed when it exists, saved after.")
+@click.option("--votes", "votes_path", default=None, type=click.Path(),
+              help="Vote table .npz: resumed when it exists (it must be of the same cloud, classes and view poses), saved after.")
 @click.option("--truth-field", default=None, help="Field of the input cloud with ground-truth labels: writes metrics.")
 @click.option("--metrics", "metrics_path", default=None, type=click.Path(), help="Metrics JSON (default: beside --out).")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda for torch segmenters.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, config_path, radius_px, min_agreement,
-             weighting, votes_path, truth_field, metrics_path, device, progress) -> None:
+             min_votes, weighting, votes_path, truth_field, metrics_path, device, progress) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
     Each photo is segmented, the points it really sees (z-buffer visibility) take the label at
     their pixel, and each point gets the majority label of its views (-1 where no view saw it).
     The output holds every input point with the fields labels, confidence, votes and views.
+    A LAS/LAZ output of a LAS/LAZ input keeps the input's scales, offsets, point format and
+    VLRs, and its classification (as the extra dimension classification_in).
 
     Example: crossdomain transfer --cloud scan.las --rig rig.json --images photos/
     --segmenter masks:masks/ --classes background,abutment,deck,railing --out labelled.las
@@ -69,9 +74,13 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
             raise ValidationError(f"--truth-field: {cloud_path} has no field {truth_field!r} (it has {sorted(cloud.fields)})")
         truth = cloud.fields[truth_field].astype("int64")
     table = None
+    if votes_path is not None and Path(votes_path).suffix != ".npz":
+        raise ValidationError(f"--votes: expected a vote table file ending in .npz, got {votes_path}")
     if votes_path is not None and Path(votes_path).exists():
         table = VoteTable.load(votes_path)
-    config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, weighting=weighting)
+        table.check(cloud.xyz, segmenter.class_map, views, name=f"--votes {votes_path}")
+    resumed = len(table.views_done) if table is not None else 0
+    config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, min_votes=min_votes, weighting=weighting)
     res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table, progress=progress)
     if votes_path is not None:
         res.table.save(votes_path)
@@ -85,10 +94,12 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
         stages.update(refined.stages)
         labelled.set_field("labels", refined.labels)
         meta["bridge"] = bridge_cfg.to_dict()
-    write_cloud(labelled, out, class_map=segmenter.class_map)
+    las = {Path(p).suffix.lower() for p in (cloud_path, out)} <= {".las", ".laz"}
+    write_cloud(labelled, out, class_map=segmenter.class_map, las_template=cloud_path if las else None)
     seen = labelled.fields["views"] > 0
     click.echo(f"{out}: {len(labelled):,} points, {int(seen.sum()):,} seen by a view, "
-               f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.views)} views")
+               f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.table.views_done)} views"
+               + (f" ({resumed} of them resumed from --votes)" if resumed else ""))
     if truth is not None:
         from crossdomain.metrics import segmentation_scores
 

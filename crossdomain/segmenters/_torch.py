@@ -51,14 +51,23 @@ def load_state_dict_file(path: str | os.PathLike) -> dict[str, Any]:
     """
     import torch
 
+    import zipfile
+
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such weights file")
+    expected = ("expected a PyTorch state dict saved with torch.save (.pt / .pth), such as the OUT.pt that "
+                "`crossdomain train` writes")
+    with open(p, "rb") as f:
+        legacy = f.read(1) == b"\x80"  # the pickle protocol mark of torch's pre-1.6 format
+    if not (legacy or zipfile.is_zipfile(p)):
+        raise FileFormatError(f"{p}: not a torch weights file; {expected}")
     try:
         data = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises UnpicklingError, RuntimeError, EOFError, ... by file
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise FileFormatError(f"{p}: not a torch weights file that loads with weights_only=True ({first})") from None
+        raise FileFormatError(f"{p}: not a torch weights file that holds only tensors ({first[:120]}); {expected}") \
+            from None
     if isinstance(data, dict):
         for key in ("model", "state_dict"):
             if key in data and isinstance(data[key], dict):

@@ -1,7 +1,10 @@
 """Precomputed label masks from a folder (the ``masks:DIR`` SPEC).
 
-One mask per photo, found by file stem: ``IMG_0042.JPG`` is labelled by ``DIR/IMG_0042.png``
-(or ``.tif``, ``.tiff``, ``.pgm``). A mask is a single-channel image whose pixel value is the
+One mask per photo, found by the photo's path relative to the images folder
+(``cam0/000001.jpg`` is labelled by ``DIR/cam0/000001.png``), else by its file stem when that is
+unambiguous: ``IMG_0042.JPG`` is labelled by ``DIR/IMG_0042.png`` (or ``.tif``, ``.tiff``,
+``.pgm``); two photos whose stem finds the same mask (``cam0/000001.jpg``, ``cam1/000001.jpg``
+and a flat ``DIR/000001.png``) are an error. A mask is a single-channel image whose pixel value is the
 class id; 255 (8 bit) or 65535 (16 bit) means unlabelled (-1), see
 :func:`crossdomain.io.images.read_mask`. The class map comes from the ``class_map`` argument,
 else from ``DIR/classes.json`` or ``DIR/classes.txt`` (see
@@ -26,11 +29,27 @@ CLASS_MAP_FILES = ("classes.json", "classes.txt")
 
 
 def _index(folder: Path) -> dict[str, list[Path]]:
+    """Masks under ``folder`` (any depth) by relative path without suffix: ``cam0/000001``."""
     index: dict[str, list[Path]] = {}
-    for p in sorted(folder.iterdir()):
-        if p.is_file() and p.suffix.lower() in MASK_EXTENSIONS:
-            index.setdefault(p.stem, []).append(p)
+    for p in sorted(folder.rglob("*")):
+        if p.suffix.lower() in MASK_EXTENSIONS and p.is_file():
+            index.setdefault(p.relative_to(folder).with_suffix("").as_posix(), []).append(p)
     return index
+
+
+def _match(index: dict[str, list[Path]], image_path: str | os.PathLike) -> tuple[list[Path], bool]:
+    """The masks of ``image_path``, and whether they matched by a relative path (not the stem only).
+
+    The longest trailing part of the image's path that names a mask wins (``images/cam0/1.jpg``
+    -> ``cam0/1``); else every mask of the image's stem, at any depth.
+    """
+    parts = Path(image_path).with_suffix("").parts
+    for k in range(len(parts), 1, -1):
+        found = index.get("/".join(parts[-k:]))
+        if found:
+            return found, True
+    stem = parts[-1] if parts else ""
+    return [p for key, paths in index.items() if key.rsplit("/", 1)[-1] == stem for p in paths], False
 
 
 class MaskFolderSegmenter(BaseSegmenter):
@@ -76,25 +95,52 @@ class MaskFolderSegmenter(BaseSegmenter):
         self._masks = _index(self.folder)
 
     def mask_path(self, image_path: str | os.PathLike) -> Path:
-        """The mask file of ``image_path`` (same stem).
+        """The mask file of ``image_path``: by its path relative to the images folder first
+        (``cam0/000001.jpg`` -> ``DIR/cam0/000001.png``), else by its stem alone when exactly one
+        mask has that stem.
 
         Raises
         ------
         FileNotFoundError
-            No mask of that stem (the message names the image and the folder).
+            No mask of that path or stem (the message names the image and the folder).
         ValidationError
-            Two masks of that stem (e.g. ``a.png`` and ``a.tif``).
+            Several masks of that stem (``a.png`` and ``a.tif``, or ``cam0/a.png`` and
+            ``cam1/a.png`` for an image outside those folders).
         """
-        stem = Path(image_path).stem
-        if stem not in self._masks:
+        found, _ = _match(self._masks, image_path)
+        if not found:
             self._masks = _index(self.folder)  # masks may have been written since
-        found = self._masks.get(stem, [])
+            found, _ = _match(self._masks, image_path)
+        stem = Path(image_path).stem
         if not found:
             raise FileNotFoundError(
                 f"{image_path}: no mask {stem}{{{','.join(MASK_EXTENSIONS)}}} in {self.folder}")
         if len(found) > 1:
-            raise ValidationError(f"{image_path}: several masks of stem {stem!r} in {self.folder}: {[p.name for p in found]}")
+            raise ValidationError(f"{image_path}: several masks of stem {stem!r} in {self.folder}: "
+                                  f"{[p.relative_to(self.folder).as_posix() for p in found]}")
         return found[0]
+
+    def mask_paths(self, image_paths: list[str | os.PathLike]) -> list[Path]:
+        """The mask of each image (:meth:`mask_path`), refusing one mask for two images.
+
+        Raises
+        ------
+        ValidationError
+            Two images (``cam0/000001.png``, ``cam1/000001.png``) whose stem finds the same mask:
+            the masks must then sit in the images' folder layout (``DIR/cam0/000001.png``).
+        """
+        owner: dict[Path, str] = {}
+        out = []
+        for image in image_paths:
+            mask = self.mask_path(image)
+            if mask in owner and owner[mask] != str(image):
+                raise ValidationError(
+                    f"masks:{self.folder}: {mask.relative_to(self.folder).as_posix()} would label both {owner[mask]} "
+                    f"and {image} (same file stem); put the masks in the images' folder layout, e.g. "
+                    f"{self.folder / Path(image).parent.name / mask.name}")
+            owner[mask] = str(image)
+            out.append(mask)
+        return out
 
     def segment_file(self, path: str | os.PathLike) -> Segmentation:
         """The labels of the photo at ``path`` from its mask, checked against the class map and,

@@ -145,6 +145,8 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
         spacing = point_spacing(points_in_world)
     precomputed = isinstance(segmenter, PrecomputedSegmentations)
     load = None if precomputed else _image_source(images)
+    if not precomputed and not isinstance(images, Mapping) and hasattr(segmenter, "mask_paths"):
+        segmenter.mask_paths([Path(images) / v.name for v in views])  # one mask per photo, before any work
     views = [v for v in views if v.name not in table.views_done]
     reports = []
     from tqdm.auto import tqdm

@@ -58,7 +58,7 @@ def test_transfer_with_masks_labels_what_the_photos_see(survey, capsys, tmp_path
     code, io = _run(capsys, "--cloud", d / "cloud.ply", "--rig", d / "rig.json", "--images", d / "photos",
                     "--segmenter", f"masks:{d / 'masks'}", "--classes", CLASSES, "--out", tmp_path / "again.las",
                     "--votes", tmp_path / "votes.npz")
-    assert code == 0 and "0 views" in io.out
+    assert code == 0 and "6 views (6 of them resumed from --votes)" in io.out, io.out
     np.testing.assert_array_equal(read_cloud(tmp_path / "again.las").fields["labels"], labelled.fields["labels"])
 
 

@@ -50,6 +50,8 @@ def test_demo_writes_every_output(demo_run):
     ply = read_cloud(out / "labelled.ply")
     assert len(las) == len(ply) == doc["points"]
     np.testing.assert_array_equal(ply.fields["labels"], las.fields["labels"])
+    import laspy  # other tools see the labels under the name README, --help and info use
+    np.testing.assert_array_equal(laspy.read(str(out / "labelled.las"))["labels"], las.fields["labels"])
     for f in ("labels_projected" if False else "labels_predicted_projected", "truth", "confidence", "votes"):
         assert f in ply.fields
 

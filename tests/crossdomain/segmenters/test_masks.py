@@ -83,3 +83,51 @@ def test_duplicate_stems_and_bare_arrays(folders):
         seg.segment_file(photos / "IMG_1.jpg")
     with pytest.raises(ValidationError, match=r"call segment_file\(path\)"):
         seg.segment(np.zeros((3, 4, 3), np.uint8))
+
+
+def _camera_folders(tmp_path, layout):
+    """Two cameras' photos cam0/000001.png, cam1/000001.png; masks in ``layout`` ('flat' or 'per-camera')."""
+    photos, masks = tmp_path / "photos", tmp_path / "masks"
+    for cam, value in (("cam0", 1), ("cam1", 2)):
+        (photos / cam).mkdir(parents=True)
+        write_image(photos / cam / "000001.png", np.zeros((3, 4, 3), np.uint8))
+        target = masks / cam / "000001.png" if layout == "per-camera" else masks / "000001.png"
+        target.parent.mkdir(parents=True, exist_ok=True)
+        write_mask(target, np.full((3, 4), value))
+    return photos, masks
+
+
+def test_per_camera_mask_folders_match_by_relative_path(tmp_path):
+    photos, masks = _camera_folders(tmp_path, "per-camera")
+    seg = MaskFolderSegmenter(masks, class_map=ClassMap(("background", "a", "b")))
+    assert seg.segment_file(photos / "cam0" / "000001.png").labels.max() == 1
+    assert seg.segment_file(photos / "cam1" / "000001.png").labels.max() == 2
+    assert seg.mask_paths([photos / "cam0" / "000001.png", photos / "cam1" / "000001.png"]) == \
+        [masks / "cam0" / "000001.png", masks / "cam1" / "000001.png"]
+    # an image outside both camera folders: its stem finds two masks, which is an error
+    with pytest.raises(ValidationError, match=r"several masks of stem '000001'.*'cam0/000001.png', 'cam1/000001.png'"):
+        seg.mask_path(tmp_path / "other" / "000001.png")
+
+
+def test_one_flat_mask_for_two_cameras_images_is_an_error(tmp_path):
+    photos, masks = _camera_folders(tmp_path, "flat")
+    seg = MaskFolderSegmenter(masks, class_map=ClassMap(("background", "a", "b")))
+    with pytest.raises(ValidationError, match=r"000001.png would label both .*cam0/000001.png and .*cam1/000001.png"):
+        seg.mask_paths([photos / "cam0" / "000001.png", photos / "cam1" / "000001.png"])
+
+
+def test_transfer_refuses_one_mask_for_two_cameras(tmp_path):
+    from crossdomain.core import PinholeCamera, PointCloud, Rigid3
+    from crossdomain.transfer.labels import transfer_labels
+
+    photos, masks = _camera_folders(tmp_path, "flat")
+    cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+
+    class View:
+        def __init__(self, name):
+            self.name, self.camera, self.cam_from_world = name, cam, Rigid3.identity()
+
+    seg = MaskFolderSegmenter(masks, class_map=ClassMap(("background", "a", "b")))
+    with pytest.raises(ValidationError, match="would label both"):
+        transfer_labels(PointCloud([[0.0, 0.0, 2.0], [0.1, 0.0, 2.0]]), [View("cam0/000001.png"), View("cam1/000001.png")], seg,
+                        images=photos, progress=False)

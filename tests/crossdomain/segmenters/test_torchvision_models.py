@@ -196,3 +196,24 @@ def test_checkpoints_without_batchnorm_counters_load(tmp_path, lraspp):
     torch.save(state, weights)
     with pytest.raises(FileFormatError, match=r"1 missing \(e.g. \['classifier.cbr.0.weight'\]\)"):
         TorchvisionSegmenter("lraspp_mobilenet_v3_large", weights=weights, class_map=CLASSES)
+
+
+def test_a_text_file_as_weights_says_what_file_was_expected(tmp_path, capsys):
+    from crossdomain.cli.main import main
+    from crossdomain.core import PinholeCamera, Rigid3
+    from crossdomain.io import write_image
+    from crossdomain.io.cameras import Rig, RigView, write_rig
+
+    write_image(tmp_path / "a.png", np.zeros((4, 6, 3), np.uint8))
+    cam = PinholeCamera(width=6, height=4, fx=5.0, fy=5.0, cx=2.5, cy=1.5)
+    write_rig(tmp_path / "r.json", Rig((RigView("a.png", cam, Rigid3.identity()),)))
+    notes = tmp_path / "weights.txt"
+    notes.write_text("learning rate 0.01\nepochs 5\n")
+    with pytest.raises(FileFormatError, match="not a torch weights file; expected a PyTorch state dict") as err:
+        TorchvisionSegmenter("lraspp_mobilenet_v3_large", weights=notes)
+    assert "weights_only" not in str(err.value)
+    code = main(["transfer", "--cloud", str(tmp_path / "c.ply"), "--rig", str(tmp_path / "r.json"),
+                 "--images", str(tmp_path), "--out", str(tmp_path / "o.ply"), "--no-progress",
+                 "--segmenter", f"torchvision:lraspp_mobilenet_v3_large:{notes}", "--classes", "bg,a"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "expected a PyTorch state dict" in err[0] and "weights_only" not in err[0]
