@@ -10,7 +10,8 @@ import click
 from crossdomain.cli.options import parse_classes, read_views
 
 SPEC_HELP = (
-    "Segmenter SPEC: masks:DIR (one mask PNG per photo, same file stem, pixel value = class id), "
+    "Segmenter SPEC: masks:DIR (one mask PNG per photo, at the photo's relative path or with its file stem, "
+    "pixel value = class id), "
     "torchvision:NAME[:WEIGHTS_FILE|pretrained] (e.g. torchvision:deeplabv3_resnet50:weights.pt), "
     "pixel-rf:MODEL_FILE (a trained pixel classifier), python:MODULE:CALLABLE."
 )
@@ -80,7 +81,8 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
         table = VoteTable.load(votes_path)
         table.check(cloud.xyz, segmenter.class_map, views, name=f"--votes {votes_path}")
     resumed = len(table.views_done) if table is not None else 0
-    config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, min_votes=min_votes, weighting=weighting)
+    config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, min_votes=min_votes,
+                            weighting=weighting)
     res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table, progress=progress)
     if votes_path is not None:
         res.table.save(votes_path)

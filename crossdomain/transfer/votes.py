@@ -69,16 +69,18 @@ def view_fingerprint(view: Any) -> str:
 
 
 def _plain(value: Any) -> Any:
+    """JSON-able form of camera parameters; floats as exact hex strings."""
     if isinstance(value, dict):
         return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_plain(v) for v in np.asarray(value, dtype=object).ravel().tolist()] \
-            if isinstance(value, np.ndarray) else [_plain(v) for v in value]
-    if isinstance(value, (np.floating, float)):
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, (float, np.floating)):
         return float(value).hex()
-    if isinstance(value, (np.integer, int, bool, str)) or value is None:
-        return value.item() if isinstance(value, np.generic) else value
-    return repr(value)
+    if isinstance(value, np.generic):
+        return value.item()
+    return value if value is None or isinstance(value, (bool, int, str)) else repr(value)
 
 
 @dataclass(eq=False)
