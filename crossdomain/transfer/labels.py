@@ -127,8 +127,9 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
 
     Views whose names ``table.views_done`` already lists are skipped, so a saved table resumes
     where it stopped; the table is checked first (:meth:`VoteTable.check`: same cloud, class
-    names and, for the views it holds, the same camera and pose) and a mismatch is an error. When ``instances`` is a list, the instance masks of each segmentation are
-    lifted to the points too and appended to it (see :mod:`crossdomain.transfer.instances`).
+    names and, for the views it holds, the same camera and pose) and a mismatch is an error.
+    When ``instances`` is a list, the instance masks of each segmentation are lifted to the
+    points too and appended to it (see :mod:`crossdomain.transfer.instances`).
 
     ``views`` are objects with ``name``, ``camera`` and ``cam_from_world`` (``crossdomain.io.cameras.RigView``,
     synthetic views, ...). ``images`` is a folder holding ``view.name`` files or a mapping from
@@ -213,8 +214,6 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     """
     if table is None:
         table = VoteTable(len(cloud), len(segmenter.class_map))
-    else:
-        table.check(cloud.xyz, segmenter.class_map, views)
     normals = cloud.fields.get("normals")
     lifted: list = []
     reports = accumulate_views(table, cloud.xyz, views, segmenter, images, config=config, normals=normals,
