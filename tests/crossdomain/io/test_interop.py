@@ -295,3 +295,22 @@ def test_e57_refuses_non_finite_intensity_with_a_validation_error(tmp_path, bad)
     with pytest.raises(ValidationError, match="intensity"):
         write_cloud(cloud, tmp_path / "a.e57")
     assert not (tmp_path / "a.e57").exists()
+
+
+def test_las_template_format_gains_rgb_only_when_the_cloud_has_colours(tmp_path):
+    import laspy
+
+    header = laspy.LasHeader(point_format=1, version="1.2")
+    header.offsets, header.scales = [0.0, 0.0, 0.0], [0.0001] * 3
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = np.array([[0.1, 0.2, 0.3], [1.0, 2.0, 3.0]]).T
+    las.write(str(tmp_path / "t.las"))
+    plain = PointCloud([[0.1, 0.2, 0.3], [1.0, 2.0, 3.0]])
+    coloured = PointCloud(plain.xyz, {"colors": np.array([[255, 0, 0], [0, 0, 255]], np.uint8)})
+    path = write_cloud(plain, tmp_path / "a.las", las_template=tmp_path / "t.las")
+    assert laspy.read(str(path)).header.point_format.id == 1
+    path = write_cloud(coloured, tmp_path / "b.las", las_template=tmp_path / "t.las")
+    assert laspy.read(str(path)).header.point_format.id == 3
+    assert read_cloud(path).fields["colors"].tolist() == [[255, 0, 0], [0, 0, 255]]
+    with pytest.raises(ValidationError, match="las_template: .*missing.las is not a readable LAS/LAZ file"):
+        write_cloud(plain, tmp_path / "c.las", las_template=tmp_path / "missing.las")

@@ -89,3 +89,11 @@ def test_loading_a_file_that_is_not_a_vote_table_says_what_was_expected(tmp_path
     np.savez(tmp_path / "other.npz", a=np.zeros(3))
     with pytest.raises(FileFormatError, match="not a vote table"):
         VoteTable.load(tmp_path / "other.npz")
+
+
+def test_a_table_without_fingerprints_is_refused_in_one_line(tmp_path):
+    np.savez(tmp_path / "v1.npz", votes=np.zeros((3, 2)), views=np.zeros(3, np.int32), views_done=np.array(["a"]),
+             format=np.array("crossdomain.VoteTable/1"))
+    with pytest.raises(FileFormatError, match="older crossdomain, without the fingerprints") as err:
+        VoteTable.load(tmp_path / "v1.npz")
+    assert "\n" not in str(err.value)
