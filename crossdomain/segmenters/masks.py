@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -28,28 +29,31 @@ from crossdomain.segmenters.classes import load_class_map
 CLASS_MAP_FILES = ("classes.json", "classes.txt")
 
 
-def _index(folder: Path) -> dict[str, list[Path]]:
-    """Masks under ``folder`` (any depth) by relative path without suffix: ``cam0/000001``."""
-    index: dict[str, list[Path]] = {}
+class _MaskIndex(NamedTuple):
+    by_path: dict[str, list[Path]]  # relative path without suffix ("cam0/000001") -> masks
+    by_stem: dict[str, list[Path]]  # file stem -> masks at any depth
+
+
+def _index(folder: Path) -> _MaskIndex:
+    """Masks under ``folder`` (any depth) by relative path without suffix and by stem."""
+    by_path: dict[str, list[Path]] = {}
+    by_stem: dict[str, list[Path]] = {}
     for p in sorted(folder.rglob("*")):
         if p.suffix.lower() in MASK_EXTENSIONS and p.is_file():
-            index.setdefault(p.relative_to(folder).with_suffix("").as_posix(), []).append(p)
-    return index
+            by_path.setdefault(p.relative_to(folder).with_suffix("").as_posix(), []).append(p)
+            by_stem.setdefault(p.stem, []).append(p)
+    return _MaskIndex(by_path, by_stem)
 
 
-def _match(index: dict[str, list[Path]], image_path: str | os.PathLike) -> tuple[list[Path], bool]:
-    """The masks of ``image_path``, and whether they matched by a relative path (not the stem only).
-
-    The longest trailing part of the image's path that names a mask wins (``images/cam0/1.jpg``
-    -> ``cam0/1``); else every mask of the image's stem, at any depth.
-    """
+def _match(index: _MaskIndex, image_path: str | os.PathLike) -> list[Path]:
+    """The masks of ``image_path``: the longest trailing part of its path that names a mask
+    (``images/cam0/1.jpg`` -> ``cam0/1``), else every mask of its stem, at any depth."""
     parts = Path(image_path).with_suffix("").parts
     for k in range(len(parts), 1, -1):
-        found = index.get("/".join(parts[-k:]))
+        found = index.by_path.get("/".join(parts[-k:]))
         if found:
-            return found, True
-    stem = parts[-1] if parts else ""
-    return [p for key, paths in index.items() if key.rsplit("/", 1)[-1] == stem for p in paths], False
+            return found
+    return index.by_stem.get(parts[-1], []) if parts else []
 
 
 class MaskFolderSegmenter(BaseSegmenter):
@@ -107,10 +111,10 @@ class MaskFolderSegmenter(BaseSegmenter):
             Several masks of that stem (``a.png`` and ``a.tif``, or ``cam0/a.png`` and
             ``cam1/a.png`` for an image outside those folders).
         """
-        found, _ = _match(self._masks, image_path)
+        found = _match(self._masks, image_path)
         if not found:
             self._masks = _index(self.folder)  # masks may have been written since
-            found, _ = _match(self._masks, image_path)
+            found = _match(self._masks, image_path)
         stem = Path(image_path).stem
         if not found:
             raise FileNotFoundError(
