@@ -173,6 +173,6 @@ def test_a_text_file_as_weights_says_what_was_expected(survey, capsys):
     weights = survey / "notes.pt"
     weights.write_text("hello\n")
     line = one_line_exit_2(capsys, transfer_args(survey, segmenter=f"torchvision:lraspp_mobilenet_v3_large:{weights}"))
-    assert line.startswith(f"crossdomain: error: {weights}: not a PyTorch weights file (expected a state dict saved "
-                           "with torch.save")
+    assert line.startswith(f"crossdomain: error: {weights}: not a torch weights file; expected a PyTorch state dict "
+                           "saved with torch.save")
     assert "weights_only" not in line and "(101)" not in line
