@@ -116,7 +116,8 @@ def labelled_figure(points_in_world: np.ndarray, labels: np.ndarray, class_map: 
     width = max(image.shape[1], 420)
     unlabelled = (205, 205, 205) if colors is not None else tuple(int(v) for v in UNLABELLED_COLOR)
     entries = [(name, tuple(int(v) for v in class_map.colors[k])) for k, name in enumerate(class_map.names)]
-    entries.append(("unlabelled (no label reached it)", unlabelled))
+    if (np.asarray(labels) < 0).any():
+        entries.append(("unlabelled (no label reached it)", unlabelled))
     return stack([text_band(title, width), image, legend_band(entries, width)])
 
 
