@@ -107,8 +107,13 @@ def test_unknown_extension_lists_the_supported_ones(tmp_path):
         with pytest.raises(UnsupportedFormatError) as info:
             call()
         assert "'.obj'" in str(info.value) and all(e in str(info.value) for e in SUPPORTED_EXTENSIONS)
+    (tmp_path / "noext").write_text("0 0 0\n")
     with pytest.raises(UnsupportedFormatError, match="none"):
         read_cloud(tmp_path / "noext")
+    with pytest.raises(FileNotFoundError, match="nothing: no such file"):  # missing beats unknown extension
+        read_cloud(tmp_path / "nothing")
+    with pytest.raises(IsADirectoryError, match="is a folder, expected a point-cloud file"):
+        read_cloud(tmp_path)
 
 
 @pytest.mark.parametrize("ext", sorted(set(SUPPORTED_EXTENSIONS)))
