@@ -66,6 +66,8 @@ def in_cli_terms(message: str, argv: Sequence[str]) -> str:
     --------
     >>> in_cli_terms("min_agreement: expected a value in [0, 1]; or pass class_map", ["transfer", "--cloud", "a.las"])
     '--min-agreement: expected a value in [0, 1]; or pass --classes'
+    >>> in_cli_terms("data/class_map.json: no such file", ["transfer"])
+    'data/class_map.json: no such file'
     """
     command: click.Command = app
     ctx = click.Context(app)
@@ -80,7 +82,8 @@ def in_cli_terms(message: str, argv: Sequence[str]) -> str:
              for p in command.params if isinstance(p, click.Option) and p.name}
     for python_name, option in [*PYTHON_NAMES.items(), *((n, n) for n in flags if "_" in n)]:
         if option in flags:
-            message = re.sub(rf"(?<![\w-]){re.escape(python_name)}(?![\w])", flags[option], message)
+            # a whole word, not part of a path or file name (data/class_map.json stays as it is)
+            message = re.sub(rf"(?<![\w\-/\\.]){re.escape(python_name)}(?![\w/\\]|\.\w)", flags[option], message)
     return message
 
 
