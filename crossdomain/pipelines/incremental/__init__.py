@@ -1,0 +1,19 @@
+"""Incremental instance segmentation over a sequence of registered scans (Algorithm 1 of the
+disaster-site paper): :class:`InstanceMap` and the scan-sequence driver behind
+``crossdomain incremental``. See :mod:`crossdomain.pipelines.incremental.map` and
+docs/incremental.md.
+"""
+
+from __future__ import annotations
+
+from crossdomain._lazy import lazy_exports
+
+_EXPORTS = {
+    "IncrementalConfig": "crossdomain.pipelines.incremental.map",
+    "InstanceMap": "crossdomain.pipelines.incremental.map",
+    "ScanReport": "crossdomain.pipelines.incremental.map",
+}
+
+__all__ = sorted(_EXPORTS)
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
