@@ -97,6 +97,7 @@ class ScanReport:
     joined : ids of existing instances that received points.
     merges : (kept, merged) id pairs, in the order they happened.
     seconds : wall time of the instance step.
+    new_rows : (points_new,) int64 rows of ``points_in_scan`` that became map points, in map order.
     """
 
     scan: int
@@ -111,6 +112,7 @@ class ScanReport:
     joined: tuple[int, ...]
     merges: tuple[tuple[int, int], ...]
     seconds: float
+    new_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
 
     def row(self) -> dict:
         """The report as one flat CSV row."""
@@ -198,6 +200,7 @@ class InstanceMap:
         self._instances = _Grow(_INSTANCE_COLUMNS)
         self._voxels = VoxelTable()
         self._cells = VoxelTable()
+        self._updated = np.zeros(0, np.int64)
 
     # --- read access --------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -278,9 +281,10 @@ class InstanceMap:
         if not isinstance(world_from_scan, Rigid3):
             world_from_scan = Rigid3.from_matrix(world_from_scan, name="world_from_scan")
         n_in = len(points)
+        input_rows = np.arange(n_in)
         if cfg.crop_m is not None:
             inside = (np.abs(points) <= cfg.crop_m).all(axis=1)
-            points, lab = points[inside], lab[inside]
+            points, lab, input_rows = points[inside], lab[inside], input_rows[inside]
         n_crop = len(points)
         if self.origin is None:
             self.origin = world_from_scan.translation.copy()
@@ -292,6 +296,7 @@ class InstanceMap:
         scan = self.scans
         self.scans += 1
         self.names.append(str(name))
+        self._updated = np.zeros(0, np.int64)
         if fresh.size == 0:
             return ScanReport(scan, str(name), n_in, n_crop, 0, 0, 0, 0, (), (), (), time.perf_counter() - t0)
         # insert the new points
@@ -306,7 +311,8 @@ class InstanceMap:
         self._voxels.put(keys[fresh], rows_new)
         self._cells.push_chain(pack_cells(local[fresh], np.zeros(3), cfg.radius_m, "points_in_scan"), start, p["next"])
         report = _single_threaded(self._assign, rows_new, scan)
-        return ScanReport(scan, str(name), n_in, n_crop, n_new, *report, time.perf_counter() - t0)
+        return ScanReport(scan, str(name), n_in, n_crop, n_new, *report, time.perf_counter() - t0,
+                          new_rows=input_rows[fresh])
 
     def _query(self, rows: np.ndarray):
         c = self._cells
@@ -356,6 +362,7 @@ class InstanceMap:
         defined = feats["valid"][pca_loc] & (feats["linearity"][pca_loc] <= cfg.max_linearity)
         normals[~defined] = np.nan
         p["normals"][local_rows[pca_loc]] = normals
+        self._updated = local_rows[redo_loc]  # older points whose normals changed (for the journal)
         # links: from the rows of the new points only
         r_loc = np.repeat(np.arange(n_a), np.diff(ptr_n))
         keep = r_loc != loc_n
@@ -477,6 +484,39 @@ class InstanceMap:
             m._voxels.put(pack_cells(local, np.zeros(3), config.voxel_size_m, where), np.arange(n))
             m._cells.push_chain(pack_cells(local, np.zeros(3), config.radius_m, where), 0, p["next"])
         return m
+
+    def last_scan_delta(self, first_point: int) -> dict[str, np.ndarray]:
+        """What the last :meth:`add_scan` changed in the point arrays: the rows from
+        ``first_point`` on and the older rows whose normals it updated (``updated_rows``,
+        ``updated_normals``). With :meth:`to_arrays` ``(first_point=len(map))`` as the head,
+        :meth:`from_journal` replays such deltas into the same map."""
+        p = self._points
+        out = {f"point_{k}": p.view(k)[first_point:].copy() for k in ("xyz", "labels", "instance", "normals", "scan")}
+        old = self._updated[self._updated < first_point]
+        out["updated_rows"] = old.copy()
+        out["updated_normals"] = p["normals"][old].copy()
+        return out
+
+    @classmethod
+    def from_journal(cls, head: dict[str, np.ndarray], deltas: list[dict[str, np.ndarray]], *,
+                     where: str = "journal") -> "InstanceMap":
+        """Rebuild a map from a head (:meth:`to_arrays` without points) and the deltas of its
+        scans in order (:meth:`last_scan_delta`)."""
+        arrays = dict(head)
+        cols = {}
+        for k in ("xyz", "labels", "instance", "normals", "scan"):
+            cols[k] = [d[f"point_{k}"] for d in deltas]
+        sizes = np.cumsum([0] + [len(c) for c in cols["xyz"]])
+        normals = np.concatenate(cols["normals"]) if deltas else np.zeros((0, 3), np.float32)
+        for d, end in zip(deltas, sizes[1:]):
+            rows = d["updated_rows"]
+            if rows.size and rows.max() >= end:
+                raise FileFormatError(f"{where}: a delta updates row {rows.max()} beyond the {end:,} points before it")
+            normals[rows] = d["updated_normals"]
+        for k in ("xyz", "labels", "instance", "scan"):
+            arrays[f"point_{k}"] = np.concatenate(cols[k]) if deltas else head[f"point_{k}"][:0]
+        arrays["point_normals"] = normals
+        return cls.from_arrays(arrays, where=where)
 
     def save(self, path: str | Path) -> Path:
         """Write the map to one ``.npz`` file, atomically."""

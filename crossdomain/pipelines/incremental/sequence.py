@@ -1,0 +1,377 @@
+"""A folder of scans and their poses through an :class:`InstanceMap`, resumable after a crash.
+
+Scans are PLY / LAS / LAZ / PCD files with a ``labels`` field, or KITTI ``.bin`` files with
+SemanticKITTI ``.label`` files beside them (or in ``../labels``), taken in file-name order.
+Poses are KITTI ``poses.txt`` (12 numbers a line, ``world_from_scan`` row-major; a 13th leading
+number, a timestamp, is dropped) or a CSV of ``name`` + 16 numbers (4 x 4 row-major). For
+SemanticKITTI, whose poses are camera-0 poses, give its ``calib.txt``: the pose of velodyne scan
+j becomes ``inv(Tr) @ P_j @ Tr``.
+
+The output folder gets ``map.ply``, ``instances.csv``, ``scans.csv`` and ``state/``: a head
+(instances, union-find, reports) and one delta per scan (its new points and the normals it
+updated), each written atomically after every scan, so that a run killed at any moment
+resumes where it stopped and ends with the same map, instance ids included.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from crossdomain.core.errors import FileFormatError, ValidationError
+from crossdomain.core.rigid import Rigid3
+from crossdomain.pipelines.incremental.map import IncrementalConfig, InstanceMap, ScanReport
+
+SCAN_EXTENSIONS = (".bin", ".las", ".laz", ".pcd", ".ply")
+INSTANCE_COLUMNS = ("id", "class", "points", "min_x", "min_y", "min_z", "max_x", "max_y", "max_z",
+                    "first_scan", "last_scan")
+
+
+def list_scans(scans_dir: str | os.PathLike) -> list[Path]:
+    """The scan files of a folder in file-name order.
+
+    Raises
+    ------
+    FileNotFoundError, ValidationError
+        No such folder, or no scan in it, or scans of several formats.
+    """
+    folder = Path(scans_dir)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"SCANS_DIR: {folder}: no such folder")
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in SCAN_EXTENSIONS)
+    if not files:
+        raise ValidationError(f"SCANS_DIR: {folder} holds no scan ({', '.join(SCAN_EXTENSIONS)})")
+    kinds = sorted({p.suffix.lower() for p in files})
+    if len(kinds) > 1:
+        raise ValidationError(f"SCANS_DIR: {folder} mixes scan formats {kinds}; keep one per folder")
+    return files
+
+
+def read_scan(path: str | os.PathLike, *, truth_field: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(points_in_scan (N, 3) float64, labels (N,) int32, truth (N,) int64 or None) of one scan."""
+    from crossdomain.io.clouds import read_cloud
+    cloud = read_cloud(path)
+    if "labels" not in cloud.fields:
+        hint = " (no .label file beside it or in ../labels)" if Path(path).suffix.lower() == ".bin" else ""
+        raise ValidationError(f"{path}: no 'labels' field{hint}; fields: {sorted(cloud.fields) or 'none'}")
+    truth = None
+    if truth_field is not None:
+        if truth_field not in cloud.fields:
+            raise ValidationError(f"--truth-field: {path} has no field {truth_field!r}; fields: {sorted(cloud.fields)}")
+        truth = np.asarray(cloud.fields[truth_field]).astype(np.int64)
+    return cloud.xyz, np.asarray(cloud.fields["labels"]).astype(np.int32), truth
+
+
+def read_calib_tr(path: str | os.PathLike) -> Rigid3:
+    """``Tr`` (velodyne -> camera 0) of a KITTI odometry ``calib.txt``."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"--calib: {path}: no such file")
+    for line in path.read_text().splitlines():
+        key, _, values = line.partition(":")
+        if key.strip() == "Tr":
+            try:
+                numbers = [float(v) for v in values.split()]
+            except ValueError:
+                raise FileFormatError(f"{path}: the Tr line holds something that is no number") from None
+            if len(numbers) != 12:
+                raise FileFormatError(f"{path}: Tr has {len(numbers)} numbers, expected 12 (3 x 4 row-major)")
+            return Rigid3.from_matrix(np.reshape(numbers, (3, 4)), name=f"{path}: Tr")
+    raise FileFormatError(f"{path}: no 'Tr:' line (a KITTI odometry calib.txt has one)")
+
+
+def read_poses(path: str | os.PathLike, *, calib_tr: Rigid3 | None = None) -> list[Rigid3] | dict[str, Rigid3]:
+    """Poses ``world_from_scan`` from KITTI ``poses.txt`` (a list) or a name + 4x4 CSV (a dict).
+
+    With ``calib_tr`` (SemanticKITTI's velodyne-to-camera ``Tr``) each camera pose P becomes
+    ``inv(Tr) @ P @ Tr``, the velodyne scan's pose in the frame of the first scan's velodyne.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = Path(tempfile.mkdtemp()) / "poses.txt"
+    >>> _ = p.write_text("1 0 0 0 0 1 0 0 0 0 1 0\\n1 0 0 2 0 1 0 0 0 0 1 0\\n")
+    >>> [t.translation.tolist() for t in read_poses(p)]
+    [[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]]
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"--poses: {path}: no such file")
+    text = path.read_text()
+    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise FileFormatError(f"{path}: no pose in it")
+
+    def conj(t: Rigid3) -> Rigid3:
+        return t if calib_tr is None else calib_tr.inverse() @ t @ calib_tr
+
+    if "," in lines[0][1]:
+        out: dict[str, Rigid3] = {}
+        for number, ln in lines:
+            cells = [c.strip() for c in ln.split(",")]
+            if number == lines[0][0] and cells[0].lower() in ("name", "scan"):
+                continue
+            if len(cells) != 17:
+                raise FileFormatError(f"{path}:{number}: expected name + 16 numbers (4 x 4 row-major), got {len(cells)} cells")
+            try:
+                m = np.array([float(c) for c in cells[1:]]).reshape(4, 4)
+            except ValueError:
+                raise FileFormatError(f"{path}:{number}: a matrix entry is no number") from None
+            out[cells[0]] = conj(Rigid3.from_matrix(m, name=f"{path}:{number}"))
+        return out
+    poses = []
+    for number, ln in lines:
+        try:
+            values = [float(v) for v in ln.split()]
+        except ValueError:
+            raise FileFormatError(f"{path}:{number}: a pose entry is no number") from None
+        if len(values) == 13:  # a leading timestamp or frame number
+            values = values[1:]
+        if len(values) != 12:
+            raise FileFormatError(f"{path}:{number}: expected 12 numbers (3 x 4 row-major world_from_scan), "
+                                  f"got {len(values)}")
+        poses.append(conj(Rigid3.from_matrix(np.reshape(values, (3, 4)), name=f"{path}:{number}")))
+    return poses
+
+
+def poses_for(scans: Sequence[Path], poses: list[Rigid3] | dict[str, Rigid3], *, where: str = "--poses") -> list[Rigid3]:
+    """One pose per scan: by name (CSV; file name or stem), by frame number (KITTI files named
+    000123.bin take line 123) or else by order."""
+    if isinstance(poses, dict):
+        out = []
+        for s in scans:
+            key = s.name if s.name in poses else s.stem
+            if key not in poses:
+                raise ValidationError(f"{where}: no pose for scan {s.name} (the CSV names {len(poses)} scans)")
+            out.append(poses[key])
+        return out
+    if all(s.stem.isdigit() for s in scans):
+        frames = [int(s.stem) for s in scans]
+        if max(frames) >= len(poses):
+            raise ValidationError(f"{where}: {len(poses)} poses, but a scan is frame {max(frames)}")
+        return [poses[f] for f in frames]
+    if len(poses) != len(scans):
+        raise ValidationError(f"{where}: {len(poses)} poses for {len(scans)} scans")
+    return list(poses)
+
+
+@dataclass
+class SequenceResult:
+    """The map after the last scan, the report of every scan, and the truth per map point
+    (when the scans carry it)."""
+
+    map: InstanceMap
+    reports: list[dict] = field(default_factory=list)
+    truth: np.ndarray | None = None
+    resumed_from: int = 0
+
+
+def _savez(path: Path, arrays: dict) -> None:
+    from crossdomain.io.atomic import write_atomic
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+    write_atomic(path, write)
+
+
+def _load_npz(path: Path) -> dict:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise FileFormatError(f"{path}: unreadable map state ({exc}); delete {path.parent} to start over") from None
+
+
+def _resume(state: Path, config: IncrementalConfig) -> tuple[InstanceMap, list[dict], np.ndarray | None]:
+    from crossdomain.io.config import config_to_dict
+    head = _load_npz(state / "head.npz")
+    meta = json.loads(str(head["meta"]))
+    if meta["config"] != config_to_dict(config):
+        raise ValidationError(f"--resume: {state} was made with another config {meta['config']}; "
+                              f"this run has {config_to_dict(config)}")
+    deltas = []
+    for k in range(int(meta["scans"])):
+        p = state / f"scan_{k:06d}.npz"
+        if not p.is_file():
+            raise FileFormatError(f"{p}: missing; the map state in {state} is incomplete")
+        deltas.append(_load_npz(p))
+    m = InstanceMap.from_journal(head, deltas, where=str(state))
+    truth = np.concatenate([d["truth"] for d in deltas]) if deltas and all("truth" in d for d in deltas) else None
+    return m, json.loads(str(head["reports"])), truth
+
+
+def run_sequence(scans: Sequence[str | os.PathLike], world_from_scan: Sequence[Rigid3], out_dir: str | os.PathLike, *,
+                 config: IncrementalConfig = IncrementalConfig(), resume: bool = False, truth_field: str | None = None,
+                 labeller: Callable[[Path, np.ndarray], np.ndarray] | None = None,
+                 progress: bool = True) -> SequenceResult:
+    """Feed scans (files) with their poses into an instance map, saving the state after each.
+
+    Parameters
+    ----------
+    scans : scan files, in order.
+    world_from_scan : one pose per scan.
+    out_dir : output folder (created). Without ``resume`` it must hold no earlier map state.
+    config : the map's settings.
+    resume : continue from the state in ``out_dir`` (scans already in it are skipped).
+    truth_field : a per-point field of ground-truth instances in the scans (kept per map point).
+    labeller : online labelling: called as ``labeller(scan_path, points_in_scan)`` and
+        returning (N,) int labels, used instead of the scan's own (see :func:`photo_labeller`).
+    progress : show a progress bar over the scans.
+    """
+    from tqdm.auto import tqdm
+
+    from crossdomain.io.config import config_to_dict
+
+    scans = [Path(s) for s in scans]
+    if len(world_from_scan) != len(scans):
+        raise ValidationError(f"world_from_scan: {len(world_from_scan)} poses for {len(scans)} scans")
+    out = Path(out_dir)
+    state = out / "state"
+    state.mkdir(parents=True, exist_ok=True)
+    done = 0
+    truth_parts: list[np.ndarray] | None = [] if truth_field is not None else None
+    if (state / "head.npz").is_file():
+        if not resume:
+            raise ValidationError(f"--out: {out} holds the map state of an earlier run; pass --resume to continue "
+                                  "it or choose another folder")
+        m, reports, truth0 = _resume(state, config)
+        done = m.scans
+        if done > len(scans):
+            raise ValidationError(f"--resume: the state holds {done} scans, the sequence only {len(scans)}")
+        if [s.name for s in scans[:done]] != m.names:
+            raise ValidationError(f"--resume: the state's scans {m.names[:3]}... are not the first of this sequence")
+        if truth_parts is not None:
+            if truth0 is None and done:
+                raise ValidationError("--truth-field: the state to resume was made without it")
+            truth_parts = [truth0] if truth0 is not None else []
+    else:
+        m, reports = InstanceMap(config), []
+    for k in tqdm(range(done, len(scans)), desc="scans", unit="scan", disable=not progress,
+                  initial=done, total=len(scans)):
+        path = scans[k]
+        points, labels, truth = read_scan(path, truth_field=truth_field)
+        if labeller is not None:
+            labels = np.asarray(labeller(path, points))
+        first = len(m)
+        report = m.add_scan(points, labels, world_from_scan[k], name=path.name)
+        reports.append(report.row())
+        delta = m.last_scan_delta(first)
+        if truth_parts is not None:
+            delta["truth"] = truth[report.new_rows]
+            truth_parts.append(delta["truth"])
+        _savez(state / f"scan_{k:06d}.npz", delta)
+        head = m.to_arrays(first_point=len(m))
+        head["reports"] = np.array(json.dumps(reports))
+        _savez(state / "head.npz", head)
+    write_outputs(m, out, reports)
+    json_config = out / "config.json"
+    from crossdomain.io.atomic import write_atomic
+    write_atomic(json_config, lambda tmp: tmp.write_text(json.dumps(config_to_dict(config), indent=2) + "\n"))
+    truth_all = np.concatenate(truth_parts) if truth_parts else (np.zeros(0, np.int64) if truth_parts is not None else None)
+    return SequenceResult(m, reports, truth_all, done)
+
+
+def _csv_text(rows: list[dict] | list[list], header: Sequence[str]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow([r[h] for h in header] if isinstance(r, dict) else r)
+    return buf.getvalue()
+
+
+def write_outputs(m: InstanceMap, out_dir: str | os.PathLike, reports: list[dict]) -> None:
+    """``map.ply`` (x y z, ``labels``, ``instance``), ``instances.csv`` and ``scans.csv``."""
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.io.atomic import write_atomic
+    from crossdomain.io.clouds import write_cloud
+
+    out = Path(out_dir)
+    write_cloud(PointCloud(m.points_in_world, {"labels": m.labels, "instance": m.instance_ids}), out / "map.ply")
+    inst = m.instances()
+    rows = [[int(i), int(c), int(n), *np.round(lo, 4).tolist(), *np.round(hi, 4).tolist(), int(f), int(last)]
+            for i, c, n, lo, hi, f, last in zip(inst["id"], inst["label"], inst["points"], inst["bbox_min"],
+                                                inst["bbox_max"], inst["first_scan"], inst["last_scan"])]
+    write_atomic(out / "instances.csv", lambda tmp: tmp.write_text(_csv_text(rows, INSTANCE_COLUMNS)))
+    header = list(reports[0]) if reports else list(ScanReport(0, "", 0, 0, 0, 0, 0, 0, (), (), (), 0.0).row())
+    write_atomic(out / "scans.csv", lambda tmp: tmp.write_text(_csv_text(reports, header)))
+
+
+def photo_labeller(segmenter: Any, camera: Any, cam_from_scan: Rigid3, photos: dict[str, Any] | str | os.PathLike, *,
+                   config: Any = None) -> Callable[[Path, np.ndarray], np.ndarray]:
+    """Online labelling: each scan's labels from the photo taken at its pose (label transfer).
+
+    Parameters
+    ----------
+    segmenter : any segmenter (``crossdomain.segmenters.get_segmenter(spec)``) or
+        :class:`~crossdomain.transfer.PrecomputedSegmentations` keyed by scan stem.
+    camera : the camera (PinholeCamera) on the robot.
+    cam_from_scan : scanner frame -> camera frame (the mount).
+    photos : folder with one image per scan (same stem, any image extension), or a mapping
+        from scan stem to an (H, W, 3) uint8 RGB array.
+    config : :class:`~crossdomain.transfer.TransferConfig` (its defaults when None).
+
+    Returns
+    -------
+    ``labeller(scan_path, points_in_scan) -> (N,) int32`` for :func:`run_sequence` or
+    :func:`label_scan`; -1 where the photo does not see the point.
+    """
+    def labeller(scan_path: Path, points_in_scan: np.ndarray) -> np.ndarray:
+        stem = Path(scan_path).stem
+        return label_scan(points_in_scan, _photo(photos, stem), camera=camera, cam_from_scan=cam_from_scan,
+                          segmenter=segmenter, name=stem, config=config)
+    return labeller
+
+
+def _photo(photos: Any, stem: str) -> Any:
+    if isinstance(photos, dict):
+        if stem not in photos:
+            raise ValidationError(f"photos: none for scan {stem!r}")
+        return photos[stem]
+    folder = Path(photos)
+    found = sorted(p for p in folder.glob(f"{stem}.*") if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".tif", ".tiff"))
+    if not found:
+        raise FileNotFoundError(f"--photos: no image {stem}.png/.jpg in {folder}")
+    from crossdomain.io.images import read_image
+    return read_image(found[0])
+
+
+@dataclass(frozen=True)
+class _View:
+    name: str
+    camera: Any
+    cam_from_world: Rigid3
+
+
+def label_scan(points_in_scan: Any, image: Any, *, camera: Any, cam_from_scan: Rigid3, segmenter: Any,
+               name: str = "photo", config: Any = None) -> np.ndarray:
+    """Semantic labels of one scan from one photo: segment it, keep the points the photo sees
+    (z-buffer visibility), take the label at their pixels (:func:`crossdomain.transfer.transfer_labels`).
+
+    Returns (N,) int32, -1 for points outside the photo or hidden in it.
+
+    Examples
+    --------
+    >>> from crossdomain.core.camera import PinholeCamera
+    >>> from crossdomain.transfer import PrecomputedSegmentations
+    >>> cam = PinholeCamera(width=4, height=4, fx=4.0, fy=4.0, cx=1.5, cy=1.5)
+    >>> seg = PrecomputedSegmentations(("bg", "wall"), {"s": np.ones((4, 4), np.int32)})
+    >>> label_scan(np.array([[0.0, 0, 5], [0, 0, -5]]), None, camera=cam, cam_from_scan=Rigid3.identity(),
+    ...            segmenter=seg, name="s").tolist()
+    [1, -1]
+    """
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.transfer.labels import TransferConfig, transfer_labels
+    config = TransferConfig() if config is None else config
+    images = None if image is None else {name: np.asarray(image)}
+    res = transfer_labels(PointCloud(points_in_scan), [_View(name, camera, cam_from_scan)], segmenter,
+                          images=images, config=config, progress=False)
+    return res.cloud.fields["labels"].astype(np.int32)
