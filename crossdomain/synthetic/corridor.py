@@ -7,8 +7,10 @@ its ground-truth semantic class and object instance, and every scan its pose.
 
 The corridor runs along +x, 4 m wide, 3 m high. Its walls come in segments with 1 m door
 openings between them (so one side holds several wall instances), box columns stand against
-the walls, beams cross under the ceiling and split it into slabs, debris boxes lie on the
-ground. The scene repeats every 12 m, so any length can be scanned.
+the walls, beams 0.6 m wide cross under the ceiling between slabs, debris boxes lie on the
+ground. Neighbouring objects of one class never touch (wall segments 1 m apart, slabs 0.6 m
+apart above the beams), so every ground-truth instance is a surface of its own. The scene
+repeats every 12 m, so any length can be scanned.
 """
 
 from __future__ import annotations
@@ -114,9 +116,9 @@ def corridor_boxes(length_m: float) -> list[Box]:
             c = x0 + 2.5 if side == 1 else x0 + 8.5
             cy = (side * (w - 0.4), side * w)
             boxes.append(Box((c, min(cy), 0.0), (c + 0.4, max(cy), h), COLUMN, next(ids)))
-        # a beam across under the ceiling, a slab between beams
-        boxes.append(Box((x0 + 5.8, -w, h - 0.4), (x0 + 6.2, w, h), BEAM, next(ids)))
-        boxes.append(Box((x0, -w - 0.25, h), (x0 + _PERIOD_M, w + 0.25, h + 0.3), SLAB, next(ids)))
+        # a beam across under the ceiling at the end of each period, a slab between beams
+        boxes.append(Box((x0 + _PERIOD_M - 0.3, -w, h - 0.4), (x0 + _PERIOD_M + 0.3, w, h), BEAM, next(ids)))
+        boxes.append(Box((x0 + 0.3, -w - 0.25, h), (x0 + _PERIOD_M - 0.3, w + 0.25, h + 0.3), SLAB, next(ids)))
         # debris on the ground
         for _ in range(4):
             cx, cy2 = x0 + rng.uniform(0.5, 11.5), rng.uniform(-1.2, 1.2)
