@@ -1,0 +1,101 @@
+"""``crossdomain incremental``: outputs, bad input, and --resume after killing the command."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from crossdomain.cli.main import main
+from crossdomain.io.clouds import read_cloud
+from crossdomain.synthetic.corridor import corridor_sequence
+
+
+@pytest.fixture(scope="module")
+def scans(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("scans")
+    corridor_sequence(n_scans=8, azimuth_step_deg=0.8, seed=2).write(folder)
+    return folder
+
+
+def _rows(path: Path) -> list[dict]:
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_outputs_and_scores(scans, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["incremental", str(scans), "--poses", str(scans / "poses.txt"), "--out", str(out),
+                 "--truth-field", "truth_instance", "--no-progress"]) == 0
+    line = capsys.readouterr().out
+    assert "8 scans" in line and "NMI" in line
+    cloud = read_cloud(out / "map.ply")
+    assert {"labels", "instance"} <= set(cloud.fields)
+    instances = _rows(out / "instances.csv")
+    assert list(instances[0]) == ["id", "class", "points", "min_x", "min_y", "min_z", "max_x", "max_y", "max_z",
+                                  "first_scan", "last_scan"]
+    ids, counts = np.unique(cloud.fields["instance"], return_counts=True)
+    assert {int(r["id"]): int(r["points"]) for r in instances} == dict(zip(ids.tolist(), counts.tolist()))
+    for r in instances:  # bounding boxes hold their points
+        pts = cloud.xyz[cloud.fields["instance"] == int(r["id"])]
+        assert (pts.min(axis=0) >= [float(r[k]) - 1e-4 for k in ("min_x", "min_y", "min_z")]).all()
+        assert (pts.max(axis=0) <= [float(r[k]) + 1e-4 for k in ("max_x", "max_y", "max_z")]).all()
+    reports = _rows(out / "scans.csv")
+    assert [int(r["scan"]) for r in reports] == list(range(8))
+    assert sum(int(r["points_new"]) for r in reports) == len(cloud)
+    import json
+    scores = json.loads((out / "metrics.json").read_text())
+    assert scores["nmi"] > 0.85 and set(scores) >= {"nmi", "ami", "ari", "v_measure"}
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--poses", "nope.txt"], "--poses: nope.txt: no such file"),
+    (["--poses", "{scans}/poses.txt", "--ignore-labels", "a,b"], "--ignore-labels"),
+    (["--poses", "{scans}/poses.txt", "--calib", "{scans}/poses.txt"], "no 'Tr:' line"),
+])
+def test_bad_input_is_one_line_and_exit_2(scans, tmp_path, capsys, extra, message):
+    args = [a.format(scans=scans) for a in extra]
+    assert main(["incremental", str(scans), *args, "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_scans_without_labels_are_refused(tmp_path, capsys):
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.io.clouds import write_cloud
+    write_cloud(PointCloud(np.zeros((3, 3))), tmp_path / "a.ply")
+    (tmp_path / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n")
+    assert main(["incremental", str(tmp_path), "--poses", str(tmp_path / "poses.txt"), "--out",
+                 str(tmp_path / "o"), "--no-progress"]) == 2
+    assert "no 'labels' field" in capsys.readouterr().err
+
+
+def test_resume_after_killing_the_command_gives_the_uninterrupted_map(scans, tmp_path):
+    args = [str(scans), "--poses", str(scans / "poses.txt"), "--no-progress"]
+    assert main(["incremental", *args, "--out", str(tmp_path / "full")]) == 0
+    out = tmp_path / "killed"
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[3]))
+    cmd = [sys.executable, "-m", "crossdomain.cli.main", "incremental", *args, "--out", str(out)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    head = out / "state" / "scan_000002.npz"
+    deadline = time.monotonic() + 300
+    while not head.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "map.ply").exists()  # killed mid-sequence
+    assert main(["incremental", *args, "--out", str(out), "--resume"]) == 0
+    full, resumed = read_cloud(tmp_path / "full" / "map.ply"), read_cloud(out / "map.ply")
+    np.testing.assert_array_equal(full.xyz, resumed.xyz)
+    np.testing.assert_array_equal(full.fields["instance"], resumed.fields["instance"])
+    np.testing.assert_array_equal(full.fields["labels"], resumed.fields["labels"])
+    assert (tmp_path / "full" / "instances.csv").read_text() == (out / "instances.csv").read_text()
+    drop = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
+    assert drop(_rows(tmp_path / "full" / "scans.csv")) == drop(_rows(out / "scans.csv"))
