@@ -143,6 +143,10 @@ def radius_rows(xyz_local, labels, next_in_cell, keys_tab, vals_tab, bits, cell_
     buf_i = np.empty(max(64 * nrows, 1024), np.int64)
     buf_d = np.empty(buf_i.shape[0], np.float64)
     cand = np.empty(1024, np.int64)
+    cx = np.empty(1024, np.float64)
+    cy = np.empty(1024, np.float64)
+    cz = np.empty(1024, np.float64)
+    cl = np.empty(1024, np.int32)
     used = 0
     g = 0
     while g < nrows:
@@ -150,6 +154,17 @@ def radius_rows(xyz_local, labels, next_in_cell, keys_tab, vals_tab, bits, cell_
         while h < nrows and cell[order[h]] == cell[order[g]]:
             h += 1
         cand, nc = _gather(next_in_cell, keys_tab, vals_tab, bits, cell[order[g]], cand)
+        if nc > cx.shape[0]:
+            cx = np.empty(cand.shape[0], np.float64)
+            cy = np.empty(cand.shape[0], np.float64)
+            cz = np.empty(cand.shape[0], np.float64)
+            cl = np.empty(cand.shape[0], np.int32)
+        for c in range(nc):  # the group's candidates side by side: its rows scan them in order
+            j = cand[c]
+            cx[c] = xyz_local[j, 0]
+            cy[c] = xyz_local[j, 1]
+            cz[c] = xyz_local[j, 2]
+            cl[c] = labels[j]
         for t in range(g, h):
             q = order[t]
             row = rows[q]
@@ -167,14 +182,13 @@ def radius_rows(xyz_local, labels, next_in_cell, keys_tab, vals_tab, bits, cell_
             lab = labels[row]
             px, py, pz = xyz_local[row, 0], xyz_local[row, 1], xyz_local[row, 2]
             for c in range(nc):
-                j = cand[c]
-                if j != row and labels[j] == lab:
-                    dx = xyz_local[j, 0] - px
-                    dy = xyz_local[j, 1] - py
-                    dz = xyz_local[j, 2] - pz
+                if cl[c] == lab:
+                    dx = cx[c] - px
+                    dy = cy[c] - py
+                    dz = cz[c] - pz
                     d2 = dx * dx + dy * dy + dz * dz
-                    if d2 <= r2:
-                        buf_i[used] = j
+                    if d2 <= r2 and cand[c] != row:
+                        buf_i[used] = cand[c]
                         buf_d[used] = np.sqrt(d2)
                         used += 1
             if used - start > 2:

@@ -1,0 +1,118 @@
+"""Benchmark: incremental instance segmentation over 200 VLP-16 scans, ours against recomputing.
+
+Data: the synthetic corridor (:mod:`crossdomain.synthetic.corridor`), a VLP-16-like sensor
+(16 beams, 0.2 degree azimuth) moved ``--step`` metres per scan, so that each scan brings about
+6k new points after the 15 m crop and the 0.1 m voxel hash (the paper: 5,742 points per scan).
+
+- ours: :meth:`InstanceMap.add_scan` per scan (crop, voxel hash, neighbours, normals,
+  join / open / merge); wall and CPU time of each scan, points touched, the map's size.
+- peer, the non-incremental way: at scans 1, 50, 100, ... the whole map so far is segmented
+  again from scratch with the field's libraries: Open3D ``estimate_normals`` (radius search,
+  the same 0.5 m), SciPy ``cKDTree.query_pairs`` and ``csgraph.connected_components`` over the
+  pairs of one class whose normals agree (the same rule). Its cost grows with the map; ours
+  must not.
+
+Our per-scan time is printed for scans 1-20 and 181-200; the checks are that the instance
+step stays under 0.1 s per scan and does not grow (last window / first window < 1.5). The
+machine's load is printed, since the 2 cores are shared; CPU time is printed beside wall time.
+
+    python benchmarks/incremental.py [--scans 200] [--step 1.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from crossdomain.metrics import clustering_scores
+from crossdomain.pipelines.incremental import IncrementalConfig, InstanceMap
+from crossdomain.synthetic.corridor import corridor_sequence
+
+TARGET_S = 0.1
+
+
+def load() -> str:
+    avg = " ".join(f"{v:.2f}" for v in os.getloadavg())
+    try:
+        with open("/proc/pressure/cpu") as f:
+            pressure = f.readline().strip()
+    except OSError:
+        pressure = "n/a"
+    return f"load average {avg}; cpu pressure: {pressure}"
+
+
+def recompute(points: np.ndarray, labels: np.ndarray, config: IncrementalConfig) -> tuple[float, int]:
+    """The whole map segmented from scratch (Open3D normals + SciPy pairs and components)."""
+    import open3d as o3d
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    t0 = time.perf_counter()
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamRadius(config.radius_m))
+    normals = np.asarray(pcd.normals)
+    pairs = cKDTree(points).query_pairs(config.radius_m, output_type="ndarray")
+    same = labels[pairs[:, 0]] == labels[pairs[:, 1]]
+    cos = np.abs((normals[pairs[:, 0]] * normals[pairs[:, 1]]).sum(axis=1))
+    keep = same & (cos >= np.cos(np.radians(config.normal_angle_deg)))
+    g = coo_matrix((np.ones(int(keep.sum())), (pairs[keep, 0], pairs[keep, 1])), shape=(len(points),) * 2)
+    n, _ = connected_components(g, directed=False)
+    return time.perf_counter() - t0, n
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scans", type=int, default=200)
+    parser.add_argument("--step", type=float, default=1.5, help="metres between scans")
+    args = parser.parse_args()
+    print(load())
+    t0 = time.perf_counter()
+    seq = corridor_sequence(n_scans=args.scans, step_m=args.step, max_range_m=30.0)
+    print(f"corridor: {args.scans} scans, {np.mean([len(p) for p in seq.points_in_scan]):,.0f} returns per scan "
+          f"(made in {time.perf_counter() - t0:.1f} s)")
+    config = IncrementalConfig()
+    m = InstanceMap(config)
+    m.add_scan(seq.points_in_scan[0][:100], seq.labels[0][:100], seq.world_from_scan[0])  # compile
+    m = InstanceMap(config)
+    wall, cpu, new, touched, size, peer, truth = [], [], [], [], [], [], []
+    checkpoints = {1, 50, 100, 150, args.scans}
+    for k in range(args.scans):
+        c0 = time.process_time()
+        r = m.add_scan(seq.points_in_scan[k], seq.labels[k], seq.world_from_scan[k])
+        truth.append(seq.instance[k][r.new_rows])
+        cpu.append(time.process_time() - c0)
+        wall.append(r.seconds)
+        new.append(r.points_new)
+        touched.append(r.points_touched)
+        size.append(len(m))
+        if k + 1 in checkpoints:
+            s, _ = recompute(m.points_in_world, m.labels, config)
+            peer.append((k + 1, s))
+    scores = clustering_scores(m.instance_ids, np.concatenate(truth))
+    print(f"new points per scan: mean {np.mean(new[1:]):,.0f} (scan 1: {new[0]:,}); map after {args.scans} scans: "
+          f"{size[-1]:,} points, {len(m.instances()['id'])} instances; against the ground truth NMI "
+          f"{scores['nmi']:.3f} AMI {scores['ami']:.3f} ARI {scores['ari']:.3f} V {scores['v_measure']:.3f}")
+    w = 20
+    first, last = np.median(wall[1:1 + w]), np.median(wall[-w:])
+    print(f"ours, median wall per scan: scans 2-{w + 1} {first * 1e3:.1f} ms, last {w} {last * 1e3:.1f} ms "
+          f"(CPU {np.median(cpu[1:1 + w]) * 1e3:.1f} / {np.median(cpu[-w:]) * 1e3:.1f} ms); points touched "
+          f"{np.median(touched[1:1 + w]):,.0f} / {np.median(touched[-w:]):,.0f}")
+    for k, s in peer:
+        ours = wall[k - 1]
+        print(f"scan {k:4d}: map {size[k - 1]:>9,} points  ours {ours * 1e3:7.1f} ms  recompute {s * 1e3:9.1f} ms  "
+              f"ratio {s / ours:7.1f}x")
+    print(load())
+    ok_time = max(first, last) < TARGET_S
+    ok_growth = last / first < 1.5
+    print(f"check: instance step under {TARGET_S} s per scan: {'PASS' if ok_time else 'FAIL'} "
+          f"({max(first, last) * 1e3:.1f} ms)")
+    print(f"check: no growth from scan 1 to {args.scans} (last / first < 1.5): {'PASS' if ok_growth else 'FAIL'} "
+          f"({last / first:.2f})")
+
+
+if __name__ == "__main__":
+    main()
