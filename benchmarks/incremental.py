@@ -16,7 +16,7 @@ Our per-scan time is printed for scans 1-20 and 181-200; the checks are that the
 step stays under 0.1 s per scan and does not grow (last window / first window < 1.5). The
 machine's load is printed, since the 2 cores are shared; CPU time is printed beside wall time.
 
-    python benchmarks/incremental.py [--scans 200] [--step 1.5]
+    python benchmarks/incremental.py [--scans 200] [--step 6]
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def recompute(points: np.ndarray, labels: np.ndarray, config: IncrementalConfig)
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scans", type=int, default=200)
-    parser.add_argument("--step", type=float, default=1.5, help="metres between scans")
+    parser.add_argument("--step", type=float, default=6.0, help="metres between scans")
     args = parser.parse_args()
     print(load())
     t0 = time.perf_counter()
