@@ -12,6 +12,13 @@ _EXPORTS = {
     "IncrementalConfig": "crossdomain.pipelines.incremental.map",
     "InstanceMap": "crossdomain.pipelines.incremental.map",
     "ScanReport": "crossdomain.pipelines.incremental.map",
+    "label_scan": "crossdomain.pipelines.incremental.sequence",
+    "list_scans": "crossdomain.pipelines.incremental.sequence",
+    "photo_labeller": "crossdomain.pipelines.incremental.sequence",
+    "poses_for": "crossdomain.pipelines.incremental.sequence",
+    "read_calib_tr": "crossdomain.pipelines.incremental.sequence",
+    "read_poses": "crossdomain.pipelines.incremental.sequence",
+    "run_sequence": "crossdomain.pipelines.incremental.sequence",
 }
 
 __all__ = sorted(_EXPORTS)

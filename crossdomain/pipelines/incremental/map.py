@@ -286,10 +286,10 @@ class InstanceMap:
             inside = (np.abs(points) <= cfg.crop_m).all(axis=1)
             points, lab, input_rows = points[inside], lab[inside], input_rows[inside]
         n_crop = len(points)
-        if self.origin is None:
-            self.origin = world_from_scan.translation.copy()
-        local = world_from_scan.apply(points) - self.origin if n_crop else np.zeros((0, 3))
+        origin = world_from_scan.translation.copy() if self.origin is None else self.origin
+        local = world_from_scan.apply(points) - origin if n_crop else np.zeros((0, 3))
         keys = pack_cells(local, np.zeros(3), cfg.voxel_size_m, "points_in_scan")
+        self.origin = origin  # the first scan's sensor position, once its points fit the hash
         _, first = np.unique(keys, return_index=True)
         first.sort()
         fresh = first[self._voxels.get(keys[first]) < 0]

@@ -212,3 +212,4 @@ def test_far_points_outside_the_hash_are_refused():
     m = InstanceMap(IncrementalConfig(crop_m=None))
     with pytest.raises(ValidationError, match="origin"):
         m.add_scan(np.array([[0.0, 0, 0], [2e5, 0, 0]]), np.zeros(2, int), Rigid3.identity())
+    assert (m.scans, len(m), m.origin) == (0, 0, None)  # a refused scan leaves no trace
