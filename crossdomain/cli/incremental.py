@@ -17,15 +17,25 @@ import click
 @click.option("--ignore-labels", default=None,
               help="Comma-separated classes that get no instance (e.g. 0 for SemanticKITTI's unlabeled).")
 @click.option("--truth-field", default=None, help="A field of ground-truth instance ids: scores NMI/AMI/ARI/V-measure.")
+@click.option("--segmenter", "spec", default=None,
+              help="Online labelling: label each scan from its photo with this segmenter SPEC (masks:DIR, "
+                   "torchvision:NAME:WEIGHTS, pixel-rf:FILE, python:MODULE:CALLABLE) instead of its labels field.")
+@click.option("--photos", "photos_dir", default=None, type=click.Path(), help="One photo per scan, same stem.")
+@click.option("--camera", "camera_path", default=None, type=click.Path(), help="The photos' camera file.")
+@click.option("--cam-from-scan", "mount_path", default=None, type=click.Path(),
+              help="JSON/YAML transform scan -> camera ({rotation, translation} or {matrix}).")
+@click.option("--classes", default=None, help="Class names of masks: / python: SPECs: a JSON/YAML file or 'background,a,b'.")
+@click.option("--device", default="cpu", show_default=True, help="cpu or cuda for torch segmenters.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def incremental(scans_dir, poses_path, out_dir, resume, calib_path, config_path, ignore_labels, truth_field,
-                progress) -> None:
+                spec, photos_dir, camera_path, mount_path, classes, device, progress) -> None:
     """Segment object instances scan by scan (the disaster-site paper's Algorithm 1).
 
     SCANS_DIR holds PLY/LAS/LAZ/PCD scans with a `labels` field, or KITTI .bin scans with
     SemanticKITTI .label files beside them (semantic id in the low 16 bits), in file-name order.
     Writes map.ply (x y z, labels, instance), instances.csv, scans.csv (one report per scan) and
-    state/ (the map after every scan, so --resume continues a killed run).
+    state/ (the map after every scan, so --resume continues a killed run). With --segmenter the
+    labels come from the photo of each scan (--photos, --camera, --cam-from-scan) by label transfer.
 
     Example: crossdomain incremental sequences/08/velodyne --poses sequences/08/poses.txt
     --calib sequences/08/calib.txt --ignore-labels 0 --out map08/
@@ -50,7 +60,17 @@ def incremental(scans_dir, poses_path, out_dir, resume, calib_path, config_path,
     scans = list_scans(scans_dir)
     calib = read_calib_tr(calib_path) if calib_path is not None else None
     poses = poses_for(scans, read_poses(poses_path, calib_tr=calib))
-    res = run_sequence(scans, poses, out_dir, config=config, resume=resume, truth_field=truth_field, progress=progress)
+    labeller = None
+    online = {"--photos": photos_dir, "--camera": camera_path, "--cam-from-scan": mount_path}
+    if spec is not None:
+        missing = [k for k, v in online.items() if v is None]
+        if missing:
+            raise ValidationError(f"--segmenter: online labelling also needs {', '.join(missing)}")
+        labeller = _photo_labeller(spec, photos_dir, camera_path, mount_path, classes, device)
+    elif any(v is not None for v in online.values()):
+        raise ValidationError(f"{', '.join(k for k, v in online.items() if v is not None)}: only used with --segmenter")
+    res = run_sequence(scans, poses, out_dir, config=config, resume=resume, truth_field=truth_field,
+                       labeller=labeller, progress=progress)
     m = res.map
     line = (f"incremental: {len(scans)} scans ({res.resumed_from} resumed), {len(m):,} map points, "
             f"{len(m.instances()['id'])} instances -> {out_dir}")
@@ -62,3 +82,35 @@ def incremental(scans_dir, poses_path, out_dir, resume, calib_path, config_path,
         write_atomic(Path(out_dir) / "metrics.json", lambda tmp: tmp.write_text(json.dumps(scores, indent=2) + "\n"))
         line += f"; NMI {scores['nmi']:.3f} AMI {scores['ami']:.3f} ARI {scores['ari']:.3f} V {scores['v_measure']:.3f}"
     click.echo(line)
+
+
+def _photo_labeller(spec, photos_dir, camera_path, mount_path, classes, device):
+    import json
+    from pathlib import Path
+
+    from crossdomain.cli.options import parse_classes
+    from crossdomain.core.errors import FileFormatError, ValidationError
+    from crossdomain.core.rigid import Rigid3
+    from crossdomain.io.cameras import read_camera
+    from crossdomain.pipelines.incremental.sequence import photo_labeller
+    from crossdomain.segmenters import get_segmenter
+
+    if not Path(photos_dir).is_dir():
+        raise FileNotFoundError(f"--photos: {photos_dir}: no such folder")
+    mount = Path(mount_path)
+    if not mount.is_file():
+        raise FileNotFoundError(f"--cam-from-scan: {mount}: no such file")
+    try:
+        if mount.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+            doc = yaml.safe_load(mount.read_text())
+        else:
+            doc = json.loads(mount.read_text())
+    except Exception as exc:  # json.JSONDecodeError, yaml.YAMLError
+        raise FileFormatError(f"--cam-from-scan: {mount}: not valid JSON/YAML ({' '.join(str(exc).split())})") from None
+    try:
+        cam_from_scan = Rigid3.from_dict(doc)
+    except ValidationError as exc:
+        raise ValidationError(f"--cam-from-scan: {mount}: {exc}") from None
+    segmenter = get_segmenter(spec, device=device, class_map=parse_classes(classes))
+    return photo_labeller(segmenter, read_camera(camera_path), cam_from_scan, photos_dir)

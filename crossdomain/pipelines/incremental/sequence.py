@@ -54,19 +54,26 @@ def list_scans(scans_dir: str | os.PathLike) -> list[Path]:
     return files
 
 
-def read_scan(path: str | os.PathLike, *, truth_field: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """(points_in_scan (N, 3) float64, labels (N,) int32, truth (N,) int64 or None) of one scan."""
+def read_scan(path: str | os.PathLike, *, truth_field: str | None = None,
+              labels_needed: bool = True) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """(points_in_scan (N, 3) float64, labels (N,) int32, truth (N,) int64 or None) of one scan.
+
+    Without ``labels_needed`` a scan without a ``labels`` field gives labels None."""
     from crossdomain.io.clouds import read_cloud
     cloud = read_cloud(path)
-    if "labels" not in cloud.fields:
+    if "labels" not in cloud.fields and not labels_needed:
+        labels = None
+    elif "labels" not in cloud.fields:
         hint = " (no .label file beside it or in ../labels)" if Path(path).suffix.lower() == ".bin" else ""
         raise ValidationError(f"{path}: no 'labels' field{hint}; fields: {sorted(cloud.fields) or 'none'}")
+    else:
+        labels = np.asarray(cloud.fields["labels"]).astype(np.int32)
     truth = None
     if truth_field is not None:
         if truth_field not in cloud.fields:
             raise ValidationError(f"--truth-field: {path} has no field {truth_field!r}; fields: {sorted(cloud.fields)}")
         truth = np.asarray(cloud.fields[truth_field]).astype(np.int64)
-    return cloud.xyz, np.asarray(cloud.fields["labels"]).astype(np.int32), truth
+    return cloud.xyz, labels, truth
 
 
 def read_calib_tr(path: str | os.PathLike) -> Rigid3:
@@ -257,7 +264,7 @@ def run_sequence(scans: Sequence[str | os.PathLike], world_from_scan: Sequence[R
     for k in tqdm(range(done, len(scans)), desc="scans", unit="scan", disable=not progress,
                   initial=done, total=len(scans)):
         path = scans[k]
-        points, labels, truth = read_scan(path, truth_field=truth_field)
+        points, labels, truth = read_scan(path, truth_field=truth_field, labels_needed=labeller is None)
         if labeller is not None:
             labels = np.asarray(labeller(path, points))
         first = len(m)
@@ -315,8 +322,9 @@ def photo_labeller(segmenter: Any, camera: Any, cam_from_scan: Rigid3, photos: d
         :class:`~crossdomain.transfer.PrecomputedSegmentations` keyed by scan stem.
     camera : the camera (PinholeCamera) on the robot.
     cam_from_scan : scanner frame -> camera frame (the mount).
-    photos : folder with one image per scan (same stem, any image extension), or a mapping
-        from scan stem to an (H, W, 3) uint8 RGB array.
+    photos : folder with one image per scan (same stem, .png / .jpg / .tif), or a mapping
+        from scan stem to an (H, W, 3) uint8 RGB array (None with precomputed segmentations,
+        which are then keyed by scan stem).
     config : :class:`~crossdomain.transfer.TransferConfig` (its defaults when None).
 
     Returns
@@ -340,8 +348,7 @@ def _photo(photos: Any, stem: str) -> Any:
     found = sorted(p for p in folder.glob(f"{stem}.*") if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".tif", ".tiff"))
     if not found:
         raise FileNotFoundError(f"--photos: no image {stem}.png/.jpg in {folder}")
-    from crossdomain.io.images import read_image
-    return read_image(found[0])
+    return found[0]
 
 
 @dataclass(frozen=True)
@@ -356,7 +363,9 @@ def label_scan(points_in_scan: Any, image: Any, *, camera: Any, cam_from_scan: R
     """Semantic labels of one scan from one photo: segment it, keep the points the photo sees
     (z-buffer visibility), take the label at their pixels (:func:`crossdomain.transfer.transfer_labels`).
 
-    Returns (N,) int32, -1 for points outside the photo or hidden in it.
+    ``image`` is an (H, W, 3) uint8 RGB array, an image file (segmenters that read files, such
+    as ``masks:DIR``, find their mask by its stem) or None with precomputed segmentations
+    keyed by ``name``. Returns (N,) int32, -1 for points outside the photo or hidden in it.
 
     Examples
     --------
@@ -371,7 +380,12 @@ def label_scan(points_in_scan: Any, image: Any, *, camera: Any, cam_from_scan: R
     from crossdomain.core.pointcloud import PointCloud
     from crossdomain.transfer.labels import TransferConfig, transfer_labels
     config = TransferConfig() if config is None else config
-    images = None if image is None else {name: np.asarray(image)}
+    if image is None:
+        images = None
+    elif isinstance(image, (str, os.PathLike)):
+        images, name = Path(image).parent, Path(image).name
+    else:
+        images = {name: np.asarray(image)}
     res = transfer_labels(PointCloud(points_in_scan), [_View(name, camera, cam_from_scan)], segmenter,
                           images=images, config=config, progress=False)
     return res.cloud.fields["labels"].astype(np.int32)

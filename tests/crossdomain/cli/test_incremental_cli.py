@@ -99,3 +99,47 @@ def test_resume_after_killing_the_command_gives_the_uninterrupted_map(scans, tmp
     assert (tmp_path / "full" / "instances.csv").read_text() == (out / "instances.csv").read_text()
     drop = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
     assert drop(_rows(tmp_path / "full" / "scans.csv")) == drop(_rows(out / "scans.csv"))
+
+
+def test_online_labelling_from_photos_with_a_segmenter_spec(tmp_path, capsys):
+    """Scans without labels, a photo per scan and a mask folder (masks:DIR): the classes of the
+    map come from the photos."""
+    import json
+
+    from crossdomain.core.camera import PinholeCamera
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.core.rigid import Rigid3
+    from crossdomain.io.cameras import write_camera
+    from crossdomain.io.clouds import write_cloud
+    from crossdomain.io.images import write_image, write_mask
+
+    cam = PinholeCamera(width=40, height=30, fx=20.0, fy=20.0, cx=19.5, cy=14.5)
+    write_camera(tmp_path / "cam.json", cam)
+    cam_from_scan = Rigid3.from_matrix([[0, 0, 1, 0], [-1, 0, 0, 0], [0, -1, 0, 0]]).inverse()  # looks along x
+    (tmp_path / "mount.json").write_text(json.dumps(cam_from_scan.to_dict()))
+    mask = np.ones((30, 40), np.int32)
+    mask[:, :20] = 2  # left of the photo (scan +y): class 2
+    rng = np.random.default_rng(1)
+    wall_pts = np.column_stack([np.full(3000, 3.0), rng.uniform(-2, 2, 3000), rng.uniform(-1.4, 1.4, 3000)])
+    for folder in ("scans", "photos", "masks"):
+        (tmp_path / folder).mkdir()
+    for k in range(2):
+        write_cloud(PointCloud(wall_pts - [0.2 * k, 0, 0]), tmp_path / "scans" / f"{k:06d}.ply")
+        write_image(tmp_path / "photos" / f"{k:06d}.png", np.zeros((30, 40, 3), np.uint8))
+        write_mask(tmp_path / "masks" / f"{k:06d}.png", mask)
+    (tmp_path / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0.2 0 1 0 0 0 0 1 0\n")
+    out = tmp_path / "out"
+    base = ["incremental", str(tmp_path / "scans"), "--poses", str(tmp_path / "poses.txt"), "--out", str(out),
+            "--no-progress"]
+    assert main([*base, "--segmenter", "masks:" + str(tmp_path / "masks"), "--classes", "background,a,b",
+                 "--photos", str(tmp_path / "photos"), "--camera", str(tmp_path / "cam.json"),
+                 "--cam-from-scan", str(tmp_path / "mount.json")]) == 0
+    cloud = read_cloud(out / "map.ply")
+    labels, y = cloud.fields["labels"], cloud.xyz[:, 1]
+    assert (labels[y > 0.1] == 2).all() and (labels[y < -0.1] == 1).all()
+    assert sorted(int(r["class"]) for r in _rows(out / "instances.csv")) == [1, 2]
+    capsys.readouterr()
+    assert main([*base, "--segmenter", "masks:x"]) == 2
+    assert "online labelling also needs --photos, --camera, --cam-from-scan" in capsys.readouterr().err
+    assert main([*base, "--photos", str(tmp_path)]) == 2
+    assert "only used with --segmenter" in capsys.readouterr().err
