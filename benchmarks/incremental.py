@@ -12,9 +12,16 @@ Data: the synthetic corridor (:mod:`crossdomain.synthetic.corridor`), a VLP-16-l
   pairs of one class whose normals agree (the same rule). Its cost grows with the map; ours
   must not.
 
-Our per-scan time is printed for scans 1-20 and 181-200; the checks are that the instance
-step stays under 0.1 s per scan and does not grow (last window / first window < 1.5). The
-machine's load is printed, since the 2 cores are shared; CPU time is printed beside wall time.
+Our per-scan time is printed for scans 2-21 and the last 20; the checks are that the instance
+step stays under 0.1 s per scan and does not grow (last window / first window < 1.5). The step
+runs on one thread (numba's parallel kernels are set to one thread for it), so its CPU time is
+what it takes on a free core; the checks use it, and the wall time is printed beside it with the
+machine's load, since the 2 cores are shared.
+
+At 6 m between scans the ground and ceiling come out in strips: their VLP-16 rings cross the
+4 m wide corridor as parallel arcs, and arcs of consecutive scans lie farther apart than the
+0.5 m neighbour distance, so nothing links them (ARI suffers, NMI less). At the 0.5 m steps of a
+robot's pace they join (tests/crossdomain/pipelines/test_incremental.py, docs/incremental.md).
 
     python benchmarks/incremental.py [--scans 200] [--step 6]
 """
@@ -106,12 +113,14 @@ def main() -> None:
         print(f"scan {k:4d}: map {size[k - 1]:>9,} points  ours {ours * 1e3:7.1f} ms  recompute {s * 1e3:9.1f} ms  "
               f"ratio {s / ours:7.1f}x")
     print(load())
-    ok_time = max(first, last) < TARGET_S
-    ok_growth = last / first < 1.5
-    print(f"check: instance step under {TARGET_S} s per scan: {'PASS' if ok_time else 'FAIL'} "
-          f"({max(first, last) * 1e3:.1f} ms)")
+    cpu_first, cpu_last = np.median(cpu[1:1 + w]), np.median(cpu[-w:])
+    ok_time = max(cpu_first, cpu_last) < TARGET_S
+    ok_growth = cpu_last / cpu_first < 1.5
+    print(f"check: instance step under {TARGET_S} s per scan (CPU, one thread): {'PASS' if ok_time else 'FAIL'} "
+          f"({max(cpu_first, cpu_last) * 1e3:.1f} ms; wall {max(first, last) * 1e3:.1f} ms on this machine now)")
     print(f"check: no growth from scan 1 to {args.scans} (last / first < 1.5): {'PASS' if ok_growth else 'FAIL'} "
-          f"({last / first:.2f})")
+          f"(CPU {cpu_last / cpu_first:.2f}, wall {last / first:.2f}; points touched "
+          f"{np.median(touched[-w:]) / np.median(touched[1:1 + w]):.2f})")
 
 
 if __name__ == "__main__":
