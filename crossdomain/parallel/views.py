@@ -32,7 +32,7 @@ import os
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -64,25 +64,26 @@ def _build_segmenter(spec: str, device: str, class_names: tuple[str, ...] | None
 
 
 def _view_task(points_in_world: np.ndarray, view: Any, segmenter: Any, images: Any, config: TransferConfig,
-               normals: np.ndarray | None, spacing: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, ViewReport]:
-    """One view's votes as the rows it touched: (rows, votes (R, C) float64, seen (R,) int32, report)."""
+               normals: np.ndarray | None, spacing: Any) -> tuple:
+    """One view's votes as the rows it touched: (rows, votes (R, C) float64, seen (R,) int32,
+    voters (R,) int32, view fingerprint, report)."""
     seg = segmenter.build() if isinstance(segmenter, SegmenterSpec) else segmenter
     table = VoteTable(len(points_in_world), len(seg.class_map))
     [report] = accumulate_views(table, points_in_world, [view], seg, images, config=config, normals=normals,
                                 spacing=spacing, progress=False)
     rows = np.flatnonzero(table.views)
-    return rows, table.votes[rows], table.views[rows], report
+    return rows, table.votes[rows], table.views[rows], table.voters[rows], table.view_fingerprints[view.name], report
 
 
-def cloud_fingerprint(points_in_world: np.ndarray) -> dict:
-    """Size and SHA-1 of the coordinates (any reordering or edit of the cloud changes it)."""
-    xyz = np.ascontiguousarray(points_in_world, dtype=np.float64)
-    return {"points": int(len(xyz)), "xyz_sha1": hashlib.sha1(xyz.tobytes()).hexdigest()}
+def _coordinates_sha1(points_in_world: np.ndarray) -> str:
+    """SHA-1 of all coordinates: any edit or reordering of the cloud changes it."""
+    return hashlib.sha1(np.ascontiguousarray(points_in_world, dtype=np.float64).tobytes()).hexdigest()
 
 
 def _fingerprint(points_in_world, views, segmenter, config: TransferConfig) -> dict:
     seg = segmenter.spec if isinstance(segmenter, SegmenterSpec) else type(segmenter).__name__
-    return {"format": "crossdomain.checkpoint/1", "cloud": cloud_fingerprint(points_in_world),
+    return {"format": "crossdomain.checkpoint/1",
+            "cloud": {"points": int(len(points_in_world)), "xyz_sha1": _coordinates_sha1(points_in_world)},
             "views": [{"name": v.name, "camera": v.camera.to_dict(), "cam_from_world": v.cam_from_world.to_dict()}
                       for v in views],
             "segmenter": seg, "transfer": config.to_dict()}
@@ -188,7 +189,10 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     points_in_world = as_points(points_in_world, name="points_in_world")
     if batch_size < 1:
         raise ValidationError(f"batch_size: expected >= 1, got {batch_size}")
-    class_map = (segmenter.build() if isinstance(segmenter, SegmenterSpec) else segmenter).class_map
+    local = segmenter.build() if isinstance(segmenter, SegmenterSpec) else segmenter
+    class_map = local.class_map
+    if not isinstance(images, Mapping) and images is not None and hasattr(local, "mask_paths"):
+        local.mask_paths([Path(images) / v.name for v in views])  # one mask per photo, checked across all views
     if checkpoint is not None:
         saved = _load_checkpoint(Path(checkpoint), _fingerprint(points_in_world, views, segmenter, config),
                                  len(points_in_world), len(class_map))
@@ -196,6 +200,8 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
             table = saved
     if table is None:
         table = VoteTable(len(points_in_world), len(class_map))
+    table.bind(points_in_world, class_map)
+    table.check(views=views)
     pending = [v for v in views if v.name not in table.views_done]
     spacing = point_spacing(points_in_world) if config.radius_px is None and pending else None
     reports: list[ViewReport] = []
@@ -204,10 +210,12 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
         for start in range(0, len(pending), batch_size):
             batch = pending[start:start + batch_size]
             results = run([(points_in_world, v, segmenter, images, config, normals, spacing) for v in batch])
-            for view, (rows, votes, seen, report) in zip(batch, results):
+            for view, (rows, votes, seen, voters, fingerprint, report) in zip(batch, results):
                 table.votes[rows] += votes
                 table.views[rows] += seen
+                table.voters[rows] += voters
                 table.views_done.append(view.name)
+                table.view_fingerprints[view.name] = fingerprint
                 reports.append(report)
             if checkpoint is not None:
                 table.save(Path(checkpoint) / "votes.npz")
@@ -216,4 +224,4 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     return table, reports
 
 
-__all__ = ["SCHEDULERS", "SegmenterSpec", "cloud_fingerprint", "transfer_votes_parallel"]
+__all__ = ["SCHEDULERS", "SegmenterSpec", "transfer_votes_parallel"]

@@ -43,6 +43,8 @@ def test_threads_and_sync_give_the_single_process_table_bit_for_bit(scene, refer
                                              workers=2, batch_size=batch, progress=False)
     np.testing.assert_array_equal(table.votes, reference.votes)
     np.testing.assert_array_equal(table.views, reference.views)
+    np.testing.assert_array_equal(table.voters, reference.voters)
+    assert table.view_fingerprints == reference.view_fingerprints
     assert table.views_done == [v.name for v in scene.views] and len(reports) == len(scene.views)
 
 
