@@ -24,6 +24,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "transfer": ("crossdomain.cli.transfer", "transfer", "Label a cloud from segmented photos by multi-view voting."),
     "prelabel-rgbd": ("crossdomain.cli.prelabel", "prelabel", "Pre-label every frame of an RGB-D dataset with GPCP."),
     "incremental": ("crossdomain.cli.incremental", "incremental", "Object instances scan by scan over registered, labelled scans."),
+    "report": ("crossdomain.cli.report", "report", "One HTML page for a run: 3D viewer, scores, pictures."),
 }
 
 
