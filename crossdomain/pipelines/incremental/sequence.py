@@ -370,9 +370,10 @@ def label_scan(points_in_scan: Any, image: Any, *, camera: Any, cam_from_scan: R
     Examples
     --------
     >>> from crossdomain.core.camera import PinholeCamera
+    >>> from crossdomain.core.classmap import ClassMap
     >>> from crossdomain.transfer import PrecomputedSegmentations
     >>> cam = PinholeCamera(width=4, height=4, fx=4.0, fy=4.0, cx=1.5, cy=1.5)
-    >>> seg = PrecomputedSegmentations(("bg", "wall"), {"s": np.ones((4, 4), np.int32)})
+    >>> seg = PrecomputedSegmentations(ClassMap(("bg", "wall")), {"s": np.ones((4, 4), np.int32)})
     >>> label_scan(np.array([[0.0, 0, 5], [0, 0, -5]]), None, camera=cam, cam_from_scan=Rigid3.identity(),
     ...            segmenter=seg, name="s").tolist()
     [1, -1]

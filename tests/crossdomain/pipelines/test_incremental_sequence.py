@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from crossdomain.core.camera import PinholeCamera
+from crossdomain.core.classmap import ClassMap
 from crossdomain.core.errors import FileFormatError, ValidationError
 from crossdomain.core.rigid import Rigid3
 from crossdomain.pipelines.incremental import IncrementalConfig, InstanceMap
@@ -126,13 +127,13 @@ def test_online_labels_from_the_photo_at_each_pose(tmp_path):
     rng = np.random.default_rng(0)
     wall_pts = np.column_stack([np.full(4000, 3.0), rng.uniform(-2, 2, 4000), rng.uniform(-1.5, 1.5, 4000)])
     labels = label_scan(wall_pts, None, camera=cam, cam_from_scan=cam_from_scan,
-                        segmenter=PrecomputedSegmentations(("bg", "a", "b"), {"s0": left}), name="s0")
+                        segmenter=PrecomputedSegmentations(ClassMap(("bg", "a", "b")), {"s0": left}), name="s0")
     seen = labels >= 0
     assert seen.mean() > 0.9
     assert (labels[seen & (wall_pts[:, 1] > 0.05)] == 2).all() and (labels[seen & (wall_pts[:, 1] < -0.05)] == 1).all()
     with pytest.warns(UserWarning, match="sees no point"):
         behind = label_scan(-wall_pts, None, camera=cam, cam_from_scan=cam_from_scan,
-                            segmenter=PrecomputedSegmentations(("bg", "a", "b"), {"s0": left}), name="s0")
+                            segmenter=PrecomputedSegmentations(ClassMap(("bg", "a", "b")), {"s0": left}), name="s0")
     assert (behind == -1).all()
     # a sequence labelled on the fly: one instance per photo class
     from crossdomain.core.pointcloud import PointCloud
@@ -140,7 +141,7 @@ def test_online_labels_from_the_photo_at_each_pose(tmp_path):
     for k in range(2):
         write_cloud(PointCloud(wall_pts - [0.3 * k, 0, 0], {"labels": np.zeros(4000, np.int32)}), tmp_path / f"s{k}.ply")
     poses = [Rigid3.from_euler_zyx(0, 0, 0, translation=[0.3 * k, 0, 0]) for k in range(2)]
-    seg = PrecomputedSegmentations(("bg", "a", "b"), {"s0": left, "s1": left})
+    seg = PrecomputedSegmentations(ClassMap(("bg", "a", "b")), {"s0": left, "s1": left})
     res = run_sequence(list_scans(tmp_path), poses, tmp_path / "out",
                        labeller=photo_labeller(seg, cam, cam_from_scan, {"s0": None, "s1": None}), progress=False)
     inst = res.map.instances()
