@@ -27,8 +27,10 @@ import click
 @click.option("--classes", default=None, help="Class names of masks: / python: SPECs: a JSON/YAML file or 'background,a,b'.")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda for torch segmenters.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
+@click.option("--report/--no-report", default=True, show_default=True,
+              help="Write report.html (the map in a 3D viewer by instance and class, instances and scans tables).")
 def incremental(scans_dir, poses_path, out_dir, resume, calib_path, config_path, ignore_labels, truth_field,
-                spec, photos_dir, camera_path, mount_path, classes, device, progress) -> None:
+                spec, photos_dir, camera_path, mount_path, classes, device, progress, report) -> None:
     """Segment object instances scan by scan (the disaster-site paper's Algorithm 1).
 
     SCANS_DIR holds PLY/LAS/LAZ/PCD scans with a `labels` field, or KITTI .bin scans with
@@ -82,6 +84,42 @@ def incremental(scans_dir, poses_path, out_dir, resume, calib_path, config_path,
         write_atomic(Path(out_dir) / "metrics.json", lambda tmp: tmp.write_text(json.dumps(scores, indent=2) + "\n"))
         line += f"; NMI {scores['nmi']:.3f} AMI {scores['ami']:.3f} ARI {scores['ari']:.3f} V {scores['v_measure']:.3f}"
     click.echo(line)
+    if report:
+        from crossdomain.cli.options import parse_classes
+
+        names = labeller.class_map if labeller is not None and hasattr(labeller, "class_map") else parse_classes(classes)
+        click.echo(f"{_write_report(Path(out_dir), scans_dir, res, names)}: report")
+
+
+def _write_report(out, scans_dir, res, class_map):
+    """Manifest + report of an incremental run: the map by instance and class, instances and scans tables."""
+    import numpy as np
+
+    from crossdomain.core.classmap import ClassMap
+    from crossdomain.io.runs import write_run_manifest
+    from crossdomain.pipelines.incremental.sequence import INSTANCE_COLUMNS
+    from crossdomain.report import build_report
+
+    m = res.map
+    top = int(m.labels.max()) if len(m) else 0
+    if class_map is None or len(class_map) <= top:  # semantic ids without names (SemanticKITTI's raw ids, ...)
+        class_map = ClassMap(tuple(f"class {i}" for i in range(top + 1)))
+    inst = m.instances()
+    order = np.argsort(-inst["points"], kind="stable")[:200]
+    rows = [[int(inst["id"][i]), class_map.names[int(inst["label"][i])], int(inst["points"][i]),
+             *np.round(inst["bbox_min"][i], 2).tolist(), *np.round(inst["bbox_max"][i], 2).tolist(),
+             int(inst["first_scan"][i]), int(inst["last_scan"][i])] for i in order]
+    scan_cols = ["scan", "name", "points_in", "points_new", "points_touched", "opened", "joined", "merges", "seconds"]
+    return build_report(write_run_manifest(
+        out / "run.json", command="incremental", class_map=class_map, cloud=out / "map.ply",
+        inputs=[{"path": str(scans_dir), "points": int(sum(r["points_in"] for r in res.reports))}],
+        metrics=None, config=out / "config.json",
+        timings_s={"instance steps (all scans)": float(sum(r["seconds"] for r in res.reports))},
+        tables=[{"title": f"Instances ({len(inst['id'])}; the {len(rows)} largest)", "columns": list(INSTANCE_COLUMNS),
+                 "rows": rows},
+                {"title": f"Scans ({len(res.reports)})", "columns": scan_cols,
+                 "rows": [[r[c] for c in scan_cols] for r in res.reports]}],
+        notes=[f"{len(m):,} map points from {len(res.reports)} scans; colour by instance to see the objects."]))
 
 
 def _photo_labeller(spec, photos_dir, camera_path, mount_path, classes, device):
@@ -113,4 +151,6 @@ def _photo_labeller(spec, photos_dir, camera_path, mount_path, classes, device):
     except ValidationError as exc:
         raise ValidationError(f"--cam-from-scan: {mount}: {exc}") from None
     segmenter = get_segmenter(spec, device=device, class_map=parse_classes(classes))
-    return photo_labeller(segmenter, read_camera(camera_path), cam_from_scan, photos_dir)
+    labeller = photo_labeller(segmenter, read_camera(camera_path), cam_from_scan, photos_dir)
+    labeller.class_map = segmenter.class_map  # names for the report
+    return labeller

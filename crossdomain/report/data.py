@@ -96,6 +96,10 @@ def _point_payload(cloud: Any, idx: np.ndarray, class_map: ClassMap) -> dict:
         put("confidence", np.clip(np.rint(conf * 255), 0, 255).astype(np.uint8), "unit")
     if "views" in f:
         put("views", np.clip(np.asarray(f["views"])[idx], 0, 255).astype(np.uint8), "count")
+    if "instance" in f:
+        put("instance", np.asarray(f["instance"])[idx].astype(np.int32), "instance")
+    if "lane" in f:
+        put("lane", np.asarray(f["lane"])[idx].astype(np.int32), "instance")
     if "colors" in f:
         put("colors", np.asarray(f["colors"])[idx].astype(np.uint8).reshape(-1), "rgb")
     return {

@@ -110,7 +110,8 @@
   if (counts.length) {
     document.getElementById("counts").appendChild(table("Points per class at each stage (whole cloud)",
       ["class", ...counts.map(([s]) => s)],
-      [...classes.names, "unlabelled"].map((n, i) => [n, ...counts.map(([, c]) => int(c[i]))]),
+      [...classes.names, "unlabelled"].map((n, i) => [n, ...counts.map(([, c]) => c[i])])
+        .filter((r, i) => i === classes.names.length || r.slice(1).some((v) => v > 0)).map((r) => [r[0], ...r.slice(1).map(int)]),
       { id: "counts-table" }));
   } else document.getElementById("counts").textContent = "(no per-stage labels in the cloud)";
 
@@ -126,6 +127,8 @@
   if (attrs.labels) modes.push(["labels", "class (final labels)"]);
   if (attrs.truth) modes.push(["truth", "ground truth"]);
   if (attrs.labels && attrs.truth) modes.push(["error", "error vs ground truth"]);
+  if (attrs.instance) modes.push(["instance", "instance (object id)"]);
+  if (attrs.lane) modes.push(["lane", "lane marking"]);
   if (attrs.confidence) modes.push(["confidence", "confidence (vote share)"]);
   if (attrs.views) modes.push(["views", "views that saw the point"]);
   if (attrs.colors) modes.push(["colors", "point colour (RGB)"]);
@@ -164,11 +167,26 @@
     legend.appendChild(el("div", {}, `${lo} … ${hi}`));
   }
   function classColour(l) { return l < 0 ? UNLABELLED : classes.colors[l]; }
+  function idColour(id) {  // a well-spread hue per id (golden angle), -1 = none
+    if (id < 0) return UNLABELLED;
+    const h = (id * 137.508) % 360, s = 0.65 + 0.25 * ((id * 7) % 3) / 2, v = 0.85;
+    const f = (k) => { const x = (k + h / 60) % 6; return v - v * s * Math.max(0, Math.min(x, 4 - x, 1)); };
+    return [f(5), f(3), f(1)].map((c) => Math.round(255 * c));
+  }
+  function idLegend(values, what) {
+    const ids = new Set();
+    for (let i = 0; i < n; i++) if (values[i] >= 0) ids.add(values[i]);
+    const shown = [...ids].sort((a, b) => a - b);
+    legendRows([...shown.slice(0, 12).map((id) => [idColour(id), `${what} ${id}`]),
+      ...(shown.length > 12 ? [[NO_DATA, `… ${shown.length - 12} more`]] : []), [UNLABELLED, `no ${what}`]],
+      `${shown.length} ${what}s among the points shown, one colour per id`);
+  }
   function classLegend(values, title) {
     const C = classes.names.length, cnt = new Array(C + 1).fill(0);
     for (let i = 0; i < n; i++) cnt[values[i] < 0 ? C : values[i]]++;
-    legendRows([...classes.names.map((nm, c) => [classes.colors[c], `${nm} (${int(cnt[c])})`]),
-      [UNLABELLED, `unlabelled (${int(cnt[C])})`]], title + " — points shown per class");
+    const rows = classes.names.map((nm, c) => [classes.colors[c], `${nm} (${int(cnt[c])})`, cnt[c]]);
+    legendRows([...(C > 12 ? rows.filter((r) => r[2] > 0) : rows), [UNLABELLED, `unlabelled (${int(cnt[C])})`]],
+      title + " — points shown per class" + (C > 12 ? " (classes present)" : ""));
   }
   function paint(mode) {
     for (let i = 0; i < n; i++) {
@@ -177,7 +195,8 @@
       else if (mode === "error") {
         const l = attrs.labels[i], t = attrs.truth[i];
         c = t < 0 ? NO_DATA : l < 0 ? UNLABELLED : l === t ? [44, 160, 44] : [214, 39, 40];
-      } else if (mode === "confidence") c = ramp(attrs.confidence[i] / 255);
+      } else if (mode === "instance" || mode === "lane") c = idColour(attrs[mode][i]);
+      else if (mode === "confidence") c = ramp(attrs.confidence[i] / 255);
       else if (mode === "views") c = attrs.views[i] === 0 ? UNLABELLED : ramp(attrs.views[i] / maxViews);
       else if (mode === "colors") c = [attrs.colors[3 * i], attrs.colors[3 * i + 1], attrs.colors[3 * i + 2]];
       else c = [90, 90, 90];
@@ -187,6 +206,8 @@
     else if (mode === "truth") classLegend(attrs.truth, "ground truth");
     else if (mode === "error") legendRows([[[44, 160, 44], "correct"], [[214, 39, 40], "wrong class"],
       [UNLABELLED, "unlabelled"], [NO_DATA, "no ground truth"]], "labels vs ground truth");
+    else if (mode === "instance") idLegend(attrs.instance, "instance");
+    else if (mode === "lane") idLegend(attrs.lane, "lane");
     else if (mode === "confidence") legendRamp("winner's share of the votes", "0", "1");
     else if (mode === "views") legendRamp("views that saw the point (grey: none)", "1", String(maxViews));
     else if (mode === "colors") legendRows([], "the cloud's own colours");

@@ -53,6 +53,14 @@ def test_outputs_and_scores(scans, tmp_path, capsys):
     import json
     scores = json.loads((out / "metrics.json").read_text())
     assert scores["nmi"] > 0.85 and set(scores) >= {"nmi", "ami", "ari", "v_measure"}
+    # the report shows the map by instance, with the instances and scans tables
+    from crossdomain.report import report_data
+
+    data = report_data(out)
+    assert (out / "report.html").is_file() and data["points"]["total"] == len(cloud)
+    assert "instance" in data["points"]["attributes"]
+    assert [t["title"].split(" ")[0] for t in data["tables"]] == ["Instances", "Scans"]
+    assert len(data["tables"][1]["rows"]) == 8
 
 
 @pytest.mark.parametrize("extra, message", [

@@ -97,11 +97,21 @@ def test_a_cloud_of_several_hundred_thousand_points_loads(browser, tmp_path):
     rng = np.random.default_rng(0)
     n = 300_000
     cloud = PointCloud(rng.uniform(0, 10, (n, 3)), {"labels": rng.integers(-1, 2, n).astype(np.int32),
-                                                    "views": rng.integers(0, 9, n).astype(np.int32)})
+                                                    "views": rng.integers(0, 9, n).astype(np.int32),
+                                                    "instance": rng.integers(-1, 5, n).astype(np.int32)})
     write_cloud(cloud, tmp_path / "c.ply")
     write_run_manifest(tmp_path / "run.json", command="transfer", class_map=ClassMap(("background", "a")),
                        cloud=tmp_path / "c.ply")
     pg = _open(browser, build_report(tmp_path))
     pg.evaluate("window.crossdomainReport.setColorMode('views')")
     assert pg.errors == [] and "1 … 8" in pg.inner_text("#legend")
+    # by instance: one colour per id (five ids), the legend says how many
+    pg.evaluate("window.crossdomainReport.setColorMode('instance')")
+    assert "5 instances" in pg.inner_text("#legend")
+    shot = tmp_path / "instances.png"
+    pg.locator("#canvas").screenshot(path=str(shot))
+    from crossdomain.io.images import read_image
+    colours, counts = np.unique(read_image(shot).reshape(-1, 3), axis=0, return_counts=True)
+    vivid = [tuple(c) for c, k in zip(colours, counts) if k >= 200 and int(c.max()) - int(c.min()) > 60]
+    assert len(vivid) >= 5, vivid
     pg.close()
