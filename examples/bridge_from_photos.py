@@ -20,7 +20,7 @@ from crossdomain.io import read_cloud, read_image, read_mask, write_cloud, write
 from crossdomain.io.cameras import Rig, RigView, read_rig, write_rig
 from crossdomain.metrics import segmentation_scores
 from crossdomain.pipelines.bridge import BridgeConfig, run_bridge
-from crossdomain.pipelines.demo import DEMO_RULES, small_demo_config
+from crossdomain.pipelines.demo import small_demo_config
 from crossdomain.segmenters.pixel_rf import train_pixel_classifier
 from crossdomain.synthetic.bridge import BRIDGE_CLASSES, BridgeSceneConfig, make_bridge_scene
 
@@ -49,7 +49,7 @@ def label_survey(folder: Path, out: Path) -> dict:
     segmenter = train_pixel_classifier([read_image(folder / "photos" / m.name) for m in masks],
                                        [read_mask(m) for m in masks], class_map=BRIDGE_CLASSES)
     segmenter.save(out / "pixel_rf.joblib")  # reusable: --segmenter pixel-rf:pixel_rf.joblib
-    config = BridgeConfig(rules=DEMO_RULES)
+    config = BridgeConfig()  # the paper's rules; thin classes are protected (filter_max_class_share)
     result = run_bridge(cloud, rig.views, segmenter, images=folder / "photos", config=config)
     write_cloud(result.cloud, out / "labelled.las", class_map=BRIDGE_CLASSES)
     components = list(range(1, len(BRIDGE_CLASSES)))

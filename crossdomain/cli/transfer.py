@@ -25,7 +25,11 @@ SPEC_HELP = (
 @click.option("--classes", default=None, help="Class names: a JSON/YAML file or 'background,deck,...' (masks: and python: SPECs).")
 @click.option("--refine/--no-refine", default=False, show_default=True,
               help="Region growing + quantile filtering after voting (the bridge workflow).")
-@click.option("--config", "config_path", default=None, type=click.Path(), help="Bridge pipeline config (YAML/JSON) for --refine.")
+@click.option("--config", "config_path", default=None, type=click.Path(),
+              help="Bridge pipeline config (YAML/JSON) for --refine. The default filter rules are the paper's "
+                   "(its verticality rule names abutment and railing and is skipped, with a warning, for classes "
+                   "you lack); bind rules to your classes with e.g. 'rules: [{classes: [board], feature: "
+                   "verticality, keep_if: above, quantile: 0.75}]' (docs/refine.md).")
 @click.option("--radius-px", type=int, default=None, help="Z-buffer splat radius; default: chosen per view from the point density.")
 @click.option("--min-agreement", type=float, default=0.5, show_default=True, help="Share of votes the winning class needs.")
 @click.option("--weighting", type=click.Choice(["uniform", "confidence"]), default="uniform", show_default=True)
@@ -78,10 +82,18 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
     labelled = res.cloud
     stages = {"projected": labelled.fields["labels"].copy()}
     meta: dict = {"transfer": config.to_dict()}
+    refined = None
     if refine:
+        import warnings
+
         from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
         bridge_cfg = BridgeConfig.load(config_path) if config_path else BridgeConfig()
-        refined = refine_labels(labelled, segmenter.class_map, config=bridge_cfg, progress=progress)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            refined = refine_labels(labelled, segmenter.class_map, config=bridge_cfg, truth=truth, progress=progress)
+        for message in refined.warnings:
+            click.echo(f"warning: {message}", err=True)
+        click.echo(refined.summary(segmenter.class_map.names, stages["projected"]))
         stages.update(refined.stages)
         labelled.set_field("labels", refined.labels)
         meta["bridge"] = bridge_cfg.to_dict()
@@ -95,6 +107,9 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
         names = segmenter.class_map.names
         metrics = {stage: segmentation_scores(lab, truth, num_classes=len(names), class_names=names, seen=seen)
                    for stage, lab in stages.items()}
+        if refined is not None:
+            for stage, extra in refined.stage_report(names, stages["projected"]).items():
+                metrics[stage].update(extra)
         metrics["config"] = meta
         mpath = Path(metrics_path) if metrics_path else out.with_suffix(".metrics.json")
         write_atomic(mpath, lambda tmp: tmp.write_text(json.dumps(metrics, indent=2)))

@@ -24,21 +24,11 @@ from crossdomain.core.errors import ValidationError
 from crossdomain.io.config import config_to_dict
 from crossdomain.metrics import segmentation_scores
 from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
-from crossdomain.refine.filters import FilterRule
 from crossdomain.pipelines.report import confusion_image, overview_cameras, render_labelled, stage_table
 from crossdomain.synthetic.bridge import BridgeSceneConfig, make_bridge_scene
 from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
 
-DEMO_STAGES = ("gt_masks_projected", "predicted_projected", "region_growing", "filtered")
-
-
-#: The demo's filter rules: the paper's two, with railing exempt from the curvature rule. The
-#: paper's rule takes every thin railing point for clutter (its railing recall fell to 8 % after
-#: post-processing, Fig. 13); on the synthetic bridge it removes 99 % of the railing.
-DEMO_RULES = (
-    FilterRule(("abutment", "railing"), "verticality", keep_if="above", quantile=0.75),
-    FilterRule(("abutment", "deck", "column"), "surface_variation", keep_if="below", quantile=0.75),
-)
+DEMO_STAGES = ("gt_masks_projected", "predicted_projected", "outlier_removal", "region_growing", "filtered")
 
 
 @dataclass(frozen=True)
@@ -47,7 +37,7 @@ class DemoConfig:
 
     scene: BridgeSceneConfig = BridgeSceneConfig()
     train_views: tuple[int, ...] = (1, 7)
-    bridge: BridgeConfig = BridgeConfig(rules=DEMO_RULES)
+    bridge: BridgeConfig = BridgeConfig()
     rf_estimators: int = 50
 
 
@@ -110,7 +100,9 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     graph = knn_graph(cloud.xyz, k=config.bridge.k)
     features = compute_features(cloud.xyz, graph=graph)
     ref = refine_labels(pred.cloud, cm, config=config.bridge, labels=pred.cloud.fields["labels"],
-                        features=features, graph=graph)
+                        features=features, graph=graph, truth=truth)
+    for message in ref.warnings:
+        say(f"  warning: {message}")
 
     stages = {"gt_masks_projected": gt.cloud.fields["labels"], "predicted_projected": pred.cloud.fields["labels"],
               **ref.stages}
@@ -119,6 +111,8 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     metrics = {name: segmentation_scores(lab, truth, num_classes=len(cm), class_names=cm.names,
                                          mean_over=components, seen=seen)
                for name, lab in stages.items()}
+    for name, extra in ref.stage_report(cm.names).items():
+        metrics[name].update(extra)
     table = stage_table(metrics, cm.names, classes=components)
 
     say("writing results...")
@@ -144,7 +138,7 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     strip = [np.concatenate([v.image, cm.colorize(predicted[v.name])], axis=0) for v in views[:6]]
     files.append(write_image(out / "photos.png", np.concatenate(strip, axis=1)))
     files.append(save_config(config, out / "config.yaml"))
-    (out / "summary.txt").write_text(table + "\n")
+    (out / "summary.txt").write_text(table + "\n\n" + ref.summary(cm.names, stages["predicted_projected"]) + "\n")
     files.append(out / "summary.txt")
     return DemoResult(out_dir=out, metrics=metrics, table=table, files=files, seconds=time.perf_counter() - t0)
 
@@ -155,7 +149,7 @@ def small_demo_config() -> DemoConfig:
                                               image_width=160, image_height=120, focal_px=115.0,
                                               scan_positions_xy=((-9.0, -11.0), (0.0, -12.5), (9.0, -11.0)),
                                               yaw_offsets_deg=(-28.0, 28.0), splat_px=1),
-                      train_views=(1, 4), bridge=BridgeConfig(min_region_size=20, min_labelled_points=5, rules=DEMO_RULES),
+                      train_views=(1, 4), bridge=BridgeConfig(min_region_size=20, min_labelled_points=5),
                       rf_estimators=20)
 
 

@@ -252,3 +252,155 @@ def apply_filter_rules(labels: Any, features: Mapping[str, np.ndarray], rules: I
         relabel |= target & breaks
     out[relabel] = BACKGROUND
     return out
+
+
+class FilterRuleWarning(UserWarning):
+    """A filter rule was skipped for a class: the class is not in the class map, or the rule
+    would remove more than the allowed share of it."""
+
+
+def describe_rule(rule: FilterRule, index: int) -> str:
+    """One-line description of a rule: ``rule 2 (surface_variation below its 0.75 quantile, all classes)``."""
+    who = ", ".join(str(c) for c in rule.classes) if rule.classes else "all classes"
+    return f"rule {index + 1} ({rule.feature} {rule.keep_if} its {rule.quantile:g} quantile, {who})"
+
+
+@dataclass(eq=False)
+class FilterOutcome:
+    """Labels after filtering and what each rule did.
+
+    Attributes
+    ----------
+    labels : (N,) int32 filtered labels.
+    removals : one dict per (rule, class) the rule targets: ``rule`` (1-based), ``feature``,
+        ``class``, ``labelled`` (points of the class before filtering), ``breaking`` (of those,
+        points on the wrong side of the threshold), ``removed`` (relabelled to background by
+        this rule: ``breaking``, or 0 when the class was exempt), ``right`` (of the removed,
+        points whose true class differs from the label removed; None without truth),
+        ``exempt`` (why the class kept its points, or None).
+    removed_per_class : {class name: points relabelled to background by any rule}.
+    warnings : one line per rule or class skipped.
+    thresholds : the threshold of each rule.
+    """
+
+    labels: np.ndarray
+    removals: list[dict]
+    removed_per_class: dict[str, int]
+    warnings: list[str]
+    thresholds: list[float]
+
+
+def filter_labels(labels: Any, features: Mapping[str, np.ndarray], rules: Iterable[FilterRule] = BRIDGE_RULES, *,
+                  class_map: ClassMap, max_class_share: float = 1.0, truth: Any = None, valid: Any = None,
+                  thresholds: Sequence[float] | None = None) -> FilterOutcome:
+    """:func:`apply_filter_rules` for any class map, with per-class protection and accounting.
+
+    Unlike :func:`apply_filter_rules`, a rule naming classes that the class map lacks does not
+    fail: it applies to the named classes that exist, and a warning names the rest (a rule with
+    none of its classes is skipped). A rule that would relabel more than ``max_class_share`` of
+    a class's labelled points leaves that class alone, with a warning: thin classes (railings,
+    cables, poles) have high surface variation everywhere, and the paper's curvature rule takes
+    all of them for clutter (its railing recall fell to 8 %).
+
+    Parameters
+    ----------
+    labels : (N,) int labels (-1 unlabelled, 0 background, 1.. classes).
+    features : per-point features (:func:`~crossdomain.refine.compute_features`).
+    rules : the rules.
+    class_map : names of the labels.
+    max_class_share : in (0, 1]; 1 applies every rule in full (the paper).
+    truth : optional (N,) int true classes; fills ``right`` in the removals.
+    valid : optional (N,) bool; thresholds are quantiles over these points only and other
+        points are never relabelled (e.g. the outliers removed before).
+    thresholds : one per rule (default: the quantiles over ``valid`` points).
+
+    Returns
+    -------
+    FilterOutcome
+
+    Examples
+    --------
+    >>> cm = ClassMap(("background", "board", "wire"))
+    >>> feats = {"surface_variation": np.array([0.0, 0.0, 0.0, 0.3, 0.25, 0.25, 0.25]), "verticality": np.zeros(7)}
+    >>> rules = (FilterRule(("abutment",), "verticality", keep_if="above", quantile=0.75),
+    ...          FilterRule((), "surface_variation", keep_if="below", quantile=0.4))
+    >>> out = filter_labels([1, 1, 1, 1, 2, 2, 2], feats, rules, class_map=cm, max_class_share=0.5)
+    >>> out.labels.tolist()
+    [1, 1, 1, 0, 2, 2, 2]
+    >>> [(r["class"], r["removed"]) for r in out.removals]
+    [('board', 1), ('wire', 0)]
+    >>> len(out.warnings)
+    2
+    """
+    lab = np.asarray(labels)
+    if lab.ndim != 1 or not np.issubdtype(lab.dtype, np.integer):
+        raise ValidationError(f"labels: expected an (N,) integer array, got shape {lab.shape} {lab.dtype}")
+    share = float(max_class_share)
+    if not 0.0 < share <= 1.0:
+        raise ValidationError(f"max_class_share: expected a value in (0, 1], got {max_class_share!r}")
+    rules = tuple(rules)
+    ok = np.ones(lab.shape, bool) if valid is None else np.asarray(valid, dtype=bool)
+    if ok.shape != lab.shape:
+        raise ValidationError(f"valid: expected shape {lab.shape}, got {ok.shape}")
+    t = None if truth is None else np.asarray(truth)
+    if t is not None and t.shape != lab.shape:
+        raise ValidationError(f"truth: expected shape {lab.shape}, got {t.shape}")
+    if thresholds is None:
+        masked = {}
+        for rule in rules:
+            v = _feature(features, rule.feature)
+            masked[rule.feature] = v if valid is None else np.where(ok, v, np.nan)
+        thresholds = rule_thresholds(masked, rules)
+    if len(thresholds) != len(rules):
+        raise ValidationError(f"thresholds: expected {len(rules)} (one per rule), got {len(thresholds)}")
+    names = list(class_map.names)
+    relabel = np.zeros(lab.shape, bool)
+    removals: list[dict] = []
+    warns: list[str] = []
+    present = [c for c in range(1, len(names)) if ((lab == c) & ok).any()]
+    for i, (rule, threshold) in enumerate(zip(rules, thresholds)):
+        if not isinstance(rule, FilterRule):
+            raise ValidationError(f"rules: expected FilterRule items, got {type(rule).__name__}")
+        values = _feature(features, rule.feature)
+        if values.shape != lab.shape:
+            raise ValidationError(f"rule feature {rule.feature!r}: expected {lab.shape[0]:,} values, got {values.shape[0]:,}")
+        if rule.classes:
+            wanted, missing = [], []
+            for c in rule.classes:
+                if isinstance(c, str):
+                    (wanted.append(names.index(c)) if c in names else missing.append(c))
+                elif 1 <= int(c) < len(names):
+                    wanted.append(int(c))
+                else:
+                    missing.append(str(c))
+            if missing:
+                what = "skipped" if not wanted else f"applied to {', '.join(names[c] for c in wanted)} only"
+                warns.append(f"filter {describe_rule(rule, i)} {what}: no class {', '.join(missing)} in the class map "
+                             f"({', '.join(names)}); bind rules to your classes with --config (see docs/refine.md)")
+        else:
+            wanted = present
+        if not np.isfinite(threshold):
+            continue
+        with np.errstate(invalid="ignore"):
+            breaks = (values < threshold if rule.keep_if == "above" else values > threshold) & ok
+        for c in wanted:
+            mine = (lab == c) & ok
+            n_class = int(mine.sum())
+            hit = mine & breaks
+            n_hit = int(hit.sum())
+            exempt = None
+            if n_class and n_hit > share * n_class:
+                exempt = f"would remove {n_hit / n_class:.0%} (over {share:.0%})"
+                warns.append(f"filter {describe_rule(rule, i)} would remove {n_hit:,} of {n_class:,} {names[c]} points "
+                             f"({n_hit / n_class:.0%}, more than max_class_share {share:.0%}): {names[c]} kept")
+            else:
+                relabel |= hit
+            removed = 0 if exempt else n_hit
+            right = None if t is None else 0 if exempt else int((hit & (t != c)).sum())
+            removals.append({"rule": i + 1, "feature": rule.feature, "class": names[c], "labelled": n_class,
+                             "breaking": n_hit, "removed": removed, "right": right, "exempt": exempt})
+    out = lab.astype(np.int32, copy=True)
+    out[relabel] = BACKGROUND
+    per_class = {names[c]: int((relabel & (lab == c)).sum()) for c in range(1, len(names))}
+    return FilterOutcome(labels=out, removals=removals, removed_per_class=per_class, warnings=warns,
+                         thresholds=[float(x) for x in thresholds])

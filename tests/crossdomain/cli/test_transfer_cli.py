@@ -84,6 +84,16 @@ def test_transfer_reads_a_colmap_model_and_refines(survey, capsys, tmp_path):
     m = json.loads(out.with_suffix(".metrics.json").read_text())
     assert set(m) >= {"projected", "region_growing", "filtered", "config"}
     assert m["region_growing"]["per_class"]["deck"]["recall"] > m["projected"]["per_class"]["deck"]["recall"] + 0.2
+    # the default rules do not erase the thin railing (issue 13: IoU 0.459 -> 0.004 before)
+    railing = [m[s]["per_class"]["railing"]["iou"] for s in ("region_growing", "filtered")]
+    assert railing[1] >= 0.85 * railing[0] and railing[0] > 0.2, railing
+    rail = [r for r in m["filtered"]["filter_removals"] if r["class"] == "railing" and r["feature"] == "surface_variation"]
+    assert rail and rail[0]["removed"] == 0 and rail[0]["breaking"] > 0.5 * rail[0]["labelled"]
+    for r in m["filtered"]["filter_removals"]:
+        assert 0 <= r["right"] <= r["removed"] <= r["breaking"] <= r["labelled"]
+    assert "surface_variation" in io.err and "railing kept" in io.err
+    counts = [line for line in io.out.splitlines() if line.startswith("railing ")]
+    assert len(counts) == 1 and len(counts[0].split()) == 5   # projected and three refinement stages
 
 
 @pytest.mark.parametrize("change,message", [
@@ -105,3 +115,54 @@ def test_bad_arguments_are_one_line_and_exit_2(survey, capsys, tmp_path, change,
     lines = io.err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and message in lines[0], io.err
     assert not (tmp_path / "x.las").exists()
+
+
+def test_refine_with_own_classes_drops_stray_points(survey, capsys, tmp_path):
+    """The user's own class names (no bridge class among them) and isolated stray points metres
+    away from every surface, in front of the photos: the paper's rules that name bridge classes
+    are skipped with a warning, and the outlier check leaves the stray points unlabelled."""
+    from scipy.spatial import cKDTree
+
+    from crossdomain.core.pointcloud import PointCloud
+
+    d, scene = survey
+    # abutment, column -> wall; deck -> board; railing -> rail
+    remap = np.array([0, 2, 1, 3, 2])
+    cloud = scene.cloud
+    rng = np.random.default_rng(5)
+    view = scene.views[1]
+    centre = view.cam_from_world.inverse().translation
+    candidates = cloud.xyz[rng.choice(len(cloud), 3000, replace=False)]
+    pulled = centre + (candidates - centre) * 0.55        # on the ray from the camera, well before the surface
+    far = cKDTree(cloud.xyz).query(pulled)[0] > 1.5
+    stray = []
+    for p in pulled[far]:
+        if all(np.linalg.norm(p - q) > 1.2 for q in stray):
+            stray.append(p)
+    stray = np.array(stray[:25])
+    assert len(stray) >= 10
+    truth = np.concatenate([remap[cloud.fields["labels"]], np.zeros(len(stray), np.int64)]).astype(np.int32)
+    both = PointCloud(np.concatenate([cloud.xyz, stray]), {"truth": truth})
+    write_cloud(both, tmp_path / "cloud.ply")
+    (tmp_path / "masks").mkdir()
+    for v in scene.views:
+        write_mask(tmp_path / "masks" / f"{v.name}.png", remap[v.mask].astype(np.uint8))
+    out = tmp_path / "own.las"
+    base = ["--cloud", tmp_path / "cloud.ply", "--rig", d / "rig.json", "--images", d / "photos",
+            "--segmenter", f"masks:{tmp_path / 'masks'}", "--classes", "background,board,wall,rail",
+            "--out", out, "--truth-field", "truth"]
+    code, io = _run(capsys, *base, "--no-refine")
+    assert code == 0, io.err
+    n = len(cloud)
+    projected = read_cloud(out).fields["labels"][n:]
+    assert (projected > 0).mean() > 0.5, "the stray points must be seen and labelled by the photos"
+    code, io = _run(capsys, *base, "--refine")
+    assert code == 0, io.err
+    assert "rule 1 (verticality above its 0.75 quantile, abutment, railing) skipped" in io.err
+    lab = read_cloud(out).fields["labels"]
+    assert (lab[n:] <= 0).mean() >= 0.9
+    m = json.loads(out.with_suffix(".metrics.json").read_text())
+    assert m["outlier_removal"]["outliers"] >= len(stray)
+    assert m["filtered"]["class_counts"]["board"] == int((lab == 1).sum())
+    assert {r["class"] for r in m["filtered"]["filter_removals"]} <= {"board", "wall", "rail"}
+    assert "points per class after each stage" in io.out
