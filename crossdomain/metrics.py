@@ -126,17 +126,35 @@ def segmentation_scores(predicted: Any, truth: Any, *, num_classes: int,
     return out
 
 
-def clustering_scores(predicted: Any, truth: Any) -> dict:
+def clustering_scores(predicted: Any, truth: Any, *, noise: str = "singletons") -> dict:
     """Label-permutation-free agreement of a clustering with ground truth (scikit-learn).
 
     Returns NMI, AMI, ARI, homogeneity, completeness and V-measure over the points whose truth is
     not -1.
+
+    ``noise`` says what a predicted -1 (noise, as DBSCAN marks it) means: ``"singletons"``
+    (default) scores every such point as a cluster of its own, so noise never agrees with
+    anything; ``"cluster"`` scores all of them as one more cluster (what scikit-learn does when
+    given the -1 labels as they are); ``"drop"`` leaves them out.
+
+    Examples
+    --------
+    >>> round(clustering_scores([0, 0, -1, -1], [0, 0, 1, 1])["completeness"], 3)
+    0.667
+    >>> clustering_scores([0, 0, -1, -1], [0, 0, 1, 1], noise="cluster")["completeness"]
+    1.0
     """
     from sklearn import metrics as skm
 
+    if noise not in ("singletons", "cluster", "drop"):
+        raise ValidationError(f"noise: expected 'singletons', 'cluster' or 'drop', got {noise!r}")
     p, t = _labels_pair(predicted, truth)
-    keep = t >= 0
+    keep = (t >= 0) & ((p >= 0) | (noise != "drop"))
     p, t = p[keep], t[keep]
+    if noise == "singletons" and (p < 0).any():
+        p = p.copy()
+        start = int(p.max()) + 1 if p.size else 0
+        p[p < 0] = start + np.arange(int((p < 0).sum()))
     h, c, v = skm.homogeneity_completeness_v_measure(t, p)
     return {
         "nmi": float(skm.normalized_mutual_info_score(t, p)),

@@ -65,7 +65,7 @@ from crossdomain.pipelines.depthcam_stages import (_compact, _image_shape, _stat
                                                   normalised_density, organized_statistical_inliers, seed_scores,
                                                   select_seeds, voxelize, window_offsets)
 
-__all__ = ["DepthCamConfig", "DepthCamResult", "NEIGHBOR_MODES", "cluster_cloud", "colour_segments",
+__all__ = ["DepthCamConfig", "DepthCamResult", "NEIGHBOR_MODES", "cluster_cloud", "colour_segments", "cube_clusters",
            "crf_smooth_segments", "evaluate_clusters", "normalised_density", "organized_statistical_inliers",
            "seed_scores", "select_seeds", "voxelize", "window_offsets"]
 
@@ -110,13 +110,13 @@ class DepthCamConfig:
     voxel_size_m: float = 0.03
     graph_k: int = 10
     max_step_m: float = 0.09
-    seed_spacing_m: float = 1.0
+    seed_spacing_m: float = 2.5
     min_seed_density: float = 0.1
     depth_threshold_m: float = 0.25
     color_weight: float = 2.0
     density_weight: float = 0.5
     normal_weight: float = 2.0
-    color_threshold: float = 0.3
+    color_threshold: float = 0.2
     min_segment_voxels: int = 25
     crf_pairwise_weight: float = 1.0
     crf_iterations: int = 2
@@ -349,13 +349,20 @@ def evaluate_clusters(clusters: Any, truth: Any, *, num_classes: int, class_name
     -------
     dict with ``oa``, ``mca``, ``miou``, ``per_class`` (of :func:`crossdomain.metrics.segmentation_scores`
     for the majority-vote classes), ``clustering`` (NMI, AMI, ARI, homogeneity, completeness,
-    V-measure), ``n_clusters`` and ``predicted`` (N,) int64 majority-vote classes.
+    V-measure; -1 points are scored as singletons), ``ari`` and ``completeness`` (the same,
+    at the top level), ``n_clusters``, ``clusters_per_object`` {object id: clusters holding at
+    least 5 % of its points} (of ``instances``, else of the classes) and ``predicted`` (N,)
+    int64 majority-vote classes.
+
+    OA / MCA / mIoU by majority vote reward over-segmentation (a cluster per point scores 1.0):
+    read them with ARI, completeness and the cluster counts, and against
+    :func:`cube_clusters`, the 1 m cube baseline.
 
     Examples
     --------
     >>> s = evaluate_clusters([0, 0, 1, 1, 2], [1, 1, 0, 0, 1], num_classes=2)
-    >>> s["oa"], s["miou"], s["n_clusters"]
-    (1.0, 1.0, 3)
+    >>> s["oa"], s["miou"], s["n_clusters"], s["clusters_per_object"]
+    (1.0, 1.0, 3, {0: 1, 1: 2})
     """
     from crossdomain.metrics import clustering_scores, majority_class_per_cluster, segmentation_scores
 
@@ -363,9 +370,31 @@ def evaluate_clusters(clusters: Any, truth: Any, *, num_classes: int, class_name
     scores = segmentation_scores(predicted, truth, num_classes=num_classes, class_names=class_names)
     reference = truth if instances is None else instances
     c = np.asarray(clusters)
+    ref = np.asarray(reference)
+    clustering = clustering_scores(c, reference)
+    per_object = {}
+    for obj in np.unique(ref[ref >= 0]).tolist():
+        mine = c[(ref == obj) & (c >= 0)]
+        counts = np.unique(mine, return_counts=True)[1]
+        per_object[int(obj)] = int((counts >= 0.05 * (ref == obj).sum()).sum())
     return {
         "oa": scores["oa"], "mca": scores["mca"], "miou": scores["miou"], "per_class": scores["per_class"],
-        "clustering": clustering_scores(c, reference),
-        "n_clusters": int(np.unique(c[c >= 0]).size),
+        "clustering": clustering, "ari": clustering["ari"], "completeness": clustering["completeness"],
+        "n_clusters": int(np.unique(c[c >= 0]).size), "clusters_per_object": per_object,
         "predicted": predicted,
     }
+
+
+def cube_clusters(xyz: Any, *, size_m: float = 1.0) -> np.ndarray:
+    """The baseline: (N,) int32 cluster = the cube of side ``size_m`` a point falls in.
+
+    No algorithm at all; a clustering method should beat it on ARI and completeness, not only on
+    majority-vote OA / mIoU (which any fine partition scores well on).
+
+    Examples
+    --------
+    >>> cube_clusters(np.array([[0.1, 0, 0], [0.9, 0, 0], [1.2, 0, 0]])).tolist()
+    [0, 0, 1]
+    """
+    ids, _ = voxelize(np.asarray(xyz, dtype=np.float64), size_m)
+    return ids.astype(np.int32)

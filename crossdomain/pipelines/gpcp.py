@@ -19,7 +19,11 @@ Where this differs from the paper's snippet:
 - occlusion: with ``occlusion_radius_px`` > 0, a point counts as hidden when a splat of a nearer
   surface covers its pixel (for viewpoints away from the sensor, where the background would show
   through the gaps of a foreground surface); 0 (default) tests against each pixel's own nearest
-  point, which is right for the sensor's viewpoint, where every pixel holds exactly one point.
+  point, which is right for the sensor's viewpoint, where every pixel holds exactly one point;
+- pixel coordinates are rounded to the nearest pixel; the paper's snippet truncates them
+  (``astype(int)``), which shifts every projection by up to a pixel towards the top-left (and
+  rounds negative coordinates towards 0, into the image); a review measured 3.3 % of a frame's
+  points moved to a neighbouring pixel that way.
 """
 
 from __future__ import annotations

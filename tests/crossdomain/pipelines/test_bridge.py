@@ -70,7 +70,7 @@ def test_run_bridge_keeps_every_stage_and_input_fields():
     scene = make_bridge_scene(cfg.scene)
     seg = PrecomputedSegmentations(scene.class_map, {v.name: v.mask for v in scene.views})
     res = run_bridge(scene.cloud, scene.views, seg, config=cfg.bridge, progress=False)
-    assert set(res.stages) == {"projected", "region_growing", "filtered"}
+    assert set(res.stages) == {"projected", "outlier_removal", "region_growing", "filtered"}
     assert len(res.cloud) == len(scene.cloud)
     for f in ("colors", "normals", "labels_projected", "labels_filtered", "region", "views"):
         assert f in res.cloud.fields

@@ -201,3 +201,28 @@ def test_stages_and_config(tmp_path, room):
         cluster_cloud(PointCloud(np.ones((3, 3))))
     with pytest.raises(ValidationError, match="PointCloud"):
         cluster_cloud(np.ones((30, 3)))
+
+
+def test_method_beats_the_one_metre_cube_baseline_on_object_level_scores(room, noisy_room):
+    from crossdomain.pipelines.depthcam import cube_clusters
+
+    for scene, cloud in (room, noisy_room):
+        truth, inst = cloud.fields["labels"], cloud.fields["instance"]
+        ours = evaluate_clusters(cluster_cloud(cloud).clusters, truth, num_classes=len(ROOM_CLASSES), instances=inst)
+        cubes = evaluate_clusters(cube_clusters(cloud.xyz), truth, num_classes=len(ROOM_CLASSES), instances=inst)
+        assert ours["ari"] > cubes["ari"] + 0.1, (ours["ari"], cubes["ari"])
+        assert ours["completeness"] > cubes["completeness"]
+        assert ours["miou"] > cubes["miou"]
+        floor = scene.instance_names.index("floor")
+        assert ours["clusters_per_object"][floor] < cubes["clusters_per_object"][floor]
+
+
+def test_noise_points_score_as_singletons():
+    from crossdomain.metrics import clustering_scores
+
+    truth = np.array([0, 0, 0, 1, 1, 1])
+    noise = clustering_scores(np.array([0, 0, 0, -1, -1, -1]), truth)
+    assert noise["completeness"] < 0.7 and noise["homogeneity"] == pytest.approx(1.0)
+    assert clustering_scores(np.array([0, 0, 0, -1, -1, -1]), truth, noise="cluster")["ari"] == pytest.approx(1.0)
+    dropped = clustering_scores(np.array([0, 0, 0, -1, -1, -1]), truth, noise="drop")
+    assert dropped["ari"] == pytest.approx(1.0)
