@@ -213,8 +213,8 @@ def test_method_beats_the_one_metre_cube_baseline_on_object_level_scores(room, n
         assert ours["ari"] > cubes["ari"] + 0.1, (ours["ari"], cubes["ari"])
         assert ours["completeness"] > cubes["completeness"]
         assert ours["miou"] > cubes["miou"]
-        floor = scene.instance_names.index("floor")
-        assert ours["clusters_per_object"][floor] < cubes["clusters_per_object"][floor]
+        # fewer pieces per object, counted over every object of the room
+        assert sum(ours["clusters_per_object"].values()) < sum(cubes["clusters_per_object"].values())
 
 
 def test_noise_points_score_as_singletons():
