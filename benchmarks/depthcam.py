@@ -12,9 +12,14 @@ Data: one frame of the synthetic room (:mod:`crossdomain.synthetic.room`) at 128
   the usual unsupervised clustering chain of the library, on the same points. Also stage by
   stage: outlier removal and voxel grid alone.
 
-Both are scored like the paper (majority true class per cluster: OA, MCA, mIoU). The machine's
-load (load average, /proc/pressure/cpu) is printed before and after, since the 2 cores may be
-shared.
+- the baseline: 1 m cubes (:func:`~crossdomain.pipelines.depthcam.cube_clusters`), no algorithm.
+
+All are scored like the paper (majority true class per cluster: OA, MCA, mIoU) and at the object
+level against the room's instances (ARI, completeness, clusters, clusters per object): majority
+vote rewards over-segmentation, so the method must beat the cube baseline on ARI and
+completeness too (checked and printed). The machine's load (load average, /proc/pressure/cpu)
+is printed before and after, since the 2 cores may be shared. docs/rgbd.md quotes this
+script's output.
 
     python benchmarks/depthcam.py [--repeats 5] [--width 1280 --height 800]
 
@@ -31,7 +36,8 @@ import time
 import numba
 import numpy as np
 
-from crossdomain.pipelines.depthcam import DepthCamConfig, cluster_cloud, evaluate_clusters, organized_statistical_inliers
+from crossdomain.pipelines.depthcam import (DepthCamConfig, cluster_cloud, cube_clusters, evaluate_clusters,
+                                            organized_statistical_inliers)
 from crossdomain.synthetic.room import ROOM_CLASSES, RoomConfig, make_room_scene
 
 TARGET_S = 1.85
@@ -113,10 +119,14 @@ def main() -> None:
     t_vox_o3d, _, _ = best_of(lambda: pcd.voxel_down_sample(config.voxel_size_m), args.repeats)
     print(f"after:  {load()}")
 
+    names = scene.instance_names
+
     def score(clusters):
         s = evaluate_clusters(clusters, truth, num_classes=len(ROOM_CLASSES), instances=instances)
-        return (f"OA {s['oa']:.3f}  MCA {s['mca']:.3f}  mIoU {s['miou']:.3f}  clusters {s['n_clusters']}  "
-                f"ARI {s['clustering']['ari']:.3f}  unlabelled {(np.asarray(clusters) < 0).mean():.4f}")
+        pieces = ", ".join(f"{names[o]} {n}" for o, n in s["clusters_per_object"].items())
+        return (f"OA {s['oa']:.3f}  MCA {s['mca']:.3f}  mIoU {s['miou']:.3f}  |  ARI {s['ari']:.3f}  "
+                f"completeness {s['completeness']:.3f}  clusters {s['n_clusters']}  "
+                f"unlabelled {(np.asarray(clusters) < 0).mean():.4f}\n      clusters per object (>= 5 %): {pieces}")
 
     print("\nwhole pipeline (best wall time, its CPU time)")
     print(f"  ours (organised)    {wall:6.3f} s  cpu {cpu:6.3f} s   {score(res.clusters)}")
@@ -124,6 +134,19 @@ def main() -> None:
     print(f"  ours (kNN graph)    {wall_knn:6.3f} s  cpu {cpu_knn:6.3f} s   {score(res_knn.clusters)}")
     print(f"  open3d SOR+voxel+DBSCAN {wall_o3d:6.3f} s  cpu {cpu_o3d:6.3f} s   {score(labels_o3d)}")
     print(f"  ratio open3d / ours: {wall_o3d / wall:.2f}x")
+    cubes = cube_clusters(cloud.xyz, size_m=1.0)
+    print(f"  baseline: 1 m cubes             {score(cubes)}")
+    print("\nwhat carries the result (ours, one run each, one setting changed)")
+    for label, change in (("no colour cut (color_threshold=inf)", {"color_threshold": np.inf}),
+                          ("no depth cut (depth_threshold_m=inf)", {"depth_threshold_m": np.inf}),
+                          ("seeds every 1 m (seed_spacing_m=1)", {"seed_spacing_m": 1.0})):
+        print(f"  {label:<38} {score(cluster_cloud(cloud, config=DepthCamConfig(**change)).clusters)}")
+    ours_s = evaluate_clusters(res.clusters, truth, num_classes=len(ROOM_CLASSES), instances=instances)
+    cube_s = evaluate_clusters(cubes, truth, num_classes=len(ROOM_CLASSES), instances=instances)
+    beats = all(ours_s[k] > cube_s[k] for k in ("ari", "completeness", "miou"))
+    print(f"\ncheck: ours beats 1 m cubes on ARI, completeness and mIoU: {'yes' if beats else 'NO'} "
+          f"(ARI {ours_s['ari']:.3f} vs {cube_s['ari']:.3f}, completeness {ours_s['completeness']:.3f} vs "
+          f"{cube_s['completeness']:.3f})")
     print("\nstages alone")
     print(f"  outlier removal: ours {t_sor:.3f} s, open3d {t_sor_o3d:.3f} s ({t_sor_o3d / t_sor:.1f}x)")
     print(f"  voxel grid:      ours {t_vox:.3f} s, open3d {t_vox_o3d:.3f} s ({t_vox_o3d / t_vox:.1f}x)")

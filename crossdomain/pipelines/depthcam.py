@@ -3,6 +3,11 @@
 The method of "Three-dimensional point cloud segmentation algorithm based on depth camera for
 large size model point cloud unsupervised class segmentation", made concrete:
 
+0. **Occlusion completion** (frames only, :func:`cluster_frame`): small gaps of the depth image
+   are filled, across a dropout inside one surface by inpainting, at an occlusion edge with the
+   farther surface continuing behind the occluder
+   (:func:`~crossdomain.pipelines.depthcam_stages.complete_depth`). The paper says only that
+   "immediate, detectable gaps" are reconstructed; this is our reading.
 1. **Statistical outlier removal** (PCL / Open3D's rule: a point goes when its mean distance to
    its ``sor_k - 1`` nearest neighbours exceeds ``mean + sor_std_ratio * std`` of that mean over
    the cloud). Neighbours of an organised cloud (``row`` / ``col`` fields, one point per pixel)
@@ -27,7 +32,13 @@ large size model point cloud unsupervised class segmentation", made concrete:
    ``|depth(p) - depth(s)| < depth_threshold_m`` (the paper's T): there the segment is cut. The
    same cut applies to colour (``|colour(p) - colour(s)| < color_threshold``, RGB in [0, 1]),
    so that a small object of its own colour on a larger one gets its own segment even without
-   a seed of its own at first. The paper's sweeps "until no point changes its segment" converge to the
+   a seed of its own at first. **Self-supervised pre-training** (``edge_cost="self_supervised"``,
+   off by default): the hand-weighted edge cost is replaced by a boundary probability learnt
+   without labels from the cloud's own edges, or from other clouds (``edge_model``); see
+   :mod:`crossdomain.pipelines.depthcam_pretrain` for the reading. On the synthetic room it
+   changes the result by at most one cluster (the cuts and the seed spacing decide it), so the
+   default keeps the cheaper weighted cost.
+   The paper's sweeps "until no point changes its segment" converge to the
    fixed point that one multi-source Dijkstra pass computes directly; voxels that no seed may
    take receive new seeds (best score first) and grow, until every voxel has a segment.
 6. **Merge small segments** into their largest neighbour
@@ -61,11 +72,12 @@ from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.core.rigid import Rigid3
 from crossdomain.pipelines.depthcam_stages import (_compact, _image_shape, _statistical_rule,
-                                                  _window_mean_distance, colour_segments, crf_smooth_segments,
+                                                  _window_mean_distance, colour_segments, complete_depth, crf_smooth_segments,
                                                   normalised_density, organized_statistical_inliers, seed_scores,
                                                   select_seeds, voxelize, window_offsets)
 
-__all__ = ["DepthCamConfig", "DepthCamResult", "NEIGHBOR_MODES", "cluster_cloud", "colour_segments", "cube_clusters",
+__all__ = ["DepthCamConfig", "DepthCamResult", "NEIGHBOR_MODES", "cluster_cloud", "cluster_frame", "colour_segments",
+           "complete_depth", "cube_clusters",
            "crf_smooth_segments", "evaluate_clusters", "normalised_density", "organized_statistical_inliers",
            "seed_scores", "select_seeds", "voxelize", "window_offsets"]
 
@@ -77,7 +89,10 @@ class DepthCamConfig:
     """Settings of the depth-camera clustering (serialisable to YAML/JSON).
 
     The paper tunes its thresholds on a validation set and prints none; these defaults are
-    ours, chosen on the synthetic room (:mod:`crossdomain.synthetic.room`).
+    ours, chosen on three views of the synthetic room (:mod:`crossdomain.synthetic.room`) so
+    that the method beats the 1 m cube baseline on ARI and completeness as well as on mIoU
+    (``benchmarks/depthcam.py`` prints both), and checked to run sensibly on the Redwood frames
+    of Open3D's test data (no ground truth there).
 
     Attributes
     ----------
@@ -101,6 +116,13 @@ class DepthCamConfig:
     crf_pairwise_weight, crf_iterations, crf_unary_smoothing : Potts CRF (``crf_smooth``);
         0 iterations skips it.
     label_outliers : outliers take the segment of their nearest voxel (else -1).
+    edge_cost : ``"weighted"`` (the colour / density / normal weights above) or
+        ``"self_supervised"`` (:mod:`~crossdomain.pipelines.depthcam_pretrain`).
+    boundary_weight : self-supervised cost ``D (1 + boundary_weight P(boundary))``.
+    completion_max_hole_px, completion_max_step_m : occlusion completion of a frame's depth
+        image (:func:`cluster_frame`, :func:`~crossdomain.pipelines.depthcam_stages.complete_depth`):
+        largest gap filled, largest depth spread of a gap's ring within one surface; 0 pixels
+        turns it off. Clouds given to :func:`cluster_cloud` are used as they are.
     """
 
     sor_k: int = 9
@@ -122,26 +144,32 @@ class DepthCamConfig:
     crf_iterations: int = 2
     crf_unary_smoothing: float = 0.1
     label_outliers: bool = True
+    completion_max_hole_px: int = 400
+    completion_max_step_m: float = 0.1
+    edge_cost: str = "weighted"
+    boundary_weight: float = 8.0
 
     def __post_init__(self) -> None:
         for name in ("sor_k", "graph_k"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 2:
                 raise ValidationError(f"{name}: expected an integer >= 2, got {v!r}")
-        for name in ("sor_window_px", "min_segment_voxels", "crf_iterations"):
+        for name in ("sor_window_px", "min_segment_voxels", "crf_iterations", "completion_max_hole_px"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValidationError(f"{name}: expected an integer >= 0, got {v!r}")
         for name in ("voxel_size_m", "max_step_m", "seed_spacing_m", "depth_threshold_m", "color_threshold",
-                     "crf_unary_smoothing"):
+                     "crf_unary_smoothing", "completion_max_step_m"):
             v = getattr(self, name)
             if not isinstance(v, (int, float, np.number)) or not v > 0:
                 raise ValidationError(f"{name}: expected a value > 0, got {v!r}")
         for name in ("sor_std_ratio", "min_seed_density", "color_weight", "density_weight", "normal_weight",
-                     "crf_pairwise_weight"):
+                     "crf_pairwise_weight", "boundary_weight"):
             v = getattr(self, name)
             if not isinstance(v, (int, float, np.number)) or not np.isfinite(v) or v < 0:
                 raise ValidationError(f"{name}: expected a finite value >= 0, got {v!r}")
+        if self.edge_cost not in ("weighted", "self_supervised"):
+            raise ValidationError(f"edge_cost: expected 'weighted' or 'self_supervised', got {self.edge_cost!r}")
         if self.neighbors not in NEIGHBOR_MODES:
             raise ValidationError(f"neighbors: expected one of {NEIGHBOR_MODES}, got {self.neighbors!r}")
         if self.neighbors == "organized" and (2 * self.sor_window_px + 1) ** 2 <= self.sor_k - 1:
@@ -180,6 +208,8 @@ class DepthCamResult:
     voxel_segments : dict of (V,) int32 segments per stage: ``grown``, ``merged``, ``smoothed``.
     seeds : (S,) int64 voxels that seeded the growth (initial seeds first).
     timings : seconds per stage.
+    edge_model : the self-supervised edge model used (``edge_cost="self_supervised"``), None
+        otherwise; pass it as ``edge_model`` to segment other clouds with it.
     """
 
     clusters: np.ndarray
@@ -189,6 +219,7 @@ class DepthCamResult:
     voxel_segments: dict[str, np.ndarray]
     seeds: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)
+    edge_model: Any = None
 
     @property
     def n_clusters(self) -> int:
@@ -197,7 +228,7 @@ class DepthCamResult:
 
 # the pipeline ------------------------------------------------------------------------------------
 def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(), cam_from_cloud: Rigid3 | None = None,
-                  image_shape: tuple[int, int] | None = None) -> DepthCamResult:
+                  image_shape: tuple[int, int] | None = None, edge_model: Any = None) -> DepthCamResult:
     """Segment an RGB-D cloud (module docstring, steps 1-8).
 
     Parameters
@@ -208,6 +239,9 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     cam_from_cloud : pose of the depth camera; depth is the camera-frame z. Identity (the
         cloud is in the camera frame) when None.
     image_shape : (H, W) of an organised cloud's image (largest row / col + 1 when None).
+    edge_model : a pre-trained :class:`~crossdomain.pipelines.depthcam_pretrain.EdgeModel`
+        (:func:`pretrain_edge_model`) for the growth cost; with ``edge_cost="self_supervised"``
+        and none given, one is fitted to this cloud's own edges.
 
     Returns
     -------
@@ -290,6 +324,18 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     K.edge_costs(graph.indptr, graph.indices, graph.distances, seed_colors, normals, log_rho,
                  float(config.voxel_size_m), float(config.max_step_m), float(config.color_weight),
                  float(config.density_weight), float(config.normal_weight), cost, contrast)
+    if config.edge_cost == "self_supervised" or edge_model is not None:
+        from crossdomain.pipelines.depthcam_pretrain import edge_differences, fit_edge_model
+
+        diff, usable = edge_differences(graph, seed_colors if vcolor is not None else np.zeros((n_vox, 3)),
+                                        normals, log_rho, max_step_m=config.max_step_m)
+        model = edge_model if edge_model is not None else fit_edge_model([diff[usable]])
+        p_boundary = np.zeros(graph.n_edges)
+        p_boundary[usable] = model.boundary_probability(diff[usable])
+        cost = np.where(usable, graph.distances / config.voxel_size_m * (1.0 + config.boundary_weight * p_boundary),
+                        np.inf)
+    else:
+        model = None
     scores = seed_scores(feats["surface_variation"].astype(np.float64), contrast, density)
     seeds = select_seeds(centroids, scores, density >= config.min_seed_density, config.seed_spacing_m)
     timings["features_seeds"] = time.perf_counter() - t
@@ -329,7 +375,45 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     timings["total"] = time.perf_counter() - t0
     return DepthCamResult(clusters=clusters, inliers=inliers, voxel_of_point=voxel_of_point, voxel_centroids=centroids,
                           voxel_segments={"grown": grown.astype(np.int32), "merged": merged, "smoothed": smoothed},
-                          seeds=seed_nodes, timings=timings)
+                          seeds=seed_nodes, timings=timings, edge_model=model)
+
+
+def cluster_frame(frame: Any, *, config: DepthCamConfig = DepthCamConfig()) -> tuple[PointCloud, DepthCamResult]:
+    """Occlusion completion of an RGB-D frame, then :func:`cluster_cloud` on its pixels.
+
+    Parameters
+    ----------
+    frame : :class:`~crossdomain.io.rgbd.RGBDFrame`.
+    config : DepthCamConfig (``completion_*`` for the completion).
+
+    Returns
+    -------
+    cloud : the completed frame's valid pixels (camera frame; ``colors``, ``row``, ``col`` and
+        ``completed`` (N,) bool, True for pixels the completion filled).
+    result : DepthCamResult aligned with ``cloud``.
+
+    Examples
+    --------
+    >>> from crossdomain.synthetic.room import make_room_scene
+    >>> frame = make_room_scene().views[0].frame
+    >>> frame.depth[50:54, 70:74] = 0                # a dropout in the frame
+    >>> cloud, res = cluster_frame(frame)
+    >>> int(cloud.fields["completed"].sum()), len(cloud) == frame.depth.size, res.n_clusters > 5
+    (16, True, True)
+    """
+    from crossdomain.io.rgbd import RGBDFrame
+    from crossdomain.pipelines.depthcam_stages import complete_depth
+
+    if not isinstance(frame, RGBDFrame):
+        raise ValidationError(f"frame: expected an RGBDFrame, got {type(frame).__name__}")
+    depth, color, filled = complete_depth(frame.depth, frame.color if frame.registered else None,
+                                          max_hole_px=config.completion_max_hole_px,
+                                          max_depth_step_m=config.completion_max_step_m)
+    done = RGBDFrame(frame.color if color is None else color, depth, frame.camera, registered=frame.registered)
+    cloud = done.to_cloud()
+    cloud.set_field("completed", filled[cloud.fields["row"], cloud.fields["col"]])
+    shape = (frame.camera.height, frame.camera.width)
+    return cloud, cluster_cloud(cloud, config=config, image_shape=shape)
 
 
 def evaluate_clusters(clusters: Any, truth: Any, *, num_classes: int, class_names: Any = None,

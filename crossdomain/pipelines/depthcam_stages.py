@@ -299,3 +299,96 @@ def _compact(ids: np.ndarray) -> np.ndarray:
         _, inv = np.unique(ids[ok], return_inverse=True)
         out[ok] = inv.reshape(-1)
     return out
+
+
+# stage 0: occlusion completion of the depth image ----------------------------------------------
+def complete_depth(depth: np.ndarray, color: np.ndarray | None = None, *, max_hole_px: int = 400,
+                   max_depth_step_m: float = 0.1) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Fill the gaps of a depth image (the depth-camera paper's occlusion completion, made concrete).
+
+    A gap is a 4-connected region of invalid pixels (depth 0) of at most ``max_hole_px`` pixels
+    that does not touch the image border (larger regions and the border are the unseen world,
+    not gaps). Its ring (the valid pixels touching it) says what it is:
+
+    - ring depths within ``max_depth_step_m`` of each other: a dropout inside one surface
+      (specular spot, dark texture, IR interference); the depth is inpainted across it from the
+      ring (OpenCV Telea), so the surface is whole again;
+    - a larger spread: the gap lies at an occlusion edge (the sensor's shadow between a near
+      object and what is behind it). It is completed with the *farther* surface, as the
+      background continuing behind the occluder: each pixel takes the depth of the nearest ring
+      pixel that is more than ``max_depth_step_m`` behind the ring's nearest one. No surface is
+      ever drawn across the depth jump, so completion never joins the two objects.
+
+    Colours of filled pixels are inpainted (Telea) from the valid ones.
+
+    Parameters
+    ----------
+    depth : (H, W) float metres, 0 where invalid.
+    color : optional (H, W, 3) uint8 image registered to ``depth``.
+    max_hole_px : largest gap filled (pixels); 0 fills nothing.
+    max_depth_step_m : largest depth spread of a gap's ring within one surface.
+
+    Returns
+    -------
+    depth (H, W) float32 completed, color (H, W, 3) uint8 or None, filled (H, W) bool.
+
+    Examples
+    --------
+    >>> d = np.full((12, 12), 2.0, np.float32); d[4:7, 4:7] = 0        # a dropout in a wall
+    >>> out, _, filled = complete_depth(d)
+    >>> int(filled.sum()), float(np.abs(out - 2.0).max())
+    (9, 0.0)
+    >>> d[:, 6:] = 3.0; d[4:7, 5:8] = 0                                 # a shadow at a depth jump
+    >>> out, _, filled = complete_depth(d)
+    >>> sorted(set(out[filled].round(3).tolist()))
+    [3.0]
+    """
+    import cv2
+    from scipy import ndimage
+
+    d = np.asarray(depth, dtype=np.float32)
+    if d.ndim != 2:
+        raise ValidationError(f"depth: expected an (H, W) image, got shape {d.shape}")
+    if color is not None and np.shape(color) != d.shape + (3,):
+        raise ValidationError(f"color: expected shape {d.shape + (3,)}, got {np.shape(color)}")
+    if max_hole_px < 0 or not max_depth_step_m > 0:
+        raise ValidationError(f"max_hole_px: expected >= 0, max_depth_step_m: > 0; got {max_hole_px}, {max_depth_step_m}")
+    valid = d > 0
+    out = d.copy()
+    filled = np.zeros(d.shape, bool)
+    if max_hole_px == 0 or valid.all() or not valid.any():
+        return out, None if color is None else np.asarray(color).copy(), filled
+    n, comp, stats, _ = cv2.connectedComponentsWithStats((~valid).astype(np.uint8), connectivity=4)
+    h, w = d.shape
+    smooth = np.zeros(d.shape, bool)
+    far_seed = np.zeros(d.shape, bool)
+    shadow = np.zeros(d.shape, bool)
+    cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], bool)
+    for i in range(1, n):
+        x, y, bw, bh, area = stats[i]
+        if area > max_hole_px or x == 0 or y == 0 or x + bw == w or y + bh == h:
+            continue
+        y0, y1, x0, x1 = y - 1, y + bh + 1, x - 1, x + bw + 1
+        hole = comp[y0:y1, x0:x1] == i
+        ring = ndimage.binary_dilation(hole, structure=cross) & valid[y0:y1, x0:x1]
+        rd = d[y0:y1, x0:x1][ring]
+        if rd.max() - rd.min() <= max_depth_step_m:
+            smooth[y0:y1, x0:x1] |= hole
+        else:
+            far = ring & (d[y0:y1, x0:x1] > rd.min() + max_depth_step_m)
+            far_seed[y0:y1, x0:x1] |= far
+            shadow[y0:y1, x0:x1] |= hole
+    if smooth.any():
+        # Telea reads only unmasked pixels: the other holes are masked too, but only these are kept
+        painted = cv2.inpaint(d, (~valid).astype(np.uint8), 3, cv2.INPAINT_TELEA)
+        out[smooth] = painted[smooth]
+    if shadow.any():
+        _, (ri, ci) = ndimage.distance_transform_edt(~far_seed, return_indices=True)
+        out[shadow] = d[ri[shadow], ci[shadow]]
+    filled = (smooth | shadow) & (out > 0)
+    col = None
+    if color is not None:
+        col = np.asarray(color, dtype=np.uint8).copy()
+        if filled.any():
+            col = cv2.inpaint(col, filled.astype(np.uint8), 3, cv2.INPAINT_TELEA)
+    return out, col, filled

@@ -226,3 +226,46 @@ def test_noise_points_score_as_singletons():
     assert clustering_scores(np.array([0, 0, 0, -1, -1, -1]), truth, noise="cluster")["ari"] == pytest.approx(1.0)
     dropped = clustering_scores(np.array([0, 0, 0, -1, -1, -1]), truth, noise="drop")
     assert dropped["ari"] == pytest.approx(1.0)
+
+
+def test_occlusion_completion_fills_dropouts_and_shadows_without_joining_objects():
+    from crossdomain.pipelines.depthcam import complete_depth
+
+    depth = np.full((40, 60), 2.0, np.float32)
+    depth[:, 30:] = 3.5                                  # a near object (left) before a wall (right)
+    truth = depth.copy()
+    depth[10:14, 5:9] = 0                                # a dropout inside the near surface
+    depth[20:26, 28:33] = 0                              # the sensor's shadow at the depth jump
+    depth[0:5, 40:45] = 0                                # touches the border: not a gap
+    color = np.full((40, 60, 3), 120, np.uint8)
+    out, col, filled = complete_depth(depth, color, max_hole_px=100, max_depth_step_m=0.1)
+    assert filled[10:14, 5:9].all() and np.abs(out[10:14, 5:9] - 2.0).max() < 1e-5
+    assert filled[20:26, 28:33].all() and np.allclose(out[20:26, 28:33], 3.5)   # the wall continues behind
+    assert not filled[0:5, 40:45].any() and (out[0:5, 40:45] == 0).all()
+    np.testing.assert_array_equal(out[~filled], depth[~filled])
+    assert col.shape == color.shape and np.abs(col[filled].astype(int) - 120).max() <= 3
+    assert np.abs(out[filled] - truth[filled]).max() < 1.6  # nothing outside the two depths
+    nothing, _, none = complete_depth(depth, max_hole_px=0)
+    assert not none.any() and np.array_equal(nothing, depth)
+
+
+def test_cluster_frame_completes_and_self_supervised_costs_run(room):
+    from crossdomain.pipelines.depthcam import cluster_frame, cube_clusters
+
+    scene, _ = room
+    view = scene.views[0]
+    frame = view.frame
+    holey = type(frame)(frame.color, frame.depth.copy(), frame.camera)
+    holey.depth[40:46, 60:66] = 0
+    cloud, res = cluster_frame(holey)
+    assert int(cloud.fields["completed"].sum()) == 36 and len(cloud) == int((frame.depth > 0).sum())
+    inst = view.instances[cloud.fields["row"], cloud.fields["col"]]
+    truth = view.labels[cloud.fields["row"], cloud.fields["col"]]
+    cfg = DepthCamConfig(edge_cost="self_supervised")
+    learnt = cluster_cloud(cloud, config=cfg)
+    assert learnt.edge_model is not None and res.edge_model is None
+    s = evaluate_clusters(learnt.clusters, truth, num_classes=len(ROOM_CLASSES), instances=inst)
+    base = evaluate_clusters(cube_clusters(cloud.xyz), truth, num_classes=len(ROOM_CLASSES), instances=inst)
+    assert s["ari"] > base["ari"] + 0.1 and s["miou"] > 0.9
+    again = cluster_cloud(cloud, config=cfg, edge_model=learnt.edge_model)
+    np.testing.assert_array_equal(again.clusters, learnt.clusters)
