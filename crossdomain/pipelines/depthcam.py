@@ -134,7 +134,7 @@ class DepthCamConfig:
     max_step_m: float = 0.09
     seed_spacing_m: float = 2.5
     min_seed_density: float = 0.1
-    depth_threshold_m: float = 0.25
+    depth_threshold_m: float = 0.5
     color_weight: float = 2.0
     density_weight: float = 0.5
     normal_weight: float = 2.0
