@@ -99,8 +99,13 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     say("refining: features, region growing, quantile filtering...")
     graph = knn_graph(cloud.xyz, k=config.bridge.k)
     features = compute_features(cloud.xyz, graph=graph)
-    ref = refine_labels(pred.cloud, cm, config=config.bridge, labels=pred.cloud.fields["labels"],
-                        features=features, graph=graph, truth=truth)
+    import warnings
+
+    from crossdomain.refine.filters import FilterRuleWarning
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FilterRuleWarning)   # said below, once
+        ref = refine_labels(pred.cloud, cm, config=config.bridge, labels=pred.cloud.fields["labels"],
+                            features=features, graph=graph, truth=truth)
     for message in ref.warnings:
         say(f"  warning: {message}")
 
