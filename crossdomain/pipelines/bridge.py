@@ -69,6 +69,14 @@ class BridgeConfig:
     rules: tuple[FilterRule, ...] = BRIDGE_RULES
     filter_max_class_share: float = 0.5
 
+    def __post_init__(self) -> None:
+        d = self.outlier_distance_m
+        if d is not None and (isinstance(d, bool) or not isinstance(d, (int, float)) or not d > 0):
+            raise ValidationError(f"outlier_distance_m: expected a distance > 0 in metres or None (off), got {d!r}")
+        s = self.filter_max_class_share
+        if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0 < s <= 1:
+            raise ValidationError(f"filter_max_class_share: expected a share in (0, 1], got {s!r}")
+
     def to_dict(self) -> dict:
         from crossdomain.io.config import config_to_dict
         return config_to_dict(self)

@@ -83,3 +83,13 @@ def test_demo_cli_refuses_a_used_folder(demo_run, capsys):
     assert main(["demo", "--small", "--no-progress", "--out", str(demo_run.out_dir)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not empty" in err[0]
+
+
+@pytest.mark.parametrize("change", [{"outlier_distance_m": -1.0}, {"outlier_distance_m": "far"},
+                                    {"filter_max_class_share": 0.0}, {"filter_max_class_share": 1.5}])
+def test_bridge_config_rejects_bad_outlier_and_share_values(change):
+    from crossdomain.core.errors import ValidationError
+    from crossdomain.pipelines.bridge import BridgeConfig
+
+    with pytest.raises(ValidationError, match=next(iter(change))):
+        BridgeConfig(**change)

@@ -125,3 +125,31 @@ def test_rule_validation():
     with pytest.raises(ValidationError, match="expected 3 values, got 2"):
         apply_filter_rules([1, 1, 1], {"verticality": np.zeros(2)},
                            [FilterRule((), "verticality", keep_if="below", quantile=0.5)])
+
+
+def test_filter_labels_counts_removals_protects_classes_and_skips_missing_ones():
+    from crossdomain.core.classmap import ClassMap
+    from crossdomain.refine.filters import filter_labels
+
+    cm = ClassMap(("background", "board", "wire"))
+    sv = np.array([0.0, 0.0, 0.0, 0.0, 0.3, 0.3, 0.25, 0.25, 0.25, 0.0, 0.3])
+    labels = np.array([1, 1, 1, 1, 1, 1, 2, 2, 2, -1, 0])
+    truth = np.array([1, 1, 1, 1, 0, 1, 2, 2, 2, 0, 0])
+    rules = (FilterRule(("abutment", "wire"), "verticality", keep_if="above", quantile=0.5),
+             FilterRule((), "surface_variation", keep_if="below", quantile=0.4))
+    feats = {"surface_variation": sv, "verticality": np.full(11, 45.0)}
+    out = filter_labels(labels, feats, rules, class_map=cm, max_class_share=0.5, truth=truth)
+    # quantile 0.4 of sv is 0.0: board points 4, 5 break it (2 of 6: removed, one of them truly
+    # background); every wire point breaks it (3 of 3 > 50 %: kept); -1 and 0 never change
+    assert out.labels.tolist() == [1, 1, 1, 1, 0, 0, 2, 2, 2, -1, 0]
+    rows = {(r["rule"], r["class"]): r for r in out.removals}
+    assert rows[(2, "board")] == {"rule": 2, "feature": "surface_variation", "class": "board", "labelled": 6,
+                                        "breaking": 2, "removed": 2, "right": 1, "exempt": None}
+    assert rows[(2, "wire")]["removed"] == 0 and rows[(2, "wire")]["exempt"]
+    assert rows[(1, "wire")]["breaking"] == 0          # the verticality rule applies to wire only
+    assert out.removed_per_class == {"board": 2, "wire": 0}
+    assert any("abutment" in w and "applied to wire only" in w for w in out.warnings)
+    assert any("wire kept" in w for w in out.warnings)
+    # the paper's behaviour (no limit) removes the wire too
+    full = filter_labels(labels, feats, rules, class_map=cm, max_class_share=1.0)
+    assert (full.labels[6:9] == 0).all()
