@@ -390,7 +390,7 @@ def filter_labels(labels: Any, features: Mapping[str, np.ndarray], rules: Iterab
             n_hit = int(hit.sum())
             exempt = None
             if n_class and n_hit > share * n_class:
-                exempt = f"would remove {n_hit / n_class:.0%} (over {share:.0%})"
+                exempt = f"would remove {n_hit / n_class:.0%}, more than {share:.0%}"
                 warns.append(f"filter {describe_rule(rule, i)} would remove {n_hit:,} of {n_class:,} {names[c]} points "
                              f"({n_hit / n_class:.0%}, more than max_class_share {share:.0%}): {names[c]} kept")
             else:

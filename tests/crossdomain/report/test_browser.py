@@ -51,7 +51,7 @@ def test_the_report_loads_from_file_without_errors_and_lists_the_classes(page):
         assert name in legend
     assert page.evaluate("window.crossdomainReport.colorModes") == ["labels", "truth", "error", "confidence", "views",
                                                                    "colors"]
-    assert page.locator("#scores-table tr").count() == 5   # header + four stages
+    assert page.locator("#scores-table tr").count() == 6   # header + five stages
 
 
 def test_the_3d_canvas_shows_the_class_colours(page, tmp_path):

@@ -46,7 +46,8 @@ def test_the_page_embeds_the_written_cloud_with_its_class_names_and_counts(demo_
     assert data["counts"]["final"] == counts
     # per-stage counts come from the stage fields of the cloud, and the stages' scores from metrics.json
     assert set(data["counts"]) >= {"gt_masks_projected", "predicted_projected", "region_growing", "filtered", "truth"}
-    assert list(data["stages"]) == ["gt_masks_projected", "predicted_projected", "region_growing", "filtered"]
+    assert list(data["stages"]) == ["gt_masks_projected", "predicted_projected", "outlier_removal", "region_growing",
+                                    "filtered"]
     # positions are relative to the centre and come back to the cloud's coordinates
     xyz = np.frombuffer(base64.b64decode(pts["positions"]), "<f4").reshape(-1, 3) + np.array(pts["centre"])
     np.testing.assert_allclose(xyz, cloud.xyz, atol=1e-5)
