@@ -12,8 +12,7 @@ _EXPORTS = {
     "VoteTable": "crossdomain.transfer.votes",
     "Resolution": "crossdomain.transfer.votes",
     "view_votes": "crossdomain.transfer.visibility",
-    "point_spacing": "crossdomain.transfer.visibility",
-    "auto_radius_px": "crossdomain.transfer.visibility",
+    "ViewVisibility": "crossdomain.transfer.visibility",
     "merge_instances": "crossdomain.transfer.instances",
     "InstanceResult": "crossdomain.transfer.instances",
 }

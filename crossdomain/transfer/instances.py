@@ -19,7 +19,7 @@ import numpy as np
 
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.segmentation import Segmentation
-from crossdomain.transfer.visibility import PointSpacing, point_spacing, view_votes
+from crossdomain.transfer.visibility import view_votes
 
 
 @dataclass(eq=False)
@@ -58,12 +58,13 @@ class LiftedInstances:
 
 
 def lift_instances(view: Any, seg: Segmentation, points_in_world: np.ndarray, *, radius_px: int | None = None,
-                   spacing: PointSpacing | None = None, normals: np.ndarray | None = None,
-                   abs_tol_m: float = 0.02, rel_tol: float = 0.005) -> LiftedInstances:
+                   normals: np.ndarray | None = None, abs_tol_m: float = 0.02, rel_tol: float = 0.005,
+                   visibility: str = "zbuffer", observed: np.ndarray | None = None) -> LiftedInstances:
     """Look one view's instance image up at the points the view sees (same visibility as labels)."""
     shape = (view.camera.height, view.camera.width)
     vv = view_votes(view.camera, view.cam_from_world, points_in_world, instance_image(seg, shape),
-                    radius_px=radius_px, spacing=spacing, normals=normals, abs_tol_m=abs_tol_m, rel_tol=rel_tol)
+                    radius_px=radius_px, normals=normals, abs_tol_m=abs_tol_m, rel_tol=rel_tol,
+                    visibility=visibility, observed=observed)
     hit = vv.labels >= 0
     return LiftedInstances(vv.point_index[hit], vv.labels[hit].astype(np.int64),
                            np.array([int(i.label) for i in seg.instances], np.int32),
@@ -72,7 +73,7 @@ def lift_instances(view: Any, seg: Segmentation, points_in_world: np.ndarray, *,
 
 def merge_instances(num_points: int, views: Sequence[Any], segmentations: Mapping[str, Segmentation],
                     points_in_world: np.ndarray, *, min_iou: float = 0.25, radius_px: int | None = None,
-                    spacing: PointSpacing | None = None, normals: np.ndarray | None = None,
+                    normals: np.ndarray | None = None,
                     abs_tol_m: float = 0.02, rel_tol: float = 0.005) -> InstanceResult:
     """Per-point object ids from the instance masks of several views (rule in the module docstring).
 
@@ -86,9 +87,7 @@ def merge_instances(num_points: int, views: Sequence[Any], segmentations: Mappin
     """
     if not 0 < min_iou <= 1:
         raise ValidationError(f"min_iou: expected a value in (0, 1], got {min_iou}")
-    if radius_px is None and spacing is None:
-        spacing = point_spacing(points_in_world)
-    lifted = [lift_instances(v, segmentations[v.name], points_in_world, radius_px=radius_px, spacing=spacing,
+    lifted = [lift_instances(v, segmentations[v.name], points_in_world, radius_px=radius_px,
                              normals=normals, abs_tol_m=abs_tol_m, rel_tol=rel_tol)
               for v in views if v.name in segmentations and segmentations[v.name].instances]
     return merge_lifted(num_points, lifted, min_iou=min_iou)

@@ -11,7 +11,7 @@ import numpy as np
 
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
-from crossdomain.transfer.visibility import PointSpacing, point_spacing, view_votes
+from crossdomain.transfer.visibility import VISIBILITY_MODES, ViewVisibility, view_votes
 from crossdomain.transfer.votes import VoteTable
 
 
@@ -21,9 +21,12 @@ class TransferConfig:
 
     Attributes
     ----------
-    radius_px : z-buffer splat radius; None chooses it per view from the projected point
-        density (:mod:`crossdomain.transfer.visibility`).
-    max_radius_px : upper bound of the automatic radius.
+    radius_px : fixed z-buffer splat radius; None applies the coverage rule per view
+        (:mod:`crossdomain.geometry.coverage`).
+    max_radius_px : upper bound of the coverage rule's silhouette margin.
+    visibility : ``"zbuffer"``, ``"tracks"``, ``"both"`` (:mod:`crossdomain.transfer.visibility`)
+        or ``"auto"``: ``"tracks"`` for SfM tracks, ``"both"`` for an MVS ``.vis``, ``"zbuffer"``
+        for a cloud without observations.
     abs_tol_m, rel_tol : visibility depth tolerance, ``abs_tol_m + rel_tol * depth``.
     weighting : ``"uniform"`` (one vote per view) or ``"confidence"`` (the segmenter's).
     incidence_weighting : down-weight grazing views by ``|cos(incidence)|`` (needs ``normals``).
@@ -36,6 +39,7 @@ class TransferConfig:
 
     radius_px: int | None = None
     max_radius_px: int = 6
+    visibility: str = "auto"
     abs_tol_m: float = 0.02
     rel_tol: float = 0.005
     weighting: str = "uniform"
@@ -50,6 +54,8 @@ class TransferConfig:
             raise ValidationError(f"weighting {self.weighting!r}: expected 'uniform' or 'confidence'")
         if self.radius_px is not None and self.radius_px < 0:
             raise ValidationError(f"radius_px: expected >= 0 or None, got {self.radius_px}")
+        if self.visibility not in ("auto", *VISIBILITY_MODES):
+            raise ValidationError(f"visibility {self.visibility!r}: expected one of auto, {', '.join(VISIBILITY_MODES)}")
         if not 0 <= self.min_agreement <= 1:
             raise ValidationError(f"min_agreement: expected a value in [0, 1], got {self.min_agreement}")
 
@@ -79,18 +85,38 @@ class PrecomputedSegmentations:
 
 @dataclass(eq=False)
 class ViewReport:
-    """What one view contributed: points seen, votes cast, splat radius used."""
+    """What one view contributed: points seen, votes cast, and how visibility was decided
+    (rule, its parameters, share of in-view points hidden, share of the image covered)."""
 
     name: str
     seen: int
     labelled: int
-    radius_px: int
+    visibility: ViewVisibility
+
+    @property
+    def radius_px(self) -> int | None:
+        return self.visibility.radius_px
+
+    def describe(self) -> str:
+        return f"{self.name}: {self.seen:,} seen, {self.labelled:,} labelled; {self.visibility.describe()}"
+
+
+def visibility_mode(config: TransferConfig, observations: Any) -> str:
+    """The visibility source ``config.visibility`` selects for a cloud with ``observations``
+    (an :class:`~crossdomain.core.observations.Observations` or None)."""
+    if config.visibility == "auto":
+        return "zbuffer" if observations is None else ("tracks" if observations.kind == "tracks" else "both")
+    if config.visibility != "zbuffer" and observations is None:
+        raise ValidationError(f"visibility {config.visibility!r}: the cloud carries no observations (SfM tracks or "
+                              "an MVS .vis); use 'zbuffer'")
+    return config.visibility
 
 
 @dataclass(eq=False)
 class TransferResult:
     """The labelled cloud (input points and fields plus ``labels``, ``confidence``, ``votes``,
-    ``views``), the vote table it was resolved from and a report per view."""
+    ``views``), the vote table it was resolved from and a report per view (points seen, and the
+    view's :class:`~crossdomain.transfer.visibility.ViewVisibility`)."""
 
     cloud: PointCloud
     table: VoteTable
@@ -118,7 +144,7 @@ def _image_source(images: Any) -> Callable[[Any], tuple[np.ndarray | None, Path 
 
 def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Iterable[Any], segmenter: Any,
                      images: Any, *, config: TransferConfig = TransferConfig(), normals: np.ndarray | None = None,
-                     spacing: PointSpacing | None = None, progress: bool = True,
+                     observations: Any = None, progress: bool = True,
                      instances: list | None = None) -> list[ViewReport]:
     """Segment each view's photo and add its votes to ``table`` (in place).
 
@@ -128,14 +154,16 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
 
     ``views`` are objects with ``name``, ``camera`` and ``cam_from_world`` (``crossdomain.io.cameras.RigView``,
     synthetic views, ...). ``images`` is a folder holding ``view.name`` files or a mapping from
-    view name to (H, W, 3) uint8 RGB arrays.
+    view name to (H, W, 3) uint8 RGB arrays. ``observations`` (the cloud's tracks or ``.vis``,
+    :class:`~crossdomain.core.observations.Observations`) are used as ``config.visibility`` says.
     """
     from crossdomain.io.images import read_image
 
     if table.num_classes != len(segmenter.class_map):
         raise ValidationError(f"segmenter: {len(segmenter.class_map)} classes, the vote table has {table.num_classes}")
-    if config.radius_px is None and spacing is None:
-        spacing = point_spacing(points_in_world)
+    mode = visibility_mode(config, observations)
+    if observations is not None and observations.num_points != len(points_in_world):
+        raise ValidationError(f"observations: hold {observations.num_points:,} points, the cloud {len(points_in_world):,}")
     precomputed = isinstance(segmenter, PrecomputedSegmentations)
     load = None if precomputed else _image_source(images)
     views = [v for v in views if v.name not in table.views_done]
@@ -160,9 +188,11 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
         if labels.size and (labels.max() >= table.num_classes or labels.min() < -1):
             raise ValidationError(f"segmenter: labels {labels.min()}..{labels.max()} for view {view.name!r} lie outside "
                                   f"its class map (-1..{table.num_classes - 1})")
+        observed = None if mode == "zbuffer" else observations.points_of(view.name)
         vv = view_votes(view.camera, view.cam_from_world, points_in_world, labels,
                         seg.confidence_image() if config.weighting == "confidence" else None,
-                        radius_px=config.radius_px, spacing=spacing, max_radius_px=config.max_radius_px,
+                        radius_px=config.radius_px, visibility=mode, observed=observed,
+                        max_radius_px=config.max_radius_px,
                         abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol, normals=normals,
                         incidence_weighting=config.incidence_weighting, distance_scale_m=config.distance_scale_m)
         if vv.point_index.size == 0:
@@ -171,15 +201,16 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
         table.views_done.append(view.name)
         if instances is not None and seg.instances:
             from crossdomain.transfer.instances import lift_instances
-            instances.append(lift_instances(view, seg, points_in_world, radius_px=vv.radius_px, normals=normals,
-                                            abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol))
-        reports.append(ViewReport(view.name, int(vv.point_index.size), int((vv.labels >= 0).sum()), vv.radius_px))
+            instances.append(lift_instances(view, seg, points_in_world, radius_px=config.radius_px, normals=normals,
+                                            abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol, visibility=mode,
+                                            observed=observed))
+        reports.append(ViewReport(view.name, int(vv.point_index.size), int((vv.labels >= 0).sum()), vv.visibility))
     return reports
 
 
 def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, images: Any = None,
                     config: TransferConfig = TransferConfig(), table: VoteTable | None = None,
-                    progress: bool = True) -> TransferResult:
+                    observations: Any = None, progress: bool = True) -> TransferResult:
     """Label a cloud from segmented photos by multi-view majority voting.
 
     Parameters
@@ -192,6 +223,8 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
         with precomputed segmentations).
     config : TransferConfig.
     table : a saved :class:`VoteTable` to resume from (its votes are kept and added to).
+    observations : the cloud's own visibility (SfM tracks, MVS ``.vis``), an
+        :class:`~crossdomain.core.observations.Observations`; see ``config.visibility``.
 
     Returns
     -------
@@ -207,7 +240,7 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     normals = cloud.fields.get("normals")
     lifted: list = []
     reports = accumulate_views(table, cloud.xyz, views, segmenter, images, config=config, normals=normals,
-                               progress=progress, instances=lifted)
+                               observations=observations, progress=progress, instances=lifted)
     res = table.resolve(min_votes=config.min_votes, min_agreement=config.min_agreement)
     out = cloud.copy()
     out.set_field("labels", res.labels)

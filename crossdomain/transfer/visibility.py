@@ -1,48 +1,94 @@
 """Per-view label lookup: which points a photo really sees, and the label at their pixel.
 
-The splat-radius rule
----------------------
-A z-buffer that writes one pixel per point has holes wherever the projected point spacing
-exceeds a pixel, and hidden points behind such holes pass the visibility test (the failure shown
-in Fig. 3 of Martens, Blut, Blankenbach). When the caller gives no radius we choose it per view
-from the projected density. A point whose nearest neighbour is ``s`` metres away, seen at depth
-``z`` by a camera of focal length ``f``, is ``g = f s / z`` pixels from its neighbour, and a
-square splat of half-width ``r`` closes gaps up to ``2 r + 1`` pixels. Over a random sample of
-points (:func:`point_spacing`, computed once per cloud) that fall in the view, we take the gap
-``g90`` below which 90 % of the *image area* covered by the cloud lies (each point weighted by
-its footprint ``g^2``, so a sparse surface in front of a dense one is not outvoted by the dense
-one's point count) and ``r = ceil((g90 - 1) / 2)``, clipped to ``max_radius_px``.
+Three sources of visibility (``visibility=``):
+
+``"zbuffer"``
+    The depth test against a z-buffer of the cloud. With ``radius_px`` None (the default) the
+    z-buffer has one pixel per point and the *coverage rule* of
+    :mod:`crossdomain.geometry.coverage` decides where a nearer surface covers a pixel: holes
+    that a nearer surface encloses are closed (random samples, scan lines), a silhouette margin
+    of a share of the measured sample gap is added per tile and direction, and nothing is
+    splatted over what lies beside a surface. A point at pixel ``p`` with depth ``d`` is
+    visible when ``d <= closed(p) + tol(d)`` and ``d <= dilated(p) + tol(d) + allowance``,
+    ``tol(d) = abs_tol_m + rel_tol * d``. With a fixed ``radius_px`` the z-buffer is splatted
+    with that radius instead (the user's override) and only the depth test applies.
+``"tracks"``
+    The cloud's own observations (SfM tracks, the ``.vis`` file of an MVS fusion): a point is
+    visible in exactly the views whose images observed it. Exact where it applies, but only
+    as complete as the matching was: a point seen but not matched in a photo gets no vote.
+``"both"``
+    The union: the observations, and the z-buffer for every other point.
 
 The slope allowance
 -------------------
-A splat carries one depth over its footprint, so on a surface seen at a grazing angle the
-nearest depth within ``r`` pixels of a point is nearer than the point itself although nothing
-hides it: by up to ``r * (z / f) * tan(theta)``, with ``theta`` the angle between the viewing
-ray and the surface normal. With normals, each point's depth tolerance grows by that amount
-(``tan(theta)`` capped at :data:`MAX_SLOPE`) — but only where the point that won the pixel lies on
-the same surface, i.e. its normal is within :data:`SAME_SURFACE_DEG` of the point's own. The
-grazing ground in front of the camera stays visible, while ground behind a column or wall (whose
-points win the pixel with another normal) stays hidden. Without normals only
-``abs_tol_m + rel_tol * z`` applies.
+The silhouette margin carries one depth over several pixels, so on a surface seen at a grazing
+angle the nearest depth within ``r`` pixels of a point is nearer than the point itself although
+nothing hides it: by up to ``r * (z / f) * tan(theta)``, with ``theta`` the angle between the
+viewing ray and the surface normal. With normals, each point's depth tolerance grows by that
+amount (``tan(theta)`` capped at :data:`MAX_SLOPE`) where the point that won the pixel lies on
+the same surface (its normal within :data:`SAME_SURFACE_DEG` of the point's own). Without
+normals the coverage rule allows ``r * (z / f) * slope`` (its ``slope``, 2) and a fixed radius
+allows nothing beyond ``tol``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numba
 import numpy as np
 
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.rigid import Rigid3
-from crossdomain.core.validation import as_points
-
 
 #: Largest tan(incidence) used by the slope allowance (about 84 degrees).
 MAX_SLOPE = 10.0
 #: Largest angle between two normals of one surface, for the slope allowance.
 SAME_SURFACE_DEG = 25.0
+#: Visibility sources (module docstring).
+VISIBILITY_MODES = ("zbuffer", "tracks", "both")
+
+
+@dataclass(frozen=True)
+class ViewVisibility:
+    """How one view decided visibility.
+
+    rule : ``"coverage"`` (automatic), ``"radius"`` (fixed ``radius_px``), ``"tracks"``, or
+        ``"coverage+tracks"`` / ``"radius+tracks"`` for ``visibility="both"``.
+    radius_px : the fixed splat radius, None for the coverage rule.
+    margin_px : (rows, cols) median silhouette margin over the tiles that hold samples.
+    max_margin_px : (rows, cols) largest silhouette margin.
+    max_scale_px : largest enclosed-hole scale of the view (0: none closed).
+    in_view : points that project into the image.
+    visible : of those, points found visible.
+    covered : share of the image's pixels that show a surface (after closing and the margin;
+        pixels that hold a point for a fixed radius or tracks).
+    """
+
+    rule: str
+    radius_px: int | None
+    margin_px: tuple[int, int]
+    max_margin_px: tuple[int, int]
+    max_scale_px: int
+    in_view: int
+    visible: int
+    covered: float
+
+    @property
+    def hidden_share(self) -> float:
+        """Share of the in-view points found hidden."""
+        return 1.0 - self.visible / self.in_view if self.in_view else 0.0
+
+    def describe(self) -> str:
+        """One line: rule and parameters, hidden share, covered share."""
+        if self.rule.startswith("coverage"):
+            how = (f"{self.rule} (margin {self.margin_px[0]}/{self.margin_px[1]} px rows/cols, up to "
+                   f"{self.max_margin_px[0]}/{self.max_margin_px[1]}; holes closed up to {self.max_scale_px} px)")
+        elif self.rule.startswith("radius"):
+            how = f"{self.rule} {self.radius_px} px"
+        else:
+            how = self.rule
+        return f"{how}: {self.hidden_share:.1%} of {self.in_view:,} points in view hidden, {self.covered:.1%} of the image covered"
 
 
 @dataclass(frozen=True)
@@ -52,79 +98,25 @@ class ViewVotes:
     point_index : (M,) int64 rows of the cloud seen by the view (visible, in the image).
     labels : (M,) int32 label at their pixel (-1 where the segmenter made no decision).
     weights : (M,) float64 vote weights.
-    radius_px : splat radius used for the z-buffer.
+    visibility : ViewVisibility, how visibility was decided.
     """
 
     point_index: np.ndarray
     labels: np.ndarray
     weights: np.ndarray
-    radius_px: int
-
-
-@dataclass(frozen=True)
-class PointSpacing:
-    """Nearest-neighbour distances of a random sample of a cloud's points.
-
-    index : (S,) int64 rows of the sampled points; spacing_m : (S,) float64 distance to the
-    nearest other point of the whole cloud.
-    """
-
-    index: np.ndarray
-    spacing_m: np.ndarray
+    visibility: ViewVisibility
 
     @property
-    def median_m(self) -> float:
-        return float(np.median(self.spacing_m)) if self.spacing_m.size else 0.0
-
-
-def point_spacing(points: Any, *, sample: int = 50000, seed: int = 0) -> PointSpacing:
-    """Nearest-neighbour distance of up to ``sample`` random points (the tree holds every point).
-
-    Examples
-    --------
-    >>> g = np.stack(np.meshgrid(np.arange(50.0), np.arange(50.0)), -1).reshape(-1, 2) * 0.1
-    >>> round(point_spacing(np.c_[g, np.zeros(len(g))]).median_m, 6)
-    0.1
-    """
-    from scipy.spatial import cKDTree
-
-    p = as_points(points, name="points")
-    if len(p) < 2:
-        raise ValidationError(f"points: need at least 2 points to measure spacing, got {len(p)}")
-    rng = np.random.default_rng(seed)
-    index = np.sort(rng.choice(len(p), size=min(sample, len(p)), replace=False))
-    d, _ = cKDTree(p).query(p[index], k=2, workers=-1)
-    return PointSpacing(index=index.astype(np.int64), spacing_m=d[:, 1])
-
-
-def auto_radius_px(gaps_px: np.ndarray, *, max_radius_px: int = 6, area_share: float = 0.9) -> int:
-    """Splat half-width that closes the projected gaps over ``area_share`` of the covered area.
-
-    Parameters
-    ----------
-    gaps_px : (M,) projected nearest-neighbour distances in pixels of the sampled points in view.
-
-    Examples
-    --------
-    >>> auto_radius_px(np.full(10, 1.0))                          # 1 px apart: no splat
-    0
-    >>> auto_radius_px(np.r_[np.full(1000, 0.2), np.full(40, 2.0)])  # sparse front, dense back
-    1
-    """
-    g = np.sort(np.asarray(gaps_px, dtype=np.float64))
-    g = g[np.isfinite(g) & (g > 0)]
-    if g.size == 0:
-        return 0
-    area = np.cumsum(g * g)
-    g_share = g[min(int(np.searchsorted(area, area_share * area[-1])), g.size - 1)]
-    return int(min(max_radius_px, max(0, np.ceil((g_share - 1.0) / 2.0))))
+    def radius_px(self) -> int | None:
+        """The fixed splat radius, None for the coverage rule or tracks."""
+        return self.visibility.radius_px
 
 
 def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, label_image: np.ndarray,
                confidence_image: np.ndarray | None = None, *, radius_px: int | None = None,
-               spacing: PointSpacing | None = None, max_radius_px: int = 6, abs_tol_m: float = 0.02,
-               rel_tol: float = 0.005, normals: np.ndarray | None = None, incidence_weighting: bool = False,
-               distance_scale_m: float | None = None) -> ViewVotes:
+               visibility: str = "zbuffer", observed: np.ndarray | None = None, max_radius_px: int = 6,
+               abs_tol_m: float = 0.02, rel_tol: float = 0.005, normals: np.ndarray | None = None,
+               incidence_weighting: bool = False, distance_scale_m: float | None = None) -> ViewVotes:
     """Labels a photo gives to the points it sees.
 
     Parameters
@@ -134,8 +126,11 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
     points_in_world : (N, 3) float64.
     label_image : (H, W) int labels of the segmenter, -1 = no decision.
     confidence_image : (H, W) float in [0, 1]; vote weight factor when given.
-    radius_px : z-buffer splat radius; None chooses it from ``spacing`` (module docstring).
-    spacing : :func:`point_spacing` of the cloud, needed when ``radius_px`` is None.
+    radius_px : fixed z-buffer splat radius; None applies the coverage rule (module docstring).
+    visibility : ``"zbuffer"``, ``"tracks"`` or ``"both"`` (module docstring).
+    observed : (K,) int rows of the points whose observations include this view (tracks,
+        ``.vis``); required for ``"tracks"`` and ``"both"``.
+    max_radius_px : upper bound of the coverage rule's silhouette margin.
     abs_tol_m, rel_tol : a point is visible when its depth is at most
         ``zbuffer_depth + abs_tol_m + rel_tol * depth`` at its own pixel.
     normals : (N, 3) unit normals: the slope allowance (module docstring) and
@@ -145,53 +140,117 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
 
     Returns
     -------
-    ViewVotes for the visible points inside the image.
+    ViewVotes for the visible points inside the image, with the view's :class:`ViewVisibility`.
+
+    Examples
+    --------
+    A board of 100 points in front of a wall: the wall's points behind it are hidden.
+
+    >>> from crossdomain.core import PinholeCamera
+    >>> cam = PinholeCamera(width=40, height=30, fx=20.0, fy=20.0, cx=19.5, cy=14.5)
+    >>> g = np.stack(np.meshgrid(np.linspace(-0.2, 0.2, 10), np.linspace(-0.2, 0.2, 10)), -1).reshape(-1, 2)
+    >>> wall = np.stack(np.meshgrid(np.linspace(-2, 2, 80), np.linspace(-1.5, 1.5, 60)), -1).reshape(-1, 2)
+    >>> pts = np.r_[np.c_[g, np.full(100, 1.0)], np.c_[wall, np.full(len(wall), 2.0)]]
+    >>> vv = view_votes(cam, Rigid3.identity(), pts, np.zeros((30, 40), np.int32))
+    >>> behind = (np.abs(pts[:, 0]) < 0.35) & (np.abs(pts[:, 1]) < 0.35) & (pts[:, 2] == 2.0)
+    >>> bool(np.isin(np.flatnonzero(behind), vv.point_index).any()), vv.visibility.rule
+    (False, 'coverage')
     """
+    from crossdomain.core.camera import OrthographicCamera
     from crossdomain.geometry import project_points, zbuffer
+    from crossdomain.geometry.coverage import CoverageRule, coverage_depth
 
     camera.check_image(label_image, name="label_image")
     if confidence_image is not None:
         camera.check_image(confidence_image, name="confidence_image")
     if abs_tol_m < 0 or rel_tol < 0:
         raise ValidationError(f"abs_tol_m, rel_tol: expected values >= 0, got {abs_tol_m}, {rel_tol}")
+    if visibility not in VISIBILITY_MODES:
+        raise ValidationError(f"visibility: expected one of {VISIBILITY_MODES}, got {visibility!r}")
+    if visibility != "zbuffer" and observed is None:
+        raise ValidationError(f"observed: required for visibility={visibility!r} (the cloud's tracks or .vis)")
     proj = project_points(camera, cam_from_world, points_in_world)
     rows, cols, depth, valid = proj.rows, proj.cols, proj.depth, proj.valid
-    if radius_px is None:
-        if spacing is None:
-            raise ValidationError("spacing: required when radius_px is None (automatic splat radius)")
-        focal = getattr(camera, "fx", None)
-        in_view = valid[spacing.index]
-        if focal is None:  # orthographic: the gap does not shrink with depth
-            gaps = spacing.spacing_m[in_view] / camera.m_per_px
-        else:
-            gaps = focal * spacing.spacing_m[in_view] / depth[spacing.index[in_view]].astype(np.float64)
-        radius_px = auto_radius_px(gaps, max_radius_px=max_radius_px)
-    zb = zbuffer(camera, cam_from_world, points_in_world, radius_px=int(radius_px))
-    focal = float(getattr(camera, "fx", 0.0))
+    n = len(valid)
     if normals is not None:
         normals = np.ascontiguousarray(normals, dtype=np.float32)
         if normals.shape != np.shape(points_in_world):
             raise ValidationError(f"normals: expected shape {np.shape(points_in_world)}, got {normals.shape}")
     elif incidence_weighting:
         raise ValidationError("normals: required for incidence_weighting (compute them with crossdomain.refine)")
+    ortho = isinstance(camera, OrthographicCamera)
+    px_m = float(camera.m_per_px) if ortho else 1.0 / float(camera.fx)
+    h, w = camera.height, camera.width
+    margins = ((0, 0), (0, 0))
+    max_scale = 0
+    if visibility == "tracks":
+        test = False
+        closed, zdepth = np.zeros((0, 0), np.float32), np.zeros((1, 1), np.float32)
+        zindex = np.full((1, 1), -1, np.int64)
+        rho, tile, slope = np.zeros((1, 1), np.int64), max(h, w), 0.0
+        rule = "tracks"
+        covered_pixels = None
+    elif radius_px is None:
+        rule_cfg = CoverageRule(max_dilation_px=int(max_radius_px))
+        cov = coverage_depth(camera, zbuffer(camera, cam_from_world, points_in_world, radius_px=0),
+                             abs_tol_m=abs_tol_m, rel_tol=rel_tol, rule=rule_cfg)
+        test = True
+        closed, zdepth, zindex = cov.closed, cov.dilated.depth, cov.dilated.index
+        rho, tile, slope = np.maximum(cov.rho_rows, cov.rho_cols), cov.tile_px, rule_cfg.margin_slope
+        sampled = (cov.rho_rows >= 0) & (cov.scale_px > 0)
+        if sampled.any():
+            margins = ((int(np.median(cov.rho_rows[sampled])), int(np.median(cov.rho_cols[sampled]))),
+                       (int(cov.rho_rows.max()), int(cov.rho_cols.max())))
+        max_scale = int(cov.scale_px.max()) if cov.scale_px.size else 0
+        rule = "coverage"
+        covered_pixels = cov.covered_share()
+    else:
+        zb = zbuffer(camera, cam_from_world, points_in_world, radius_px=int(radius_px))
+        test = True
+        closed, zdepth, zindex = np.zeros((0, 0), np.float32), zb.depth, zb.index
+        rho, tile, slope = np.full((1, 1), int(radius_px), np.int64), max(h, w), 0.0
+        rule = "radius"
+        covered_pixels = float((zb.index >= 0).mean())
+    track = np.zeros(n if visibility != "zbuffer" else 0, bool)
+    if visibility != "zbuffer":
+        obs = np.asarray(observed, dtype=np.int64).ravel()
+        if obs.size and (obs.min() < 0 or obs.max() >= n):
+            raise ValidationError(f"observed: rows must lie in 0..{n - 1}, got {obs.min()}..{obs.max()}")
+        track[obs] = True
+        if visibility == "both":
+            rule += "+tracks"
     conf = np.zeros((0, 0), np.float32) if confidence_image is None else \
         np.ascontiguousarray(confidence_image, dtype=np.float32)
     idx, labels, weights = _visible_votes(
-        np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid, zb.depth, zb.index,
+        np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid,
+        np.ascontiguousarray(closed, dtype=np.float32), np.ascontiguousarray(zdepth, dtype=np.float32),
+        np.ascontiguousarray(zindex, dtype=np.int64), bool(test), track,
         np.ascontiguousarray(label_image, dtype=np.int32), conf,
         np.zeros((0, 3), np.float32) if normals is None else normals, cam_from_world.center.astype(np.float64),
-        int(radius_px), focal, float(abs_tol_m), float(rel_tol), float(np.cos(np.deg2rad(SAME_SURFACE_DEG))),
+        np.ascontiguousarray(rho, dtype=np.int64), int(tile), px_m, bool(ortho), float(slope),
+        float(abs_tol_m), float(rel_tol), float(np.cos(np.deg2rad(SAME_SURFACE_DEG))),
         MAX_SLOPE, bool(incidence_weighting), -1.0 if distance_scale_m is None else float(distance_scale_m))
-    return ViewVotes(point_index=idx, labels=labels, weights=weights, radius_px=int(radius_px))
+    if covered_pixels is None:
+        filled = np.zeros(h * w, bool)
+        filled[rows[idx].astype(np.int64) * w + cols[idx]] = True
+        covered_pixels = float(filled.mean())
+    stats = ViewVisibility(rule=rule, radius_px=None if radius_px is None or visibility == "tracks" else int(radius_px),
+                           margin_px=margins[0], max_margin_px=margins[1], max_scale_px=max_scale,
+                           in_view=int(valid.sum()), visible=int(idx.size), covered=covered_pixels)
+    return ViewVotes(point_index=idx, labels=labels, weights=weights, visibility=stats)
 
 
 @numba.njit(cache=True, nogil=True)
-def _visible_votes(points, rows, cols, depth, valid, zdepth, zindex, label_image, conf, normals, centre, radius,
-                   focal, abs_tol, rel_tol, cos_same, max_slope, incidence_weighting, distance_scale):  # pragma: no cover
-    """One pass over the points: visibility (with the slope allowance), label and weight."""
+def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, test, track, label_image, conf,
+                   normals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
+                   incidence_weighting, distance_scale):  # pragma: no cover
+    """One pass over the points: visibility (depth test with the slope allowance, or the
+    tracks), label and weight."""
     n = rows.shape[0]
     has_normals = normals.shape[0] == n
     has_conf = conf.shape[0] > 0
+    has_track = track.shape[0] == n
+    has_closed = closed.shape[0] > 0
     idx = np.empty(n, np.int64)
     out_labels = np.empty(n, np.int32)
     out_weights = np.empty(n, np.float64)
@@ -201,7 +260,6 @@ def _visible_votes(points, rows, cols, depth, valid, zdepth, zindex, label_image
             continue
         r, c = rows[i], cols[i]
         d = np.float64(depth[i])
-        tol = abs_tol + rel_tol * d
         cos_inc = 1.0
         if has_normals:
             rx = points[i, 0] - centre[0]
@@ -210,17 +268,29 @@ def _visible_votes(points, rows, cols, depth, valid, zdepth, zindex, label_image
             norm = np.sqrt(rx * rx + ry * ry + rz * rz)
             if norm > 1e-12:
                 cos_inc = abs(rx * normals[i, 0] + ry * normals[i, 1] + rz * normals[i, 2]) / norm
-            if radius > 0 and focal > 0:
-                w = zindex[r, c]
-                if w >= 0:
-                    same = abs(normals[w, 0] * normals[i, 0] + normals[w, 1] * normals[i, 1]
-                               + normals[w, 2] * normals[i, 2])
-                    if same >= cos_same:
-                        tan = max_slope
-                        if cos_inc > 0:
-                            tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
-                        tol += radius * d / focal * tan
-        if d > zdepth[r, c] + tol:
+        seen = has_track and track[i]
+        if test and not seen:
+            tol = abs_tol + rel_tol * d
+            radius = rho[r // tile, c // tile]
+            allow = 0.0
+            if radius > 0:
+                pixel = px_m if ortho else d * px_m
+                if has_normals:
+                    w = zindex[r, c]
+                    if w >= 0:
+                        same = abs(normals[w, 0] * normals[i, 0] + normals[w, 1] * normals[i, 1]
+                                   + normals[w, 2] * normals[i, 2])
+                        if same >= cos_same:
+                            tan = max_slope
+                            if cos_inc > 0:
+                                tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
+                            allow = radius * pixel * tan
+                else:
+                    allow = radius * pixel * slope
+            seen = d <= zdepth[r, c] + tol + allow
+            if has_closed and seen:
+                seen = d <= closed[r, c] + tol
+        if not seen:
             continue
         weight = 1.0
         if has_conf:

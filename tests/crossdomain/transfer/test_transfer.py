@@ -6,7 +6,7 @@ import pytest
 from crossdomain.core import ClassMap, PinholeCamera, PointCloud, Rigid3, Segmentation
 from crossdomain.core.errors import ValidationError
 from crossdomain.transfer.labels import TransferConfig, transfer_labels
-from crossdomain.transfer.visibility import point_spacing, view_votes
+from crossdomain.transfer.visibility import view_votes
 from crossdomain.transfer.votes import VoteTable
 
 CM = ClassMap(("background", "left", "right"))
@@ -78,12 +78,12 @@ def test_sparse_tls_like_front_leaks_at_radius_0_and_not_with_the_automatic_radi
     painted = painted_halves()
     leaked = {}
     for radius in (0, None):
-        vv = view_votes(CAM, Rigid3.identity(), xyz, painted, radius_px=radius, spacing=point_spacing(xyz))
+        vv = view_votes(CAM, Rigid3.identity(), xyz, painted, radius_px=radius)
         seen = np.zeros(len(xyz), bool)
         seen[vv.point_index] = True
         leaked[radius] = int(seen[hidden].sum())
         if radius is None:
-            assert vv.radius_px >= 1
+            assert vv.visibility.rule == "coverage" and vv.visibility.max_scale_px >= 2
     assert leaked[0] > 100
     assert leaked[None] == 0
 
@@ -173,5 +173,7 @@ def test_vote_weights_confidence_incidence_and_distance():
     np.testing.assert_allclose(vv.weights, [0.5 * 1.0 / 2.0, 0.5 * cos1 / (1 + 4.0)], rtol=1e-6)
     with pytest.raises(ValidationError, match="normals"):
         view_votes(CAM, Rigid3.identity(), xyz, labels, radius_px=0, incidence_weighting=True)
-    with pytest.raises(ValidationError, match="spacing"):
-        view_votes(CAM, Rigid3.identity(), xyz, labels)
+    with pytest.raises(ValidationError, match="observed: required"):
+        view_votes(CAM, Rigid3.identity(), xyz, labels, visibility="tracks")
+    with pytest.raises(ValidationError, match="visibility: expected one of"):
+        view_votes(CAM, Rigid3.identity(), xyz, labels, visibility="rays")

@@ -1,0 +1,139 @@
+"""Compiled kernels behind :mod:`crossdomain.geometry.coverage` (private: no validation).
+
+Depth images are (H, W) float32 with +inf where empty. ``px_m`` is the size of a pixel in
+metres at depth 1 m for a pinhole camera (``1 / f``, the size at depth ``d`` is ``d * px_m``)
+and the constant size for an orthographic one (``ortho`` True).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+#: Key of an empty pixel (float32 depth bits << 32 | point index), as in ``_zkernels``.
+EMPTY_KEY = np.uint64(0xFFFFFFFFFFFFFFFF)
+_INF_BITS = np.uint32(0x7F800000)
+_LOW32 = np.uint64(0xFFFFFFFF)
+_SHIFT = np.uint64(32)
+
+
+@njit(cache=True, inline="always")
+def _pixel_m(d, px_m, ortho):
+    return px_m if ortho else d * px_m
+
+
+@njit(cache=True, parallel=True)
+def gap_histograms(depth, px_m, ortho, abs_tol, rel_tol, slope, gmax, tile, hist):
+    """hist (ty, tx, 2, gmax + 1) int64: per tile, counts of the gap from each filled pixel to
+    the next pixel below (dir 0) / to the right (dir 1) whose depth is at most its own plus the
+    tolerance and the slope allowance over that distance; gap 0 = none within ``gmax``."""
+    h, w = depth.shape
+    ty, tx = hist.shape[0], hist.shape[1]
+    hist[:] = 0
+    for t in prange(ty):
+        for r in range(t * tile, min(h, (t + 1) * tile)):
+            for c in range(w):
+                d = np.float64(depth[r, c])
+                if not d < np.inf:
+                    continue
+                step = _pixel_m(d, px_m, ortho) * slope
+                base = d + abs_tol + rel_tol * d
+                g = 0
+                for k in range(1, min(gmax, h - 1 - r) + 1):
+                    if depth[r + k, c] <= base + k * step:
+                        g = k
+                        break
+                hist[t, c // tile, 0, g] += 1
+                g = 0
+                for k in range(1, min(gmax, w - 1 - c) + 1):
+                    if depth[r, c + k] <= base + k * step:
+                        g = k
+                        break
+                hist[t, c // tile, 1, g] += 1
+
+
+@njit(cache=True, parallel=True)
+def min_pyramid(depth, levels, pad, table):
+    """table (levels + 1, H + 2 pad, W + 2 pad) float32: level k holds the minimum of the
+    depth over the 2^k x 2^k square whose top-left pixel is (r, c) (padded layout, +inf
+    outside the image)."""
+    h, w = depth.shape
+    hp, wp = table.shape[1], table.shape[2]
+    for r in prange(hp):
+        for c in range(wp):
+            rr, cc = r - pad, c - pad
+            table[0, r, c] = depth[rr, cc] if 0 <= rr < h and 0 <= cc < w else np.inf
+    for k in range(1, levels + 1):
+        s = 1 << (k - 1)
+        for r in prange(hp):
+            for c in range(wp):
+                v = table[k - 1, r, c]
+                if r + s < hp:
+                    v = min(v, table[k - 1, r + s, c])
+                    if c + s < wp:
+                        v = min(v, table[k - 1, r + s, c + s])
+                if c + s < wp:
+                    v = min(v, table[k - 1, r, c + s])
+                table[k, r, c] = v
+
+
+@njit(cache=True, parallel=True)
+def close_enclosed(depth, table, pad, scale_tile, tile, px_m, ortho, abs_tol, rel_tol, slope, min_sides, out, level):
+    """out = depth, except where a pixel's surface is enclosed by a nearer one: there out is
+    that nearer surface's depth and level the scale index k (square side 2^k) that found it.
+
+    Enclosed at scale S = 2^k: each of the four closed quadrants of side S at the pixel, and at
+    least ``min_sides`` of the four side squares of side S (above, below, left, right, centred
+    on the pixel's column / row, not touching it), holds a depth below
+    ``d - abs_tol - rel_tol d - S * pixel_m(d) * slope``. Scales 2, 4, ... up to the tile's
+    ``scale_tile`` (levels) are tried in order."""
+    h, w = depth.shape
+    for r in prange(h):
+        for c in range(w):
+            d = np.float64(depth[r, c])
+            out[r, c] = depth[r, c]
+            level[r, c] = 0
+            kmax = scale_tile[r // tile, c // tile]
+            if kmax < 1:
+                continue
+            if not d < np.inf:
+                d = np.inf
+            rp, cp = r + pad, c + pad
+            for k in range(1, kmax + 1):
+                s = 1 << k
+                half = s // 2
+                thr = d - abs_tol - rel_tol * d - s * _pixel_m(d, px_m, ortho) * slope if d < np.inf else np.inf
+                q = max(max(table[k, rp - s + 1, cp - s + 1], table[k, rp - s + 1, cp]),
+                        max(table[k, rp, cp - s + 1], table[k, rp, cp]))
+                if not q < thr:
+                    continue
+                sides = np.int64(table[k, rp - s, cp - half] < thr) + np.int64(table[k, rp + 1, cp - half] < thr) \
+                    + np.int64(table[k, rp - half, cp - s] < thr) + np.int64(table[k, rp - half, cp + 1] < thr)
+                if sides >= min_sides:
+                    out[r, c] = q
+                    level[r, c] = k
+                    break
+
+
+@njit(cache=True, parallel=True)
+def dilate_keys(depth_bits, index, rho_rows, rho_cols, tile, out_bits, out_index):
+    """Per pixel, the nearest point within its tile's (2 rho_rows + 1) x (2 rho_cols + 1)
+    rectangle (ties: smallest index) -> out_bits (float32 depth bits), out_index (-1 where
+    none). ``depth_bits`` is the float32 depth image viewed as uint32."""
+    h, w = depth_bits.shape
+    for r in prange(h):
+        for c in range(w):
+            a = rho_rows[r // tile, c // tile]
+            b = rho_cols[r // tile, c // tile]
+            best = EMPTY_KEY
+            for rr in range(max(0, r - a), min(h, r + a + 1)):
+                for cc in range(max(0, c - b), min(w, c + b + 1)):
+                    i = index[rr, cc]
+                    if i >= 0:
+                        best = min(best, (np.uint64(depth_bits[rr, cc]) << _SHIFT) | np.uint64(i))
+            if best == EMPTY_KEY:
+                out_bits[r, c] = _INF_BITS
+                out_index[r, c] = -1
+            else:
+                out_bits[r, c] = np.uint32(best >> _SHIFT)
+                out_index[r, c] = np.int64(best & _LOW32)
