@@ -57,7 +57,9 @@ def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None =
     Parameters
     ----------
     path : ``.ply``, ``.pcd``, ``.las``, ``.laz``, ``.e57``, ``.xyz`` / ``.txt`` / ``.csv`` /
-        ``.pts`` or ``.bin`` (KITTI).
+        ``.pts`` or ``.bin`` (KITTI), or a COLMAP sparse model folder (its points3D with
+        ``colors``, ``track_length``, ``reprojection_error``; the tracks themselves come with
+        :func:`crossdomain.io.colmap.read_colmap_cloud`).
     columns : text only: column names, e.g. ``"x y z intensity"`` or ``"lat lon alt intensity"``.
     class_map : LAS/LAZ only: map classification codes to ``labels`` through its ASPRS codes.
     label_path : ``.bin`` only: the SemanticKITTI ``.label`` file (found beside the scan, or in
@@ -87,6 +89,10 @@ def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None =
     >>> read_cloud(path)
     PointCloud(1 points; intensity: float32)
     """
+    if Path(path).is_dir():
+        from crossdomain.io.colmap import is_colmap_model, read_colmap_cloud
+        if is_colmap_model(path):
+            return read_colmap_cloud(path)[0]
     fmt = cloud_format(path)
     path = Path(path)
     if not path.exists():

@@ -1,4 +1,5 @@
-"""COLMAP sparse models (text or binary, read through pycolmap) as views.
+"""COLMAP reconstructions: sparse models (text or binary, read through pycolmap) as views and
+as clouds with their tracks, dense ``fused.ply`` clouds with their ``fused.ply.vis``.
 
 This is the reading half; ``calibration.colmap`` adds rigs and undistorted images on top. It
 lives in the io layer so that ``crossdomain transfer --rig MODEL_DIR`` can read a model folder
@@ -18,6 +19,8 @@ from typing import Any
 import numpy as np
 
 from crossdomain.core.camera import PinholeCamera
+from crossdomain.core.observations import Observations
+from crossdomain.core.pointcloud import PointCloud
 from crossdomain.core.errors import FileFormatError, UnsupportedFormatError, ValidationError
 from crossdomain.geometry.convert import camera_from_colmap, rigid_from_colmap
 from crossdomain.io.cameras import RigView, _listing as listing
@@ -121,3 +124,123 @@ def read_colmap_points(model_dir: str | os.PathLike) -> tuple[np.ndarray, np.nda
     xyz = np.array([rec.points3D[i].xyz for i in ids], dtype=np.float64).reshape(-1, 3)
     rgb = np.array([rec.points3D[i].color for i in ids], dtype=np.uint8).reshape(-1, 3)
     return xyz, rgb
+
+
+def read_colmap_cloud(model_dir: str | os.PathLike) -> tuple[PointCloud, Observations]:
+    """The sparse points of a COLMAP model as a cloud, with their tracks.
+
+    Returns
+    -------
+    cloud : PointCloud in the model's frame, rows ordered by point3D id, with ``colors`` (N, 3)
+        uint8, ``track_length`` (N,) int32 (number of observations) and
+        ``reprojection_error`` (N,) float32 (pixels; NaN where COLMAP has none).
+    observations : Observations of kind ``"tracks"``: for each point the registered images
+        (by name) whose features triangulated it; images without a pose are left out.
+
+    Raises
+    ------
+    FileNotFoundError, FileFormatError
+        As :func:`read_colmap`; also a model without 3D points.
+    """
+    d = _model_dir(model_dir)
+    rec = _load_reconstruction(d)
+    ids = sorted(rec.points3D)
+    if not ids:
+        raise FileFormatError(f"{d}: the COLMAP model has no 3D points (points3D is empty)")
+    images = {iid: im for iid, im in rec.images.items() if im.has_pose}
+    names = sorted(im.name for im in images.values())
+    slot = {iid: names.index(im.name) for iid, im in images.items()}
+    xyz = np.empty((len(ids), 3))
+    rgb = np.empty((len(ids), 3), np.uint8)
+    err = np.empty(len(ids), np.float32)
+    per_point = []
+    for row, pid in enumerate(ids):
+        p = rec.points3D[pid]
+        xyz[row] = p.xyz
+        rgb[row] = p.color
+        err[row] = p.error if p.has_error() else np.nan
+        per_point.append(sorted({slot[e.image_id] for e in p.track.elements if e.image_id in slot}))
+    obs = Observations.from_lists(names, per_point, kind="tracks")
+    cloud = PointCloud(xyz, {"colors": rgb, "track_length": obs.track_length(), "reprojection_error": err})
+    return cloud, obs
+
+
+def read_fused_vis(path: str | os.PathLike, num_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``fused.ply.vis`` of a COLMAP stereo fusion as CSR: ``indptr`` (N + 1,) int64 and
+    ``image_index`` (M,) int32, the indices (into the dense workspace's registered images) of
+    the images fused into each point.
+
+    The file is little-endian: uint64 point count, then per point a uint32 count and that many
+    uint32 image indices.
+
+    Raises
+    ------
+    FileFormatError
+        Truncated or trailing bytes, or a point count that is not ``num_points``.
+    """
+    p = Path(path)
+    data = p.read_bytes()
+    if len(data) < 8 or (len(data) - 8) % 4:
+        raise FileFormatError(f"{p}: not a visibility file ({len(data)} bytes: expected a uint64 count and uint32 words)")
+    count = int(np.frombuffer(data, "<u8", 1)[0])
+    if count != num_points:
+        raise FileFormatError(f"{p}: holds {count:,} points, its cloud {num_points:,}")
+    words = np.frombuffer(data, "<u4", offset=8)
+    from crossdomain.io._vis import vis_offsets
+
+    indptr, starts, end = vis_offsets(words, count)
+    if end < 0:
+        raise FileFormatError(f"{p}: truncated at point {-end - 1:,} of {count:,}")
+    if end != words.size:
+        raise FileFormatError(f"{p}: {4 * (words.size - end)} trailing bytes after {count:,} points")
+    keep = np.ones(words.size, bool)
+    keep[starts] = False
+    return indptr, words[keep].astype(np.int32)
+
+
+def read_fused_cloud(path: str | os.PathLike, *, model_dir: str | os.PathLike | None = None
+                     ) -> tuple[PointCloud, Observations | None]:
+    """A dense ``fused.ply`` and, when ``fused.ply.vis`` lies beside it, its visibility.
+
+    The ``.vis`` indices count the registered images of the dense workspace's sparse model in
+    COLMAP's order (``Reconstruction.reg_image_ids()``); that model is ``model_dir``, by default
+    the ``sparse`` folder beside the ``.ply`` (COLMAP's ``dense/`` layout). Without a ``.vis``
+    the observations are None.
+
+    Raises
+    ------
+    FileFormatError
+        An unreadable ``.vis``, one whose indices exceed the model's images, or a ``.vis``
+        without a model to name its images (the message says where it looked).
+    """
+    from crossdomain.io.ply import read_ply
+
+    p = Path(path)
+    cloud = read_ply(p)
+    vis = p.with_name(p.name + ".vis")
+    if not vis.is_file():
+        return cloud, None
+    indptr, image_index = read_fused_vis(vis, len(cloud))
+    model = Path(model_dir) if model_dir is not None else p.parent / "sparse"
+    if not is_colmap_model(model):
+        raise FileFormatError(f"{vis}: the image indices need the dense workspace's sparse model; none at {model} "
+                              "(pass model_dir)")
+    rec = _load_reconstruction(_model_dir(model))
+    names = [rec.images[i].name for i in rec.reg_image_ids()]
+    top = int(image_index.max()) if image_index.size else -1
+    if top >= len(names):
+        raise FileFormatError(f"{vis}: image index {top} but {model} has {len(names)} registered images")
+    return cloud, Observations(tuple(names), indptr, image_index, kind="vis")
+
+
+def read_cloud_observations(path: str | os.PathLike) -> tuple[PointCloud, Observations | None]:
+    """``--cloud``: a COLMAP sparse model folder (with its tracks), a ``fused.ply`` (with its
+    ``.vis`` when present) or any other cloud file (no observations)."""
+    p = Path(path)
+    if p.is_dir() and is_colmap_model(p):
+        return read_colmap_cloud(p)
+    if p.suffix.lower() == ".ply" and p.with_name(p.name + ".vis").is_file():
+        return read_fused_cloud(p)
+    from crossdomain.io.clouds import read_cloud
+
+    return read_cloud(p), None
