@@ -11,7 +11,8 @@ import click
 from crossdomain.cli.options import parse_classes, read_views
 
 SPEC_HELP = (
-    "Segmenter SPEC: masks:DIR (one mask PNG per photo, same file stem, pixel value = class id), "
+    "Segmenter SPEC: masks:DIR (one mask per photo, same file stem: PNG/TIFF/PGM of class ids, 0/255 or JPEG "
+    "masks of one class, or any values with --mask-values), "
     "torchvision:NAME[:WEIGHTS_FILE|pretrained] (e.g. torchvision:deeplabv3_resnet50:weights.pt), "
     "pixel-rf:MODEL_FILE (a trained pixel classifier), python:MODULE:CALLABLE."
 )
@@ -26,6 +27,9 @@ SPEC_HELP = (
 @click.option("--segmenter", "spec", required=True, help=SPEC_HELP)
 @click.option("--out", "out_path", required=True, type=click.Path(), help="Labelled cloud to write (.las/.laz/.ply/...).")
 @click.option("--classes", default=None, help="Class names: a JSON/YAML file or 'background,deck,...' (masks: and python: SPECs).")
+@click.option("--mask-values", default=None,
+              help="masks: SPEC only: how pixel values become classes: auto (default: binary for 0/255 or JPEG masks of "
+                   "two classes, else ids), ids, binary, or VALUE=CLASS,... (e.g. 0=background,255=crack; V=ignore).")
 @click.option("--refine/--no-refine", default=False, show_default=True,
               help="Region growing + quantile filtering after voting (the bridge workflow).")
 @click.option("--config", "config_path", default=None, type=click.Path(), help="Bridge pipeline config (YAML/JSON) for --refine.")
@@ -41,7 +45,7 @@ SPEC_HELP = (
 @click.option("--metrics", "metrics_path", default=None, type=click.Path(), help="Metrics JSON (default: beside --out).")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda for torch segmenters.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
-def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, config_path, radius_px, visibility,
+def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, refine, config_path, radius_px, visibility,
              min_agreement, weighting, votes_path, truth_field, metrics_path, device, progress) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
@@ -70,6 +74,14 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
     from crossdomain.io.cameras import check_images
     check_images([v.name for v in views], images_dir, what=f"--rig {rig}")
     segmenter = get_segmenter(spec, device=device, class_map=class_map)
+    if mask_values is not None:
+        from crossdomain.segmenters.masks import MaskFolderSegmenter, parse_mask_values
+        if not isinstance(segmenter, MaskFolderSegmenter):
+            raise ValidationError(f"--mask-values: only for a masks:DIR segmenter, got {spec!r}")
+        try:
+            segmenter.values = parse_mask_values(mask_values, segmenter.class_map)
+        except ValidationError as exc:
+            raise ValidationError(f"--mask-values: {exc}") from None
     cloud, observations = read_cloud_observations(cloud_path)
     truth = None
     if truth_field is not None:

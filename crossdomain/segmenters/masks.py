@@ -1,16 +1,34 @@
 """Precomputed label masks from a folder (the ``masks:DIR`` SPEC).
 
 One mask per photo, found by file stem: ``IMG_0042.JPG`` is labelled by ``DIR/IMG_0042.png``
-(or ``.tif``, ``.tiff``, ``.pgm``). A mask is a single-channel image whose pixel value is the
-class id; 255 (8 bit) or 65535 (16 bit) means unlabelled (-1), see
-:func:`crossdomain.io.images.read_mask`. The class map comes from the ``class_map`` argument,
-else from ``DIR/classes.json`` or ``DIR/classes.txt`` (see
+(or ``.tif``, ``.tiff``, ``.pgm``, ``.jpg``, ``.jpeg``). The class map comes from the
+``class_map`` argument, else from ``DIR/classes.json`` or ``DIR/classes.txt`` (see
 :func:`crossdomain.segmenters.classes.load_class_map`).
+
+Mask values (``values``, ``--mask-values`` on the command line)
+---------------------------------------------------------------
+``"ids"``
+    The pixel value is the class id; 255 (8 bit) or 65535 (16 bit) means unlabelled (-1), see
+    :func:`crossdomain.io.images.read_mask`.
+``"binary"``
+    One foreground class: 0 is class 0 (background), any other value class 1 (a JPEG: values
+    of at least 128, its compression smears the edges). The class map must have two classes.
+``"V=CLASS,V=CLASS,..."``
+    An explicit mapping of pixel values to class names (or ids); ``V=ignore`` marks unlabelled
+    pixels. A PNG / TIFF / PGM value that is not listed is an error naming it; a JPEG pixel
+    takes the listed value nearest to it within :data:`JPEG_TOLERANCE` grey levels (and half
+    the distance to the next listed value), else it is unlabelled.
+``"auto"`` (default)
+    ``"binary"`` for a two-class map when the mask is a JPEG or holds only the values 0 and
+    255, ``"ids"`` otherwise. (A two-class id mask holding only background and unlabelled
+    pixels is ambiguous: pass ``"ids"``.) A JPEG with more classes needs a mapping: its
+    compression does not keep class ids.
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +43,15 @@ from crossdomain.segmenters.classes import load_class_map
 CLASS_MAP_FILES = ("classes.json", "classes.txt")
 
 
+#: Mask files looked up: the lossless formats and JPEG (read through :func:`read_mask_labels`).
+MASK_FILE_EXTENSIONS = MASK_EXTENSIONS + (".jpg", ".jpeg")
+JPEG_EXTENSIONS = (".jpg", ".jpeg")
+
+
 def _index(folder: Path) -> dict[str, list[Path]]:
     index: dict[str, list[Path]] = {}
     for p in sorted(folder.iterdir()):
-        if p.is_file() and p.suffix.lower() in MASK_EXTENSIONS:
+        if p.is_file() and p.suffix.lower() in MASK_FILE_EXTENSIONS:
             index.setdefault(p.stem, []).append(p)
     return index
 
@@ -41,6 +64,8 @@ class MaskFolderSegmenter(BaseSegmenter):
     folder : folder of masks.
     class_map : the classes the mask values stand for; read from the folder when omitted.
     ignore_value : mask value read as -1 (default: 255 in 8-bit, 65535 in 16-bit masks).
+    values : how pixel values become classes: ``"auto"``, ``"ids"``, ``"binary"`` or a mapping
+        string ``"0=background,255=deck"`` (module docstring), or a :class:`MaskValues`.
 
     Notes
     -----
@@ -59,7 +84,7 @@ class MaskFolderSegmenter(BaseSegmenter):
     """
 
     def __init__(self, folder: str | os.PathLike, *, class_map: ClassMap | None = None,
-                 ignore_value: int | None = None) -> None:
+                 ignore_value: int | None = None, values: "str | MaskValues" = "auto") -> None:
         self.folder = Path(folder)
         if not self.folder.is_dir():
             raise FileNotFoundError(f"{self.folder}: no such mask folder")
@@ -72,6 +97,7 @@ class MaskFolderSegmenter(BaseSegmenter):
             class_map = load_class_map(found[0])
         self.class_map = class_map
         self.ignore_value = ignore_value
+        self.values = values if isinstance(values, MaskValues) else parse_mask_values(values, class_map)
         self.name = f"masks:{self.folder}"
         self._masks = _index(self.folder)
 
@@ -91,7 +117,7 @@ class MaskFolderSegmenter(BaseSegmenter):
         found = self._masks.get(stem, [])
         if not found:
             raise FileNotFoundError(
-                f"{image_path}: no mask {stem}{{{','.join(MASK_EXTENSIONS)}}} in {self.folder}")
+                f"{image_path}: no mask {stem}{{{','.join(MASK_FILE_EXTENSIONS)}}} in {self.folder}")
         if len(found) > 1:
             raise ValidationError(f"{image_path}: several masks of stem {stem!r} in {self.folder}: {[p.name for p in found]}")
         return found[0]
@@ -100,7 +126,7 @@ class MaskFolderSegmenter(BaseSegmenter):
         """The labels of the photo at ``path`` from its mask, checked against the class map and,
         when the photo exists, against its size (read from the header only)."""
         mask_file = self.mask_path(path)
-        labels = read_mask(mask_file, ignore_value=self.ignore_value)
+        labels = read_mask_labels(mask_file, self.class_map, self.values, ignore_value=self.ignore_value)
         image = Path(path)
         if image.is_file():
             from PIL import Image, UnidentifiedImageError
@@ -117,3 +143,154 @@ class MaskFolderSegmenter(BaseSegmenter):
     def _segment(self, image_rgb: np.ndarray) -> Segmentation:
         raise ValidationError(
             f"{self.name}: masks are looked up by the photo's file name; call segment_file(path) instead of segment(image)")
+
+
+# mask values -------------------------------------------------------------------------------
+#: Largest distance in grey levels from a listed value that a JPEG pixel still takes.
+JPEG_TOLERANCE = 32
+#: Grey level from which a JPEG pixel of a binary mask is foreground.
+JPEG_THRESHOLD = 128
+
+
+@dataclass(frozen=True)
+class MaskValues:
+    """How mask pixel values become class ids (module docstring).
+
+    kind : ``"auto"``, ``"ids"``, ``"binary"`` or ``"mapping"``.
+    mapping : for ``"mapping"``: (value, class id or -1) pairs, sorted by value.
+    """
+
+    kind: str = "auto"
+    mapping: tuple[tuple[int, int], ...] = ()
+
+
+def parse_mask_values(text: str, class_map: ClassMap) -> MaskValues:
+    """``"auto"``, ``"ids"``, ``"binary"`` or ``"V=CLASS,..."`` -> MaskValues.
+
+    Examples
+    --------
+    >>> cm = ClassMap(("background", "deck", "railing"))
+    >>> parse_mask_values("0=background, 128=railing, 255=deck", cm).mapping
+    ((0, 0), (128, 2), (255, 1))
+    >>> parse_mask_values("binary", cm)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: mask values 'binary': one foreground class needs a two-class map (background, class), got 3 classes
+    """
+    text = str(text).strip()
+    if text in ("auto", "ids"):
+        return MaskValues(text)
+    if text == "binary":
+        if len(class_map) != 2:
+            raise ValidationError(f"mask values 'binary': one foreground class needs a two-class map "
+                                  f"(background, class), got {len(class_map)} classes")
+        return MaskValues("binary")
+    pairs: dict[int, int] = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        value, sep, name = (t.strip() for t in item.partition("="))
+        if not sep or not value.lstrip("-").isdigit() or not name:
+            raise ValidationError(f"mask values {text!r}: expected auto, ids, binary or VALUE=CLASS,..., got {item!r}")
+        v = int(value)
+        if not 0 <= v <= 65535:
+            raise ValidationError(f"mask values {text!r}: pixel value {v} outside 0..65535")
+        if name in ("ignore", "-1"):
+            cls = -1
+        elif name in class_map.names:
+            cls = class_map.names.index(name)
+        elif name.isdigit() and int(name) < len(class_map):
+            cls = int(name)
+        else:
+            raise ValidationError(f"mask values {text!r}: unknown class {name!r}; the classes are {list(class_map.names)}")
+        if v in pairs:
+            raise ValidationError(f"mask values {text!r}: pixel value {v} listed twice")
+        pairs[v] = cls
+    if not pairs:
+        raise ValidationError(f"mask values {text!r}: expected auto, ids, binary or VALUE=CLASS,...")
+    return MaskValues("mapping", tuple(sorted(pairs.items())))
+
+
+def _read_grey(path: Path) -> np.ndarray:
+    """A JPEG mask as (H, W) int32 grey levels (a colour JPEG whose channels agree is accepted)."""
+    from PIL import Image, UnidentifiedImageError
+
+    from crossdomain.core.errors import FileFormatError
+
+    try:
+        with Image.open(path) as im:
+            arr = np.asarray(im)
+    except (UnidentifiedImageError, OSError) as exc:
+        raise FileFormatError(f"{path}: not a readable mask image ({exc})") from None
+    if arr.ndim == 3:
+        rgb = arr[..., :3].astype(np.int32)
+        diff = int(np.abs(rgb - rgb[..., :1]).max()) if rgb.size else 0
+        if diff > JPEG_TOLERANCE:
+            raise FileFormatError(f"{path}: a colour JPEG (its channels differ by up to {diff} grey levels); "
+                                  "expected a grey mask")
+        arr = rgb.mean(-1).round()
+    return arr.astype(np.int32)
+
+
+def read_mask_labels(path: str | os.PathLike, class_map: ClassMap, values: MaskValues = MaskValues(), *,
+                     ignore_value: int | None = None) -> np.ndarray:
+    """A mask file's (H, W) int32 class ids under ``values`` (module docstring), -1 unlabelled.
+
+    Raises
+    ------
+    ValidationError
+        Binary values with a class map of other than two classes, a JPEG with more classes and
+        no mapping, a lossless mask value that the mapping does not list.
+    FileFormatError
+        Not an image; a colour mask.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from PIL import Image
+    >>> p = Path(tempfile.mkdtemp()) / "m.png"
+    >>> Image.fromarray(np.array([[0, 255], [255, 0]], np.uint8)).save(p)
+    >>> read_mask_labels(p, ClassMap(("background", "crack"))).tolist()      # 0/255: binary
+    [[0, 1], [1, 0]]
+    >>> read_mask_labels(p, ClassMap(("background", "crack")), MaskValues("ids")).tolist()
+    [[0, -1], [-1, 0]]
+    """
+    p = Path(path)
+    lossy = p.suffix.lower() in JPEG_EXTENSIONS
+    raw = _read_grey(p) if lossy else read_mask(p, ignore_value=-2)  # every value as stored
+    kind = values.kind
+    if kind == "auto":
+        if len(class_map) == 2 and (lossy or (raw.size and np.isin(raw, (0, 255)).all() and (raw == 255).any())):
+            kind = "binary"
+        elif lossy:
+            raise ValidationError(f"{p}: a JPEG mask with {len(class_map)} classes needs a value mapping "
+                                  "(--mask-values 0=background,128=...,255=...): JPEG compression does not keep class ids")
+        else:
+            kind = "ids"
+    if kind == "ids":
+        if lossy:
+            raise ValidationError(f"{p}: a JPEG mask cannot hold class ids (its compression changes values); "
+                                  "use binary or a value mapping")
+        return read_mask(p, ignore_value=ignore_value)
+    if kind == "binary":
+        if len(class_map) != 2:
+            raise ValidationError(f"{p}: binary mask values need a two-class map, got {len(class_map)} classes")
+        return (raw >= JPEG_THRESHOLD if lossy else raw != 0).astype(np.int32)
+    listed = np.array([v for v, _ in values.mapping], np.int64)
+    classes = np.array([c for _, c in values.mapping], np.int32)
+    if not lossy:
+        pos = np.clip(np.searchsorted(listed, raw), 0, listed.size - 1)
+        hit = listed[pos] == raw
+        if not hit.all():
+            extra = np.unique(raw[~hit])
+            raise ValidationError(f"{p}: pixel values {extra[:8].tolist()} are not in the value mapping "
+                                  f"(it lists {listed.tolist()})")
+        return classes[pos]
+    # JPEG: the nearest listed value, within the tolerance and half the gap to its neighbours
+    reach = np.full(listed.size, float(JPEG_TOLERANCE))
+    if listed.size > 1:
+        half = np.diff(listed) / 2
+        reach[:-1] = np.minimum(reach[:-1], half)
+        reach[1:] = np.minimum(reach[1:], half)
+    dist = np.abs(raw[..., None] - listed)
+    nearest = dist.argmin(-1)
+    ok = np.take_along_axis(dist, nearest[..., None], -1)[..., 0] <= reach[nearest]
+    return np.where(ok, classes[nearest], -1).astype(np.int32)

@@ -37,7 +37,7 @@ def test_mask_by_stem_with_classes_from_the_folder(folders):
 def test_missing_mask_names_the_image(folders):
     photos, masks, _ = folders
     seg = MaskFolderSegmenter(masks)
-    with pytest.raises(FileNotFoundError, match=rf"{photos / 'IMG_2.jpg'}: no mask IMG_2\{{.png,.tif,.tiff,.pgm\}} in {masks}"):
+    with pytest.raises(FileNotFoundError, match=rf"{photos / 'IMG_2.jpg'}: no mask IMG_2\{{.png,.tif,.tiff,.pgm,.jpg,.jpeg\}} in {masks}"):
         seg.segment_file(photos / "IMG_2.jpg")
     write_mask(masks / "IMG_2.png", np.zeros((3, 4), np.int32))          # written later: found
     assert seg.segment_file(photos / "IMG_2.jpg").labels.shape == (3, 4)
