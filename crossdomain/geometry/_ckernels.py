@@ -85,7 +85,9 @@ def close_enclosed(depth, table, pad, scale_tile, tile, px_m, ortho, abs_tol, re
     Enclosed at scale S = 2^k: each of the four closed quadrants of side S at the pixel, and at
     least ``min_sides`` of the four side squares of side S (above, below, left, right, centred
     on the pixel's column / row, not touching it), holds a depth below
-    ``d - abs_tol - rel_tol d - S * pixel_m(d) * slope``. Scales 2, 4, ... up to the tile's
+    ``d - abs_tol - rel_tol d - S * pixel_m(d) * slope``, and the four quadrant minima spread
+    less than the farthest of them lies in front of ``d`` (one surface in front, not a
+    nearer object on one side and the pixel's own curved surface on the other). Scales 2, 4, ... up to the tile's
     ``scale_tile`` (levels) are tried in order."""
     h, w = depth.shape
     for r in prange(h):
@@ -103,10 +105,15 @@ def close_enclosed(depth, table, pad, scale_tile, tile, px_m, ortho, abs_tol, re
                 s = 1 << k
                 half = s // 2
                 thr = d - abs_tol - rel_tol * d - s * _pixel_m(d, px_m, ortho) * slope if d < np.inf else np.inf
-                q = max(max(table[k, rp - s + 1, cp - s + 1], table[k, rp - s + 1, cp]),
-                        max(table[k, rp, cp - s + 1], table[k, rp, cp]))
+                q0 = table[k, rp - s + 1, cp - s + 1]
+                q1 = table[k, rp - s + 1, cp]
+                q2 = table[k, rp, cp - s + 1]
+                q3 = table[k, rp, cp]
+                q = max(max(q0, q1), max(q2, q3))
                 if not q < thr:
                     continue
+                if d < np.inf and q - min(min(q0, q1), min(q2, q3)) >= d - q:
+                    continue  # the minima spread more than they lie in front: not one surface
                 sides = np.int64(table[k, rp - s, cp - half] < thr) + np.int64(table[k, rp + 1, cp - half] < thr) \
                     + np.int64(table[k, rp - half, cp - s] < thr) + np.int64(table[k, rp - half, cp + 1] < thr)
                 if sides >= min_sides:

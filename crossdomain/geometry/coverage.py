@@ -88,8 +88,8 @@ class CoverageRule:
     max_gap_px: int = 16
     dilation_share: float = 0.5
     max_dilation_px: int = 6
-    slope: float = 2.0
-    margin_slope: float = 8.0
+    slope: float = 3.0
+    margin_slope: float = 10.0
     min_sides: int = 3
 
     def __post_init__(self) -> None:
