@@ -35,9 +35,11 @@ Silhouette margin (per-direction dilation)
 Both come from one measurement: for each filled pixel, the distance ``g`` (1..``max_gap_px``)
 to the next pixel below and to the right that holds the same surface or a nearer one (depth at
 most ``d + tol(d) + g * pixel_m(d) * slope``), histogrammed per tile of ``tile_px`` pixels.
-The largest enclosed scale of a tile is the smallest ``S >= 2 * g90`` (``g90``: the 90th
-percentile of the tile's gaps, both directions), taken over the tile and its eight neighbours,
-so the test closes the holes that the tile's sampling makes and no larger ones.
+The largest enclosed scale of a tile is the smallest ``S >= 2 * g95`` (``g95``: the 95th
+percentile of the tile's gaps, both directions, each gap weighted by its length, so a sparse
+surface in front of a dense one is not outvoted by the dense one's many short gaps), taken over
+the tile and its eight neighbours: the test closes the holes that the tile's sampling makes and
+no larger ones.
 
 Failure modes
 -------------
@@ -47,8 +49,9 @@ Failure modes
 - A point hidden by a nearer surface that reaches it from one side only (the last pixel
   column behind a silhouette, beyond the silhouette margin) stays visible: the boundary leak
   is at most ``rho`` pixels wide.
-- A sparse surface in front of a much denser one, inside one tile: the tile's gap percentile
-  is the dense surface's, so holes of the sparse one larger than the enclosed scale leak.
+- A sparse surface covering less than 5 % of a tile's gap length in front of a denser
+  one: the tile's gap percentile is the dense surface's, and holes of the sparse one larger
+  than that scale leak.
 - Isolated points (a sparse SfM model: no neighbour within ``max_gap_px``) enclose nothing and
   dilate nothing: every point that wins its own pixel is visible. Use the model's own tracks
   (``--visibility tracks``) there.
@@ -185,9 +188,9 @@ def coverage_depth(camera, zb: ZBuffer, *, abs_tol_m: float = 0.02, rel_tol: flo
     mean_gap = np.where(n > 0, (hist * gaps * gaps).sum(-1) / np.maximum(first, 1), 0.0)
     rho = np.minimum(np.floor(rule.dilation_share * mean_gap), rule.max_dilation_px).astype(np.int64)
     rho_rows, rho_cols = np.ascontiguousarray(rho[..., 0]), np.ascontiguousarray(rho[..., 1])
-    # largest enclosed scale: smallest power of 2 >= 2 * g90, max over the 3 x 3 tiles
-    g90 = _percentile_from_hist(hist.sum(2), 0.9)
-    levels = np.where(g90 > 0, np.ceil(np.log2(np.maximum(2 * g90, 2))), 0).astype(np.int64)
+    # largest enclosed scale: smallest power of 2 >= 2 * g95, max over the 3 x 3 tiles
+    g95 = _percentile_from_hist(hist.sum(2) * gaps, 0.95)
+    levels = np.where(g95 > 0, np.ceil(np.log2(np.maximum(2 * g95, 2))), 0).astype(np.int64)
     padded = np.pad(levels, 1)
     levels = np.max([padded[i:i + ty, j:j + tx] for i in range(3) for j in range(3)], axis=0)
     top = int(np.log2(gmax))
