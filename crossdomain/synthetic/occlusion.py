@@ -174,3 +174,41 @@ def sfm_spheres_scene(points: int = 3000, *, views: int = 12, seed: int = 0) -> 
         labels.append(np.ones((600, 800), np.int32))
         vis.append(_in_image(cam, pose, pts) & faces & ~hidden)
     return OcclusionScene(pts, cams, poses, labels, np.array(vis), (1 - which).astype(np.int32))
+
+
+def write_colmap_model(scene: OcclusionScene, folder, *, image_names=None, colors=None):
+    """Write ``scene`` as a COLMAP sparse model (binary, through pycolmap): its cameras, poses
+    and points, each point's track = the views that see it (``scene.visible``), with the 2D
+    observations at the true projections (COLMAP's pixel convention). Returns the folder.
+
+    ``image_names`` default to ``view000.png``, ...; ``colors`` (N, 3) uint8 to grey.
+    """
+    from pathlib import Path
+
+    import pycolmap
+
+    from crossdomain.geometry.convert import camera_to_colmap, rigid_to_colmap
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    names = list(image_names) if image_names is not None else [f"view{k:03d}.png" for k in range(len(scene.cameras))]
+    rgb = np.full((len(scene.points), 3), 128, np.uint8) if colors is None else np.asarray(colors, np.uint8)
+    rec = pycolmap.Reconstruction()
+    observations = []
+    for k, (cam, pose) in enumerate(zip(scene.cameras, scene.poses)):
+        rec.add_camera_with_trivial_rig(camera_to_colmap(cam, camera_id=k + 1))
+        rows = np.flatnonzero(scene.visible[k])
+        uv = cam.project(pose.apply(scene.points[rows])) + 0.5
+        image = pycolmap.Image(name=names[k], camera_id=k + 1, image_id=k + 1,
+                               points2D=[pycolmap.Point2D(np.asarray(p, np.float64)) for p in uv])
+        rec.add_image_with_trivial_frame(image, rigid_to_colmap(pose))
+        observations.append(dict(zip(rows.tolist(), range(len(rows)))))
+    for i in range(len(scene.points)):
+        track = pycolmap.Track()
+        for k, obs in enumerate(observations):
+            if i in obs:
+                track.add_element(k + 1, obs[i])
+        if track.length():
+            rec.add_point3D(scene.points[i], track, rgb[i])
+    rec.write_binary(str(folder))
+    return folder
