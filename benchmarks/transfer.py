@@ -4,7 +4,10 @@ Scene: N points on the faces of a 40 m x 40 m x 10 m box ("buildings" of a surve
 1920x1080 looking at it from outside, a random label image per view. Segmentation is excluded.
 Per view, ours = project_points + z-buffer (splat radius 1) + visibility + label lookup + vote
 accumulation; NumPy = project every point with matrix products, z-buffer by ``np.minimum.at``
-on packed depths, the same visibility test, ``np.add.at`` votes.
+on packed depths, the same visibility test, ``np.add.at`` votes. Then the automatic rule (the
+coverage rule of ``crossdomain.geometry.coverage``, what ``crossdomain transfer`` runs without
+``--radius-px``) on the same views: its cost per view against the fixed radius 1 (target: at
+most 1.3x).
 
     python benchmarks/transfer.py --points 10000000 --views 20
 """
@@ -87,6 +90,15 @@ def main() -> None:
     ours = (time.perf_counter() - t) / args.views
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
+    view_votes(cam, poses[0], pts[:1000], labels[0])  # compile
+    auto_table = VoteTable(len(pts), 5)
+    t = time.perf_counter()
+    for pose, lab in zip(poses, labels):
+        vv = view_votes(cam, pose, pts, lab)
+        auto_table.add(vv.point_index, vv.labels)
+    auto = (time.perf_counter() - t) / args.views
+    last = vv.visibility
+
     votes = np.zeros((len(pts), 5))
     t = time.perf_counter()
     for pose, lab in list(zip(poses, labels))[:args.numpy_views]:
@@ -94,6 +106,8 @@ def main() -> None:
     numpy_s = (time.perf_counter() - t) / args.numpy_views
     print(f"{args.points:,} points, {args.views} views of 1920x1080, {seen / args.views:,.0f} points seen per view")
     print(f"ours : {ours:.3f} s per view ({args.points / ours / 1e6:.1f} M points/s)")
+    print(f"ours, coverage rule (automatic): {auto:.3f} s per view, {auto / ours:.2f}x the fixed radius 1 "
+          f"(target <= 1.3x: {'holds' if auto / ours <= 1.3 else 'MISSED'}); last view: {last.describe()}")
     print(f"numpy: {numpy_s:.3f} s per view (first {args.numpy_views} views)")
     print(f"ratio numpy / ours: {numpy_s / ours:.1f}x")
     # both count the same votes on the views they share

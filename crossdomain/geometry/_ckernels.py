@@ -79,8 +79,8 @@ def min_pyramid(depth, levels, pad, table):
 
 @njit(cache=True, parallel=True)
 def close_enclosed(depth, table, pad, scale_tile, tile, px_m, ortho, abs_tol, rel_tol, slope, min_sides, out, level):
-    """out = depth, except where a pixel's surface is enclosed by a nearer one: there out is
-    that nearer surface's depth and level the scale index k (square side 2^k) that found it.
+    """out = depth, except where a filled pixel's surface is enclosed by a nearer one: there out
+    is that nearer surface's depth and level the scale index k (square side 2^k) that found it.
 
     Enclosed at scale S = 2^k: each of the four closed quadrants of side S at the pixel, and at
     least ``min_sides`` of the four side squares of side S (above, below, left, right, centred
@@ -96,15 +96,17 @@ def close_enclosed(depth, table, pad, scale_tile, tile, px_m, ortho, abs_tol, re
             out[r, c] = depth[r, c]
             level[r, c] = 0
             kmax = scale_tile[r // tile, c // tile]
-            if kmax < 1:
+            if kmax < 1 or not d < np.inf:          # empty pixels hold no point to hide
                 continue
-            if not d < np.inf:
-                d = np.inf
             rp, cp = r + pad, c + pad
+            # nothing in the union of the quadrants is nearer than the weakest threshold (S = 2)
+            top = 1 << (kmax + 1)
+            if table[kmax + 1, rp - top // 2, cp - top // 2] >= d - abs_tol - rel_tol * d - 2 * _pixel_m(d, px_m, ortho) * slope:
+                continue
             for k in range(1, kmax + 1):
                 s = 1 << k
                 half = s // 2
-                thr = d - abs_tol - rel_tol * d - s * _pixel_m(d, px_m, ortho) * slope if d < np.inf else np.inf
+                thr = d - abs_tol - rel_tol * d - s * _pixel_m(d, px_m, ortho) * slope
                 q0 = table[k, rp - s + 1, cp - s + 1]
                 q1 = table[k, rp - s + 1, cp]
                 q2 = table[k, rp, cp - s + 1]
@@ -112,7 +114,7 @@ def close_enclosed(depth, table, pad, scale_tile, tile, px_m, ortho, abs_tol, re
                 q = max(max(q0, q1), max(q2, q3))
                 if not q < thr:
                     continue
-                if d < np.inf and q - min(min(q0, q1), min(q2, q3)) >= d - q:
+                if q - min(min(q0, q1), min(q2, q3)) >= d - q:
                     continue  # the minima spread more than they lie in front: not one surface
                 sides = np.int64(table[k, rp - s, cp - half] < thr) + np.int64(table[k, rp + 1, cp - half] < thr) \
                     + np.int64(table[k, rp - half, cp - s] < thr) + np.int64(table[k, rp - half, cp + 1] < thr)
@@ -124,20 +126,34 @@ def close_enclosed(depth, table, pad, scale_tile, tile, px_m, ortho, abs_tol, re
 
 @njit(cache=True, parallel=True)
 def dilate_keys(depth_bits, index, rho_rows, rho_cols, tile, out_bits, out_index):
-    """Per pixel, the nearest point within its tile's (2 rho_rows + 1) x (2 rho_cols + 1)
-    rectangle (ties: smallest index) -> out_bits (float32 depth bits), out_index (-1 where
-    none). ``depth_bits`` is the float32 depth image viewed as uint32."""
+    """Per pixel that holds a point, the nearest point within (2 a + 1) x (2 b + 1) pixels
+    around it (ties: the smallest index; empty pixels stay empty) -> out_bits (float32 depth bits), out_index (-1 where none); ``depth_bits``
+    is the float32 depth image viewed as uint32. Separable: a horizontal min of half-width
+    ``b`` (the tile's ``rho_cols`` at the pixel), then a vertical min of half-width ``a`` (the
+    tile's ``rho_rows``) over those rows."""
     h, w = depth_bits.shape
+    horiz = np.empty((h, w), np.uint64)
+    for r in prange(h):
+        key = np.empty(w, np.uint64)
+        for c in range(w):
+            i = index[r, c]
+            key[c] = (np.uint64(depth_bits[r, c]) << _SHIFT) | np.uint64(i) if i >= 0 else EMPTY_KEY
+        for c in range(w):
+            b = rho_cols[r // tile, c // tile]
+            best = key[c]
+            for cc in range(max(0, c - b), min(w, c + b + 1)):
+                best = min(best, key[cc])
+            horiz[r, c] = best
     for r in prange(h):
         for c in range(w):
+            if index[r, c] < 0:                     # only pixels that hold a point are looked up
+                out_bits[r, c] = _INF_BITS
+                out_index[r, c] = -1
+                continue
             a = rho_rows[r // tile, c // tile]
-            b = rho_cols[r // tile, c // tile]
-            best = EMPTY_KEY
+            best = horiz[r, c]
             for rr in range(max(0, r - a), min(h, r + a + 1)):
-                for cc in range(max(0, c - b), min(w, c + b + 1)):
-                    i = index[rr, cc]
-                    if i >= 0:
-                        best = min(best, (np.uint64(depth_bits[rr, cc]) << _SHIFT) | np.uint64(i))
+                best = min(best, horiz[rr, c])
             if best == EMPTY_KEY:
                 out_bits[r, c] = _INF_BITS
                 out_index[r, c] = -1

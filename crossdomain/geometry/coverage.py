@@ -109,8 +109,10 @@ class CoverageDepth:
 
     Attributes
     ----------
-    closed : (H, W) float32 radius-0 depth with enclosed pixels set to the enclosing depth.
-    dilated : ZBuffer, nearest point within each pixel's silhouette margin.
+    closed : (H, W) float32 radius-0 depth with enclosed pixels set to the enclosing depth
+        (filled pixels only: an empty pixel holds no point to hide).
+    dilated : ZBuffer, nearest point within each filled pixel's silhouette margin (empty
+        pixels stay empty).
     rho_rows, rho_cols : (TY, TX) int64 silhouette margin per tile, pixels.
     scale_px : (TY, TX) int64 largest enclosed scale per tile (0: none).
     tile_px : tile side.
@@ -126,8 +128,9 @@ class CoverageDepth:
     enclosed: int
 
     def covered_share(self) -> float:
-        """Share of the image's pixels that show a surface after closing and dilation."""
-        return float((np.isfinite(self.closed) | (self.dilated.index >= 0)).mean()) if self.closed.size else 0.0
+        """Share of the image's pixels that hold a point (closing and the margin change depths,
+        not which pixels hold one)."""
+        return float(np.isfinite(self.closed).mean()) if self.closed.size else 0.0
 
 
 def _percentile_from_hist(hist: np.ndarray, q: float) -> np.ndarray:
@@ -199,9 +202,9 @@ def coverage_depth(camera, zb: ZBuffer, *, abs_tol_m: float = 0.02, rel_tol: flo
     level = np.zeros((h, w), np.int8)
     kmax = int(levels.max()) if levels.size else 0
     if kmax > 0:
-        pad = 1 << kmax
-        table = np.empty((kmax + 1, h + 2 * pad, w + 2 * pad), np.float32)
-        K.min_pyramid(depth, kmax, pad, table)
+        pad = 1 << (kmax + 1)
+        table = np.empty((kmax + 2, h + 2 * pad, w + 2 * pad), np.float32)
+        K.min_pyramid(depth, kmax + 1, pad, table)
         K.close_enclosed(depth, table, pad, levels, tile, px_m, ortho, float(abs_tol_m), float(rel_tol),
                          float(rule.slope), int(rule.min_sides), closed, level)
     else:

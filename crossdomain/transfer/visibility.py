@@ -61,8 +61,8 @@ class ViewVisibility:
     max_scale_px : largest enclosed-hole scale of the view (0: none closed).
     in_view : points that project into the image.
     visible : of those, points found visible.
-    covered : share of the image's pixels that show a surface (after closing and the margin;
-        pixels that hold a point for a fixed radius or tracks).
+    covered : share of the image's pixels that hold a point (of the one-pixel z-buffer for the
+        coverage rule, of the splatted one for a fixed radius, of the visible points for tracks).
     """
 
     rule: str

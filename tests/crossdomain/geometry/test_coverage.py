@@ -33,8 +33,12 @@ def test_scan_lines_get_a_margin_across_the_lines_only():
     depth[::6, :] = 5.0                                  # lines 6 rows apart, dense along them
     cov = coverage_depth(CAM, _zb(depth))
     assert (cov.rho_rows == 3).all() and (cov.rho_cols == 0).all()   # 0.5 * 6, 0.5 * 1
-    # between the lines the surface is continuous: closed at the lines' depth
-    assert (cov.closed[2:60, 8:56] == 5.0).all()
+    # a wall behind lines (columns 16..47), seen between them, is closed at the lines' depth;
+    # the wall beside the lines is not
+    wall = np.full((64, 64), 20.0, np.float32)
+    wall[::6, 16:48] = 5.0
+    cov = coverage_depth(CAM, _zb(wall))
+    assert (cov.closed[2:60, 18:46] == 5.0).all() and (cov.closed[:, :12] == 20.0).all()
 
 
 def test_isolated_points_close_nothing_and_a_slanted_plane_does_not_hide_itself():
