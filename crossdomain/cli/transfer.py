@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -11,8 +12,8 @@ import click
 from crossdomain.cli.options import parse_classes, read_views
 
 SPEC_HELP = (
-    "Segmenter SPEC: masks:DIR (one mask per photo, same file stem: PNG/TIFF/PGM of class ids, 0/255 or JPEG "
-    "masks of one class, or any values with --mask-values), "
+    "Segmenter SPEC: masks:DIR (one mask per photo, at the photo's relative path or with its file stem: "
+    "PNG/TIFF/PGM of class ids, 0/255 or JPEG masks of one class, or any values with --mask-values), "
     "torchvision:NAME[:WEIGHTS_FILE|pretrained] (e.g. torchvision:deeplabv3_resnet50:weights.pt), "
     "pixel-rf:MODEL_FILE (a trained pixel classifier), python:MODULE:CALLABLE."
 )
@@ -39,19 +40,35 @@ SPEC_HELP = (
               help="zbuffer, the cloud's own observations (tracks: SfM tracks or MVS .vis), or both; auto: tracks for "
                    "a sparse model, both for fused.ply + .vis, zbuffer otherwise.")
 @click.option("--min-agreement", type=float, default=0.5, show_default=True, help="Share of votes the winning class needs.")
+@click.option("--min-votes", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Views that must vote for a class at a point before it gets a label (a count, whatever --weighting).")
 @click.option("--weighting", type=click.Choice(["uniform", "confidence"]), default="uniform", show_default=True)
-@click.option("--votes", "votes_path", default=None, type=click.Path(), help="Vote table .npz: resumed when it exists, saved after.")
+@click.option("--votes", "votes_path", default=None, type=click.Path(),
+              help="Vote table .npz: resumed when it exists (it must be of the same cloud, classes and view poses), saved after.")
 @click.option("--truth-field", default=None, help="Field of the input cloud with ground-truth labels: writes metrics.")
 @click.option("--metrics", "metrics_path", default=None, type=click.Path(), help="Metrics JSON (default: beside --out).")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda for torch segmenters.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
-def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, refine, config_path, radius_px, visibility,
-             min_agreement, weighting, votes_path, truth_field, metrics_path, device, progress) -> None:
+@click.option("--scheduler", default=None,
+              help="Run the views as Dask tasks: sync, threads, local (worker processes on this machine) or "
+                   "tcp://HOST:PORT (a dask.distributed scheduler; its workers must see --images at the same path). "
+                   "Same labels as the default in-process run, bit for bit.")
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Threads or worker processes [default: one per core].")
+@click.option("--checkpoint", "checkpoint_dir", default=None, type=click.Path(),
+              help="Folder: the vote table after every batch of views; the same command run again resumes there.")
+@click.option("--batch-size", type=click.IntRange(min=1), default=8, show_default=True, help="Views per batch (checkpoint interval).")
+@click.option("--report/--no-report", default=True, show_default=True,
+              help="Write OUT_STEM.report.html (3D viewer, scores, photos with masks) and OUT_STEM.run.json beside --out.")
+def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, refine, config_path, radius_px,
+             visibility, min_agreement, min_votes, weighting, votes_path, truth_field, metrics_path, device, progress,
+             scheduler, workers, checkpoint_dir, batch_size, report) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
     Each photo is segmented, the points it really sees (z-buffer visibility) take the label at
     their pixel, and each point gets the majority label of its views (-1 where no view saw it).
     The output holds every input point with the fields labels, confidence, votes and views.
+    A LAS/LAZ output of a LAS/LAZ input keeps the input's scales, offsets, point format and
+    VLRs, and its classification (as the extra dimension classification_in).
 
     Example: crossdomain transfer --cloud scan.las --rig rig.json --images photos/
     --segmenter masks:masks/ --classes background,abutment,deck,railing --out labelled.las
@@ -89,16 +106,37 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
             raise ValidationError(f"--truth-field: {cloud_path} has no field {truth_field!r} (it has {sorted(cloud.fields)})")
         truth = cloud.fields[truth_field].astype("int64")
     table = None
+    if votes_path is not None and Path(votes_path).suffix != ".npz":
+        raise ValidationError(f"--votes: expected a vote table file ending in .npz, got {votes_path}")
     if votes_path is not None and Path(votes_path).exists():
         table = VoteTable.load(votes_path)
+        table.check(cloud.xyz, segmenter.class_map, views, name=f"--votes {votes_path}")
+    resumed = len(table.views_done) if table is not None else 0
     if radius_px is not None and radius_px < 0:
         raise ValidationError(f"--radius-px: expected >= 0, got {radius_px}")
-    config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, weighting=weighting, visibility=visibility)
+    config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, min_votes=min_votes,
+                            weighting=weighting, visibility=visibility)
     if visibility in ("tracks", "both") and observations is None:
         raise ValidationError(f"--visibility {visibility}: {cloud_path} carries no observations (a COLMAP sparse model "
                               "folder has tracks, a fused.ply its fused.ply.vis)")
-    res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table,
-                          observations=observations, progress=progress)
+    clock = {"start": time.perf_counter()}
+    thumbs: dict[str, tuple] = {}
+
+    def keep_thumbnails(view, image, labels) -> None:
+        from crossdomain.io.runs import write_view_thumbnails
+        thumbs[view.name] = write_view_thumbnails(out.with_name(f"{out.stem}_views"), view.name, image, labels,
+                                                  segmenter.class_map)
+
+    if scheduler is None and checkpoint_dir is None:
+        res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table,
+                              observations=observations, progress=progress, on_view=keep_thumbnails if report else None)
+    else:
+        if observations is not None and config.visibility != "zbuffer":
+            raise ValidationError("--scheduler/--checkpoint: the views run as tasks with z-buffer visibility only; "
+                                  "add --visibility zbuffer for a cloud with tracks or .vis")
+        res = _transfer_parallel(cloud, views, segmenter, spec, device, class_map, images_dir, config, table,
+                                 scheduler or "sync", workers, batch_size, checkpoint_dir, progress)
+    timings = {"segmentation, projection and voting": time.perf_counter() - clock["start"]}
     if votes_path is not None:
         res.table.save(votes_path)
     labelled = res.cloud
@@ -107,16 +145,25 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
     if refine:
         from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
         bridge_cfg = BridgeConfig.load(config_path) if config_path else BridgeConfig()
+        t_refine = time.perf_counter()
         refined = refine_labels(labelled, segmenter.class_map, config=bridge_cfg, progress=progress)
+        timings["refinement"] = time.perf_counter() - t_refine
         stages.update(refined.stages)
         labelled.set_field("labels", refined.labels)
         meta["bridge"] = bridge_cfg.to_dict()
-    write_cloud(labelled, out, class_map=segmenter.class_map)
+    if len(stages) > 1:
+        for stage, lab in stages.items():
+            labelled.set_field(f"labels_{stage}", lab)
+    if truth is not None:
+        labelled.set_field("truth", truth.astype("int32"))
+    las = {Path(p).suffix.lower() for p in (cloud_path, out)} <= {".las", ".laz"}
+    write_cloud(labelled, out, class_map=segmenter.class_map, las_template=cloud_path if las else None)
     seen = labelled.fields["views"] > 0
     for report in res.views:
         click.echo(f"  {report.describe()}")
     click.echo(f"{out}: {len(labelled):,} points, {int(seen.sum()):,} seen by a view, "
-               f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.views)} views")
+               f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.table.views_done)} views"
+               + (f" ({resumed} of them resumed from --votes)" if resumed else ""))
     if truth is not None:
         from crossdomain.metrics import segmentation_scores
 
@@ -131,3 +178,33 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
         for stage, m in metrics.items():
             if stage not in ("config", "views"):
                 click.echo(f"{stage:>22}: OA {m['oa']:.3f}  mIoU {m['miou']:.3f}  mean recall {m['mean']['recall']:.3f}")
+    if report:
+        from crossdomain.io.runs import view_entry, write_run_manifest
+        from crossdomain.report import build_report
+
+        source = f"segmenter {spec}"
+        entries = [view_entry(v, image=thumbs[v.name][0], mask=thumbs[v.name][1], mask_source=source)
+                   if v.name in thumbs else view_entry(v) for v in views]
+        notes = [] if len(thumbs) == len(views) else [
+            f"{len(views) - len(thumbs)} views came from the resumed vote table {votes_path}; their photos are not shown."]
+        manifest = write_run_manifest(
+            out.with_name(f"{out.stem}.run.json"), command="transfer", class_map=segmenter.class_map, cloud=out,
+            inputs=[{"path": str(cloud_path), "points": len(cloud), **({"crs": str(cloud.crs)} if cloud.crs else {})},
+                    {"path": str(rig), "views": len(views)}],
+            views=entries, metrics=mpath if truth is not None else None, config=None, timings_s=timings, notes=notes)
+        click.echo(f"{build_report(manifest)}: report")
+
+
+def _transfer_parallel(cloud, views, segmenter, spec, device, class_map, images_dir, config, table, scheduler, workers,
+                       batch_size, checkpoint_dir, progress):
+    """transfer_labels with the views as Dask tasks (crossdomain.parallel.views); same result."""
+    from crossdomain.parallel.views import SegmenterSpec, transfer_votes_parallel
+    from crossdomain.transfer.labels import TransferResult, resolve_cloud
+
+    # in this process the segmenter is shared; worker processes build their own from the SPEC
+    seg = segmenter if scheduler in ("sync", "threads") else \
+        SegmenterSpec(spec, device, None if class_map is None else tuple(class_map.names))
+    table, reports = transfer_votes_parallel(table, cloud.xyz, views, seg, images_dir, config=config,
+                                             normals=cloud.fields.get("normals"), scheduler=scheduler, workers=workers,
+                                             batch_size=batch_size, checkpoint=checkpoint_dir, progress=progress)
+    return TransferResult(cloud=resolve_cloud(cloud, table, config=config), table=table, views=reports)
