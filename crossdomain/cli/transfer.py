@@ -159,8 +159,8 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
     las = {Path(p).suffix.lower() for p in (cloud_path, out)} <= {".las", ".laz"}
     write_cloud(labelled, out, class_map=segmenter.class_map, las_template=cloud_path if las else None)
     seen = labelled.fields["views"] > 0
-    for report in res.views:
-        click.echo(f"  {report.describe()}")
+    for view_report in res.views:
+        click.echo(f"  {view_report.describe()}")
     click.echo(f"{out}: {len(labelled):,} points, {int(seen.sum()):,} seen by a view, "
                f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.table.views_done)} views"
                + (f" ({resumed} of them resumed from --votes)" if resumed else ""))
