@@ -15,10 +15,13 @@ Enclosed holes (the screen-space surround test)
     when each of the four closed quadrants of side ``S`` at the pixel, and at least three of
     the four squares of side ``S`` beside it (above, below, left, right), hold a depth below
     ``d - tol(d) - S * pixel_m(d) * slope``, where ``tol(d) = abs_tol_m + rel_tol * d``,
-    ``pixel_m(d) = d / f`` is a pixel's size at depth ``d`` and ``slope`` (2, a surface
-    tilted 63 degrees) keeps a slanted surface from enclosing its own farther part. The
-    pixel's depth becomes the farthest of the four quadrant minima: a nearer surface lies
-    around it on every side, so it is a hole of that surface. A point beside a surface
+    ``pixel_m(d) = d / f`` is a pixel's size at depth ``d`` and ``slope`` (3, a surface
+    tilted 72 degrees) keeps a slanted surface from enclosing its own farther part; and the
+    four quadrant minima spread less than the farthest of them lies in front of ``d`` (one
+    surface in front, not a nearer object on one side and the pixel's own curved surface on
+    the other). Only pixels that hold a point are tested. The pixel's depth becomes the
+    farthest of the four quadrant minima: a nearer surface lies around it on every side, so
+    it is a hole of that surface. A point beside a surface
     (wall next to a board, car above the ground) has the nearer surface on one side only and
     stays visible; a point at the edge of a surface's silhouette, inside it, is enclosed on
     three sides and hidden.
@@ -81,7 +84,7 @@ class CoverageRule:
     dilation_share : silhouette margin as a share of the mean gap.
     max_dilation_px : upper bound of the silhouette margin.
     slope : tan of the steepest surface tilt that still counts as one surface (gaps, enclosure).
-    margin_slope : the same for the silhouette margin of a cloud without normals (8, 83 degrees:
+    margin_slope : the same for the silhouette margin of a cloud without normals (10, 84 degrees:
         the margin is for silhouettes, so a depth step smaller than this is taken for one
         surface; with normals the same-surface test of ``transfer.visibility`` applies).
     min_sides : side squares (of 4) that must hold the nearer surface.

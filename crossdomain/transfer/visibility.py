@@ -27,7 +27,7 @@ nothing hides it: by up to ``r * (z / f) * tan(theta)``, with ``theta`` the angl
 viewing ray and the surface normal. With normals, each point's depth tolerance grows by that
 amount (``tan(theta)`` capped at :data:`MAX_SLOPE`) where the point that won the pixel lies on
 the same surface (its normal within :data:`SAME_SURFACE_DEG` of the point's own). Without
-normals the coverage rule allows ``r * (z / f) * slope`` (its ``slope``, 2) and a fixed radius
+normals the coverage rule allows ``r * (z / f) * 10`` (its ``margin_slope``) and a fixed radius
 allows nothing beyond ``tol``.
 """
 
