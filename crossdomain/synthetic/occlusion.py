@@ -139,7 +139,7 @@ def sfm_spheres_scene(points: int = 3000, *, views: int = 12, seed: int = 0) -> 
     Examples
     --------
     >>> s = sfm_spheres_scene(500, views=4)
-    >>> s.visible.shape, 0.2 < s.visible.mean() < 0.6
+    >>> s.visible.shape, bool(0.2 < s.visible.mean() < 0.6)
     ((4, 500), True)
     """
     from crossdomain.geometry.poses import look_at
