@@ -33,7 +33,11 @@ SPEC_HELP = (
                    "two classes, else ids), ids, binary, or VALUE=CLASS,... (e.g. 0=background,255=crack; V=ignore).")
 @click.option("--refine/--no-refine", default=False, show_default=True,
               help="Region growing + quantile filtering after voting (the bridge workflow).")
-@click.option("--config", "config_path", default=None, type=click.Path(), help="Bridge pipeline config (YAML/JSON) for --refine.")
+@click.option("--config", "config_path", default=None, type=click.Path(),
+              help="Bridge pipeline config (YAML/JSON) for --refine. The default filter rules are the paper's "
+                   "(its verticality rule names abutment and railing and is skipped, with a warning, for classes "
+                   "you lack); bind rules to your classes with e.g. 'rules: [{classes: [board], feature: "
+                   "verticality, keep_if: above, quantile: 0.75}]' (docs/refine.md).")
 @click.option("--radius-px", type=int, default=None,
               help="Fixed z-buffer splat radius (override); default: the coverage rule, per view, tile and direction.")
 @click.option("--visibility", type=click.Choice(["auto", "zbuffer", "tracks", "both"]), default="auto", show_default=True,
@@ -142,12 +146,20 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
     labelled = res.cloud
     stages = {"projected": labelled.fields["labels"].copy()}
     meta: dict = {"transfer": config.to_dict()}
+    refined = None
     if refine:
+        import warnings
+
         from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
         bridge_cfg = BridgeConfig.load(config_path) if config_path else BridgeConfig()
         t_refine = time.perf_counter()
-        refined = refine_labels(labelled, segmenter.class_map, config=bridge_cfg, progress=progress)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            refined = refine_labels(labelled, segmenter.class_map, config=bridge_cfg, truth=truth, progress=progress)
         timings["refinement"] = time.perf_counter() - t_refine
+        for message in refined.warnings:
+            click.echo(f"warning: {message}", err=True)
+        click.echo(refined.summary(segmenter.class_map.names, stages["projected"]))
         stages.update(refined.stages)
         labelled.set_field("labels", refined.labels)
         meta["bridge"] = bridge_cfg.to_dict()
@@ -170,6 +182,9 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
         names = segmenter.class_map.names
         metrics = {stage: segmentation_scores(lab, truth, num_classes=len(names), class_names=names, seen=seen)
                    for stage, lab in stages.items()}
+        if refined is not None:
+            for stage, extra in refined.stage_report(names, stages["projected"]).items():
+                metrics[stage].update(extra)
         metrics["config"] = meta
         metrics["views"] = [{"name": r.name, "seen": r.seen, "labelled": r.labelled, **asdict(r.visibility),
                              "hidden_share": r.visibility.hidden_share} for r in res.views]
