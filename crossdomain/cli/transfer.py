@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import click
@@ -11,20 +12,25 @@ import click
 from crossdomain.cli.options import parse_classes, read_views
 
 SPEC_HELP = (
-    "Segmenter SPEC: masks:DIR (one mask PNG per photo, at the photo's relative path or with its file stem, "
-    "pixel value = class id), "
+    "Segmenter SPEC: masks:DIR (one mask per photo, at the photo's relative path or with its file stem: "
+    "PNG/TIFF/PGM of class ids, 0/255 or JPEG masks of one class, or any values with --mask-values), "
     "torchvision:NAME[:WEIGHTS_FILE|pretrained] (e.g. torchvision:deeplabv3_resnet50:weights.pt), "
     "pixel-rf:MODEL_FILE (a trained pixel classifier), python:MODULE:CALLABLE."
 )
 
 
 @click.command("transfer")
-@click.option("--cloud", "cloud_path", required=True, type=click.Path(), help="Input cloud (PLY, LAS/LAZ, PCD, E57, XYZ, ...).")
+@click.option("--cloud", "cloud_path", required=True, type=click.Path(),
+              help="Input cloud (PLY, LAS/LAZ, PCD, E57, XYZ, ...), a COLMAP sparse model folder (with its tracks) or "
+                   "a dense fused.ply (with fused.ply.vis beside it).")
 @click.option("--rig", required=True, type=click.Path(), help="Rig file (JSON/YAML) or COLMAP sparse model folder.")
 @click.option("--images", "images_dir", required=True, type=click.Path(), help="Folder holding the rig's photos.")
 @click.option("--segmenter", "spec", required=True, help=SPEC_HELP)
 @click.option("--out", "out_path", required=True, type=click.Path(), help="Labelled cloud to write (.las/.laz/.ply/...).")
 @click.option("--classes", default=None, help="Class names: a JSON/YAML file or 'background,deck,...' (masks: and python: SPECs).")
+@click.option("--mask-values", default=None,
+              help="masks: SPEC only: how pixel values become classes: auto (default: binary for 0/255 or JPEG masks of "
+                   "two classes, else ids), ids, binary, or VALUE=CLASS,... (e.g. 0=background,255=crack; V=ignore).")
 @click.option("--refine/--no-refine", default=False, show_default=True,
               help="Region growing + quantile filtering after voting (the bridge workflow).")
 @click.option("--config", "config_path", default=None, type=click.Path(),
@@ -32,7 +38,11 @@ SPEC_HELP = (
                    "(its verticality rule names abutment and railing and is skipped, with a warning, for classes "
                    "you lack); bind rules to your classes with e.g. 'rules: [{classes: [board], feature: "
                    "verticality, keep_if: above, quantile: 0.75}]' (docs/refine.md).")
-@click.option("--radius-px", type=int, default=None, help="Z-buffer splat radius; default: chosen per view from the point density.")
+@click.option("--radius-px", type=int, default=None,
+              help="Fixed z-buffer splat radius (override); default: the coverage rule, per view, tile and direction.")
+@click.option("--visibility", type=click.Choice(["auto", "zbuffer", "tracks", "both"]), default="auto", show_default=True,
+              help="zbuffer, the cloud's own observations (tracks: SfM tracks or MVS .vis), or both; auto: tracks for "
+                   "a sparse model, both for fused.ply + .vis, zbuffer otherwise.")
 @click.option("--min-agreement", type=float, default=0.5, show_default=True, help="Share of votes the winning class needs.")
 @click.option("--min-votes", type=click.IntRange(min=1), default=1, show_default=True,
               help="Views that must vote for a class at a point before it gets a label (a count, whatever --weighting).")
@@ -53,9 +63,9 @@ SPEC_HELP = (
 @click.option("--batch-size", type=click.IntRange(min=1), default=8, show_default=True, help="Views per batch (checkpoint interval).")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write OUT_STEM.report.html (3D viewer, scores, photos with masks) and OUT_STEM.run.json beside --out.")
-def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, config_path, radius_px, min_agreement,
-             min_votes, weighting, votes_path, truth_field, metrics_path, device, progress, scheduler, workers,
-             checkpoint_dir, batch_size, report) -> None:
+def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, refine, config_path, radius_px,
+             visibility, min_agreement, min_votes, weighting, votes_path, truth_field, metrics_path, device, progress,
+             scheduler, workers, checkpoint_dir, batch_size, report) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
     Each photo is segmented, the points it really sees (z-buffer visibility) take the label at
@@ -68,7 +78,8 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
     --segmenter masks:masks/ --classes background,abutment,deck,railing --out labelled.las
     """
     from crossdomain.core.errors import ValidationError
-    from crossdomain.io import read_cloud, write_cloud
+    from crossdomain.io import write_cloud
+    from crossdomain.io.colmap import read_cloud_observations
     from crossdomain.io.atomic import write_atomic
     from crossdomain.segmenters import get_segmenter
     from crossdomain.transfer.labels import TransferConfig, transfer_labels
@@ -84,7 +95,15 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
     from crossdomain.io.cameras import check_images
     check_images([v.name for v in views], images_dir, what=f"--rig {rig}")
     segmenter = get_segmenter(spec, device=device, class_map=class_map)
-    cloud = read_cloud(cloud_path)
+    if mask_values is not None:
+        from crossdomain.segmenters.masks import MaskFolderSegmenter, parse_mask_values
+        if not isinstance(segmenter, MaskFolderSegmenter):
+            raise ValidationError(f"--mask-values: only for a masks:DIR segmenter, got {spec!r}")
+        try:
+            segmenter.values = parse_mask_values(mask_values, segmenter.class_map)
+        except ValidationError as exc:
+            raise ValidationError(f"--mask-values: {exc}") from None
+    cloud, observations = read_cloud_observations(cloud_path)
     truth = None
     if truth_field is not None:
         if truth_field not in cloud.fields:
@@ -97,8 +116,13 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
         table = VoteTable.load(votes_path)
         table.check(cloud.xyz, segmenter.class_map, views, name=f"--votes {votes_path}")
     resumed = len(table.views_done) if table is not None else 0
+    if radius_px is not None and radius_px < 0:
+        raise ValidationError(f"--radius-px: expected >= 0, got {radius_px}")
     config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, min_votes=min_votes,
-                            weighting=weighting)
+                            weighting=weighting, visibility=visibility)
+    if visibility in ("tracks", "both") and observations is None:
+        raise ValidationError(f"--visibility {visibility}: {cloud_path} carries no observations (a COLMAP sparse model "
+                              "folder has tracks, a fused.ply its fused.ply.vis)")
     clock = {"start": time.perf_counter()}
     thumbs: dict[str, tuple] = {}
 
@@ -108,9 +132,12 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
                                                   segmenter.class_map)
 
     if scheduler is None and checkpoint_dir is None:
-        res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table, progress=progress,
-                              on_view=keep_thumbnails if report else None)
+        res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table,
+                              observations=observations, progress=progress, on_view=keep_thumbnails if report else None)
     else:
+        if observations is not None and config.visibility != "zbuffer":
+            raise ValidationError("--scheduler/--checkpoint: the views run as tasks with z-buffer visibility only; "
+                                  "add --visibility zbuffer for a cloud with tracks or .vis")
         res = _transfer_parallel(cloud, views, segmenter, spec, device, class_map, images_dir, config, table,
                                  scheduler or "sync", workers, batch_size, checkpoint_dir, progress)
     timings = {"segmentation, projection and voting": time.perf_counter() - clock["start"]}
@@ -144,6 +171,8 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
     las = {Path(p).suffix.lower() for p in (cloud_path, out)} <= {".las", ".laz"}
     write_cloud(labelled, out, class_map=segmenter.class_map, las_template=cloud_path if las else None)
     seen = labelled.fields["views"] > 0
+    for view_report in res.views:
+        click.echo(f"  {view_report.describe()}")
     click.echo(f"{out}: {len(labelled):,} points, {int(seen.sum()):,} seen by a view, "
                f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.table.views_done)} views"
                + (f" ({resumed} of them resumed from --votes)" if resumed else ""))
@@ -157,10 +186,12 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
             for stage, extra in refined.stage_report(names, stages["projected"]).items():
                 metrics[stage].update(extra)
         metrics["config"] = meta
+        metrics["views"] = [{"name": r.name, "seen": r.seen, "labelled": r.labelled, **asdict(r.visibility),
+                             "hidden_share": r.visibility.hidden_share} for r in res.views]
         mpath = Path(metrics_path) if metrics_path else out.with_suffix(".metrics.json")
         write_atomic(mpath, lambda tmp: tmp.write_text(json.dumps(metrics, indent=2)))
         for stage, m in metrics.items():
-            if stage != "config":
+            if stage not in ("config", "views"):
                 click.echo(f"{stage:>22}: OA {m['oa']:.3f}  mIoU {m['miou']:.3f}  mean recall {m['mean']['recall']:.3f}")
     if report:
         from crossdomain.io.runs import view_entry, write_run_manifest

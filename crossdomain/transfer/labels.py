@@ -11,7 +11,7 @@ import numpy as np
 
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
-from crossdomain.transfer.visibility import PointSpacing, point_spacing, view_votes
+from crossdomain.transfer.visibility import VISIBILITY_MODES, ViewVisibility, view_votes
 from crossdomain.transfer.votes import VoteTable, view_fingerprint
 
 
@@ -21,9 +21,12 @@ class TransferConfig:
 
     Attributes
     ----------
-    radius_px : z-buffer splat radius; None chooses it per view from the projected point
-        density (:mod:`crossdomain.transfer.visibility`).
-    max_radius_px : upper bound of the automatic radius.
+    radius_px : fixed z-buffer splat radius; None applies the coverage rule per view
+        (:mod:`crossdomain.geometry.coverage`).
+    max_radius_px : upper bound of the coverage rule's silhouette margin.
+    visibility : ``"zbuffer"``, ``"tracks"``, ``"both"`` (:mod:`crossdomain.transfer.visibility`)
+        or ``"auto"``: ``"tracks"`` for SfM tracks, ``"both"`` for an MVS ``.vis``, ``"zbuffer"``
+        for a cloud without observations.
     abs_tol_m, rel_tol : visibility depth tolerance, ``abs_tol_m + rel_tol * depth``.
     weighting : ``"uniform"`` (one vote per view) or ``"confidence"`` (the segmenter's).
     incidence_weighting : down-weight grazing views by ``|cos(incidence)|`` (needs ``normals``).
@@ -37,6 +40,7 @@ class TransferConfig:
 
     radius_px: int | None = None
     max_radius_px: int = 6
+    visibility: str = "auto"
     abs_tol_m: float = 0.02
     rel_tol: float = 0.005
     weighting: str = "uniform"
@@ -51,6 +55,8 @@ class TransferConfig:
             raise ValidationError(f"weighting {self.weighting!r}: expected 'uniform' or 'confidence'")
         if self.radius_px is not None and self.radius_px < 0:
             raise ValidationError(f"radius_px: expected >= 0 or None, got {self.radius_px}")
+        if self.visibility not in ("auto", *VISIBILITY_MODES):
+            raise ValidationError(f"visibility {self.visibility!r}: expected one of auto, {', '.join(VISIBILITY_MODES)}")
         if not 0 <= self.min_agreement <= 1:
             raise ValidationError(f"min_agreement: expected a value in [0, 1], got {self.min_agreement}")
         if isinstance(self.min_votes, bool) or float(self.min_votes) != int(self.min_votes) or self.min_votes < 1:
@@ -82,18 +88,38 @@ class PrecomputedSegmentations:
 
 @dataclass(eq=False)
 class ViewReport:
-    """What one view contributed: points seen, votes cast, splat radius used."""
+    """What one view contributed: points seen, votes cast, and how visibility was decided
+    (rule, its parameters, share of in-view points hidden, share of the image covered)."""
 
     name: str
     seen: int
     labelled: int
-    radius_px: int
+    visibility: ViewVisibility
+
+    @property
+    def radius_px(self) -> int | None:
+        return self.visibility.radius_px
+
+    def describe(self) -> str:
+        return f"{self.name}: {self.seen:,} seen, {self.labelled:,} labelled; {self.visibility.describe()}"
+
+
+def visibility_mode(config: TransferConfig, observations: Any) -> str:
+    """The visibility source ``config.visibility`` selects for a cloud with ``observations``
+    (an :class:`~crossdomain.core.observations.Observations` or None)."""
+    if config.visibility == "auto":
+        return "zbuffer" if observations is None else ("tracks" if observations.kind == "tracks" else "both")
+    if config.visibility != "zbuffer" and observations is None:
+        raise ValidationError(f"visibility {config.visibility!r}: the cloud carries no observations (SfM tracks or "
+                              "an MVS .vis); use 'zbuffer'")
+    return config.visibility
 
 
 @dataclass(eq=False)
 class TransferResult:
     """The labelled cloud (input points and fields plus ``labels``, ``confidence``, ``votes``,
-    ``views``), the vote table it was resolved from and a report per view."""
+    ``views``), the vote table it was resolved from and a report per view (points seen, and the
+    view's :class:`~crossdomain.transfer.visibility.ViewVisibility`)."""
 
     cloud: PointCloud
     table: VoteTable
@@ -121,7 +147,7 @@ def _image_source(images: Any) -> Callable[[Any], tuple[np.ndarray | None, Path 
 
 def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Iterable[Any], segmenter: Any,
                      images: Any, *, config: TransferConfig = TransferConfig(), normals: np.ndarray | None = None,
-                     spacing: PointSpacing | None = None, progress: bool = True,
+                     observations: Any = None, progress: bool = True,
                      instances: list | None = None,
                      on_view: Callable[[Any, np.ndarray | None, np.ndarray], None] | None = None) -> list[ViewReport]:
     """Segment each view's photo and add its votes to ``table`` (in place).
@@ -136,7 +162,8 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
 
     ``views`` are objects with ``name``, ``camera`` and ``cam_from_world`` (``crossdomain.io.cameras.RigView``,
     synthetic views, ...). ``images`` is a folder holding ``view.name`` files or a mapping from
-    view name to (H, W, 3) uint8 RGB arrays.
+    view name to (H, W, 3) uint8 RGB arrays. ``observations`` (the cloud's tracks or ``.vis``,
+    :class:`~crossdomain.core.observations.Observations`) are used as ``config.visibility`` says.
     """
     from crossdomain.io.images import read_image
 
@@ -145,8 +172,9 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
     views = list(views)
     table.bind(points_in_world, segmenter.class_map)
     table.check(views=views)
-    if config.radius_px is None and spacing is None:
-        spacing = point_spacing(points_in_world)
+    mode = visibility_mode(config, observations)
+    if observations is not None and observations.num_points != len(points_in_world):
+        raise ValidationError(f"observations: hold {observations.num_points:,} points, the cloud {len(points_in_world):,}")
     precomputed = isinstance(segmenter, PrecomputedSegmentations)
     load = None if precomputed else _image_source(images)
     if not precomputed and not isinstance(images, Mapping) and hasattr(segmenter, "mask_paths"):
@@ -176,9 +204,11 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
                                   f"its class map (-1..{table.num_classes - 1})")
         if on_view is not None:
             on_view(view, image, labels)
+        observed = None if mode == "zbuffer" else observations.points_of(view.name)
         vv = view_votes(view.camera, view.cam_from_world, points_in_world, labels,
                         seg.confidence_image() if config.weighting == "confidence" else None,
-                        radius_px=config.radius_px, spacing=spacing, max_radius_px=config.max_radius_px,
+                        radius_px=config.radius_px, visibility=mode, observed=observed,
+                        max_radius_px=config.max_radius_px,
                         abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol, normals=normals,
                         incidence_weighting=config.incidence_weighting, distance_scale_m=config.distance_scale_m)
         if vv.point_index.size == 0:
@@ -188,9 +218,10 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
         table.view_fingerprints[view.name] = view_fingerprint(view)
         if instances is not None and seg.instances:
             from crossdomain.transfer.instances import lift_instances
-            instances.append(lift_instances(view, seg, points_in_world, radius_px=vv.radius_px, normals=normals,
-                                            abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol))
-        reports.append(ViewReport(view.name, int(vv.point_index.size), int((vv.labels >= 0).sum()), vv.radius_px))
+            instances.append(lift_instances(view, seg, points_in_world, radius_px=config.radius_px, normals=normals,
+                                            abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol, visibility=mode,
+                                            observed=observed))
+        reports.append(ViewReport(view.name, int(vv.point_index.size), int((vv.labels >= 0).sum()), vv.visibility))
     return reports
 
 
@@ -208,7 +239,7 @@ def resolve_cloud(cloud: PointCloud, table: VoteTable, *, config: TransferConfig
 
 def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, images: Any = None,
                     config: TransferConfig = TransferConfig(), table: VoteTable | None = None,
-                    progress: bool = True,
+                    observations: Any = None, progress: bool = True,
                     on_view: Callable[[Any, np.ndarray | None, np.ndarray], None] | None = None) -> TransferResult:
     """Label a cloud from segmented photos by multi-view majority voting.
 
@@ -223,6 +254,8 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     config : TransferConfig.
     table : a saved :class:`VoteTable` to resume from (its votes are kept and added to); it must
         be of this cloud, class map and, for the views it holds, these cameras and poses.
+    observations : the cloud's own visibility (SfM tracks, MVS ``.vis``), an
+        :class:`~crossdomain.core.observations.Observations`; see ``config.visibility``.
     on_view : called as ``on_view(view, image_rgb, labels)`` after each view is segmented.
 
     Returns
@@ -237,7 +270,7 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     normals = cloud.fields.get("normals")
     lifted: list = []
     reports = accumulate_views(table, cloud.xyz, views, segmenter, images, config=config, normals=normals,
-                               progress=progress, instances=lifted, on_view=on_view)
+                               observations=observations, progress=progress, instances=lifted, on_view=on_view)
     out = resolve_cloud(cloud, table, config=config)
     if lifted:
         from crossdomain.transfer.instances import merge_lifted
