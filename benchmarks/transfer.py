@@ -39,10 +39,11 @@ def scene(n: int, seed: int = 0) -> np.ndarray:
 
 def numpy_view(camera, cam_from_world, points, labels_img, votes, abs_tol=0.02, rel_tol=0.005):
     p = points @ cam_from_world.rotation.T + cam_from_world.translation
-    z = p[:, 2]
+    # depths as float32, the z-buffer's documented precision (ZBuffer.depth), compared in float64
+    z = p[:, 2].astype(np.float32).astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = camera.fx * p[:, 0] / z + camera.cx
-        v = camera.fy * p[:, 1] / z + camera.cy
+        u = camera.fx * p[:, 0] / p[:, 2] + camera.cx
+        v = camera.fy * p[:, 1] / p[:, 2] + camera.cy
     c = np.floor(u + 0.5)
     r = np.floor(v + 0.5)
     ok = (z > 0) & (c >= 0) & (c < camera.width) & (r >= 0) & (r < camera.height)
