@@ -22,6 +22,7 @@ _EXPORTS = {
     "NeighborGraph": "crossdomain.refine.neighbors",
     "knn_graph": "crossdomain.refine.neighbors",
     "radius_graph": "crossdomain.refine.neighbors",
+    "radius_counts": "crossdomain.refine.neighbors",
     "nearest_distance": "crossdomain.refine.neighbors",
     "spatial_order": "crossdomain.refine.neighbors",
     "distance_inliers": "crossdomain.refine.neighbors",

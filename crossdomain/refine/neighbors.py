@@ -518,3 +518,28 @@ def radius_inliers(graph: NeighborGraph, *, min_neighbors: int = 2) -> np.ndarra
         raise ValidationError("graph: radius_inliers needs a radius graph (radius_graph), got a kNN graph")
     m = positive_int(min_neighbors, name="min_neighbors", allow_zero=True)
     return graph.degrees() - 1 >= m
+
+
+def radius_counts(xyz: Any, *, radius_m: float) -> np.ndarray:
+    """(N,) int64 number of points within ``radius_m`` (inclusive) of each point, itself included.
+
+    The counting half of :func:`radius_graph` (same grid, no rows kept): what radius outlier
+    removal needs, without the memory of the neighbour lists.
+
+    Examples
+    --------
+    >>> radius_counts(np.array([[0.0, 0, 0], [0.5, 0, 0], [2, 0, 0]]), radius_m=1.0).tolist()
+    [2, 2, 1]
+    """
+    xyz = _xyz(xyz)
+    r = positive(radius_m, name="radius_m")
+    n = xyz.shape[0]
+    if n == 0:
+        return np.zeros(0, np.int64)
+    grid = _Grid(xyz, r)
+    counts_sorted = np.empty(n, dtype=np.int64)
+    _grid.radius_count_kernel(grid.points, grid.start, grid.keys, grid.table, grid.bits, grid.h, r * r,
+                              _grid.block_offsets(1), counts_sorted)
+    counts = np.empty(n, dtype=np.int64)
+    counts[grid.order] = counts_sorted
+    return counts

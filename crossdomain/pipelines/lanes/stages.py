@@ -1,0 +1,268 @@
+"""The steps of the lane pipeline as functions on arrays (local metric frame, metres).
+
+Each step is usable on its own; :func:`crossdomain.pipelines.lanes.detect_lanes` chains them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from crossdomain.core.errors import ValidationError
+from crossdomain.core.validation import as_points, positive, positive_int
+
+#: Above this many voxels the hash table of :func:`voxel_max_intensity` outgrows the caches and
+#: the radix-sorted reduction takes over (``benchmarks/lanes.py``).
+HASH_MAX_VOXELS = 1 << 19
+
+
+@dataclass(eq=False)
+class VoxelGrid:
+    """One point per occupied voxel.
+
+    Attributes
+    ----------
+    centroids : (V, 3) float64 mean position of the voxel's points, metres.
+    max_intensity : (V,) float32 largest intensity of the voxel's points.
+    counts : (V,) int64 points per voxel.
+    voxel_of_point : (N,) int64 voxel of every input point.
+    """
+
+    centroids: np.ndarray
+    max_intensity: np.ndarray
+    counts: np.ndarray
+    voxel_of_point: np.ndarray
+
+    def __len__(self) -> int:
+        return self.centroids.shape[0]
+
+
+def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) -> VoxelGrid:
+    """Voxel downsampling that keeps each voxel's maximum intensity (the lane paper's step 2).
+
+    The paper puts the voxel's point at the voxel centre; here it is the centroid of the
+    voxel's points, which is the same to within half a voxel and keeps the road's height
+    (a 0.1 m staircase of centres would break a 5 cm plane test) and the lanes' lateral
+    positions unquantised.
+
+    Parameters
+    ----------
+    xyz : (N, 3) float64 points, metres.
+    intensity : (N,) intensities (any scale).
+    voxel_size_m : voxel side.
+
+    Returns
+    -------
+    VoxelGrid, voxels in order of first appearance (hash path) or of their keys (sort path).
+
+    Examples
+    --------
+    >>> g = voxel_max_intensity(np.array([[0.01, 0, 0], [0.03, 0, 0], [0.5, 0, 0]]), [0.2, 0.9, 0.1])
+    >>> g.centroids[:, 0].round(3).tolist(), g.max_intensity.tolist(), g.voxel_of_point.tolist()
+    ([0.02, 0.5], [0.8999999761581421, 0.10000000149011612], [0, 0, 1])
+    """
+    from crossdomain.pipelines.lanes import _kernels
+    from crossdomain.refine import _grid
+
+    xyz = as_points(xyz, name="xyz")
+    values = np.ascontiguousarray(intensity, dtype=np.float32)
+    if values.shape != (xyz.shape[0],):
+        raise ValidationError(f"intensity: expected shape ({xyz.shape[0]},), got {values.shape}")
+    size = positive(voxel_size_m, name="voxel_size_m")
+    n = xyz.shape[0]
+    voxel_of_point = np.empty(n, np.int64)
+    if n == 0:
+        return VoxelGrid(np.zeros((0, 3)), np.zeros(0, np.float32), np.zeros(0, np.int64), voxel_of_point)
+    origin, upper = _grid.bounds(xyz)
+    cells = np.floor((upper - origin) / size).astype(np.int64) + 1
+    bits = [int(c).bit_length() for c in cells]
+    if max(bits) > _kernels.KEY_BITS:
+        raise ValidationError(f"xyz: the cloud spans {(upper - origin).max():.0f} m, more than "
+                              f"{2 ** _kernels.KEY_BITS:,} voxels of {size} m along an axis")
+    acc, nv = _kernels.voxel_max_kernel(xyz, values, origin, 1.0 / size, voxel_of_point, HASH_MAX_VOXELS)
+    if nv >= 0:
+        acc = acc[:nv]
+    else:
+        keys = _kernels.voxel_keys_kernel(xyz, origin, 1.0 / size, bits[1], bits[2])
+        order, sorted_keys = _grid.radix_argsort(keys)
+        acc = _kernels.sorted_voxel_reduce(xyz, values, origin, order, sorted_keys, voxel_of_point)
+    counts = acc[:, 3]
+    centroids = acc[:, :3] / counts[:, None] + origin
+    return VoxelGrid(centroids, acc[:, 4].astype(np.float32), counts.astype(np.int64), voxel_of_point)
+
+
+def radius_outlier_inliers(xyz: Any, *, radius_m: float = 0.3, min_neighbors: int = 3) -> np.ndarray:
+    """(N,) bool, True where at least ``min_neighbors`` other points lie within ``radius_m``.
+
+    The paper's "radius outlier removal", on :func:`crossdomain.refine.radius_counts` (the grid
+    of the radius graph, counting only); the same points as Open3D's
+    ``remove_radius_outlier(nb_points=min_neighbors, radius=radius_m)``.
+
+    Examples
+    --------
+    >>> radius_outlier_inliers(np.array([[0.0, 0, 0], [0.1, 0, 0], [0.2, 0, 0], [5, 0, 0]]),
+    ...                        radius_m=0.15, min_neighbors=1).tolist()
+    [True, True, True, False]
+    """
+    from crossdomain.refine.neighbors import radius_counts
+
+    xyz = as_points(xyz, name="xyz")
+    m = positive_int(min_neighbors, name="min_neighbors", allow_zero=True)
+    if m == 0 or len(xyz) == 0:
+        return np.ones(len(xyz), bool)
+    return radius_counts(xyz, radius_m=radius_m) - 1 >= m
+
+
+# --- road surface --------------------------------------------------------------------------------
+
+def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000, max_tilt_deg: float = 15.0,
+                 confidence: float = 0.999, score_points: int = 20000,
+                 rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The plane with most points within ``distance_m`` (RANSAC), refit on its inliers.
+
+    Hypotheses come in batches of 64 and stop once ``confidence`` says a better one is
+    unlikely (the usual ``log(1 - p) / log(1 - w^3)`` with w the best inlier fraction so far),
+    after ``iterations`` at most. Each is scored on ``score_points`` random points (all of them
+    when fewer); planes tilted more than ``max_tilt_deg`` from horizontal are never chosen.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, metres, z up.
+
+    Returns
+    -------
+    plane : (4,) float64 ``(n_x, n_y, n_z, d)``, unit normal with ``n_z > 0``, ``n . p + d = 0``;
+        NaN when no plane was found (fewer than 3 points, or every hypothesis too steep).
+    inliers : (N,) bool.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> pts = np.column_stack([rng.uniform(0, 10, (500, 2)), np.full(500, 2.0)])
+    >>> plane, inl = ransac_plane(np.vstack([pts, [[5, 5, 9.0]]]), rng=rng)
+    >>> np.round(plane, 6).tolist(), int(inl.sum())
+    ([0.0, 0.0, 1.0, -2.0], 500)
+    """
+    from crossdomain.pipelines.lanes import _kernels
+
+    points = as_points(points, name="points")
+    distance_m = positive(distance_m, name="distance_m")
+    iterations = positive_int(iterations, name="iterations")
+    rng = np.random.default_rng(0) if rng is None else rng
+    n = points.shape[0]
+    if n < 3:
+        return np.full(4, np.nan), np.zeros(n, bool)
+    center = points.mean(axis=0)
+    local = points - center
+    score = local if n <= score_points else local[rng.choice(n, score_points, replace=False)]
+    min_nz = float(np.cos(np.deg2rad(max_tilt_deg)))
+    best_count, best_plane, done = -1, None, 0
+    needed = iterations
+    while done < min(needed, iterations):
+        batch = min(64, iterations - done)
+        samples = rng.integers(0, n, (batch, 3))
+        counts, planes = _kernels.ransac_plane_kernel(local, samples, score, distance_m, min_nz)
+        k = int(np.argmax(counts))
+        if counts[k] > best_count:
+            best_count, best_plane = int(counts[k]), planes[k]
+            w = best_count / len(score)
+            needed = iterations if w <= 0 else int(np.ceil(np.log(1 - confidence) / np.log(max(1 - w ** 3, 1e-12))))
+        done += batch
+    if best_count <= 0:
+        return np.full(4, np.nan), np.zeros(n, bool)
+    plane = best_plane
+    for _ in range(2):  # least-squares refit on the inliers (the normal of their covariance)
+        inliers = np.abs(_kernels.plane_distances(local, plane)) <= distance_m
+        if inliers.sum() < 3:
+            break
+        q = local[inliers]
+        mu = q.mean(axis=0)
+        normal = np.linalg.eigh(np.cov((q - mu).T))[1][:, 0]
+        normal = normal if normal[2] >= 0 else -normal
+        if normal[2] < min_nz:
+            break
+        plane = np.array([*normal, -normal @ mu])
+    inliers = np.abs(_kernels.plane_distances(local, plane)) <= distance_m
+    return np.array([*plane[:3], plane[3] - plane[:3] @ center]), inliers
+
+
+def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000, max_tilt_deg: float = 15.0,
+                 tile_m: float = 10.0, min_points: int = 30, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Road points: RANSAC planes per square tile of ``tile_m`` (one plane when ``tile_m`` is 0).
+
+    A tile's plane passes the planarity check when it holds at least ``min_points`` inliers
+    whose RMS distance is at most ``distance_m / 2`` (points spread through the band, as on a
+    car or a bush, give ``distance_m / sqrt(3)``) and it is tilted at most ``max_tilt_deg``.
+    Tiles follow a road whose slope or cross-fall changes; each sees only its own points.
+
+    Returns
+    -------
+    road : (N,) bool.
+    planes : (T, 4) float64 the accepted planes.
+    """
+    from crossdomain.pipelines.lanes import _kernels
+
+    points = as_points(points, name="points")
+    tile = positive(tile_m, name="tile_m", allow_zero=True)
+    min_points = positive_int(min_points, name="min_points")
+    rng = np.random.default_rng(seed)
+    n = points.shape[0]
+    road = np.zeros(n, bool)
+    if n == 0:
+        return road, np.zeros((0, 4))
+    if tile == 0:
+        plane, inliers = ransac_plane(points, distance_m=distance_m, iterations=iterations,
+                                      max_tilt_deg=max_tilt_deg, rng=rng)
+        if not np.isfinite(plane).all() or inliers.sum() < min_points:
+            return road, np.zeros((0, 4))
+        residual = points[inliers] @ plane[:3] + plane[3]
+        if np.sqrt(np.mean(residual ** 2)) > distance_m / 2:
+            return road, np.zeros((0, 4))
+        return inliers, plane[None]
+    cells = np.floor((points[:, :2] - points[:, :2].min(axis=0)) / tile).astype(np.int64)
+    key = cells[:, 0] * (int(cells[:, 1].max()) + 1) + cells[:, 1]
+    perm = rng.permutation(n)
+    order = perm[np.argsort(key[perm], kind="stable")]
+    sorted_key = key[order]
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(sorted_key)) + 1, [n]]).astype(np.int64)
+    local = points[order]
+    inliers = np.empty(n, bool)
+    planes, rms, counts = _kernels.tile_ransac_kernel(local, starts, rng.random((iterations, 3)), distance_m,
+                                                      float(np.cos(np.deg2rad(max_tilt_deg))), 0.999, 20000, inliers)
+    accepted = np.isfinite(planes).all(axis=1) & (counts >= min_points) & (rms <= distance_m / 2)
+    tile_of = np.repeat(np.arange(len(starts) - 1), np.diff(starts))
+    road[order[inliers & accepted[tile_of]]] = True
+    return road, planes[accepted]
+
+
+# --- intensity -------------------------------------------------------------------------------------
+
+#: Nominal full scales of lidar intensity: 0-1 (KITTI), 0-100 (the paper), 8 and 16 bits (LAS).
+FULL_SCALES = (1.0, 100.0, 255.0, 65535.0)
+
+
+def intensity_full_scale(intensity: Any) -> float:
+    """The smallest nominal full scale (:data:`FULL_SCALES`) that holds the 99.9th percentile.
+
+    Examples
+    --------
+    >>> intensity_full_scale([0.1, 0.8]), intensity_full_scale([3.0, 87.0]), intensity_full_scale([300.0])
+    (1.0, 100.0, 65535.0)
+    """
+    values = np.asarray(intensity, np.float64)
+    if values.size == 0:
+        return 1.0
+    top = float(np.percentile(values, 99.9))
+    return next((s for s in FULL_SCALES if top <= s), FULL_SCALES[-1])
+
+
+def otsu_threshold(values: Any) -> float:
+    """Otsu's threshold (scikit-image) of normalised intensities; 1.0 (nothing passes) when they are all equal."""
+    from skimage.filters import threshold_otsu
+
+    values = np.asarray(values, np.float64)
+    if values.size == 0 or values.min() == values.max():
+        return 1.0
+    return float(threshold_otsu(values, nbins=256))
