@@ -23,6 +23,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "demo": ("crossdomain.cli.demo", "demo", "The bridge workflow end to end on a built-in synthetic bridge."),
     "transfer": ("crossdomain.cli.transfer", "transfer", "Label a cloud from segmented photos by multi-view voting."),
     "prelabel-rgbd": ("crossdomain.cli.prelabel", "prelabel", "Pre-label every frame of an RGB-D dataset with GPCP."),
+    "lanes": ("crossdomain.cli.lanes", "lanes", "Lane markings of a road cloud from its lidar intensity."),
 }
 
 

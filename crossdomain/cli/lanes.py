@@ -1,0 +1,91 @@
+"""``crossdomain lanes INPUT --out DIR``: lane markings of a road cloud from its lidar intensity."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+
+import click
+
+from crossdomain.pipelines.lanes.detect import LaneConfig
+
+_HELP = {
+    "voxel_size_m": "Voxel side of the max-intensity downsampling (m).",
+    "outlier_radius_m": "Radius outlier removal: search radius (m).",
+    "outlier_min_neighbors": "Radius outlier removal: other voxels needed within the radius (0: off).",
+    "plane_distance_m": "RANSAC inlier band of the road plane (m).",
+    "plane_iterations": "RANSAC hypotheses at most.",
+    "max_tilt_deg": "Steepest road plane accepted (degrees).",
+    "road_tile_m": "Side of the tiles with a road plane each (m; 0: one plane).",
+    "intensity_threshold": "Threshold on normalised intensity (0-1), or 'otsu'.",
+    "intensity_scale": "Raw intensity full scale (e.g. 100, 255), or 'auto'.",
+    "direction": "Start of the heading search.",
+    "max_curvature_per_m": "Sharpest bend searched (1 / smallest radius, 1/m).",
+    "cluster_eps_m": "DBSCAN eps on lateral offsets (m).",
+    "cluster_min_points": "DBSCAN min_samples.",
+    "min_lane_length_m": "Shortest lane kept (m along the road).",
+    "min_lane_contrast": "Paint proportion in a lane's strip over the road's, at least.",
+    "quadratic_min_gain": "Quadratic instead of line when it cuts the RMS residual by this fraction.",
+    "dash_gap_m": "Gaps longer than this (m) make a lane dashed.",
+    "seed": "Random seed.",
+}
+
+
+def _number_or_word(value: str) -> float | str:
+    try:
+        return float(value)
+    except ValueError:
+        return value
+
+
+def _config_options(func):
+    for f in reversed(dataclasses.fields(LaneConfig)):
+        flag = "--" + f.name.replace("_", "-")
+        if f.name == "direction":
+            kind = click.Choice(["hough", "pca"])
+        elif isinstance(f.default, bool):
+            kind = bool
+        elif isinstance(f.default, int):
+            kind = int
+        elif isinstance(f.default, float) and f.type in (float, "float"):
+            kind = float
+        else:
+            kind = str
+        func = click.option(flag, f.name, type=kind, default=None,
+                            help=f"{_HELP.get(f.name, f.name)} [default: {f.default}]")(func)
+    return func
+
+
+@click.command("lanes")
+@click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False))
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Output folder (created).")
+@click.option("--columns", default=None, metavar="SPEC",
+              help="Text input: column names, e.g. 'lat lon alt intensity' (as for crossdomain info).")
+@click.option("--config", "config_path", default=None, type=click.Path(dir_okay=False),
+              help="LaneConfig file (YAML/JSON); options given here override it.")
+@_config_options
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the stages.")
+def lanes(input_path: str, out_dir: str, columns: str | None, config_path: str | None, progress: bool,
+          **overrides) -> None:
+    """Lane markings of INPUT (.csv/.txt rows of lat lon alt intensity, .las .laz .ply .pcd, KITTI .bin).
+
+    Writes lanes.geojson, lanes.json, lanes_cloud.<ext> (a 'lane' field, -1 off lane),
+    lanes_bev.png and lanes_config.yaml into --out, and prints one summary line.
+
+    Example: crossdomain lanes road.csv --columns 'lat lon alt intensity' --out lanes/
+    """
+    from crossdomain.pipelines.lanes.detect import detect_lanes
+    from crossdomain.pipelines.lanes.outputs import read_lane_input, write_lane_outputs
+
+    config = LaneConfig.load(config_path) if config_path is not None else LaneConfig()
+    given = {k: v for k, v in overrides.items() if v is not None}
+    for name in ("intensity_threshold", "intensity_scale"):
+        if name in given:
+            given[name] = _number_or_word(given[name])
+    config = LaneConfig.from_dict({**config.to_dict(), **given})
+    cloud = read_lane_input(input_path, columns=columns)
+    result = detect_lanes(cloud, config=config, progress=progress and sys.stderr.isatty())
+    write_lane_outputs(result, cloud, out_dir, config=config, input_path=input_path)
+    click.echo(result.summary())
+    if result.message:
+        click.echo(f"note: {result.message}", err=True)
