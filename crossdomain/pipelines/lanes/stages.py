@@ -259,10 +259,25 @@ def intensity_full_scale(intensity: Any) -> float:
 
 
 def otsu_threshold(values: Any) -> float:
-    """Otsu's threshold (scikit-image) of normalised intensities; 1.0 (nothing passes) when they are all equal."""
+    """Otsu's threshold (scikit-image) of the normalised intensities above their median.
+
+    Paint covers a few percent of a road: Otsu on all of it splits the asphalt's own spread
+    (0.30 on the synthetic road, whose asphalt is N(0.22, 0.09) and paint N(0.62, 0.13)); on
+    the upper half it separates the bright tail from the paint (0.50 there). 1.0 (nothing
+    passes) when the values are all equal.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> v = np.concatenate([rng.normal(0.22, 0.09, 9600), rng.normal(0.62, 0.13, 400)])
+    >>> 0.4 < otsu_threshold(v) < 0.6
+    True
+    """
     from skimage.filters import threshold_otsu
 
     values = np.asarray(values, np.float64)
+    if values.size:
+        values = values[values >= np.median(values)]
     if values.size == 0 or values.min() == values.max():
         return 1.0
     return float(threshold_otsu(values, nbins=256))
