@@ -36,12 +36,18 @@ def _densify(line: np.ndarray, step_m: float = 0.01) -> np.ndarray:
 
 
 def _lane_errors(scene, result) -> list[float]:
-    """Max lateral distance of each lane's curve (in the scene's frame) to its true marking."""
+    """Max lateral distance of each lane's curve (in the scene's frame) to its true marking; lanes
+    and markings must match one to one."""
     shift = result.frame.origin[:2]
-    errors = []
+    trees = [_truth_tree(scene, k) for k in range(len(scene.markings))]
+    errors, matched = [], []
     for lane in result.lanes:
         xy = lane.polyline_local[1:-1, :2] + shift
-        errors.append(float(_truth_tree(scene, lane.id).query(xy)[0].max()))
+        d = [tree.query(xy)[0] for tree in trees]
+        k = int(np.argmin([x.mean() for x in d]))
+        matched.append(k)
+        errors.append(float(d[k].max()))
+    assert len(set(matched)) == len(matched), f"two lanes on one marking: {matched}"
     return errors
 
 
@@ -88,7 +94,9 @@ def test_clothoid_road_is_fitted_as_well_as_a_quadratic_can():
     assert len(result.lanes) == 3
     errors = _lane_errors(scene, result)
     for lane, err in zip(result.lanes, errors):
-        truth = scene.markings[lane.id][:, :2] - result.frame.origin[:2]
+        xy = lane.polyline_local[:, :2] + result.frame.origin[:2]
+        k = int(np.argmin([_truth_tree(scene, m).query(xy)[0].mean() for m in range(3)]))
+        truth = scene.markings[k][:, :2] - result.frame.origin[:2]
         s, t = road_coordinates(truth, result.heading_rad, result.center_local)
         best = np.abs(np.polynomial.polynomial.Polynomial.fit(s, t, 2)(s) - t).max()
         assert lane.model == "quadratic"
