@@ -330,8 +330,9 @@ def detect_lanes(cloud: PointCloud, *, config: LaneConfig = LaneConfig(), progre
             poly = np.column_stack([from_road(ss, fit.lateral(ss), heading, center), fit.height(ss)])
             lanes.append(Lane(lane_id, fit, int(fit.inliers.sum()), poly))
         if not lanes:
-            message = (f"{len(cand):,} road points above the intensity threshold {threshold:.3g}, "
-                       f"but no lane of {config.min_lane_length_m:g} m or more")
+            message = (f"{len(cand):,} road points above the intensity threshold {threshold:.3g}, but they form "
+                       f"no lane ({config.min_lane_length_m:g} m or longer, {config.min_lane_contrast:g}x the "
+                       "road's proportion of bright points)")
     point_norm = np.clip(raw / scale, 0.0, 1.0)
     point_lane = voxel_lane[grid.voxel_of_point]
     point_lane[point_norm <= threshold] = -1
