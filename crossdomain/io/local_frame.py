@@ -45,8 +45,8 @@ class LocalFrame:
     --------
     >>> frame = LocalFrame(np.array([7.1, 50.7, 60.0]), geographic=True, crs="EPSG:4326")
     >>> enu = frame.to_local(np.array([[7.1, 50.7, 60.0], [7.1, 50.70001, 60.0]]))
-    >>> np.round(enu, 3).tolist()
-    [[0.0, 0.0, 0.0], [0.0, 1.112, -0.0]]
+    >>> (np.round(enu, 3) + 0.0).tolist()
+    [[0.0, 0.0, 0.0], [0.0, 1.112, 0.0]]
     >>> np.allclose(frame.from_local(enu), [[7.1, 50.7, 60.0], [7.1, 50.70001, 60.0]], atol=1e-9)
     True
     """
