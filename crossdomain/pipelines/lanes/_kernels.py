@@ -175,15 +175,6 @@ def ransac_plane_kernel(points, samples, score_points, threshold, min_normal_z):
 
 
 @njit(cache=True, parallel=True)
-def plane_distances(points, plane):
-    """(N,) float64 signed distance of (N, 3) points to the plane (n_x, n_y, n_z, d)."""
-    out = np.empty(points.shape[0], np.float64)
-    for i in prange(points.shape[0]):
-        out[i] = plane[0] * points[i, 0] + plane[1] * points[i, 1] + plane[2] * points[i, 2] + plane[3]
-    return out
-
-
-@njit(cache=True, parallel=True)
 def voxel_keys_kernel(xyz, origin, inv_size, by, bz):
     """(N,) uint64 voxel keys ``(a << (by + bz)) | (b << bz) | c`` relative to ``origin``."""
     n = xyz.shape[0]

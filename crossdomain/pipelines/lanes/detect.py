@@ -59,6 +59,8 @@ class LaneConfig:
     max_curvature_per_m : sharpest bend searched (1 / smallest radius in metres).
     cluster_eps_m, cluster_min_points : DBSCAN on the straightened lateral offsets.
     min_lane_length_m : lanes whose points span less along the road are dropped.
+    min_lane_coverage : a lane's points must fall in at least this fraction of the 1 m steps
+        along it (a dashed line of 3 m dashes and 10 m gaps covers about 0.3; a row of pole feet 0.05).
     min_lane_contrast : a lane's strip (``cluster_eps_m`` either side of its curve) must hold
         candidates in at least this many times the proportion of the road outside all strips
         (bright asphalt and sidewalk specks make loose clusters; paint is ~100x denser).
@@ -81,6 +83,7 @@ class LaneConfig:
     cluster_eps_m: float = 0.2
     cluster_min_points: int = 10
     min_lane_length_m: float = 4.0
+    min_lane_coverage: float = 0.15
     min_lane_contrast: float = 20.0
     quadratic_min_gain: float = 0.2
     dash_gap_m: float = 1.5
@@ -92,7 +95,7 @@ class LaneConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not np.isfinite(v) or v <= 0:
                 raise ValidationError(f"{name}: expected a finite value > 0, got {v!r}")
-        for name in ("road_tile_m", "min_lane_length_m", "min_lane_contrast"):
+        for name in ("road_tile_m", "min_lane_length_m", "min_lane_coverage", "min_lane_contrast"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not np.isfinite(v) or v < 0:
                 raise ValidationError(f"{name}: expected a finite value >= 0, got {v!r}")
@@ -319,7 +322,7 @@ def detect_lanes(cloud: PointCloud, *, config: LaneConfig = LaneConfig(), progre
             members = np.flatnonzero(labels == k)
             fit = fit_lane(s[members], tt[members], grid.centroids[cand[members], 2],
                            quadratic_min_gain=config.quadratic_min_gain, dash_gap_m=config.dash_gap_m)
-            if fit.s_range[1] - fit.s_range[0] >= config.min_lane_length_m:
+            if fit.s_range[1] - fit.s_range[0] >= config.min_lane_length_m and fit.coverage >= config.min_lane_coverage:
                 fits.append((members, fit))
         fits = _contrasted(fits, grid.centroids[road_idx, :2], vi[road_idx] > threshold, heading, center, config)
         for members, fit in fits:
@@ -331,7 +334,8 @@ def detect_lanes(cloud: PointCloud, *, config: LaneConfig = LaneConfig(), progre
             lanes.append(Lane(lane_id, fit, int(fit.inliers.sum()), poly))
         if not lanes:
             message = (f"{len(cand):,} road points above the intensity threshold {threshold:.3g}, but they form "
-                       f"no lane ({config.min_lane_length_m:g} m or longer, {config.min_lane_contrast:g}x the "
+                       f"no lane ({config.min_lane_length_m:g} m or longer, {config.min_lane_coverage:g} covered, "
+                       f"{config.min_lane_contrast:g}x the "
                        "road's proportion of bright points)")
     point_norm = np.clip(raw / scale, 0.0, 1.0)
     point_lane = voxel_lane[grid.voxel_of_point]

@@ -134,6 +134,7 @@ class LaneFit:
     s_range : (2,) float64 first and last along-road coordinate of its points.
     inliers : (M,) bool, points within 3 sigma (at least 5 cm) of the curve.
     dashed : gaps of more than ``dash_gap_m`` between its points, at least two of them.
+    coverage : fraction of the 1 m steps of ``s_range`` that hold a point.
     z_coefficients : (3,) float64 height ``z = z0 + z1 s + z2 s^2`` along the lane.
     """
 
@@ -143,6 +144,7 @@ class LaneFit:
     s_range: np.ndarray
     inliers: np.ndarray
     dashed: bool
+    coverage: float
     z_coefficients: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def lateral(self, s: np.ndarray) -> np.ndarray:
@@ -190,8 +192,10 @@ def fit_lane(s: np.ndarray, t: np.ndarray, z: np.ndarray, *, quadratic_min_gain:
     ss = np.sort(s[inliers])
     gaps = np.diff(ss) > dash_gap_m
     zc = _polyfit(s[inliers], z[inliers], 2 if len(ss) > 3 else 0)[0] if len(ss) else np.zeros(3)
+    steps = np.floor(ss - ss[0]).astype(np.int64) if len(ss) else np.zeros(0, np.int64)
+    coverage = len(np.unique(steps)) / (int(steps[-1]) + 1) if len(ss) else 0.0
     return LaneFit("quadratic" if use == 2 else "line", coef, float(np.sqrt(np.mean(r ** 2))) if len(r) else 0.0,
-                   np.array([ss[0], ss[-1]]) if len(ss) else np.zeros(2), inliers, bool(gaps.sum() >= 2), zc)
+                   np.array([ss[0], ss[-1]]) if len(ss) else np.zeros(2), inliers, bool(gaps.sum() >= 2), coverage, zc)
 
 
 def cluster_offsets(offsets: np.ndarray, *, eps_m: float = 0.2, min_points: int = 10) -> np.ndarray:

@@ -118,14 +118,13 @@ def radius_outlier_inliers(xyz: Any, *, radius_m: float = 0.3, min_neighbors: in
 # --- road surface --------------------------------------------------------------------------------
 
 def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000, max_tilt_deg: float = 15.0,
-                 confidence: float = 0.999, score_points: int = 20000,
-                 rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 score_points: int = 20000, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The plane with most points within ``distance_m`` (RANSAC), refit on its inliers.
 
-    Hypotheses come in batches of 64 and stop once ``confidence`` says a better one is
-    unlikely (the usual ``log(1 - p) / log(1 - w^3)`` with w the best inlier fraction so far),
-    after ``iterations`` at most. Each is scored on ``score_points`` random points (all of them
-    when fewer); planes tilted more than ``max_tilt_deg`` from horizontal are never chosen.
+    ``iterations`` hypotheses (planes through three random points) are scored in one parallel
+    pass on ``score_points`` random points (all of them when fewer); planes tilted more than
+    ``max_tilt_deg`` from horizontal are never chosen. The best is refit twice by least squares
+    on its inliers among all points.
 
     Parameters
     ----------
@@ -142,7 +141,7 @@ def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     >>> rng = np.random.default_rng(0)
     >>> pts = np.column_stack([rng.uniform(0, 10, (500, 2)), np.full(500, 2.0)])
     >>> plane, inl = ransac_plane(np.vstack([pts, [[5, 5, 9.0]]]), rng=rng)
-    >>> np.round(plane, 6).tolist(), int(inl.sum())
+    >>> (np.round(plane, 6) + 0.0).tolist(), int(inl.sum())
     ([0.0, 0.0, 1.0, -2.0], 500)
     """
     from crossdomain.pipelines.lanes import _kernels
@@ -158,23 +157,13 @@ def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     local = points - center
     score = local if n <= score_points else local[rng.choice(n, score_points, replace=False)]
     min_nz = float(np.cos(np.deg2rad(max_tilt_deg)))
-    best_count, best_plane, done = -1, None, 0
-    needed = iterations
-    while done < min(needed, iterations):
-        batch = min(64, iterations - done)
-        samples = rng.integers(0, n, (batch, 3))
-        counts, planes = _kernels.ransac_plane_kernel(local, samples, score, distance_m, min_nz)
-        k = int(np.argmax(counts))
-        if counts[k] > best_count:
-            best_count, best_plane = int(counts[k]), planes[k]
-            w = best_count / len(score)
-            needed = iterations if w <= 0 else int(np.ceil(np.log(1 - confidence) / np.log(max(1 - w ** 3, 1e-12))))
-        done += batch
-    if best_count <= 0:
+    counts, planes = _kernels.ransac_plane_kernel(local, rng.integers(0, n, (iterations, 3)), score, distance_m, min_nz)
+    k = int(np.argmax(counts))
+    if counts[k] <= 0:
         return np.full(4, np.nan), np.zeros(n, bool)
-    plane = best_plane
+    plane = planes[k]
     for _ in range(2):  # least-squares refit on the inliers (the normal of their covariance)
-        inliers = np.abs(_kernels.plane_distances(local, plane)) <= distance_m
+        inliers = np.abs(local @ plane[:3] + plane[3]) <= distance_m
         if inliers.sum() < 3:
             break
         q = local[inliers]
@@ -184,7 +173,7 @@ def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
         if normal[2] < min_nz:
             break
         plane = np.array([*normal, -normal @ mu])
-    inliers = np.abs(_kernels.plane_distances(local, plane)) <= distance_m
+    inliers = np.abs(local @ plane[:3] + plane[3]) <= distance_m
     return np.array([*plane[:3], plane[3] - plane[:3] @ center]), inliers
 
 
