@@ -184,7 +184,11 @@ def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     A tile's plane passes the planarity check when it holds at least ``min_points`` inliers
     whose RMS distance is at most ``distance_m / 2`` (points spread through the band, as on a
     car or a bush, give ``distance_m / sqrt(3)``) and it is tilted at most ``max_tilt_deg``.
-    Tiles follow a road whose slope or cross-fall changes; each sees only its own points.
+    Tiles follow a road whose slope or cross-fall changes; each sees only its own points. The
+    road is the largest continuous piece: starting from the tile with most inliers, a
+    neighbouring tile joins when the two planes meet within ``distance_m`` half-way between
+    their centres (a car roof or a sidewalk 15 cm up that outnumbers the road in its tile does
+    not).
 
     Returns
     -------
@@ -220,10 +224,46 @@ def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     inliers = np.empty(n, bool)
     planes, rms, counts = _kernels.tile_ransac_kernel(local, starts, rng.random((iterations, 3)), distance_m,
                                                       float(np.cos(np.deg2rad(max_tilt_deg))), 0.999, 20000, inliers)
-    accepted = np.isfinite(planes).all(axis=1) & (counts >= min_points) & (rms <= distance_m / 2)
+    ok = np.isfinite(planes).all(axis=1) & (counts >= min_points) & (rms <= distance_m / 2)
+    tile_cells = cells[order[starts[:-1]]]
+    accepted = _continuous_tiles(planes, ok, counts, tile_cells, points[:, :2].min(axis=0), tile, distance_m)
     tile_of = np.repeat(np.arange(len(starts) - 1), np.diff(starts))
     road[order[inliers & accepted[tile_of]]] = True
     return road, planes[accepted]
+
+
+def _continuous_tiles(planes: np.ndarray, ok: np.ndarray, counts: np.ndarray, cells: np.ndarray, lower: np.ndarray,
+                      tile: float, step_m: float) -> np.ndarray:
+    """(T,) bool: the planar tiles joined to the largest one through neighbours (8-connected)
+    whose planes meet within ``step_m`` half-way between the tile centres.
+
+    A tile where a car roof, a hood or a sidewalk outnumbers the road has a plane of its own,
+    but it does not meet the road's: the road surface is one continuous piece."""
+    accepted = np.zeros(len(planes), bool)
+    if not ok.any():
+        return accepted
+    where = {(int(a), int(b)): k for k, (a, b) in enumerate(cells)}
+    centers = lower + (cells + 0.5) * tile
+
+    def height(k: int, xy: np.ndarray) -> float:
+        a, b, c, d = planes[k]
+        return -(a * xy[0] + b * xy[1] + d) / c
+
+    start = int(np.argmax(np.where(ok, counts, -1)))
+    accepted[start] = True
+    queue = [start]
+    while queue:
+        k = queue.pop()
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                j = where.get((int(cells[k, 0]) + dx, int(cells[k, 1]) + dy))
+                if j is None or accepted[j] or not ok[j]:
+                    continue
+                mid = (centers[k] + centers[j]) / 2
+                if abs(height(k, mid) - height(j, mid)) <= step_m:
+                    accepted[j] = True
+                    queue.append(j)
+    return accepted
 
 
 # --- intensity -------------------------------------------------------------------------------------
