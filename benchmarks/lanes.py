@@ -15,6 +15,7 @@ Per size, in a fresh process (so the peak memory is that size's):
   agree within 0.5 degrees and ours keep at least 90 % of Open3D's inliers (fewer is expected
   where a road and a sidewalk 15 cm up both fit one 0.1 m band: the most-inliers plane sits
   between them, the least-squares refit on the road);
+- DBSCAN of the candidates' lateral offsets: ours (exact 1-D, sorted) against scikit-learn's;
 - the whole ``detect_lanes``: wall time, stage times, lanes found, peak RSS of the process.
 
 Each timing is the best of ``--repeats`` after a warm-up (numba compiles on first call). The
@@ -106,6 +107,16 @@ def child(n: int, repeats: int, worst: bool) -> dict:
     t, result = best_of(lambda: detect_lanes(cloud, config=LaneConfig()), repeats)
     out["pipeline"] = {"s": t, "lanes": len(result.lanes), "summary": result.summary(),
                        "stages_s": {k: round(v, 4) for k, v in result.timings.items()}}
+    from sklearn.cluster import DBSCAN
+
+    from crossdomain.pipelines.lanes.fit import cluster_offsets, road_coordinates
+    cand = result.road & (result.voxel_intensity > result.threshold)
+    _, offsets = road_coordinates(result.voxels[cand, :2], result.heading_rad, result.center_local)
+    t, ours = best_of(lambda: cluster_offsets(offsets, eps_m=0.2, min_points=10), repeats)
+    t_sk, ref = best_of(lambda: DBSCAN(eps=0.2, min_samples=10).fit_predict(offsets.reshape(-1, 1)), repeats)
+    out["dbscan"] = {"ours_s": t, "sklearn_s": t_sk, "points": int(cand.sum()),
+                     "same_noise": bool(((ours == -1) == (ref == -1)).all()),
+                     "clusters": int(ours.max() + 1), "sklearn_clusters": int(ref.max() + 1)}
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return out
 
@@ -140,6 +151,11 @@ def main() -> None:
         print(f"  RANSAC 1000 it.   ours {s['ours_s']:.3f} s   Open3D {s['open3d_s']:.3f} s   "
               f"ratio {s['open3d_s'] / s['ours_s']:.1f}x   ({s['points']:,} points; normals {s['angle_deg']:.3f} deg apart, "
               f"inliers {s['inliers']:,} / {s['open3d_inliers']:,})")
+        d = r["dbscan"]
+        print(f"  1-D DBSCAN        ours {d['ours_s']:.4f} s   scikit-learn {d['sklearn_s']:.4f} s   "
+              f"ratio {d['sklearn_s'] / d['ours_s']:.0f}x   ({d['points']:,} offsets; {d['clusters']} / "
+              f"{d['sklearn_clusters']} clusters, same noise: {d['same_noise']})")
+        assert d["same_noise"] and d["clusters"] == d["sklearn_clusters"]
         print(f"  detect_lanes      {p['s']:.3f} s   {p['summary']}   stages {p['stages_s']}")
         print(f"  peak RSS          {r['peak_rss_mb']:.0f} MB")
         assert o["same"], "radius outlier removal disagrees with Open3D"

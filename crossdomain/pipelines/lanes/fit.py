@@ -199,21 +199,40 @@ def fit_lane(s: np.ndarray, t: np.ndarray, z: np.ndarray, *, quadratic_min_gain:
 
 
 def cluster_offsets(offsets: np.ndarray, *, eps_m: float = 0.2, min_points: int = 10) -> np.ndarray:
-    """(N,) int64 DBSCAN clusters of 1-D lateral offsets (scikit-learn), -1 for noise, numbered
-    by increasing offset.
+    """(N,) int64 DBSCAN clusters of 1-D lateral offsets, -1 for noise, numbered by increasing offset.
+
+    DBSCAN in one dimension, exactly: on the sorted offsets a point is core when at least
+    ``min_points`` offsets (itself included) lie within ``eps_m``; two cores are linked when
+    they are within ``eps_m``, so a cluster is a run of cores whose consecutive gaps are at
+    most ``eps_m``; a border point joins the cluster of its nearest core within ``eps_m``
+    (scikit-learn takes whichever core reaches it first). Same clusters as
+    ``sklearn.cluster.DBSCAN(eps, min_samples)`` (tests), in O(N log N): 2-15 ms instead of
+    0.1-0.4 s on the 430k-point road's candidates (``benchmarks/lanes.py``).
 
     Examples
     --------
     >>> cluster_offsets(np.array([0.0, 0.05, 0.1, 3.5, 3.55, 3.6, 9.0]), eps_m=0.2, min_points=3).tolist()
     [0, 0, 0, 1, 1, 1, -1]
     """
-    from sklearn.cluster import DBSCAN
-
-    if len(offsets) == 0:
-        return np.zeros(0, np.int64)
-    labels = DBSCAN(eps=eps_m, min_samples=min_points).fit_predict(offsets.reshape(-1, 1)).astype(np.int64)
-    ids = np.unique(labels[labels >= 0])
-    means = np.array([offsets[labels == k].mean() for k in ids])
-    remap = np.full(len(ids) + 1, -1, np.int64)
-    remap[ids[np.argsort(means)]] = np.arange(len(ids))
-    return np.where(labels >= 0, remap[labels], -1)
+    x = np.asarray(offsets, np.float64)
+    n = len(x)
+    labels = np.full(n, -1, np.int64)
+    if n == 0:
+        return labels
+    order = np.argsort(x, kind="stable")
+    xs = x[order]
+    counts = np.searchsorted(xs, xs + eps_m, side="right") - np.searchsorted(xs, xs - eps_m, side="left")
+    core = np.flatnonzero(counts >= min_points)
+    if len(core) == 0:
+        return labels
+    run = np.concatenate([[0], np.cumsum(np.diff(xs[core]) > eps_m)])  # cluster of each core, by offset
+    # every point: its nearest core (the one before or after it in sorted order)
+    k = np.searchsorted(xs[core], xs)
+    before = np.clip(k - 1, 0, len(core) - 1)
+    after = np.clip(k, 0, len(core) - 1)
+    d_before, d_after = np.abs(xs - xs[core[before]]), np.abs(xs[core[after]] - xs)
+    nearest = np.where(d_before <= d_after, before, after)
+    reach = np.minimum(d_before, d_after) <= eps_m
+    sorted_labels = np.where(reach, run[nearest], -1)
+    labels[order] = sorted_labels
+    return labels

@@ -295,3 +295,24 @@ def test_config_round_trip(tmp_path):
     cfg = LaneConfig(intensity_threshold="otsu", road_tile_m=0.0, direction="pca")
     assert LaneConfig.load(cfg.save(tmp_path / "c.json")) == cfg
     assert LaneConfig.load(cfg.save(tmp_path / "c.yaml")) == cfg
+
+
+def test_cluster_offsets_is_dbscan():
+    from sklearn.cluster import DBSCAN
+
+    from crossdomain.pipelines.lanes.fit import cluster_offsets
+
+    rng = np.random.default_rng(5)
+    x = np.concatenate([rng.normal(c, 0.05, 300) for c in (-3.5, 0.0, 0.35, 3.5)] + [rng.uniform(-6, 6, 200)])
+    ours = cluster_offsets(x, eps_m=0.1, min_points=10)
+    ref = DBSCAN(eps=0.1, min_samples=10).fit_predict(x.reshape(-1, 1))
+    xs = np.sort(x)
+    counts = np.searchsorted(xs, x + 0.1, side="right") - np.searchsorted(xs, x - 0.1, side="left")
+    core = counts >= 10
+    assert ((ours == -1) == (ref == -1)).all()
+    pairs = np.unique(np.column_stack([ours[core], ref[core]]), axis=0)  # one to one on the core points
+    assert len(pairs) == len(np.unique(ref[core])) == len(np.unique(ours[core]))
+    assert (np.diff([x[ours == k].mean() for k in range(ours.max() + 1)]) > 0).all()  # numbered by offset
+    # a border point goes to a cluster one of whose cores is within eps
+    for i in np.flatnonzero(~core & (ours >= 0)):
+        assert (np.abs(x[core & (ours == ours[i])] - x[i]) <= 0.1).any()
