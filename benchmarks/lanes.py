@@ -61,7 +61,7 @@ def road(n: int):
 
     # 8 markings 3.5 m apart on a road + sidewalks ~30 m wide; density tuned so that ~n points come out
     length = 60.0 if n <= 1_000_000 else 200.0
-    density = n / (length * 30.0) * 1.35
+    density = n / (length * 30.0) * (1.15 if length < 100 else 2.05)  # range fall-off thins the far ends
     return make_road(RoadConfig(n_markings=8, length_m=length, density_per_m2=density, seed=1)).cloud
 
 

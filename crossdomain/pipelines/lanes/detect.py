@@ -57,7 +57,10 @@ class LaneConfig:
     intensity_scale : full scale that maps raw intensity to 0-1, or ``"auto"`` (module notes).
     direction : ``"hough"`` or ``"pca"`` start of the heading search.
     max_curvature_per_m : sharpest bend searched (1 / smallest radius in metres).
-    cluster_eps_m, cluster_min_points : DBSCAN on the straightened lateral offsets.
+    cluster_eps_m, cluster_min_points : DBSCAN on the straightened lateral offsets; the
+        ``min_samples`` used is at least what a ``2 eps`` window would hold were the candidates
+        spread evenly over their offsets (dense scans brighten the asphalt between the lines:
+        the max of many points per voxel).
     min_lane_length_m : lanes whose points span less along the road are dropped.
     min_lane_coverage : a lane's points must fall in at least this fraction of the 1 m steps
         along it (a dashed line of 3 m dashes and 10 m gaps covers about 0.3; a row of pole feet 0.05).
@@ -217,15 +220,20 @@ def _intensity(cloud: PointCloud) -> np.ndarray:
     raise ValidationError(f"cloud: lane detection needs an 'intensity' field, the cloud has {sorted(cloud.fields)}")
 
 
-def _contrasted(fits: list, road_xy: np.ndarray, road_bright: np.ndarray, heading: float, center: np.ndarray,
-                config: LaneConfig) -> list:
-    """The fits whose strip is ``min_lane_contrast`` times brighter than the road outside all strips."""
+def _contrasted(fits: list, cand_s: np.ndarray, road_xy: np.ndarray, road_bright: np.ndarray, heading: float,
+                center: np.ndarray, config: LaneConfig) -> list:
+    """The fits whose strip (``cluster_eps_m`` either side, over the 1 m steps where the lane has
+    points: a dashed line's dashes) is ``min_lane_contrast`` times brighter than the road outside
+    all strips."""
     if not fits or config.min_lane_contrast == 0:
         return fits
     s, t = road_coordinates(road_xy, heading, center)
     strips = np.zeros((len(fits), len(s)), bool)
-    for j, (_, fit) in enumerate(fits):
-        strips[j] = ((s >= fit.s_range[0]) & (s <= fit.s_range[1])
+    for j, (members, fit) in enumerate(fits):
+        s0 = fit.s_range[0]
+        painted = np.unique(np.floor(cand_s[members][fit.inliers] - s0).astype(np.int64))
+        step = np.floor(s - s0).astype(np.int64)
+        strips[j] = ((s >= s0) & (s <= fit.s_range[1]) & np.isin(step, painted)
                      & (np.abs(t - fit.lateral(s)) <= config.cluster_eps_m))
     outside = ~strips.any(axis=0)
     background = road_bright[outside].mean() if outside.any() else 0.0
@@ -316,7 +324,10 @@ def detect_lanes(cloud: PointCloud, *, config: LaneConfig = LaneConfig(), progre
         heading, bend, center = road_direction(xy, method=config.direction, bin_m=config.voxel_size_m,
                                                max_curvature_per_m=config.max_curvature_per_m, rng=rng)
         s, tt = road_coordinates(xy, heading, center)
-        labels = cluster_offsets(tt - bend * s * s, eps_m=config.cluster_eps_m, min_points=config.cluster_min_points)
+        straight = tt - bend * s * s
+        span = float(np.ptp(straight)) if len(straight) else 0.0
+        even = int(np.ceil(len(straight) * 2 * config.cluster_eps_m / span)) if span > 0 else 0
+        labels = cluster_offsets(straight, eps_m=config.cluster_eps_m, min_points=max(config.cluster_min_points, even))
         fits = []
         for k in range(int(labels.max()) + 1 if len(labels) else 0):
             members = np.flatnonzero(labels == k)
@@ -324,7 +335,7 @@ def detect_lanes(cloud: PointCloud, *, config: LaneConfig = LaneConfig(), progre
                            quadratic_min_gain=config.quadratic_min_gain, dash_gap_m=config.dash_gap_m)
             if fit.s_range[1] - fit.s_range[0] >= config.min_lane_length_m and fit.coverage >= config.min_lane_coverage:
                 fits.append((members, fit))
-        fits = _contrasted(fits, grid.centroids[road_idx, :2], vi[road_idx] > threshold, heading, center, config)
+        fits = _contrasted(fits, s, grid.centroids[road_idx, :2], vi[road_idx] > threshold, heading, center, config)
         for members, fit in fits:
             lane_id = len(lanes)
             voxel_lane[cand[members[fit.inliers]]] = lane_id
