@@ -68,7 +68,7 @@ def lanes_geojson(result: LaneResult) -> dict:
     --------
     >>> from crossdomain.pipelines.lanes import detect_lanes
     >>> from crossdomain.synthetic.road import RoadConfig, make_road
-    >>> doc = lanes_geojson(detect_lanes(make_road(RoadConfig(n_markings=0, length_m=20.0)).cloud))
+    >>> doc = lanes_geojson(detect_lanes(make_road(RoadConfig(n_markings=3, length_m=20.0, paint=False)).cloud))
     >>> doc["type"], doc["features"]
     ('FeatureCollection', [])
     """
