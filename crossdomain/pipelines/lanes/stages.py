@@ -162,18 +162,23 @@ def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     if counts[k] <= 0:
         return np.full(4, np.nan), np.zeros(n, bool)
     plane = planes[k]
+
+    def distance(pl: np.ndarray) -> np.ndarray:  # elementwise: a BLAS gemv here costs 0.1 s on a busy machine
+        return np.abs(local[:, 0] * pl[0] + local[:, 1] * pl[1] + local[:, 2] * pl[2] + pl[3])
+
     for _ in range(2):  # least-squares refit on the inliers (the normal of their covariance)
-        inliers = np.abs(local @ plane[:3] + plane[3]) <= distance_m
+        inliers = distance(plane) <= distance_m
         if inliers.sum() < 3:
             break
         q = local[inliers]
         mu = q.mean(axis=0)
-        normal = np.linalg.eigh(np.cov((q - mu).T))[1][:, 0]
+        d = q - mu
+        normal = np.linalg.eigh(np.einsum("ij,ik->jk", d, d))[1][:, 0]
         normal = normal if normal[2] >= 0 else -normal
         if normal[2] < min_nz:
             break
         plane = np.array([*normal, -normal @ mu])
-    inliers = np.abs(local @ plane[:3] + plane[3]) <= distance_m
+    inliers = distance(plane) <= distance_m
     return np.array([*plane[:3], plane[3] - plane[:3] @ center]), inliers
 
 
