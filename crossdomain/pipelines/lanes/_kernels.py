@@ -3,18 +3,20 @@
 Voxel grid (:func:`voxel_max_kernel`): one pass over the points with an open-addressing hash
 table of voxel keys (21 bits per axis) that doubles when half full. The table starts small, so a
 clustered cloud (few voxels) stays in cache; a slot holds the key and the voxel's id, and the
-per-voxel sums (x, y, z, count, max intensity) sit in one row, so a point costs two cache
-lines. Why not sort-based (``np.unique`` + ``bincount``, or a radix sort): it reads every point
-several times, 1.8-2.2 s for 10M points here; Open3D's ``voxel_down_sample`` (an
-``unordered_map``) takes 0.33 s on clustered points but 27 s when 9M voxels are occupied
-(``benchmarks/lanes.py``).
+per-voxel sums (x, y, z, count, max intensity) sit in one row, so a point costs two cache lines.
+Past ``max_voxels`` the table no longer fits the caches and the kernel gives up: the caller
+then radix-sorts the voxel keys (``crossdomain.refine._grid.radix_argsort``, parallel) and
+reduces each run of equal keys (:func:`sorted_voxel_reduce`). The issue's measurements on these
+2 cores: Open3D's ``voxel_down_sample`` 0.33 s on 10M clustered points but 27 s when 9M voxels
+are occupied; NumPy pack + unique + bincount 1.8-2.2 s on both (``benchmarks/lanes.py``).
 
 RANSAC (:func:`ransac_plane_kernel`): the hypotheses (planes through three random points) are
 scored in parallel on a fixed random subset of the points (``score_points``), not on all of
 them: with 20,000 points the inlier fraction of a hypothesis is known to +-0.4 %, which is all
 the choice of the best one needs; the winner is then refit on all its inliers by least squares
 (the caller). Open3D's ``segment_plane`` scores each hypothesis on every point (2.4 s per 1M
-points for 1000 iterations here).
+points for 1000 iterations, as the issue measured). :func:`tile_ransac_kernel` runs one RANSAC
+per road tile, tiles in parallel, each stopping at its confidence.
 """
 
 from __future__ import annotations
