@@ -25,6 +25,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "prelabel-rgbd": ("crossdomain.cli.prelabel", "prelabel", "Pre-label every frame of an RGB-D dataset with GPCP."),
     "incremental": ("crossdomain.cli.incremental", "incremental", "Object instances scan by scan over registered, labelled scans."),
     "report": ("crossdomain.cli.report", "report", "One HTML page for a run: 3D viewer, scores, pictures."),
+    "lanes": ("crossdomain.cli.lanes", "lanes", "Lane markings of a road cloud from its lidar intensity."),
 }
 
 
