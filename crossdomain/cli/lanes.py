@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+from pathlib import Path
 
 import click
 
@@ -66,8 +67,10 @@ def _config_options(func):
               help="LaneConfig file (YAML/JSON); options given here override it.")
 @_config_options
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the stages.")
+@click.option("--report/--no-report", default=True, show_default=True,
+              help="Write report.html (the voxels by lane and stage in a 3D viewer, the lanes table, the picture).")
 def lanes(input_path: str, out_dir: str, columns: str | None, config_path: str | None, progress: bool,
-          **overrides) -> None:
+          report: bool, **overrides) -> None:
     """Lane markings of INPUT (.csv/.txt rows of lat lon alt intensity, .las .laz .ply .pcd, KITTI .bin).
 
     Writes lanes.geojson, lanes.json, lanes_cloud.<ext> (a 'lane' field, -1 off lane),
@@ -86,7 +89,40 @@ def lanes(input_path: str, out_dir: str, columns: str | None, config_path: str |
     config = LaneConfig.from_dict({**config.to_dict(), **given})
     cloud = read_lane_input(input_path, columns=columns)
     result = detect_lanes(cloud, config=config, progress=progress and sys.stderr.isatty())
-    write_lane_outputs(result, cloud, out_dir, config=config, input_path=input_path)
+    paths = write_lane_outputs(result, cloud, out_dir, config=config, input_path=input_path)
     click.echo(result.summary())
+    if report:
+        click.echo(f"{_write_report(Path(out_dir), input_path, cloud, result, paths)}: report")
     if result.message:
         click.echo(f"note: {result.message}", err=True)
+
+
+def _write_report(out, input_path, cloud, result, paths):
+    """Manifest + report of a lane run: the voxels (local metric frame) by lane and by stage, the lanes table."""
+    import numpy as np
+
+    from crossdomain.core.classmap import ClassMap
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.io.clouds import write_cloud
+    from crossdomain.io.runs import write_run_manifest
+    from crossdomain.report import build_report
+
+    classes = ClassMap(("outlier or off road", "road surface", "lane marking"),
+                       colors=((160, 160, 160), (70, 70, 90), (255, 200, 0)))
+    stage = np.where(result.voxel_lane >= 0, 2, np.where(result.road, 1, 0)).astype(np.int32)
+    grey = np.clip(result.voxel_intensity * 255, 0, 255).astype(np.uint8)
+    voxels = PointCloud(result.voxels, {"labels": stage, "lane": result.voxel_lane.astype(np.int32),
+                                        "colors": np.repeat(grey[:, None], 3, axis=1)})
+    cloud_file = write_cloud(voxels, out / "lanes_voxels.ply")
+    rows = [[lane.id, lane.model, lane.points, "yes" if lane.dashed else "no", round(lane.length_m, 2),
+             round(lane.fit.rms_m, 4)] for lane in result.lanes]
+    return build_report(write_run_manifest(
+        out / "run.json", command="lanes", class_map=classes, cloud=cloud_file,
+        inputs=[{"path": str(input_path), "points": len(cloud), **({"crs": str(cloud.crs)} if cloud.crs else {})}],
+        config=paths["config"], pictures=[(paths["png"], "Bird's-eye intensity with the lanes found, numbered")],
+        timings_s=result.timings,
+        tables=[{"title": f"Lanes ({len(result.lanes)})", "columns": ["id", "model", "points", "dashed", "length_m",
+                                                                   "rms_m"], "rows": rows}],
+        notes=[f"The viewer shows the {len(voxels):,} voxels of the run (voxel centroids in the local metric "
+               "frame, grey = normalised intensity); lanes_cloud holds every input point with its lane.",
+               result.summary()]))

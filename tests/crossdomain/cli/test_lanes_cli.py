@@ -27,9 +27,16 @@ def test_latlon_rows_end_to_end(scene, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["lanes", str(plain), "--columns", "lat lon alt intensity", "--out", str(out), "--no-progress"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("3 lanes, ") and lines[0].endswith(f" of {len(scene.cloud):,} points kept")
+    assert len(lines) == 2 and lines[0].startswith("3 lanes, ") and lines[0].endswith(f" of {len(scene.cloud):,} points kept")
+    assert lines[1] == f"{out / 'report.html'}: report"
     assert sorted(p.name for p in out.iterdir()) == ["lanes.geojson", "lanes.json", "lanes_bev.png", "lanes_cloud.txt",
-                                                     "lanes_config.yaml"]
+                                                     "lanes_config.yaml", "lanes_voxels.ply", "report.html", "run.json"]
+    from crossdomain.report import report_data
+
+    data = report_data(out)   # the voxels by lane and stage, the lanes table, the picture
+    lane = np.frombuffer(__import__("base64").b64decode(data["points"]["attributes"]["lane"]["data"]), np.int32)
+    assert set(np.unique(lane)) == {-1, 0, 1, 2} and data["classes"]["names"][2] == "lane marking"
+    assert len(data["tables"][0]["rows"]) == 3 and data["pictures"][0]["file"] == "lanes_bev.png"
     doc = json.loads((out / "lanes.geojson").read_text())
     lon, lat = np.array(doc["features"][0]["geometry"]["coordinates"])[:, :2].T
     assert abs(lat.mean() - 50.7) < 1e-3 and abs(lon.mean() - 7.1) < 1e-3
