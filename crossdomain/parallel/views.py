@@ -64,13 +64,13 @@ def _build_segmenter(spec: str, device: str, class_names: tuple[str, ...] | None
 
 
 def _view_task(points_in_world: np.ndarray, view: Any, segmenter: Any, images: Any, config: TransferConfig,
-               normals: np.ndarray | None, spacing: Any) -> tuple:
+               normals: np.ndarray | None) -> tuple:
     """One view's votes as the rows it touched: (rows, votes (R, C) float64, seen (R,) int32,
     voters (R,) int32, view fingerprint, report)."""
     seg = segmenter.build() if isinstance(segmenter, SegmenterSpec) else segmenter
     table = VoteTable(len(points_in_world), len(seg.class_map))
     [report] = accumulate_views(table, points_in_world, [view], seg, images, config=config, normals=normals,
-                                spacing=spacing, progress=False)
+                                progress=False)
     rows = np.flatnonzero(table.views)
     return rows, table.votes[rows], table.views[rows], table.voters[rows], table.view_fingerprints[view.name], report
 
@@ -184,7 +184,6 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     from tqdm.auto import tqdm
 
     from crossdomain.core.validation import as_points
-    from crossdomain.transfer.visibility import point_spacing
 
     points_in_world = as_points(points_in_world, name="points_in_world")
     if batch_size < 1:
@@ -203,13 +202,12 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     table.bind(points_in_world, class_map)
     table.check(views=views)
     pending = [v for v in views if v.name not in table.views_done]
-    spacing = point_spacing(points_in_world) if config.radius_px is None and pending else None
     reports: list[ViewReport] = []
     bar = tqdm(total=len(views), initial=len(views) - len(pending), desc="views", unit="view", disable=not progress)
     with _runner(scheduler, workers) as run:
         for start in range(0, len(pending), batch_size):
             batch = pending[start:start + batch_size]
-            results = run([(points_in_world, v, segmenter, images, config, normals, spacing) for v in batch])
+            results = run([(points_in_world, v, segmenter, images, config, normals) for v in batch])
             for view, (rows, votes, seen, voters, fingerprint, report) in zip(batch, results):
                 table.votes[rows] += votes
                 table.views[rows] += seen
