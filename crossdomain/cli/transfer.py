@@ -14,7 +14,8 @@ from crossdomain.cli.options import parse_classes, read_views
 SPEC_HELP = (
     "Segmenter SPEC: masks:DIR (one mask per photo, at the photo's relative path or with its file stem: "
     "PNG/TIFF/PGM of class ids, 0/255 or JPEG masks of one class, or any values with --mask-values), "
-    "torchvision:NAME[:WEIGHTS_FILE|pretrained] (e.g. torchvision:deeplabv3_resnet50:weights.pt), "
+    "torchvision:NAME:WEIGHTS_FILE|pretrained|random (e.g. torchvision:deeplabv3_resnet50:weights.pt; random: "
+    "untrained, for smoke tests), "
     "pixel-rf:MODEL_FILE (a trained pixel classifier), python:MODULE:CALLABLE."
 )
 
@@ -177,22 +178,25 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
                f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.table.views_done)} views"
                + (f" ({resumed} of them resumed from --votes)" if resumed else ""))
     if truth is not None:
-        from crossdomain.metrics import segmentation_scores
+        from crossdomain.metrics import metrics_document
 
         names = segmenter.class_map.names
-        metrics = {stage: segmentation_scores(lab, truth, num_classes=len(names), class_names=names, seen=seen)
-                   for stage, lab in stages.items()}
-        if refined is not None:
+        doc = metrics_document(stages, truth, class_names=names, seen=seen, views=len(views), config=meta)
+        if refined is not None:  # per-stage extras: points per class, what each rule removed
             for stage, extra in refined.stage_report(names, stages["projected"]).items():
-                metrics[stage].update(extra)
-        metrics["config"] = meta
-        metrics["views"] = [{"name": r.name, "seen": r.seen, "labelled": r.labelled, **asdict(r.visibility),
-                             "hidden_share": r.visibility.hidden_share} for r in res.views]
+                doc["stages"][stage].update(extra)
+        # per view: what it saw and labelled ("views" is their count)
+        doc["view_reports"] = [{"name": r.name, "seen": r.seen, "labelled": r.labelled, **asdict(r.visibility),
+                                "hidden_share": r.visibility.hidden_share} for r in res.views]
         mpath = Path(metrics_path) if metrics_path else out.with_suffix(".metrics.json")
-        write_atomic(mpath, lambda tmp: tmp.write_text(json.dumps(metrics, indent=2)))
-        for stage, m in metrics.items():
-            if stage not in ("config", "views"):
-                click.echo(f"{stage:>22}: OA {m['oa']:.3f}  mIoU {m['miou']:.3f}  mean recall {m['mean']['recall']:.3f}")
+        write_atomic(mpath, lambda tmp: tmp.write_text(json.dumps(doc, indent=2)))
+
+        def f3(v) -> str:
+            return "n/a" if v is None else f"{v:.3f}"
+
+        for stage, m in doc["stages"].items():
+            click.echo(f"{stage:>22}: OA {f3(m['oa'])}  mIoU {f3(m['miou'])}  mean recall {f3(m['mean']['recall'])}"
+                       "  (means over the classes but background)")
     if report:
         from crossdomain.io.runs import view_entry, write_run_manifest
         from crossdomain.report import build_report

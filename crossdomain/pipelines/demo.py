@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -23,10 +24,10 @@ import numpy as np
 
 from crossdomain.core.errors import ValidationError
 from crossdomain.io.config import config_to_dict
-from crossdomain.metrics import segmentation_scores
+from crossdomain.metrics import metrics_document
 from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
 from crossdomain.refine.filters import FilterRuleWarning
-from crossdomain.pipelines.report import confusion_image, overview_cameras, render_labelled, stage_table
+from crossdomain.pipelines.report import confusion_image, labelled_figure, overview_cameras, photos_figure, stage_table
 from crossdomain.synthetic.bridge import BridgeSceneConfig, make_bridge_scene
 from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
 
@@ -58,9 +59,9 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
 
     Writes ``labelled.las`` and ``labelled.ply`` (every point with ``labels`` = final stage,
     ``labels_<stage>`` for each stage, ``truth``, ``confidence``, ``votes``, ``views``),
-    ``metrics.json`` (one object per stage), ``confusion.png`` (final stage),
+    ``metrics.json`` (a :func:`~crossdomain.metrics.metrics_document`), ``confusion.png`` (final stage),
     ``feature_histograms.png``, ``render_aerial.png`` / ``render_side.png`` (final labels) and
-    ``truth_aerial.png``, ``photos.png`` (the photos with their predicted masks) and
+    ``truth_aerial.png``, ``photos.png`` (every photo with its predicted mask) and
     ``config.yaml`` (everything that made the run).
     """
     from crossdomain.io import write_cloud, write_image
@@ -72,8 +73,10 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     t0 = time.perf_counter()
     clock = _StageClock()
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValidationError(f"out_dir: {out} is a file; give a folder (new or empty)")
     if out.exists() and any(out.iterdir()):
-        raise ValidationError(f"--out: {out} exists and is not empty; choose a new folder")
+        raise ValidationError(f"out_dir: {out} exists and is not empty; choose a new folder")
     n_views = len(config.scene.scan_positions_xy) * len(config.scene.yaw_offsets_deg)
     if not config.train_views or any(not 0 <= i < n_views for i in config.train_views):
         raise ValidationError(f"train_views: expected indices in 0..{n_views - 1}, got {list(config.train_views)}")
@@ -86,15 +89,21 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     say(f"  {len(cloud):,} points")
     clock.lap("scene")
 
+    # the classifier's training and the photos' segmentation run no numba kernel:
+    # meanwhile the kernels of the later stages compile in a thread (joined before their first use)
+    compiling = _compile_later_kernels(cloud, views, cm, config)
+
     say(f"training the pixel classifier on photos {', '.join(views[i].name for i in config.train_views)}...")
     segmenter = train_pixel_classifier([views[i].image for i in config.train_views],
                                        [views[i].mask for i in config.train_views], class_map=cm,
-                                       n_estimators=config.rf_estimators, seed=config.scene.seed)
+                                       n_estimators=config.rf_estimators, seed=config.scene.seed, n_jobs=2)
+    segmenter.classifier.set_params(n_jobs=None)  # trees fit in parallel (same trees); predictions in one order
     from tqdm.auto import tqdm
     predicted = {v.name: segmenter.segment(v.image).label_image()
                  for v in tqdm(views, desc="segmenting", unit="photo", disable=not progress)}
     clock.lap("training and segmentation")
 
+    compiling.join()
     say("projecting labels (z-buffer visibility, multi-view voting)...")
     tcfg = config.bridge.transfer
     gt = transfer_labels(cloud, views, PrecomputedSegmentations(cm, {v.name: v.mask for v in views}),
@@ -117,10 +126,9 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
               **ref.stages}
     seen = pred.cloud.fields["views"] > 0
     components = list(range(1, len(cm)))
-    metrics = {name: segmentation_scores(lab, truth, num_classes=len(cm), class_names=cm.names,
-                                         mean_over=components, seen=seen)
-               for name, lab in stages.items()}
-    for name, extra in ref.stage_report(cm.names).items():
+    doc = metrics_document(stages, truth, class_names=cm.names, seen=seen, views=len(views))
+    metrics = doc["stages"]
+    for name, extra in ref.stage_report(cm.names).items():  # per-stage extras: counts per rule, ...
         metrics[name].update(extra)
     table = stage_table(metrics, cm.names, classes=components)
 
@@ -134,24 +142,56 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     labelled.set_field("region", ref.regions.astype(np.int32))
     for suffix in (".las", ".ply"):
         files.append(write_cloud(labelled, out / f"labelled{suffix}", class_map=cm))
-    doc = {"stages": metrics, "classes": list(cm.names), "mean_over": [cm.names[c] for c in components],
-           "points": len(cloud), "views": len(views)}
     files.append(write_atomic(out / "metrics.json", lambda tmp: tmp.write_text(json.dumps(doc, indent=2))))
-    files.append(write_image(out / "confusion.png", confusion_image(metrics["filtered"]["confusion"], cm.names)))
+    files.append(write_image(out / "confusion.png", confusion_image(metrics["filtered"]["confusion"], cm.names,
+                                                                     stage="filtered")))
     files.append(write_feature_histograms(features, out / "feature_histograms.png"))
+    n = len(cloud)
     for name, cam, pose in overview_cameras(cloud.xyz):
-        files.append(write_image(out / f"render_{name}.png", render_labelled(cloud.xyz, ref.labels, cm, cam, pose,
-                                                                                   colors=cloud.fields["colors"])))
+        files.append(write_image(out / f"render_{name}.png", labelled_figure(
+            cloud.xyz, ref.labels, cm, cam, pose, colors=cloud.fields["colors"],
+            title=f"Final labels (stage 'filtered') of the {n:,} points, {name} view")))
         if name == "aerial":
-            files.append(write_image(out / "truth_aerial.png", render_labelled(cloud.xyz, truth, cm, cam, pose)))
-    strip = [np.concatenate([v.image, cm.colorize(predicted[v.name])], axis=0) for v in views[:6]]
-    files.append(write_image(out / "photos.png", np.concatenate(strip, axis=1)))
+            files.append(write_image(out / "truth_aerial.png", labelled_figure(
+                cloud.xyz, truth, cm, cam, pose, title=f"Ground-truth labels of the {n:,} points, {name} view")))
+    trained = ", ".join(views[i].name for i in config.train_views)
+    files.append(write_image(out / "photos.png", photos_figure(
+        [v.image for v in views], [predicted[v.name] for v in views],
+        [v.name + (" (training)" if i in config.train_views else "") for i, v in enumerate(views)], cm,
+        title=f"All {len(views)} photos (top) and their predicted masks (bottom): the pixel classifier trained on "
+              f"the ground-truth masks of {trained}")))
     files.append(save_config(config, out / "config.yaml"))
     (out / "summary.txt").write_text(table + "\n\n" + ref.summary(cm.names, stages["predicted_projected"]) + "\n")
     files.append(out / "summary.txt")
     clock.lap("writing results")
     files.append(_write_manifest(out, files, cloud, cm, views, predicted, clock.laps))
     return DemoResult(out_dir=out, metrics=metrics, table=table, files=files, seconds=time.perf_counter() - t0)
+
+
+def _compile_later_kernels(cloud, views, class_map, config: DemoConfig, *, every: int = 100) -> threading.Thread:
+    """Start a thread that runs transfer, kNN, features and refinement on every ``every``-th point
+    with the ground-truth masks: numba compiles (and caches) the kernels of those stages with the
+    demo's own argument types, while the caller does other work. The caller must ``join()`` it
+    before it runs numba kernels itself (two threads never run parallel kernels at once). A
+    failure here only means the kernels compile later, on first use."""
+    from crossdomain.refine import compute_features, knn_graph
+
+    def work() -> None:
+        try:
+            sub = cloud[np.arange(0, len(cloud), every)]
+            res = transfer_labels(sub, views, PrecomputedSegmentations(class_map, {v.name: v.mask for v in views}),
+                                  config=config.bridge.transfer, progress=False)
+            graph = knn_graph(sub.xyz, k=config.bridge.k)
+            features = compute_features(sub.xyz, graph=graph)
+            # no filter rules: they run no compiled kernel, and would warn about the subsample
+            refine_labels(res.cloud, class_map, config=replace(config.bridge, rules=()),
+                          labels=res.cloud.fields["labels"], features=features, graph=graph)
+        except Exception:  # noqa: BLE001 - compiling ahead is an optimisation only
+            pass
+
+    thread = threading.Thread(target=work, name="crossdomain-compile", daemon=True)
+    thread.start()
+    return thread
 
 
 class _StageClock:

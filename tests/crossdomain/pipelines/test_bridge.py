@@ -1,10 +1,11 @@
 import json
+import sys
 
 import numpy as np
 import pytest
 
 from crossdomain.cli.main import main
-from crossdomain.metrics import segmentation_scores
+from crossdomain.metrics import segmentation_scores, validate_metrics
 from crossdomain.pipelines.bridge import BridgeConfig, run_bridge
 from crossdomain.pipelines.demo import DEMO_STAGES, run_demo, small_demo_config
 from crossdomain.refine.filters import FilterRule
@@ -14,8 +15,15 @@ from crossdomain.transfer.labels import PrecomputedSegmentations, TransferConfig
 
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
+    """The small demo, run as if torch and torchvision were not installed (the base install)."""
     out = tmp_path_factory.mktemp("demo") / "run"
-    return run_demo(out, config=small_demo_config(), progress=False, say=lambda s: None)
+    hidden = {m: sys.modules.pop(m) for m in list(sys.modules) if m.split(".")[0] in ("torch", "torchvision")}
+    sys.modules["torch"] = sys.modules["torchvision"] = None  # import torch raises ImportError
+    try:
+        return run_demo(out, config=small_demo_config(), progress=False, say=lambda s: None)
+    finally:
+        del sys.modules["torch"], sys.modules["torchvision"]
+        sys.modules.update(hidden)
 
 
 def test_idealised_masks_label_visible_points_precisely(demo_run):
@@ -41,6 +49,8 @@ def test_demo_writes_every_output(demo_run):
     assert {"labelled.las", "labelled.ply", "metrics.json", "confusion.png", "feature_histograms.png",
             "render_aerial.png", "render_side.png", "config.yaml"} <= names
     doc = json.loads((out / "metrics.json").read_text())
+    validate_metrics(doc)
+    assert doc["mean_over"] == ["abutment", "deck", "railing", "column"]
     assert tuple(doc["stages"]) == DEMO_STAGES
     for stage in doc["stages"].values():
         assert {"per_class", "mean", "oa", "mca", "miou", "coverage"} <= set(stage)
