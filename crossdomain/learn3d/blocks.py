@@ -1,0 +1,261 @@
+"""Cutting clouds into the network's blocks (NumPy only): the cell index, training blocks
+around random labelled points with augmentation, and the overlapping inference grid.
+
+A block is the column of points whose x, y fall in a square of ``block_size_m``. Its points
+enter the network as four channels (:data:`~crossdomain.learn3d.config.IN_CHANNELS`): x and y
+relative to the square's centre, z above the block's lowest point (metres, so survey heights
+and UTM coordinates do not matter) and z normalised to 0..1 over the whole cloud (the paper's
+"normalized z position to each data scene").
+
+The cell index sorts the points by square cells of half a block, so a block is at most 3 x 3
+cells and the points of one cell row, or of two neighbouring cells of a row, are one contiguous
+range of the sorted order. Inference lays blocks on the cell corners (stride half a block):
+block (i, j) covers cells i..i+1, j..j+1, every point lies in four blocks (fewer at no edge,
+since the grid starts one cell before the first), and a cell row is final once the two block
+rows over it are done, which is what lets :func:`~crossdomain.learn3d.predict.predict_labels`
+keep scores for two cell rows only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterator
+
+import numpy as np
+
+from crossdomain.core.errors import ValidationError
+from crossdomain.core.validation import as_points
+from crossdomain.learn3d.config import IN_CHANNELS, BlockConfig, TrainConfig
+
+
+@dataclass(eq=False)
+class CellIndex:
+    """Points sorted by square x, y cells.
+
+    Attributes
+    ----------
+    origin_xy : (2,) float64, corner of cell (0, 0).
+    cell_m : cell side, metres.
+    shape : (rows along x, columns along y).
+    order : (N,) int64 point indices in cell order (row-major: x cell, then y cell).
+    keys : (N,) int64 sorted cell keys ``row * columns + column``.
+    """
+
+    origin_xy: np.ndarray
+    cell_m: float
+    shape: tuple[int, int]
+    order: np.ndarray
+    keys: np.ndarray
+
+    @classmethod
+    def build(cls, xyz: np.ndarray, cell_m: float) -> "CellIndex":
+        """Index (N, 3) points by cells of ``cell_m`` metres.
+
+        Examples
+        --------
+        >>> idx = CellIndex.build(np.array([[0.0, 0, 0], [6.0, 1, 0], [1.0, 0.5, 0]]), 5.0)
+        >>> idx.shape, idx.order.tolist(), idx.span(0, 0, 0)
+        ((2, 1), [0, 2, 1], (0, 2))
+        """
+        xy = np.asarray(xyz)[:, :2]
+        origin = xy.min(axis=0) if len(xy) else np.zeros(2)
+        cells = np.floor((xy - origin) / cell_m).astype(np.int64)
+        shape = (int(cells[:, 0].max()) + 1, int(cells[:, 1].max()) + 1) if len(xy) else (0, 0)
+        keys = cells[:, 0] * max(shape[1], 1) + cells[:, 1]
+        order = np.argsort(keys, kind="stable")
+        return cls(origin, float(cell_m), shape, order, keys[order])
+
+    def span(self, row: int, col0: int, col1: int) -> tuple[int, int]:
+        """Positions [start, stop) in ``order`` of the cells ``row``, ``col0..col1`` (clipped)."""
+        nx, ny = self.shape
+        if row < 0 or row >= nx:
+            return 0, 0
+        col0, col1 = max(col0, 0), min(col1, ny - 1)
+        if col0 > col1:
+            return 0, 0
+        base = row * ny
+        return (int(np.searchsorted(self.keys, base + col0, "left")),
+                int(np.searchsorted(self.keys, base + col1, "right")))
+
+    def row_start(self, row: int) -> int:
+        """Position in ``order`` of the first point of cell row ``row`` (clipped to 0..N)."""
+        row = min(max(row, 0), self.shape[0])
+        return int(np.searchsorted(self.keys, row * max(self.shape[1], 1), "left"))
+
+    def square(self, xyz: np.ndarray, centre_xy: np.ndarray, half_m: float) -> np.ndarray:
+        """Indices of the points with |x - cx| <= half_m and |y - cy| <= half_m."""
+        lo = np.floor((centre_xy - half_m - self.origin_xy) / self.cell_m).astype(int)
+        hi = np.floor((centre_xy + half_m - self.origin_xy) / self.cell_m).astype(int)
+        parts = [self.order[slice(*self.span(r, lo[1], hi[1]))] for r in range(lo[0], hi[0] + 1)]
+        idx = np.concatenate(parts) if parts else np.zeros(0, np.int64)
+        d = np.abs(xyz[idx, :2] - centre_xy)
+        return idx[(d[:, 0] <= half_m) & (d[:, 1] <= half_m)]
+
+
+def scene_z_range(xyz: np.ndarray) -> tuple[float, float]:
+    """(lowest, highest) z of a cloud: the range that the normalised-z channel maps to 0..1."""
+    if len(xyz) == 0:
+        return 0.0, 1.0
+    return float(xyz[:, 2].min()), float(xyz[:, 2].max())
+
+
+def block_features(points: np.ndarray, centre_xy: np.ndarray, floor_z: float,
+                   z_range: tuple[float, float]) -> np.ndarray:
+    """The network's (n, 4) float32 input channels of a block's (n, 3) points.
+
+    Examples
+    --------
+    >>> block_features(np.array([[11.0, 20.0, 5.0]]), np.array([10.0, 20.0]), 4.0, (0.0, 10.0)).tolist()
+    [[1.0, 0.0, 1.0, 0.5]]
+    """
+    out = np.empty((len(points), IN_CHANNELS), np.float32)
+    out[:, :2] = points[:, :2] - centre_xy
+    out[:, 2] = points[:, 2] - floor_z
+    z0, z1 = z_range
+    out[:, 3] = (points[:, 2] - z0) / (z1 - z0) if z1 > z0 else 0.0
+    return out
+
+
+def sample_points(n: int, num_points: int, rng: np.random.Generator) -> np.ndarray:
+    """``num_points`` indices into n points: without repetition when n >= num_points, else all
+    n points (shuffled) and random repeats."""
+    if n >= num_points:
+        return rng.choice(n, num_points, replace=False)
+    return np.concatenate([rng.permutation(n), rng.integers(0, n, num_points - n)])
+
+
+def augment(features: np.ndarray, rng: np.random.Generator, config: TrainConfig) -> np.ndarray:
+    """Rotation about z, isotropic scale and clipped jitter of a (P, 4) block, in place."""
+    xyz = features[:, :3]
+    if config.rotate:
+        a = rng.uniform(0.0, 2 * np.pi)
+        c, s = np.cos(a), np.sin(a)
+        x, y = xyz[:, 0].copy(), xyz[:, 1].copy()
+        xyz[:, 0], xyz[:, 1] = c * x - s * y, s * x + c * y
+    lo, hi = config.scale_range
+    if hi > lo or lo != 1.0:
+        xyz *= rng.uniform(lo, hi)
+    if config.jitter_m > 0:
+        xyz += np.clip(rng.normal(0.0, config.jitter_m, xyz.shape), -config.jitter_clip_m, config.jitter_clip_m)
+    return features
+
+
+@dataclass(eq=False)
+class LabelledCloud:
+    """A training or validation cloud: points, labels (-1 ignored) and per-point loss weights."""
+
+    name: str
+    xyz: np.ndarray
+    labels: np.ndarray
+    confidence: np.ndarray
+
+    @classmethod
+    def from_cloud(cls, cloud, *, name: str, num_classes: int | None = None) -> "LabelledCloud":
+        """From a :class:`~crossdomain.core.pointcloud.PointCloud` with ``labels`` (and optionally
+        ``confidence`` in 0..1; 1 where absent).
+
+        Raises
+        ------
+        ValidationError
+            No ``labels`` field, no labelled point, labels below -1 or not below ``num_classes``,
+            confidence outside 0..1.
+        """
+        if "labels" not in cloud.fields:
+            raise ValidationError(f"{name}: no 'labels' field (it has {sorted(cloud.fields)})")
+        labels = np.asarray(cloud.fields["labels"]).astype(np.int64)
+        if labels.size and labels.min() < -1:
+            raise ValidationError(f"{name}: labels down to {labels.min()}; expected -1 (unlabelled) or a class 0..C-1")
+        if num_classes is not None and labels.size and labels.max() >= num_classes:
+            raise ValidationError(f"{name}: label {labels.max()} outside the {num_classes} classes 0..{num_classes - 1}")
+        if not (labels >= 0).any():
+            raise ValidationError(f"{name}: no labelled point (every label is -1)")
+        conf = cloud.fields.get("confidence")
+        if conf is None:
+            conf = np.ones(len(cloud), np.float32)
+        conf = np.asarray(conf, np.float32)
+        if conf.ndim != 1 or not np.isfinite(conf).all() or (conf.size and (conf.min() < 0 or conf.max() > 1)):
+            raise ValidationError(f"{name}: 'confidence' must be one finite value in 0..1 per point")
+        return cls(name, as_points(cloud.xyz, name=f"{name} xyz"), labels, conf)
+
+
+class TrainingBlocks:
+    """Random training blocks around labelled points of several clouds.
+
+    A block is centred on a labelled point drawn uniformly from all clouds' labelled points, so
+    each cloud counts by its labelled points; ``num_points`` of its points are sampled
+    (:func:`sample_points`) and augmented (:func:`augment`).
+    """
+
+    def __init__(self, clouds: list[LabelledCloud], config: BlockConfig) -> None:
+        self.clouds = clouds
+        self.config = config
+        self.indexes = [CellIndex.build(c.xyz, config.block_size_m / 2) for c in clouds]
+        self.z_ranges = [scene_z_range(c.xyz) for c in clouds]
+        self.labelled = [np.flatnonzero(c.labels >= 0) for c in clouds]
+        self.cumulative = np.cumsum([len(x) for x in self.labelled])
+
+    @property
+    def num_labelled(self) -> int:
+        return int(self.cumulative[-1])
+
+    def class_counts(self, num_classes: int) -> np.ndarray:
+        """(C,) labelled points per class over all clouds."""
+        return sum(np.bincount(c.labels[c.labels >= 0], minlength=num_classes) for c in self.clouds)
+
+    def sample(self, batch_size: int, rng: np.random.Generator,
+               config: TrainConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A batch: features (B, P, 4) float32, labels (B, P) int64 (-1 ignored), confidence (B, P) float32."""
+        P = self.config.num_points
+        feats = np.empty((batch_size, P, IN_CHANNELS), np.float32)
+        labels = np.empty((batch_size, P), np.int64)
+        conf = np.empty((batch_size, P), np.float32)
+        for b in range(batch_size):
+            pick = int(rng.integers(0, self.num_labelled))
+            c = int(np.searchsorted(self.cumulative, pick, "right"))
+            cloud = self.clouds[c]
+            first = pick - (self.cumulative[c - 1] if c else 0)
+            centre = cloud.xyz[self.labelled[c][first], :2]
+            idx = self.indexes[c].square(cloud.xyz, centre, self.config.block_size_m / 2)
+            pts = cloud.xyz[idx]
+            floor_z = float(pts[:, 2].min())
+            take = idx[sample_points(len(idx), P, rng)]
+            feats[b] = augment(block_features(cloud.xyz[take], centre, floor_z, self.z_ranges[c]), rng, config)
+            labels[b] = cloud.labels[take]
+            conf[b] = cloud.confidence[take]
+        return feats, labels, conf
+
+
+@dataclass(eq=False)
+class BlockSubset:
+    """One network input at inference: ``points`` (m,) indices into the cloud (each once) and
+    ``features`` (P, 4), whose first m rows are those points and the rest repeats."""
+
+    points: np.ndarray
+    features: np.ndarray
+
+
+def inference_rows(xyz: np.ndarray, index: CellIndex, config: BlockConfig, z_range: tuple[float, float],
+                   rng: np.random.Generator) -> Iterator[tuple[int, list[BlockSubset]]]:
+    """For each block row i = -1 .. rows - 1: (i, the subsets of the blocks of that row).
+
+    Block (i, j) covers cells i..i+1 and j..j+1; its points are split into ceil(n / P) random
+    subsets of nearly equal size, each padded to P by repeating its own points.
+    """
+    P = config.num_points
+    nx, ny = index.shape
+    for i in range(-1, nx):
+        subsets: list[BlockSubset] = []
+        for j in range(-1, ny):
+            parts = [index.order[slice(*index.span(r, j, j + 1))] for r in (i, i + 1)]
+            idx = np.concatenate(parts)
+            if idx.size == 0:
+                continue
+            pts = xyz[idx]
+            centre = index.origin_xy + (np.array([i, j]) + 1) * index.cell_m
+            floor_z = float(pts[:, 2].min())
+            perm = rng.permutation(idx.size)
+            for chunk in np.array_split(perm, -(-idx.size // P)):
+                take = chunk if chunk.size == P else np.concatenate(
+                    [chunk, chunk[rng.integers(0, chunk.size, P - chunk.size)]])  # unique points first
+                subsets.append(BlockSubset(idx[chunk], block_features(pts[take], centre, floor_z, z_range)))
+        yield i, subsets

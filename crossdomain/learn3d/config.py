@@ -1,0 +1,207 @@
+"""Settings of the 3D network, its blocks and its training (torch-free, serialisable to YAML/JSON).
+
+The defaults are the disaster-site paper's where it gives them (Kim et al., DGPointNet: input
+features x, y, z and the z position normalised over the scene; blocks of 10 x 10 m holding 4,096
+points; k = 20 neighbours in the edge convolutions). Its Figure 4 draws the layers but its text
+gives no sizes, so the layer sizes are those of the two networks it joins: PointNet's
+segmentation network (Qi et al. 2017: T-Nets of 64-128-1024 / 512-256, MLPs 64-64 and
+64-128-1024, head 512-256-128) and DGCNN's (Wang et al. 2019: EdgeConv 64-64, 64-64, 64 on k = 20
+neighbours, a 1024-wide global feature, LeakyReLU 0.2, dropout 0.5).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Mapping
+
+from crossdomain.core.errors import ValidationError
+from crossdomain.core.validation import positive, positive_int
+
+#: Channels of a block's points as the network sees them: x, y relative to the block centre,
+#: z above the block's lowest point (metres) and z normalised to 0..1 over the whole cloud.
+IN_CHANNELS = 4
+
+
+def _sizes(value, *, name: str) -> tuple[int, ...]:
+    sizes = tuple(value)
+    if not sizes:
+        raise ValidationError(f"{name}: expected at least one layer size, got none")
+    for s in sizes:
+        positive_int(s, name=name)
+    return tuple(int(s) for s in sizes)
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Architecture of :class:`~crossdomain.learn3d.net.DGPointNet` (PointNet + DGCNN branches).
+
+    Width is the layer sizes, depth the number of entries; :meth:`scaled` multiplies every
+    width at once.
+
+    Attributes
+    ----------
+    num_classes : C, the per-point outputs.
+    k : neighbours of each point in the edge convolutions (the first on x, y, z, the others on
+        the previous layer's features: the dynamic graph).
+    input_transform, feature_transform : PointNet's T-Nets on x, y, z (3 x 3) and on the
+        first MLP's features.
+    tnet_mlp, tnet_fc : the T-Nets' shared MLP (then max pooling) and fully connected layers.
+    point_mlp1 : PointNet's shared MLP before the feature transform.
+    point_mlp2 : the shared MLP after it; its last width is the global PointNet feature.
+    edge_convs : the MLP of each EdgeConv block, one tuple per block.
+    edge_global : width of DGCNN's global feature (a shared layer on the concatenated
+        EdgeConv outputs, then max pooling).
+    head : the shared MLP on [PointNet local, PointNet global, every EdgeConv output, DGCNN
+        global] per point; then dropout and a linear layer to C scores.
+    dropout : dropout probability before the last layer.
+
+    Examples
+    --------
+    >>> NetConfig(num_classes=5).edge_convs
+    ((64, 64), (64, 64), (64,))
+    >>> NetConfig(num_classes=2).scaled(0.25).point_mlp2
+    (16, 32, 256)
+    """
+
+    num_classes: int = 8
+    k: int = 20
+    input_transform: bool = True
+    feature_transform: bool = True
+    tnet_mlp: tuple[int, ...] = (64, 128, 1024)
+    tnet_fc: tuple[int, ...] = (512, 256)
+    point_mlp1: tuple[int, ...] = (64, 64)
+    point_mlp2: tuple[int, ...] = (64, 128, 1024)
+    edge_convs: tuple[tuple[int, ...], ...] = ((64, 64), (64, 64), (64,))
+    edge_global: int = 1024
+    head: tuple[int, ...] = (512, 256, 128)
+    dropout: float = 0.5
+
+    def __post_init__(self) -> None:
+        if positive_int(self.num_classes, name="num_classes") < 2:
+            raise ValidationError(f"num_classes: expected at least 2, got {self.num_classes}")
+        positive_int(self.k, name="k")
+        for name in ("tnet_mlp", "tnet_fc", "point_mlp1", "point_mlp2", "head"):
+            object.__setattr__(self, name, _sizes(getattr(self, name), name=name))
+        convs = tuple(_sizes(c, name="edge_convs") for c in self.edge_convs)
+        if not convs:
+            raise ValidationError("edge_convs: expected at least one EdgeConv block, got none")
+        object.__setattr__(self, "edge_convs", convs)
+        positive_int(self.edge_global, name="edge_global")
+        if not 0.0 <= float(self.dropout) < 1.0:
+            raise ValidationError(f"dropout: expected a probability in [0, 1), got {self.dropout!r}")
+
+    def scaled(self, width: float) -> "NetConfig":
+        """The same depth with every layer ``width`` times as wide (at least 4 channels)."""
+        w = positive(width, name="width")
+
+        def s(sizes: tuple[int, ...]) -> tuple[int, ...]:
+            return tuple(max(4, int(round(c * w))) for c in sizes)
+
+        return replace(self, tnet_mlp=s(self.tnet_mlp), tnet_fc=s(self.tnet_fc), point_mlp1=s(self.point_mlp1),
+                       point_mlp2=s(self.point_mlp2), edge_convs=tuple(s(c) for c in self.edge_convs),
+                       edge_global=s((self.edge_global,))[0], head=s(self.head))
+
+
+@dataclass(frozen=True)
+class BlockConfig:
+    """How a cloud is cut into the network's inputs (the same for training and inference).
+
+    Attributes
+    ----------
+    block_size_m : side of the square blocks in x, y (all heights); inference lays them on a
+        grid at half this stride, so each point is voted on by up to four blocks.
+    num_points : points per block; a block holding more is split into random subsets of about
+        this size at inference (each point in one subset), one holding fewer is padded by
+        repeating points.
+    """
+
+    block_size_m: float = 10.0
+    num_points: int = 4096
+
+    def __post_init__(self) -> None:
+        positive(self.block_size_m, name="block_size_m")
+        if positive_int(self.num_points, name="num_points") < 2:
+            raise ValidationError(f"num_points: expected at least 2, got {self.num_points}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings of :func:`~crossdomain.learn3d.train.train_network`.
+
+    Attributes
+    ----------
+    net : the architecture (``num_classes`` is set from the class map).
+    blocks : block size and points per block.
+    epochs : passes; each has ``steps_per_epoch`` optimiser steps.
+    steps_per_epoch : None: ceil(labelled points / (batch_size * num_points)), so an epoch
+        sees about as many points as the training clouds hold labels.
+    batch_size : blocks per step, at least 2 (BatchNorm).
+    lr : Adam learning rate (PointNet's 0.001), annealed along a cosine to 1 % at the last step.
+    weight_decay : Adam weight decay (DGCNN's 1e-4).
+    class_balance : weight each class by 1 / ln(1.2 + its share of the labelled points)
+        (ENet's weights, as PointNet++'s ScanNet training uses them).
+    rotate : augmentation: a random rotation about the up axis (z) per block.
+    scale_range : augmentation: a random isotropic scale per block.
+    jitter_m, jitter_clip_m : augmentation: Gaussian noise on each coordinate, clipped
+        (PointNet's 0.01 and 0.05).
+    feature_transform_weight : weight of PointNet's ||I - A A^T||^2 regulariser.
+    seed : seeds the initial weights and every step's sampling, augmentation and dropout
+        (a step's randomness depends only on the seed and the step number, so a resumed run
+        repeats the uninterrupted one).
+    device : ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
+    """
+
+    net: NetConfig = field(default_factory=NetConfig)
+    blocks: BlockConfig = field(default_factory=BlockConfig)
+    epochs: int = 50
+    steps_per_epoch: int | None = None
+    batch_size: int = 8
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    class_balance: bool = True
+    rotate: bool = True
+    scale_range: tuple[float, float] = (0.9, 1.1)
+    jitter_m: float = 0.01
+    jitter_clip_m: float = 0.05
+    feature_transform_weight: float = 0.001
+    seed: int = 0
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        positive_int(self.epochs, name="epochs")
+        if self.steps_per_epoch is not None:
+            positive_int(self.steps_per_epoch, name="steps_per_epoch")
+        if positive_int(self.batch_size, name="batch_size") < 2:
+            raise ValidationError(f"batch_size: expected at least 2 (BatchNorm needs two samples), got {self.batch_size}")
+        positive(self.lr, name="lr")
+        positive(self.weight_decay, name="weight_decay", allow_zero=True)
+        lo, hi = (float(v) for v in self.scale_range)
+        if not 0 < lo <= hi or not math.isfinite(hi):
+            raise ValidationError(f"scale_range: expected 0 < low <= high, got {self.scale_range!r}")
+        object.__setattr__(self, "scale_range", (lo, hi))
+        positive(self.jitter_m, name="jitter_m", allow_zero=True)
+        positive(self.jitter_clip_m, name="jitter_clip_m", allow_zero=True)
+        positive(self.feature_transform_weight, name="feature_transform_weight", allow_zero=True)
+        from crossdomain.segmenters.base import check_device
+        check_device(self.device)
+
+    def to_dict(self) -> dict:
+        from crossdomain.io.config import config_to_dict
+        return config_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> "TrainConfig":
+        from crossdomain.io.config import config_from_dict
+        return config_from_dict(cls, dict(data))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "TrainConfig":
+        from crossdomain.io.config import load_config
+        return load_config(cls, path)
+
+    def save(self, path: str | os.PathLike) -> Path:
+        from crossdomain.io.config import save_config
+        return save_config(self, path)

@@ -1,0 +1,213 @@
+"""DGPointNet: PointNet's shared MLPs with T-Nets and DGCNN's edge convolutions on a dynamic kNN
+graph, in one network of plain torch (no compiled extension), CPU or CUDA.
+
+Imports torch at module import: import it only where torch is wanted (``crossdomain.learn3d``'s
+package namespace does not).
+
+Input (B, N, 4) float32 per block: x, y relative to the block centre, z above the block's floor
+(metres) and z normalised over the scene (:mod:`crossdomain.learn3d.blocks`). Output (B, N, C)
+class scores (logits). Two branches read the same points:
+
+- PointNet (Qi et al. 2017): input T-Net (3 x 3 on x, y, z) -> shared MLP ``point_mlp1`` ->
+  feature T-Net -> shared MLP ``point_mlp2`` -> max pooling: a local feature per point (after the
+  feature transform) and a global feature;
+- DGCNN (Wang et al. 2019): EdgeConv blocks, each on the kNN graph of its own input (x, y, z for
+  the first, the previous block's features after that: the dynamic graph), with edge feature
+  h(x_i, x_j) = MLP([x_j - x_i, x_i]) and max over the k neighbours; the concatenated block
+  outputs -> a shared layer ``edge_global`` -> max pooling: the DGCNN global feature.
+
+The head is a shared MLP on [PointNet local, PointNet global, every EdgeConv output, DGCNN
+global] per point, then dropout and a linear layer to C scores (Figure 4 of the paper: both
+branches' intermediate and global features concatenated into a shared MLP).
+
+Two rearrangements make it cheaper than the reference formulation with identical results
+(same parameters, outputs equal to float rounding; ``benchmarks/learn3d.py`` measures it against
+the reference, kept in :mod:`crossdomain.testing.learn3d`): the first layer of an EdgeConv,
+W [x_j - x_i, x_i], is computed as (W_1 x)_j + ((W_2 - W_1) x)_i once per point instead of once
+per edge (k times fewer multiply-adds), and the head's first layer applies its global-feature
+columns once per block instead of once per point. kNN distances are computed without autograd
+(the graph is not differentiated) one block at a time, so memory is N^2 per block, not B N^2.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from crossdomain.learn3d.config import IN_CHANNELS, NetConfig
+
+
+def knn_indices(x: torch.Tensor, k: int) -> torch.Tensor:
+    """(B, N, k) int64 indices of each point's k nearest points in ``x`` (B, N, C), itself first.
+
+    Squared Euclidean distances over the C channels, computed without autograd, one block at a
+    time; k is clipped to N.
+    """
+    B, N, _ = x.shape
+    k = min(k, N)
+    out = torch.empty((B, N, k), dtype=torch.int64, device=x.device)
+    with torch.no_grad():
+        for b in range(B):
+            p = x[b]
+            sq = (p * p).sum(-1)
+            d = sq[:, None] - 2.0 * (p @ p.T) + sq[None, :]
+            d.diagonal().fill_(-1.0)  # itself first, whatever the rounding
+            out[b] = d.topk(k, dim=-1, largest=False, sorted=True).indices
+    return out
+
+
+def gather_neighbours(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """(B, N, k, C) rows of ``x`` (B, N, C) at ``idx`` (B, N, k)."""
+    B, N, C = x.shape
+    flat = (idx + torch.arange(B, device=x.device).view(B, 1, 1) * N).reshape(-1)
+    return x.reshape(B * N, C)[flat].view(B, N, idx.shape[2], C)
+
+
+class Layer(nn.Module):
+    """Linear (no bias) + BatchNorm + activation on the last axis of (..., C_in) tensors."""
+
+    def __init__(self, c_in: int, c_out: int, *, leaky: bool = False) -> None:
+        super().__init__()
+        self.linear = nn.Linear(c_in, c_out, bias=False)
+        self.bn = nn.BatchNorm1d(c_out)
+        self.act = nn.LeakyReLU(0.2) if leaky else nn.ReLU()
+
+    def post(self, y: torch.Tensor) -> torch.Tensor:
+        """BatchNorm + activation of pre-activations (..., C_out)."""
+        shape = y.shape
+        return self.act(self.bn(y.reshape(-1, shape[-1]))).view(shape)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.post(self.linear(x))
+
+
+def shared_mlp(c_in: int, sizes: tuple[int, ...], *, leaky: bool = False) -> nn.Sequential:
+    layers, c = [], c_in
+    for s in sizes:
+        layers.append(Layer(c, s, leaky=leaky))
+        c = s
+    return nn.Sequential(*layers)
+
+
+class TNet(nn.Module):
+    """PointNet's transform net: (B, N, d) -> (B, d, d), the identity before training."""
+
+    def __init__(self, dim: int, mlp: tuple[int, ...], fc: tuple[int, ...]) -> None:
+        super().__init__()
+        self.dim = dim
+        self.mlp = shared_mlp(dim, mlp)
+        self.fc = shared_mlp(mlp[-1], fc)
+        self.out = nn.Linear(fc[-1], dim * dim)
+        nn.init.zeros_(self.out.weight)
+        with torch.no_grad():
+            self.out.bias.copy_(torch.eye(dim).reshape(-1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        g = self.mlp(x).max(dim=1).values
+        return self.out(self.fc(g)).view(-1, self.dim, self.dim)
+
+
+class EdgeConv(nn.Module):
+    """DGCNN's EdgeConv: max over the k neighbours j of MLP([x_j - x_i, x_i])."""
+
+    def __init__(self, c_in: int, sizes: tuple[int, ...]) -> None:
+        super().__init__()
+        self.first = Layer(2 * c_in, sizes[0], leaky=True)
+        self.rest = shared_mlp(sizes[0], sizes[1:], leaky=True)
+        self.c_in = c_in
+
+    def forward(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        w = self.first.linear.weight
+        w_diff, w_self = w[:, :self.c_in], w[:, self.c_in:]
+        a = x @ w_diff.T                      # W_1 x_j, once per point
+        b = x @ (w_self - w_diff).T           # (W_2 - W_1) x_i
+        e = self.first.post(gather_neighbours(a, idx) + b.unsqueeze(2))
+        return self.rest(e).max(dim=2).values
+
+
+class DGPointNet(nn.Module):
+    """The point network; see the module docstring.
+
+    Parameters
+    ----------
+    config : :class:`~crossdomain.learn3d.config.NetConfig` (its defaults: the published sizes).
+
+    Examples
+    --------
+    >>> net = DGPointNet(NetConfig(num_classes=3, k=4).scaled(0.125)).eval()
+    >>> net(torch.rand(2, 32, 4)).shape
+    torch.Size([2, 32, 3])
+    """
+
+    def __init__(self, config: NetConfig) -> None:
+        super().__init__()
+        self.config = config
+        c = config
+        self.input_tnet = TNet(3, c.tnet_mlp, c.tnet_fc) if c.input_transform else None
+        self.mlp1 = shared_mlp(IN_CHANNELS, c.point_mlp1)
+        self.feature_tnet = TNet(c.point_mlp1[-1], c.tnet_mlp, c.tnet_fc) if c.feature_transform else None
+        self.mlp2 = shared_mlp(c.point_mlp1[-1], c.point_mlp2)
+        edges, c_in = [], IN_CHANNELS
+        for sizes in c.edge_convs:
+            edges.append(EdgeConv(c_in, sizes))
+            c_in = sizes[-1]
+        self.edges = nn.ModuleList(edges)
+        edge_dim = sum(s[-1] for s in c.edge_convs)
+        self.edge_global = Layer(edge_dim, c.edge_global, leaky=True)
+        self.local_dim = c.point_mlp1[-1] + edge_dim
+        self.head_first = Layer(self.local_dim + c.point_mlp2[-1] + c.edge_global, c.head[0])
+        self.head_rest = shared_mlp(c.head[0], c.head[1:])
+        self.dropout = nn.Dropout(c.dropout)
+        self.classifier = nn.Linear(c.head[-1], c.num_classes)
+
+    def features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Per-point local features (B, N, L), per-block global features (B, G) and the feature
+        transform (B, F, F) or None."""
+        B, N, _ = x.shape
+        if self.input_tnet is not None:
+            xyz = x[..., :3] @ self.input_tnet(x[..., :3])
+            pn_in = torch.cat([xyz, x[..., 3:]], dim=-1)
+        else:
+            pn_in = x
+        f = self.mlp1(pn_in)
+        trans = None
+        if self.feature_tnet is not None:
+            trans = self.feature_tnet(f)
+            f = f @ trans
+        pn_global = self.mlp2(f).max(dim=1).values
+        outs, h = [], x
+        for i, edge in enumerate(self.edges):
+            idx = knn_indices(h[..., :3] if i == 0 else h, self.config.k)
+            h = edge(h, idx)
+            outs.append(h)
+        edge_local = torch.cat(outs, dim=-1)
+        edge_global = self.edge_global(edge_local).max(dim=1).values
+        return torch.cat([f, edge_local], dim=-1), torch.cat([pn_global, edge_global], dim=-1), trans
+
+    def head(self, local: torch.Tensor, global_: torch.Tensor) -> torch.Tensor:
+        """(B, N, C) logits from local (B, N, L) and global (B, G) features."""
+        w = self.head_first.linear.weight
+        y = local @ w[:, :self.local_dim].T + (global_ @ w[:, self.local_dim:].T).unsqueeze(1)
+        h = self.head_rest(self.head_first.post(y))
+        return self.classifier(self.dropout(h))
+
+    def forward(self, x: torch.Tensor, *, return_transform: bool = False):
+        """(B, N, 4) -> (B, N, C) logits (and the feature transform when ``return_transform``)."""
+        if x.ndim != 3 or x.shape[-1] != IN_CHANNELS:
+            raise ValueError(f"x: expected shape (B, N, {IN_CHANNELS}), got {tuple(x.shape)}")
+        local, global_, trans = self.features(x)
+        logits = self.head(local, global_)
+        return (logits, trans) if return_transform else logits
+
+
+def transform_regulariser(trans: torch.Tensor | None) -> torch.Tensor | float:
+    """PointNet's ||I - A A^T||_F^2, averaged over the batch (0 without a feature transform)."""
+    if trans is None:
+        return 0.0
+    eye = torch.eye(trans.shape[1], device=trans.device)
+    return ((trans @ trans.transpose(1, 2) - eye) ** 2).sum(dim=(1, 2)).mean()
+
+
+def parameter_count(net: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return sum(p.numel() for p in net.parameters() if p.requires_grad)

@@ -1,0 +1,157 @@
+"""Labelling a whole cloud with a trained network: overlapping blocks, votes averaged per point.
+
+Blocks of ``block_size_m`` lie on a grid of half that stride (:mod:`crossdomain.learn3d.blocks`),
+so a point is seen by four blocks (each block's points split into random subsets of the
+network's ``num_points``). Each point's softmax probabilities are averaged over the blocks that
+saw it: its label is the class of the highest mean probability and its score that mean
+probability. Every point gets a label and a score.
+
+The work streams over block rows: probabilities are kept for the two cell rows under the
+current block row only, so memory beyond the coordinates and the (N,) outputs is bounded by a
+strip of two cell rows, whatever the size of the cloud. (The cloud readers load whole files;
+tile a cloud that does not fit in memory as coordinates and call this per tile with a margin
+of one block.)
+
+:class:`PointLabeller` wraps it as the per-scan semantic labeller that the incremental map
+calls: ``labels = labeller(points)``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from crossdomain.core.validation import as_points, positive_int
+from crossdomain.learn3d.blocks import CellIndex, inference_rows, scene_z_range
+from crossdomain.learn3d.config import BlockConfig
+
+
+@dataclass(eq=False)
+class Prediction:
+    """Per-point result: ``labels`` (N,) int32 in 0..C-1 and ``score`` (N,) float32 in (0, 1],
+    the mean softmax probability of the label over the blocks that saw the point."""
+
+    labels: np.ndarray
+    score: np.ndarray
+
+
+def predict_labels(points: Any, net: Any, *, blocks: BlockConfig, batch_size: int = 8, device: str | None = None,
+                   seed: int = 0, progress: bool = False) -> Prediction:
+    """Label every point with a trained network (see the module docstring).
+
+    Parameters
+    ----------
+    points : (N, 3) float64 coordinates, metres, z up (any frame: survey, scan, map).
+    net : a :class:`~crossdomain.learn3d.net.DGPointNet` (put in eval mode here).
+    blocks : the block settings the network was trained with.
+    batch_size : blocks per forward pass.
+    device : where to run; the network's device when None.
+    seed : seeds the split of large blocks into subsets.
+    progress : tqdm bar over block rows.
+
+    Returns
+    -------
+    Prediction
+
+    Examples
+    --------
+    >>> import torch
+    >>> from crossdomain.learn3d.config import NetConfig
+    >>> from crossdomain.learn3d.net import DGPointNet
+    >>> _ = torch.manual_seed(0)
+    >>> net = DGPointNet(NetConfig(num_classes=3, k=4).scaled(0.125))
+    >>> xyz = np.random.default_rng(0).uniform(0, 20, (500, 3))
+    >>> p = predict_labels(xyz, net, blocks=BlockConfig(block_size_m=10.0, num_points=64))
+    >>> p.labels.shape, p.labels.dtype, bool(((p.score > 0) & (p.score <= 1)).all())
+    ((500,), dtype('int32'), True)
+    """
+    import torch
+    from tqdm.auto import tqdm
+
+    xyz = as_points(points, name="points")
+    positive_int(batch_size, name="batch_size")
+    C = int(net.config.num_classes)
+    N = len(xyz)
+    labels = np.zeros(N, np.int32)
+    score = np.zeros(N, np.float32)
+    if N == 0:
+        return Prediction(labels, score)
+    dev = next(net.parameters()).device if device is None else torch.device(device)
+    net = net.to(dev).eval()
+    index = CellIndex.build(xyz, blocks.block_size_m / 2)
+    rng = np.random.default_rng(seed)
+    z_range = scene_z_range(xyz)
+    pos_of = np.empty(N, np.int64)  # point -> position in cell order
+    pos_of[index.order] = np.arange(N)
+    rows = index.shape[0]
+    # probabilities of cell rows lo..lo+1 (positions [start, stop) in cell order)
+    start, stop = 0, index.row_start(1)
+    acc = np.zeros((stop - start, C), np.float32)
+
+    def finish(a: int, b: int) -> None:  # positions [a, b) have all their votes
+        if b <= a:
+            return
+        part = acc[a - start:b - start]
+        pts = index.order[a:b]
+        labels[pts] = part.argmax(axis=1)
+        votes = part.sum(axis=1)  # each vote's probabilities sum to 1
+        score[pts] = part.max(axis=1) / votes
+
+    with torch.inference_mode():
+        for i, subsets in tqdm(inference_rows(xyz, index, blocks, z_range, rng), total=rows + 1, desc="predicting",
+                               unit="row", disable=not progress, leave=False):
+            # the window holds cell rows i and i + 1
+            for b0 in range(0, len(subsets), batch_size):
+                batch = subsets[b0:b0 + batch_size]
+                x = torch.from_numpy(np.stack([s.features for s in batch])).to(dev)
+                prob = torch.softmax(net(x).float(), dim=-1).cpu().numpy()
+                for s, p in zip(batch, prob):
+                    acc[pos_of[s.points] - start] += p[:len(s.points)]  # a subset holds each point once
+            # cell row i is final; slide the window to rows i + 1, i + 2
+            done = index.row_start(i + 1)
+            finish(start, done)
+            new_stop = index.row_start(i + 3)
+            acc = np.concatenate([acc[done - start:], np.zeros((new_stop - stop, C), np.float32)])
+            start, stop = done, new_stop
+    finish(start, stop)
+    return Prediction(labels, score)
+
+
+class PointLabeller:
+    """A trained 3D network as a per-scan semantic labeller: points in, labels out.
+
+    ``labeller(points) -> labels``: ``points`` (N, 3) float64 metres, z up (a scan in its own
+    frame or in the map's: only relative positions and heights matter), ``labels`` (N,) int32
+    in 0..C-1 of :attr:`class_map`, every point labelled. :meth:`predict` also gives the score.
+    This is the callable the incremental map (``crossdomain.pipelines.incremental``) takes for
+    its per-scan labels: ``map.add_scan(points_in_scan, labeller(points_in_scan), world_from_scan)``.
+
+    Parameters
+    ----------
+    weights : a file written by ``crossdomain train3d`` / :func:`~crossdomain.learn3d.train.train_network`.
+    device : ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
+    batch_size : blocks per forward pass.
+    seed : seeds the split of large blocks into subsets (so a scan always gets the same labels).
+    """
+
+    def __init__(self, weights: str | os.PathLike, *, device: str = "cpu", batch_size: int = 8, seed: int = 0) -> None:
+        from crossdomain.learn3d.weights import load_model
+
+        self.net, self.info = load_model(weights, device=device)
+        self.batch_size = positive_int(batch_size, name="batch_size")
+        self.seed = int(seed)
+
+    @property
+    def class_map(self):
+        return self.info.class_map
+
+    def predict(self, points: Any, *, progress: bool = False) -> Prediction:
+        """Labels and scores of (N, 3) points."""
+        return predict_labels(points, self.net, blocks=self.info.blocks, batch_size=self.batch_size, seed=self.seed,
+                              progress=progress)
+
+    def __call__(self, points: Any) -> np.ndarray:
+        return self.predict(points).labels

@@ -1,0 +1,306 @@
+"""Training the 3D network on labelled clouds (transferred labels: -1 ignored, confidence-weighted).
+
+Each step draws ``batch_size`` blocks around random labelled points
+(:class:`~crossdomain.learn3d.blocks.TrainingBlocks`), augments them (rotation about z, scale,
+jitter) and minimises the cross-entropy of each point weighted by its ``confidence`` and by its
+class's balancing weight, over the points whose label is not -1, plus PointNet's feature
+transform regulariser. Adam, learning rate annealed along a cosine. After each epoch the
+validation clouds are labelled exactly as :func:`~crossdomain.learn3d.predict.predict_labels`
+labels them and their mIoU is computed.
+
+Every step's randomness (blocks, augmentation, dropout) is seeded by (seed, step), and a
+checkpoint written atomically after every epoch holds the parameters, the optimiser state and
+the step: a run resumed from it makes the same next step as the uninterrupted run.
+
+Outputs: the weights file (:mod:`crossdomain.learn3d.weights`; the best epoch by validation
+mIoU, else the last), ``OUT.ckpt.pt`` (the checkpoint) and ``OUT.history.json`` (configuration
+and per-epoch loss and mIoU).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from crossdomain.core.classmap import ClassMap
+from crossdomain.core.errors import FileFormatError, ValidationError
+from crossdomain.core.pointcloud import PointCloud
+from crossdomain.io.atomic import write_atomic
+from crossdomain.learn3d.blocks import LabelledCloud, TrainingBlocks
+from crossdomain.learn3d.config import TrainConfig
+from crossdomain.learn3d.weights import ModelInfo, class_map_dict, read_torch_file, weights_payload
+
+CHECKPOINT_FORMAT = "crossdomain.learn3d.checkpoint"
+#: TrainConfig fields that may change when a run is resumed.
+RESUMABLE_CHANGES = ("epochs", "device")
+
+
+@dataclass(frozen=True)
+class EpochStats:
+    """One epoch: mean training loss, validation mIoU (NaN without validation clouds), seconds."""
+
+    epoch: int
+    train_loss: float
+    val_miou: float
+    seconds: float
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """Where the model went and how training went (``step_losses``: one per step of this call)."""
+
+    weights_path: Path
+    checkpoint_path: Path
+    history_path: Path
+    class_map: ClassMap
+    epochs: list[EpochStats]
+    step_losses: list[float]
+    best_epoch: int
+
+
+def checkpoint_path(out: str | os.PathLike) -> Path:
+    """``model.pt`` -> ``model.ckpt.pt``."""
+    out = Path(out)
+    return out.with_name(out.stem + ".ckpt.pt")
+
+
+def class_weights(counts: np.ndarray) -> np.ndarray:
+    """ENet's balancing weights 1 / ln(1.2 + share) per class, float32.
+
+    Examples
+    --------
+    >>> [round(float(w), 3) for w in class_weights(np.array([90, 10]))]
+    [1.348, 3.811]
+    """
+    share = counts / max(counts.sum(), 1)
+    return (1.0 / np.log(1.2 + share)).astype(np.float32)
+
+
+def labelled_clouds(clouds: Sequence[PointCloud | str | os.PathLike], *, what: str,
+                    num_classes: int | None = None) -> list[LabelledCloud]:
+    """Clouds (or cloud files) with ``labels`` as :class:`LabelledCloud` objects."""
+    from crossdomain.io import read_cloud
+
+    out = []
+    for k, c in enumerate(clouds):
+        name = f"{what} cloud {k}" if isinstance(c, PointCloud) else str(c)
+        cloud = c if isinstance(c, PointCloud) else read_cloud(c)
+        out.append(LabelledCloud.from_cloud(cloud, name=name, num_classes=num_classes))
+    return out
+
+
+def _lr(config: TrainConfig, step: int, total: int) -> float:
+    return config.lr * (0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * min(step, total) / max(total, 1))))
+
+
+def _comparable(config_dict: dict) -> dict:
+    return {k: v for k, v in config_dict.items() if k not in RESUMABLE_CHANGES}
+
+
+def validation_miou(net: Any, clouds: Sequence[LabelledCloud], *, config: TrainConfig, num_classes: int) -> float:
+    """mIoU of the network's labels on the labelled points of ``clouds`` (all clouds pooled)."""
+    from crossdomain.learn3d.predict import predict_labels
+    from crossdomain.metrics import segmentation_scores
+
+    preds, truths = [], []
+    for c in clouds:
+        preds.append(predict_labels(c.xyz, net, blocks=config.blocks, batch_size=config.batch_size, seed=config.seed).labels)
+        truths.append(c.labels)
+    return float(segmentation_scores(np.concatenate(preds), np.concatenate(truths), num_classes=num_classes)["miou"])
+
+
+def train_network(train: Sequence[PointCloud | str | os.PathLike], out_path: str | os.PathLike, *,
+                  class_map: ClassMap | None = None, config: TrainConfig = TrainConfig(),
+                  val: Sequence[PointCloud | str | os.PathLike] = (), resume: bool = False,
+                  init: str | os.PathLike | None = None, progress: bool = True,
+                  on_epoch: Callable[[EpochStats], None] | None = None) -> TrainResult:
+    """Train a DGPointNet on labelled clouds (see the module docstring).
+
+    Parameters
+    ----------
+    train : clouds or cloud files with ``labels`` (int, -1 unlabelled) and optionally
+        ``confidence`` (0..1); our LAS/PLY outputs of ``crossdomain transfer`` as they are.
+    out_path : the ``.pt`` weights file to write.
+    class_map : the classes; when None, ``"0" .. "C-1"`` for the labels found (or the class map
+        of ``init``).
+    config : training settings (``config.net.num_classes`` is replaced by the class count).
+    val : clouds with ``labels`` scored after each epoch.
+    resume : continue from ``OUT.ckpt.pt`` when it exists (same settings except ``epochs`` and
+        ``device``).
+    init : start from the parameters (and the architecture and blocks) of a weights file with
+        the same classes.
+    progress : tqdm bar per epoch.
+    on_epoch : called with each epoch's :class:`EpochStats`.
+
+    Raises
+    ------
+    ValidationError
+        A cloud without labels or with labels outside the class map, a folder at ``out_path``,
+        a checkpoint of other settings, an ``init`` file of another class count.
+    FileFormatError
+        An ``init`` file or checkpoint that is not ours or does not fit.
+
+    Examples
+    --------
+    Two classes split by height, a few steps of a narrow network:
+
+    >>> import tempfile
+    >>> from crossdomain.learn3d.config import BlockConfig, NetConfig
+    >>> xyz = np.random.default_rng(0).uniform(0, 10, (2000, 3))
+    >>> cloud = PointCloud(xyz, {"labels": (xyz[:, 2] > 5).astype(np.int32)})
+    >>> cfg = TrainConfig(net=NetConfig(k=8).scaled(0.125), blocks=BlockConfig(num_points=128), epochs=1,
+    ...                   steps_per_epoch=3, batch_size=2)
+    >>> r = train_network([cloud], Path(tempfile.mkdtemp()) / "m.pt", config=cfg, progress=False)
+    >>> r.weights_path.name, r.checkpoint_path.name, len(r.step_losses), r.class_map.names
+    ('m.pt', 'm.ckpt.pt', 3, ('0', '1'))
+    """
+    import torch
+    import torch.nn.functional as F
+    from tqdm.auto import tqdm
+
+    from crossdomain.learn3d.net import DGPointNet, transform_regulariser
+    from crossdomain.learn3d.weights import load_model, save_weights
+    from crossdomain.segmenters._torch import torch_device
+
+    out = Path(out_path)
+    if out.suffix != ".pt":
+        raise ValidationError(f"out_path: expected a .pt file name, got {out}")
+    if out.is_dir():
+        raise ValidationError(f"out_path: {out} is a folder")
+    if not out.parent.is_dir():
+        raise FileNotFoundError(f"{out.parent}: no such folder for the output")
+    if not train:
+        raise ValidationError("train: expected at least one labelled cloud, got none")
+    device = torch_device(config.device)
+
+    init_net = init_info = None
+    if init is not None:
+        init_net, init_info = load_model(init)
+        class_map = class_map or init_info.class_map
+    clouds = labelled_clouds(train, what="training", num_classes=None if class_map is None else len(class_map))
+    if class_map is None:
+        C = max(2, max(int(c.labels.max()) for c in clouds) + 1)
+        class_map = ClassMap(tuple(str(i) for i in range(C)))
+    C = len(class_map)
+    if C < 2:
+        raise ValidationError(f"class_map: expected at least 2 classes, got {list(class_map.names)}")
+    if init_info is not None:
+        if init_info.net.num_classes != C:
+            raise ValidationError(f"init: {init} has {init_info.net.num_classes} classes {list(init_info.class_map.names)}, "
+                                  f"the training data {C} {list(class_map.names)}")
+        config = replace(config, net=init_info.net, blocks=init_info.blocks)
+    config = replace(config, net=replace(config.net, num_classes=C))
+    val_clouds = labelled_clouds(val, what="validation", num_classes=C)
+    sampler = TrainingBlocks(clouds, config.blocks)
+    weights_c = class_weights(sampler.class_counts(C)) if config.class_balance else np.ones(C, np.float32)
+    steps = config.steps_per_epoch or max(1, math.ceil(sampler.num_labelled / (config.batch_size * config.blocks.num_points)))
+    total = steps * config.epochs
+
+    torch.manual_seed(config.seed)
+    net = DGPointNet(config.net)
+    if init_net is not None:
+        net.load_state_dict(init_net.state_dict())
+    net = net.to(device)
+    optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    info = ModelInfo(config.net, config.blocks, class_map)
+    ckpt_path, hist_path = checkpoint_path(out), out.with_name(out.stem + ".history.json")
+    history: list[EpochStats] = []
+    step, best_miou, best_epoch = 0, -math.inf, 0
+    if resume and ckpt_path.exists():
+        step, best_miou, best_epoch, history = _restore(ckpt_path, net, optimiser, config=config, class_map=class_map)
+    w_class = torch.from_numpy(weights_c).to(device)
+    devices = [device.index or 0] if device.type == "cuda" else []
+    step_losses: list[float] = []
+
+    for epoch in range(len(history) + 1, config.epochs + 1):
+        t0 = time.perf_counter()
+        net.train()
+        losses = []
+        bar = tqdm(range(steps), desc=f"epoch {epoch}/{config.epochs}", unit="step", disable=not progress, leave=False)
+        for _ in bar:
+            rng = np.random.default_rng([config.seed, step])
+            feats, labels, conf = sampler.sample(config.batch_size, rng, config)
+            x = torch.from_numpy(feats).to(device)
+            y = torch.from_numpy(labels).to(device)
+            valid = y >= 0
+            w = torch.from_numpy(conf).to(device) * w_class[y.clamp(min=0)] * valid
+            for group in optimiser.param_groups:
+                group["lr"] = _lr(config, step, total)
+            with torch.random.fork_rng(devices=devices):
+                torch.manual_seed(config.seed * 1_000_003 + step)
+                logits, trans = net(x, return_transform=True)
+            ce = F.cross_entropy(logits.reshape(-1, C), y.clamp(min=0).reshape(-1), reduction="none")
+            loss = (ce * w.reshape(-1)).sum() / w.sum().clamp_min(1e-12)
+            loss = loss + config.feature_transform_weight * transform_regulariser(trans)
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            optimiser.step()
+            step += 1
+            losses.append(float(loss.detach()))
+            bar.set_postfix(loss=f"{losses[-1]:.4f}")
+        step_losses.extend(losses)
+        miou = validation_miou(net, val_clouds, config=config, num_classes=C) if val_clouds else float("nan")
+        stats = EpochStats(epoch, float(np.mean(losses)), miou, time.perf_counter() - t0)
+        history.append(stats)
+        score = -1.0 if math.isnan(miou) else miou
+        if not val_clouds or score >= best_miou:
+            best_miou, best_epoch = score, epoch
+            save_weights(out, net, replace(info, meta={"epoch": epoch, "step": step, "val_miou": None if math.isnan(miou) else miou,
+                                                       "train_clouds": [c.name for c in clouds]}))
+        _save_checkpoint(ckpt_path, net, optimiser, info=info, config=config, step=step, history=history,
+                         best=(best_miou, best_epoch))
+        record = {"config": config.to_dict(), "classes": list(class_map.names), "steps_per_epoch": steps,
+                  "train_clouds": [c.name for c in clouds], "val_clouds": [c.name for c in val_clouds],
+                  "labelled_points": sampler.num_labelled, "best_epoch": best_epoch,
+                  "epochs": [{"epoch": h.epoch, "train_loss": h.train_loss, "seconds": h.seconds,
+                              "val_miou": None if math.isnan(h.val_miou) else h.val_miou} for h in history]}
+        text = json.dumps(record, indent=2, allow_nan=False)
+        write_atomic(hist_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+        if on_epoch is not None:
+            on_epoch(stats)
+    if not out.exists():
+        raise ValidationError(f"resume: {ckpt_path} already holds all {config.epochs} epochs but {out} is missing; "
+                              "raise --epochs or train anew")
+    return TrainResult(out, ckpt_path, hist_path, class_map, history, step_losses, best_epoch)
+
+
+def _save_checkpoint(path: Path, net: Any, optimiser: Any, *, info: ModelInfo, config: TrainConfig, step: int,
+                     history: list[EpochStats], best: tuple[float, int]) -> None:
+    import torch
+
+    payload = weights_payload(net, info)
+    payload.update({"format": CHECKPOINT_FORMAT, "optimizer": optimiser.state_dict(), "step": step,
+                    "config": config.to_dict(), "best_miou": float(best[0]), "best_epoch": int(best[1]),
+                    "history": [[h.epoch, h.train_loss, h.val_miou, h.seconds] for h in history]})
+    write_atomic(path, lambda tmp: torch.save(payload, tmp))
+
+
+def _restore(path: Path, net: Any, optimiser: Any, *, config: TrainConfig,
+             class_map: ClassMap) -> tuple[int, float, int, list[EpochStats]]:
+    from crossdomain.learn3d.weights import load_state
+
+    data = read_torch_file(path, what="checkpoint")
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise FileFormatError(f"{path}: not a crossdomain 3D training checkpoint")
+    saved, asked = _comparable(data.get("config", {})), _comparable(config.to_dict())
+    if saved != asked:
+        keys = sorted(k for k in set(saved) | set(asked) if saved.get(k) != asked.get(k))
+        raise ValidationError(f"resume: {path} was written with other settings ({', '.join(keys)} differ); "
+                              "train anew or use the same settings")
+    if data.get("class_map", {}).get("names") != class_map_dict(class_map)["names"]:
+        raise ValidationError(f"resume: {path} has classes {data.get('class_map', {}).get('names')}, "
+                              f"this run {list(class_map.names)}")
+    load_state(net, data.get("state_dict"), path=path)
+    try:
+        optimiser.load_state_dict(data["optimizer"])
+        history = [EpochStats(int(e), float(l), float(m), float(s)) for e, l, m, s in data["history"]]
+        return int(data["step"]), float(data["best_miou"]), int(data["best_epoch"]), history
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FileFormatError(f"{path}: damaged checkpoint ({exc})") from None
