@@ -23,6 +23,8 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "demo": ("crossdomain.cli.demo", "demo", "The bridge workflow end to end on a built-in synthetic bridge."),
     "transfer": ("crossdomain.cli.transfer", "transfer", "Label a cloud from segmented photos by multi-view voting."),
     "prelabel-rgbd": ("crossdomain.cli.prelabel", "prelabel", "Pre-label every frame of an RGB-D dataset with GPCP."),
+    "train3d": ("crossdomain.cli.learn3d", "train3d", "Train the 3D point network (DGPointNet) on labelled clouds."),
+    "predict3d": ("crossdomain.cli.learn3d", "predict3d", "Label every point of a cloud with a trained 3D point network."),
 }
 
 

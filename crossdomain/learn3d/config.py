@@ -148,6 +148,11 @@ class TrainConfig:
     jitter_m, jitter_clip_m : augmentation: Gaussian noise on each coordinate, clipped
         (PointNet's 0.01 and 0.05).
     feature_transform_weight : weight of PointNet's ||I - A A^T||^2 regulariser.
+    precise_bn_batches : after each epoch, BatchNorm's running statistics are recomputed as
+        plain averages over this many training batches with the epoch's final weights ("precise
+        BN", Wu & Johnson 2021), so that validation and the saved model see the statistics of
+        the weights they use rather than an average lagging behind training; 0 keeps PyTorch's
+        running averages.
     seed : seeds the initial weights and every step's sampling, augmentation and dropout
         (a step's randomness depends only on the seed and the step number, so a resumed run
         repeats the uninterrupted one).
@@ -167,6 +172,7 @@ class TrainConfig:
     jitter_m: float = 0.01
     jitter_clip_m: float = 0.05
     feature_transform_weight: float = 0.001
+    precise_bn_batches: int = 8
     seed: int = 0
     device: str = "cpu"
 
@@ -185,6 +191,7 @@ class TrainConfig:
         positive(self.jitter_m, name="jitter_m", allow_zero=True)
         positive(self.jitter_clip_m, name="jitter_clip_m", allow_zero=True)
         positive(self.feature_transform_weight, name="feature_transform_weight", allow_zero=True)
+        positive_int(self.precise_bn_batches, name="precise_bn_batches", allow_zero=True)
         from crossdomain.segmenters.base import check_device
         check_device(self.device)
 

@@ -83,6 +83,54 @@ def class_weights(counts: np.ndarray) -> np.ndarray:
     return (1.0 / np.log(1.2 + share)).astype(np.float32)
 
 
+def point_loss(logits: Any, labels: Any, confidence: Any, class_weight: Any) -> Any:
+    """Weighted mean cross-entropy: sum_i w_i CE_i / sum_i w_i with w_i = confidence_i *
+    class_weight[label_i], and w_i = 0 where label_i is -1.
+
+    Parameters
+    ----------
+    logits : (B, N, C) tensor; labels : (B, N) int64, -1 ignored; confidence : (B, N) float;
+    class_weight : (C,) float.
+
+    Examples
+    --------
+    >>> import torch
+    >>> logits = torch.tensor([[[2.0, 0.0], [0.0, 2.0], [5.0, -5.0]]])
+    >>> loss = point_loss(logits, torch.tensor([[0, 0, -1]]), torch.tensor([[1.0, 0.5, 1.0]]), torch.ones(2))
+    >>> round(float(loss), 4)  # (1 * 0.1269 + 0.5 * 2.1269) / 1.5
+    0.7936
+    """
+    import torch.nn.functional as F
+
+    C = logits.shape[-1]
+    valid = labels >= 0
+    safe = labels.clamp(min=0)
+    w = confidence * class_weight[safe] * valid
+    ce = F.cross_entropy(logits.reshape(-1, C), safe.reshape(-1), reduction="none")
+    return (ce * w.reshape(-1)).sum() / w.sum().clamp_min(1e-12)
+
+
+def precise_batchnorm(net: Any, sampler: TrainingBlocks, config: TrainConfig, *, rng: np.random.Generator,
+                      device: Any) -> None:
+    """Replace every BatchNorm's running mean and variance by their averages over
+    ``config.precise_bn_batches`` training batches (forward passes in training mode, no
+    gradients, parameters unchanged)."""
+    import torch
+
+    bns = [m for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    saved = [m.momentum for m in bns]
+    for m in bns:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative average
+    net.train()
+    with torch.no_grad():
+        for _ in range(config.precise_bn_batches):
+            feats, _, _ = sampler.sample(config.batch_size, rng, config)
+            net(torch.from_numpy(feats).to(device))
+    for m, mom in zip(bns, saved):
+        m.momentum = mom
+
+
 def labelled_clouds(clouds: Sequence[PointCloud | str | os.PathLike], *, what: str,
                     num_classes: int | None = None) -> list[LabelledCloud]:
     """Clouds (or cloud files) with ``labels`` as :class:`LabelledCloud` objects."""
@@ -162,7 +210,6 @@ def train_network(train: Sequence[PointCloud | str | os.PathLike], out_path: str
     ('m.pt', 'm.ckpt.pt', 3, ('0', '1'))
     """
     import torch
-    import torch.nn.functional as F
     from tqdm.auto import tqdm
 
     from crossdomain.learn3d.net import DGPointNet, transform_regulariser
@@ -229,15 +276,12 @@ def train_network(train: Sequence[PointCloud | str | os.PathLike], out_path: str
             feats, labels, conf = sampler.sample(config.batch_size, rng, config)
             x = torch.from_numpy(feats).to(device)
             y = torch.from_numpy(labels).to(device)
-            valid = y >= 0
-            w = torch.from_numpy(conf).to(device) * w_class[y.clamp(min=0)] * valid
             for group in optimiser.param_groups:
                 group["lr"] = _lr(config, step, total)
             with torch.random.fork_rng(devices=devices):
                 torch.manual_seed(config.seed * 1_000_003 + step)
                 logits, trans = net(x, return_transform=True)
-            ce = F.cross_entropy(logits.reshape(-1, C), y.clamp(min=0).reshape(-1), reduction="none")
-            loss = (ce * w.reshape(-1)).sum() / w.sum().clamp_min(1e-12)
+            loss = point_loss(logits, y, torch.from_numpy(conf).to(device), w_class)
             loss = loss + config.feature_transform_weight * transform_regulariser(trans)
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
@@ -246,6 +290,10 @@ def train_network(train: Sequence[PointCloud | str | os.PathLike], out_path: str
             losses.append(float(loss.detach()))
             bar.set_postfix(loss=f"{losses[-1]:.4f}")
         step_losses.extend(losses)
+        if config.precise_bn_batches:
+            with torch.random.fork_rng(devices=devices):
+                torch.manual_seed(config.seed * 1_000_003 + step)
+                precise_batchnorm(net, sampler, config, rng=np.random.default_rng([config.seed, step, 1]), device=device)
         miou = validation_miou(net, val_clouds, config=config, num_classes=C) if val_clouds else float("nan")
         stats = EpochStats(epoch, float(np.mean(losses)), miou, time.perf_counter() - t0)
         history.append(stats)

@@ -1,0 +1,110 @@
+"""``crossdomain train3d`` and ``crossdomain predict3d``: the 3D network on labelled clouds."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import click
+
+from crossdomain.cli.options import parse_classes
+
+
+@click.command("train3d")
+@click.argument("clouds", nargs=-1, required=True, type=click.Path())
+@click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False),
+              help="Weights file to write (.pt); OUT.ckpt.pt and OUT.history.json go beside it.")
+@click.option("--val", "val_clouds", multiple=True, type=click.Path(), help="Validation cloud with labels (repeatable): mIoU per epoch.")
+@click.option("--classes", default=None, help="Class names: a JSON/YAML file or 'background,deck,...' [default: 0..C-1].")
+@click.option("--config", "config_path", default=None, type=click.Path(), help="Training config (YAML/JSON, TrainConfig fields); options below override it.")
+@click.option("--epochs", type=int, default=None, help="Epochs [default: 50].")
+@click.option("--steps-per-epoch", type=int, default=None, help="Steps per epoch [default: labelled points / (batch * points)].")
+@click.option("--batch-size", type=int, default=None, help="Blocks per step [default: 8].")
+@click.option("--points", "num_points", type=int, default=None, help="Points per block [default: 4096].")
+@click.option("--block-size", "block_size_m", type=float, default=None, help="Block side in metres [default: 10].")
+@click.option("--width", type=float, default=None, help="Multiply every layer width (0.25: a quarter of the paper's sizes).")
+@click.option("--k", type=int, default=None, help="Neighbours of the edge convolutions [default: 20].")
+@click.option("--lr", type=float, default=None, help="Adam learning rate [default: 0.001].")
+@click.option("--seed", type=int, default=None, help="Seed of the weights and of every step [default: 0].")
+@click.option("--init", "init_path", default=None, type=click.Path(), help="Start from a weights file of the same classes.")
+@click.option("--resume/--no-resume", default=False, show_default=True, help="Continue from OUT.ckpt.pt when it exists.")
+@click.option("--device", default=None, help="cpu, cuda or cuda:N [default: cpu].")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="A progress bar per epoch.")
+def train3d(clouds, out_path, val_clouds, classes, config_path, epochs, steps_per_epoch, batch_size, num_points,
+            block_size_m, width, k, lr, seed, init_path, resume, device, progress) -> None:
+    """Train the 3D network (DGPointNet: PointNet + DGCNN) on labelled CLOUDS, e.g. the outputs
+    of 'crossdomain transfer': their 'labels' (-1 = unlabelled, ignored) and 'confidence'
+    (weights the loss). Prints the loss and validation mIoU of each epoch.
+
+    Example: crossdomain train3d labelled_a.las labelled_b.las --val labelled_c.las --out model.pt
+    """
+    from dataclasses import replace
+
+    from crossdomain.learn3d.config import TrainConfig
+    from crossdomain.learn3d.train import train_network
+
+    config = TrainConfig.load(config_path) if config_path else TrainConfig()
+    top = {k_: v for k_, v in {"epochs": epochs, "steps_per_epoch": steps_per_epoch, "batch_size": batch_size, "lr": lr,
+                               "seed": seed, "device": device}.items() if v is not None}
+    blocks = {k_: v for k_, v in {"num_points": num_points, "block_size_m": block_size_m}.items() if v is not None}
+    net = config.net if k is None else replace(config.net, k=k)
+    if width is not None:
+        net = net.scaled(width)
+    config = replace(config, **top, net=net, blocks=replace(config.blocks, **blocks))
+    epochs_total = config.epochs
+
+    def report(stats) -> None:
+        miou = "n/a" if math.isnan(stats.val_miou) else f"{stats.val_miou:.4f}"
+        click.echo(f"epoch {stats.epoch}/{epochs_total}  loss {stats.train_loss:.4f}  val mIoU {miou}  ({stats.seconds:.1f} s)")
+
+    result = train_network(list(clouds), out_path, class_map=parse_classes(classes), config=config, val=list(val_clouds),
+                           resume=resume, init=init_path, progress=progress, on_epoch=report)
+    click.echo(f"wrote {result.weights_path} (epoch {result.best_epoch}), {result.checkpoint_path}, {result.history_path}")
+
+
+@click.command("predict3d")
+@click.argument("cloud_path", metavar="CLOUD", type=click.Path())
+@click.option("--model", "model_path", required=True, type=click.Path(), help="Weights file written by 'crossdomain train3d'.")
+@click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False), help="Labelled cloud to write (.ply/.las/...).")
+@click.option("--batch-size", default=8, show_default=True, type=int, help="Blocks per forward pass.")
+@click.option("--truth-field", default=None, help="Field of CLOUD with ground-truth labels: prints OA and mIoU.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the split of large blocks.")
+@click.option("--device", default="cpu", show_default=True, help="cpu, cuda or cuda:N.")
+@click.option("--progress/--no-progress", default=True, show_default=True)
+def predict3d(cloud_path, model_path, out_path, batch_size, truth_field, seed, device, progress) -> None:
+    """Label every point of CLOUD with a trained 3D network: overlapping blocks, votes averaged.
+
+    The output holds every input point and field, with 'labels' (the network's class; the
+    input's labels, if any, kept as 'labels_input') and 'score' (mean probability of that class
+    over the blocks that saw the point).
+
+    Example: crossdomain predict3d scan.laz --model model.pt --out labelled.ply
+    """
+    from crossdomain.core.errors import ValidationError
+    from crossdomain.io import read_cloud, write_cloud
+    from crossdomain.learn3d.predict import predict_labels
+    from crossdomain.learn3d.weights import load_model
+
+    out = Path(out_path)
+    if not out.parent.is_dir():
+        raise ValidationError(f"--out: folder {out.parent} does not exist")
+    from crossdomain.io.clouds import cloud_format
+    cloud_format(out)
+    net, info = load_model(model_path, device=device)
+    cloud = read_cloud(cloud_path)
+    if truth_field is not None and truth_field not in cloud.fields:
+        raise ValidationError(f"--truth-field: {cloud_path} has no field {truth_field!r} (it has {sorted(cloud.fields)})")
+    pred = predict_labels(cloud.xyz, net, blocks=info.blocks, batch_size=batch_size, seed=seed, progress=progress)
+    if "labels" in cloud.fields:
+        cloud.set_field("labels_input", cloud.fields["labels"])
+    cloud.set_field("labels", pred.labels)
+    cloud.set_field("score", pred.score)
+    write_cloud(cloud, out, class_map=info.class_map)
+    counts = ", ".join(f"{name} {int((pred.labels == c).sum()):,}" for c, name in enumerate(info.class_map.names))
+    click.echo(f"{out}: {len(cloud):,} points labelled ({counts}); mean score {float(pred.score.mean()) if len(cloud) else 0:.3f}")
+    if truth_field is not None:
+        from crossdomain.metrics import segmentation_scores
+
+        truth = cloud.fields[truth_field].astype("int64")
+        m = segmentation_scores(pred.labels, truth, num_classes=len(info.class_map), class_names=info.class_map.names)
+        click.echo(f"against {truth_field}: OA {m['oa']:.4f}  mIoU {m['miou']:.4f}")
