@@ -103,7 +103,7 @@ class TNet(nn.Module):
             self.out.bias.copy_(torch.eye(dim).reshape(-1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        g = self.mlp(x).max(dim=1).values
+        g = self.mlp(x).amax(dim=1)
         return self.out(self.fc(g)).view(-1, self.dim, self.dim)
 
 
@@ -122,7 +122,7 @@ class EdgeConv(nn.Module):
         a = x @ w_diff.T                      # W_1 x_j, once per point
         b = x @ (w_self - w_diff).T           # (W_2 - W_1) x_i
         e = self.first.post(gather_neighbours(a, idx) + b.unsqueeze(2))
-        return self.rest(e).max(dim=2).values
+        return self.rest(e).amax(dim=2)
 
 
 class DGPointNet(nn.Module):
@@ -174,14 +174,14 @@ class DGPointNet(nn.Module):
         if self.feature_tnet is not None:
             trans = self.feature_tnet(f)
             f = f @ trans
-        pn_global = self.mlp2(f).max(dim=1).values
+        pn_global = self.mlp2(f).amax(dim=1)
         outs, h = [], x
         for i, edge in enumerate(self.edges):
             idx = knn_indices(h[..., :3] if i == 0 else h, self.config.k)
             h = edge(h, idx)
             outs.append(h)
         edge_local = torch.cat(outs, dim=-1)
-        edge_global = self.edge_global(edge_local).max(dim=1).values
+        edge_global = self.edge_global(edge_local).amax(dim=1)
         return torch.cat([f, edge_local], dim=-1), torch.cat([pn_global, edge_global], dim=-1), trans
 
     def head(self, local: torch.Tensor, global_: torch.Tensor) -> torch.Tensor:
