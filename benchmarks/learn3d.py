@@ -1,0 +1,206 @@
+"""Benchmark: the 3D network's training and inference speed, and what it learns from transferred labels.
+
+    python benchmarks/learn3d.py [--points 1000000] [--train-steps 3] [--width 1.0] [--device cpu]
+                                 [--bridge-steps 300] [--skip-speed] [--skip-bridge]
+
+1. Speed, on a synthetic survey of ``--points`` points (ground, walls, columns, vegetation at UTM
+   coordinates), the paper's network (``--width 1``: NetConfig defaults, 4,096 points per
+   10 x 10 m block, k = 20, batch 8):
+   - training: points per second through forward + backward + Adam step of sampled blocks,
+     ours against the reference formulation (:mod:`crossdomain.testing.learn3d`: EdgeConv on
+     concatenated [x_j - x_i, x_i] edge features, kNN with autograd, the head on the repeated
+     global feature, as the PointNet / DGCNN reference code does it) on the same batches;
+   - inference: points per second of :func:`~crossdomain.learn3d.predict.predict_labels` over
+     the whole cloud (every point voted on by four blocks), and ours against the reference on
+     one batch of blocks.
+2. Label transfer closing the loop, on the synthetic bridge of the demo: the pixel classifier
+   trained on two photos segments all photos, labels are transferred and refined (region
+   growing, filtering), and a network is trained on those labels only (``confidence`` weighting
+   the loss, unlabelled points ignored) for ``--bridge-steps`` steps; it then labels every
+   point. mIoU (the four bridge classes) against the ground truth that no step saw: the labels
+   transfer gave (projected, refined) and the network's, on the same bridge and on a second
+   bridge (another seed) that no photo saw.
+
+Prints the figures and the ratios (> 1: ours faster); the checks it prints must hold.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+
+def survey(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """n points: half ground, a quarter wall, columns and vegetation; labels 0..3; UTM-sized."""
+    rng = np.random.default_rng(seed)
+    s = np.sqrt(n / 1e6)
+    n_ground, n_wall, n_col = n // 2, n // 4, n // 8
+    n_veg = n - n_ground - n_wall - n_col
+    ground = np.c_[rng.uniform(0, 100 * s, n_ground), rng.uniform(0, 50 * s, n_ground), rng.normal(0, 0.02, n_ground)]
+    wall = np.c_[rng.uniform(0, 100 * s, n_wall), rng.normal(20 * s, 0.01, n_wall), rng.uniform(0, 8, n_wall)]
+    theta = rng.uniform(0, 2 * np.pi, n_col)
+    cx = 20 * s + 20 * s * rng.integers(0, 4, n_col)
+    col = np.c_[cx + 0.5 * np.cos(theta), 35 * s + 0.5 * np.sin(theta), rng.uniform(0, 6, n_col)]
+    centres = rng.uniform([0, 0, 1], [100 * s, 50 * s, 3], size=(max(1, n_veg // 5_000), 3))
+    veg = centres[rng.integers(0, len(centres), n_veg)] + rng.normal(0, [1.0, 1.0, 0.6], (n_veg, 3))
+    xyz = np.concatenate([ground, wall, col, veg]) + np.array([455_000.0, 5_400_000.0, 500.0])
+    labels = np.repeat(np.arange(4, dtype=np.int32), [n_ground, n_wall, n_col, n_veg])
+    order = rng.permutation(n)
+    return xyz[order], labels[order]
+
+
+def speed(args) -> None:
+    import torch
+
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.learn3d.blocks import LabelledCloud, TrainingBlocks
+    from crossdomain.learn3d.config import NetConfig, TrainConfig
+    from crossdomain.learn3d.net import DGPointNet, parameter_count
+    from crossdomain.learn3d.predict import predict_labels
+    from crossdomain.learn3d.train import point_loss
+    from crossdomain.testing.learn3d import forward_reference
+
+    device = torch.device(args.device)
+    xyz, labels = survey(args.points)
+    config = TrainConfig(net=NetConfig(num_classes=4).scaled(args.width), device=args.device)
+    torch.manual_seed(0)
+    net = DGPointNet(config.net).to(device)
+    print(f"survey: {len(xyz):,} points; network width {args.width:g}: {parameter_count(net):,} parameters, "
+          f"{config.blocks.num_points} points per {config.blocks.block_size_m:g} m block, k = {config.net.k}, "
+          f"batch {config.batch_size}, device {args.device}, torch threads {torch.get_num_threads()}")
+    sampler = TrainingBlocks([LabelledCloud.from_cloud(PointCloud(xyz, {"labels": labels}), name="survey")], config.blocks)
+    batches = [sampler.sample(config.batch_size, np.random.default_rng([0, i]), config) for i in range(args.train_steps + 1)]
+    w_class = torch.ones(4, device=device)
+
+    def train_steps(forward) -> float:
+        opt = torch.optim.Adam(net.parameters(), lr=1e-4)
+        net.train()
+        t = None
+        for i, (f, lab, conf) in enumerate(batches):
+            if i == 1:  # the first step warms up
+                if device.type == "cuda":
+                    torch.cuda.synchronize()
+                t = time.perf_counter()
+            x = torch.from_numpy(f).to(device)
+            loss = point_loss(forward(x), torch.from_numpy(lab).to(device), torch.from_numpy(conf).to(device), w_class)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        return (time.perf_counter() - t) / args.train_steps
+
+    state = {k: v.clone() for k, v in net.state_dict().items()}
+    ours = train_steps(net)
+    net.load_state_dict(state)
+    ref = train_steps(lambda x: forward_reference(net, x))
+    net.load_state_dict(state)
+    pts = config.batch_size * config.blocks.num_points
+    print(f"training step ({pts:,} points): ours {ours:.2f} s = {pts / ours:,.0f} points/s; "
+          f"reference formulation {ref:.2f} s = {pts / ref:,.0f} points/s; ratio {ref / ours:.2f}")
+
+    net.eval()
+    x = torch.from_numpy(batches[0][0]).to(device)
+    with torch.inference_mode():
+        times = {}
+        for name, fn in (("ours", net), ("reference", lambda v: forward_reference(net, v))):
+            fn(x)
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            t = time.perf_counter()
+            out = fn(x)
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            times[name] = (time.perf_counter() - t, out)
+        same = torch.allclose(times["ours"][1], times["reference"][1], atol=1e-3)
+    print(f"inference batch ({pts:,} points): ours {times['ours'][0]:.2f} s, reference {times['reference'][0]:.2f} s, "
+          f"ratio {times['reference'][0] / times['ours'][0]:.2f}; same outputs: {same}")
+    assert same
+    t = time.perf_counter()
+    pred = predict_labels(xyz, net, blocks=config.blocks, batch_size=config.batch_size, progress=args.progress)
+    dt = time.perf_counter() - t
+    print(f"predict_labels over the whole survey: {dt:.1f} s = {len(xyz) / dt:,.0f} points/s "
+          f"(each point in 4 blocks); every point labelled: {bool((pred.labels >= 0).all())}")
+    assert (pred.labels >= 0).all()
+
+
+def bridge(args) -> None:
+    import tempfile
+    from pathlib import Path
+
+    from tqdm.auto import tqdm
+
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.learn3d.config import BlockConfig, NetConfig, TrainConfig
+    from crossdomain.learn3d.predict import PointLabeller
+    from crossdomain.learn3d.train import train_network
+    from crossdomain.metrics import segmentation_scores
+    from crossdomain.pipelines.bridge import refine_labels
+    from crossdomain.pipelines.demo import DemoConfig
+    from crossdomain.segmenters.pixel_rf import train_pixel_classifier
+    from crossdomain.synthetic.bridge import make_bridge_scene
+    from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
+
+    demo = DemoConfig()
+    t0 = time.perf_counter()
+    scene = make_bridge_scene(demo.scene)
+    cloud, cm, views = scene.cloud, scene.class_map, scene.views
+    truth = cloud.fields["labels"].astype(np.int64)
+    seg = train_pixel_classifier([views[i].image for i in demo.train_views], [views[i].mask for i in demo.train_views],
+                                 class_map=cm, n_estimators=demo.rf_estimators, seed=demo.scene.seed)
+    masks = {v.name: seg.segment(v.image).label_image() for v in tqdm(views, desc="segmenting", disable=not args.progress)}
+    tr = transfer_labels(cloud, views, PrecomputedSegmentations(cm, masks), config=demo.bridge.transfer, progress=False)
+    projected = tr.cloud.fields["labels"]
+    refined = refine_labels(tr.cloud, cm, config=demo.bridge, labels=projected).labels
+    print(f"bridge: {len(cloud):,} points, {len(views)} photos; transfer + refinement {time.perf_counter() - t0:.0f} s; "
+          f"labelled by transfer: {np.mean(projected >= 0):.1%} projected, {np.mean(refined >= 0):.1%} refined")
+    conf = np.where(refined == projected, tr.cloud.fields["confidence"], 0.5).astype(np.float32)
+    train_cloud = PointCloud(cloud.xyz, {"labels": refined, "confidence": np.clip(conf, 0, 1)})
+    cfg = TrainConfig(net=NetConfig().scaled(args.bridge_width), blocks=BlockConfig(num_points=args.bridge_points),
+                      epochs=1, steps_per_epoch=args.bridge_steps, batch_size=8, device=args.device)
+    out = Path(tempfile.mkdtemp()) / "bridge.pt"
+    t = time.perf_counter()
+    train_network([train_cloud], out, class_map=cm, config=cfg, progress=args.progress)
+    print(f"network (width {args.bridge_width:g}, {args.bridge_points} points per block) trained on the refined "
+          f"transferred labels for {args.bridge_steps} steps: {time.perf_counter() - t:.0f} s")
+    labeller = PointLabeller(out, device=args.device)
+    other = make_bridge_scene(type(demo.scene)(**{**demo.scene.__dict__, "seed": 1}))
+    components = list(range(1, len(cm)))
+
+    def miou(labels, truth_) -> str:
+        s = segmentation_scores(labels, truth_, num_classes=len(cm), class_names=cm.names, mean_over=components)
+        per = " ".join(f"{cm.names[c]} {s['per_class'][cm.names[c]]['iou']:.3f}" for c in components)
+        return f"mIoU {s['miou']:.3f} ({per}), OA {s['oa']:.3f}"
+
+    net_labels = labeller(cloud.xyz)
+    print(f"  transfer, projected (unseen points unlabelled): {miou(projected, truth)}")
+    print(f"  transfer, refined:                               {miou(refined, truth)}")
+    print(f"  network, every point of the same bridge:         {miou(net_labels, truth)}")
+    print(f"  network, a second bridge no photo saw (seed 1):  {miou(labeller(other.cloud.xyz), other.cloud.fields['labels'])}")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--points", type=int, default=1_000_000)
+    p.add_argument("--train-steps", type=int, default=3)
+    p.add_argument("--width", type=float, default=1.0)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--bridge-steps", type=int, default=300)
+    p.add_argument("--bridge-width", type=float, default=0.25)
+    p.add_argument("--bridge-points", type=int, default=2048)
+    p.add_argument("--skip-speed", action="store_true")
+    p.add_argument("--skip-bridge", action="store_true")
+    p.add_argument("--progress", action="store_true")
+    args = p.parse_args()
+    print(f"cores: {os.cpu_count()}")
+    if not args.skip_speed:
+        speed(args)
+    if not args.skip_bridge:
+        bridge(args)
+
+
+if __name__ == "__main__":
+    main()
