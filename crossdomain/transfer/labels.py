@@ -12,7 +12,7 @@ import numpy as np
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.transfer.visibility import PointSpacing, point_spacing, view_votes
-from crossdomain.transfer.votes import VoteTable
+from crossdomain.transfer.votes import VoteTable, view_fingerprint
 
 
 @dataclass(frozen=True)
@@ -28,7 +28,8 @@ class TransferConfig:
     weighting : ``"uniform"`` (one vote per view) or ``"confidence"`` (the segmenter's).
     incidence_weighting : down-weight grazing views by ``|cos(incidence)|`` (needs ``normals``).
     distance_scale_m : down-weight far views by ``1 / (1 + (depth / scale)^2)``; None = off.
-    min_votes : total vote weight a point needs for a label.
+    min_votes : number of views that must vote for a class at a point before it gets a label
+        (a count of views under either weighting, so one confident view labels a point).
     min_agreement : share of the votes the winner needs, in [0, 1].
     instance_min_iou : overlap two views' instances of one class need to be merged into one
         object (instance segmenters only; :mod:`crossdomain.transfer.instances`).
@@ -41,7 +42,7 @@ class TransferConfig:
     weighting: str = "uniform"
     incidence_weighting: bool = False
     distance_scale_m: float | None = None
-    min_votes: float = 1.0
+    min_votes: int = 1
     min_agreement: float = 0.5
     instance_min_iou: float = 0.25
 
@@ -52,6 +53,8 @@ class TransferConfig:
             raise ValidationError(f"radius_px: expected >= 0 or None, got {self.radius_px}")
         if not 0 <= self.min_agreement <= 1:
             raise ValidationError(f"min_agreement: expected a value in [0, 1], got {self.min_agreement}")
+        if isinstance(self.min_votes, bool) or float(self.min_votes) != int(self.min_votes) or self.min_votes < 1:
+            raise ValidationError(f"min_votes: expected a whole number of views >= 1, got {self.min_votes}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -119,12 +122,17 @@ def _image_source(images: Any) -> Callable[[Any], tuple[np.ndarray | None, Path 
 def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Iterable[Any], segmenter: Any,
                      images: Any, *, config: TransferConfig = TransferConfig(), normals: np.ndarray | None = None,
                      spacing: PointSpacing | None = None, progress: bool = True,
-                     instances: list | None = None) -> list[ViewReport]:
+                     instances: list | None = None,
+                     on_view: Callable[[Any, np.ndarray | None, np.ndarray], None] | None = None) -> list[ViewReport]:
     """Segment each view's photo and add its votes to ``table`` (in place).
 
     Views whose names ``table.views_done`` already lists are skipped, so a saved table resumes
-    where it stopped. When ``instances`` is a list, the instance masks of each segmentation are
-    lifted to the points too and appended to it (see :mod:`crossdomain.transfer.instances`).
+    where it stopped; the table is checked first (:meth:`VoteTable.check`: same cloud, class
+    names and, for the views it holds, the same camera and pose) and a mismatch is an error.
+    When ``instances`` is a list, the instance masks of each segmentation are lifted to the
+    points too and appended to it (see :mod:`crossdomain.transfer.instances`).
+    ``on_view(view, image_rgb, labels)`` is called for each view segmented (``image_rgb`` is None
+    for precomputed segmentations), e.g. to keep thumbnails of the photos and masks.
 
     ``views`` are objects with ``name``, ``camera`` and ``cam_from_world`` (``crossdomain.io.cameras.RigView``,
     synthetic views, ...). ``images`` is a folder holding ``view.name`` files or a mapping from
@@ -134,15 +142,21 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
 
     if table.num_classes != len(segmenter.class_map):
         raise ValidationError(f"segmenter: {len(segmenter.class_map)} classes, the vote table has {table.num_classes}")
+    views = list(views)
+    table.bind(points_in_world, segmenter.class_map)
+    table.check(views=views)
     if config.radius_px is None and spacing is None:
         spacing = point_spacing(points_in_world)
     precomputed = isinstance(segmenter, PrecomputedSegmentations)
     load = None if precomputed else _image_source(images)
+    if not precomputed and not isinstance(images, Mapping) and hasattr(segmenter, "mask_paths"):
+        segmenter.mask_paths([Path(images) / v.name for v in views])  # one mask per photo, before any work
     views = [v for v in views if v.name not in table.views_done]
     reports = []
     from tqdm.auto import tqdm
 
     for view in tqdm(views, desc="views", unit="view", disable=not progress):
+        image = None
         if precomputed:
             seg = segmenter.for_view(view.name)
             view.camera.check_image(seg.label_image(), name=f"segmentation of view {view.name!r}")
@@ -160,6 +174,8 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
         if labels.size and (labels.max() >= table.num_classes or labels.min() < -1):
             raise ValidationError(f"segmenter: labels {labels.min()}..{labels.max()} for view {view.name!r} lie outside "
                                   f"its class map (-1..{table.num_classes - 1})")
+        if on_view is not None:
+            on_view(view, image, labels)
         vv = view_votes(view.camera, view.cam_from_world, points_in_world, labels,
                         seg.confidence_image() if config.weighting == "confidence" else None,
                         radius_px=config.radius_px, spacing=spacing, max_radius_px=config.max_radius_px,
@@ -169,6 +185,7 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
             warnings.warn(f"view {view.name!r} sees no point of the cloud: check its pose and camera", stacklevel=2)
         table.add(vv.point_index, vv.labels, vv.weights)
         table.views_done.append(view.name)
+        table.view_fingerprints[view.name] = view_fingerprint(view)
         if instances is not None and seg.instances:
             from crossdomain.transfer.instances import lift_instances
             instances.append(lift_instances(view, seg, points_in_world, radius_px=vv.radius_px, normals=normals,
@@ -177,9 +194,22 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
     return reports
 
 
+def resolve_cloud(cloud: PointCloud, table: VoteTable, *, config: TransferConfig = TransferConfig()) -> PointCloud:
+    """A copy of ``cloud`` with the fields ``labels``, ``confidence``, ``votes`` and ``views`` of
+    ``table`` resolved under ``config``'s thresholds (see :func:`transfer_labels`)."""
+    res = table.resolve(min_votes=config.min_votes, min_agreement=config.min_agreement)
+    out = cloud.copy()
+    out.set_field("labels", res.labels)
+    out.set_field("confidence", res.confidence)
+    out.set_field("votes", res.votes)
+    out.set_field("views", res.views)
+    return out
+
+
 def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, images: Any = None,
                     config: TransferConfig = TransferConfig(), table: VoteTable | None = None,
-                    progress: bool = True) -> TransferResult:
+                    progress: bool = True,
+                    on_view: Callable[[Any, np.ndarray | None, np.ndarray], None] | None = None) -> TransferResult:
     """Label a cloud from segmented photos by multi-view majority voting.
 
     Parameters
@@ -191,7 +221,9 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     images : folder with one file per ``view.name``, or a mapping name -> RGB array (not needed
         with precomputed segmentations).
     config : TransferConfig.
-    table : a saved :class:`VoteTable` to resume from (its votes are kept and added to).
+    table : a saved :class:`VoteTable` to resume from (its votes are kept and added to); it must
+        be of this cloud, class map and, for the views it holds, these cameras and poses.
+    on_view : called as ``on_view(view, image_rgb, labels)`` after each view is segmented.
 
     Returns
     -------
@@ -202,18 +234,11 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     """
     if table is None:
         table = VoteTable(len(cloud), len(segmenter.class_map))
-    elif table.num_points != len(cloud):
-        raise ValidationError(f"table: holds {table.num_points:,} points, the cloud {len(cloud):,}")
     normals = cloud.fields.get("normals")
     lifted: list = []
     reports = accumulate_views(table, cloud.xyz, views, segmenter, images, config=config, normals=normals,
-                               progress=progress, instances=lifted)
-    res = table.resolve(min_votes=config.min_votes, min_agreement=config.min_agreement)
-    out = cloud.copy()
-    out.set_field("labels", res.labels)
-    out.set_field("confidence", res.confidence)
-    out.set_field("votes", res.votes)
-    out.set_field("views", res.views)
+                               progress=progress, instances=lifted, on_view=on_view)
+    out = resolve_cloud(cloud, table, config=config)
     if lifted:
         from crossdomain.transfer.instances import merge_lifted
         out.set_field("instance", merge_lifted(len(cloud), lifted, min_iou=config.instance_min_iou).instance)
