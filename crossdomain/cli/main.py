@@ -25,6 +25,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "prelabel-rgbd": ("crossdomain.cli.prelabel", "prelabel", "Pre-label every frame of an RGB-D dataset with GPCP."),
     "incremental": ("crossdomain.cli.incremental", "incremental", "Object instances scan by scan over registered, labelled scans."),
     "report": ("crossdomain.cli.report", "report", "One HTML page for a run: 3D viewer, scores, pictures."),
+    "lanes": ("crossdomain.cli.lanes", "lanes", "Lane markings of a road cloud from its lidar intensity."),
     "train3d": ("crossdomain.cli.learn3d", "train3d", "Train the 3D point network (DGPointNet) on labelled clouds."),
     "predict3d": ("crossdomain.cli.learn3d", "predict3d", "Label every point of a cloud with a trained 3D point network."),
 }
