@@ -40,6 +40,9 @@ def train3d(clouds, out_path, val_clouds, classes, config_path, epochs, steps_pe
     """
     from dataclasses import replace
 
+    from crossdomain.segmenters._torch import require_torch
+
+    require_torch("crossdomain train3d")
     from crossdomain.learn3d.config import TrainConfig
     from crossdomain.learn3d.train import train_network
 
@@ -82,6 +85,9 @@ def predict3d(cloud_path, model_path, out_path, batch_size, truth_field, seed, d
     """
     from crossdomain.core.errors import ValidationError
     from crossdomain.io import read_cloud, write_cloud
+    from crossdomain.segmenters._torch import require_torch
+
+    require_torch("crossdomain predict3d")
     from crossdomain.learn3d.predict import predict_labels
     from crossdomain.learn3d.weights import load_model
 

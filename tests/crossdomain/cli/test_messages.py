@@ -176,3 +176,17 @@ def test_a_text_file_as_weights_says_what_was_expected(survey, capsys):
     assert line.startswith(f"crossdomain: error: {weights}: not a torch weights file; expected a PyTorch state dict "
                            "saved with torch.save")
     assert "weights_only" not in line and "(101)" not in line
+
+
+@pytest.mark.parametrize("command", ["train3d", "predict3d"])
+def test_without_torch_the_3d_network_commands_name_the_extra(tmp_path, capsys, monkeypatch, command):
+    monkeypatch.setitem(sys.modules, "torch", None)
+    monkeypatch.setitem(sys.modules, "torchvision", None)
+    (tmp_path / "c.ply").write_text("")
+    args = [command, str(tmp_path / "c.ply"), "--out", str(tmp_path / "m.pt")]
+    if command == "predict3d":
+        args += ["--model", str(tmp_path / "m.pt")]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"crossdomain: error: crossdomain {command} needs PyTorch and torchvision (torch is not installed): "
+                   "pip install 'crossdomain[torch]'")
