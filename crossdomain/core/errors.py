@@ -22,3 +22,7 @@ class FileFormatError(CrossdomainError, ValueError):
 
 class UnsupportedFormatError(CrossdomainError, ValueError):
     """A file extension or model kind that the toolkit does not handle."""
+
+
+class MissingDependencyError(CrossdomainError, ImportError):
+    """An optional library (an install extra) that a requested feature needs is not installed."""

@@ -1,6 +1,6 @@
 """2D segmenters: a protocol, a registry of SPEC strings, and the implementations.
 
-``get_segmenter("masks:DIR" | "torchvision:NAME:WEIGHTS" | "pixel-rf:FILE" | "python:mod:fn")``
+``get_segmenter("masks:DIR" | "torchvision:NAME:WEIGHTS" | "hf:DIR" | "sam:DIR" | "pixel-rf:FILE" | "python:mod:fn")``
 returns an object with ``class_map``, ``segment(image_rgb)``, ``segment_batch(images)`` and
 ``segment_file(path)``. Names are loaded lazily: importing this package loads neither torch nor
 scikit-learn.
@@ -35,6 +35,11 @@ _EXPORTS = {
     "SEMANTIC_MODELS": "crossdomain.segmenters.torchvision_models",
     "MaskRCNNSegmenter": "crossdomain.segmenters.maskrcnn",
     "INSTANCE_MODELS": "crossdomain.segmenters.maskrcnn",
+    "HFSemanticSegmenter": "crossdomain.segmenters.hf",
+    "HFMaskSegmenter": "crossdomain.segmenters.hf",
+    "SAMSegmenter": "crossdomain.segmenters.sam",
+    "SAMConfig": "crossdomain.segmenters.sam",
+    "Prompts": "crossdomain.segmenters.sam",
     "TrainConfig": "crossdomain.segmenters.training",
     "TrainResult": "crossdomain.segmenters.training",
     "finetune": "crossdomain.segmenters.training",

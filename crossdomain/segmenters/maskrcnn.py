@@ -121,34 +121,9 @@ class MaskRCNNSegmenter(BaseSegmenter):
             return list(self.model(tensors))
 
     def _to_segmentation(self, result: dict[str, Any], shape: tuple[int, int]) -> Segmentation:
-        import torch
-        import torch.nn.functional as F
-
-        H, W = shape
         keep = result["scores"] >= self.score_threshold
-        scores = result["scores"][keep]
-        labels = result["labels"][keep]
-        probs = result["masks"][keep]                      # (N, 1, h, w) mask probabilities
-        order = torch.argsort(scores)                       # ascending: the best writes last
-        label_image = np.zeros((H, W), dtype=np.int32)
-        confidence = np.zeros((H, W), dtype=np.float32)
-        background_evidence = np.zeros((H, W), dtype=np.float32)
-        instances: list[InstanceMask] = []
-        for i in order.tolist():
-            p = probs[i:i + 1]
-            if p.shape[-2:] != (H, W):
-                p = F.interpolate(p, size=(H, W), mode="bilinear", align_corners=False)
-            p = p[0, 0].float().cpu().numpy()
-            score = float(scores[i])
-            mask = p >= self.mask_threshold
-            label_image[mask] = int(labels[i])
-            confidence[mask] = score
-            np.maximum(background_evidence, score * p, out=background_evidence)
-            instances.append(InstanceMask(mask=mask, label=int(labels[i]), score=score))
-        uncovered = label_image == 0
-        confidence[uncovered] = 1.0 - np.clip(background_evidence[uncovered], 0.0, 1.0)
-        instances.reverse()                                 # highest score first
-        return Segmentation(labels=label_image, confidence=confidence, instances=instances)
+        return instances_to_segmentation(result["scores"][keep], result["labels"][keep], result["masks"][keep], shape,
+                                         mask_threshold=self.mask_threshold)
 
     def _segment(self, image_rgb: np.ndarray) -> Segmentation:
         return self._to_segmentation(self._forward([image_rgb])[0], image_rgb.shape[:2])
@@ -159,3 +134,46 @@ class MaskRCNNSegmenter(BaseSegmenter):
             return []
         return [check_segmentation(self._to_segmentation(r, im.shape[:2]), self.class_map, shape=im.shape[:2], source=self.name)
                 for r, im in zip(self._forward(images), images)]
+
+
+def instances_to_segmentation(scores: Any, labels: Any, mask_probs: Any, shape: tuple[int, int], *,
+                              mask_threshold: float = 0.5) -> Segmentation:
+    """Per-pixel labels and instances of kept detections, by the rule of the module docstring.
+
+    Parameters
+    ----------
+    scores : (N,) torch tensor of detector scores in [0, 1].
+    labels : (N,) torch integer tensor of class labels (1..C-1).
+    mask_probs : (N, 1, h, w) torch tensor of mask probabilities, resized here to ``shape``.
+    shape : (H, W) of the photo.
+    mask_threshold : mask probability at which a pixel belongs to an instance.
+
+    Returns
+    -------
+    Segmentation with ``labels`` (H, W) int32, ``confidence`` (H, W) float32 and the instances,
+    highest score first.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    H, W = shape
+    order = torch.argsort(scores)                       # ascending: the best writes last
+    label_image = np.zeros((H, W), dtype=np.int32)
+    confidence = np.zeros((H, W), dtype=np.float32)
+    background_evidence = np.zeros((H, W), dtype=np.float32)
+    instances: list[InstanceMask] = []
+    for i in order.tolist():
+        p = mask_probs[i:i + 1]
+        if p.shape[-2:] != (H, W):
+            p = F.interpolate(p, size=(H, W), mode="bilinear", align_corners=False)
+        p = p[0, 0].float().cpu().numpy()
+        score = float(scores[i])
+        mask = p >= mask_threshold
+        label_image[mask] = int(labels[i])
+        confidence[mask] = score
+        np.maximum(background_evidence, score * p, out=background_evidence)
+        instances.append(InstanceMask(mask=mask, label=int(labels[i]), score=score))
+    uncovered = label_image == 0
+    confidence[uncovered] = 1.0 - np.clip(background_evidence[uncovered], 0.0, 1.0)
+    instances.reverse()                                 # highest score first
+    return Segmentation(labels=label_image, confidence=confidence, instances=instances)

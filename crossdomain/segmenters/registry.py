@@ -8,6 +8,10 @@ SPEC                                   segmenter
 ``torchvision:NAME:pretrained``        ... with torchvision's weights (downloads on this request)
 ``torchvision:NAME:random``            ... untrained (tests only)
 ``pixel-rf:MODEL_FILE``                a pixel random forest saved by ``PixelRFSegmenter.save``
+``hf:DIR``                             a transformers model saved with ``save_pretrained``
+                                       (SegFormer, UperNet, DPT, Mask2Former, OneFormer, ...)
+``sam:DIR``                            SAM / SAM 2 saved with ``save_pretrained``, prompted by
+                                       labelled seeds (needs ``class_map``)
 ``python:module:callable``             a Python callable or segmenter object (``module`` may be
                                        a ``path/file.py``)
 =====================================  =====================================================
@@ -77,8 +81,8 @@ def list_segmenters() -> dict[str, str]:
 
     Examples
     --------
-    >>> sorted(list_segmenters())[:4]
-    ['masks', 'pixel-rf', 'python', 'torchvision']
+    >>> sorted(list_segmenters())
+    ['hf', 'masks', 'pixel-rf', 'python', 'sam', 'torchvision']
     """
     return {k: _REGISTRY[k].help for k in sorted(_REGISTRY)}
 
@@ -102,7 +106,7 @@ def get_segmenter(spec: str, *, device: str = "cpu", class_map: ClassMap | None 
         name -> target name), classes of the same name map onto each other, the rest becomes
         background (see :class:`~crossdomain.segmenters.classes.ClassRemap`).
     remap : see ``remap_to``.
-    tiling : tiling rule for the segmenters that tile (torchvision semantic, pixel-rf).
+    tiling : tiling rule for the segmenters that tile (torchvision and hf semantic, pixel-rf).
 
     Raises
     ------
@@ -114,10 +118,10 @@ def get_segmenter(spec: str, *, device: str = "cpu", class_map: ClassMap | None 
 
     Examples
     --------
-    >>> get_segmenter("sam:vit_h")
+    >>> get_segmenter("segformer:b0")
     Traceback (most recent call last):
     ...
-    crossdomain.core.errors.ValidationError: segmenter spec 'sam:vit_h': unknown kind 'sam'; expected KIND:ARGUMENT with KIND one of ...
+    crossdomain.core.errors.ValidationError: segmenter spec 'segformer:b0': unknown kind 'segformer'; expected KIND:ARGUMENT with KIND one of ...
     """
     if not isinstance(spec, str):
         raise ValidationError(f"segmenter spec: expected a string KIND:ARGUMENT, got {type(spec).__name__}")
@@ -191,3 +195,20 @@ def _python(arg: str, *, device: str, class_map: ClassMap | None, tiling: Tiling
     from crossdomain.segmenters.callable import import_object, segmenter_from_object
 
     return segmenter_from_object(import_object(arg), class_map=class_map, name=f"python:{arg}")
+
+
+@register_segmenter("hf", help="hf:DIR - a transformers model saved with save_pretrained (SegFormer, UperNet, DPT, Mask2Former, OneFormer, ...)")
+def _hf(arg: str, *, device: str, class_map: ClassMap | None, tiling: Tiling | None) -> Segmenter:
+    from crossdomain.segmenters.hf import hf_segmenter
+
+    return hf_segmenter(arg, class_map=class_map, device=device, tiling=tiling)
+
+
+@register_segmenter("sam", help="sam:DIR - SAM / SAM 2 saved with save_pretrained, prompted by labelled seeds (needs the classes)")
+def _sam(arg: str, *, device: str, class_map: ClassMap | None, tiling: Tiling | None) -> Segmenter:
+    from crossdomain.segmenters.sam import SAMSegmenter
+
+    if class_map is None:
+        raise ValidationError(f"class_map: sam:{arg}: SAM has no classes of its own; give the classes its seeds' labels "
+                              "stand for (CLI: --classes)")
+    return SAMSegmenter(arg, class_map=class_map, device=device)
