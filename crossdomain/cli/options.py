@@ -38,6 +38,29 @@ def parse_classes(value: str | None) -> ClassMap | None:
     return ClassMap(tuple(names))
 
 
+def parse_remap(value: str | None) -> dict[str, str] | None:
+    """``--remap``: a JSON/YAML file mapping the segmenter's class names to names of ``--classes``
+    (``{"wall": "abutment", "building": "abutment"}``)."""
+    if value is None:
+        return None
+    p = Path(value)
+    if not p.is_file():
+        raise FileNotFoundError(f"--remap: {p}: no such file")
+    text = p.read_text(encoding="utf-8")
+    try:
+        if p.suffix.lower() == ".json":
+            doc = json.loads(text)
+        else:
+            import yaml
+            doc = yaml.safe_load(text)
+    except Exception as exc:  # json.JSONDecodeError, yaml.YAMLError
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValidationError(f"--remap: {p}: not valid JSON/YAML ({first})") from None
+    if not isinstance(doc, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in doc.items()):
+        raise ValidationError(f"--remap: {p}: expected a mapping of model class name -> your class name, got {type(doc).__name__}")
+    return doc
+
+
 def read_views(rig: str):
     """``--rig``: a rig file (JSON/YAML) or a COLMAP sparse model folder -> list of views."""
     from crossdomain.io.cameras import read_rig
@@ -47,3 +70,21 @@ def read_views(rig: str):
     if p.is_dir():  # read_colmap names the missing files of a folder that is no model
         return read_colmap(p)
     return list(read_rig(p).views)
+
+
+def seeded(segmenter, cloud, seed_field: str | None, instance_field: str | None, grid: int, *, config, cloud_path: str):
+    """A ``sam:`` segmenter prompted per view by the ``--seeds`` (and ``--seed-instances``) fields of the cloud."""
+    from dataclasses import replace
+
+    from crossdomain.segmenters.sam import SAMSegmenter
+    from crossdomain.transfer.prompts import SeededSegmenter
+
+    if seed_field is None:
+        raise ValidationError("--seeds: sam: segmenters need a field of --cloud with a few labelled points (class ids, -1 = not labelled)")
+    for option, name in (("--seeds", seed_field), ("--seed-instances", instance_field)):
+        if name is not None and name not in cloud.fields:
+            raise ValidationError(f"{option}: {cloud_path} has no field {name!r} (it has {sorted(cloud.fields)})")
+    if isinstance(segmenter, SAMSegmenter) and grid:
+        segmenter.config = replace(segmenter.config, grid_points_per_side=int(grid))
+    return SeededSegmenter(segmenter, cloud.xyz, cloud.fields[seed_field],
+                           instance_ids=None if instance_field is None else cloud.fields[instance_field], config=config)

@@ -7,12 +7,13 @@ from pathlib import Path
 
 import click
 
-from crossdomain.cli.options import parse_classes, read_views
+from crossdomain.cli.options import parse_classes, parse_remap, read_views
 
 SPEC_HELP = (
     "Segmenter SPEC: masks:DIR (one mask PNG per photo, same file stem, pixel value = class id), "
     "torchvision:NAME[:WEIGHTS_FILE|pretrained] (e.g. torchvision:deeplabv3_resnet50:weights.pt), "
-    "pixel-rf:MODEL_FILE (a trained pixel classifier), python:MODULE:CALLABLE."
+    "pixel-rf:MODEL_FILE (a trained pixel classifier), hf:DIR (a transformers model saved with save_pretrained), "
+    "sam:DIR (SAM prompted by --seeds), python:MODULE:CALLABLE."
 )
 
 
@@ -22,7 +23,12 @@ SPEC_HELP = (
 @click.option("--images", "images_dir", required=True, type=click.Path(), help="Folder holding the rig's photos.")
 @click.option("--segmenter", "spec", required=True, help=SPEC_HELP)
 @click.option("--out", "out_path", required=True, type=click.Path(), help="Labelled cloud to write (.las/.laz/.ply/...).")
-@click.option("--classes", default=None, help="Class names: a JSON/YAML file or 'background,deck,...' (masks: and python: SPECs).")
+@click.option("--classes", default=None, help="Class names: a JSON/YAML file or 'background,deck,...' (masks:, python:, sam: SPECs; with --remap, the target classes).")
+@click.option("--remap", "remap_path", default=None, type=click.Path(),
+              help="JSON/YAML file mapping the segmenter's class names onto --classes (e.g. wall: abutment); unmapped classes become background.")
+@click.option("--seeds", "seed_field", default=None, help="Field of --cloud with a few labelled points (class ids of --classes, -1 = not labelled): the prompts of sam: SPECs.")
+@click.option("--seed-instances", "instance_field", default=None, help="Field of --cloud with instance ids (-1 = none): box prompts for sam: SPECs.")
+@click.option("--sam-grid", type=int, default=0, show_default=True, help="sam: prompt an N x N point grid (0 = prompt the seeds); seeds classify the masks.")
 @click.option("--refine/--no-refine", default=False, show_default=True,
               help="Region growing + quantile filtering after voting (the bridge workflow).")
 @click.option("--config", "config_path", default=None, type=click.Path(), help="Bridge pipeline config (YAML/JSON) for --refine.")
@@ -34,8 +40,8 @@ SPEC_HELP = (
 @click.option("--metrics", "metrics_path", default=None, type=click.Path(), help="Metrics JSON (default: beside --out).")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda for torch segmenters.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
-def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, config_path, radius_px, min_agreement,
-             weighting, votes_path, truth_field, metrics_path, device, progress) -> None:
+def transfer(cloud_path, rig, images_dir, spec, out_path, classes, remap_path, seed_field, instance_field, sam_grid, refine,
+             config_path, radius_px, min_agreement, weighting, votes_path, truth_field, metrics_path, device, progress) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
     Each photo is segmented, the points it really sees (z-buffer visibility) take the label at
@@ -61,8 +67,20 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
         raise FileNotFoundError(f"--images: {images_dir}: no such folder")
     from crossdomain.io.cameras import check_images
     check_images([v.name for v in views], images_dir, what=f"--rig {rig}")
-    segmenter = get_segmenter(spec, device=device, class_map=class_map)
+    remap = parse_remap(remap_path)
+    if remap is not None and (class_map is None or spec.startswith("sam:")):
+        raise ValidationError("--remap: give --classes, the classes the names map onto (sam: SPECs take --classes only)")
+    if remap is not None:
+        segmenter = get_segmenter(spec, device=device, remap_to=class_map, remap=remap)
+    else:
+        segmenter = get_segmenter(spec, device=device, class_map=class_map)
     cloud = read_cloud(cloud_path)
+    config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, weighting=weighting)
+    if spec.startswith("sam:"):
+        from crossdomain.cli.options import seeded
+        segmenter = seeded(segmenter, cloud, seed_field, instance_field, sam_grid, config=config, cloud_path=cloud_path)
+    elif seed_field or instance_field or sam_grid:
+        raise ValidationError("--seeds, --seed-instances, --sam-grid: only for sam: segmenters")
     truth = None
     if truth_field is not None:
         if truth_field not in cloud.fields:
@@ -71,7 +89,6 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, refine, confi
     table = None
     if votes_path is not None and Path(votes_path).exists():
         table = VoteTable.load(votes_path)
-    config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, weighting=weighting)
     res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table, progress=progress)
     if votes_path is not None:
         res.table.save(votes_path)

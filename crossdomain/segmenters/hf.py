@@ -185,7 +185,7 @@ def _load(loader: Any, folder: Path, *, spec: str, what: str) -> Any:
     with _quiet_transformers():
         try:
             return loader.from_pretrained(str(folder), local_files_only=True)
-        except (OSError, ValueError, KeyError, RuntimeError, TypeError) as exc:
+        except Exception as exc:  # OSError, ValueError, SafetensorError, ... by what is wrong in the folder
             first = next((s.strip() for s in str(exc).splitlines() if s.strip()), type(exc).__name__)
             raise FileFormatError(f"{spec}: cannot load the {what} ({first[:300]})") from None
 

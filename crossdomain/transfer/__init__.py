@@ -14,6 +14,8 @@ _EXPORTS = {
     "view_votes": "crossdomain.transfer.visibility",
     "point_spacing": "crossdomain.transfer.visibility",
     "auto_radius_px": "crossdomain.transfer.visibility",
+    "SeededSegmenter": "crossdomain.transfer.prompts",
+    "view_prompts": "crossdomain.transfer.prompts",
     "merge_instances": "crossdomain.transfer.instances",
     "InstanceResult": "crossdomain.transfer.instances",
 }

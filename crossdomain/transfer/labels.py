@@ -151,8 +151,11 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
             if image is None:
                 image = read_image(path)
             view.camera.check_image(image, name=f"image of view {view.name!r}")
-            seg = segmenter.segment_file(path) if path is not None and hasattr(segmenter, "segment_file") \
-                else segmenter.segment(image)
+            if hasattr(segmenter, "segment_view"):  # prompted by the view (transfer.prompts.SeededSegmenter)
+                seg = segmenter.segment_view(view, image)
+            else:
+                seg = segmenter.segment_file(path) if path is not None and hasattr(segmenter, "segment_file") \
+                    else segmenter.segment(image)
         labels = seg.label_image()
         if labels.shape != (view.camera.height, view.camera.width):
             raise ValidationError(f"segmenter: returned {labels.shape} labels for the "
