@@ -6,8 +6,13 @@
    an unseen image.
 2. Tiled vs whole-image inference of LR-ASPP (untrained weights, timing only) on a 1536x2048
    photo: seconds and the ratio, and the largest difference in class probability.
+3. Seconds per 1920x1080 photo of the transformers segmenters (``hf:DIR``, ``sam:DIR``; random
+   weights at the published architectures' sizes, saved with ``save_pretrained`` and loaded
+   through ``get_segmenter``) next to torchvision's DeepLabV3-ResNet50, all tiled or resized by
+   their own rules, on as many threads as torch uses here (2 cores).
 
-Run: ``python benchmarks/segmenters.py`` (about a minute on 2 cores).
+Run: ``python benchmarks/segmenters.py`` (a few minutes on 2 cores); ``python
+benchmarks/segmenters.py hf`` runs part 3 only.
 """
 
 from __future__ import annotations
@@ -88,6 +93,82 @@ def bench_tiling() -> None:
     print(f"  largest probability difference tiled vs whole: {np.abs(a - b).max():.3f}")
 
 
+def _hf_folders(root) -> dict:
+    """Random-weight transformers models at the sizes users download, saved as hf:/sam: folders."""
+    import torch
+    from transformers import (Mask2FormerConfig, Mask2FormerForUniversalSegmentation, Mask2FormerImageProcessor,
+                              SamConfig, SamImageProcessor, SamModel, SamProcessor, SegformerConfig, SegformerForSemanticSegmentation,
+                              SegformerImageProcessor)
+    from transformers.utils import logging
+
+    logging.disable_progress_bar()
+    torch.manual_seed(0)
+    ade = {i: f"ade_{i}" for i in range(150)}
+    coco = {i: f"coco_{i}" for i in range(80)}
+    made = {
+        # nvidia/segformer-b0-finetuned-ade-512-512: MiT-b0 is SegformerConfig's default
+        "hf:SegFormer-B0 (ADE20K, 512 px)": (SegformerForSemanticSegmentation(SegformerConfig(id2label=ade, label2id={v: k for k, v in ade.items()})),
+                                            SegformerImageProcessor(size={"height": 512, "width": 512})),
+        # facebook/mask2former-swin-tiny-coco-instance
+        "hf:Mask2Former Swin-T (COCO, 800 px)": (Mask2FormerForUniversalSegmentation(Mask2FormerConfig(
+            backbone_config=dict(model_type="swin", embed_dim=96, depths=[2, 2, 6, 2], num_heads=[3, 6, 12, 24], window_size=7,
+                                 out_features=["stage1", "stage2", "stage3", "stage4"]),
+            num_queries=100, id2label=coco, label2id={v: k for k, v in coco.items()})),
+            Mask2FormerImageProcessor(size={"shortest_edge": 800, "longest_edge": 1333}, size_divisor=32)),
+        # facebook/sam-vit-base: SamConfig's default
+        "sam:SAM ViT-B (1024 px, 4 classes x 8 point prompts)": (SamModel(SamConfig()),
+                                                                 SamProcessor(image_processor=SamImageProcessor())),
+    }
+    folders = {}
+    for i, (name, (model, processor)) in enumerate(made.items()):
+        folder = root / f"m{i}"
+        model.eval().save_pretrained(str(folder))
+        processor.save_pretrained(str(folder))
+        folders[name] = folder
+    return folders
+
+
+def bench_hf() -> None:
+    import tempfile
+    from pathlib import Path
+
+    import torch
+
+    from crossdomain.segmenters import get_segmenter
+    from crossdomain.segmenters.sam import Prompts
+
+    rng = np.random.default_rng(0)
+    photo = rng.integers(0, 256, (1080, 1920, 3)).astype(np.uint8)
+    seeds = Prompts(points_px=rng.uniform((0, 0), (1919, 1079), (400, 2)), point_labels=rng.integers(1, 5, 400))
+    classes = ClassMap(("background", "abutment", "deck", "railing", "column"))
+
+    def timed(seg, run) -> tuple[float, tuple]:
+        run(seg, photo[:64, :64].copy())                      # first-call overheads out of the timing
+        t = time.perf_counter()
+        out = run(seg, photo)
+        return time.perf_counter() - t, out.labels.shape
+
+    torch.manual_seed(0)
+    plain = lambda seg, im: seg.segment(im)                   # noqa: E731
+    base, shape = timed(get_segmenter("torchvision:deeplabv3_resnet50:random"), plain)
+    print(f"seconds per 1920x1080 photo, random weights, {torch.get_num_threads()} torch threads")
+    print(f"  {'torchvision DeepLabV3-R50 (21 classes, 512 px tiles)':<52} {base:7.2f} s   1.00x   labels {shape}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, folder in _hf_folders(Path(tmp)).items():
+            kind, _, label = name.partition(":")
+            if kind == "sam":
+                seg = get_segmenter(f"sam:{folder}", class_map=classes)
+                secs, shape = timed(seg, lambda s, im: s.segment(im, Prompts(points_px=seeds.points_px * [im.shape[1] / 1920, im.shape[0] / 1080],
+                                                                             point_labels=seeds.point_labels)))
+            else:
+                secs, shape = timed(get_segmenter(f"hf:{folder}"), plain)
+            print(f"  {label:<52} {secs:7.2f} s   {secs / base:4.2f}x   labels {shape}")
+
+
 if __name__ == "__main__":
-    bench_pixel_rf()
-    bench_tiling()
+    import sys
+
+    if sys.argv[1:] != ["hf"]:
+        bench_pixel_rf()
+        bench_tiling()
+    bench_hf()

@@ -125,8 +125,8 @@ def spread_points(points_px: np.ndarray, k: int) -> np.ndarray:
 
     Examples
     --------
-    >>> spread_points(np.array([[0.0, 0.0], [1.0, 0.0], [10.0, 0.0], [5.0, 0.0]]), 2).tolist()
-    [3, 2]
+    >>> spread_points(np.array([[0.0, 0.0], [2.0, 0.0], [10.0, 0.0], [5.0, 0.0]]), 2).tolist()
+    [1, 2]
     """
     pts = np.asarray(points_px, dtype=np.float64)
     if len(pts) <= k:

@@ -61,7 +61,7 @@ def view_prompts(camera: Any, cam_from_world: Any, points_in_world: np.ndarray, 
     Examples
     --------
     >>> from crossdomain.core import PinholeCamera, Rigid3
-    >>> cam = PinholeCamera(width=20, height=10, fx=10.0, fy=10.0, cx=9.5, cy=4.5)
+    >>> cam = PinholeCamera(width=20, height=10, fx=10.0, fy=10.0, cx=9.0, cy=4.0)
     >>> xyz = np.array([[0.0, 0.0, 2.0], [0.4, 0.2, 2.0], [0.0, 0.0, 4.0]])   # the last is hidden
     >>> p = view_prompts(cam, Rigid3.identity(), xyz, np.array([1, 2, 2]), config=TransferConfig(radius_px=1))
     >>> p.points_px.tolist(), p.point_labels.tolist()
