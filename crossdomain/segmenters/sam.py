@@ -125,7 +125,7 @@ def spread_points(points_px: np.ndarray, k: int) -> np.ndarray:
 
     Examples
     --------
-    >>> spread_points(np.array([[0.0, 0.0], [2.0, 0.0], [10.0, 0.0], [5.0, 0.0]]), 2).tolist()
+    >>> spread_points(np.array([[0.0, 0.0], [1.0, 0.0], [10.0, 0.0]]), 2).tolist()
     [1, 2]
     """
     pts = np.asarray(points_px, dtype=np.float64)

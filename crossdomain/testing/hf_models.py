@@ -93,3 +93,39 @@ def tiny_sam2(folder: str | os.PathLike, *, image_px: int = 256, seed: int = 0) 
     processor = Sam2Processor(image_processor=Sam2ImageProcessor(size={"height": image_px, "width": image_px},
                                                                  mask_size={"height": s, "width": s}))
     return _save(Sam2Model(config).eval(), processor, folder)
+
+
+def tiny_oneformer(folder: str | os.PathLike, id2label: Mapping[int, str], *, num_queries: int = 6, seed: int = 0) -> Path:
+    """A OneFormer (one-block Swin, one-layer text encoder) with a CLIP tokenizer of a few words."""
+    import json
+
+    import torch
+    from transformers import CLIPTokenizer, OneFormerConfig, OneFormerForUniversalSegmentation, OneFormerImageProcessor, OneFormerProcessor
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    words = ["the", "task", "is", "panoptic", "semantic", "instance", "a", "photo", "with"]
+    vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
+    for c in sorted(set("".join(words))):
+        vocab.setdefault(c, len(vocab))
+        vocab.setdefault(c + "</w>", len(vocab))
+    for w in words:
+        vocab.setdefault(w + "</w>", len(vocab))
+    (folder / "vocab.json").write_text(json.dumps(vocab))
+    (folder / "merges.txt").write_text("#version: 0.2\n")
+    tokenizer = CLIPTokenizer(str(folder / "vocab.json"), str(folder / "merges.txt"))
+    torch.manual_seed(seed)
+    names = dict(id2label)
+    config = OneFormerConfig(
+        backbone_config=dict(model_type="swin", embed_dim=16, depths=[1, 1, 1, 1], num_heads=[1, 1, 1, 1], window_size=4,
+                             image_size=64, out_features=["stage1", "stage2", "stage3", "stage4"]),
+        num_queries=num_queries, text_encoder_width=32, text_encoder_num_layers=1, text_encoder_vocab_size=len(vocab),
+        text_encoder_context_length=16, task_seq_len=16, text_encoder_n_ctx=4, conv_dim=32, mask_dim=32, hidden_dim=32,
+        encoder_feedforward_dim=32, encoder_layers=1, decoder_layers=2, num_attention_heads=2, dim_feedforward=32,
+        query_dec_layers=1, id2label=names, label2id={v: k for k, v in names.items()})
+    metadata = {**{str(k): v for k, v in names.items()}, "thing_ids": sorted(names), "class_names": [names[k] for k in sorted(names)]}
+    processor = OneFormerProcessor(
+        image_processor=OneFormerImageProcessor(size={"shortest_edge": 64, "longest_edge": 128}, num_text=2,
+                                                class_info_file=None, repo_path=None, metadata=metadata),
+        tokenizer=tokenizer, max_seq_length=16, task_seq_length=16)
+    return _save(OneFormerForUniversalSegmentation(config).eval(), processor, folder)

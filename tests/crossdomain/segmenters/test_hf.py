@@ -138,6 +138,22 @@ def test_mask2former_instance_scores_are_the_class_probabilities(folders):
     np.testing.assert_allclose(got, sorted(score[kept].tolist()), rtol=1e-6)
 
 
+def test_oneformer_runs_its_panoptic_task(tmp_path):
+    from crossdomain.segmenters.hf import HFMaskSegmenter
+    from crossdomain.testing.hf_models import tiny_oneformer
+
+    seg = get_segmenter(f"hf:{tiny_oneformer(tmp_path / 'oneformer', {0: 'person', 1: 'car'})}")
+    assert isinstance(seg, HFMaskSegmenter) and seg.model_type == "oneformer"
+    assert seg.class_map.names == ("background", "person", "car")
+    seg.score_threshold = 0.0
+    out = seg.segment(_image(50, 70))
+    assert out.labels.shape == (50, 70) and set(np.unique(out.labels)) <= {0, 1, 2}
+    expected = np.zeros((50, 70), np.int32)
+    for inst in reversed(out.instances):
+        expected[inst.mask] = inst.label
+    np.testing.assert_array_equal(out.labels, expected)
+
+
 def test_wrong_folders_say_what_is_wrong(folders, tmp_path):
     with pytest.raises(FileNotFoundError, match="no such model folder"):
         get_segmenter(f"hf:{tmp_path / 'nope'}")
