@@ -142,27 +142,28 @@ def bench_hf() -> None:
     seeds = Prompts(points_px=rng.uniform((0, 0), (1919, 1079), (400, 2)), point_labels=rng.integers(1, 5, 400))
     classes = ClassMap(("background", "abutment", "deck", "railing", "column"))
 
-    def timed(seg, run) -> tuple[float, tuple]:
+    def timed(seg, run) -> tuple[float, float, tuple]:
         run(seg, photo[:64, :64].copy())                      # first-call overheads out of the timing
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         out = run(seg, photo)
-        return time.perf_counter() - t, out.labels.shape
+        return time.perf_counter() - t, time.process_time() - c, out.labels.shape
 
     torch.manual_seed(0)
     plain = lambda seg, im: seg.segment(im)                   # noqa: E731
-    base, shape = timed(get_segmenter("torchvision:deeplabv3_resnet50:random"), plain)
-    print(f"seconds per 1920x1080 photo, random weights, {torch.get_num_threads()} torch threads")
-    print(f"  {'torchvision DeepLabV3-R50 (21 classes, 512 px tiles)':<52} {base:7.2f} s   1.00x   labels {shape}")
+    base, base_cpu, shape = timed(get_segmenter("torchvision:deeplabv3_resnet50:random"), plain)
+    print(f"seconds per 1920x1080 photo, random weights, {torch.get_num_threads()} torch threads "
+          "(wall; CPU seconds of all threads, steadier on a shared machine; ratio of CPU seconds)")
+    print(f"  {'torchvision DeepLabV3-R50 (21 classes, 512 px tiles)':<56} {base:7.1f} s wall {base_cpu:7.1f} s CPU   1.00x   labels {shape}")
     with tempfile.TemporaryDirectory() as tmp:
         for name, folder in _hf_folders(Path(tmp)).items():
             kind, _, label = name.partition(":")
             if kind == "sam":
                 seg = get_segmenter(f"sam:{folder}", class_map=classes)
-                secs, shape = timed(seg, lambda s, im: s.segment(im, Prompts(points_px=seeds.points_px * [im.shape[1] / 1920, im.shape[0] / 1080],
-                                                                             point_labels=seeds.point_labels)))
+                secs, cpu, shape = timed(seg, lambda s, im: s.segment(im, Prompts(
+                    points_px=seeds.points_px * [im.shape[1] / 1920, im.shape[0] / 1080], point_labels=seeds.point_labels)))
             else:
-                secs, shape = timed(get_segmenter(f"hf:{folder}"), plain)
-            print(f"  {label:<52} {secs:7.2f} s   {secs / base:4.2f}x   labels {shape}")
+                secs, cpu, shape = timed(get_segmenter(f"hf:{folder}"), plain)
+            print(f"  {label:<56} {secs:7.1f} s wall {cpu:7.1f} s CPU   {cpu / base_cpu:4.2f}x   labels {shape}")
 
 
 if __name__ == "__main__":
