@@ -89,7 +89,7 @@ def test_transfer_reads_a_colmap_model_and_refines(survey, capsys, tmp_path):
 @pytest.mark.parametrize("change,message", [
     ({"--images": "nope"}, "--images"),
     ({"--rig": "missing.json"}, "missing.json"),
-    ({"--segmenter": "sam:vit"}, "unknown kind 'sam'"),
+    ({"--segmenter": "segformer:b0"}, "unknown kind 'segformer'"),
     ({"--classes": "onlyone"}, "--classes"),
     ({"--out": "no/such/dir/x.las"}, "--out"),
     ({"--truth-field": "nothing"}, "--truth-field"),

@@ -14,10 +14,10 @@ from crossdomain.segmenters import get_segmenter, list_segmenters, register_segm
 from crossdomain.segmenters.registry import unregister_segmenter
 from crossdomain.segmenters.callable import CallableSegmenter
 
-KINDS = "masks, pixel-rf, python, torchvision"
+KINDS = "hf, masks, pixel-rf, python, sam, torchvision"
 
 
-@pytest.mark.parametrize("spec", ["", "masks", "masks:", "sam:vit_h", "TORCHVISION:fcn_resnet50:pretrained", ":x"])
+@pytest.mark.parametrize("spec", ["", "masks", "masks:", "segformer:b0", "TORCHVISION:fcn_resnet50:pretrained", ":x"])
 def test_bad_specs_list_the_kinds(spec):
     with pytest.raises(ValidationError, match=rf"segmenter spec {spec!r}: .*KIND one of {KINDS}"):
         get_segmenter(spec)
@@ -45,7 +45,7 @@ def test_torchvision_random_spec_builds_untrained_model():
 
 def test_list_segmenters_has_help():
     kinds = list_segmenters()
-    assert {"masks", "pixel-rf", "python", "torchvision"} <= set(kinds)
+    assert {"hf", "masks", "pixel-rf", "python", "sam", "torchvision"} <= set(kinds)
     assert kinds["masks"].startswith("masks:DIR")
 
 
