@@ -87,4 +87,5 @@ def seeded(segmenter, cloud, seed_field: str | None, instance_field: str | None,
     if isinstance(segmenter, SAMSegmenter) and grid:
         segmenter.config = replace(segmenter.config, grid_points_per_side=int(grid))
     return SeededSegmenter(segmenter, cloud.xyz, cloud.fields[seed_field],
-                           instance_ids=None if instance_field is None else cloud.fields[instance_field], config=config)
+                           instance_ids=None if instance_field is None else cloud.fields[instance_field],
+                           normals=cloud.fields.get("normals"), config=config)

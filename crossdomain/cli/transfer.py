@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import click
@@ -11,7 +12,8 @@ import click
 from crossdomain.cli.options import parse_classes, parse_remap, read_views
 
 SPEC_HELP = (
-    "Segmenter SPEC: masks:DIR (one mask PNG per photo, same file stem, pixel value = class id), "
+    "Segmenter SPEC: masks:DIR (one mask per photo, at the photo's relative path or with its file stem: "
+    "PNG/TIFF/PGM of class ids, 0/255 or JPEG masks of one class, or any values with --mask-values), "
     "torchvision:NAME[:WEIGHTS_FILE|pretrained] (e.g. torchvision:deeplabv3_resnet50:weights.pt), "
     "pixel-rf:MODEL_FILE (a trained pixel classifier), hf:DIR (a transformers model saved with save_pretrained), "
     "sam:DIR (SAM prompted by --seeds), python:MODULE:CALLABLE."
@@ -19,12 +21,17 @@ SPEC_HELP = (
 
 
 @click.command("transfer")
-@click.option("--cloud", "cloud_path", required=True, type=click.Path(), help="Input cloud (PLY, LAS/LAZ, PCD, E57, XYZ, ...).")
+@click.option("--cloud", "cloud_path", required=True, type=click.Path(),
+              help="Input cloud (PLY, LAS/LAZ, PCD, E57, XYZ, ...), a COLMAP sparse model folder (with its tracks) or "
+                   "a dense fused.ply (with fused.ply.vis beside it).")
 @click.option("--rig", required=True, type=click.Path(), help="Rig file (JSON/YAML) or COLMAP sparse model folder.")
 @click.option("--images", "images_dir", required=True, type=click.Path(), help="Folder holding the rig's photos.")
 @click.option("--segmenter", "spec", required=True, help=SPEC_HELP)
 @click.option("--out", "out_path", required=True, type=click.Path(), help="Labelled cloud to write (.las/.laz/.ply/...).")
 @click.option("--classes", default=None, help="Class names: a JSON/YAML file or 'background,deck,...' (masks:, python:, sam: SPECs; with --remap, the target classes).")
+@click.option("--mask-values", default=None,
+              help="masks: SPEC only: how pixel values become classes: auto (default: binary for 0/255 or JPEG masks of "
+                   "two classes, else ids), ids, binary, or VALUE=CLASS,... (e.g. 0=background,255=crack; V=ignore).")
 @click.option("--remap", "remap_path", default=None, type=click.Path(),
               help="JSON/YAML file mapping the segmenter's class names onto --classes (e.g. wall: abutment); unmapped classes become background.")
 @click.option("--seeds", "seed_field", default=None, help="Field of --cloud with a few labelled points (class ids of --classes, -1 = not labelled): the prompts of sam: SPECs.")
@@ -32,31 +39,53 @@ SPEC_HELP = (
 @click.option("--sam-grid", type=int, default=0, show_default=True, help="sam: prompt an N x N point grid (0 = prompt the seeds); seeds classify the masks.")
 @click.option("--refine/--no-refine", default=False, show_default=True,
               help="Region growing + quantile filtering after voting (the bridge workflow).")
-@click.option("--config", "config_path", default=None, type=click.Path(), help="Bridge pipeline config (YAML/JSON) for --refine.")
-@click.option("--radius-px", type=int, default=None, help="Z-buffer splat radius; default: chosen per view from the point density.")
+@click.option("--config", "config_path", default=None, type=click.Path(),
+              help="Bridge pipeline config (YAML/JSON) for --refine. The default filter rules are the paper's "
+                   "(its verticality rule names abutment and railing and is skipped, with a warning, for classes "
+                   "you lack); bind rules to your classes with e.g. 'rules: [{classes: [board], feature: "
+                   "verticality, keep_if: above, quantile: 0.75}]' (docs/refine.md).")
+@click.option("--radius-px", type=int, default=None,
+              help="Fixed z-buffer splat radius (override); default: the coverage rule, per view, tile and direction.")
+@click.option("--visibility", type=click.Choice(["auto", "zbuffer", "tracks", "both"]), default="auto", show_default=True,
+              help="zbuffer, the cloud's own observations (tracks: SfM tracks or MVS .vis), or both; auto: tracks for "
+                   "a sparse model, both for fused.ply + .vis, zbuffer otherwise.")
 @click.option("--min-agreement", type=float, default=0.5, show_default=True, help="Share of votes the winning class needs.")
+@click.option("--min-votes", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Views that must vote for a class at a point before it gets a label (a count, whatever --weighting).")
 @click.option("--weighting", type=click.Choice(["uniform", "confidence"]), default="uniform", show_default=True)
-@click.option("--votes", "votes_path", default=None, type=click.Path(), help="Vote table .npz: resumed when it exists, saved after.")
+@click.option("--votes", "votes_path", default=None, type=click.Path(),
+              help="Vote table .npz: resumed when it exists (it must be of the same cloud, classes and view poses), saved after.")
 @click.option("--truth-field", default=None, help="Field of the input cloud with ground-truth labels: writes metrics.")
 @click.option("--metrics", "metrics_path", default=None, type=click.Path(), help="Metrics JSON (default: beside --out).")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda for torch segmenters.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
+@click.option("--scheduler", default=None,
+              help="Run the views as Dask tasks: sync, threads, local (worker processes on this machine) or "
+                   "tcp://HOST:PORT (a dask.distributed scheduler; its workers must see --images at the same path). "
+                   "Same labels as the default in-process run, bit for bit.")
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Threads or worker processes [default: one per core].")
+@click.option("--checkpoint", "checkpoint_dir", default=None, type=click.Path(),
+              help="Folder: the vote table after every batch of views; the same command run again resumes there.")
+@click.option("--batch-size", type=click.IntRange(min=1), default=8, show_default=True, help="Views per batch (checkpoint interval).")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write OUT_STEM.report.html (3D viewer, scores, photos with masks) and OUT_STEM.run.json beside --out.")
-def transfer(cloud_path, rig, images_dir, spec, out_path, classes, remap_path, seed_field, instance_field, sam_grid, refine,
-             config_path, radius_px, min_agreement, weighting, votes_path, truth_field, metrics_path, device, progress,
-             report) -> None:
+def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, remap_path, seed_field, instance_field,
+             sam_grid, refine, config_path, radius_px, visibility, min_agreement, min_votes, weighting, votes_path,
+             truth_field, metrics_path, device, progress, scheduler, workers, checkpoint_dir, batch_size, report) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
     Each photo is segmented, the points it really sees (z-buffer visibility) take the label at
     their pixel, and each point gets the majority label of its views (-1 where no view saw it).
     The output holds every input point with the fields labels, confidence, votes and views.
+    A LAS/LAZ output of a LAS/LAZ input keeps the input's scales, offsets, point format and
+    VLRs, and its classification (as the extra dimension classification_in).
 
     Example: crossdomain transfer --cloud scan.las --rig rig.json --images photos/
     --segmenter masks:masks/ --classes background,abutment,deck,railing --out labelled.las
     """
     from crossdomain.core.errors import ValidationError
-    from crossdomain.io import read_cloud, write_cloud
+    from crossdomain.io import write_cloud
+    from crossdomain.io.colmap import read_cloud_observations
     from crossdomain.io.atomic import write_atomic
     from crossdomain.segmenters import get_segmenter
     from crossdomain.transfer.labels import TransferConfig, transfer_labels
@@ -74,25 +103,45 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, remap_path, s
     remap = parse_remap(remap_path)
     if remap is not None and (class_map is None or spec.startswith("sam:")):
         raise ValidationError("--remap: give --classes, the classes the names map onto (sam: SPECs take --classes only)")
+    if (remap is not None or spec.startswith("sam:")) and (scheduler is not None or checkpoint_dir is not None):
+        raise ValidationError("--scheduler/--checkpoint: not with --remap or a sam: segmenter (run them in-process)")
     if remap is not None:
         segmenter = get_segmenter(spec, device=device, remap_to=class_map, remap=remap)
     else:
         segmenter = get_segmenter(spec, device=device, class_map=class_map)
-    cloud = read_cloud(cloud_path)
-    config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, weighting=weighting)
-    if spec.startswith("sam:"):
-        from crossdomain.cli.options import seeded
-        segmenter = seeded(segmenter, cloud, seed_field, instance_field, sam_grid, config=config, cloud_path=cloud_path)
-    elif seed_field or instance_field or sam_grid:
-        raise ValidationError("--seeds, --seed-instances, --sam-grid: only for sam: segmenters")
+    if mask_values is not None:
+        from crossdomain.segmenters.masks import MaskFolderSegmenter, parse_mask_values
+        if not isinstance(segmenter, MaskFolderSegmenter):
+            raise ValidationError(f"--mask-values: only for a masks:DIR segmenter, got {spec!r}")
+        try:
+            segmenter.values = parse_mask_values(mask_values, segmenter.class_map)
+        except ValidationError as exc:
+            raise ValidationError(f"--mask-values: {exc}") from None
+    cloud, observations = read_cloud_observations(cloud_path)
     truth = None
     if truth_field is not None:
         if truth_field not in cloud.fields:
             raise ValidationError(f"--truth-field: {cloud_path} has no field {truth_field!r} (it has {sorted(cloud.fields)})")
         truth = cloud.fields[truth_field].astype("int64")
     table = None
+    if votes_path is not None and Path(votes_path).suffix != ".npz":
+        raise ValidationError(f"--votes: expected a vote table file ending in .npz, got {votes_path}")
     if votes_path is not None and Path(votes_path).exists():
         table = VoteTable.load(votes_path)
+        table.check(cloud.xyz, segmenter.class_map, views, name=f"--votes {votes_path}")
+    resumed = len(table.views_done) if table is not None else 0
+    if radius_px is not None and radius_px < 0:
+        raise ValidationError(f"--radius-px: expected >= 0, got {radius_px}")
+    config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, min_votes=min_votes,
+                            weighting=weighting, visibility=visibility)
+    if visibility in ("tracks", "both") and observations is None:
+        raise ValidationError(f"--visibility {visibility}: {cloud_path} carries no observations (a COLMAP sparse model "
+                              "folder has tracks, a fused.ply its fused.ply.vis)")
+    if spec.startswith("sam:"):
+        from crossdomain.cli.options import seeded
+        segmenter = seeded(segmenter, cloud, seed_field, instance_field, sam_grid, config=config, cloud_path=cloud_path)
+    elif seed_field or instance_field or sam_grid:
+        raise ValidationError("--seeds, --seed-instances, --sam-grid: only for sam: segmenters")
     clock = {"start": time.perf_counter()}
     thumbs: dict[str, tuple] = {}
 
@@ -101,20 +150,35 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, remap_path, s
         thumbs[view.name] = write_view_thumbnails(out.with_name(f"{out.stem}_views"), view.name, image, labels,
                                                   segmenter.class_map)
 
-    res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table, progress=progress,
-                          on_view=keep_thumbnails if report else None)
+    if scheduler is None and checkpoint_dir is None:
+        res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table,
+                              observations=observations, progress=progress, on_view=keep_thumbnails if report else None)
+    else:
+        if observations is not None and config.visibility != "zbuffer":
+            raise ValidationError("--scheduler/--checkpoint: the views run as tasks with z-buffer visibility only; "
+                                  "add --visibility zbuffer for a cloud with tracks or .vis")
+        res = _transfer_parallel(cloud, views, segmenter, spec, device, class_map, images_dir, config, table,
+                                 scheduler or "sync", workers, batch_size, checkpoint_dir, progress)
     timings = {"segmentation, projection and voting": time.perf_counter() - clock["start"]}
     if votes_path is not None:
         res.table.save(votes_path)
     labelled = res.cloud
     stages = {"projected": labelled.fields["labels"].copy()}
     meta: dict = {"transfer": config.to_dict()}
+    refined = None
     if refine:
+        import warnings
+
         from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
         bridge_cfg = BridgeConfig.load(config_path) if config_path else BridgeConfig()
         t_refine = time.perf_counter()
-        refined = refine_labels(labelled, segmenter.class_map, config=bridge_cfg, progress=progress)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            refined = refine_labels(labelled, segmenter.class_map, config=bridge_cfg, truth=truth, progress=progress)
         timings["refinement"] = time.perf_counter() - t_refine
+        for message in refined.warnings:
+            click.echo(f"warning: {message}", err=True)
+        click.echo(refined.summary(segmenter.class_map.names, stages["projected"]))
         stages.update(refined.stages)
         labelled.set_field("labels", refined.labels)
         meta["bridge"] = bridge_cfg.to_dict()
@@ -123,21 +187,30 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, remap_path, s
             labelled.set_field(f"labels_{stage}", lab)
     if truth is not None:
         labelled.set_field("truth", truth.astype("int32"))
-    write_cloud(labelled, out, class_map=segmenter.class_map)
+    las = {Path(p).suffix.lower() for p in (cloud_path, out)} <= {".las", ".laz"}
+    write_cloud(labelled, out, class_map=segmenter.class_map, las_template=cloud_path if las else None)
     seen = labelled.fields["views"] > 0
+    for view_report in res.views:
+        click.echo(f"  {view_report.describe()}")
     click.echo(f"{out}: {len(labelled):,} points, {int(seen.sum()):,} seen by a view, "
-               f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.views)} views")
+               f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.table.views_done)} views"
+               + (f" ({resumed} of them resumed from --votes)" if resumed else ""))
     if truth is not None:
         from crossdomain.metrics import segmentation_scores
 
         names = segmenter.class_map.names
         metrics = {stage: segmentation_scores(lab, truth, num_classes=len(names), class_names=names, seen=seen)
                    for stage, lab in stages.items()}
+        if refined is not None:
+            for stage, extra in refined.stage_report(names, stages["projected"]).items():
+                metrics[stage].update(extra)
         metrics["config"] = meta
+        metrics["views"] = [{"name": r.name, "seen": r.seen, "labelled": r.labelled, **asdict(r.visibility),
+                             "hidden_share": r.visibility.hidden_share} for r in res.views]
         mpath = Path(metrics_path) if metrics_path else out.with_suffix(".metrics.json")
         write_atomic(mpath, lambda tmp: tmp.write_text(json.dumps(metrics, indent=2)))
         for stage, m in metrics.items():
-            if stage != "config":
+            if stage not in ("config", "views"):
                 click.echo(f"{stage:>22}: OA {m['oa']:.3f}  mIoU {m['miou']:.3f}  mean recall {m['mean']['recall']:.3f}")
     if report:
         from crossdomain.io.runs import view_entry, write_run_manifest
@@ -154,3 +227,18 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, remap_path, s
                     {"path": str(rig), "views": len(views)}],
             views=entries, metrics=mpath if truth is not None else None, config=None, timings_s=timings, notes=notes)
         click.echo(f"{build_report(manifest)}: report")
+
+
+def _transfer_parallel(cloud, views, segmenter, spec, device, class_map, images_dir, config, table, scheduler, workers,
+                       batch_size, checkpoint_dir, progress):
+    """transfer_labels with the views as Dask tasks (crossdomain.parallel.views); same result."""
+    from crossdomain.parallel.views import SegmenterSpec, transfer_votes_parallel
+    from crossdomain.transfer.labels import TransferResult, resolve_cloud
+
+    # in this process the segmenter is shared; worker processes build their own from the SPEC
+    seg = segmenter if scheduler in ("sync", "threads") else \
+        SegmenterSpec(spec, device, None if class_map is None else tuple(class_map.names))
+    table, reports = transfer_votes_parallel(table, cloud.xyz, views, seg, images_dir, config=config,
+                                             normals=cloud.fields.get("normals"), scheduler=scheduler, workers=workers,
+                                             batch_size=batch_size, checkpoint=checkpoint_dir, progress=progress)
+    return TransferResult(cloud=resolve_cloud(cloud, table, config=config), table=table, views=reports)

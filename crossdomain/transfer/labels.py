@@ -11,8 +11,8 @@ import numpy as np
 
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
-from crossdomain.transfer.visibility import PointSpacing, point_spacing, view_votes
-from crossdomain.transfer.votes import VoteTable
+from crossdomain.transfer.visibility import VISIBILITY_MODES, ViewVisibility, view_votes
+from crossdomain.transfer.votes import VoteTable, view_fingerprint
 
 
 @dataclass(frozen=True)
@@ -21,14 +21,18 @@ class TransferConfig:
 
     Attributes
     ----------
-    radius_px : z-buffer splat radius; None chooses it per view from the projected point
-        density (:mod:`crossdomain.transfer.visibility`).
-    max_radius_px : upper bound of the automatic radius.
+    radius_px : fixed z-buffer splat radius; None applies the coverage rule per view
+        (:mod:`crossdomain.geometry.coverage`).
+    max_radius_px : upper bound of the coverage rule's silhouette margin.
+    visibility : ``"zbuffer"``, ``"tracks"``, ``"both"`` (:mod:`crossdomain.transfer.visibility`)
+        or ``"auto"``: ``"tracks"`` for SfM tracks, ``"both"`` for an MVS ``.vis``, ``"zbuffer"``
+        for a cloud without observations.
     abs_tol_m, rel_tol : visibility depth tolerance, ``abs_tol_m + rel_tol * depth``.
     weighting : ``"uniform"`` (one vote per view) or ``"confidence"`` (the segmenter's).
     incidence_weighting : down-weight grazing views by ``|cos(incidence)|`` (needs ``normals``).
     distance_scale_m : down-weight far views by ``1 / (1 + (depth / scale)^2)``; None = off.
-    min_votes : total vote weight a point needs for a label.
+    min_votes : number of views that must vote for a class at a point before it gets a label
+        (a count of views under either weighting, so one confident view labels a point).
     min_agreement : share of the votes the winner needs, in [0, 1].
     instance_min_iou : overlap two views' instances of one class need to be merged into one
         object (instance segmenters only; :mod:`crossdomain.transfer.instances`).
@@ -36,12 +40,13 @@ class TransferConfig:
 
     radius_px: int | None = None
     max_radius_px: int = 6
+    visibility: str = "auto"
     abs_tol_m: float = 0.02
     rel_tol: float = 0.005
     weighting: str = "uniform"
     incidence_weighting: bool = False
     distance_scale_m: float | None = None
-    min_votes: float = 1.0
+    min_votes: int = 1
     min_agreement: float = 0.5
     instance_min_iou: float = 0.25
 
@@ -50,8 +55,12 @@ class TransferConfig:
             raise ValidationError(f"weighting {self.weighting!r}: expected 'uniform' or 'confidence'")
         if self.radius_px is not None and self.radius_px < 0:
             raise ValidationError(f"radius_px: expected >= 0 or None, got {self.radius_px}")
+        if self.visibility not in ("auto", *VISIBILITY_MODES):
+            raise ValidationError(f"visibility {self.visibility!r}: expected one of auto, {', '.join(VISIBILITY_MODES)}")
         if not 0 <= self.min_agreement <= 1:
             raise ValidationError(f"min_agreement: expected a value in [0, 1], got {self.min_agreement}")
+        if isinstance(self.min_votes, bool) or float(self.min_votes) != int(self.min_votes) or self.min_votes < 1:
+            raise ValidationError(f"min_votes: expected a whole number of views >= 1, got {self.min_votes}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -79,18 +88,38 @@ class PrecomputedSegmentations:
 
 @dataclass(eq=False)
 class ViewReport:
-    """What one view contributed: points seen, votes cast, splat radius used."""
+    """What one view contributed: points seen, votes cast, and how visibility was decided
+    (rule, its parameters, share of in-view points hidden, share of the image covered)."""
 
     name: str
     seen: int
     labelled: int
-    radius_px: int
+    visibility: ViewVisibility
+
+    @property
+    def radius_px(self) -> int | None:
+        return self.visibility.radius_px
+
+    def describe(self) -> str:
+        return f"{self.name}: {self.seen:,} seen, {self.labelled:,} labelled; {self.visibility.describe()}"
+
+
+def visibility_mode(config: TransferConfig, observations: Any) -> str:
+    """The visibility source ``config.visibility`` selects for a cloud with ``observations``
+    (an :class:`~crossdomain.core.observations.Observations` or None)."""
+    if config.visibility == "auto":
+        return "zbuffer" if observations is None else ("tracks" if observations.kind == "tracks" else "both")
+    if config.visibility != "zbuffer" and observations is None:
+        raise ValidationError(f"visibility {config.visibility!r}: the cloud carries no observations (SfM tracks or "
+                              "an MVS .vis); use 'zbuffer'")
+    return config.visibility
 
 
 @dataclass(eq=False)
 class TransferResult:
     """The labelled cloud (input points and fields plus ``labels``, ``confidence``, ``votes``,
-    ``views``), the vote table it was resolved from and a report per view."""
+    ``views``), the vote table it was resolved from and a report per view (points seen, and the
+    view's :class:`~crossdomain.transfer.visibility.ViewVisibility`)."""
 
     cloud: PointCloud
     table: VoteTable
@@ -118,29 +147,38 @@ def _image_source(images: Any) -> Callable[[Any], tuple[np.ndarray | None, Path 
 
 def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Iterable[Any], segmenter: Any,
                      images: Any, *, config: TransferConfig = TransferConfig(), normals: np.ndarray | None = None,
-                     spacing: PointSpacing | None = None, progress: bool = True,
+                     observations: Any = None, progress: bool = True,
                      instances: list | None = None,
                      on_view: Callable[[Any, np.ndarray | None, np.ndarray], None] | None = None) -> list[ViewReport]:
     """Segment each view's photo and add its votes to ``table`` (in place).
 
     Views whose names ``table.views_done`` already lists are skipped, so a saved table resumes
-    where it stopped. When ``instances`` is a list, the instance masks of each segmentation are
-    lifted to the points too and appended to it (see :mod:`crossdomain.transfer.instances`).
+    where it stopped; the table is checked first (:meth:`VoteTable.check`: same cloud, class
+    names and, for the views it holds, the same camera and pose) and a mismatch is an error.
+    When ``instances`` is a list, the instance masks of each segmentation are lifted to the
+    points too and appended to it (see :mod:`crossdomain.transfer.instances`).
     ``on_view(view, image_rgb, labels)`` is called for each view segmented (``image_rgb`` is None
     for precomputed segmentations), e.g. to keep thumbnails of the photos and masks.
 
     ``views`` are objects with ``name``, ``camera`` and ``cam_from_world`` (``crossdomain.io.cameras.RigView``,
     synthetic views, ...). ``images`` is a folder holding ``view.name`` files or a mapping from
-    view name to (H, W, 3) uint8 RGB arrays.
+    view name to (H, W, 3) uint8 RGB arrays. ``observations`` (the cloud's tracks or ``.vis``,
+    :class:`~crossdomain.core.observations.Observations`) are used as ``config.visibility`` says.
     """
     from crossdomain.io.images import read_image
 
     if table.num_classes != len(segmenter.class_map):
         raise ValidationError(f"segmenter: {len(segmenter.class_map)} classes, the vote table has {table.num_classes}")
-    if config.radius_px is None and spacing is None:
-        spacing = point_spacing(points_in_world)
+    views = list(views)
+    table.bind(points_in_world, segmenter.class_map)
+    table.check(views=views)
+    mode = visibility_mode(config, observations)
+    if observations is not None and observations.num_points != len(points_in_world):
+        raise ValidationError(f"observations: hold {observations.num_points:,} points, the cloud {len(points_in_world):,}")
     precomputed = isinstance(segmenter, PrecomputedSegmentations)
     load = None if precomputed else _image_source(images)
+    if not precomputed and not isinstance(images, Mapping) and hasattr(segmenter, "mask_paths"):
+        segmenter.mask_paths([Path(images) / v.name for v in views])  # one mask per photo, before any work
     views = [v for v in views if v.name not in table.views_done]
     reports = []
     from tqdm.auto import tqdm
@@ -169,26 +207,42 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
                                   f"its class map (-1..{table.num_classes - 1})")
         if on_view is not None:
             on_view(view, image, labels)
+        observed = None if mode == "zbuffer" else observations.points_of(view.name)
         vv = view_votes(view.camera, view.cam_from_world, points_in_world, labels,
                         seg.confidence_image() if config.weighting == "confidence" else None,
-                        radius_px=config.radius_px, spacing=spacing, max_radius_px=config.max_radius_px,
+                        radius_px=config.radius_px, visibility=mode, observed=observed,
+                        max_radius_px=config.max_radius_px,
                         abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol, normals=normals,
                         incidence_weighting=config.incidence_weighting, distance_scale_m=config.distance_scale_m)
         if vv.point_index.size == 0:
             warnings.warn(f"view {view.name!r} sees no point of the cloud: check its pose and camera", stacklevel=2)
         table.add(vv.point_index, vv.labels, vv.weights)
         table.views_done.append(view.name)
+        table.view_fingerprints[view.name] = view_fingerprint(view)
         if instances is not None and seg.instances:
             from crossdomain.transfer.instances import lift_instances
-            instances.append(lift_instances(view, seg, points_in_world, radius_px=vv.radius_px, normals=normals,
-                                            abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol))
-        reports.append(ViewReport(view.name, int(vv.point_index.size), int((vv.labels >= 0).sum()), vv.radius_px))
+            instances.append(lift_instances(view, seg, points_in_world, radius_px=config.radius_px, normals=normals,
+                                            abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol, visibility=mode,
+                                            observed=observed))
+        reports.append(ViewReport(view.name, int(vv.point_index.size), int((vv.labels >= 0).sum()), vv.visibility))
     return reports
+
+
+def resolve_cloud(cloud: PointCloud, table: VoteTable, *, config: TransferConfig = TransferConfig()) -> PointCloud:
+    """A copy of ``cloud`` with the fields ``labels``, ``confidence``, ``votes`` and ``views`` of
+    ``table`` resolved under ``config``'s thresholds (see :func:`transfer_labels`)."""
+    res = table.resolve(min_votes=config.min_votes, min_agreement=config.min_agreement)
+    out = cloud.copy()
+    out.set_field("labels", res.labels)
+    out.set_field("confidence", res.confidence)
+    out.set_field("votes", res.votes)
+    out.set_field("views", res.views)
+    return out
 
 
 def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, images: Any = None,
                     config: TransferConfig = TransferConfig(), table: VoteTable | None = None,
-                    progress: bool = True,
+                    observations: Any = None, progress: bool = True,
                     on_view: Callable[[Any, np.ndarray | None, np.ndarray], None] | None = None) -> TransferResult:
     """Label a cloud from segmented photos by multi-view majority voting.
 
@@ -201,7 +255,10 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     images : folder with one file per ``view.name``, or a mapping name -> RGB array (not needed
         with precomputed segmentations).
     config : TransferConfig.
-    table : a saved :class:`VoteTable` to resume from (its votes are kept and added to).
+    table : a saved :class:`VoteTable` to resume from (its votes are kept and added to); it must
+        be of this cloud, class map and, for the views it holds, these cameras and poses.
+    observations : the cloud's own visibility (SfM tracks, MVS ``.vis``), an
+        :class:`~crossdomain.core.observations.Observations`; see ``config.visibility``.
     on_view : called as ``on_view(view, image_rgb, labels)`` after each view is segmented.
 
     Returns
@@ -213,18 +270,11 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     """
     if table is None:
         table = VoteTable(len(cloud), len(segmenter.class_map))
-    elif table.num_points != len(cloud):
-        raise ValidationError(f"table: holds {table.num_points:,} points, the cloud {len(cloud):,}")
     normals = cloud.fields.get("normals")
     lifted: list = []
     reports = accumulate_views(table, cloud.xyz, views, segmenter, images, config=config, normals=normals,
-                               progress=progress, instances=lifted, on_view=on_view)
-    res = table.resolve(min_votes=config.min_votes, min_agreement=config.min_agreement)
-    out = cloud.copy()
-    out.set_field("labels", res.labels)
-    out.set_field("confidence", res.confidence)
-    out.set_field("votes", res.votes)
-    out.set_field("views", res.views)
+                               observations=observations, progress=progress, instances=lifted, on_view=on_view)
+    out = resolve_cloud(cloud, table, config=config)
     if lifted:
         from crossdomain.transfer.instances import merge_lifted
         out.set_field("instance", merge_lifted(len(cloud), lifted, min_iou=config.instance_min_iou).instance)

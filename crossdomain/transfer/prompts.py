@@ -5,9 +5,9 @@ where each class is; projected into a photo, those seeds tell SAM where to cut a
 cut is. For one view:
 
 - the seeds are the labelled points (``seed_labels >= 0``) that the view *sees*: the same
-  z-buffer visibility test as the label transfer itself (splat radius chosen from the point
-  density unless ``radius_px`` is set, same depth tolerances), so a seed behind a wall never
-  prompts the wall; their pixels are the labelled point prompts;
+  z-buffer visibility test as the label transfer itself (the coverage rule unless
+  ``radius_px`` is set, same depth tolerances, the slope allowance with normals), so a seed
+  behind a wall never prompts the wall; their pixels are the labelled point prompts;
 - with ``instance_ids``, every instance with at least ``min_box_points`` visible points gives a
   box prompt: the pixel extent of those points, with the majority seed label of the whole
   instance as its class (an instance without labelled points gives no box).
@@ -27,7 +27,7 @@ from crossdomain.core.segmentation import Segmentation
 from crossdomain.core.validation import positive_int
 from crossdomain.segmenters.sam import Prompts
 from crossdomain.transfer.labels import TransferConfig
-from crossdomain.transfer.visibility import PointSpacing, point_spacing, view_votes
+from crossdomain.transfer.visibility import view_votes
 
 
 def _labels(values: Any, n: int, *, name: str) -> np.ndarray:
@@ -39,7 +39,7 @@ def _labels(values: Any, n: int, *, name: str) -> np.ndarray:
 
 
 def view_prompts(camera: Any, cam_from_world: Any, points_in_world: np.ndarray, seed_labels: np.ndarray, *,
-                 instance_ids: np.ndarray | None = None, spacing: PointSpacing | None = None,
+                 instance_ids: np.ndarray | None = None, normals: np.ndarray | None = None,
                  config: TransferConfig = TransferConfig(), min_box_points: int = 5) -> Prompts:
     """The labelled prompts one view gets from the seeds it sees (see the module docstring).
 
@@ -49,9 +49,9 @@ def view_prompts(camera: Any, cam_from_world: Any, points_in_world: np.ndarray, 
     points_in_world : (N, 3) float64, the whole cloud (every point occludes).
     seed_labels : (N,) int class labels, -1 = not labelled.
     instance_ids : (N,) int instance ids, -1 = none; gives box prompts.
-    spacing : :func:`~crossdomain.transfer.visibility.point_spacing` of the cloud (needed when
-        ``config.radius_px`` is None; computed when not given).
-    config : the transfer's visibility settings (radius, depth tolerances).
+    normals : (N, 3) unit normals of the cloud (the visibility test's slope allowance).
+    config : the transfer's visibility settings (radius, depth tolerances; z-buffer visibility
+        always, the cloud's tracks are not used for prompts).
     min_box_points : visible points an instance needs for a box.
 
     Returns
@@ -72,11 +72,10 @@ def view_prompts(camera: Any, cam_from_world: Any, points_in_world: np.ndarray, 
     n = len(points_in_world)
     seeds = _labels(seed_labels, n, name="seed_labels")
     positive_int(min_box_points, name="min_box_points")
-    if config.radius_px is None and spacing is None:
-        spacing = point_spacing(points_in_world)
     blank = np.zeros((camera.height, camera.width), np.int32)
-    seen = view_votes(camera, cam_from_world, points_in_world, blank, radius_px=config.radius_px, spacing=spacing,
-                      max_radius_px=config.max_radius_px, abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol).point_index
+    seen = view_votes(camera, cam_from_world, points_in_world, blank, radius_px=config.radius_px,
+                      max_radius_px=config.max_radius_px, abs_tol_m=config.abs_tol_m, rel_tol=config.rel_tol,
+                      normals=normals).point_index
     proj = project_points(camera, cam_from_world, points_in_world[seen])
     xy = np.stack([proj.cols, proj.rows], axis=1).astype(np.float64)
     labelled = seeds[seen] >= 0
@@ -107,11 +106,13 @@ class SeededSegmenter:
     seed_labels : (N,) int labels of the seed points (classes of ``segmenter.class_map``),
         -1 = not labelled.
     instance_ids : (N,) int instance ids (-1 = none): box prompts.
+    normals : (N, 3) unit normals of the cloud (visibility's slope allowance).
     config : the transfer's visibility settings (use the same as the transfer's).
     """
 
     def __init__(self, segmenter: Any, points_in_world: np.ndarray, seed_labels: np.ndarray, *,
-                 instance_ids: np.ndarray | None = None, config: TransferConfig = TransferConfig()) -> None:
+                 instance_ids: np.ndarray | None = None, normals: np.ndarray | None = None,
+                 config: TransferConfig = TransferConfig()) -> None:
         points = np.asarray(points_in_world, dtype=np.float64)
         if points.ndim != 2 or points.shape[1] != 3:
             raise ValidationError(f"points_in_world: expected (N, 3), got {points.shape}")
@@ -126,16 +127,16 @@ class SeededSegmenter:
         self.points = points
         self.seed_labels = seeds
         self.instance_ids = None if instance_ids is None else _labels(instance_ids, len(points), name="instance_ids")
+        self.normals = normals
         self.config = config
         self.class_map = segmenter.class_map
         self.device = getattr(segmenter, "device", "cpu")
         self.name = getattr(segmenter, "name", type(segmenter).__name__)
-        self._spacing = point_spacing(points) if config.radius_px is None else None
 
     def prompts_for(self, view: Any) -> Prompts:
         """The prompts of ``view`` (an object with ``camera`` and ``cam_from_world``)."""
         return view_prompts(view.camera, view.cam_from_world, self.points, self.seed_labels,
-                            instance_ids=self.instance_ids, spacing=self._spacing, config=self.config)
+                            instance_ids=self.instance_ids, normals=self.normals, config=self.config)
 
     def segment_view(self, view: Any, image_rgb: np.ndarray) -> Segmentation:
         """Segment the photo of ``view`` with the prompts of its seeds."""
