@@ -9,14 +9,15 @@ from pathlib import Path
 
 import click
 
-from crossdomain.cli.options import parse_classes, read_views
+from crossdomain.cli.options import parse_classes, parse_remap, read_views
 
 SPEC_HELP = (
     "Segmenter SPEC: masks:DIR (one mask per photo, at the photo's relative path or with its file stem: "
     "PNG/TIFF/PGM of class ids, 0/255 or JPEG masks of one class, or any values with --mask-values), "
     "torchvision:NAME:WEIGHTS_FILE|pretrained|random (e.g. torchvision:deeplabv3_resnet50:weights.pt; random: "
     "untrained, for smoke tests), "
-    "pixel-rf:MODEL_FILE (a trained pixel classifier), python:MODULE:CALLABLE."
+    "pixel-rf:MODEL_FILE (a trained pixel classifier), hf:DIR (a transformers model saved with save_pretrained), "
+    "sam:DIR (SAM prompted by --seeds), python:MODULE:CALLABLE."
 )
 
 
@@ -28,10 +29,15 @@ SPEC_HELP = (
 @click.option("--images", "images_dir", required=True, type=click.Path(), help="Folder holding the rig's photos.")
 @click.option("--segmenter", "spec", required=True, help=SPEC_HELP)
 @click.option("--out", "out_path", required=True, type=click.Path(), help="Labelled cloud to write (.las/.laz/.ply/...).")
-@click.option("--classes", default=None, help="Class names: a JSON/YAML file or 'background,deck,...' (masks: and python: SPECs).")
+@click.option("--classes", default=None, help="Class names: a JSON/YAML file or 'background,deck,...' (masks:, python:, sam: SPECs; with --remap, the target classes).")
 @click.option("--mask-values", default=None,
               help="masks: SPEC only: how pixel values become classes: auto (default: binary for 0/255 or JPEG masks of "
                    "two classes, else ids), ids, binary, or VALUE=CLASS,... (e.g. 0=background,255=crack; V=ignore).")
+@click.option("--remap", "remap_path", default=None, type=click.Path(),
+              help="JSON/YAML file mapping the segmenter's class names onto --classes (e.g. wall: abutment); unmapped classes become background.")
+@click.option("--seeds", "seed_field", default=None, help="Field of --cloud with a few labelled points (class ids of --classes, -1 = not labelled): the prompts of sam: SPECs.")
+@click.option("--seed-instances", "instance_field", default=None, help="Field of --cloud with instance ids (-1 = none): box prompts for sam: SPECs.")
+@click.option("--sam-grid", type=int, default=0, show_default=True, help="sam: prompt an N x N point grid (0 = prompt the seeds); seeds classify the masks.")
 @click.option("--refine/--no-refine", default=False, show_default=True,
               help="Region growing + quantile filtering after voting (the bridge workflow).")
 @click.option("--config", "config_path", default=None, type=click.Path(),
@@ -64,9 +70,9 @@ SPEC_HELP = (
 @click.option("--batch-size", type=click.IntRange(min=1), default=8, show_default=True, help="Views per batch (checkpoint interval).")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write OUT_STEM.report.html (3D viewer, scores, photos with masks) and OUT_STEM.run.json beside --out.")
-def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, refine, config_path, radius_px,
-             visibility, min_agreement, min_votes, weighting, votes_path, truth_field, metrics_path, device, progress,
-             scheduler, workers, checkpoint_dir, batch_size, report) -> None:
+def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, remap_path, seed_field, instance_field,
+             sam_grid, refine, config_path, radius_px, visibility, min_agreement, min_votes, weighting, votes_path,
+             truth_field, metrics_path, device, progress, scheduler, workers, checkpoint_dir, batch_size, report) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
     Each photo is segmented, the points it really sees (z-buffer visibility) take the label at
@@ -95,7 +101,15 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
         raise FileNotFoundError(f"--images: {images_dir}: no such folder")
     from crossdomain.io.cameras import check_images
     check_images([v.name for v in views], images_dir, what=f"--rig {rig}")
-    segmenter = get_segmenter(spec, device=device, class_map=class_map)
+    remap = parse_remap(remap_path)
+    if remap is not None and (class_map is None or spec.startswith("sam:")):
+        raise ValidationError("--remap: give --classes, the classes the names map onto (sam: SPECs take --classes only)")
+    if (remap is not None or spec.startswith("sam:")) and (scheduler is not None or checkpoint_dir is not None):
+        raise ValidationError("--scheduler/--checkpoint: not with --remap or a sam: segmenter (run them in-process)")
+    if remap is not None:
+        segmenter = get_segmenter(spec, device=device, remap_to=class_map, remap=remap)
+    else:
+        segmenter = get_segmenter(spec, device=device, class_map=class_map)
     if mask_values is not None:
         from crossdomain.segmenters.masks import MaskFolderSegmenter, parse_mask_values
         if not isinstance(segmenter, MaskFolderSegmenter):
@@ -124,6 +138,11 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
     if visibility in ("tracks", "both") and observations is None:
         raise ValidationError(f"--visibility {visibility}: {cloud_path} carries no observations (a COLMAP sparse model "
                               "folder has tracks, a fused.ply its fused.ply.vis)")
+    if spec.startswith("sam:"):
+        from crossdomain.cli.options import seeded
+        segmenter = seeded(segmenter, cloud, seed_field, instance_field, sam_grid, config=config, cloud_path=cloud_path)
+    elif seed_field or instance_field or sam_grid:
+        raise ValidationError("--seeds, --seed-instances, --sam-grid: only for sam: segmenters")
     clock = {"start": time.perf_counter()}
     thumbs: dict[str, tuple] = {}
 

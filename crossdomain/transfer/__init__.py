@@ -13,6 +13,8 @@ _EXPORTS = {
     "Resolution": "crossdomain.transfer.votes",
     "view_votes": "crossdomain.transfer.visibility",
     "ViewVisibility": "crossdomain.transfer.visibility",
+    "SeededSegmenter": "crossdomain.transfer.prompts",
+    "view_prompts": "crossdomain.transfer.prompts",
     "merge_instances": "crossdomain.transfer.instances",
     "InstanceResult": "crossdomain.transfer.instances",
 }
