@@ -131,4 +131,4 @@ def test_train3d_bad_clouds_are_one_line_exit_2(small_model, capsys):
     write_cloud(PointCloud(np.zeros((5, 3)), {"labels": np.arange(5)}), d / "five.ply")
     assert "label 4 outside the 2 classes" in _one_line_error(
         capsys, ["train3d", str(d / "c.ply"), "--classes", "a,b", "--out", str(d / "x.pt"), "--val", str(d / "five.ply")])
-    assert "batch_size" in _one_line_error(capsys, ["train3d", str(d / "c.ply"), "--out", str(d / "x.pt"), "--batch-size", "1"])
+    assert "--batch-size: expected at least 2" in _one_line_error(capsys, ["train3d", str(d / "c.ply"), "--out", str(d / "x.pt"), "--batch-size", "1"])
