@@ -36,20 +36,11 @@ from crossdomain.io.atomic import write_atomic
 from crossdomain.learn3d.blocks import LabelledCloud, TrainingBlocks
 from crossdomain.learn3d.config import TrainConfig
 from crossdomain.learn3d.weights import ModelInfo, class_map_dict, read_torch_file, weights_payload
+from crossdomain.segmenters.training import EpochStats  # one epoch record for the 2D and the 3D trainer
 
 CHECKPOINT_FORMAT = "crossdomain.learn3d.checkpoint"
 #: TrainConfig fields that may change when a run is resumed.
 RESUMABLE_CHANGES = ("epochs", "device")
-
-
-@dataclass(frozen=True)
-class EpochStats:
-    """One epoch: mean training loss, validation mIoU (NaN without validation clouds), seconds."""
-
-    epoch: int
-    train_loss: float
-    val_miou: float
-    seconds: float
 
 
 @dataclass(frozen=True)
