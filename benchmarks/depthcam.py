@@ -39,18 +39,9 @@ import numpy as np
 from crossdomain.pipelines.depthcam import (DepthCamConfig, cluster_cloud, cube_clusters, evaluate_clusters,
                                             organized_statistical_inliers)
 from crossdomain.synthetic.room import ROOM_CLASSES, RoomConfig, make_room_scene
+from _machine import load  # benchmarks/_machine.py (this folder is on sys.path when run as a script)
 
 TARGET_S = 1.85
-
-
-def load() -> str:
-    avg = " ".join(f"{v:.2f}" for v in os.getloadavg())
-    try:
-        with open("/proc/pressure/cpu") as f:
-            pressure = f.readline().strip()
-    except OSError:
-        pressure = "n/a"
-    return f"load average {avg}; cpu pressure: {pressure}"
 
 
 def best_of(fn, repeats: int):

@@ -29,7 +29,6 @@ robot's pace they join (tests/crossdomain/pipelines/test_incremental.py, docs/in
 from __future__ import annotations
 
 import argparse
-import os
 import time
 
 import numpy as np
@@ -37,18 +36,9 @@ import numpy as np
 from crossdomain.metrics import clustering_scores
 from crossdomain.pipelines.incremental import IncrementalConfig, InstanceMap
 from crossdomain.synthetic.corridor import corridor_sequence
+from _machine import load  # benchmarks/_machine.py (this folder is on sys.path when run as a script)
 
 TARGET_S = 0.1
-
-
-def load() -> str:
-    avg = " ".join(f"{v:.2f}" for v in os.getloadavg())
-    try:
-        with open("/proc/pressure/cpu") as f:
-            pressure = f.readline().strip()
-    except OSError:
-        pressure = "n/a"
-    return f"load average {avg}; cpu pressure: {pressure}"
 
 
 def recompute(points: np.ndarray, labels: np.ndarray, config: IncrementalConfig) -> tuple[float, int]:

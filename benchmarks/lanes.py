@@ -31,17 +31,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import resource
 import subprocess
 import sys
 import time
 
 import numpy as np
-
-
-def load() -> str:
-    return "load average " + " ".join(f"{v:.2f}" for v in os.getloadavg())
+from _machine import load  # benchmarks/_machine.py (this folder is on sys.path when run as a script)
 
 
 def best_of(fn, repeats: int):

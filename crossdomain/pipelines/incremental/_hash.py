@@ -53,16 +53,23 @@ def table_get(keys_tab, vals_tab, bits, keys, out):
             s = (s + 1) & mask
 
 
+@njit(cache=True, inline="always")
+def _find(keys_tab, bits, key):
+    """Slot of ``key`` in the open-addressing table, or the empty slot where it would go."""
+    mask = (1 << bits) - 1
+    s = _slot(key, bits)
+    while keys_tab[s] != EMPTY and keys_tab[s] != key:
+        s = (s + 1) & mask
+    return s
+
+
 @njit(cache=True)
 def table_put(keys_tab, vals_tab, bits, keys, vals):
     """Insert or overwrite; returns the number of keys that were not there before."""
-    mask = (1 << bits) - 1
     added = 0
     for q in range(keys.shape[0]):
         key = keys[q]
-        s = _slot(key, bits)
-        while keys_tab[s] != EMPTY and keys_tab[s] != key:
-            s = (s + 1) & mask
+        s = _find(keys_tab, bits, key)
         if keys_tab[s] == EMPTY:
             added += 1
             keys_tab[s] = key
@@ -73,13 +80,10 @@ def table_put(keys_tab, vals_tab, bits, keys, vals):
 @njit(cache=True)
 def chain_insert(keys_tab, vals_tab, bits, cell_keys, first_point, next_in_cell):
     """Push points ``first_point + q`` (q over ``cell_keys``) onto their cells' chains."""
-    mask = (1 << bits) - 1
     added = 0
     for q in range(cell_keys.shape[0]):
         key = cell_keys[q]
-        s = _slot(key, bits)
-        while keys_tab[s] != EMPTY and keys_tab[s] != key:
-            s = (s + 1) & mask
+        s = _find(keys_tab, bits, key)
         if keys_tab[s] == EMPTY:
             added += 1
             keys_tab[s] = key

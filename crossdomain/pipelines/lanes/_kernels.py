@@ -126,6 +126,32 @@ def voxel_max_kernel(xyz, intensity, origin, inv_size, voxel_of_point, max_voxel
     return acc, nv
 
 
+@njit(cache=True, inline="always")
+def _plane_through(points, a, b, c, min_normal_z):
+    """Unit plane (n_x, n_y, n_z, d), ``n . p + d = 0`` and ``n_z >= 0``, through rows a, b, c;
+    ok is False for collinear points or a normal steeper than ``min_normal_z``."""
+    ux = points[b, 0] - points[a, 0]
+    uy = points[b, 1] - points[a, 1]
+    uz = points[b, 2] - points[a, 2]
+    vx = points[c, 0] - points[a, 0]
+    vy = points[c, 1] - points[a, 1]
+    vz = points[c, 2] - points[a, 2]
+    nx = uy * vz - uz * vy
+    ny = uz * vx - ux * vz
+    nz = ux * vy - uy * vx
+    norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+    if norm < 1e-12:
+        return False, 0.0, 0.0, 0.0, 0.0
+    if nz < 0:
+        norm = -norm
+    nx /= norm
+    ny /= norm
+    nz /= norm
+    if nz < min_normal_z:
+        return False, 0.0, 0.0, 0.0, 0.0
+    return True, nx, ny, nz, -(nx * points[a, 0] + ny * points[a, 1] + nz * points[a, 2])
+
+
 @njit(cache=True, parallel=True)
 def ransac_plane_kernel(points, samples, score_points, threshold, min_normal_z):
     """Inlier count on ``score_points`` of the plane through each triple of ``samples``.
@@ -141,28 +167,10 @@ def ransac_plane_kernel(points, samples, score_points, threshold, min_normal_z):
         a = samples[h, 0]
         b = samples[h, 1]
         c = samples[h, 2]
-        ux = points[b, 0] - points[a, 0]
-        uy = points[b, 1] - points[a, 1]
-        uz = points[b, 2] - points[a, 2]
-        vx = points[c, 0] - points[a, 0]
-        vy = points[c, 1] - points[a, 1]
-        vz = points[c, 2] - points[a, 2]
-        nx = uy * vz - uz * vy
-        ny = uz * vx - ux * vz
-        nz = ux * vy - uy * vx
-        norm = np.sqrt(nx * nx + ny * ny + nz * nz)
-        if norm < 1e-12:
+        ok, nx, ny, nz, d = _plane_through(points, a, b, c, min_normal_z)
+        if not ok:
             counts[h] = -1
             continue
-        if nz < 0:
-            norm = -norm
-        nx /= norm
-        ny /= norm
-        nz /= norm
-        if nz < min_normal_z:
-            counts[h] = -1
-            continue
-        d = -(nx * points[a, 0] + ny * points[a, 1] + nz * points[a, 2])
         planes[h, 0] = nx
         planes[h, 1] = ny
         planes[h, 2] = nz
@@ -260,26 +268,9 @@ def tile_ransac_kernel(points, starts, uniforms, threshold, min_nz, confidence, 
             b = s + min(np.int64(uniforms[h, 1] * n), n - 1)
             c = s + min(np.int64(uniforms[h, 2] * n), n - 1)
             h += 1
-            ux = points[b, 0] - points[a, 0]
-            uy = points[b, 1] - points[a, 1]
-            uz = points[b, 2] - points[a, 2]
-            vx = points[c, 0] - points[a, 0]
-            vy = points[c, 1] - points[a, 1]
-            vz = points[c, 2] - points[a, 2]
-            nx = uy * vz - uz * vy
-            ny = uz * vx - ux * vz
-            nz = ux * vy - uy * vx
-            norm = np.sqrt(nx * nx + ny * ny + nz * nz)
-            if norm < 1e-12:
+            ok, nx, ny, nz, d = _plane_through(points, a, b, c, min_nz)
+            if not ok:
                 continue
-            if nz < 0:
-                norm = -norm
-            nx /= norm
-            ny /= norm
-            nz /= norm
-            if nz < min_nz:
-                continue
-            d = -(nx * points[a, 0] + ny * points[a, 1] + nz * points[a, 2])
             cnt = 0
             for i in range(s, s + m):
                 r = nx * points[i, 0] + ny * points[i, 1] + nz * points[i, 2] + d
