@@ -18,12 +18,27 @@ def demo_run(tmp_path_factory):
     """The small demo, run as if torch and torchvision were not installed (the base install)."""
     out = tmp_path_factory.mktemp("demo") / "run"
     hidden = {m: sys.modules.pop(m) for m in list(sys.modules) if m.split(".")[0] in ("torch", "torchvision")}
-    sys.modules["torch"] = sys.modules["torchvision"] = None  # import torch raises ImportError
+    # a finder that refuses them, rather than None entries in sys.modules: libraries that look
+    # torch up in sys.modules (scipy's array-API helpers) then see it absent, as in a base install
+    blocker = _Refuse(("torch", "torchvision"))
+    sys.meta_path.insert(0, blocker)
     try:
         return run_demo(out, config=small_demo_config(), progress=False, say=lambda s: None)
     finally:
-        del sys.modules["torch"], sys.modules["torchvision"]
+        sys.meta_path.remove(blocker)
         sys.modules.update(hidden)
+
+
+class _Refuse:
+    """A meta-path finder under which ``import NAME`` raises ImportError for the given top-level names."""
+
+    def __init__(self, names):
+        self.names = set(names)
+
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in self.names:
+            raise ImportError(f"No module named {name!r}", name=name)
+        return None
 
 
 def test_idealised_masks_label_visible_points_precisely(demo_run):
