@@ -118,3 +118,22 @@ def load_config(cls: type[T], path: str | os.PathLike) -> T:
     except Exception as exc:  # yaml.YAMLError
         raise FileFormatError(f"{p}: not valid YAML ({' '.join(str(exc).split())})") from None
     return config_from_dict(cls, data, where=str(p))
+
+
+class ConfigFile:
+    """``to_dict`` / ``from_dict`` / ``load`` / ``save`` for a pipeline's config dataclass, through
+    :func:`config_to_dict`, :func:`config_from_dict`, :func:`load_config` and :func:`save_config`."""
+
+    def to_dict(self) -> dict:
+        return config_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: typing.Mapping) -> Any:
+        return config_from_dict(cls, dict(data))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Any:
+        return load_config(cls, path)
+
+    def save(self, path: str | os.PathLike) -> Path:
+        return save_config(self, path)

@@ -19,6 +19,7 @@ from typing import Mapping
 
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.validation import positive, positive_int
+from crossdomain.io.config import ConfigFile
 
 #: Channels of a block's points as the network sees them: x, y relative to the block centre,
 #: z above the block's lowest point (metres) and z normalised to 0..1 over the whole cloud.
@@ -128,7 +129,7 @@ class BlockConfig:
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class TrainConfig(ConfigFile):
     """Training settings of :func:`~crossdomain.learn3d.train.train_network`.
 
     Attributes
@@ -194,21 +195,3 @@ class TrainConfig:
         positive_int(self.precise_bn_batches, name="precise_bn_batches", allow_zero=True)
         from crossdomain.segmenters.base import check_device
         check_device(self.device)
-
-    def to_dict(self) -> dict:
-        from crossdomain.io.config import config_to_dict
-        return config_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping) -> "TrainConfig":
-        from crossdomain.io.config import config_from_dict
-        return config_from_dict(cls, dict(data))
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> "TrainConfig":
-        from crossdomain.io.config import load_config
-        return load_config(cls, path)
-
-    def save(self, path: str | os.PathLike) -> Path:
-        from crossdomain.io.config import save_config
-        return save_config(self, path)

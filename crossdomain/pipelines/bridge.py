@@ -24,12 +24,13 @@ from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.refine.filters import BRIDGE_RULES, FilterRule
 from crossdomain.transfer.labels import TransferConfig, transfer_labels
+from crossdomain.io.config import ConfigFile
 
 STAGES = ("projected", "outlier_removal", "region_growing", "filtered")
 
 
 @dataclass(frozen=True)
-class BridgeConfig:
+class BridgeConfig(ConfigFile):
     """Settings of the bridge chain (serialisable to YAML/JSON, echoed into every output).
 
     Attributes
@@ -76,24 +77,6 @@ class BridgeConfig:
         s = self.filter_max_class_share
         if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0 < s <= 1:
             raise ValidationError(f"filter_max_class_share: expected a share in (0, 1], got {s!r}")
-
-    def to_dict(self) -> dict:
-        from crossdomain.io.config import config_to_dict
-        return config_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping) -> "BridgeConfig":
-        from crossdomain.io.config import config_from_dict
-        return config_from_dict(cls, dict(data))
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> "BridgeConfig":
-        from crossdomain.io.config import load_config
-        return load_config(cls, path)
-
-    def save(self, path: str | os.PathLike) -> Path:
-        from crossdomain.io.config import save_config
-        return save_config(self, path)
 
 
 @dataclass(eq=False)

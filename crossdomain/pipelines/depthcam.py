@@ -75,6 +75,7 @@ from crossdomain.pipelines.depthcam_stages import (_compact, _image_shape, _stat
                                                   _window_mean_distance, colour_segments, complete_depth, crf_smooth_segments,
                                                   normalised_density, organized_statistical_inliers, seed_scores,
                                                   select_seeds, voxelize, window_offsets)
+from crossdomain.io.config import ConfigFile
 
 __all__ = ["DepthCamConfig", "DepthCamResult", "NEIGHBOR_MODES", "cluster_cloud", "cluster_frame", "colour_segments",
            "complete_depth", "cube_clusters",
@@ -85,7 +86,7 @@ NEIGHBOR_MODES = ("auto", "organized", "knn")
 
 
 @dataclass(frozen=True)
-class DepthCamConfig:
+class DepthCamConfig(ConfigFile):
     """Settings of the depth-camera clustering (serialisable to YAML/JSON).
 
     The paper tunes its thresholds on a validation set and prints none; these defaults are
@@ -175,24 +176,6 @@ class DepthCamConfig:
         if self.neighbors == "organized" and (2 * self.sor_window_px + 1) ** 2 <= self.sor_k - 1:
             raise ValidationError(f"sor_window_px: a {2 * self.sor_window_px + 1}-pixel window holds fewer than "
                                   f"sor_k - 1 = {self.sor_k - 1} neighbours")
-
-    def to_dict(self) -> dict:
-        from crossdomain.io.config import config_to_dict
-        return config_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping) -> "DepthCamConfig":
-        from crossdomain.io.config import config_from_dict
-        return config_from_dict(cls, dict(data))
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> "DepthCamConfig":
-        from crossdomain.io.config import load_config
-        return load_config(cls, path)
-
-    def save(self, path: str | os.PathLike) -> Path:
-        from crossdomain.io.config import save_config
-        return save_config(self, path)
 
 
 @dataclass(eq=False)

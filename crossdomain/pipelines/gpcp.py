@@ -41,10 +41,11 @@ from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.core.rigid import Rigid3
 from crossdomain.io.rgbd import RGBDFrame
+from crossdomain.io.config import ConfigFile
 
 
 @dataclass(frozen=True)
-class GPCPConfig:
+class GPCPConfig(ConfigFile):
     """Virtual view and lookup settings (serialisable to YAML/JSON, echoed into outputs).
 
     Attributes
@@ -81,24 +82,6 @@ class GPCPConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, float, np.number)) or not np.isfinite(v) or v < 0:
                 raise ValidationError(f"{name}: expected a finite value >= 0, got {v!r}")
-
-    def to_dict(self) -> dict:
-        from crossdomain.io.config import config_to_dict
-        return config_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping) -> "GPCPConfig":
-        from crossdomain.io.config import config_from_dict
-        return config_from_dict(cls, dict(data))
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> "GPCPConfig":
-        from crossdomain.io.config import load_config
-        return load_config(cls, path)
-
-    def save(self, path: str | os.PathLike) -> Path:
-        from crossdomain.io.config import save_config
-        return save_config(self, path)
 
 
 @dataclass(eq=False)

@@ -37,12 +37,13 @@ from crossdomain.pipelines.lanes.fit import (LaneFit, cluster_offsets, fit_lane,
 from crossdomain.io.local_frame import LocalFrame, local_frame
 from crossdomain.pipelines.lanes.stages import (intensity_full_scale, otsu_threshold, radius_outlier_inliers,
                                                 road_surface, voxel_max_intensity)
+from crossdomain.io.config import ConfigFile
 
 STAGES = ("frame", "voxels", "outliers", "road", "threshold", "lanes")
 
 
 @dataclass(frozen=True)
-class LaneConfig:
+class LaneConfig(ConfigFile):
     """Settings of :func:`detect_lanes` (serialisable to YAML/JSON); paper values where it gives them.
 
     Attributes
@@ -119,24 +120,6 @@ class LaneConfig:
             raise ValidationError(f"intensity_scale: expected a value > 0 or 'auto', got {sc!r}")
         if self.direction not in ("hough", "pca"):
             raise ValidationError(f"direction: expected 'hough' or 'pca', got {self.direction!r}")
-
-    def to_dict(self) -> dict:
-        from crossdomain.io.config import config_to_dict
-        return config_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping) -> "LaneConfig":
-        from crossdomain.io.config import config_from_dict
-        return config_from_dict(cls, dict(data))
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> "LaneConfig":
-        from crossdomain.io.config import load_config
-        return load_config(cls, path)
-
-    def save(self, path: str | os.PathLike) -> Path:
-        from crossdomain.io.config import save_config
-        return save_config(self, path)
 
 
 @dataclass(eq=False)
