@@ -12,10 +12,7 @@ neighbours, a 1024-wide global feature, LeakyReLU 0.2, dropout 0.5).
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass, field, replace
-from pathlib import Path
-from typing import Mapping
 
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.validation import positive, positive_int

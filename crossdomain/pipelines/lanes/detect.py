@@ -22,11 +22,8 @@ The paper's own numbers: 430k points to 84k after steps 2-3, 8 lanes, threshold 
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 
