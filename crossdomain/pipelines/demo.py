@@ -237,7 +237,7 @@ def small_demo_config() -> DemoConfig:
     return DemoConfig(scene=BridgeSceneConfig(density_per_m2=30.0, vegetation_clumps=12, vegetation_points=300,
                                               image_width=160, image_height=120, focal_px=115.0,
                                               scan_positions_xy=((-9.0, -11.0), (0.0, -12.5), (9.0, -11.0)),
-                                              yaw_offsets_deg=(-28.0, 28.0), splat_px=1),
+                                              yaw_offsets_deg=(-28.0, 28.0)),
                       train_views=(1, 4), bridge=BridgeConfig(min_region_size=20, min_labelled_points=5),
                       rf_estimators=20)
 

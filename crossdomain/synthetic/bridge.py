@@ -3,8 +3,13 @@
 The scene follows the setting of Martens, Blut, Blankenbach (cross-domain matching for semantic
 point cloud segmentation): a TLS-like cloud of a small road bridge — deck slab, two abutments,
 round columns, railings — standing on ground with vegetation-like clutter, and photos taken
-from the scan positions. Photos are rendered from the coloured cloud through the z-buffer, so the
-cloud and the photos agree exactly; the ground-truth masks come from the same z-buffer.
+from the scan positions. Photos and ground-truth masks are ray cast from the analytic surfaces
+the cloud samples (:mod:`crossdomain.synthetic.raycast`): each pixel shows the surface its
+centre ray meets first, in the colour of that surface's nearest cloud sample (so photos and
+cloud agree), and its mask holds that surface's class, which is what an ideal 2D segmenter
+gives (silhouettes exactly where the surfaces end, no holes where the sample is thin).
+Vegetation clumps are opaque balls. :meth:`BridgeScene.visible` is the exact visibility of
+the points in a view.
 
 Cameras stand on one side of the bridge and below the deck, so the top of the deck and the far
 side of the columns are seen by no photo: label transfer leaves them unlabelled and refinement
@@ -23,8 +28,8 @@ from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.core.rigid import Rigid3
 from crossdomain.geometry.poses import look_at
-from crossdomain.geometry.zbuffer import zbuffer
 from crossdomain.synthetic import surfaces
+from crossdomain.synthetic.raycast import Ball, Cylinder, Rectangle, first_hits, visible_points
 
 #: Classes of the bridge scene. LAS codes: 17 is ASPRS "bridge deck"; 64.. are user-definable.
 BRIDGE_CLASSES = ClassMap(
@@ -69,7 +74,6 @@ class BridgeSceneConfig:
     scan_positions_xy: tuple[tuple[float, float], ...] = ((-9.0, -11.0), (0.0, -12.5), (9.0, -11.0), (0.0, -3.0))
     camera_height_m: float = 1.7
     yaw_offsets_deg: tuple[float, ...] = (-28.0, 0.0, 28.0)
-    splat_px: int = 2
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -94,53 +98,74 @@ class SyntheticView:
 
 @dataclass(eq=False)
 class BridgeScene:
-    """The synthetic bridge: cloud with ``colors``, ``normals`` and ground-truth ``labels``, and its views."""
+    """The synthetic bridge: cloud with ``colors``, ``normals`` and ground-truth ``labels``, and its views.
+
+    ``shapes`` are the analytic surfaces the cloud samples (:mod:`crossdomain.synthetic.raycast`),
+    ``shape_surface`` (S,) and ``point_surface`` (N,) int64 the surface each shape and each point
+    belongs to (the road and the grass are one ground surface); :meth:`visible` uses them.
+    """
 
     cloud: PointCloud
     views: list[SyntheticView] = field(default_factory=list)
     class_map: ClassMap = BRIDGE_CLASSES
     config: BridgeSceneConfig = BridgeSceneConfig()
+    shapes: list = field(default_factory=list)
+    shape_surface: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    point_surface: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def visible(self, view: int, *, tol_m: float = 0.1) -> np.ndarray:
+        """(N,) bool: the points view ``view`` really sees (exact ray casting of the shapes,
+        :func:`~crossdomain.synthetic.raycast.visible_points`): the truth a visibility rule
+        estimates."""
+        v = self.views[view]
+        return visible_points(v.camera, v.cam_from_world, self.cloud.xyz, self.point_surface, self.shapes,
+                              self.shape_surface, tol_m=tol_m)
 
 
 def _bridge_geometry(cfg: BridgeSceneConfig, rng: np.random.Generator):
-    """Lists of (points, normals, label, material) parts."""
+    """List of (points, normals, label, material, shapes) parts: the samples of each part and the
+    analytic shapes (:mod:`crossdomain.synthetic.raycast`) they lie on."""
     rho = cfg.density_per_m2
     half_l, half_w = cfg.span_m / 2, cfg.width_m / 2
     z0, t = cfg.clearance_m, cfg.deck_thickness_m
     parts = []
     # deck slab: a box; its ends rest on the abutments (no faces there)
-    p, n = surfaces.box((0, 0, z0 + t / 2), (cfg.span_m, cfg.width_m, t), density_per_m2=rho, rng=rng, faces="yYzZ")
-    parts.append((p, n, DECK, "deck"))
+    deck = dict(center=(0, 0, z0 + t / 2), size=(cfg.span_m, cfg.width_m, t), faces="yYzZ")
+    p, n = surfaces.box(**deck, density_per_m2=rho, rng=rng)
+    parts.append((p, n, DECK, "deck", _faces(**deck)))
     # abutments: walls under the deck ends, front faces towards mid-span, and side faces
     wall_t = 1.2
     for sgn in (-1, 1):
         cx = sgn * (half_l + wall_t / 2)
-        p, n = surfaces.box((cx, 0, z0 / 2), (wall_t, cfg.width_m + 1.0, z0), density_per_m2=rho, rng=rng,
-                            faces=("X" if sgn < 0 else "x") + "yY")
-        parts.append((p, n, ABUTMENT, "concrete"))
+        wall = dict(center=(cx, 0, z0 / 2), size=(wall_t, cfg.width_m + 1.0, z0), faces=("X" if sgn < 0 else "x") + "yY")
+        p, n = surfaces.box(**wall, density_per_m2=rho, rng=rng)
+        parts.append((p, n, ABUTMENT, "concrete", _faces(**wall)))
     # round columns under mid-span
     for y in (-half_w / 2, half_w / 2):
         p, n = surfaces.cylinder((0, y, 0), (0, 0, z0), cfg.column_radius_m, density_per_m2=rho * 2, rng=rng)
-        parts.append((p, n, COLUMN, "concrete"))
+        parts.append((p, n, COLUMN, "concrete", [Cylinder((0, y, 0), (0, 0, z0), cfg.column_radius_m)]))
     # railing on both deck edges: square posts and two round rails
     top = z0 + t
     xs = np.arange(-half_l + 0.3, half_l - 0.29, cfg.railing_post_spacing_m)
     for y in (-half_w + 0.15, half_w - 0.15):
         for x in xs:
-            p, n = surfaces.box((x, y, top + cfg.railing_height_m / 2), (0.08, 0.08, cfg.railing_height_m),
-                                density_per_m2=rho * 6, rng=rng, faces="xXyY")
-            parts.append((p, n, RAILING, "steel"))
+            post = dict(center=(x, y, top + cfg.railing_height_m / 2), size=(0.08, 0.08, cfg.railing_height_m),
+                        faces="xXyY")
+            p, n = surfaces.box(**post, density_per_m2=rho * 6, rng=rng)
+            parts.append((p, n, RAILING, "steel", _faces(**post)))
         for h in (cfg.railing_height_m, cfg.railing_height_m * 0.5):
             p, n = surfaces.cylinder((-half_l, y, top + h), (cfg.span_m, 0, 0), 0.035, density_per_m2=rho * 6, rng=rng)
-            parts.append((p, n, RAILING, "steel"))
+            parts.append((p, n, RAILING, "steel", [Cylinder((-half_l, y, top + h), (cfg.span_m, 0, 0), 0.035)]))
     # ground: asphalt road under and along the bridge axis, grass elsewhere
     gx, gy = cfg.ground_extent_m
-    p, n = surfaces.rectangle((-gx / 2, -gy / 2, 0), (gx, 0, 0), (0, gy, 0), density_per_m2=rho, rng=rng)
+    ground = ((-gx / 2, -gy / 2, 0), (gx, 0, 0), (0, gy, 0))
+    p, n = surfaces.rectangle(*ground, density_per_m2=rho, rng=rng)
+    # (no point under the abutments; no camera sees the ground there, so the ground shape keeps it)
     under_abutment = (np.abs(p[:, 0]) > half_l) & (np.abs(p[:, 0]) < half_l + wall_t) & (np.abs(p[:, 1]) < half_w + 0.5)
     p, n = p[~under_abutment], n[~under_abutment]
     road = np.abs(p[:, 1] - 0.0) < 2.5
-    parts.append((p[road], n[road], BACKGROUND, "asphalt"))
-    parts.append((p[~road], n[~road], BACKGROUND, "grass"))
+    parts.append((p[road], n[road], BACKGROUND, "asphalt", [Rectangle(*ground)]))
+    parts.append((p[~road], n[~road], BACKGROUND, "grass", []))  # no shapes: lies on the previous part's
     # vegetation clumps on the grass, away from the bridge
     for _ in range(cfg.vegetation_clumps):
         while True:
@@ -150,8 +175,12 @@ def _bridge_geometry(cfg: BridgeSceneConfig, rng: np.random.Generator):
         r = rng.uniform(0.6, 1.4)
         c[2] = r * 0.8
         p, n = surfaces.blob(c, r, count=cfg.vegetation_points, rng=rng)
-        parts.append((p, n, BACKGROUND, "leaves"))
+        parts.append((p, n, BACKGROUND, "leaves", [Ball(tuple(c), r)]))  # a clump is opaque
     return parts
+
+
+def _faces(*, center, size, faces) -> list[Rectangle]:
+    return [Rectangle(*(tuple(map(float, a)) for a in face)) for face in surfaces.box_faces(center, size, faces=faces)]
 
 
 def _albedo(points: np.ndarray, material: str, rng: np.random.Generator) -> np.ndarray:
@@ -187,6 +216,45 @@ def _shade(albedo: np.ndarray, normals: np.ndarray) -> np.ndarray:
     return np.clip(albedo * light[:, None] * 255, 0, 255).astype(np.uint8)
 
 
+class _Photographer:
+    """Renders a view by ray casting the parts' shapes: each pixel takes the label of the shape its
+    centre ray meets first and the colour of the cloud's sample of that part nearest to the hit
+    (so photos and cloud agree), sky where it meets nothing."""
+
+    def __init__(self, parts, xyz: np.ndarray, colors: np.ndarray) -> None:
+        from scipy.spatial import cKDTree
+
+        self.shapes, shape_surface, shape_label, point_surface = [], [], [], []
+        surface = -1
+        for p, _, label, _, shapes in parts:
+            surface += bool(shapes)  # a part without shapes lies on the previous part's
+            self.shapes += shapes
+            shape_surface += [surface] * len(shapes)
+            shape_label += [label] * len(shapes)
+            point_surface.append(np.full(len(p), surface))
+        self.shape_surface = np.array(shape_surface, np.int64)
+        self.shape_label = np.array(shape_label, np.int32)
+        self.point_surface = np.concatenate(point_surface)
+        # one tree over (x, y, z, surface * far): the nearest sample is always one of the hit surface
+        self._far = 1e4 * (1.0 + np.abs(xyz).max())
+        self._tree = cKDTree(np.column_stack([xyz, self.point_surface * self._far]))
+        self._colors = colors
+
+    def render(self, camera: PinholeCamera, cam_from_world: Rigid3):
+        """(image (H, W, 3) uint8, mask (H, W) int32) of one view."""
+        depth, which = first_hits(camera, cam_from_world, self.shapes)
+        hit = which >= 0
+        rows, cols = np.nonzero(hit)
+        rays = camera.unproject(np.column_stack([cols, rows]).astype(np.float64), depth[hit])
+        points = cam_from_world.inverse().apply(rays)
+        _, nearest = self._tree.query(np.column_stack([points, self.shape_surface[which[hit]] * self._far]))
+        image = _sky(camera.height, camera.width).copy()
+        image[hit] = self._colors[nearest]
+        mask = np.zeros((camera.height, camera.width), np.int32)
+        mask[hit] = self.shape_label[which[hit]]
+        return image, mask
+
+
 def _sky(height: int, width: int) -> np.ndarray:
     a = np.linspace(0, 1, height)[:, None, None]
     row = _SKY_TOP * (1 - a) + _SKY_BOTTOM * a
@@ -216,12 +284,12 @@ def make_bridge_scene(config: BridgeSceneConfig | None = None) -> BridgeScene:
     parts = _bridge_geometry(cfg, rng)
     xyz = np.concatenate([p for p, *_ in parts])
     normals = np.concatenate([n for _, n, *_ in parts])
-    labels = np.concatenate([np.full(len(p), lab, np.int32) for p, _, lab, _ in parts])
-    albedo = np.concatenate([_albedo(p, mat, rng) for p, _, _, mat in parts])
+    labels = np.concatenate([np.full(len(p), lab, np.int32) for p, _, lab, *_ in parts])
+    albedo = np.concatenate([_albedo(p, mat, rng) for p, _, _, mat, _ in parts])
     colors = _shade(albedo, normals)
     # grass is no plane: displace it along its normal (it makes the ground as rough as in a real
     # scan, which is what the paper's quantile filters count on), then range noise everywhere
-    rough = np.concatenate([np.full(len(p), cfg.grass_roughness_m if mat == "grass" else 0.0) for p, _, _, mat in parts])
+    rough = np.concatenate([np.full(len(p), cfg.grass_roughness_m if mat == "grass" else 0.0) for p, _, _, mat, _ in parts])
     xyz = xyz + normals * (rough * rng.standard_normal(len(xyz)))[:, None]
     if cfg.noise_m > 0:
         xyz = xyz + rng.normal(0, cfg.noise_m, xyz.shape)
@@ -229,6 +297,7 @@ def make_bridge_scene(config: BridgeSceneConfig | None = None) -> BridgeScene:
 
     camera = PinholeCamera(width=cfg.image_width, height=cfg.image_height, fx=cfg.focal_px, fy=cfg.focal_px,
                            cx=(cfg.image_width - 1) / 2, cy=(cfg.image_height - 1) / 2)
+    photo = _Photographer(parts, xyz, colors)
     views = []
     target_z = cfg.clearance_m * 0.6
     for s, (sx, sy) in enumerate(cfg.scan_positions_xy):
@@ -242,13 +311,9 @@ def make_bridge_scene(config: BridgeSceneConfig | None = None) -> BridgeScene:
             yaw = base_yaw + np.deg2rad(off)
             direction = np.array([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), np.sin(pitch)])
             cam_from_world = look_at(eye, eye + direction)
-            zb = zbuffer(camera, cam_from_world, xyz, radius_px=cfg.splat_px)
-            hit = zb.index >= 0
-            image = _sky(cfg.image_height, cfg.image_width).copy()
-            image[hit] = colors[zb.index[hit]]
+            image, mask = photo.render(camera, cam_from_world)
             image = np.clip(image.astype(np.int16) + rng.normal(0, 3.0, image.shape).round().astype(np.int16),
                             0, 255).astype(np.uint8)
-            mask = np.zeros((cfg.image_height, cfg.image_width), np.int32)
-            mask[hit] = labels[zb.index[hit]]
             views.append(SyntheticView(f"scan{s:02d}_cam{k:02d}", camera, cam_from_world, image, mask, s))
-    return BridgeScene(cloud=cloud, views=views, class_map=BRIDGE_CLASSES, config=cfg)
+    return BridgeScene(cloud=cloud, views=views, class_map=BRIDGE_CLASSES, config=cfg, shapes=photo.shapes,
+                       shape_surface=photo.shape_surface, point_surface=photo.point_surface)

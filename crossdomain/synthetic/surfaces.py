@@ -28,8 +28,9 @@ def rectangle(origin, edge_u, edge_v, *, density_per_m2: float, rng: np.random.G
     return pts, normals
 
 
-def box(center, size, *, density_per_m2: float, rng: np.random.Generator, faces: str = "xXyYzZ"):
-    """Points on the faces of an axis-aligned box (``faces``: x = -x face, X = +x face, ...)."""
+def box_faces(center, size, *, faces: str = "xXyYzZ") -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``(origin, edge_u, edge_v)`` of the faces of an axis-aligned box (``faces``: x = -x face,
+    X = +x face, ...), each right-handed so that its normal points out of the box."""
     c = np.asarray(center, dtype=np.float64)
     sx, sy, sz = (float(v) for v in size)
     lo = c - np.array([sx, sy, sz]) / 2
@@ -39,7 +40,12 @@ def box(center, size, *, density_per_m2: float, rng: np.random.Generator, faces:
         "y": (lo, ex, ez), "Y": (lo + ey, ez, ex),
         "z": (lo, ey, ex), "Z": (lo + ez, ex, ey),
     }
-    parts = [rectangle(*spec[f], density_per_m2=density_per_m2, rng=rng) for f in faces]
+    return [spec[f] for f in faces]
+
+
+def box(center, size, *, density_per_m2: float, rng: np.random.Generator, faces: str = "xXyYzZ"):
+    """Points on the faces of an axis-aligned box (``faces``: x = -x face, X = +x face, ...)."""
+    parts = [rectangle(*face, density_per_m2=density_per_m2, rng=rng) for face in box_faces(center, size, faces=faces)]
     return np.concatenate([p for p, _ in parts]), np.concatenate([n for _, n in parts])
 
 

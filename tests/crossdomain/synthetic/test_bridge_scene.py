@@ -6,7 +6,7 @@ from crossdomain.synthetic.bridge import ABUTMENT, COLUMN, DECK, RAILING, Bridge
 
 CFG = BridgeSceneConfig(density_per_m2=20.0, vegetation_clumps=4, vegetation_points=200, image_width=160,
                         image_height=120, focal_px=115.0, scan_positions_xy=((-9.0, -11.0), (0.0, -12.5)),
-                        yaw_offsets_deg=(-28.0, 28.0), splat_px=1)
+                        yaw_offsets_deg=(-28.0, 28.0))
 
 
 @pytest.fixture(scope="module")
@@ -23,12 +23,29 @@ def test_scene_has_every_class_and_consistent_fields(scene):
     assert len(scene.views) == 4 and {v.scan_index for v in scene.views} == {0, 1}
 
 
-def test_masks_are_the_label_render_of_the_cloud(scene):
-    for v in scene.views:
-        rendered = render_labels(v.camera, v.cam_from_world, scene.cloud.xyz, scene.cloud.fields["labels"],
-                                 radius_px=CFG.splat_px)
-        np.testing.assert_array_equal(v.mask, np.where(rendered < 0, 0, rendered))
+def test_masks_are_the_surfaces_each_pixel_sees(scene):
+    labels = scene.cloud.fields["labels"]
+    for k, v in enumerate(scene.views):
         assert v.image.shape == (120, 160, 3) and (v.mask > 0).mean() > 0.1
+        # a sample the view really sees lies in a pixel of its own class, but for the pixels its
+        # surface covers only partly (the centre ray decides): most of a thin rail's pixels, the
+        # edges of a column (10 px wide here, its samples crowd at the silhouette)
+        seen = scene.visible(k)
+        proj = project_points(v.camera, v.cam_from_world, scene.cloud.xyz)
+        agree = v.mask[proj.rows[seen], proj.cols[seen]] == labels[seen]
+        assert seen.sum() > 1000 and agree.mean() > 0.93
+        for c in (0, ABUTMENT, DECK):
+            assert agree[labels[seen] == c].mean() > 0.95
+        # no holes: each row of a column's silhouette is one run of pixels, however sparse its
+        # sample (the splatted masks had holes wherever the sample was thinner than the splat)
+        column = v.mask == COLUMN
+        for row in column[column.any(axis=1)]:
+            assert np.count_nonzero(np.diff(row.astype(int))) <= 4    # at most two columns side by side
+    # the radius-0 z-buffer of the cloud agrees with the mask wherever its winner is truly seen
+    v = scene.views[0]
+    rendered = render_labels(v.camera, v.cam_from_world, scene.cloud.xyz, labels, radius_px=0)
+    zb_winner_seen = rendered >= 0
+    assert (rendered[zb_winner_seen] == v.mask[zb_winner_seen]).mean() > 0.9
 
 
 def test_deck_top_and_column_backs_face_away_from_every_photo(scene):
