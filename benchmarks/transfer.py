@@ -82,22 +82,24 @@ def main() -> None:
 
     table = VoteTable(len(pts), 5)
     view_votes(cam, poses[0], pts[:1000], labels[0], radius_px=1)  # compile
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     seen = 0
     for pose, lab in zip(poses, labels):
         vv = view_votes(cam, pose, pts, lab, radius_px=1)
         table.add(vv.point_index, vv.labels)
         seen += vv.point_index.size
     ours = (time.perf_counter() - t) / args.views
+    ours_cpu = (time.process_time() - c) / args.views
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
     view_votes(cam, poses[0], pts[:1000], labels[0])  # compile
     auto_table = VoteTable(len(pts), 5)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for pose, lab in zip(poses, labels):
         vv = view_votes(cam, pose, pts, lab)
         auto_table.add(vv.point_index, vv.labels)
     auto = (time.perf_counter() - t) / args.views
+    auto_cpu = (time.process_time() - c) / args.views
     last = vv.visibility
 
     votes = np.zeros((len(pts), 5))
@@ -106,9 +108,12 @@ def main() -> None:
         numpy_view(cam, pose, pts, lab, votes)
     numpy_s = (time.perf_counter() - t) / args.numpy_views
     print(f"{args.points:,} points, {args.views} views of 1920x1080, {seen / args.views:,.0f} points seen per view")
-    print(f"ours : {ours:.3f} s per view ({args.points / ours / 1e6:.1f} M points/s)")
-    print(f"ours, coverage rule (automatic): {auto:.3f} s per view, {auto / ours:.2f}x the fixed radius 1 "
-          f"(target <= 1.3x: {'holds' if auto / ours <= 1.3 else 'MISSED'}); last view: {last.describe()}")
+    print(f"ours, fixed radius 1: {ours:.3f} s wall, {ours_cpu:.3f} s CPU per view ({args.points / ours / 1e6:.1f} M points/s; "
+          f"0.64 s on the idle 2-core machine, the baseline of issue 12)")
+    print(f"ours, coverage rule (automatic): {auto:.3f} s wall, {auto_cpu:.3f} s CPU per view, {auto / ours:.2f}x "
+          f"the fixed radius 1 (CPU: {auto_cpu / ours_cpu:.2f}x); "
+          f"last view: {last.describe()}")
+    print(f"check: coverage rule <= 1.3x the fixed radius 1 per view: {auto / ours <= 1.3}")
     print(f"numpy: {numpy_s:.3f} s per view (first {args.numpy_views} views)")
     print(f"ratio numpy / ours: {numpy_s / ours:.1f}x")
     # both count the same votes on the views they share
@@ -116,7 +121,7 @@ def main() -> None:
     for pose, lab in list(zip(poses, labels))[:args.numpy_views]:
         vv = view_votes(cam, pose, pts, lab, radius_px=1)
         first.add(vv.point_index, vv.labels)
-    print(f"same votes as NumPy on those views: {np.array_equal(first.votes, votes)}")
+    print(f"check: same votes as NumPy on those views: {np.array_equal(first.votes, votes)}")
     print(f"input {input_mb:.0f} MiB; peak RSS before {rss0:.0f} MiB, after ours {rss1:.0f} MiB "
           f"(+{rss1 - rss0:.0f} MiB for votes + per-view buffers)")
 
