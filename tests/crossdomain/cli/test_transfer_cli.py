@@ -138,7 +138,8 @@ def test_refine_with_own_classes_drops_stray_points(survey, capsys, tmp_path):
     rng = np.random.default_rng(5)
     view = scene.views[1]
     centre = view.cam_from_world.inverse().translation
-    candidates = cloud.xyz[rng.choice(len(cloud), 3000, replace=False)]
+    on_bridge = np.flatnonzero(cloud.fields["labels"] > 0)   # so that most photos paint a class there
+    candidates = cloud.xyz[rng.choice(on_bridge, 3000, replace=False)]
     pulled = centre + (candidates - centre) * 0.55        # on the ray from the camera, well before the surface
     far = cKDTree(cloud.xyz).query(pulled)[0] > 1.5
     stray = []
