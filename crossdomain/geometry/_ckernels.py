@@ -23,18 +23,20 @@ def _pixel_m(d, px_m, ortho):
 
 
 @njit(cache=True, parallel=True)
-def gap_histograms(depth, px_m, ortho, abs_tol, rel_tol, slope, gmax, tile, hist):
-    """hist (ty, tx, 2, gmax + 1) int64: per tile, counts of the gap from each filled pixel to
+def gap_histograms(depth, skip, px_m, ortho, abs_tol, rel_tol, slope, gmax, tile, hist):
+    """hist (ty, tx, 2, gmax + 1) int64: per tile, counts of the gap from each filled pixel (but
+    those where ``skip`` (H, W) int8 is nonzero; an empty ``skip`` skips none) to
     the next pixel below (dir 0) / to the right (dir 1) whose depth is at most its own plus the
     tolerance and the slope allowance over that distance; gap 0 = none within ``gmax``."""
     h, w = depth.shape
     ty, tx = hist.shape[0], hist.shape[1]
+    has_skip = skip.shape[0] > 0
     hist[:] = 0
     for t in prange(ty):
         for r in range(t * tile, min(h, (t + 1) * tile)):
             for c in range(w):
                 d = np.float64(depth[r, c])
-                if not d < np.inf:
+                if not d < np.inf or (has_skip and skip[r, c] != 0):
                     continue
                 step = _pixel_m(d, px_m, ortho) * slope
                 base = d + abs_tol + rel_tol * d

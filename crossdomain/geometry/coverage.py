@@ -186,14 +186,9 @@ def coverage_depth(camera, zb: ZBuffer, *, abs_tol_m: float = 0.02, rel_tol: flo
     tile, gmax = int(rule.tile_px), int(rule.max_gap_px)
     ty, tx = -(-h // tile), -(-w // tile)
     hist = np.zeros((ty, tx, 2, gmax + 1), np.int64)
-    K.gap_histograms(depth, px_m, ortho, float(abs_tol_m), float(rel_tol), float(rule.slope), gmax, tile, hist)
-    # silhouette margin per direction from the mean gap
+    K.gap_histograms(depth, np.zeros((0, 0), np.int8), px_m, ortho, float(abs_tol_m), float(rel_tol),
+                     float(rule.slope), gmax, tile, hist)
     gaps = np.arange(gmax + 1, dtype=np.float64)
-    n = hist[..., 1:].sum(-1)
-    first = (hist * gaps).sum(-1)
-    mean_gap = np.where(n > 0, (hist * gaps * gaps).sum(-1) / np.maximum(first, 1), 0.0)
-    rho = np.minimum(np.floor(rule.dilation_share * mean_gap), rule.max_dilation_px).astype(np.int64)
-    rho_rows, rho_cols = np.ascontiguousarray(rho[..., 0]), np.ascontiguousarray(rho[..., 1])
     # largest enclosed scale: smallest power of 2 >= 2 * g95, max over the 3 x 3 tiles
     g95 = _percentile_from_hist(hist.sum(2) * gaps, 0.95)
     levels = np.where(g95 > 0, np.ceil(np.log2(np.maximum(2 * g95, 2))), 0).astype(np.int64)
@@ -212,6 +207,18 @@ def coverage_depth(camera, zb: ZBuffer, *, abs_tol_m: float = 0.02, rel_tol: flo
                          float(rule.slope), int(rule.min_sides), closed, level)
     else:
         closed[:] = depth
+    enclosed = int((level > 0).sum())
+    if enclosed:
+        # the margin is the silhouette's of the surfaces that stay in front: the gaps of the
+        # pixels seen through their holes (enclosed, hidden) do not count
+        K.gap_histograms(depth, level, px_m, ortho, float(abs_tol_m), float(rel_tol), float(rule.slope), gmax,
+                         tile, hist)
+    # silhouette margin per direction from the mean gap
+    n = hist[..., 1:].sum(-1)
+    first = (hist * gaps).sum(-1)
+    mean_gap = np.where(n > 0, (hist * gaps * gaps).sum(-1) / np.maximum(first, 1), 0.0)
+    rho = np.minimum(np.floor(rule.dilation_share * mean_gap), rule.max_dilation_px).astype(np.int64)
+    rho_rows, rho_cols = np.ascontiguousarray(rho[..., 0]), np.ascontiguousarray(rho[..., 1])
     if rho.any():
         dil_depth = np.empty_like(depth)
         dil_index = np.empty_like(index)
@@ -221,4 +228,4 @@ def coverage_depth(camera, zb: ZBuffer, *, abs_tol_m: float = 0.02, rel_tol: flo
         dilated = ZBuffer(depth=depth, index=index)
     scale_px = np.where(levels > 0, 1 << levels, 0).astype(np.int64)
     return CoverageDepth(closed=closed, dilated=dilated, rho_rows=rho_rows, rho_cols=rho_cols, scale_px=scale_px,
-                         tile_px=tile, enclosed=int((level > 0).sum()))
+                         tile_px=tile, enclosed=enclosed)

@@ -33,6 +33,7 @@ allows nothing beyond ``tol``.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numba
@@ -183,6 +184,10 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
     h, w = camera.height, camera.width
     margins = ((0, 0), (0, 0))
     max_scale = 0
+    # the radius-0 z-buffer and the margin per tile, for the coverage rule's per-neighbour margin test
+    depth0, index0 = np.zeros((0, 0), np.float32), np.zeros((0, 0), np.int64)
+    rho_rows = rho_cols = np.zeros((1, 1), np.int64)
+    off = 0  # canvas pixel = image pixel + off (the coverage rule's guard band)
     if visibility == "tracks":
         test = False
         closed, zdepth = np.zeros((0, 0), np.float32), np.zeros((1, 1), np.float32)
@@ -192,8 +197,14 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
         covered_pixels = None
     elif radius_px is None:
         rule_cfg = CoverageRule(max_dilation_px=int(max_radius_px))
-        cov = coverage_depth(camera, zbuffer(camera, cam_from_world, points_in_world, radius_px=0),
-                             abs_tol_m=abs_tol_m, rel_tol=rel_tol, rule=rule_cfg)
+        # the z-buffer extends a guard band of the largest enclosed scale beyond the image, so that
+        # a surface that leaves the image still encloses the holes next to the border
+        off = int(rule_cfg.max_gap_px)
+        canvas = dataclasses.replace(camera, width=w + 2 * off, height=h + 2 * off, cx=camera.cx + off,
+                                     cy=camera.cy + off)
+        zb0 = zbuffer(canvas, cam_from_world, points_in_world, radius_px=0)
+        cov = coverage_depth(canvas, zb0, abs_tol_m=abs_tol_m, rel_tol=rel_tol, rule=rule_cfg)
+        depth0, index0, rho_rows, rho_cols = zb0.depth, zb0.index, cov.rho_rows, cov.rho_cols
         test = True
         closed, zdepth, zindex = cov.closed, cov.dilated.depth, cov.dilated.index
         rho, tile, slope = np.maximum(cov.rho_rows, cov.rho_cols), cov.tile_px, rule_cfg.margin_slope
@@ -203,7 +214,7 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
                        (int(cov.rho_rows.max()), int(cov.rho_cols.max())))
         max_scale = int(cov.scale_px.max()) if cov.scale_px.size else 0
         rule = "coverage"
-        covered_pixels = cov.covered_share()
+        covered_pixels = float(np.isfinite(cov.closed[off:off + h, off:off + w]).mean())
     else:
         zb = zbuffer(camera, cam_from_world, points_in_world, radius_px=int(radius_px))
         test = True
@@ -224,7 +235,9 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
     idx, labels, weights = _visible_votes(
         np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid,
         np.ascontiguousarray(closed, dtype=np.float32), np.ascontiguousarray(zdepth, dtype=np.float32),
-        np.ascontiguousarray(zindex, dtype=np.int64), bool(test), track,
+        np.ascontiguousarray(zindex, dtype=np.int64), np.ascontiguousarray(depth0, dtype=np.float32),
+        np.ascontiguousarray(index0, dtype=np.int64), np.ascontiguousarray(rho_rows, dtype=np.int64),
+        np.ascontiguousarray(rho_cols, dtype=np.int64), off, bool(test), track,
         np.ascontiguousarray(label_image, dtype=np.int32), conf,
         np.zeros((0, 3), np.float32) if normals is None else normals, cam_from_world.center.astype(np.float64),
         np.ascontiguousarray(rho, dtype=np.int64), int(tile), px_m, bool(ortho), float(slope),
@@ -241,7 +254,8 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
 
 
 @numba.njit(cache=True, nogil=True)
-def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, test, track, label_image, conf,
+def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, index0, rho_rows, rho_cols,
+                   off, test, track, label_image, conf,
                    normals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
                    incidence_weighting, distance_scale):  # pragma: no cover
     """One pass over the points: visibility (depth test with the slope allowance, or the
@@ -251,6 +265,7 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, tes
     has_conf = conf.shape[0] > 0
     has_track = track.shape[0] == n
     has_closed = closed.shape[0] > 0
+    has_scan = depth0.shape[0] > 0
     idx = np.empty(n, np.int64)
     out_labels = np.empty(n, np.int32)
     out_weights = np.empty(n, np.float64)
@@ -258,7 +273,7 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, tes
     for i in range(n):
         if not valid[i]:
             continue
-        r, c = rows[i], cols[i]
+        r, c = rows[i] + off, cols[i] + off  # z-buffer (canvas) pixel; the label image's is (r, c) - off
         d = np.float64(depth[i])
         cos_inc = 1.0
         if has_normals:
@@ -269,7 +284,16 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, tes
             if norm > 1e-12:
                 cos_inc = abs(rx * normals[i, 0] + ry * normals[i, 1] + rz * normals[i, 2]) / norm
         seen = has_track and track[i]
-        if test and not seen:
+        if test and not seen and has_scan:
+            tol = abs_tol + rel_tol * d
+            seen = True
+            if zdepth[r, c] < d - tol:  # a nearer point within the margin: is it a nearer surface?
+                seen = _margin_clear(points, normals, has_normals, centre, depth0, index0, i, r, c, d, tol,
+                                     rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile],
+                                     px_m if ortho else d * px_m, slope)
+            if seen and has_closed:
+                seen = d <= closed[r, c] + tol
+        elif test and not seen:
             tol = abs_tol + rel_tol * d
             radius = rho[r // tile, c // tile]
             allow = 0.0
@@ -294,13 +318,44 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, tes
             continue
         weight = 1.0
         if has_conf:
-            weight *= min(max(np.float64(conf[r, c]), 0.0), 1.0)
+            weight *= min(max(np.float64(conf[r - off, c - off]), 0.0), 1.0)
         if incidence_weighting:
             weight *= cos_inc
         if distance_scale > 0:
             weight /= 1.0 + (d / distance_scale) ** 2
         idx[m] = i
-        out_labels[m] = label_image[r, c]
+        out_labels[m] = label_image[r - off, c - off]
         out_weights[m] = weight
         m += 1
     return idx[:m].copy(), out_labels[:m].copy(), out_weights[:m].copy()
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _margin_clear(points, normals, has_normals, centre, depth0, index0, i, r, c, d, tol, a, b, pixel,
+                  slope):  # pragma: no cover
+    """True when no point of the radius-0 z-buffer within ``a`` rows and ``b`` columns of (r, c)
+    lies on a nearer surface than point ``i`` (depth ``d``): with normals, nearer in depth by
+    more than ``tol`` and in front of the point's tangent plane (on the camera's side) by more
+    than ``tol``; without, nearer than ``d - tol - dist_px * pixel * slope``."""
+    h, w = depth0.shape
+    sign = 1.0
+    if has_normals:
+        sign = (normals[i, 0] * (centre[0] - points[i, 0]) + normals[i, 1] * (centre[1] - points[i, 1])
+                + normals[i, 2] * (centre[2] - points[i, 2]))
+        sign = 1.0 if sign >= 0 else -1.0
+    for rr in range(max(0, r - a), min(h, r + a + 1)):
+        for cc in range(max(0, c - b), min(w, c + b + 1)):
+            z = np.float64(depth0[rr, cc])
+            if not z < d - tol:
+                continue
+            if has_normals:
+                j = index0[rr, cc]
+                s = sign * (normals[i, 0] * (points[j, 0] - points[i, 0]) + normals[i, 1] * (points[j, 1] - points[i, 1])
+                            + normals[i, 2] * (points[j, 2] - points[i, 2]))
+                if s > tol:
+                    return False
+            else:
+                dist = np.sqrt(np.float64((rr - r) * (rr - r) + (cc - c) * (cc - c)))
+                if z < d - tol - dist * pixel * slope:
+                    return False
+    return True
