@@ -91,7 +91,7 @@ class CoverageRule:
     """
 
     tile_px: int = 32
-    max_gap_px: int = 16
+    max_gap_px: int = 32
     dilation_share: float = 0.5
     max_dilation_px: int = 6
     slope: float = 3.0
@@ -213,7 +213,9 @@ def coverage_depth(camera, zb: ZBuffer, *, abs_tol_m: float = 0.02, rel_tol: flo
         # pixels seen through their holes (enclosed, hidden) do not count
         K.gap_histograms(depth, level, px_m, ortho, float(abs_tol_m), float(rel_tol), float(rule.slope), gmax,
                          tile, hist)
-    # silhouette margin per direction from the mean gap
+    # silhouette margin per direction from the mean gap; a sample whose gap exceeds twice the
+    # largest margin is taken for an isolated one (sparse SfM), with no margin
+    hist[..., 2 * rule.max_dilation_px + 1:] = 0
     n = hist[..., 1:].sum(-1)
     first = (hist * gaps).sum(-1)
     mean_gap = np.where(n > 0, (hist * gaps * gaps).sum(-1) / np.maximum(first, 1), 0.0)

@@ -199,7 +199,7 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
         rule_cfg = CoverageRule(max_dilation_px=int(max_radius_px))
         # the z-buffer extends a guard band of the largest enclosed scale beyond the image, so that
         # a surface that leaves the image still encloses the holes next to the border
-        off = int(rule_cfg.max_gap_px)
+        off = int(rule_cfg.max_gap_px) * int(__import__("os").environ.get("GB", "1"))
         canvas = dataclasses.replace(camera, width=w + 2 * off, height=h + 2 * off, cx=camera.cx + off,
                                      cy=camera.cy + off)
         zb0 = zbuffer(canvas, cam_from_world, points_in_world, radius_px=0)
@@ -356,6 +356,7 @@ def _margin_clear(points, normals, has_normals, centre, depth0, index0, i, r, c,
                     return False
             else:
                 dist = np.sqrt(np.float64((rr - r) * (rr - r) + (cc - c) * (cc - c)))
+                dist = max(a, b)
                 if z < d - tol - dist * pixel * slope:
                     return False
     return True
