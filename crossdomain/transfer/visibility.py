@@ -199,7 +199,7 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
         rule_cfg = CoverageRule(max_dilation_px=int(max_radius_px))
         # the z-buffer extends a guard band of the largest enclosed scale beyond the image, so that
         # a surface that leaves the image still encloses the holes next to the border
-        off = int(rule_cfg.max_gap_px) * int(__import__("os").environ.get("GB", "1"))
+        off = int(rule_cfg.max_gap_px)
         canvas = dataclasses.replace(camera, width=w + 2 * off, height=h + 2 * off, cx=camera.cx + off,
                                      cy=camera.cy + off)
         zb0 = zbuffer(canvas, cam_from_world, points_in_world, radius_px=0)
@@ -284,13 +284,12 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
             if norm > 1e-12:
                 cos_inc = abs(rx * normals[i, 0] + ry * normals[i, 1] + rz * normals[i, 2]) / norm
         seen = has_track and track[i]
-        if test and not seen and has_scan:
+        if test and not seen and has_scan and has_normals:
             tol = abs_tol + rel_tol * d
             seen = True
-            if zdepth[r, c] < d - tol:  # a nearer point within the margin: is it a nearer surface?
-                seen = _margin_clear(points, normals, has_normals, centre, depth0, index0, i, r, c, d, tol,
-                                     rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile],
-                                     px_m if ortho else d * px_m, slope)
+            if zdepth[r, c] < d - tol:  # a nearer point within the margin: does it lie on a nearer surface?
+                seen = _margin_clear(points, normals, centre, depth0, index0, i, r, c, d, tol,
+                                     rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile])
             if seen and has_closed:
                 seen = d <= closed[r, c] + tol
         elif test and not seen:
@@ -331,32 +330,22 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _margin_clear(points, normals, has_normals, centre, depth0, index0, i, r, c, d, tol, a, b, pixel,
-                  slope):  # pragma: no cover
-    """True when no point of the radius-0 z-buffer within ``a`` rows and ``b`` columns of (r, c)
-    lies on a nearer surface than point ``i`` (depth ``d``): with normals, nearer in depth by
-    more than ``tol`` and in front of the point's tangent plane (on the camera's side) by more
-    than ``tol``; without, nearer than ``d - tol - dist_px * pixel * slope``."""
+def _margin_clear(points, normals, centre, depth0, index0, i, r, c, d, tol, a, b):  # pragma: no cover
+    """True when no point of the radius-0 z-buffer ``depth0`` / ``index0`` within ``a`` rows and
+    ``b`` columns of canvas pixel (r, c) lies on a nearer surface than point ``i`` (depth ``d``):
+    nearer in depth by more than ``tol`` and in front of the point's tangent plane (on the
+    camera's side) by more than ``tol``."""
     h, w = depth0.shape
-    sign = 1.0
-    if has_normals:
-        sign = (normals[i, 0] * (centre[0] - points[i, 0]) + normals[i, 1] * (centre[1] - points[i, 1])
-                + normals[i, 2] * (centre[2] - points[i, 2]))
-        sign = 1.0 if sign >= 0 else -1.0
+    side = (normals[i, 0] * (centre[0] - points[i, 0]) + normals[i, 1] * (centre[1] - points[i, 1])
+            + normals[i, 2] * (centre[2] - points[i, 2]))
+    sign = 1.0 if side >= 0 else -1.0
     for rr in range(max(0, r - a), min(h, r + a + 1)):
         for cc in range(max(0, c - b), min(w, c + b + 1)):
-            z = np.float64(depth0[rr, cc])
-            if not z < d - tol:
+            if not np.float64(depth0[rr, cc]) < d - tol:
                 continue
-            if has_normals:
-                j = index0[rr, cc]
-                s = sign * (normals[i, 0] * (points[j, 0] - points[i, 0]) + normals[i, 1] * (points[j, 1] - points[i, 1])
-                            + normals[i, 2] * (points[j, 2] - points[i, 2]))
-                if s > tol:
-                    return False
-            else:
-                dist = np.sqrt(np.float64((rr - r) * (rr - r) + (cc - c) * (cc - c)))
-                dist = max(a, b)
-                if z < d - tol - dist * pixel * slope:
-                    return False
+            j = index0[rr, cc]
+            s = sign * (normals[i, 0] * (points[j, 0] - points[i, 0]) + normals[i, 1] * (points[j, 1] - points[i, 1])
+                        + normals[i, 2] * (points[j, 2] - points[i, 2]))
+            if s > tol:
+                return False
     return True
