@@ -25,7 +25,8 @@ from crossdomain.geometry.poses import look_at
 from crossdomain.transfer import VoteTable, view_votes
 
 
-def scene(n: int, seed: int = 0) -> np.ndarray:
+def scene(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) points and their (N, 3) float32 outward normals (analytic, of the faces)."""
     rng = np.random.default_rng(seed)
     face = rng.integers(0, 5, n)
     u, v = rng.random(n), rng.random(n)
@@ -34,7 +35,9 @@ def scene(n: int, seed: int = 0) -> np.ndarray:
     pts[:, 0] = np.where(face == 0, 0.0, np.where(face == 1, 40.0, u * 40))
     pts[:, 1] = np.where(face == 2, 0.0, np.where(face == 3, 40.0, np.where(face < 2, u * 40, v * 40)))
     pts[:, 2] = np.where(face == 4, 10.0, v * 10)
-    return pts + np.array([350_000.0, 5_600_000.0, 100.0])
+    normals = np.zeros((n, 3), np.float32)
+    normals[np.arange(n), np.array([0, 0, 1, 1, 2])[face]] = np.array([-1, 1, -1, 1, 1], np.float32)[face]
+    return pts + np.array([350_000.0, 5_600_000.0, 100.0]), normals
 
 
 def numpy_view(camera, cam_from_world, points, labels_img, votes, abs_tol=0.02, rel_tol=0.005):
@@ -67,7 +70,7 @@ def main() -> None:
     ap.add_argument("--views", type=int, default=20)
     ap.add_argument("--numpy-views", type=int, default=3, help="views for the (slow) NumPy baseline")
     args = ap.parse_args()
-    pts = scene(args.points)
+    pts, normals = scene(args.points)
     cam = PinholeCamera(width=1920, height=1080, fx=1500.0, fy=1500.0, cx=959.5, cy=539.5)
     centre = pts.mean(axis=0)
     rng = np.random.default_rng(1)
@@ -102,6 +105,14 @@ def main() -> None:
     auto_cpu = (time.process_time() - c) / args.views
     last = vv.visibility
 
+    # with normals the silhouette margin tests every nearer point against the point's tangent plane
+    view_votes(cam, poses[0], pts[:1000], labels[0], normals=normals[:1000])  # compile
+    t, c = time.perf_counter(), time.process_time()
+    for pose, lab in zip(poses, labels):
+        view_votes(cam, pose, pts, lab, normals=normals)
+    auto_n = (time.perf_counter() - t) / args.views
+    auto_n_cpu = (time.process_time() - c) / args.views
+
     votes = np.zeros((len(pts), 5))
     t = time.perf_counter()
     for pose, lab in list(zip(poses, labels))[:args.numpy_views]:
@@ -113,7 +124,10 @@ def main() -> None:
     print(f"ours, coverage rule (automatic): {auto:.3f} s wall, {auto_cpu:.3f} s CPU per view, {auto / ours:.2f}x "
           f"the fixed radius 1 (CPU: {auto_cpu / ours_cpu:.2f}x); "
           f"last view: {last.describe()}")
+    print(f"ours, coverage rule with normals: {auto_n:.3f} s wall, {auto_n_cpu:.3f} s CPU per view, {auto_n / ours:.2f}x "
+          f"the fixed radius 1 (CPU: {auto_n_cpu / ours_cpu:.2f}x)")
     print(f"check: coverage rule <= 1.3x the fixed radius 1 per view: {auto / ours <= 1.3}")
+    print(f"check: coverage rule with normals <= 1.3x the fixed radius 1 per view: {auto_n / ours <= 1.3}")
     print(f"numpy: {numpy_s:.3f} s per view (first {args.numpy_views} views)")
     print(f"ratio numpy / ours: {numpy_s / ours:.1f}x")
     # both count the same votes on the views they share

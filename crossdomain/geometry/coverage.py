@@ -11,7 +11,7 @@ coverage of the radius-0 depth image itself, per image tile and per direction, a
 depth image in two ways:
 
 Enclosed holes (the screen-space surround test)
-    A pixel whose surface has depth ``d`` is *enclosed* at scale ``S`` (S = 2, 4, 8, 16 px)
+    A pixel whose surface has depth ``d`` is *enclosed* at scale ``S`` (S = 2, 4, 8, 16, 32 px)
     when each of the four closed quadrants of side ``S`` at the pixel, and at least three of
     the four squares of side ``S`` beside it (above, below, left, right), hold a depth below
     ``d - tol(d) - S * pixel_m(d) * slope``, where ``tol(d) = abs_tol_m + rel_tol * d``,
@@ -30,15 +30,22 @@ Silhouette margin (per-direction dilation)
     A sampled surface ends somewhere between its outermost sample and the next, so a farther
     point within half a sample gap of a nearer surface's silhouette is hidden: each pixel takes
     the nearest point within ``rho_rows`` rows and ``rho_cols`` columns, with
-    ``rho = floor(dilation_share * g)`` (``dilation_share`` 0.5), ``g = sum(g_i^2) / sum(g_i)``
-    the tile's gap in that direction weighted by the image length each gap spans. Lidar gets
-    a margin of half its line spacing across the lines and none along them; a random sample of
-    2 points per pixel (``g`` 1.3) none.
+    ``rho = min(floor(dilation_share * g), max_dilation_px)`` (``dilation_share`` 0.5),
+    ``g = sum(g_i^2) / sum(g_i)`` the tile's gap in that direction weighted by the image length
+    each gap spans, over the gaps of the pixels that are *not* enclosed (a dense background seen
+    through the holes of a sparse surface in front is hidden and says nothing about that
+    surface's silhouette) and no longer than ``2 * max_dilation_px`` (a longer gap would give
+    more than the largest margin: its sample is taken for an isolated one, as in a sparse SfM
+    model, and gets none). Lidar gets a margin of half its line spacing across the lines and
+    none along them; a random sample of 2 points per pixel (``g`` 1.3) none. Which nearer points
+    within the margin hide a point is decided by the caller
+    (:func:`crossdomain.transfer.visibility.view_votes`: with normals, those in front of the
+    point's tangent plane).
 
 Both come from one measurement: for each filled pixel, the distance ``g`` (1..``max_gap_px``)
 to the next pixel below and to the right that holds the same surface or a nearer one (depth at
 most ``d + tol(d) + g * pixel_m(d) * slope``), histogrammed per tile of ``tile_px`` pixels.
-The largest enclosed scale of a tile is the smallest ``S >= 2 * g95`` (``g95``: the 95th
+The largest enclosed scale of a tile is the smallest ``S >= 2 * g95``, at most ``max_gap_px`` (``g95``: the 95th
 percentile of the tile's gaps, both directions, each gap weighted by its length, so a sparse
 surface in front of a dense one is not outvoted by the dense one's many short gaps), taken over
 the tile and its eight neighbours: the test closes the holes that the tile's sampling makes and
@@ -55,9 +62,15 @@ Failure modes
 - A sparse surface covering less than 5 % of a tile's gap length in front of a denser
   one: the tile's gap percentile is the dense surface's, and holes of the sparse one larger
   than that scale leak.
-- Isolated points (a sparse SfM model: no neighbour within ``max_gap_px``) enclose nothing and
-  dilate nothing: every point that wins its own pixel is visible. Use the model's own tracks
+- Isolated points (a sparse SfM model: no neighbour within ``2 * max_dilation_px``) dilate
+  nothing, and enclose only where nearer points surround a pixel on all sides within 32 px:
+  almost every point that wins its own pixel is visible. Use the model's own tracks
   (``--visibility tracks``) there.
+- A surface whose samples lie more than about ``max_gap_px`` (32 px) apart in the image
+  leaks through its holes (its quadrants of side 32 hold no sample). A column 0.8 m in front
+  of the camera sampled every 6.5 cm (19 px) is closed at scale 32.
+- At the image border the quadrants beyond it are empty: a caller that wants the border
+  pixels closed extends the z-buffer by ``max_gap_px`` beyond the image (``view_votes`` does).
 """
 
 from __future__ import annotations
@@ -80,7 +93,8 @@ class CoverageRule:
     Attributes
     ----------
     tile_px : side of the tiles whose gap statistics set the scales.
-    max_gap_px : largest gap measured, and the largest enclosed scale (a power of 2).
+    max_gap_px : largest gap measured, and the largest enclosed scale (a power of 2); the
+        silhouette margin counts gaps up to ``2 * max_dilation_px`` only.
     dilation_share : silhouette margin as a share of the mean gap.
     max_dilation_px : upper bound of the silhouette margin.
     slope : tan of the steepest surface tilt that still counts as one surface (gaps, enclosure).

@@ -8,8 +8,10 @@ Three sources of visibility (``visibility=``):
     :mod:`crossdomain.geometry.coverage` decides where a nearer surface covers a pixel: holes
     that a nearer surface encloses are closed (random samples, scan lines), a silhouette margin
     of a share of the measured sample gap is added per tile and direction, and nothing is
-    splatted over what lies beside a surface. A point at pixel ``p`` with depth ``d`` is
-    visible when ``d <= closed(p) + tol(d)`` and ``d <= dilated(p) + tol(d) + allowance``,
+    splatted over what lies beside a surface. The z-buffer covers a guard band of
+    ``max_gap_px`` (32) pixels beyond the image on every side, so that a surface that leaves
+    the image still encloses the holes at the border. A point at pixel ``p`` with depth ``d``
+    is visible when ``d <= closed(p) + tol(d)`` and it passes the margin test below,
     ``tol(d) = abs_tol_m + rel_tol * d``. With a fixed ``radius_px`` the z-buffer is splatted
     with that radius instead (the user's override) and only the depth test applies.
 ``"tracks"``
@@ -19,16 +21,38 @@ Three sources of visibility (``visibility=``):
 ``"both"``
     The union: the observations, and the z-buffer for every other point.
 
-The slope allowance
--------------------
+The margin test
+---------------
 The silhouette margin carries one depth over several pixels, so on a surface seen at a grazing
 angle the nearest depth within ``r`` pixels of a point is nearer than the point itself although
 nothing hides it: by up to ``r * (z / f) * tan(theta)``, with ``theta`` the angle between the
-viewing ray and the surface normal. With normals, each point's depth tolerance grows by that
-amount (``tan(theta)`` capped at :data:`MAX_SLOPE`) where the point that won the pixel lies on
-the same surface (its normal within :data:`SAME_SURFACE_DEG` of the point's own). Without
-normals the coverage rule allows ``r * (z / f) * 10`` (its ``margin_slope``) and a fixed radius
-allows nothing beyond ``tol``.
+viewing ray and the surface normal. The test has to tell the point's own surface from a nearer
+one:
+
+With normals (the tangent-plane test)
+    Where the margin's nearest depth ``dilated(p)`` is below ``d - tol(d)``, every point ``q``
+    of the one-pixel z-buffer within the margin (``rho_rows`` rows, ``rho_cols`` columns) that
+    is nearer than ``d - tol(d)`` is tested against the point's tangent plane: it hides the
+    point when it lies in front of that plane, on the camera's side, by more than ``tol(d)``,
+    ``sign(n . (C - X)) * n . (X_q - X) > tol(d)`` (``X``, ``n`` the point and its normal, ``C``
+    the camera centre). The point's own surface, however grazing, lies on the plane and hides
+    nothing; a nearer surface (the column in front of the ground) lies in front of it, even
+    where a nearer sample of the point's own surface (the ground in front of the column's foot)
+    is the margin's nearest. Cost: a window scan for the points whose margin holds a nearer
+    depth only.
+Without normals
+    ``d <= dilated(p) + tol(d) + r * (z / f) * 10`` (the coverage rule's ``margin_slope``,
+    ``r`` the larger margin of the tile): a depth step smaller than a surface tilted 84 degrees
+    gives over the margin is taken for one surface. Nearer surfaces closer than that leak.
+
+Failure modes of the tangent-plane test: a nearer surface that meets the point's own surface
+(a column standing on the ground, the deck on top of a column) lies within ``tol(d)`` of its
+plane near the crease and does not hide the points just behind it; a rough surface (grass)
+whose bumps stand out of the tangent plane by more than ``tol(d)`` hides its own points behind
+a bump within the margin. With a fixed radius the slope allowance applies as without the
+coverage rule: ``r * (z / f) * tan(theta)`` (``tan(theta)`` capped at :data:`MAX_SLOPE`)
+where the point that won the pixel has a normal within :data:`SAME_SURFACE_DEG` of the point's
+own, nothing else beyond ``tol``.
 """
 
 from __future__ import annotations

@@ -65,3 +65,13 @@ def test_orthographic_camera_and_bad_input():
         coverage_depth(CAM, _zb(depth))
     with pytest.raises(ValidationError, match="max_gap_px a power of 2"):
         CoverageRule(max_gap_px=12)
+
+
+def test_the_margin_is_the_front_surfaces_not_that_of_the_background_seen_through_its_holes():
+    cam = PinholeCamera(width=128, height=128, fx=128.0, fy=128.0, cx=63.5, cy=63.5)
+    depth = np.full((128, 128), 8.0, np.float32)          # a dense wall ...
+    depth[::6, ::6] = 2.0                                 # ... behind a surface sampled every 6 px
+    cov = coverage_depth(cam, _zb(depth))
+    assert (cov.closed[6:120, 6:120] == 2.0).all()       # the wall is hidden in its holes
+    # the enclosed wall pixels (gap 1) do not count: the margin is half the front surface's gap
+    assert (cov.rho_rows[1:3, 1:3] == 3).all() and (cov.rho_cols[1:3, 1:3] == 3).all()

@@ -123,3 +123,23 @@ def test_kitti_000008_points_in_the_3d_boxes_keep_their_class(real_data):
     kept, precision = scores()
     kept0, precision0 = scores(radius_px=0)
     assert kept >= 0.95 and precision >= precision0
+
+
+def test_a_sparse_surface_that_leaves_the_image_still_hides_what_is_behind_it_at_the_border():
+    from crossdomain.core import PinholeCamera
+    cam = PinholeCamera(width=64, height=48, fx=64.0, fy=64.0, cx=31.5, cy=23.5)
+    # a board at 2 m sampled every 5 px, from row 24 to beyond the bottom border, before a dense wall at 6 m
+    g = np.stack(np.meshgrid(np.arange(-40, 40, 5.0), np.arange(0, 60, 5.0)), -1).reshape(-1, 2) / 64.0 * 2.0
+    board = np.c_[g, np.full(len(g), 2.0)]
+    w = np.stack(np.meshgrid(np.arange(-48, 48, 0.5), np.arange(-36, 36, 0.5)), -1).reshape(-1, 2) / 64.0 * 6.0
+    wall = np.c_[w, np.full(len(w), 6.0)]
+    pts = np.r_[board, wall]
+    vv = view_votes(cam, Rigid3.identity(), pts, np.zeros((48, 64), np.int32))
+    seen = np.zeros(len(pts), bool)
+    seen[vv.point_index] = True
+    rows = 64.0 * wall[:, 1] / 6.0 + 23.5
+    behind = np.flatnonzero((rows > 26) & (rows < 47.5) & (np.abs(wall[:, 0]) < 1.0)) + len(board)
+    assert behind.size > 1000 and seen[behind].mean() == 0.0   # the last rows included
+    cols = 64.0 * wall[:, 0] / 6.0 + 31.5
+    beside = np.flatnonzero((rows > -0.5) & (rows < 20) & (cols > -0.5) & (cols < 63.5)) + len(board)
+    assert seen[beside].mean() >= 0.99
