@@ -310,12 +310,10 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
         seen = has_track and track[i]
         if test and not seen and has_scan and has_normals:
             tol = abs_tol + rel_tol * d
-            seen = True
-            if zdepth[r, c] < d - tol:  # a nearer point within the margin: does it lie on a nearer surface?
+            seen = d <= closed[r, c] + tol
+            if seen and zdepth[r, c] < d - tol:  # a nearer point within the margin: on a nearer surface?
                 seen = _margin_clear(points, normals, centre, depth0, index0, i, r, c, d, tol,
                                      rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile])
-            if seen and has_closed:
-                seen = d <= closed[r, c] + tol
         elif test and not seen:
             tol = abs_tol + rel_tol * d
             radius = rho[r // tile, c // tile]
