@@ -156,17 +156,124 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
     >>> bool(np.isin(np.flatnonzero(behind), vv.point_index).any()), vv.visibility.rule
     (False, 'coverage')
     """
-    from crossdomain.core.camera import OrthographicCamera
-    from crossdomain.geometry import project_points, zbuffer
-    from crossdomain.geometry.coverage import CoverageRule, coverage_depth
+    from crossdomain.geometry import zbuffer
 
     camera.check_image(label_image, name="label_image")
-    if confidence_image is not None:
-        camera.check_image(confidence_image, name="confidence_image")
-    if abs_tol_m < 0 or rel_tol < 0:
-        raise ValidationError(f"abs_tol_m, rel_tol: expected values >= 0, got {abs_tol_m}, {rel_tol}")
     if visibility not in VISIBILITY_MODES:
         raise ValidationError(f"visibility: expected one of {VISIBILITY_MODES}, got {visibility!r}")
+    zb = None if visibility == "tracks" else \
+        zbuffer(camera, cam_from_world, points_in_world, radius_px=0 if radius_px is None else int(radius_px))
+    model = depth_model(camera, zb, radius_px=radius_px, max_radius_px=max_radius_px, abs_tol_m=abs_tol_m,
+                        rel_tol=rel_tol)
+    idx, labels, weights, in_view = votes_against(
+        model, camera, cam_from_world, points_in_world, label_image, confidence_image, visibility=visibility,
+        observed=observed, abs_tol_m=abs_tol_m, rel_tol=rel_tol, normals=normals,
+        incidence_weighting=incidence_weighting, distance_scale_m=distance_scale_m)
+    covered = model.covered
+    if covered is None:   # tracks: the share of the pixels of the visible points
+        proj_rows, proj_cols = _pixels(camera, cam_from_world, points_in_world, idx)
+        filled = np.zeros(camera.height * camera.width, bool)
+        filled[proj_rows * camera.width + proj_cols] = True
+        covered = float(filled.mean())
+    return ViewVotes(point_index=idx, labels=labels, weights=weights,
+                     visibility=model.visibility(visibility, in_view=in_view, visible=int(idx.size), covered=covered))
+
+
+def _pixels(camera, cam_from_world, points_in_world, idx):
+    from crossdomain.geometry import project_points
+
+    proj = project_points(camera, cam_from_world, np.asarray(points_in_world)[idx])
+    return proj.rows.astype(np.int64), proj.cols.astype(np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class DepthModel:
+    """What a view's points are depth-tested against, built from the view's z-buffer alone.
+
+    Everything here is a function of the z-buffer of *all* the cloud's points (of radius 0 for
+    the coverage rule, of ``radius_px`` for a fixed radius), so a tiled run that merges its
+    tiles' z-buffers into one (``crossdomain.parallel.tiled``) gets the same model and the same
+    votes as one that projects the whole cloud at once.
+
+    Attributes
+    ----------
+    closed : (H, W) float32 enclosed-hole depth (coverage rule), (0, 0) otherwise.
+    depth, index : (H, W) float32 / int64 depth and point row the test compares with (the
+        silhouette-dilated one for the coverage rule, the splatted one for a fixed radius).
+    rho : (TY, TX) int64 silhouette margin per ``tile_px`` tile.
+    tile_px, slope : tile side and the slope allowance without normals.
+    test : False for tracks only (no depth test).
+    rule, radius_px, margins, max_scale_px, covered : for :class:`ViewVisibility` (``covered``
+        None: computed from the visible points, tracks only).
+    """
+
+    closed: np.ndarray
+    depth: np.ndarray
+    index: np.ndarray
+    rho: np.ndarray
+    tile_px: int
+    slope: float
+    test: bool
+    rule: str
+    radius_px: int | None
+    margins: tuple = ((0, 0), (0, 0))
+    max_scale_px: int = 0
+    covered: float | None = None
+
+    def visibility(self, visibility: str, *, in_view: int, visible: int, covered: float) -> ViewVisibility:
+        rule = self.rule + ("+tracks" if visibility == "both" else "")
+        return ViewVisibility(rule=rule, radius_px=self.radius_px, margin_px=self.margins[0],
+                              max_margin_px=self.margins[1], max_scale_px=self.max_scale_px, in_view=int(in_view),
+                              visible=int(visible), covered=float(covered))
+
+
+def depth_model(camera, zb, *, radius_px: int | None = None, max_radius_px: int = 6, abs_tol_m: float = 0.02,
+                rel_tol: float = 0.005) -> DepthModel:
+    """The :class:`DepthModel` of a view from its z-buffer ``zb`` (radius 0 when ``radius_px`` is
+    None: the coverage rule; splatted with ``radius_px`` otherwise; None: tracks only)."""
+    from crossdomain.geometry.coverage import CoverageRule, coverage_depth
+
+    if abs_tol_m < 0 or rel_tol < 0:
+        raise ValidationError(f"abs_tol_m, rel_tol: expected values >= 0, got {abs_tol_m}, {rel_tol}")
+    h, w = camera.height, camera.width
+    if zb is None:
+        return DepthModel(closed=np.zeros((0, 0), np.float32), depth=np.zeros((1, 1), np.float32),
+                          index=np.full((1, 1), -1, np.int64), rho=np.zeros((1, 1), np.int64), tile_px=max(h, w),
+                          slope=0.0, test=False, rule="tracks", radius_px=None)
+    if radius_px is not None:
+        return DepthModel(closed=np.zeros((0, 0), np.float32), depth=zb.depth, index=zb.index,
+                          rho=np.full((1, 1), int(radius_px), np.int64), tile_px=max(h, w), slope=0.0, test=True,
+                          rule="radius", radius_px=int(radius_px), covered=float((zb.index >= 0).mean()))
+    rule_cfg = CoverageRule(max_dilation_px=int(max_radius_px))
+    cov = coverage_depth(camera, zb, abs_tol_m=abs_tol_m, rel_tol=rel_tol, rule=rule_cfg)
+    margins = ((0, 0), (0, 0))
+    sampled = (cov.rho_rows >= 0) & (cov.scale_px > 0)
+    if sampled.any():
+        margins = ((int(np.median(cov.rho_rows[sampled])), int(np.median(cov.rho_cols[sampled]))),
+                   (int(cov.rho_rows.max()), int(cov.rho_cols.max())))
+    return DepthModel(closed=cov.closed, depth=cov.dilated.depth, index=cov.dilated.index,
+                      rho=np.maximum(cov.rho_rows, cov.rho_cols), tile_px=cov.tile_px, slope=rule_cfg.margin_slope,
+                      test=True, rule="coverage", radius_px=None, margins=margins,
+                      max_scale_px=int(cov.scale_px.max()) if cov.scale_px.size else 0, covered=cov.covered_share())
+
+
+def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_world: np.ndarray,
+                  label_image: np.ndarray, confidence_image: np.ndarray | None = None, *, visibility: str = "zbuffer",
+                  observed: np.ndarray | None = None, abs_tol_m: float = 0.02, rel_tol: float = 0.005,
+                  normals: np.ndarray | None = None, winner_normals: np.ndarray | None = None,
+                  incidence_weighting: bool = False,
+                  distance_scale_m: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The votes of ``points_in_world`` tested against ``model`` (the arguments of :func:`view_votes`).
+
+    ``winner_normals`` are the normals ``model.index`` refers to (default ``normals``: the
+    model indexes these points); a tiled run passes the normals of the points that won the
+    merged z-buffer's pixels. Returns (rows, labels, weights, points in the image).
+    """
+    from crossdomain.core.camera import OrthographicCamera
+    from crossdomain.geometry import project_points
+
+    if confidence_image is not None:
+        camera.check_image(confidence_image, name="confidence_image")
     if visibility != "zbuffer" and observed is None:
         raise ValidationError(f"observed: required for visibility={visibility!r} (the cloud's tracks or .vis)")
     proj = project_points(camera, cam_from_world, points_in_world)
@@ -178,71 +285,37 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
             raise ValidationError(f"normals: expected shape {np.shape(points_in_world)}, got {normals.shape}")
     elif incidence_weighting:
         raise ValidationError("normals: required for incidence_weighting (compute them with crossdomain.refine)")
+    if normals is None:
+        winner_normals = np.zeros((0, 3), np.float32)
+    elif winner_normals is None:
+        winner_normals = normals
     ortho = isinstance(camera, OrthographicCamera)
     px_m = float(camera.m_per_px) if ortho else 1.0 / float(camera.fx)
-    h, w = camera.height, camera.width
-    margins = ((0, 0), (0, 0))
-    max_scale = 0
-    if visibility == "tracks":
-        test = False
-        closed, zdepth = np.zeros((0, 0), np.float32), np.zeros((1, 1), np.float32)
-        zindex = np.full((1, 1), -1, np.int64)
-        rho, tile, slope = np.zeros((1, 1), np.int64), max(h, w), 0.0
-        rule = "tracks"
-        covered_pixels = None
-    elif radius_px is None:
-        rule_cfg = CoverageRule(max_dilation_px=int(max_radius_px))
-        cov = coverage_depth(camera, zbuffer(camera, cam_from_world, points_in_world, radius_px=0),
-                             abs_tol_m=abs_tol_m, rel_tol=rel_tol, rule=rule_cfg)
-        test = True
-        closed, zdepth, zindex = cov.closed, cov.dilated.depth, cov.dilated.index
-        rho, tile, slope = np.maximum(cov.rho_rows, cov.rho_cols), cov.tile_px, rule_cfg.margin_slope
-        sampled = (cov.rho_rows >= 0) & (cov.scale_px > 0)
-        if sampled.any():
-            margins = ((int(np.median(cov.rho_rows[sampled])), int(np.median(cov.rho_cols[sampled]))),
-                       (int(cov.rho_rows.max()), int(cov.rho_cols.max())))
-        max_scale = int(cov.scale_px.max()) if cov.scale_px.size else 0
-        rule = "coverage"
-        covered_pixels = cov.covered_share()
-    else:
-        zb = zbuffer(camera, cam_from_world, points_in_world, radius_px=int(radius_px))
-        test = True
-        closed, zdepth, zindex = np.zeros((0, 0), np.float32), zb.depth, zb.index
-        rho, tile, slope = np.full((1, 1), int(radius_px), np.int64), max(h, w), 0.0
-        rule = "radius"
-        covered_pixels = float((zb.index >= 0).mean())
     track = np.zeros(n if visibility != "zbuffer" else 0, bool)
     if visibility != "zbuffer":
         obs = np.asarray(observed, dtype=np.int64).ravel()
         if obs.size and (obs.min() < 0 or obs.max() >= n):
             raise ValidationError(f"observed: rows must lie in 0..{n - 1}, got {obs.min()}..{obs.max()}")
         track[obs] = True
-        if visibility == "both":
-            rule += "+tracks"
+    test = model.test and visibility != "tracks"
     conf = np.zeros((0, 0), np.float32) if confidence_image is None else \
         np.ascontiguousarray(confidence_image, dtype=np.float32)
     idx, labels, weights = _visible_votes(
         np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid,
-        np.ascontiguousarray(closed, dtype=np.float32), np.ascontiguousarray(zdepth, dtype=np.float32),
-        np.ascontiguousarray(zindex, dtype=np.int64), bool(test), track,
+        np.ascontiguousarray(model.closed, dtype=np.float32), np.ascontiguousarray(model.depth, dtype=np.float32),
+        np.ascontiguousarray(model.index, dtype=np.int64), bool(test), track,
         np.ascontiguousarray(label_image, dtype=np.int32), conf,
-        np.zeros((0, 3), np.float32) if normals is None else normals, cam_from_world.center.astype(np.float64),
-        np.ascontiguousarray(rho, dtype=np.int64), int(tile), px_m, bool(ortho), float(slope),
+        np.zeros((0, 3), np.float32) if normals is None else normals,
+        np.ascontiguousarray(winner_normals, dtype=np.float32), cam_from_world.center.astype(np.float64),
+        np.ascontiguousarray(model.rho, dtype=np.int64), int(model.tile_px), px_m, bool(ortho), float(model.slope),
         float(abs_tol_m), float(rel_tol), float(np.cos(np.deg2rad(SAME_SURFACE_DEG))),
         MAX_SLOPE, bool(incidence_weighting), -1.0 if distance_scale_m is None else float(distance_scale_m))
-    if covered_pixels is None:
-        filled = np.zeros(h * w, bool)
-        filled[rows[idx].astype(np.int64) * w + cols[idx]] = True
-        covered_pixels = float(filled.mean())
-    stats = ViewVisibility(rule=rule, radius_px=None if radius_px is None or visibility == "tracks" else int(radius_px),
-                           margin_px=margins[0], max_margin_px=margins[1], max_scale_px=max_scale,
-                           in_view=int(valid.sum()), visible=int(idx.size), covered=covered_pixels)
-    return ViewVotes(point_index=idx, labels=labels, weights=weights, visibility=stats)
+    return idx, labels, weights, int(valid.sum())
 
 
 @numba.njit(cache=True, nogil=True)
 def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, test, track, label_image, conf,
-                   normals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
+                   normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
                    incidence_weighting, distance_scale):  # pragma: no cover
     """One pass over the points: visibility (depth test with the slope allowance, or the
     tracks), label and weight."""
@@ -278,8 +351,8 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, tes
                 if has_normals:
                     w = zindex[r, c]
                     if w >= 0:
-                        same = abs(normals[w, 0] * normals[i, 0] + normals[w, 1] * normals[i, 1]
-                                   + normals[w, 2] * normals[i, 2])
+                        same = abs(znormals[w, 0] * normals[i, 0] + znormals[w, 1] * normals[i, 1]
+                                   + znormals[w, 2] * normals[i, 2])
                         if same >= cos_same:
                             tan = max_slope
                             if cos_inc > 0:
