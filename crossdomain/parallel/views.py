@@ -116,7 +116,8 @@ def _load_checkpoint(folder: Path, fingerprint: dict, num_points: int, num_class
 
 @contextlib.contextmanager
 def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tuple]], list]]:
-    """A function that runs a list of ``_view_task`` argument tuples and returns results in order."""
+    """A function ``run(calls, fn=_view_task)`` that runs ``fn`` on each argument tuple of ``calls``
+    as Dask tasks and returns their results in order."""
     try:
         import dask
         import distributed  # noqa: F401
@@ -124,8 +125,16 @@ def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tupl
         raise ValidationError("--scheduler: Dask is not installed; pip install 'crossdomain[dask]'") from None
     if scheduler in ("sync", "threads"):
 
-        def run(calls):
-            tasks = [dask.delayed(_view_task, pure=False)(*args) for args in calls]
+        import uuid
+
+        def run(calls, fn=_view_task):
+            # arguments as opaque graph nodes: Dask would otherwise walk every tuple and dataclass in them
+            opaque: dict[int, Any] = {}
+            for args in calls:
+                for a in args:
+                    if id(a) not in opaque:
+                        opaque[id(a)] = dask.delayed(a, name=f"arg-{uuid.uuid4().hex}", traverse=False)
+            tasks = [dask.delayed(fn, pure=False)(*(opaque[id(a)] for a in args)) for args in calls]
             return list(dask.compute(*tasks, scheduler=scheduler, num_workers=workers))
         yield run
         return
@@ -141,13 +150,15 @@ def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tupl
         raise ValidationError(f"--scheduler: {scheduler!r}: expected one of {list(SCHEDULERS)} or tcp://HOST:PORT")
     scattered: dict[int, Any] = {}
 
-    def run(calls):
+    def run(calls, fn=_view_task):
         futures = []
         for args in calls:
             points = args[0]
-            if id(points) not in scattered:  # the cloud travels to each worker once
-                scattered[id(points)] = client.scatter(points, broadcast=True)
-            futures.append(client.submit(_view_task, scattered[id(points)], *args[1:], pure=False, retries=2))
+            if isinstance(points, np.ndarray):
+                if id(points) not in scattered:  # the cloud travels to each worker once
+                    scattered[id(points)] = client.scatter(points, broadcast=True)
+                points = scattered[id(points)]
+            futures.append(client.submit(fn, points, *args[1:], pure=False, retries=2))
         return client.gather(futures)
     try:
         yield run

@@ -126,7 +126,7 @@ class TransferResult:
     views: list[ViewReport] = field(default_factory=list)
 
 
-def _image_source(images: Any) -> Callable[[Any], tuple[np.ndarray | None, Path | None]]:
+def image_source(images: Any) -> Callable[[Any], tuple[np.ndarray | None, Path | None]]:
     if isinstance(images, Mapping):
         def from_mapping(view):
             if view.name not in images:
@@ -143,6 +143,35 @@ def _image_source(images: Any) -> Callable[[Any], tuple[np.ndarray | None, Path 
             raise FileNotFoundError(f"{p}: image of view {view.name!r} not found")
         return None, p
     return from_folder
+
+
+def segment_view(view: Any, segmenter: Any, load: Callable | None, num_classes: int) -> tuple:
+    """(image_rgb or None, Segmentation, (H, W) int32 labels) of one view, checked against its camera and
+    ``num_classes``. ``load`` is :func:`image_source`'s function (None for precomputed segmentations)."""
+    from crossdomain.io.images import read_image
+
+    image = None
+    if isinstance(segmenter, PrecomputedSegmentations):
+        seg = segmenter.for_view(view.name)
+        view.camera.check_image(seg.label_image(), name=f"segmentation of view {view.name!r}")
+    else:
+        image, path = load(view)
+        if image is None:
+            image = read_image(path)
+        view.camera.check_image(image, name=f"image of view {view.name!r}")
+        if hasattr(segmenter, "segment_view"):  # prompted by the view (transfer.prompts.SeededSegmenter)
+            seg = segmenter.segment_view(view, image)
+        else:
+            seg = segmenter.segment_file(path) if path is not None and hasattr(segmenter, "segment_file") \
+                else segmenter.segment(image)
+    labels = seg.label_image()
+    if labels.shape != (view.camera.height, view.camera.width):
+        raise ValidationError(f"segmenter: returned {labels.shape} labels for the "
+                              f"{view.camera.width}x{view.camera.height} image of {view.name!r}")
+    if labels.size and (labels.max() >= num_classes or labels.min() < -1):
+        raise ValidationError(f"segmenter: labels {labels.min()}..{labels.max()} for view {view.name!r} lie outside "
+                              f"its class map (-1..{num_classes - 1})")
+    return image, seg, labels
 
 
 def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Iterable[Any], segmenter: Any,
@@ -165,8 +194,6 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
     view name to (H, W, 3) uint8 RGB arrays. ``observations`` (the cloud's tracks or ``.vis``,
     :class:`~crossdomain.core.observations.Observations`) are used as ``config.visibility`` says.
     """
-    from crossdomain.io.images import read_image
-
     if table.num_classes != len(segmenter.class_map):
         raise ValidationError(f"segmenter: {len(segmenter.class_map)} classes, the vote table has {table.num_classes}")
     views = list(views)
@@ -176,7 +203,7 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
     if observations is not None and observations.num_points != len(points_in_world):
         raise ValidationError(f"observations: hold {observations.num_points:,} points, the cloud {len(points_in_world):,}")
     precomputed = isinstance(segmenter, PrecomputedSegmentations)
-    load = None if precomputed else _image_source(images)
+    load = None if precomputed else image_source(images)
     if not precomputed and not isinstance(images, Mapping) and hasattr(segmenter, "mask_paths"):
         segmenter.mask_paths([Path(images) / v.name for v in views])  # one mask per photo, before any work
     views = [v for v in views if v.name not in table.views_done]
@@ -184,27 +211,7 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
     from tqdm.auto import tqdm
 
     for view in tqdm(views, desc="views", unit="view", disable=not progress):
-        image = None
-        if precomputed:
-            seg = segmenter.for_view(view.name)
-            view.camera.check_image(seg.label_image(), name=f"segmentation of view {view.name!r}")
-        else:
-            image, path = load(view)
-            if image is None:
-                image = read_image(path)
-            view.camera.check_image(image, name=f"image of view {view.name!r}")
-            if hasattr(segmenter, "segment_view"):  # prompted by the view (transfer.prompts.SeededSegmenter)
-                seg = segmenter.segment_view(view, image)
-            else:
-                seg = segmenter.segment_file(path) if path is not None and hasattr(segmenter, "segment_file") \
-                    else segmenter.segment(image)
-        labels = seg.label_image()
-        if labels.shape != (view.camera.height, view.camera.width):
-            raise ValidationError(f"segmenter: returned {labels.shape} labels for the "
-                                  f"{view.camera.width}x{view.camera.height} image of {view.name!r}")
-        if labels.size and (labels.max() >= table.num_classes or labels.min() < -1):
-            raise ValidationError(f"segmenter: labels {labels.min()}..{labels.max()} for view {view.name!r} lie outside "
-                                  f"its class map (-1..{table.num_classes - 1})")
+        image, seg, labels = segment_view(view, segmenter, load, table.num_classes)
         if on_view is not None:
             on_view(view, image, labels)
         observed = None if mode == "zbuffer" else observations.points_of(view.name)
