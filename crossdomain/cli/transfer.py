@@ -68,11 +68,17 @@ SPEC_HELP = (
 @click.option("--checkpoint", "checkpoint_dir", default=None, type=click.Path(),
               help="Folder: the vote table after every batch of views; the same command run again resumes there.")
 @click.option("--batch-size", type=click.IntRange(min=1), default=8, show_default=True, help="Views per batch (checkpoint interval).")
+@click.option("--tile-size", "tile_size", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Out-of-core: stream the LAS/LAZ --cloud into XY tiles of this size in metres and write --out chunk "
+                   "by chunk (memory bounded by a tile and a photo, not by the cloud; same labels). docs/scale.md.")
+@click.option("--halo", type=click.FloatRange(min=0), default=None,
+              help="Tile halo in metres for --refine with --tile-size [default: from the refine config, docs/scale.md].")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write OUT_STEM.report.html (3D viewer, scores, photos with masks) and OUT_STEM.run.json beside --out.")
 def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, remap_path, seed_field, instance_field,
              sam_grid, refine, config_path, radius_px, visibility, min_agreement, min_votes, weighting, votes_path,
-             truth_field, metrics_path, device, progress, scheduler, workers, checkpoint_dir, batch_size, report) -> None:
+             truth_field, metrics_path, device, progress, scheduler, workers, checkpoint_dir, batch_size, tile_size, halo,
+             report) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
     Each photo is segmented, the points it really sees (z-buffer visibility) take the label at
@@ -104,8 +110,10 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
     remap = parse_remap(remap_path)
     if remap is not None and (class_map is None or spec.startswith("sam:")):
         raise ValidationError("--remap: give --classes, the classes the names map onto (sam: SPECs take --classes only)")
-    if (remap is not None or spec.startswith("sam:")) and (scheduler is not None or checkpoint_dir is not None):
-        raise ValidationError("--scheduler/--checkpoint: not with --remap or a sam: segmenter (run them in-process)")
+    if spec.startswith("sam:") and (scheduler is not None or checkpoint_dir is not None or tile_size is not None):
+        raise ValidationError("--scheduler/--checkpoint/--tile-size: not with a sam: segmenter (run it in-process)")
+    if halo is not None and tile_size is None:
+        raise ValidationError("--halo: only with --tile-size")
     if remap is not None:
         segmenter = get_segmenter(spec, device=device, remap_to=class_map, remap=remap)
     else:
@@ -118,6 +126,15 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
             segmenter.values = parse_mask_values(mask_values, segmenter.class_map)
         except ValidationError as exc:
             raise ValidationError(f"--mask-values: {exc}") from None
+    if tile_size is not None:
+        from crossdomain.cli.transfer_tiled import transfer_tiled_command
+        return transfer_tiled_command(
+            cloud_path=cloud_path, views=views, images_dir=images_dir, segmenter=segmenter,
+            spec=_spec(spec, device, class_map, remap, mask_values), out=out, visibility=visibility,
+            radius_px=radius_px, min_agreement=min_agreement, min_votes=min_votes, weighting=weighting,
+            refine=refine, config_path=config_path, votes_path=votes_path, truth_field=truth_field, report=report,
+            progress=progress, scheduler=scheduler, workers=workers, checkpoint_dir=checkpoint_dir,
+            batch_size=batch_size, tile_size=tile_size, halo=halo)
     cloud, observations = read_cloud_observations(cloud_path)
     truth = None
     if truth_field is not None:
@@ -158,8 +175,9 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
         if observations is not None and config.visibility != "zbuffer":
             raise ValidationError("--scheduler/--checkpoint: the views run as tasks with z-buffer visibility only; "
                                   "add --visibility zbuffer for a cloud with tracks or .vis")
-        res = _transfer_parallel(cloud, views, segmenter, spec, device, class_map, images_dir, config, table,
-                                 scheduler or "sync", workers, batch_size, checkpoint_dir, progress)
+        res = _transfer_parallel(cloud, views, segmenter, _spec(spec, device, class_map, remap, mask_values),
+                                 images_dir, config, table, scheduler or "sync", workers, batch_size, checkpoint_dir,
+                                 progress)
     timings = {"segmentation, projection and voting": time.perf_counter() - clock["start"]}
     if votes_path is not None:
         res.table.save(votes_path)
@@ -233,15 +251,22 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
         click.echo(f"{build_report(manifest)}: report")
 
 
-def _transfer_parallel(cloud, views, segmenter, spec, device, class_map, images_dir, config, table, scheduler, workers,
+def _spec(spec, device, class_map, remap, mask_values):
+    """What worker processes build their own segmenter from (crossdomain.parallel.views.SegmenterSpec)."""
+    from crossdomain.parallel.views import SegmenterSpec
+
+    return SegmenterSpec(spec, device, None if class_map is None else tuple(class_map.names),
+                         None if remap is None else tuple(sorted(remap.items())), mask_values)
+
+
+def _transfer_parallel(cloud, views, segmenter, spec, images_dir, config, table, scheduler, workers,
                        batch_size, checkpoint_dir, progress):
     """transfer_labels with the views as Dask tasks (crossdomain.parallel.views); same result."""
-    from crossdomain.parallel.views import SegmenterSpec, transfer_votes_parallel
+    from crossdomain.parallel.views import transfer_votes_parallel
     from crossdomain.transfer.labels import TransferResult, resolve_cloud
 
     # in this process the segmenter is shared; worker processes build their own from the SPEC
-    seg = segmenter if scheduler in ("sync", "threads") else \
-        SegmenterSpec(spec, device, None if class_map is None else tuple(class_map.names))
+    seg = segmenter if scheduler in ("sync", "threads") else spec
     table, reports = transfer_votes_parallel(table, cloud.xyz, views, seg, images_dir, config=config,
                                              normals=cloud.fields.get("normals"), scheduler=scheduler, workers=workers,
                                              batch_size=batch_size, checkpoint=checkpoint_dir, progress=progress)

@@ -50,17 +50,31 @@ class SegmenterSpec:
     spec: str
     device: str = "cpu"
     class_names: tuple[str, ...] | None = None
+    #: ``--remap`` as (model class, target class) pairs: ``class_names`` are then the targets.
+    remap: tuple[tuple[str, str], ...] | None = None
+    #: ``--mask-values`` of a ``masks:`` SPEC.
+    mask_values: str | None = None
 
     def build(self) -> Any:
-        return _build_segmenter(self.spec, self.device, self.class_names)
+        return _build_segmenter(self.spec, self.device, self.class_names, self.remap, self.mask_values)
 
 
 @lru_cache(maxsize=4)
-def _build_segmenter(spec: str, device: str, class_names: tuple[str, ...] | None) -> Any:
+def _build_segmenter(spec: str, device: str, class_names: tuple[str, ...] | None,
+                     remap: tuple[tuple[str, str], ...] | None = None, mask_values: str | None = None) -> Any:
     from crossdomain.core.classmap import ClassMap
     from crossdomain.segmenters import get_segmenter
 
-    return get_segmenter(spec, device=device, class_map=ClassMap(class_names) if class_names else None)
+    classes = ClassMap(class_names) if class_names else None
+    if remap is not None:
+        seg = get_segmenter(spec, device=device, remap_to=classes, remap=dict(remap))
+    else:
+        seg = get_segmenter(spec, device=device, class_map=classes)
+    if mask_values is not None:
+        from crossdomain.segmenters.masks import parse_mask_values
+
+        seg.values = parse_mask_values(mask_values, seg.class_map)
+    return seg
 
 
 def _view_task(points_in_world: np.ndarray, view: Any, segmenter: Any, images: Any, config: TransferConfig,

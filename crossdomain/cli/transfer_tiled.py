@@ -1,0 +1,62 @@
+"""``crossdomain transfer --tile-size``: the out-of-core path (crossdomain.parallel.tiled)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from crossdomain.core.errors import ValidationError
+
+#: Output fields of a tiled run and their LAS extra-dimension types.
+FIELDS = {"labels": "i4", "confidence": "f4", "votes": "f4", "views": "i4"}
+
+
+def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, out: Path, visibility, radius_px,
+                           min_agreement, min_votes, weighting, refine, config_path, votes_path, truth_field, report,
+                           progress, scheduler, workers, checkpoint_dir, batch_size, tile_size, halo) -> None:
+    """Tile the LAS/LAZ cloud, vote per view over the tiles, write ``out`` chunk by chunk."""
+    from crossdomain.io.las_stream import stream_las_fields
+    from crossdomain.parallel.tiled import result_chunks, temporary_work, transfer_tiled
+    from crossdomain.parallel.tiles import tile_las
+    from crossdomain.transfer.labels import TransferConfig
+
+    las = {".las", ".laz"}
+    if Path(cloud_path).suffix.lower() not in las or out.suffix.lower() not in las:
+        raise ValidationError(f"--tile-size: streams LAS/LAZ to LAS/LAZ; got --cloud {cloud_path} and --out {out}")
+    if not Path(cloud_path).is_file():
+        raise FileNotFoundError(f"--cloud: {cloud_path}: no such file")
+    for flag, value in (("--votes", votes_path), ("--truth-field", truth_field), ("--refine", refine or None),
+                        ("--config", config_path), ("--halo", halo)):
+        if value is not None:
+            raise ValidationError(f"{flag}: not with --tile-size yet (docs/scale.md, 'Not yet here')")
+    if visibility in ("tracks", "both"):
+        raise ValidationError(f"--visibility {visibility}: --tile-size runs use the z-buffer")
+    if radius_px is not None and radius_px < 0:
+        raise ValidationError(f"--radius-px: expected >= 0, got {radius_px}")
+    config = TransferConfig(radius_px=radius_px, min_agreement=min_agreement, min_votes=min_votes,
+                            weighting=weighting, visibility="zbuffer")
+    scheduler = scheduler or "sync"
+    seg = segmenter if scheduler in ("sync", "threads") else spec
+    with temporary_work(checkpoint_dir, out) as work:
+        tiles = tile_las(cloud_path, Path(work) / "tiles", tile_size_m=float(tile_size))
+        click.echo(f"{cloud_path}: {tiles.num_points:,} points in {len(tiles.tiles)} tiles of {tile_size:g} m",
+                   err=True)
+        reports = transfer_tiled(tiles, views, seg, images_dir, work=work, config=config, scheduler=scheduler,
+                                 workers=workers, batch_size=batch_size, progress=progress)
+        counts = {"seen": 0, "labelled": 0}
+
+        def chunks():
+            for res in result_chunks(tiles, work):
+                counts["seen"] += int((res["views"] > 0).sum())
+                counts["labelled"] += int((res["labels"] >= 0).sum())
+                yield {name: res[name] for name in FIELDS}
+
+        stream_las_fields(cloud_path, out, chunks(), fields=FIELDS, class_map=segmenter.class_map,
+                          chunk_points=tiles.chunk_points)
+    for r in reports:
+        click.echo(f"  {r.describe()}")
+    click.echo(f"{out}: {tiles.num_points:,} points, {counts['seen']:,} seen by a view, {counts['labelled']:,} "
+               f"labelled, {len(reports)} views ({len(tiles.tiles)} tiles)")
+    if report:
+        click.echo("note: no HTML report for --tile-size runs (--no-report to silence this)", err=True)
