@@ -158,8 +158,9 @@ def las_has_normals(path: str | os.PathLike) -> bool:
 
 
 def tile_las(path: str | os.PathLike, folder: str | os.PathLike, *, tile_size_m: float,
-             chunk_points: int = CHUNK_POINTS) -> TileSet:
-    """Stream the LAS/LAZ file ``path`` into tiles of ``tile_size_m`` in ``folder`` (module docstring).
+             chunk_points: int | None = None) -> TileSet:
+    """Stream the LAS/LAZ file ``path`` into tiles of ``tile_size_m`` in ``folder`` (module docstring),
+    ``chunk_points`` points at a time (default :data:`CHUNK_POINTS`).
 
     A folder that already holds the tiles of this file (same path, size, modification time,
     tile size and chunk size) is reused as it is.
@@ -179,6 +180,7 @@ def tile_las(path: str | os.PathLike, folder: str | os.PathLike, *, tile_size_m:
     import laspy
 
     size = _tile_size(tile_size_m)
+    chunk_points = CHUNK_POINTS if chunk_points is None else int(chunk_points)
     if chunk_points < 1:
         raise ValidationError(f"chunk_points: expected >= 1, got {chunk_points}")
     source = las_identity(path) | {"chunk_points": int(chunk_points), "tile_size_m": size}
