@@ -1,0 +1,188 @@
+"""``crossdomain transfer --tile-size`` as a user runs it: the labels of the in-memory run, kill -9
+resumes to the same file, a lost worker changes nothing, memory bounded by the tile."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from crossdomain.cli.main import main
+from crossdomain.io import read_cloud, write_cloud, write_image
+from crossdomain.io.cameras import Rig, RigView, write_rig
+from crossdomain.pipelines.demo import small_demo_config
+from crossdomain.synthetic.bridge import make_bridge_scene
+
+SEG = """
+import time
+import numpy as np
+
+def segment(image):
+    time.sleep({sleep})
+    return (image[..., 0] > 110).astype(np.int32) + (image[..., 2] > 150).astype(np.int32)
+"""
+
+
+@pytest.fixture(scope="module")
+def survey(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tiles")
+    scene = make_bridge_scene(small_demo_config().scene)
+    (d / "photos").mkdir()
+    views = []
+    for i in range(2):   # every photo twice under another name: 12 views
+        for v in scene.views:
+            write_image(d / "photos" / f"{i}_{v.name}.png", v.image)
+            views.append(RigView(f"{i}_{v.name}.png", v.camera, v.cam_from_world))
+    write_rig(d / "rig.json", Rig(tuple(views)))
+    write_cloud(scene.cloud, d / "cloud.laz")      # with normals (NormalX..Z) and colours
+    (d / "fast.py").write_text(SEG.format(sleep=0))
+    (d / "slow.py").write_text(SEG.format(sleep=0.4))
+    return d
+
+
+def _args(d, out, *extra, seg="fast"):
+    return ["transfer", "--cloud", str(d / "cloud.laz"), "--rig", str(d / "rig.json"), "--images", str(d / "photos"),
+            "--segmenter", f"python:{d / (seg + '.py')}:segment", "--classes", "background,red,blue",
+            "--out", str(out), "--no-progress", "--no-report", *extra]
+
+
+@pytest.fixture(scope="module")
+def untiled(survey, tmp_path_factory):
+    out = tmp_path_factory.mktemp("untiled") / "labelled.laz"
+    assert main(_args(survey, out)) == 0
+    return read_cloud(out)
+
+
+@pytest.fixture(scope="module")
+def tiled(survey, tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiled") / "labelled.laz"
+    assert main(_args(survey, out, "--tile-size", "4")) == 0
+    return out
+
+
+def _sha(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_tiled_output_has_the_untiled_labels_and_keeps_every_input_dimension(survey, untiled, tiled):
+    got, src = read_cloud(tiled), read_cloud(survey / "cloud.laz")
+    for name in ("labels", "confidence", "votes", "views", "classification"):
+        assert np.array_equal(got.fields[name], untiled.fields[name]), name
+    assert np.array_equal(got.xyz, src.xyz) and np.array_equal(got.fields["normals"], src.fields["normals"])
+    assert np.array_equal(got.fields["colors"], src.fields["colors"])
+    assert (got.fields["labels"] >= 1).sum() > 1000
+
+
+def test_kill_9_mid_run_then_the_same_command_gives_the_same_file(survey, tiled, tmp_path):
+    out, ck = tmp_path / "labelled.laz", tmp_path / "ck"
+    args = _args(survey, out, "--tile-size", "4", "--checkpoint", str(ck), "--batch-size", "2", seg="slow")
+    code = "import sys; from crossdomain.cli.main import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.Popen([sys.executable, "-c", code, *args], env=os.environ.copy())
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            state = ck / "state.json"
+            if state.is_file() and json.loads(state.read_text())["merged"] >= 4:
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    merged = json.loads((ck / "state.json").read_text())["merged"]
+    assert 4 <= merged < 12 and not out.exists()
+    assert main(args) == 0
+    assert _sha(out) == _sha(tiled)
+
+
+def test_a_worker_killed_mid_run_changes_nothing(survey, tiled, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        pids = client.run(os.getpid)
+        killed = []
+
+        def kill_a_busy_worker():
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                busy = [w for w, keys in client.processing().items() if any("_view_task" in str(k) for k in keys)]
+                if busy:
+                    time.sleep(0.3)   # inside a view's segmentation
+                    os.kill(pids[busy[0]], signal.SIGKILL)
+                    killed.append(busy[0])
+                    return
+                time.sleep(0.02)
+        killer = threading.Thread(target=kill_a_busy_worker)
+        killer.start()
+        out = tmp_path / "labelled.laz"
+        assert main(_args(survey, out, "--tile-size", "4", "--scheduler", cluster.scheduler_address,
+                          "--batch-size", "12", seg="slow")) == 0
+        killer.join()
+        assert killed and _sha(out) == _sha(tiled)
+
+
+def test_wrong_arguments_are_one_line_and_exit_2(survey, tmp_path, capsys):
+    write_cloud(read_cloud(survey / "cloud.laz"), tmp_path / "c.ply")
+    cases = [
+        (_args(survey, tmp_path / "o.laz", "--tile-size", "4")[:2] + [str(tmp_path / "c.ply")] +
+         _args(survey, tmp_path / "o.laz", "--tile-size", "4")[3:], "--tile-size"),
+        (_args(survey, tmp_path / "o.laz", "--halo", "2"), "--halo"),
+        (_args(survey, tmp_path / "o.laz", "--tile-size", "0"), "--tile-size"),
+        (_args(survey, tmp_path / "o.laz", "--tile-size", "4", "--visibility", "tracks"), "--visibility"),
+    ]
+    for args, flag in cases:
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and flag in err, err
+
+
+MEMORY_RUN = """
+import json, resource, sys
+import crossdomain.parallel.tiles as tiles
+from crossdomain.cli.main import main
+tiles.CHUNK_POINTS = 50_000
+common = ["--segmenter", "python:{d}/bands.py:segment", "--classes", "a,b", "--no-progress", "--no-report",
+          "--rig", "{d}/rig.json", "--images", "{d}/photos", "--tile-size", "{tile}"]
+assert main(["transfer", "--cloud", "{d}/small.laz", "--out", "{d}/small_out.laz", *common]) == 0   # imports, kernels
+base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+assert main(["transfer", "--cloud", "{d}/big.laz", "--out", "{d}/big_out.laz", *common]) == 0
+print(json.dumps({{"base_kib": base, "peak_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}}))
+"""
+
+
+def test_a_laz_larger_than_the_memory_limit_runs_within_it(tmp_path):
+    """3M points (72 MB of coordinates, 200+ MB in memory as a PointCloud with its vote table): the
+    tiled run may grow the process's peak RSS by at most a third of the coordinates alone."""
+    from crossdomain.core import PinholeCamera
+    from crossdomain.geometry.poses import look_at
+    from crossdomain.synthetic.survey import write_survey
+
+    n = 3_000_000
+    write_survey(tmp_path / "big.laz", points=n, extent_m=(400.0, 200.0), chunk_points=500_000)
+    write_survey(tmp_path / "small.laz", points=20_000, extent_m=(400.0, 200.0))
+    cam = PinholeCamera(width=160, height=120, fx=150.0, fy=150.0, cx=79.5, cy=59.5)
+    (tmp_path / "photos").mkdir()
+    views = []
+    for i, x in enumerate((100.0, 300.0)):
+        write_image(tmp_path / "photos" / f"v{i}.png", np.zeros((120, 160, 3), np.uint8))
+        views.append(RigView(f"v{i}.png", cam, look_at([x, -10.0, 60.0], [x, 60.0, 0.0])))
+    write_rig(tmp_path / "rig.json", Rig(tuple(views)))
+    (tmp_path / "bands.py").write_text("import numpy as np\ndef segment(image):\n"
+                                       "    return np.broadcast_to((np.arange(image.shape[1]) // 40) % 2, "
+                                       "image.shape[:2]).astype(np.int32)\n")
+    script = textwrap.dedent(MEMORY_RUN.format(d=tmp_path, tile=20))
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=os.environ.copy())
+    assert done.returncode == 0, done.stderr[-2000:]
+    rss = json.loads(done.stdout.strip().splitlines()[-1])
+    grown = (rss["peak_kib"] - rss["base_kib"]) * 1024
+    limit = n * 24 / 3
+    print(f"grown {grown / 2**20:.1f} MiB limit {limit / 2**20:.1f} MiB")
+    assert grown < limit, f"peak RSS grew by {grown / 2**20:.1f} MiB, limit {limit / 2**20:.1f} MiB"
+    got = read_cloud(tmp_path / "big_out.laz")
+    assert len(got) == n and (got.fields["views"] > 0).sum() > 10_000
