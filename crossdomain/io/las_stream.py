@@ -78,7 +78,7 @@ def stream_las_fields(source: str | os.PathLike, target: str | os.PathLike,
             new[_CLASS_IN] = "u1"
         params += [laspy.ExtraBytesParams(name, dtype) for name, dtype in new.items() if name not in have]
         header.add_extra_dims(params)
-        copied = [d for d in src.point_format.dimension_names]
+        copied = list(src.point_format.dtype().names)
         cls_dim = header.point_format.dimension_by_name("classification")
         cls_range = _dimension_range(cls_dim)
 
@@ -93,8 +93,8 @@ def stream_las_fields(source: str | os.PathLike, target: str | os.PathLike,
                         raise ValidationError(f"chunks: ended before {source}'s points did") from None
                     n = len(pts)
                     out = laspy.ScaleAwarePointRecord.zeros(n, header=header)
-                    for name in copied:
-                        out[name] = pts[name]
+                    for name in copied:   # the input's raw record fields (bit fields packed as they are)
+                        out.array[name] = pts.array[name]
                     for name in fields:
                         v = np.asarray(values[name])
                         if v.shape[0] != n:

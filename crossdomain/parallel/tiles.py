@@ -244,23 +244,28 @@ def _spill(chunks, folder, size, lo_xy, hi_xy, chunk_points, source, has_normals
         iy = np.clip(np.floor((xyz[:, 1] - lo_xy[1]) / size), 0, ny - 1).astype(np.int64)
         cell = iy * nx + ix
         order = np.argsort(cell, kind="stable")
-        cells, first = np.unique(cell[order], return_index=True)
+        cell, pts_sorted = cell[order], xyz[order]
+        first = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]]) if len(cell) else np.zeros(0, np.int64)
         bounds = np.r_[first, len(order)]
-        for k, c in enumerate(cells.tolist()):
-            rows = order[bounds[k]:bounds[k + 1]]
+        if len(first):
+            chunk_lo = np.minimum.reduceat(pts_sorted, first, axis=0)
+            chunk_hi = np.maximum.reduceat(pts_sorted, first, axis=0)
+        nrm_sorted = nrm[order].astype(np.float32) if has_normals else None
+        rows_sorted = order + start
+        for k, c in enumerate(cell[first].tolist()):
+            a, b = bounds[k], bounds[k + 1]
             key = (c % nx, c // nx)
             name = f"t{key[0]:05d}_{key[1]:05d}"
             with open(folder / f"{name}.idx", "ab") as f:
-                (rows + start).astype(np.int64).tofile(f)
-            pts = xyz[rows]
+                rows_sorted[a:b].tofile(f)
             with open(folder / f"{name}.xyz", "ab") as f:
-                pts.tofile(f)
+                pts_sorted[a:b].tofile(f)
             if has_normals:
                 with open(folder / f"{name}.nrm", "ab") as f:
-                    nrm[rows].astype(np.float32).tofile(f)
-            counts.setdefault(c, [0] * n_chunks).append(len(rows))
-            lower[c] = np.minimum(lower.get(c, pts.min(axis=0)), pts.min(axis=0))
-            upper[c] = np.maximum(upper.get(c, pts.max(axis=0)), pts.max(axis=0))
+                    nrm_sorted[a:b].tofile(f)
+            counts.setdefault(c, [0] * n_chunks).append(int(b - a))
+            lower[c] = np.minimum(lower[c], chunk_lo[k]) if c in lower else chunk_lo[k]
+            upper[c] = np.maximum(upper[c], chunk_hi[k]) if c in upper else chunk_hi[k]
         for c in counts:
             if len(counts[c]) == n_chunks:
                 counts[c].append(0)
