@@ -71,13 +71,11 @@ SPEC_HELP = (
 @click.option("--tile-size", "tile_size", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Out-of-core: stream the LAS/LAZ --cloud into XY tiles of this size in metres and write --out chunk "
                    "by chunk (memory bounded by a tile and a photo, not by the cloud; same labels). docs/scale.md.")
-@click.option("--halo", type=click.FloatRange(min=0), default=None,
-              help="Tile halo in metres for --refine with --tile-size [default: from the refine config, docs/scale.md].")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write OUT_STEM.report.html (3D viewer, scores, photos with masks) and OUT_STEM.run.json beside --out.")
 def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, remap_path, seed_field, instance_field,
              sam_grid, refine, config_path, radius_px, visibility, min_agreement, min_votes, weighting, votes_path,
-             truth_field, metrics_path, device, progress, scheduler, workers, checkpoint_dir, batch_size, tile_size, halo,
+             truth_field, metrics_path, device, progress, scheduler, workers, checkpoint_dir, batch_size, tile_size,
              report) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
@@ -112,8 +110,6 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
         raise ValidationError("--remap: give --classes, the classes the names map onto (sam: SPECs take --classes only)")
     if spec.startswith("sam:") and (scheduler is not None or checkpoint_dir is not None or tile_size is not None):
         raise ValidationError("--scheduler/--checkpoint/--tile-size: not with a sam: segmenter (run it in-process)")
-    if halo is not None and tile_size is None:
-        raise ValidationError("--halo: only with --tile-size")
     if remap is not None:
         segmenter = get_segmenter(spec, device=device, remap_to=class_map, remap=remap)
     else:
@@ -134,7 +130,7 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
             radius_px=radius_px, min_agreement=min_agreement, min_votes=min_votes, weighting=weighting,
             refine=refine, config_path=config_path, votes_path=votes_path, truth_field=truth_field, report=report,
             progress=progress, scheduler=scheduler, workers=workers, checkpoint_dir=checkpoint_dir,
-            batch_size=batch_size, tile_size=tile_size, halo=halo)
+            batch_size=batch_size, tile_size=tile_size)
     cloud, observations = read_cloud_observations(cloud_path)
     truth = None
     if truth_field is not None:
@@ -172,12 +168,9 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
         res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table,
                               observations=observations, progress=progress, on_view=keep_thumbnails if report else None)
     else:
-        if observations is not None and config.visibility != "zbuffer":
-            raise ValidationError("--scheduler/--checkpoint: the views run as tasks with z-buffer visibility only; "
-                                  "add --visibility zbuffer for a cloud with tracks or .vis")
         res = _transfer_parallel(cloud, views, segmenter, _spec(spec, device, class_map, remap, mask_values),
                                  images_dir, config, table, scheduler or "sync", workers, batch_size, checkpoint_dir,
-                                 progress)
+                                 progress, observations)
     timings = {"segmentation, projection and voting": time.perf_counter() - clock["start"]}
     if votes_path is not None:
         res.table.save(votes_path)
@@ -260,7 +253,7 @@ def _spec(spec, device, class_map, remap, mask_values):
 
 
 def _transfer_parallel(cloud, views, segmenter, spec, images_dir, config, table, scheduler, workers,
-                       batch_size, checkpoint_dir, progress):
+                       batch_size, checkpoint_dir, progress, observations):
     """transfer_labels with the views as Dask tasks (crossdomain.parallel.views); same result."""
     from crossdomain.parallel.views import transfer_votes_parallel
     from crossdomain.transfer.labels import TransferResult, resolve_cloud
@@ -268,6 +261,7 @@ def _transfer_parallel(cloud, views, segmenter, spec, images_dir, config, table,
     # in this process the segmenter is shared; worker processes build their own from the SPEC
     seg = segmenter if scheduler in ("sync", "threads") else spec
     table, reports = transfer_votes_parallel(table, cloud.xyz, views, seg, images_dir, config=config,
-                                             normals=cloud.fields.get("normals"), scheduler=scheduler, workers=workers,
+                                             normals=cloud.fields.get("normals"), observations=observations,
+                                             scheduler=scheduler, workers=workers,
                                              batch_size=batch_size, checkpoint=checkpoint_dir, progress=progress)
     return TransferResult(cloud=resolve_cloud(cloud, table, config=config), table=table, views=reports)

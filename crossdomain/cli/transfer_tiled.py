@@ -14,7 +14,7 @@ FIELDS = {"labels": "i4", "confidence": "f4", "votes": "f4", "views": "i4"}
 
 def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, out: Path, visibility, radius_px,
                            min_agreement, min_votes, weighting, refine, config_path, votes_path, truth_field, report,
-                           progress, scheduler, workers, checkpoint_dir, batch_size, tile_size, halo) -> None:
+                           progress, scheduler, workers, checkpoint_dir, batch_size, tile_size) -> None:
     """Tile the LAS/LAZ cloud, vote per view over the tiles, write ``out`` chunk by chunk."""
     from crossdomain.io.las_stream import stream_las_fields
     from crossdomain.parallel.tiled import result_chunks, temporary_work, transfer_tiled
@@ -27,7 +27,7 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
     if not Path(cloud_path).is_file():
         raise FileNotFoundError(f"--cloud: {cloud_path}: no such file")
     for flag, value in (("--votes", votes_path), ("--truth-field", truth_field), ("--refine", refine or None),
-                        ("--config", config_path), ("--halo", halo)):
+                        ("--config", config_path)):
         if value is not None:
             raise ValidationError(f"{flag}: not with --tile-size yet (docs/scale.md, 'Not yet here')")
     if visibility in ("tracks", "both"):

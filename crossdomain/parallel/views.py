@@ -78,13 +78,13 @@ def _build_segmenter(spec: str, device: str, class_names: tuple[str, ...] | None
 
 
 def _view_task(points_in_world: np.ndarray, view: Any, segmenter: Any, images: Any, config: TransferConfig,
-               normals: np.ndarray | None) -> tuple:
+               normals: np.ndarray | None, observations: Any = None) -> tuple:
     """One view's votes as the rows it touched: (rows, votes (R, C) float64, seen (R,) int32,
     voters (R,) int32, view fingerprint, report)."""
     seg = segmenter.build() if isinstance(segmenter, SegmenterSpec) else segmenter
     table = VoteTable(len(points_in_world), len(seg.class_map))
     [report] = accumulate_views(table, points_in_world, [view], seg, images, config=config, normals=normals,
-                                progress=False)
+                                observations=observations, progress=False)
     rows = np.flatnonzero(table.views)
     return rows, table.votes[rows], table.views[rows], table.voters[rows], table.view_fingerprints[view.name], report
 
@@ -167,12 +167,14 @@ def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tupl
     def run(calls, fn=_view_task):
         futures = []
         for args in calls:
-            points = args[0]
-            if isinstance(points, np.ndarray):
-                if id(points) not in scattered:  # the cloud travels to each worker once
-                    scattered[id(points)] = client.scatter(points, broadcast=True)
-                points = scattered[id(points)]
-            futures.append(client.submit(fn, points, *args[1:], pure=False, retries=2))
+            sent = []
+            for a in args:   # the cloud, its normals and observations travel to each worker once
+                if isinstance(a, np.ndarray) or hasattr(a, "points_of"):
+                    if id(a) not in scattered:
+                        scattered[id(a)] = client.scatter(a, broadcast=True)
+                    a = scattered[id(a)]
+                sent.append(a)
+            futures.append(client.submit(fn, *sent, pure=False, retries=2))
         return client.gather(futures)
     try:
         yield run
@@ -184,7 +186,7 @@ def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tupl
 
 def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray, views: Sequence[Any], segmenter: Any,
                             images: Any, *, config: TransferConfig = TransferConfig(), normals: np.ndarray | None = None,
-                            scheduler: str = "sync", workers: int | None = None, batch_size: int = 8,
+                            observations: Any = None, scheduler: str = "sync", workers: int | None = None, batch_size: int = 8,
                             checkpoint: str | os.PathLike | None = None,
                             progress: bool = True) -> tuple[VoteTable, list[ViewReport]]:
     """Accumulate the votes of ``views`` with Dask (module docstring); the result equals one process's.
@@ -201,6 +203,8 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     workers : threads or worker processes (``"threads"`` / ``"local"``); default: one per core.
     batch_size : views per batch; the checkpoint is written after each batch.
     checkpoint : folder for the checkpoint; None keeps nothing.
+    observations : the cloud's tracks or ``.vis`` (:class:`~crossdomain.core.observations.Observations`),
+        used as ``config.visibility`` says.
 
     Returns
     -------
@@ -232,7 +236,7 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     with _runner(scheduler, workers) as run:
         for start in range(0, len(pending), batch_size):
             batch = pending[start:start + batch_size]
-            results = run([(points_in_world, v, segmenter, images, config, normals) for v in batch])
+            results = run([(points_in_world, v, segmenter, images, config, normals, observations) for v in batch])
             for view, (rows, votes, seen, voters, fingerprint, report) in zip(batch, results):
                 table.votes[rows] += votes
                 table.views[rows] += seen

@@ -132,7 +132,6 @@ def test_wrong_arguments_are_one_line_and_exit_2(survey, tmp_path, capsys):
     cases = [
         (_args(survey, tmp_path / "o.laz", "--tile-size", "4")[:2] + [str(tmp_path / "c.ply")] +
          _args(survey, tmp_path / "o.laz", "--tile-size", "4")[3:], "--tile-size"),
-        (_args(survey, tmp_path / "o.laz", "--halo", "2"), "--halo"),
         (_args(survey, tmp_path / "o.laz", "--tile-size", "0"), "--tile-size"),
         (_args(survey, tmp_path / "o.laz", "--tile-size", "4", "--visibility", "tracks"), "--visibility"),
     ]

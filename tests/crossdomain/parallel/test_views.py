@@ -103,3 +103,20 @@ def test_segmenter_spec_is_built_once_per_process(tmp_path):
     write_mask(tmp_path / "m" / "a.png", np.zeros((2, 2), np.int32))
     spec = SegmenterSpec(f"masks:{tmp_path / 'm'}", class_names=("background", "x"))
     assert spec.build() is spec.build() and spec.build().class_map.names == ("background", "x")
+
+
+@pytest.mark.parametrize("visibility", ["tracks", "both"])
+def test_observations_travel_with_the_tasks(scene, visibility):
+    from crossdomain.core.observations import Observations
+
+    rng = np.random.default_rng(5)
+    names = [v.name for v in scene.views]
+    lists = [list(np.flatnonzero(rng.random(len(names)) < 0.3)) for _ in range(len(scene.cloud))]
+    obs = Observations.from_lists(names, lists, kind="tracks")
+    seg = PrecomputedSegmentations(scene.class_map, {v.name: v.mask for v in scene.views})
+    cfg = TransferConfig(visibility=visibility)
+    ref = transfer_labels(scene.cloud, scene.views, seg, config=cfg, observations=obs, progress=False).table
+    table, _ = transfer_votes_parallel(None, scene.cloud.xyz, scene.views, seg, None, config=cfg, observations=obs,
+                                       normals=scene.cloud.fields["normals"], scheduler="threads", workers=2,
+                                       batch_size=4, progress=False)
+    assert np.array_equal(table.votes, ref.votes) and np.array_equal(table.views, ref.views)
