@@ -6,7 +6,8 @@ masks are made per view inside the segmenter (nothing on disk). Per run (a fresh
 ``crossdomain transfer --tile-size``): stream the LAZ into tiles, vote per view over the
 frustum-culled tiles on a ``dask.distributed`` LocalCluster of W one-thread worker processes
 (NUMBA_NUM_THREADS=1, so a worker is a core), write the labelled LAZ chunk by chunk. Reported:
-wall and CPU seconds per phase, seconds per view, peak RSS of the whole process tree (driver +
+wall and CPU seconds per phase (the tiles of the first run are reused by the later ones, as a
+rerun of the command with the same ``--checkpoint`` folder does), seconds per view, peak RSS of the whole process tree (driver +
 nanny + worker processes, sampled every 0.2 s) and the views phase's scaling efficiency.
 
 Peer: the in-memory run (``read_cloud`` + ``transfer_labels``, one process, NUMBA_NUM_THREADS=1)
@@ -61,7 +62,7 @@ def child(args) -> None:
         np.savez(work / "memory_result.npz", **{k: res.cloud.fields[k] for k in ("labels", "confidence", "votes",
                                                                                   "views")})
     else:
-        tiles = tile_las(args.cloud, work / "tiles", tile_size_m=args.tile_size)
+        tiles = tile_las(args.cloud, args.tiles, tile_size_m=args.tile_size)   # reused by later runs
         t1 = time.perf_counter()
         out["tiling_s"], out["tiles"] = t1 - t0, len(tiles.tiles)
         reports = transfer_tiled(tiles, views, seg, None, work=work / "run", scheduler="local",
@@ -145,6 +146,7 @@ def main() -> None:
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--mode", default="tiled", help=argparse.SUPPRESS)
     ap.add_argument("--cloud", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--tiles", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--keep-result", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     args.points = int(args.points)
@@ -165,7 +167,7 @@ def main() -> None:
               f"{args.tile_size:g} m; {load()}")
         common = ["--cloud", str(cloud), "--points", str(args.points), "--views", str(args.views),
                   "--megapixels", str(args.megapixels), "--tile-size", str(args.tile_size),
-                  "--batch-size", str(args.batch_size)]
+                  "--batch-size", str(args.batch_size), "--tiles", str(work / "tiles")]
         runs = {}
         for w in [int(x) for x in args.workers.split(",")]:
             (work / f"w{w}").mkdir()
@@ -175,8 +177,6 @@ def main() -> None:
                   f"the process tree); tiling {r['tiling_s']:.1f} s, views {r['views_s']:.1f} s "
                   f"({r['views_s'] / args.views:.2f} s per view), output {r['output_s']:.1f} s; {r['tiles']} tiles; "
                   f"peak RSS {r['peak_rss_gb']:.2f} GB")
-            if w > 1:
-                shutil_rm(work / f"w{w}" / "tiles")
         checks = {"peak memory < 8 GB (every run)": all(r["peak_rss_gb"] < 8 for r in runs.values())}
         if 1 in runs and 2 in runs:
             speed = runs[1]["views_s"] / runs[2]["views_s"]
@@ -197,12 +197,6 @@ def main() -> None:
         for name, ok in checks.items():
             print(f"check {name}: {ok}")
         print(f"after: {load()}")
-
-
-def shutil_rm(path: Path) -> None:
-    import shutil
-
-    shutil.rmtree(path, ignore_errors=True)
 
 
 if __name__ == "__main__":
