@@ -335,16 +335,19 @@ def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, image
         k: tuple(v) if isinstance(v, list) else v for k, v in r["visibility"].items()})) for r in state["reports"]]
 
 
-def result_chunks(tileset: TileSet, work: str | os.PathLike):
-    """Per input chunk, in input order: the (n,) :data:`RESULT_DTYPE` results of its points."""
+def result_chunks(tileset: TileSet, work: str | os.PathLike, what: str = "result"):
+    """Per input chunk, in input order: the (n,) per-point results of its points from the tiles'
+    ``work/<what>/<tile>.npy`` (``result``: :data:`RESULT_DTYPE`; ``refined``: the refinement's)."""
+    dtype = np.load(Path(work) / what / f"{tileset.tiles[0].name}.npy", mmap_mode="r").dtype if tileset.tiles \
+        else RESULT_DTYPE
     for c in range(tileset.num_chunks):
         first = c * tileset.chunk_points
         n = min(tileset.chunk_points, tileset.num_points - first)
-        out = np.zeros(max(n, 0), RESULT_DTYPE)
+        out = np.zeros(max(n, 0), dtype)
         for tile in tileset.tiles:
             a, b = tile.chunk_starts[c], tile.chunk_starts[c + 1]
             if b > a:
-                res = np.load(Path(work) / "result" / f"{tile.name}.npy", mmap_mode="r")
+                res = np.load(Path(work) / what / f"{tile.name}.npy", mmap_mode="r")
                 out[tileset.index(tile, mmap=True)[a:b] - first] = res[a:b]
                 del res
         yield out

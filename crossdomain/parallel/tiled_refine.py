@@ -1,0 +1,249 @@
+"""The bridge refinement (:func:`~crossdomain.pipelines.bridge.refine_labels`) over tiles with a halo.
+
+Per tile (one Dask task): the tile's own points (the *core*) and the points of the other tiles
+within ``halo`` metres (XY) of its AABB are loaded, in input order, and get their kNN graph and
+PCA features. A kNN list is the whole cloud's when the point's k-th neighbour lies nearer than
+the border of the loaded box (or the box reaches past the cloud on that side): every core point
+and every point adjacent to one must pass that check, else the tile is redone with twice the
+halo. The default halo is twice the largest k-th-neighbour distance among the core points
+alone (an upper bound of the true one), so a tile is seldom redone. The tile then unions the
+passing growth edges (curvature and verticality differences below the thresholds, both ends
+valid and inliers) that touch a core point, and reports per component its core points' size,
+seed (most planar point, lowest input row) and class counts.
+
+Between tiles: the components of two tiles that share a point (a halo point of one is a core
+point of the other) are merged (connected components over (tile, component) pairs). Every
+growth edge of the whole cloud touches a core point of some tile and is found there with the
+whole cloud's features, so the merged components are the untiled regions, numbered the same
+way (by seed planarity, then input row) and relabelled by the same majority and background
+rules. The quantile filters need each rule's quantile over the whole class: that step gathers
+the labels, the inlier flags and the rules' features of all points (``4 + 1 + 4 F`` bytes a
+point, the only step whose memory grows with the cloud).
+
+Equality with the untiled run: labels, regions and features are those of the whole cloud as
+long as the kNN lists are (the check above makes sure of it) and a tile's float sums equal the
+whole cloud's. The second holds when the neighbour lists come in the same order; equal
+distances (regular grids) may be listed in another order, which changes a feature's last bits
+and can flip a comparison only where a difference lies within rounding of a threshold.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from crossdomain.core.errors import ValidationError
+from crossdomain.parallel.tiles import TileSet
+
+#: Per-point output of the tiled refinement, in tile order (``WORK/refined/<tile>.npy``).
+REFINED_DTYPE = np.dtype([("labels", np.int32), ("outlier_removal", np.int32), ("region_growing", np.int32),
+                          ("filtered", np.int32), ("region", np.int32)])
+
+
+def _neighbourhood(tileset: TileSet, t: int, halo: float):
+    """(xyz, input rows, owner tile, position in owner, is-core) of tile ``t`` and its halo, in input order,
+    and the loaded box's XY bounds (inf where the box reaches past the cloud)."""
+    lower, upper = tileset.bounds()
+    tile = tileset.tiles[t]
+    lo = np.asarray(tile.lower[:2]) - halo
+    hi = np.asarray(tile.upper[:2]) + halo
+    parts = []
+    for u in np.flatnonzero((lower[:, 0] <= hi[0]) & (upper[:, 0] >= lo[0]) & (lower[:, 1] <= hi[1])
+                            & (upper[:, 1] >= lo[1])):
+        other = tileset.tiles[u]
+        xyz, rows = tileset.xyz(other), tileset.index(other)
+        keep = np.flatnonzero((xyz[:, 0] >= lo[0]) & (xyz[:, 0] <= hi[0]) & (xyz[:, 1] >= lo[1])
+                              & (xyz[:, 1] <= hi[1])) if u != t else np.arange(len(rows))
+        parts.append((xyz[keep], rows[keep], np.full(len(keep), u, np.int64), keep, np.full(len(keep), u == t)))
+    xyz, rows, owner, pos, core = (np.concatenate(a) for a in zip(*parts))
+    order = np.argsort(rows, kind="stable")
+    box_lo = np.where(lo > lower[:, :2].min(axis=0), lo, -np.inf)
+    box_hi = np.where(hi < upper[:, :2].max(axis=0), hi, np.inf)
+    return xyz[order], rows[order], owner[order], pos[order], core[order], box_lo, box_hi
+
+
+def _tile_task(tileset: TileSet, t: int, work: str, config: Any, halo: float | None, rule_features: tuple,
+               num_classes: int) -> dict:
+    """Features, the kNN check and the components of tile ``t`` (module docstring), into ``work/refine``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from crossdomain.refine import compute_features, knn_graph
+    from crossdomain.refine.neighbors import distance_inliers
+
+    tile = tileset.tiles[t]
+    k = config.k
+    if halo is None:
+        core_xyz = tileset.xyz(tile)
+        if len(core_xyz) > k:
+            halo = 2.0 * float(knn_graph(core_xyz, k=k).as_dense()[1][:, -1].max())
+        else:
+            halo = tileset.tile_size_m
+    labels_all = np.load(Path(work) / "result" / f"{tile.name}.npy")["labels"]
+    while True:
+        xyz, rows, owner, pos, core, box_lo, box_hi = _neighbourhood(tileset, t, halo)
+        if len(xyz) <= k:
+            raise ValidationError(f"tile {tile.name}: {len(xyz)} points with its halo, k is {k}")
+        graph = knn_graph(xyz, k=k)
+        lists, dist = graph.as_dense()
+        margin = np.minimum(np.minimum(xyz[:, 0] - box_lo[0], box_hi[0] - xyz[:, 0]),
+                            np.minimum(xyz[:, 1] - box_lo[1], box_hi[1] - xyz[:, 1]))
+        certified = dist[:, -1].astype(np.float64) * (1 + 1e-6) < margin
+        needed = core.copy()
+        needed[lists[core].ravel()] = True
+        needed |= core[lists].any(axis=1)
+        if certified[needed].all() or np.isinf(box_lo).all() and np.isinf(box_hi).all():
+            break
+        halo *= 2.0
+    features = compute_features(xyz, graph=graph)
+    inliers = np.ones(len(xyz), bool) if config.outlier_distance_m is None else \
+        distance_inliers(graph, max_distance_m=config.outlier_distance_m)
+    valid = np.asarray(features["valid"], bool) & inliers
+    curv = np.asarray(features[config.curvature_feature], np.float64)
+    vert = np.asarray(features["verticality"], np.float64)
+    i = np.repeat(np.arange(len(xyz)), k)
+    j = lists.ravel().astype(np.int64)
+    ok = (i != j) & (core[i] | core[j]) & valid[i] & valid[j]
+    ok &= (np.abs(curv[i] - curv[j]) < config.curvature_threshold) & (np.abs(vert[i] - vert[j]) < config.verticality_threshold_deg)
+    n_comp, comp = connected_components(coo_matrix((np.ones(int(ok.sum()), np.int8), (i[ok], j[ok])),
+                                                   shape=(len(xyz), len(xyz))), directed=False)
+    # the core points, in the tile's own order (the tile files' order)
+    core_at = np.flatnonzero(core)
+    core_at = core_at[np.argsort(pos[core_at])]
+    lab = np.where(inliers[core_at], labels_all, -1)
+    member = valid[core_at]
+    cc = comp[core_at]
+    size = np.bincount(cc[member], minlength=n_comp)
+    planarity = np.asarray(features["planarity"], np.float64)[core_at]
+    seed_p = np.full(n_comp, -np.inf)
+    seed_row = np.full(n_comp, np.iinfo(np.int64).max)
+    if member.any():
+        by = np.lexsort((rows[core_at][member], -planarity[member], cc[member]))
+        first = np.r_[True, np.diff(cc[member][by]) != 0]
+        seed_p[cc[member][by][first]] = planarity[member][by][first]
+        seed_row[cc[member][by][first]] = rows[core_at][member][by][first]
+    counts = np.zeros((n_comp, num_classes), np.int64)
+    inside = member & (lab >= 0)
+    np.add.at(counts, (cc[inside], lab[inside]), 1)
+    halo_at = np.flatnonzero(~core)
+    out = Path(work) / "refine"
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez(out / f"{tile.name}.npz", comp=np.where(member, cc, -1), labels=lab.astype(np.int32),
+             inliers=inliers[core_at], size=size, seed_p=seed_p, seed_row=seed_row, counts=counts,
+             link_comp=comp[halo_at], link_owner=owner[halo_at], link_pos=pos[halo_at],
+             **{f"feature_{name}": np.asarray(features[name])[core_at] for name in rule_features})
+    return {"t": t, "components": int(n_comp), "halo_m": float(halo)}
+
+
+def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, config: Any = None,
+                 halo_m: float | None = None, scheduler: str = "sync", workers: int | None = None,
+                 progress: bool = True) -> dict:
+    """Refine the labels of a :func:`~crossdomain.parallel.tiled.transfer_tiled` run in ``work``
+    tile by tile (module docstring) into ``work/refined/<tile>.npy`` (:data:`REFINED_DTYPE`).
+
+    Parameters
+    ----------
+    tileset : the run's tiles; ``work/result`` holds its per-tile labels.
+    class_map : the classes of the labels (the filter rules name them).
+    config : :class:`~crossdomain.pipelines.bridge.BridgeConfig`.
+    halo_m : the first halo tried per tile; default: twice the tile's largest k-th-neighbour distance.
+
+    Returns
+    -------
+    dict: ``regions`` (count), ``halo_m`` (largest halo used), ``warnings`` (filter rules skipped).
+    """
+    import warnings
+
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from tqdm.auto import tqdm
+
+    from crossdomain.parallel.tiled import _save_npy
+    from crossdomain.parallel.views import _runner
+    from crossdomain.pipelines.bridge import BridgeConfig
+    from crossdomain.refine.filters import FilterRuleWarning, filter_labels
+
+    config = BridgeConfig() if config is None else config
+    if halo_m is not None and not halo_m > 0:
+        raise ValidationError(f"halo_m: expected a distance > 0 in metres, got {halo_m!r}")
+    work = Path(work)
+    rule_features = tuple(sorted({r.feature for r in config.rules}))
+    n_tiles = len(tileset.tiles)
+    bar = tqdm(total=n_tiles, desc="refine tiles", unit="tile", disable=not progress)
+    with _runner(scheduler, workers) as run:
+        done = run([(tileset, t, str(work), config, halo_m, rule_features, len(class_map)) for t in range(n_tiles)],
+                   fn=_tile_task)
+    bar.update(n_tiles)
+    bar.close()
+    parts = [np.load(work / "refine" / f"{tile.name}.npz") for tile in tileset.tiles]
+    offsets = np.r_[0, np.cumsum([d["components"] for d in done])]
+    a, b = [], []
+    for t, p in enumerate(parts):
+        owner, pos, here = p["link_owner"], p["link_pos"], p["link_comp"]
+        there = np.full(len(owner), -1, np.int64)
+        for u in np.unique(owner):
+            sel = owner == u
+            there[sel] = parts[u]["comp"][pos[sel]]
+        keep = there >= 0
+        a.append(offsets[t] + here[keep])
+        b.append(offsets[owner[keep]] + there[keep])
+    a, b = np.concatenate(a).astype(np.int64), np.concatenate(b).astype(np.int64)
+    n_nodes = int(offsets[-1])
+    _, root = connected_components(coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(n_nodes, n_nodes)),
+                                   directed=False)
+    size = np.bincount(root, weights=np.concatenate([p["size"] for p in parts]), minlength=n_nodes).astype(np.int64)
+    seed_p, seed_row = np.concatenate([p["seed_p"] for p in parts]), np.concatenate([p["seed_row"] for p in parts])
+    by = np.lexsort((seed_row, -seed_p, root))
+    first = np.r_[True, np.diff(root[by]) != 0]
+    root_p = np.full(n_nodes, -np.inf)
+    root_row = np.full(n_nodes, np.iinfo(np.int64).max)
+    root_p[root[by][first]], root_row[root[by][first]] = seed_p[by][first], seed_row[by][first]
+    counts = np.zeros((n_nodes, len(class_map)), np.int64)
+    np.add.at(counts, root, np.concatenate([p["counts"] for p in parts]))
+    regions = np.flatnonzero(size >= config.min_region_size)
+    regions = regions[np.lexsort((root_row[regions], -root_p[regions]))]
+    region_of = np.full(n_nodes, -1, np.int64)
+    region_of[regions] = np.arange(len(regions))
+    # label_regions + background_competes, per merged component
+    labelled = counts[:, 1:].sum(axis=1)
+    winner = np.argmax(np.c_[np.zeros(n_nodes, np.int64), counts[:, 1:]], axis=1)
+    take = (region_of >= 0) & (labelled >= max(config.min_labelled_points, 1)) & \
+        (labelled >= config.min_labelled_fraction * size)
+    if config.background_competes:
+        take &= ~(counts[:, 0] > counts[np.arange(n_nodes), winner])
+    # per point, gathered for the filter's whole-class quantiles
+    n = tileset.num_points
+    grown = np.empty(n, np.int32)
+    own = np.empty(n, np.int32)
+    inliers = np.empty(n, bool)
+    region = np.empty(n, np.int32)
+    feats = {name: np.empty(n, parts[0][f"feature_{name}"].dtype) for name in rule_features}
+    for t, (tile, p) in enumerate(zip(tileset.tiles, parts)):
+        rows = tileset.index(tile)
+        node = np.where(p["comp"] >= 0, root[offsets[t] + np.maximum(p["comp"], 0)], -1)
+        reg = np.where(node >= 0, region_of[np.maximum(node, 0)], -1)
+        relabel = (reg >= 0) & take[np.maximum(node, 0)]
+        g = np.where(relabel, winner[np.maximum(node, 0)], p["labels"])
+        grown[rows] = np.where(p["inliers"], g, -1)
+        own[rows], inliers[rows], region[rows] = p["labels"], p["inliers"], reg
+        for name in rule_features:
+            feats[name][rows] = p[f"feature_{name}"]
+    outcome = filter_labels(grown, feats, config.rules, class_map=class_map, valid=inliers,
+                            max_class_share=config.filter_max_class_share)
+    for message in outcome.warnings:
+        warnings.warn(message, FilterRuleWarning, stacklevel=2)
+    (work / "refined").mkdir(exist_ok=True)
+    for tile in tileset.tiles:
+        rows = tileset.index(tile)
+        out = np.empty(tile.count, REFINED_DTYPE)
+        out["labels"] = out["filtered"] = outcome.labels[rows]
+        out["outlier_removal"], out["region_growing"], out["region"] = own[rows], grown[rows], region[rows]
+        _save_npy(work / "refined" / f"{tile.name}.npy", out)
+    return {"regions": int(len(regions)), "halo_m": max(d["halo_m"] for d in done),
+            "warnings": list(outcome.warnings)}
+
+
+__all__ = ["REFINED_DTYPE", "refine_tiled"]
