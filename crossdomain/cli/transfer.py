@@ -71,12 +71,15 @@ SPEC_HELP = (
 @click.option("--tile-size", "tile_size", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Out-of-core: stream the LAS/LAZ --cloud into XY tiles of this size in metres and write --out chunk "
                    "by chunk (memory bounded by a tile and a photo, not by the cloud; same labels). docs/scale.md.")
+@click.option("--halo", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="--tile-size with --refine: the first halo tried per tile, metres [default: twice the tile's largest "
+                   "k-th-neighbour distance; grown until every kNN list is the whole cloud's]. docs/scale.md.")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write OUT_STEM.report.html (3D viewer, scores, photos with masks) and OUT_STEM.run.json beside --out.")
 def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, remap_path, seed_field, instance_field,
              sam_grid, refine, config_path, radius_px, visibility, min_agreement, min_votes, weighting, votes_path,
              truth_field, metrics_path, device, progress, scheduler, workers, checkpoint_dir, batch_size, tile_size,
-             report) -> None:
+             halo, report) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
     Each photo is segmented, the points it really sees (z-buffer visibility) take the label at
@@ -122,6 +125,8 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
             segmenter.values = parse_mask_values(mask_values, segmenter.class_map)
         except ValidationError as exc:
             raise ValidationError(f"--mask-values: {exc}") from None
+    if halo is not None and tile_size is None:
+        raise ValidationError("--halo: only with --tile-size")
     if tile_size is not None:
         from crossdomain.cli.transfer_tiled import transfer_tiled_command
         return transfer_tiled_command(
@@ -130,7 +135,7 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
             radius_px=radius_px, min_agreement=min_agreement, min_votes=min_votes, weighting=weighting,
             refine=refine, config_path=config_path, votes_path=votes_path, truth_field=truth_field, report=report,
             progress=progress, scheduler=scheduler, workers=workers, checkpoint_dir=checkpoint_dir,
-            batch_size=batch_size, tile_size=tile_size)
+            batch_size=batch_size, tile_size=tile_size, halo=halo)
     cloud, observations = read_cloud_observations(cloud_path)
     truth = None
     if truth_field is not None:

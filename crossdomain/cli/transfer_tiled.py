@@ -1,4 +1,4 @@
-"""``crossdomain transfer --tile-size``: the out-of-core path (crossdomain.parallel.tiled)."""
+"""``crossdomain transfer --tile-size``: the out-of-core path (crossdomain.parallel.tiled, tiled_refine)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,9 @@ FIELDS = {"labels": "i4", "confidence": "f4", "votes": "f4", "views": "i4"}
 
 def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, out: Path, visibility, radius_px,
                            min_agreement, min_votes, weighting, refine, config_path, votes_path, truth_field, report,
-                           progress, scheduler, workers, checkpoint_dir, batch_size, tile_size) -> None:
-    """Tile the LAS/LAZ cloud, vote per view over the tiles, write ``out`` chunk by chunk."""
+                           progress, scheduler, workers, checkpoint_dir, batch_size, tile_size, halo) -> None:
+    """Tile the LAS/LAZ cloud, vote per view over the tiles, refine per tile (``--refine``), write
+    ``out`` chunk by chunk."""
     from crossdomain.io.las_stream import stream_las_fields
     from crossdomain.parallel.tiled import result_chunks, temporary_work, transfer_tiled
     from crossdomain.parallel.tiles import tile_las
@@ -26,10 +27,11 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
         raise ValidationError(f"--tile-size: streams LAS/LAZ to LAS/LAZ; got --cloud {cloud_path} and --out {out}")
     if not Path(cloud_path).is_file():
         raise FileNotFoundError(f"--cloud: {cloud_path}: no such file")
-    for flag, value in (("--votes", votes_path), ("--truth-field", truth_field), ("--refine", refine or None),
-                        ("--config", config_path)):
+    for flag, value in (("--votes", votes_path), ("--truth-field", truth_field)):
         if value is not None:
             raise ValidationError(f"{flag}: not with --tile-size yet (docs/scale.md, 'Not yet here')")
+    if (config_path is not None or halo is not None) and not refine:
+        raise ValidationError(f"{'--config' if config_path is not None else '--halo'}: only with --refine")
     if visibility in ("tracks", "both"):
         raise ValidationError(f"--visibility {visibility}: --tile-size runs use the z-buffer")
     if radius_px is not None and radius_px < 0:
@@ -44,15 +46,37 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
                    err=True)
         reports = transfer_tiled(tiles, views, seg, images_dir, work=work, config=config, scheduler=scheduler,
                                  workers=workers, batch_size=batch_size, progress=progress)
+        fields = dict(FIELDS)
+        if refine:
+            import warnings
+
+            from crossdomain.parallel.tiled_refine import refine_tiled
+            from crossdomain.pipelines.bridge import STAGES, BridgeConfig
+
+            bridge_cfg = BridgeConfig.load(config_path) if config_path else BridgeConfig()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                info = refine_tiled(tiles, work, segmenter.class_map, config=bridge_cfg, halo_m=halo,
+                                    scheduler=scheduler, workers=workers, progress=progress)
+            for message in info["warnings"]:
+                click.echo(f"warning: {message}", err=True)
+            click.echo(f"refinement: {info['regions']:,} regions, halo up to {info['halo_m']:.2f} m", err=True)
+            fields.update({f"labels_{stage}": "i4" for stage in STAGES})
         counts = {"seen": 0, "labelled": 0}
 
         def chunks():
+            refined = result_chunks(tiles, work, "refined") if refine else None
             for res in result_chunks(tiles, work):
                 counts["seen"] += int((res["views"] > 0).sum())
-                counts["labelled"] += int((res["labels"] >= 0).sum())
-                yield {name: res[name] for name in FIELDS}
+                values = {name: res[name] for name in FIELDS}
+                if refined is not None:
+                    ref = next(refined)
+                    values.update({f"labels_{stage}": ref[stage] for stage in STAGES[1:]},
+                                  labels=ref["labels"], labels_projected=res["labels"])
+                counts["labelled"] += int((values["labels"] >= 0).sum())
+                yield values
 
-        stream_las_fields(cloud_path, out, chunks(), fields=FIELDS, class_map=segmenter.class_map,
+        stream_las_fields(cloud_path, out, chunks(), fields=fields, class_map=segmenter.class_map,
                           chunk_points=tiles.chunk_points)
     for r in reports:
         click.echo(f"  {r.describe()}")
