@@ -68,6 +68,22 @@ def _neighbourhood(tileset: TileSet, t: int, halo: float):
 def _tile_task(tileset: TileSet, t: int, work: str, config: Any, halo: float | None, rule_features: tuple,
                num_classes: int) -> dict:
     """Features, the kNN check and the components of tile ``t`` (module docstring), into ``work/refine``."""
+    import numba
+
+    threads = numba.get_num_threads()
+    if tileset.tiles[t].count < _SMALL_TILE:
+        numba.set_num_threads(1)   # waking the kernels' threads costs more than a small tile's work
+    try:
+        return _tile(tileset, t, work, config, halo, rule_features, num_classes)
+    finally:
+        numba.set_num_threads(threads)
+
+
+#: Tiles with fewer points run the refine kernels on the calling thread only.
+_SMALL_TILE = 200_000
+
+
+def _tile(tileset, t, work, config, halo, rule_features, num_classes) -> dict:
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
@@ -85,8 +101,12 @@ def _tile_task(tileset: TileSet, t: int, work: str, config: Any, halo: float | N
     labels_all = np.load(Path(work) / "result" / f"{tile.name}.npy")["labels"]
     while True:
         xyz, rows, owner, pos, core, box_lo, box_hi = _neighbourhood(tileset, t, halo)
+        everything = np.isinf(box_lo).all() and np.isinf(box_hi).all()
         if len(xyz) <= k:
-            raise ValidationError(f"tile {tile.name}: {len(xyz)} points with its halo, k is {k}")
+            if everything:
+                raise ValidationError(f"cloud: {len(xyz)} points, k is {k}")
+            halo *= 2.0
+            continue
         graph = knn_graph(xyz, k=k)
         lists, dist = graph.as_dense()
         margin = np.minimum(np.minimum(xyz[:, 0] - box_lo[0], box_hi[0] - xyz[:, 0]),
@@ -95,7 +115,7 @@ def _tile_task(tileset: TileSet, t: int, work: str, config: Any, halo: float | N
         needed = core.copy()
         needed[lists[core].ravel()] = True
         needed |= core[lists].any(axis=1)
-        if certified[needed].all() or np.isinf(box_lo).all() and np.isinf(box_hi).all():
+        if certified[needed].all() or everything:
             break
         halo *= 2.0
     features = compute_features(xyz, graph=graph)

@@ -108,3 +108,28 @@ def test_resumes_from_any_state_of_the_work_folder(scene, tmp_path):
     transfer_tiled(ts, scene.views, seg, None, work=b / "w", batch_size=4, progress=False)
     res = np.concatenate(list(result_chunks(ts, b / "w")))
     assert np.array_equal(res, full)
+
+
+@pytest.mark.parametrize("tile_size_m, halo_m", [(4.0, None), (8.0, 0.05)])   # 0.05 m: far too small, grown
+def test_tiled_refinement_gives_the_untiled_stages_regions_and_features(scene, tmp_path, tile_size_m, halo_m):
+    import warnings
+
+    from crossdomain.parallel.tiled_refine import refine_tiled
+    from crossdomain.pipelines.bridge import refine_labels
+
+    seg = _segmentations(scene)
+    ref = transfer_labels(scene.cloud, scene.views, seg, progress=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        untiled = refine_labels(ref.cloud, scene.class_map)
+        ts, _, _ = _tiled(scene, tmp_path, seg, TransferConfig(), scene.cloud.fields["normals"], tile_size_m=tile_size_m)
+        info = refine_tiled(ts, tmp_path / "work", scene.class_map, halo_m=halo_m, progress=False)
+    got = np.concatenate(list(result_chunks(ts, tmp_path / "work", "refined")))
+    for stage in ("outlier_removal", "region_growing", "filtered"):
+        assert np.array_equal(got[stage], untiled.stages[stage]), stage
+    assert np.array_equal(got["region"], untiled.regions) and info["regions"] == untiled.regions.max() + 1
+    assert info["halo_m"] > (halo_m or 0) and (got["region_growing"] != got["outlier_removal"]).sum() > 100
+    for tile in ts.tiles:   # the features of every tile's own points are the whole cloud's, bit for bit
+        with np.load(tmp_path / "work" / "refine" / f"{tile.name}.npz") as part:
+            for name in ("surface_variation", "verticality"):
+                assert np.array_equal(part[f"feature_{name}"], untiled.features[name][ts.index(tile)]), name
