@@ -80,6 +80,16 @@ def test_tiled_output_has_the_untiled_labels_and_keeps_every_input_dimension(sur
     assert (got.fields["labels"] >= 1).sum() > 1000
 
 
+def test_tiled_refine_writes_the_untiled_stages(survey, tmp_path):
+    assert main(_args(survey, tmp_path / "untiled.laz", "--refine")) == 0
+    assert main(_args(survey, tmp_path / "tiled.laz", "--refine", "--tile-size", "6", "--scheduler", "threads")) == 0
+    a, b = read_cloud(tmp_path / "untiled.laz"), read_cloud(tmp_path / "tiled.laz")
+    stages = ("labels", "labels_projected", "labels_outlier_removal", "labels_region_growing", "labels_filtered")
+    for name in stages:
+        assert np.array_equal(a.fields[name], b.fields[name]), name
+    assert (a.fields["labels"] != a.fields["labels_projected"]).sum() > 100
+
+
 def test_kill_9_mid_run_then_the_same_command_gives_the_same_file(survey, tiled, tmp_path):
     out, ck = tmp_path / "labelled.laz", tmp_path / "ck"
     args = _args(survey, out, "--tile-size", "4", "--checkpoint", str(ck), "--batch-size", "2", seg="slow")
@@ -133,6 +143,8 @@ def test_wrong_arguments_are_one_line_and_exit_2(survey, tmp_path, capsys):
         (_args(survey, tmp_path / "o.laz", "--tile-size", "4")[:2] + [str(tmp_path / "c.ply")] +
          _args(survey, tmp_path / "o.laz", "--tile-size", "4")[3:], "--tile-size"),
         (_args(survey, tmp_path / "o.laz", "--tile-size", "0"), "--tile-size"),
+        (_args(survey, tmp_path / "o.laz", "--halo", "2"), "--halo"),
+        (_args(survey, tmp_path / "o.laz", "--tile-size", "4", "--halo", "2"), "--halo"),
         (_args(survey, tmp_path / "o.laz", "--tile-size", "4", "--visibility", "tracks"), "--visibility"),
     ]
     for args, flag in cases:
