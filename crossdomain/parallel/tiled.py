@@ -292,7 +292,7 @@ def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, image
     num_classes = len(local.class_map)
     if images is not None and not hasattr(images, "keys") and hasattr(local, "mask_paths"):
         local.mask_paths([Path(images) / v.name for v in views])  # one mask per photo, checked before any work
-    work = Path(work)
+    work = Path(work).resolve()   # absolute: tasks on other machines open it by this path
     work.mkdir(parents=True, exist_ok=True)
     fingerprint = _fingerprint(tileset, views, segmenter, config)
     meta, state_path = work / "run.json", work / "state.json"

@@ -189,7 +189,7 @@ def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, c
     config = BridgeConfig() if config is None else config
     if halo_m is not None and not halo_m > 0:
         raise ValidationError(f"halo_m: expected a distance > 0 in metres, got {halo_m!r}")
-    work = Path(work)
+    work = Path(work).resolve()
     rule_features = tuple(sorted({r.feature for r in config.rules}))
     n_tiles = len(tileset.tiles)
     bar = tqdm(total=n_tiles, desc="refine tiles", unit="tile", disable=not progress)

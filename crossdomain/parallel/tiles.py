@@ -112,7 +112,7 @@ class TileSet:
             raise FileFormatError(f"{meta}: not a {FORMAT} file")
         tiles = tuple(Tile(tuple(t["key"]), int(t["count"]), tuple(t["lower"]), tuple(t["upper"]),
                            tuple(t["chunk_starts"])) for t in d["tiles"])
-        return cls(str(folder), float(d["tile_size_m"]), tuple(d["origin_xy"]), tuple(d["grid"]),
+        return cls(str(Path(folder).resolve()), float(d["tile_size_m"]), tuple(d["origin_xy"]), tuple(d["grid"]),
                    int(d["num_points"]), int(d["chunk_points"]), tiles, d["xyz_sha1"], bool(d["has_normals"]),
                    d["source"])
 
@@ -224,7 +224,7 @@ def _tile_size(tile_size_m: float) -> float:
 def _spill(chunks, folder, size, lo_xy, hi_xy, chunk_points, source, has_normals) -> TileSet:
     from crossdomain.io.atomic import write_atomic
 
-    folder = Path(folder)
+    folder = Path(folder).resolve()   # absolute: tasks on other machines open it by this path
     if folder.exists():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
