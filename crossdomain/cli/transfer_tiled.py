@@ -44,8 +44,8 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
         tiles = tile_las(cloud_path, Path(work) / "tiles", tile_size_m=float(tile_size))
         click.echo(f"{cloud_path}: {tiles.num_points:,} points in {len(tiles.tiles)} tiles of {tile_size:g} m",
                    err=True)
-        reports = transfer_tiled(tiles, views, seg, str(Path(images_dir).resolve()), work=work, config=config, scheduler=scheduler,
-                                 workers=workers, batch_size=batch_size, progress=progress)
+        reports = transfer_tiled(tiles, views, seg, str(Path(images_dir).resolve()), work=work, config=config,
+                                 scheduler=scheduler, workers=workers, batch_size=batch_size, progress=progress)
         fields = dict(FIELDS)
         if refine:
             import warnings

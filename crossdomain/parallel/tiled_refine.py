@@ -127,7 +127,8 @@ def _tile(tileset, t, work, config, halo, rule_features, num_classes) -> dict:
     i = np.repeat(np.arange(len(xyz)), k)
     j = lists.ravel().astype(np.int64)
     ok = (i != j) & (core[i] | core[j]) & valid[i] & valid[j]
-    ok &= (np.abs(curv[i] - curv[j]) < config.curvature_threshold) & (np.abs(vert[i] - vert[j]) < config.verticality_threshold_deg)
+    ok &= np.abs(curv[i] - curv[j]) < config.curvature_threshold
+    ok &= np.abs(vert[i] - vert[j]) < config.verticality_threshold_deg
     n_comp, comp = connected_components(coo_matrix((np.ones(int(ok.sum()), np.int8), (i[ok], j[ok])),
                                                    shape=(len(xyz), len(xyz))), directed=False)
     # the core points, in the tile's own order (the tile files' order)

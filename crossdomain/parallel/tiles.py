@@ -140,7 +140,8 @@ def iter_las_chunks(path: str | os.PathLike, chunk_points: int = CHUNK_POINTS, *
             for pts in reader.chunk_iterator(chunk_points):
                 xyz = np.column_stack([np.asarray(pts.x, np.float64), np.asarray(pts.y, np.float64),
                                        np.asarray(pts.z, np.float64)])
-                nrm = None if triple is None else np.column_stack([np.asarray(pts[c]) for c in triple]).astype(np.float32)
+                nrm = None if triple is None else \
+                    np.column_stack([np.asarray(pts[c]) for c in triple]).astype(np.float32)
                 held += len(xyz)
                 yield xyz, nrm
         except (ValueError, RuntimeError, OSError) as exc:
