@@ -5,7 +5,8 @@ ground + piers over 1000 m x 400 m) and a strip of ``--views`` photos of ``--meg
 masks are made per view inside the segmenter (nothing on disk). Per run (a fresh process, like
 ``crossdomain transfer --tile-size``): stream the LAZ into tiles, vote per view over the
 frustum-culled tiles on a ``dask.distributed`` LocalCluster of W one-thread worker processes
-(NUMBA_NUM_THREADS=1, so a worker is a core), write the labelled LAZ chunk by chunk. Reported:
+(NUMBA_NUM_THREADS=1, so a worker is a core; started and warmed up on a tiny survey first, so
+that "views" is the steady state), write the labelled LAZ chunk by chunk. Reported:
 wall and CPU seconds per phase (the tiles of the first run are reused by the later ones, as a
 rerun of the command with the same ``--checkpoint`` folder does), seconds per view, peak RSS of the whole process tree (driver +
 nanny + worker processes, sampled every 0.2 s) and the views phase's scaling efficiency.
@@ -65,10 +66,25 @@ def child(args) -> None:
         tiles = tile_las(args.cloud, args.tiles, tile_size_m=args.tile_size)   # reused by later runs
         t1 = time.perf_counter()
         out["tiling_s"], out["tiles"] = t1 - t0, len(tiles.tiles)
-        reports = transfer_tiled(tiles, views, seg, None, work=work / "run", scheduler="local",
-                                 workers=args.workers, batch_size=args.batch_size, progress=False)
-        t2 = time.perf_counter()
-        out["views_s"] = t2 - t1
+        from distributed import LocalCluster   # started here, so that "views" does not hold its start-up
+
+        with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cluster:
+            # warm-up: every worker imports and loads the compiled kernels once (a tiny survey)
+            from crossdomain.parallel.tiles import tile_points
+            from crossdomain.synthetic.survey import survey_chunk
+
+            warm_views = survey_views(4 * args.workers, megapixels=0.05)
+            warm = tile_points(survey_chunk(0, 20_000, extent_m=(1000.0, 400.0), seed=1), work / "warm" / "tiles",
+                               tile_size_m=args.tile_size)
+            transfer_tiled(warm, warm_views, ProceduralSegmentations(warm_views), None, work=work / "warm",
+                           scheduler=cluster.scheduler_address, batch_size=len(warm_views), progress=False)
+            t1b = time.perf_counter()
+            out["cluster_start_s"] = t1b - t1
+            reports = transfer_tiled(tiles, views, seg, None, work=work / "run", scheduler=cluster.scheduler_address,
+                                     batch_size=args.batch_size, progress=False)
+            t2 = time.perf_counter()
+        out["views_s"] = t2 - t1b
         out["seen"] = int(sum(r.seen for r in reports))
         fields = {"labels": "i4", "confidence": "f4", "votes": "f4", "views": "i4"}
         parts = []
@@ -174,7 +190,8 @@ def main() -> None:
             runs[w] = r = run_child(common + ["--workers", str(w), "--work", str(work / f"w{w}")]
                                     + (["--keep-result"] if baseline else []))
             print(f"tiled, {w} worker{'s' if w > 1 else ''}: total {r['wall_s']:.1f} s wall ({r['cpu_s']:.1f} s CPU of "
-                  f"the process tree); tiling {r['tiling_s']:.1f} s, views {r['views_s']:.1f} s "
+                  f"the process tree); tiling {r['tiling_s']:.1f} s, cluster start + warm-up {r['cluster_start_s']:.1f} s, "
+                  f"views {r['views_s']:.1f} s "
                   f"({r['views_s'] / args.views:.2f} s per view), output {r['output_s']:.1f} s; {r['tiles']} tiles; "
                   f"peak RSS {r['peak_rss_gb']:.2f} GB")
         checks = {"peak memory < 8 GB (every run)": all(r["peak_rss_gb"] < 8 for r in runs.values())}

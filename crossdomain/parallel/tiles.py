@@ -56,6 +56,9 @@ class Tile:
 class TileSet:
     """Tiles of one cloud in ``folder`` (module docstring); picklable, so Dask tasks get it whole."""
 
+    #: a cluster run sends it to each worker once (``parallel.views._runner``)
+    scatter_once = True
+
     folder: str
     tile_size_m: float
     origin_xy: tuple[float, float]
