@@ -133,3 +133,42 @@ def test_tiled_refinement_gives_the_untiled_stages_regions_and_features(scene, t
         with np.load(tmp_path / "work" / "refine" / f"{tile.name}.npz") as part:
             for name in ("surface_variation", "verticality"):
                 assert np.array_equal(part[f"feature_{name}"], untiled.features[name][ts.index(tile)]), name
+
+
+def test_a_real_lidar_scan_tiled_gives_the_untiled_labels_and_refinement(real_data, tmp_path):
+    """KITTI object 000008 (scan lines, 17k points in the camera's view), a mask painted from its 2D boxes."""
+    import json
+    import warnings
+
+    from crossdomain.core import PointCloud, Rigid3
+    from crossdomain.core.classmap import ClassMap
+    from crossdomain.geometry.convert import camera_from_projection
+    from crossdomain.io.cameras import RigView
+    from crossdomain.parallel.tiled_refine import refine_tiled
+    from crossdomain.pipelines.bridge import refine_labels
+
+    folder = real_data / "kitti_object_000008"
+    info = json.loads((folder / "000008_info.json").read_text())["data_list"][0]
+    velo = np.fromfile(folder / "000008.bin", dtype=np.float32).reshape(-1, 4)[:, :3].astype(np.float64)
+    cam2 = info["images"]["CAM2"]
+    camera, cam2_from_rect = camera_from_projection(cam2["cam2img"], width=cam2["width"], height=cam2["height"])
+    pose = cam2_from_rect @ Rigid3.from_matrix(info["images"]["R0_rect"]) @ Rigid3.from_matrix(
+        info["lidar_points"]["Tr_velo_to_cam"])
+    mask = np.zeros((camera.height, camera.width), np.int32)
+    for inst in sorted([i for i in info["instances"] if i["bbox_label_3d"] >= 0], key=lambda i: -i["depth"]):
+        x0, y0, x1, y1 = (int(np.floor(v + 0.5)) for v in inst["bbox"])
+        mask[max(y0, 0):y1 + 1, max(x0, 0):x1 + 1] = inst["bbox_label"] + 1
+    classes = ClassMap(("background", "pedestrian", "cyclist", "car"))
+    view = RigView("000008.png", camera, pose)
+    seg = PrecomputedSegmentations(classes, {view.name: mask})
+    ref = transfer_labels(PointCloud(velo), [view], seg, progress=False)
+    ts = tile_points(velo, tmp_path / "tiles", tile_size_m=10.0, chunk_points=5000)
+    transfer_tiled(ts, [view], seg, None, work=tmp_path / "work", progress=False)
+    got = np.concatenate(list(result_chunks(ts, tmp_path / "work")))
+    assert np.array_equal(got["labels"], ref.cloud.fields["labels"]) and (got["labels"] == 3).sum() > 1000
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        untiled = refine_labels(ref.cloud, classes)
+        refine_tiled(ts, tmp_path / "work", classes, progress=False)
+    refined = np.concatenate(list(result_chunks(ts, tmp_path / "work", "refined")))
+    assert np.array_equal(refined["labels"], untiled.labels) and np.array_equal(refined["region"], untiled.regions)
