@@ -54,10 +54,8 @@ class Tile:
 
 @dataclass(frozen=True)
 class TileSet:
-    """Tiles of one cloud in ``folder`` (module docstring); picklable, so Dask tasks get it whole."""
-
-    #: a cluster run sends it to each worker once (``parallel.views._runner``)
-    scatter_once = True
+    """Tiles of one cloud in ``folder`` (module docstring); small and picklable, so every Dask task
+    gets it whole (not scattered: a worker lost mid-run would take scattered data with it)."""
 
     folder: str
     tile_size_m: float

@@ -168,8 +168,8 @@ def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tupl
         futures = []
         for args in calls:
             sent = []
-            for a in args:   # the cloud, its normals, observations and tile sets travel to each worker once
-                if isinstance(a, np.ndarray) or hasattr(a, "points_of") or getattr(a, "scatter_once", False):
+            for a in args:   # the cloud, its normals and observations travel to each worker once
+                if isinstance(a, np.ndarray) or hasattr(a, "points_of"):
                     if id(a) not in scattered:
                         scattered[id(a)] = client.scatter(a, broadcast=True)
                     a = scattered[id(a)]
