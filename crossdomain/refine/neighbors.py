@@ -15,6 +15,7 @@ from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.core.validation import as_points, positive, positive_int
 from crossdomain.refine import _grid
+from crossdomain.refine import _knn as _knn_kernels
 
 
 class NeighborGraph:
@@ -117,7 +118,7 @@ class NeighborGraph:
         indices = np.empty(nnz, dtype=np.int32)
         distances = np.empty(nnz, dtype=np.float32)
         if self.k is not None and nnz == n * self.k:
-            _grid.unsort_rows(self._sorted_ranks.reshape(n, self.k), self._sorted_distances.reshape(n, self.k),
+            _knn_kernels.unsort_rows(self._sorted_ranks.reshape(n, self.k), self._sorted_distances.reshape(n, self.k),
                               self.order, indices.reshape(n, self.k), distances.reshape(n, self.k))
         else:
             edges = self._caller_edges()
@@ -334,14 +335,14 @@ def _knn(xyz: np.ndarray, k: int, *, distances: bool = True) -> tuple[Any, np.nd
     nlev = KNN_FINER_LEVELS + KNN_COARSER_LEVELS + 1
     levels = [_grid.cell_slices(grid.codes, lv) for lv in range(nlev)]
     children = [np.zeros(0, np.int32)] + [
-        _grid.child_table(np.searchsorted(levels[lv - 1][0], levels[lv][0]), levels[lv - 1][1]) for lv in range(1, nlev)]
+        _knn_kernels.child_table(np.searchsorted(levels[lv - 1][0], levels[lv][0]), levels[lv - 1][1]) for lv in range(1, nlev)]
     so = np.cumsum([0] + [len(start) for start, _ in levels])
     co = np.cumsum([0] + [len(c) for c in children])
     top_table, top_bits = _grid.hash_cells(levels[-1][1])
     ranks = np.empty((n, k), dtype=np.int32)  # row t: point order[t]
     dist = np.empty((n if distances else 0, k), dtype=np.float32)
     pending = np.empty(n, dtype=np.bool_)
-    _grid.knn_kernel(grid.points, grid.h, np.concatenate([start for start, _ in levels]), so, np.concatenate(children),
+    _knn_kernels.knn_kernel(grid.points, grid.h, np.concatenate([start for start, _ in levels]), so, np.concatenate(children),
                      co, levels[-1][1], top_table, top_bits, k, _grid.MAX_RING, KNN_DESCEND, ranks, dist, pending)
     todo = np.flatnonzero(pending)
     shift = nlev - 1
@@ -350,7 +351,7 @@ def _knn(xyz: np.ndarray, k: int, *, distances: bool = True) -> tuple[Any, np.nd
         shift += 3
         start, keys, table, bits = _grid.build_cells(grid.codes, shift)
         still = np.empty(todo.size, dtype=np.bool_)
-        _grid.knn_points_kernel(grid.points, todo, start, keys, table, bits, 1.0 / grid.h, grid.h, shift,
+        _knn_kernels.knn_points_kernel(grid.points, todo, start, keys, table, bits, 1.0 / grid.h, grid.h, shift,
                                 k, _grid.MAX_RING, ranks, dist, still)
         todo = todo[still]
     if todo.size:
