@@ -12,7 +12,12 @@ kernel on the same graph 0.3-0.5 s (``benchmarks/refine.py``, stages 2 and 3).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
+
+from crossdomain._threads import run_chunks
+
+#: Fewest points per thread chunk (below 2x this one thread runs the loop).
+MIN_CHUNK = 1 << 13
 
 
 @njit(cache=True, error_model="numpy")
@@ -162,11 +167,15 @@ def ratios(l1, l2, l3, out, col):
     out[8, col] = ent
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def ratios_kernel(eigenvalues, out):
-    """``ratios`` of every row of (N, 3) eigenvalues into the (9, N) block ``out``."""
-    for i in prange(eigenvalues.shape[0]):
+@njit(cache=True, nogil=True, error_model="numpy")
+def _ratios_range(lo, hi, eigenvalues, out):
+    for i in range(lo, hi):
         ratios(eigenvalues[i, 0], eigenvalues[i, 1], eigenvalues[i, 2], out, np.int64(i))
+
+
+def ratios_kernel(eigenvalues: np.ndarray, out: np.ndarray) -> None:
+    """``ratios`` of every row of (N, 3) eigenvalues into the (9, N) block ``out``."""
+    run_chunks(_ratios_range, eigenvalues.shape[0], eigenvalues, out, min_chunk=MIN_CHUNK)
 
 
 @njit(cache=True, error_model="numpy")
@@ -216,9 +225,8 @@ def neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, t, ux, uy, uz):
     return m, l1, l2, l3, nx, ny, nz
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, up, viewpoints, eigenvalues, normals, features,
-               counts, valid):
+               counts, valid) -> None:
     """Covariance (divided by the neighbourhood size), eigen-decomposition and features per point.
 
     Points are visited in spatial ``order``: ``xyz_sorted`` is ``xyz[order]`` and row t of
@@ -228,12 +236,18 @@ def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, up, viewpoints, e
     viewpoint (one row for all, or one per point in caller's order). Neighbourhoods of fewer
     than 3 points or of coincident points are invalid (NaN).
     """
-    n = order.shape[0]
+    run_chunks(_pca_range, order.shape[0], xyz_sorted, sorted_indptr, sorted_ranks, order, up, viewpoints,
+               eigenvalues, normals, features, counts, valid, min_chunk=MIN_CHUNK)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _pca_range(lo, hi, xyz_sorted, sorted_indptr, sorted_ranks, order, up, viewpoints, eigenvalues, normals,
+               features, counts, valid):
     ux = up[0]
     uy = up[1]
     uz = up[2]
     nview = viewpoints.shape[0]
-    for t in prange(n):
+    for t in range(lo, hi):
         i = t
         m, l1, l2, l3, nx, ny, nz = neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, np.int64(t), ux, uy, uz)
         counts[i] = m
@@ -265,16 +279,21 @@ def pca_kernel(xyz_sorted, sorted_indptr, sorted_ranks, order, up, viewpoints, e
         ratios(l1, l2, l3, features, np.int64(i))  # int64 everywhere: one compiled version
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def growth_features_kernel(xyz_sorted, sorted_indptr, sorted_ranks, up, use_l1, cvp, valid):
+def growth_features_kernel(xyz_sorted, sorted_indptr, sorted_ranks, up, use_l1, cvp, valid) -> None:
     """Row t of (N, 3) ``cvp`` = [curvature, verticality (degrees), planarity] of sorted point
     t, the three features region growing reads (curvature l1 / S when ``use_l1``, else the
     surface variation l3 / S), and ``valid``; NaN rows where invalid. The values equal
     :func:`pca_kernel`'s (float32 there)."""
+    run_chunks(_growth_features_range, sorted_indptr.shape[0] - 1, xyz_sorted, sorted_indptr, sorted_ranks, up,
+               bool(use_l1), cvp, valid, min_chunk=MIN_CHUNK)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _growth_features_range(lo, hi, xyz_sorted, sorted_indptr, sorted_ranks, up, use_l1, cvp, valid):
     ux = up[0]
     uy = up[1]
     uz = up[2]
-    for t in prange(sorted_indptr.shape[0] - 1):
+    for t in range(lo, hi):
         m, l1, l2, l3, nx, ny, nz = neighbourhood_pca(xyz_sorted, sorted_indptr, sorted_ranks, np.int64(t), ux, uy, uz)
         ok = m >= 3 and l1 > 0.0
         valid[t] = ok

@@ -27,7 +27,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
+
+from crossdomain._threads import run_chunks
 
 from crossdomain.core.classmap import UNLABELLED
 from crossdomain.core.errors import ValidationError
@@ -58,14 +60,9 @@ def _root(parent, a):  # pragma: no cover - compiled
     return a
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def _gather(curvature, verticality, planarity, valid, order):  # pragma: no cover - compiled
-    """(N, 3) float64 [curvature, verticality, planarity] and (N,) valid, permuted by ``order``;
-    NaN rows where the features are invalid (NaN fails every comparison)."""
-    n = order.shape[0]
-    cvp = np.empty((n, 3), np.float64)
-    ok = np.empty(n, np.bool_)
-    for t in prange(n):
+@njit(cache=True, nogil=True, error_model="numpy")
+def _gather_range(lo, hi, curvature, verticality, planarity, valid, order, cvp, ok):  # pragma: no cover - compiled
+    for t in range(lo, hi):
         i = order[t]
         ok[t] = valid[i]
         if valid[i]:
@@ -76,6 +73,15 @@ def _gather(curvature, verticality, planarity, valid, order):  # pragma: no cove
             cvp[t, 0] = np.nan
             cvp[t, 1] = np.nan
             cvp[t, 2] = np.nan
+
+
+def _gather(curvature, verticality, planarity, valid, order):
+    """(N, 3) float64 [curvature, verticality, planarity] and (N,) valid, permuted by ``order``;
+    NaN rows where the features are invalid (NaN fails every comparison)."""
+    n = order.shape[0]
+    cvp = np.empty((n, 3), np.float64)
+    ok = np.empty(n, np.bool_)
+    run_chunks(_gather_range, n, curvature, verticality, planarity, valid, order, cvp, ok, min_chunk=1 << 14)
     return cvp, ok
 
 
@@ -84,19 +90,16 @@ def _passes(cvp, t, r, tc, tv):  # pragma: no cover - compiled
     return abs(cvp[t, 0] - cvp[r, 0]) < tc and abs(cvp[t, 1] - cvp[r, 1]) < tv and r != t
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent):  # pragma: no cover - compiled
-    """Union the two ends of every passing edge (NaN rows fail every comparison).
+#: The sorted positions are cut into this many parts for :func:`_union_passing`.
+UNION_PARTS = 16
 
-    The sorted positions are cut into chunks, one union-find per chunk in parallel over the
-    edges inside it (their roots stay inside, so the chunks never touch the same entries),
-    then the few edges between chunks (near the cuts of the Z-order) serially.
-    """
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _union_parts(plo, phi, sorted_indptr, sorted_ranks, cvp, valid, tc, tv, size, crossing,
+                 parent):  # pragma: no cover - compiled
+    """The union-find of parts ``plo:phi`` (positions ``p * size`` onwards), edges inside each."""
     n = sorted_indptr.shape[0] - 1
-    nchunk = 16
-    size = (n + nchunk - 1) // nchunk
-    crossing = np.zeros(n, np.bool_)
-    for p in prange(nchunk):
+    for p in range(plo, phi):
         lo = p * size
         hi = min(n, lo + size)
         for t in range(lo, hi):
@@ -113,7 +116,11 @@ def _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent):  # 
                     if a != b:
                         parent[max(a, b)] = min(a, b)
                         a = min(a, b)
-    for t in range(n):
+
+
+@njit(cache=True, error_model="numpy")
+def _union_crossing(sorted_indptr, sorted_ranks, cvp, tc, tv, crossing, parent):  # pragma: no cover - compiled
+    for t in range(sorted_indptr.shape[0] - 1):
         if crossing[t]:
             for e in range(sorted_indptr[t], sorted_indptr[t + 1]):
                 r = sorted_ranks[e]
@@ -124,13 +131,33 @@ def _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent):  # 
                         parent[max(a, b)] = min(a, b)
 
 
-@njit(cache=True, error_model="numpy")
-def _components(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, order):  # pragma: no cover - compiled
+def _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent) -> None:
+    """Union the two ends of every passing edge (NaN rows fail every comparison).
+
+    The sorted positions are cut into UNION_PARTS parts, one union-find per part in parallel
+    over the edges inside it (their roots stay inside, so the parts never touch the same
+    entries), then the few edges between parts (near the cuts of the Z-order) serially.
+    """
+    n = sorted_indptr.shape[0] - 1
+    size = max(1, (n + UNION_PARTS - 1) // UNION_PARTS)
+    crossing = np.zeros(n, np.bool_)
+    run_chunks(_union_parts, UNION_PARTS, sorted_indptr, sorted_ranks, cvp, valid, float(tc), float(tv), size,
+               crossing, parent, min_chunk=max(1, (1 << 14) // size))
+    _union_crossing(sorted_indptr, sorted_ranks, cvp, float(tc), float(tv), crossing, parent)
+
+
+def _components(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, order):
     """Union-find over the passing pairs: (root per position, component sizes, seed planarity
     and seed row per root)."""
-    n = sorted_indptr.shape[0] - 1
-    parent = np.arange(n)
+    parent = np.arange(sorted_indptr.shape[0] - 1, dtype=np.int64)
     _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent)
+    return _seeds(parent, cvp, valid, order)
+
+
+@njit(cache=True, error_model="numpy")
+def _seeds(parent, cvp, valid, order):  # pragma: no cover - compiled
+    """Flatten the forest; sizes, seed planarity and seed row per root."""
+    n = parent.shape[0]
     # union by smaller position keeps parent[t] <= t, so one ascending pass flattens the forest
     for t in range(n):
         parent[t] = parent[parent[t]]
