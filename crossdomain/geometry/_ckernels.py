@@ -2,13 +2,16 @@
 
 Depth images are (H, W) float32 with +inf where empty. ``px_m`` is the size of a pixel in
 metres at depth 1 m for a pinhole camera (``1 / f``, the size at depth ``d`` is ``d * px_m``)
-and the constant size for an orthographic one (``ortho`` True).
+and the constant size for an orthographic one (``ortho`` True). Loops over rows run on all
+cores through :func:`crossdomain._threads.run_chunks` (a ``*_rows`` kernel does rows ``lo:hi``).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
+
+from crossdomain._threads import run_chunks
 
 #: Key of an empty pixel (float32 depth bits << 32 | point index), as in ``_zkernels``.
 EMPTY_KEY = np.uint64(0xFFFFFFFFFFFFFFFF)
@@ -22,15 +25,19 @@ def _pixel_m(d, px_m, ortho):
     return px_m if ortho else d * px_m
 
 
-@njit(cache=True, parallel=True)
-def gap_histograms(depth, px_m, ortho, abs_tol, rel_tol, slope, gmax, tile, hist):
+def gap_histograms(depth, px_m, ortho, abs_tol, rel_tol, slope, gmax, tile, hist) -> None:
     """hist (ty, tx, 2, gmax + 1) int64: per tile, counts of the gap from each filled pixel to
     the next pixel below (dir 0) / to the right (dir 1) whose depth is at most its own plus the
     tolerance and the slope allowance over that distance; gap 0 = none within ``gmax``."""
-    h, w = depth.shape
-    ty, tx = hist.shape[0], hist.shape[1]
     hist[:] = 0
-    for t in prange(ty):
+    run_chunks(_gap_histograms_rows, hist.shape[0], depth, float(px_m), bool(ortho), float(abs_tol), float(rel_tol),
+               float(slope), int(gmax), int(tile), hist)
+
+
+@njit(cache=True, nogil=True)
+def _gap_histograms_rows(lo, hi, depth, px_m, ortho, abs_tol, rel_tol, slope, gmax, tile, hist):
+    h, w = depth.shape
+    for t in range(lo, hi):
         for r in range(t * tile, min(h, (t + 1) * tile)):
             for c in range(w):
                 d = np.float64(depth[r, c])
@@ -52,33 +59,40 @@ def gap_histograms(depth, px_m, ortho, abs_tol, rel_tol, slope, gmax, tile, hist
                 hist[t, c // tile, 1, g] += 1
 
 
-@njit(cache=True, parallel=True)
-def min_pyramid(depth, levels, pad, table):
+def min_pyramid(depth, levels, pad, table) -> None:
     """table (levels + 1, H + 2 pad, W + 2 pad) float32: level k holds the minimum of the
     depth over the 2^k x 2^k square whose top-left pixel is (r, c) (padded layout, +inf
     outside the image)."""
+    for k in range(levels + 1):
+        run_chunks(_min_pyramid_rows, table.shape[1], depth, int(pad), table, k)
+
+
+@njit(cache=True, nogil=True)
+def _min_pyramid_rows(lo, hi, depth, pad, table, k):
+    """Rows lo:hi of level k of :func:`min_pyramid` (level 0 from the depth, else from k - 1)."""
     h, w = depth.shape
     hp, wp = table.shape[1], table.shape[2]
-    for r in prange(hp):
-        for c in range(wp):
-            rr, cc = r - pad, c - pad
-            table[0, r, c] = depth[rr, cc] if 0 <= rr < h and 0 <= cc < w else np.inf
-    for k in range(1, levels + 1):
-        s = 1 << (k - 1)
-        for r in prange(hp):
+    if k == 0:
+        for r in range(lo, hi):
             for c in range(wp):
-                v = table[k - 1, r, c]
-                if r + s < hp:
-                    v = min(v, table[k - 1, r + s, c])
-                    if c + s < wp:
-                        v = min(v, table[k - 1, r + s, c + s])
+                rr, cc = r - pad, c - pad
+                table[0, r, c] = depth[rr, cc] if 0 <= rr < h and 0 <= cc < w else np.inf
+        return
+    s = 1 << (k - 1)
+    for r in range(lo, hi):
+        for c in range(wp):
+            v = table[k - 1, r, c]
+            if r + s < hp:
+                v = min(v, table[k - 1, r + s, c])
                 if c + s < wp:
-                    v = min(v, table[k - 1, r, c + s])
-                table[k, r, c] = v
+                    v = min(v, table[k - 1, r + s, c + s])
+            if c + s < wp:
+                v = min(v, table[k - 1, r, c + s])
+            table[k, r, c] = v
 
 
-@njit(cache=True, parallel=True)
-def close_enclosed(depth, table, pad, scale_tile, tile, px_m, ortho, abs_tol, rel_tol, slope, min_sides, out, level):
+def close_enclosed(depth, table, pad, scale_tile, tile, px_m, ortho, abs_tol, rel_tol, slope, min_sides, out,
+                   level) -> None:
     """out = depth, except where a filled pixel's surface is enclosed by a nearer one: there out
     is that nearer surface's depth and level the scale index k (square side 2^k) that found it.
 
@@ -89,8 +103,15 @@ def close_enclosed(depth, table, pad, scale_tile, tile, px_m, ortho, abs_tol, re
     less than the farthest of them lies in front of ``d`` (one surface in front, not a
     nearer object on one side and the pixel's own curved surface on the other). Scales 2, 4, ... up to the tile's
     ``scale_tile`` (levels) are tried in order."""
-    h, w = depth.shape
-    for r in prange(h):
+    run_chunks(_close_enclosed_rows, depth.shape[0], depth, table, int(pad), scale_tile, int(tile), float(px_m),
+               bool(ortho), float(abs_tol), float(rel_tol), float(slope), int(min_sides), out, level)
+
+
+@njit(cache=True, nogil=True)
+def _close_enclosed_rows(lo, hi, depth, table, pad, scale_tile, tile, px_m, ortho, abs_tol, rel_tol, slope, min_sides,
+                         out, level):
+    w = depth.shape[1]
+    for r in range(lo, hi):
         for c in range(w):
             d = np.float64(depth[r, c])
             out[r, c] = depth[r, c]
@@ -124,16 +145,21 @@ def close_enclosed(depth, table, pad, scale_tile, tile, px_m, ortho, abs_tol, re
                     break
 
 
-@njit(cache=True, parallel=True)
-def dilate_keys(depth_bits, index, rho_rows, rho_cols, tile, out_bits, out_index):
+def dilate_keys(depth_bits, index, rho_rows, rho_cols, tile, out_bits, out_index) -> None:
     """Per pixel that holds a point, the nearest point within (2 a + 1) x (2 b + 1) pixels
     around it (ties: the smallest index; empty pixels stay empty) -> out_bits (float32 depth bits), out_index (-1 where none); ``depth_bits``
     is the float32 depth image viewed as uint32. Separable: a horizontal min of half-width
     ``b`` (the tile's ``rho_cols`` at the pixel), then a vertical min of half-width ``a`` (the
     tile's ``rho_rows``) over those rows."""
+    horiz = np.empty(depth_bits.shape, np.uint64)
+    run_chunks(_dilate_rows, depth_bits.shape[0], depth_bits, index, rho_cols, int(tile), horiz)
+    run_chunks(_dilate_cols, depth_bits.shape[0], horiz, index, rho_rows, int(tile), out_bits, out_index)
+
+
+@njit(cache=True, nogil=True)
+def _dilate_rows(lo, hi, depth_bits, index, rho_cols, tile, horiz):
     h, w = depth_bits.shape
-    horiz = np.empty((h, w), np.uint64)
-    for r in prange(h):
+    for r in range(lo, hi):
         key = np.empty(w, np.uint64)
         for c in range(w):
             i = index[r, c]
@@ -144,7 +170,12 @@ def dilate_keys(depth_bits, index, rho_rows, rho_cols, tile, out_bits, out_index
             for cc in range(max(0, c - b), min(w, c + b + 1)):
                 best = min(best, key[cc])
             horiz[r, c] = best
-    for r in prange(h):
+
+
+@njit(cache=True, nogil=True)
+def _dilate_cols(lo, hi, horiz, index, rho_rows, tile, out_bits, out_index):
+    h, w = horiz.shape
+    for r in range(lo, hi):
         for c in range(w):
             if index[r, c] < 0:                     # only pixels that hold a point are looked up
                 out_bits[r, c] = _INF_BITS

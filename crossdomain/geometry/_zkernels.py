@@ -29,6 +29,7 @@ from numba import njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from crossdomain._threads import run_chunks
 from crossdomain.geometry.zbuffer import NEAR_PLANE_M
 
 #: Points farther than the largest float32 are ignored (their depth would round to inf).
@@ -142,15 +143,20 @@ def _pixel_block(zs, us, vs, m, width, height, pad, pix, depth32):
 
 
 # z-buffer ------------------------------------------------------------------------------------
-@njit(cache=True, parallel=True, error_model="numpy")
-def scatter_keys(points, v, width, height, pad, keys):
+def scatter_keys(points, v, width, height, pad, keys) -> int:
     """Fill ``keys`` (T, hp * wp + 1) uint64: per thread block ``t`` of the points, the minimum
     (float32 depth bits << 32 | index) per padded pixel. Returns the number of points whose
     camera-frame z is not finite (NaN / inf input)."""
+    return sum(run_chunks(_scatter_keys_range, keys.shape[0], points, v, int(width), int(height), int(pad), keys))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _scatter_keys_range(tlo, thi, points, v, width, height, pad, keys):
+    """:func:`scatter_keys` for the thread blocks ``tlo:thi``."""
     nthreads = keys.shape[0]
     n = points.shape[0]
-    nonfinite = np.zeros(nthreads, np.int64)
-    for t in prange(nthreads):
+    total = 0
+    for t in range(tlo, thi):
         buf = keys[t]
         buf[:] = EMPTY_KEY
         zs = np.empty(BLOCK)
@@ -174,16 +180,20 @@ def scatter_keys(points, v, width, height, pad, keys):
                 key = (np.uint64(bits[j]) << _SHIFT) | np.uint64(b0 + j)
                 p = pix[j]
                 buf[p] = min(key, buf[p])
-        nonfinite[t] = bad
-    return nonfinite.sum()
+        total += bad
+    return total
 
 
-@njit(cache=True, parallel=True)
-def merge_unpack(keys, width, height, pad, depth_bits, index):
+def merge_unpack(keys, width, height, pad, depth_bits, index) -> None:
     """Minimum over the thread buffers of the inner (unpadded) pixels -> depth bits, index."""
+    run_chunks(_merge_unpack_range, int(height), keys, int(width), int(height), int(pad), depth_bits, index)
+
+
+@njit(cache=True, nogil=True)
+def _merge_unpack_range(lo, hi, keys, width, height, pad, depth_bits, index):
     nthreads = keys.shape[0]
     wp = width + 2 * pad
-    for r in prange(height):
+    for r in range(lo, hi):
         base = (r + pad) * wp + pad
         for c in range(width):
             k = keys[0, base + c]
@@ -255,8 +265,7 @@ def gather_unpack(src, acc, offsets, width, height, pad, use_acc, depth_bits, in
             index[r, c] = -1 if empty else np.int64(k & _LOW32)
 
 
-@njit(cache=True, parallel=True)
-def splat_unpack(keys, width, height, pad, widths, wslot, nbands, depth_bits, index):
+def splat_unpack(keys, width, height, pad, widths, wslot, nbands, depth_bits, index) -> None:
     """Merge the thread buffers, min-filter with the footprint and unpack, in one pass.
 
     ``widths`` (2 pad + 1,) is the footprint's half-width for each row offset dr = -pad..pad,
@@ -264,13 +273,19 @@ def splat_unpack(keys, width, height, pad, widths, wslot, nbands, depth_bits, in
     Output rows are cut into ``nbands`` bands; a band walks its source rows once, keeping the
     horizontal mins of the last 2 pad + 1 rows in a ring, and recomputes only 2 pad halo rows.
     """
+    run_chunks(_splat_unpack_range, int(nbands), keys, int(width), int(height), int(pad), widths, wslot, int(nbands),
+               depth_bits, index)
+
+
+@njit(cache=True, nogil=True)
+def _splat_unpack_range(blo, bhi, keys, width, height, pad, widths, wslot, nbands, depth_bits, index):
     nthreads = keys.shape[0]
     wp = width + 2 * pad
     span = 2 * pad + 1
     nslots = 0
     for w in range(pad + 1):
         nslots = max(nslots, wslot[w] + 1)
-    for band in prange(nbands):
+    for band in range(blo, bhi):
         r0 = height * band // nbands
         r1 = height * (band + 1) // nbands
         ring = np.empty((span, nslots, wp), np.uint64)
@@ -312,15 +327,19 @@ def splat_unpack(keys, width, height, pad, widths, wslot, nbands, depth_bits, in
 
 
 # per-point passes ----------------------------------------------------------------------------
-@njit(cache=True, parallel=True, error_model="numpy")
-def project_kernel(points, v, width, height, rows, cols, depth, valid):
+def project_kernel(points, v, width, height, rows, cols, depth, valid) -> int:
     """Pixel (row, col) of every point, -1 outside the image; float32 z; valid mask. Returns
     the number of points whose camera-frame z is not finite."""
+    nblocks = (points.shape[0] + BLOCK - 1) // BLOCK
+    return sum(run_chunks(_project_kernel_range, nblocks, points, v, int(width), int(height), rows, cols, depth, valid, min_chunk=16))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _project_kernel_range(blo, bhi, points, v, width, height, rows, cols, depth, valid):
     n = points.shape[0]
-    nblocks = (n + BLOCK - 1) // BLOCK
-    nonfinite = np.zeros(nblocks, np.int64)
+    total = 0
     dummy = width * height
-    for b in prange(nblocks):
+    for b in range(blo, bhi):
         zs = np.empty(BLOCK)
         us = np.empty(BLOCK)
         vs = np.empty(BLOCK)
@@ -340,20 +359,24 @@ def project_kernel(points, v, width, height, rows, cols, depth, valid):
             cols[b0 + j] = p % width if ok else -1
             depth[b0 + j] = depth32[j]
             valid[b0 + j] = ok
-        nonfinite[b] = bad
-    return nonfinite.sum()
+        total += bad
+    return total
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def visible_kernel(points, v, width, height, zdepth, abs_tol, rel_tol, out):
+def visible_kernel(points, v, width, height, zdepth, abs_tol, rel_tol, out) -> int:
     """out[i]: point i is inside the image and its float32 depth d satisfies
     d <= zdepth(pixel) + abs_tol + rel_tol * d (``zdepth`` flat (H * W) float32). Returns the
     number of points whose camera-frame z is not finite."""
+    nblocks = (points.shape[0] + BLOCK - 1) // BLOCK
+    return sum(run_chunks(_visible_kernel_range, nblocks, points, v, int(width), int(height), zdepth, float(abs_tol), float(rel_tol), out, min_chunk=16))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _visible_kernel_range(blo, bhi, points, v, width, height, zdepth, abs_tol, rel_tol, out):
     n = points.shape[0]
-    nblocks = (n + BLOCK - 1) // BLOCK
-    nonfinite = np.zeros(nblocks, np.int64)
+    total = 0
     dummy = width * height
-    for b in prange(nblocks):
+    for b in range(blo, bhi):
         zs = np.empty(BLOCK)
         us = np.empty(BLOCK)
         vs = np.empty(BLOCK)
@@ -373,18 +396,22 @@ def visible_kernel(points, v, width, height, zdepth, abs_tol, rel_tol, out):
             else:
                 d = np.float64(depth32[j])
                 out[b0 + j] = d <= np.float64(zdepth[p]) + abs_tol + rel_tol * d
-        nonfinite[b] = bad
-    return nonfinite.sum()
+        total += bad
+    return total
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def frustum_kernel(points, v, umin, umax, vmin, vmax, near, far, out):
+def frustum_kernel(points, v, umin, umax, vmin, vmax, near, far, out) -> int:
     """out[i]: near < z <= far and umin <= u < umax and vmin <= v < vmax. Returns the number
     of points whose camera-frame z is not finite."""
+    nblocks = (points.shape[0] + BLOCK - 1) // BLOCK
+    return sum(run_chunks(_frustum_kernel_range, nblocks, points, v, float(umin), float(umax), float(vmin), float(vmax), float(near), float(far), out, min_chunk=16))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _frustum_kernel_range(blo, bhi, points, v, umin, umax, vmin, vmax, near, far, out):
     n = points.shape[0]
-    nblocks = (n + BLOCK - 1) // BLOCK
-    nonfinite = np.zeros(nblocks, np.int64)
-    for b in prange(nblocks):
+    total = 0
+    for b in range(blo, bhi):
         zs = np.empty(BLOCK)
         us = np.empty(BLOCK)
         vs = np.empty(BLOCK)
@@ -398,5 +425,5 @@ def frustum_kernel(points, v, umin, umax, vmin, vmax, near, far, out):
             w = vs[j]
             bad += (z - z) != 0.0
             out[b0 + j] = (z > near) & (z <= far) & (u >= umin) & (u < umax) & (w >= vmin) & (w < vmax)
-        nonfinite[b] = bad
-    return nonfinite.sum()
+        total += bad
+    return total
