@@ -310,7 +310,9 @@ def _splat_unpack_range(blo, bhi, keys, width, height, pad, widths, wslot, nband
                         nxt[c] = min(cur[c - 1], cur[c + 1])
                     cur, nxt = nxt, cur
                 if wslot[w] >= 0:
-                    ring[slot, wslot[w], pad:pad + width] = cur[pad:pad + width]
+                    dst = ring[slot, wslot[w]]
+                    for c in range(pad, pad + width):  # an element loop: a slice copy compiles a shape check
+                        dst[c] = cur[c]               # with its error message (3.7 s of first-run compile)
             if s < r0 + 2 * pad:
                 continue
             r = s - 2 * pad                         # output row, its source rows r .. r + 2 pad
