@@ -60,8 +60,9 @@ def run_chunks(kernel: Callable[..., Any], n: int, *args: Any, min_chunk: int = 
 
     ``kernel`` must release the GIL (``@njit(nogil=True)``) and write only its own range of
     any output, so the result never depends on the chunking. Ranges hold at least
-    ``min_chunk`` items where ``n`` allows; with one thread, one chunk, or when called from a
-    pool thread, the calls run in the caller's thread. Results come back in range order.
+    ``min_chunk`` items where ``n`` allows; with one thread, ``n < 2 * min_chunk`` or when
+    called from a pool thread, one call ``kernel(0, n, *args)`` runs in the caller's thread.
+    Results come back in range order.
 
     Examples
     --------
@@ -72,9 +73,9 @@ def run_chunks(kernel: Callable[..., Any], n: int, *args: Any, min_chunk: int = 
 
     nthreads = numba.get_num_threads()
     nchunks = min(nthreads * CHUNKS_PER_THREAD, max(1, n // max(1, min_chunk)))
-    bounds = chunk_bounds(n, nchunks) if n > 0 else [(0, 0)]
-    if nthreads == 1 or len(bounds) == 1 or getattr(_worker, "inside", False):
-        return [kernel(lo, hi, *args) for lo, hi in bounds]
+    if nthreads == 1 or nchunks == 1 or n <= 1 or getattr(_worker, "inside", False):
+        return [kernel(0, n, *args)]
+    bounds = chunk_bounds(n, nchunks)
     pool = _pool(nthreads)
     futures = [pool.submit(kernel, lo, hi, *args) for lo, hi in bounds]
     return [f.result() for f in futures]
