@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 from llvmlite import ir
-from numba import njit, prange, types
+from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
@@ -204,12 +204,15 @@ def _merge_unpack_range(lo, hi, keys, width, height, pad, depth_bits, index):
             index[r, c] = -1 if empty else np.int64(k & _LOW32)
 
 
-@njit(cache=True, parallel=True)
-def merge_into_first(keys, size):
+def merge_into_first(keys, size) -> None:
     """keys[0, :size] = min over the thread buffers."""
+    run_chunks(_merge_into_first_range, (int(size) + 4095) // 4096, keys, int(size))
+
+
+@njit(cache=True, nogil=True)
+def _merge_into_first_range(blo, bhi, keys, size):
     nthreads = keys.shape[0]
-    nrows = (size + 4095) // 4096
-    for b in prange(nrows):
+    for b in range(blo, bhi):
         lo = b * 4096
         hi = min(size, lo + 4096)
         for p in range(lo, hi):
@@ -219,14 +222,17 @@ def merge_into_first(keys, size):
             keys[0, p] = k
 
 
-@njit(cache=True, parallel=True)
-def widen_rows(src, dst, width, height, pad, w):
+def widen_rows(src, dst, width, height, pad, w) -> None:
     """Horizontal min: dst(row, c) = min(src(row, c-1..c+1)) for w == 1, else
     min(src(row, c - 1), src(row, c + 1)); from half-width w - 1 in src to w in dst, over the
     columns [w, wp - w) of every padded row."""
+    run_chunks(_widen_rows_range, int(height) + 2 * int(pad), src, dst, int(width), int(pad), int(w))
+
+
+@njit(cache=True, nogil=True)
+def _widen_rows_range(lo, hi, src, dst, width, pad, w):
     wp = width + 2 * pad
-    hp = height + 2 * pad
-    for r in prange(hp):
+    for r in range(lo, hi):
         base = r * wp
         if w == 1:
             for c in range(1, wp - 1):
@@ -236,12 +242,16 @@ def widen_rows(src, dst, width, height, pad, w):
                 dst[base + c] = min(src[base + c - 1], src[base + c + 1])
 
 
-@njit(cache=True, parallel=True)
-def gather_rows(src, acc, offsets, width, height, pad, first):
+def gather_rows(src, acc, offsets, width, height, pad, first) -> None:
     """acc(row, c) = min(acc(row, c) unless first, src(row + dr, c) for dr in offsets), over
     the inner pixels (both in the padded layout)."""
+    run_chunks(_gather_rows_range, int(height), src, acc, offsets, int(width), int(pad), bool(first))
+
+
+@njit(cache=True, nogil=True)
+def _gather_rows_range(lo, hi, src, acc, offsets, width, pad, first):
     wp = width + 2 * pad
-    for r in prange(height):
+    for r in range(lo, hi):
         base = (r + pad) * wp + pad
         for c in range(width):
             k = EMPTY_KEY if first else acc[base + c]
@@ -250,11 +260,16 @@ def gather_rows(src, acc, offsets, width, height, pad, first):
             acc[base + c] = k
 
 
-@njit(cache=True, parallel=True)
-def gather_unpack(src, acc, offsets, width, height, pad, use_acc, depth_bits, index):
+def gather_unpack(src, acc, offsets, width, height, pad, use_acc, depth_bits, index) -> None:
     """Last :func:`gather_rows` step written straight to depth bits and index."""
+    run_chunks(_gather_unpack_range, int(height), src, acc, offsets, int(width), int(pad), bool(use_acc), depth_bits,
+               index)
+
+
+@njit(cache=True, nogil=True)
+def _gather_unpack_range(lo, hi, src, acc, offsets, width, pad, use_acc, depth_bits, index):
     wp = width + 2 * pad
-    for r in prange(height):
+    for r in range(lo, hi):
         base = (r + pad) * wp + pad
         for c in range(width):
             k = acc[base + c] if use_acc else EMPTY_KEY

@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import json
 import os
-import threading
+import pickle
+import subprocess
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field, replace
@@ -81,6 +83,9 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     if not config.train_views or any(not 0 <= i < n_views for i in config.train_views):
         raise ValidationError(f"train_views: expected indices in 0..{n_views - 1}, got {list(config.train_views)}")
     out.mkdir(parents=True, exist_ok=True)
+    # with a cold kernel cache, a second process compiles the kernels of the later stages on a
+    # tiny bridge while this one builds the scene and trains (no GIL or compiler lock shared)
+    warm_up = _start_warm_up(config)
 
     say(f"building the synthetic bridge ({config.scene.density_per_m2:g} points/m2, {n_views} photos)...")
     scene = make_bridge_scene(config.scene)
@@ -88,10 +93,6 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     truth = cloud.fields["labels"].astype(np.int64)
     say(f"  {len(cloud):,} points")
     clock.lap("scene")
-
-    # the classifier's training and the photos' segmentation run no numba kernel:
-    # meanwhile the kernels of the later stages compile in a thread (joined before their first use)
-    compiling = _compile_later_kernels(cloud, views, cm, config)
 
     say(f"training the pixel classifier on photos {', '.join(views[i].name for i in config.train_views)}...")
     segmenter = train_pixel_classifier([views[i].image for i in config.train_views],
@@ -103,7 +104,7 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
                  for v in tqdm(views, desc="segmenting", unit="photo", disable=not progress)}
     clock.lap("training and segmentation")
 
-    compiling.join()
+    _finish_warm_up(warm_up)
     say("projecting labels (z-buffer visibility, multi-view voting)...")
     tcfg = config.bridge.transfer
     gt = transfer_labels(cloud, views, PrecomputedSegmentations(cm, {v.name: v.mask for v in views}),
@@ -168,30 +169,78 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     return DemoResult(out_dir=out, metrics=metrics, table=table, files=files, seconds=time.perf_counter() - t0)
 
 
-def _compile_later_kernels(cloud, views, class_map, config: DemoConfig, *, every: int = 100) -> threading.Thread:
-    """Start a thread that runs transfer, kNN, features and refinement on every ``every``-th point
-    with the ground-truth masks: numba compiles (and caches) the kernels of those stages with the
-    demo's own argument types, while the caller does other work. The caller must ``join()`` it
-    before it runs numba kernels itself (two threads never run parallel kernels at once). A
-    failure here only means the kernels compile later, on first use."""
+#: Kernels of the stages after the scene; when the cache holds them all, no warm-up runs.
+_LATE_KERNELS = (("crossdomain.refine._knn", "_knn_cells"), ("crossdomain.refine._pca", "_pca_range"),
+                 ("crossdomain.refine.regions", "_union_parts"), ("crossdomain.transfer.visibility", "_visible_votes"),
+                 ("crossdomain.geometry._ckernels", "_close_enclosed_rows"))
+
+
+def _kernels_cached() -> bool:
+    """True when numba's cache holds an entry of the current source for every _LATE_KERNELS
+    (numba's private cache index; any doubt counts as not cached)."""
+    import importlib
+
+    try:
+        for module, name in _LATE_KERNELS:
+            kernel = getattr(importlib.import_module(module), name)
+            if not kernel._cache._cache_file._load_index():
+                return False
+        return True
+    except Exception:  # noqa: BLE001 - a numba without these internals: warm up
+        return False
+
+
+def _start_warm_up(config: DemoConfig) -> subprocess.Popen | None:
+    """Start :func:`_warm_up_main` in a child process unless the kernels are cached.
+
+    The child fills the same cache (``NUMBA_CACHE_DIR`` is inherited); the demo loads its
+    kernels from there once :func:`_finish_warm_up` returned. Compiling in a thread instead
+    would wait on numba's compiler lock while this process compiles the scene's kernels."""
+    if _kernels_cached():
+        return None
+    try:
+        child = subprocess.Popen([sys.executable, "-c", "from crossdomain.pipelines.demo import _warm_up_main; "
+                                  "_warm_up_main()"], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)
+        child.stdin.write(pickle.dumps(config))
+        child.stdin.close()
+        return child
+    except Exception:  # noqa: BLE001 - compiling ahead is an optimisation only
+        return None
+
+
+def _finish_warm_up(child: subprocess.Popen | None, timeout_s: float = 600.0) -> None:
+    """Wait for the warm-up child (compiling the same kernels here at the same time would only
+    repeat its work); a child that fails or hangs only means the kernels compile on first use."""
+    if child is None:
+        return
+    try:
+        child.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        child.kill()
+        child.wait()
+
+
+def _warm_up_main() -> None:
+    """Child process: run transfer, kNN, features and refinement on a tiny bridge built with the
+    :class:`DemoConfig` read (pickled) from stdin, so numba compiles and caches the kernels of
+    those stages for the demo's own argument types."""
     from crossdomain.refine import compute_features, knn_graph
 
-    def work() -> None:
-        try:
-            sub = cloud[np.arange(0, len(cloud), every)]
-            res = transfer_labels(sub, views, PrecomputedSegmentations(class_map, {v.name: v.mask for v in views}),
-                                  config=config.bridge.transfer, progress=False)
-            graph = knn_graph(sub.xyz, k=config.bridge.k)
-            features = compute_features(sub.xyz, graph=graph)
-            # no filter rules: they run no compiled kernel, and would warn about the subsample
-            refine_labels(res.cloud, class_map, config=replace(config.bridge, rules=()),
-                          labels=res.cloud.fields["labels"], features=features, graph=graph)
-        except Exception:  # noqa: BLE001 - compiling ahead is an optimisation only
-            pass
-
-    thread = threading.Thread(target=work, name="crossdomain-compile", daemon=True)
-    thread.start()
-    return thread
+    config: DemoConfig = pickle.loads(sys.stdin.buffer.read())
+    scene = config.scene
+    tiny = replace(scene, density_per_m2=4.0, vegetation_clumps=2, vegetation_points=40, image_width=48,
+                   image_height=36, focal_px=scene.focal_px * 48 / scene.image_width,
+                   scan_positions_xy=scene.scan_positions_xy[:2], yaw_offsets_deg=scene.yaw_offsets_deg[:1])
+    bridge = make_bridge_scene(tiny)
+    cloud, views, class_map = bridge.cloud, bridge.views, bridge.class_map
+    res = transfer_labels(cloud, views, PrecomputedSegmentations(class_map, {v.name: v.mask for v in views}),
+                          config=config.bridge.transfer, progress=False)
+    graph = knn_graph(cloud.xyz, k=config.bridge.k)
+    features = compute_features(cloud.xyz, graph=graph)
+    # no filter rules: they run no compiled kernel, and would warn about the tiny cloud
+    refine_labels(res.cloud, class_map, config=replace(config.bridge, rules=()), labels=res.cloud.fields["labels"],
+                  features=features, graph=graph)
 
 
 class _StageClock:
