@@ -222,12 +222,20 @@ def _finish_warm_up(child: subprocess.Popen | None, timeout_s: float = 600.0) ->
 
 
 def _warm_up_main() -> None:
-    """Child process: run transfer, kNN, features and refinement on a tiny bridge built with the
-    :class:`DemoConfig` read (pickled) from stdin, so numba compiles and caches the kernels of
-    those stages for the demo's own argument types."""
+    """Child process of :func:`_start_warm_up`: :func:`_warm_up` with the pickled
+    :class:`DemoConfig` read from stdin."""
+    _warm_up(pickle.loads(sys.stdin.buffer.read()))
+
+
+def _warm_up(config: DemoConfig) -> None:
+    """Run kNN and features on random points, then transfer, kNN, features and refinement on
+    a tiny bridge, so numba compiles and caches the kernels of those stages for the demo's own
+    argument types. The kNN comes first: it needs no scene, and by the time the tiny bridge is
+    built the demo has cached the renderer's kernels (this process then loads them)."""
     from crossdomain.refine import compute_features, knn_graph
 
-    config: DemoConfig = pickle.loads(sys.stdin.buffer.read())
+    xyz = np.random.default_rng(0).random((4000, 3)) * np.array([40.0, 30.0, 10.0])
+    compute_features(xyz, graph=knn_graph(xyz, k=config.bridge.k))
     scene = config.scene
     tiny = replace(scene, density_per_m2=4.0, vegetation_clumps=2, vegetation_points=40, image_width=48,
                    image_height=36, focal_px=scene.focal_px * 48 / scene.image_width,

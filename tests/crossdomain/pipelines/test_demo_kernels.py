@@ -4,13 +4,14 @@ import json
 import subprocess
 import sys
 
-# run the small demo in a fresh interpreter (other tests may have compiled kernels for other
-# types in this one), then list every crossdomain kernel with the signatures it holds
+# run the warm-up and the small demo in a fresh interpreter (other tests may have compiled
+# kernels for other types in this one), then list every crossdomain kernel with its signatures
 PROBE = """
 import json, sys, tempfile
 import numba
 from numba.core.registry import CPUDispatcher
-from crossdomain.pipelines.demo import run_demo, small_demo_config
+from crossdomain.pipelines.demo import _warm_up, run_demo, small_demo_config
+_warm_up(small_demo_config())  # what the warm-up child compiles must be what the demo then runs
 run_demo(tempfile.mkdtemp() + "/demo", config=small_demo_config(), progress=False, say=lambda s: None)
 kernels = {}
 for name, module in list(sys.modules.items()):
