@@ -46,7 +46,8 @@ def run_demo(cache: Path, out: Path, small: bool) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--small", action="store_true", help="the reduced demo (a quick look; the target is for the full one)")
+    ap.add_argument("--small", action="store_true",
+                    help="the reduced demo (a quick look; the target is for the full one)")
     args = ap.parse_args()
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     work = Path(tempfile.mkdtemp(prefix="crossdomain-demo-bench-"))

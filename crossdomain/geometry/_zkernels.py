@@ -348,7 +348,8 @@ def project_kernel(points, v, width, height, rows, cols, depth, valid) -> int:
     """Pixel (row, col) of every point, -1 outside the image; float32 z; valid mask. Returns
     the number of points whose camera-frame z is not finite."""
     nblocks = (points.shape[0] + BLOCK - 1) // BLOCK
-    return sum(run_chunks(_project_kernel_range, nblocks, points, v, int(width), int(height), rows, cols, depth, valid, min_chunk=16))
+    return sum(run_chunks(_project_kernel_range, nblocks, points, v, int(width), int(height), rows, cols, depth,
+                          valid, min_chunk=16))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -385,7 +386,8 @@ def visible_kernel(points, v, width, height, zdepth, abs_tol, rel_tol, out) -> i
     d <= zdepth(pixel) + abs_tol + rel_tol * d (``zdepth`` flat (H * W) float32). Returns the
     number of points whose camera-frame z is not finite."""
     nblocks = (points.shape[0] + BLOCK - 1) // BLOCK
-    return sum(run_chunks(_visible_kernel_range, nblocks, points, v, int(width), int(height), zdepth, float(abs_tol), float(rel_tol), out, min_chunk=16))
+    return sum(run_chunks(_visible_kernel_range, nblocks, points, v, int(width), int(height), zdepth, float(abs_tol),
+                          float(rel_tol), out, min_chunk=16))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -421,7 +423,8 @@ def frustum_kernel(points, v, umin, umax, vmin, vmax, near, far, out) -> int:
     """out[i]: near < z <= far and umin <= u < umax and vmin <= v < vmax. Returns the number
     of points whose camera-frame z is not finite."""
     nblocks = (points.shape[0] + BLOCK - 1) // BLOCK
-    return sum(run_chunks(_frustum_kernel_range, nblocks, points, v, float(umin), float(umax), float(vmin), float(vmax), float(near), float(far), out, min_chunk=16))
+    return sum(run_chunks(_frustum_kernel_range, nblocks, points, v, float(umin), float(umax), float(vmin),
+                          float(vmax), float(near), float(far), out, min_chunk=16))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
