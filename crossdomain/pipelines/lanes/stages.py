@@ -13,9 +13,12 @@ import numpy as np
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.validation import as_points, positive, positive_int
 
-#: Above this many voxels the hash table of :func:`voxel_max_intensity` outgrows the caches and
-#: the radix-sorted reduction takes over (``benchmarks/lanes.py``).
-HASH_MAX_VOXELS = 1 << 19
+#: Points per bucket of :func:`voxel_max_intensity` (its hash table stays in a core's cache), the
+#: voxels its first table is sized for (it doubles as needed), and bits of the key histogram the
+#: buckets are cut from (``crossdomain.pipelines.lanes._voxel``).
+BUCKET_POINTS = 4096
+BUCKET_VOXELS = 2048
+HIST_BITS = 16
 
 
 @dataclass(eq=False)
@@ -55,7 +58,15 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
 
     Returns
     -------
-    VoxelGrid, voxels in order of first appearance (hash path) or of their keys (sort path).
+    VoxelGrid, voxels in the order of their cells ``floor((xyz - xyz.min(axis=0)) / voxel_size_m)``
+    sorted lexicographically (x index, then y, then z): the order of ``np.unique`` on the packed
+    keys, whose result (centroids included, bit for bit) this equals.
+
+    Raises
+    ------
+    ValidationError
+        Wrong shapes, NaN or inf, or a cloud too large for a 64-bit voxel key at this voxel size
+        (:func:`voxel_key_bits`).
 
     Examples
     --------
@@ -63,34 +74,75 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
     >>> g.centroids[:, 0].round(3).tolist(), g.max_intensity.tolist(), g.voxel_of_point.tolist()
     ([0.02, 0.5], [0.8999999761581421, 0.10000000149011612], [0, 0, 1])
     """
-    from crossdomain.pipelines.lanes import _kernels
+    import numba
+
+    from crossdomain.pipelines.lanes import _voxel
     from crossdomain.refine import _grid
 
     xyz = as_points(xyz, name="xyz")
     values = np.ascontiguousarray(intensity, dtype=np.float32)
     if values.shape != (xyz.shape[0],):
         raise ValidationError(f"intensity: expected shape ({xyz.shape[0]},), got {values.shape}")
+    if not np.isfinite(values).all():
+        raise ValidationError(f"intensity: {int((~np.isfinite(values)).sum()):,} values are NaN or inf")
     size = positive(voxel_size_m, name="voxel_size_m")
     n = xyz.shape[0]
     voxel_of_point = np.empty(n, np.int64)
     if n == 0:
         return VoxelGrid(np.zeros((0, 3)), np.zeros(0, np.float32), np.zeros(0, np.int64), voxel_of_point)
     origin, upper = _grid.bounds(xyz)
-    cells = np.floor((upper - origin) / size).astype(np.int64) + 1
-    bits = [int(c).bit_length() for c in cells]
-    if max(bits) > _kernels.KEY_BITS:
-        raise ValidationError(f"xyz: the cloud spans {(upper - origin).max():.0f} m, more than "
-                              f"{2 ** _kernels.KEY_BITS:,} voxels of {size} m along an axis")
-    acc, nv = _kernels.voxel_max_kernel(xyz, values, origin, 1.0 / size, voxel_of_point, HASH_MAX_VOXELS)
-    if nv >= 0:
-        acc = acc[:nv]
-    else:
-        keys = _kernels.voxel_keys_kernel(xyz, origin, 1.0 / size, bits[1], bits[2])
-        order, sorted_keys = _grid.radix_argsort(keys)
-        acc = _kernels.sorted_voxel_reduce(xyz, values, origin, order, sorted_keys, voxel_of_point)
-    counts = acc[:, 3]
-    centroids = acc[:, :3] / counts[:, None] + origin
-    return VoxelGrid(centroids, acc[:, 4].astype(np.float32), counts.astype(np.int64), voxel_of_point)
+    by, bz, total_bits = voxel_key_bits(upper - origin, size)
+    hist_bits = min(total_bits, HIST_BITS)
+    hist_shift = total_bits - hist_bits
+    nchunk = 4 * numba.get_num_threads()
+    counts = _voxel.key_histogram(xyz, origin, size, by, bz, hist_shift, 1 << hist_bits, nchunk)
+    bucket_of_bin, starts, offsets = _voxel.bucket_table(counts, BUCKET_POINTS)
+    rows_u = np.empty((n, 5), np.uint64)
+    rows_f = rows_u.view(np.float64)
+    bucket_of_point = np.empty(n, np.int32)
+    _voxel.scatter_rows(xyz, values, origin, size, by, bz, hist_shift, bucket_of_bin, offsets, rows_u, rows_f,
+                        bucket_of_point)
+    rank = np.empty(n, np.int32)
+    sums = np.empty((n, 3))  # voxel rows at their bucket's start: pages past a bucket's voxels stay untouched
+    bucket_max = np.empty(n, np.float32)
+    bucket_counts = np.empty(n, np.int64)
+    nvox = _voxel.bucket_voxels(starts, rows_u, rows_f, rank, sums, bucket_max, bucket_counts, BUCKET_VOXELS)
+    del rows_u, rows_f
+    nv = int(nvox.sum())
+    centroids = np.empty((nv, 3))
+    max_intensity = np.empty(nv, np.float32)
+    voxel_counts = np.empty(nv, np.int64)
+    _voxel.gather_voxels(starts, nvox, sums, bucket_max, bucket_counts, origin, bucket_of_point, offsets, rank,
+                         centroids, max_intensity, voxel_counts, voxel_of_point)
+    return VoxelGrid(centroids, max_intensity, voxel_counts, voxel_of_point)
+
+
+def voxel_key_bits(extent: Any, voxel_size_m: float) -> tuple[int, int, int]:
+    """Bits of the y and z cell indices in a packed voxel key, and of the whole key.
+
+    The key of cell ``(a, b, c)`` is ``a << (by + bz) | b << bz | c`` (uint64), each index with
+    just the bits the cloud's ``extent`` (3,) metres needs at ``voxel_size_m``.
+
+    Raises
+    ------
+    ValidationError
+        The three indices need more than 63 bits together (at 0.1 m: e.g. 200 km x 200 km x 100 km).
+
+    Examples
+    --------
+    >>> voxel_key_bits([36.2, 36.2, 36.2], 0.1)  # cells 0..361 along each axis: 9 bits each
+    (9, 9, 27)
+    """
+    extent = np.asarray(extent, np.float64)
+    top = np.floor(extent / voxel_size_m)  # the largest cell index along each axis
+    bits = [int(t).bit_length() if t < 2.0 ** 63 else 64 for t in top]
+    if sum(bits) > 63:  # the all-ones key marks the hash tables' empty slots
+        raise ValidationError(
+            f"xyz: the cloud's extent "
+            f"{' x '.join(f'{e:.6g}' for e in extent)} m in voxels of voxel_size_m={voxel_size_m:g} m needs "
+            f"{' + '.join(map(str, bits))} = {sum(bits)} bits per voxel key, more than 63; "
+            "use larger voxels or split the cloud")
+    return bits[1], bits[2], sum(bits)
 
 
 def radius_outlier_inliers(xyz: Any, *, radius_m: float = 0.3, min_neighbors: int = 3) -> np.ndarray:
@@ -118,17 +170,24 @@ def radius_outlier_inliers(xyz: Any, *, radius_m: float = 0.3, min_neighbors: in
 # --- road surface --------------------------------------------------------------------------------
 
 def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000, max_tilt_deg: float = 15.0,
-                 score_points: int = 20000, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 probability: float = 0.999, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The plane with most points within ``distance_m`` (RANSAC), refit on its inliers.
 
-    ``iterations`` hypotheses (planes through three random points) are scored in one parallel
-    pass on ``score_points`` random points (all of them when fewer); planes tilted more than
-    ``max_tilt_deg`` from horizontal are never chosen. The best is refit twice by least squares
-    on its inliers among all points.
+    Hypotheses (planes through three random points) are scored in order, each on every point
+    (a parallel count), until the standard adaptive stop: after ``k`` hypotheses once
+    ``k >= log(1 - probability) / log(1 - w^3)``, ``w`` the best inlier fraction so far (a
+    plane of 3 points all inliers has then been drawn with that probability), or after
+    ``iterations``. ``probability=1`` runs all of them. Open3D's ``segment_plane`` stops the
+    same way (its default probability is 0.99999999). Planes tilted more than ``max_tilt_deg``
+    from horizontal are never chosen. The best is refit twice by least squares on its inliers.
 
     Parameters
     ----------
     points : (N, 3) float64, metres, z up.
+    distance_m : inlier band (either side of the plane).
+    iterations : hypotheses at most.
+    probability : wanted probability of drawing an all-inlier triple, in (0, 1].
+    rng : source of the triples (seed 0 when None); the result depends only on it.
 
     Returns
     -------
@@ -144,42 +203,44 @@ def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     >>> (np.round(plane, 6) + 0.0).tolist(), int(inl.sum())
     ([0.0, 0.0, 1.0, -2.0], 500)
     """
+    return _ransac_plane(points, distance_m=distance_m, iterations=iterations, max_tilt_deg=max_tilt_deg,
+                         probability=probability, rng=rng)[:2]
+
+
+def _ransac_plane(points: Any, *, distance_m: float, iterations: int, max_tilt_deg: float, probability: float,
+                  rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`ransac_plane` and the number of hypotheses it took."""
+    import numba
+
     from crossdomain.pipelines.lanes import _kernels
 
     points = as_points(points, name="points")
     distance_m = positive(distance_m, name="distance_m")
     iterations = positive_int(iterations, name="iterations")
+    probability = float(probability)
+    if not 0.0 < probability <= 1.0:
+        raise ValidationError(f"probability: expected a value in (0, 1], got {probability!r}")
     rng = np.random.default_rng(0) if rng is None else rng
     n = points.shape[0]
     if n < 3:
-        return np.full(4, np.nan), np.zeros(n, bool)
-    center = points.mean(axis=0)
-    local = points - center
-    score = local if n <= score_points else local[rng.choice(n, score_points, replace=False)]
+        return np.full(4, np.nan), np.zeros(n, bool), 0
+    (x, y, z), center = _kernels.centered_columns(points)
     min_nz = float(np.cos(np.deg2rad(max_tilt_deg)))
-    counts, planes = _kernels.ransac_plane_kernel(local, rng.integers(0, n, (iterations, 3)), score, distance_m, min_nz)
-    k = int(np.argmax(counts))
-    if counts[k] <= 0:
-        return np.full(4, np.nan), np.zeros(n, bool)
-    plane = planes[k]
-
-    def distance(pl: np.ndarray) -> np.ndarray:  # elementwise: a BLAS gemv here costs 0.1 s on a busy machine
-        return np.abs(local[:, 0] * pl[0] + local[:, 1] * pl[1] + local[:, 2] * pl[2] + pl[3])
-
-    for _ in range(2):  # least-squares refit on the inliers (the normal of their covariance)
-        inliers = distance(plane) <= distance_m
-        if inliers.sum() < 3:
+    plane, count, scored = _kernels.ransac_plane_kernel(x, y, z, rng.integers(0, n, (iterations, 3)), distance_m,
+                                                        min_nz, probability, numba.get_num_threads())
+    if count == 0:
+        return np.full(4, np.nan), np.zeros(n, bool), scored
+    for _ in range(2):  # least-squares refit on the inliers (the normal of their scatter matrix)
+        m, mu, cov = _kernels.inlier_moments(x, y, z, plane, distance_m)
+        if m < 3:
             break
-        q = local[inliers]
-        mu = q.mean(axis=0)
-        d = q - mu
-        normal = np.linalg.eigh(np.einsum("ij,ik->jk", d, d))[1][:, 0]
+        normal = np.linalg.eigh(cov)[1][:, 0]
         normal = normal if normal[2] >= 0 else -normal
         if normal[2] < min_nz:
             break
         plane = np.array([*normal, -normal @ mu])
-    inliers = distance(plane) <= distance_m
-    return np.array([*plane[:3], plane[3] - plane[:3] @ center]), inliers
+    inliers = _kernels.within_plane(x, y, z, plane, distance_m)
+    return np.array([*plane[:3], plane[3] - plane[:3] @ center]), inliers, scored
 
 
 def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000, max_tilt_deg: float = 15.0,

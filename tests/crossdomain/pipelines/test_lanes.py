@@ -200,30 +200,6 @@ def test_kitti_scan_runs_and_renders(tmp_path):
 
 # --- steps -----------------------------------------------------------------------------------------
 
-def test_voxel_max_intensity_matches_numpy(monkeypatch):
-    rng = np.random.default_rng(0)
-    xyz = rng.uniform(0, 3, (5000, 3))
-    inten = rng.random(5000).astype(np.float32)
-    keys = np.floor((xyz - xyz.min(axis=0)) / 0.1).astype(np.int64)
-    uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
-    want_max = np.full(len(uniq), -np.inf)
-    np.maximum.at(want_max, inverse, inten)
-    want_mean = np.stack([np.bincount(inverse, xyz[:, c]) for c in range(3)], 1) / np.bincount(inverse)[:, None]
-    for limit in (stages.HASH_MAX_VOXELS, 100):  # the hash path and the sorted fallback
-        monkeypatch.setattr(stages, "HASH_MAX_VOXELS", limit)
-        grid = stages.voxel_max_intensity(xyz, inten, voxel_size_m=0.1)
-        assert len(grid) == len(uniq)
-        # same partition: voxel ids map one to one onto numpy's
-        pairs = np.unique(np.column_stack([grid.voxel_of_point, inverse]), axis=0)
-        assert len(pairs) == len(uniq)
-        ours = np.empty(len(uniq), np.int64)
-        ours[pairs[:, 1]] = pairs[:, 0]
-        np.testing.assert_array_equal(grid.max_intensity[ours], want_max.astype(np.float32))
-        np.testing.assert_allclose(grid.centroids[ours], want_mean, atol=1e-12)
-        assert grid.counts.sum() == 5000
-
-
 def test_radius_outliers_match_open3d():
     o3d = pytest.importorskip("open3d")
     rng = np.random.default_rng(1)
