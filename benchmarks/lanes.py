@@ -1,37 +1,40 @@
-"""Benchmark: the lane pipeline on 430k and 10M road points, each step next to Open3D.
+"""Benchmark: the lane pipeline on 430k and 10M road points, each step next to its peers.
 
 Data: the synthetic road of :mod:`crossdomain.synthetic.road` (8 markings, clutter, density
 falling with range, points in random order) at the paper's 430,000 points and at 10M; plus, for
 the voxel grid's worst case, 10M points uniform in a 36.2 m cube (9.0M occupied 0.1 m voxels).
 
-Per size, in a fresh process (so the peak memory is that size's):
+Per data set, in a fresh process:
 
-- voxels: ours ``voxel_max_intensity`` (centroid + max intensity per voxel) against Open3D's
-  ``voxel_down_sample`` (centroid + mean colour), 0.1 m;
-- radius outlier removal on the voxels: ours (grid radius counts of ``crossdomain.refine``)
-  against ``remove_radius_outlier`` with the same radius and count; the kept sets must agree;
-- RANSAC plane, 1000 hypotheses, 0.1 m: ours ``ransac_plane`` (scored on 20,000 random points,
-  refit on all inliers) against ``segment_plane`` on the same 1M (or all) points; the normals must
-  agree within 0.5 degrees and ours keep at least 90 % of Open3D's inliers (fewer is expected
-  where a road and a sidewalk 15 cm up both fit one 0.1 m band: the most-inliers plane sits
-  between them, the least-squares refit on the road);
+- voxels 0.1 m: ours ``voxel_max_intensity`` (centroid + max intensity per voxel) against the
+  NumPy formulation (pack + ``np.unique`` + ``np.maximum.at`` + ``np.bincount``,
+  ``crossdomain.testing.voxels``), which it must equal bit for bit, and Open3D's
+  ``voxel_down_sample`` (centroid + mean colour: the issue's comparison);
+- radius outlier removal (0.3 m, 3 neighbours) on the voxels: ours (grid radius counts of
+  ``crossdomain.refine``) against ``remove_radius_outlier``; the kept sets must be equal;
+- RANSAC plane, 0.1 m band, at most 1000 hypotheses, probability 0.999 (the adaptive stop):
+  ours ``ransac_plane`` against ``segment_plane`` with the same settings on the same (first 1M
+  or all) points; the normals must agree within 0.5 degrees and the offsets within 5 cm;
 - DBSCAN of the candidates' lateral offsets: ours (exact 1-D, sorted) against scikit-learn's;
-- the whole ``detect_lanes``: wall time, stage times, lanes found, peak RSS of the process.
+- the whole ``detect_lanes`` (no peer does it): wall and CPU time, stage times, lanes found.
 
-Each timing is the best of ``--repeats`` after a warm-up (numba compiles on first call). The
-load of the 2 shared cores is printed, since other jobs slow every number down.
+Each timing is the best of ``--repeats`` after a warm-up (numba compiles on first call; the
+peers' slow runs once): wall time and, separately, the CPU time of the process (all threads;
+on a shared machine wall time includes waiting for a core, CPU time does not). Peak memory is
+the rise of the process's peak RSS during the step (``/proc/self/clear_refs`` resets it), so
+it counts the step's temporaries and outputs. The load of the machine is printed before and
+after, since other jobs slow every number down.
 
     python benchmarks/lanes.py [--repeats 3] [--sizes 430000 10000000]
 
-Targets (issue 14, 2 cores): voxel max-intensity <= 0.3 s on the clustered 10M and <= 1.5 s on
-the worst case; RANSAC <= 0.3 s per 1M points; the whole pipeline on 430k under 1 s.
+Targets (issue 14, 2 cores): voxel max-intensity <= 0.3 s on the 10M road and <= 1.5 s on the
+worst case; RANSAC <= 0.3 s per 1M points; the whole pipeline on 430k under 1 s.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import time
@@ -40,16 +43,35 @@ import numpy as np
 from _machine import load  # benchmarks/_machine.py (this folder is on sys.path when run as a script)
 
 
-def best_of(fn, repeats: int):
+def _rss_kb(field: str) -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    return 0
+
+
+def measure(fn, repeats: int):
+    """(best wall s, best CPU s, peak RSS rise MB of the first timed run, result)."""
     fn()
-    best, out = np.inf, None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+    best_wall, best_cpu, peak, out = np.inf, np.inf, 0.0, None
+    for k in range(repeats):
+        try:
+            with open("/proc/self/clear_refs", "w") as f:
+                f.write("5")  # reset the peak RSS to the current RSS
+        except OSError:
+            pass
+        before = _rss_kb("VmRSS")
+        t0, c0 = time.perf_counter(), time.process_time()
         r = fn()
-        dt = time.perf_counter() - t0
-        if dt < best:
-            best, out = dt, r
-    return best, out
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        if k == 0:
+            peak = (_rss_kb("VmHWM") - before) / 1024
+        if wall < best_wall:
+            best_wall, out = wall, r
+        best_cpu = min(best_cpu, cpu)
+        del r
+    return best_wall, best_cpu, peak, out
 
 
 def road(n: int):
@@ -65,7 +87,8 @@ def child(n: int, repeats: int, worst: bool) -> dict:
     import open3d as o3d
 
     from crossdomain.pipelines.lanes import LaneConfig, detect_lanes
-    from crossdomain.pipelines.lanes.stages import radius_outlier_inliers, ransac_plane, voxel_max_intensity
+    from crossdomain.pipelines.lanes.stages import _ransac_plane, radius_outlier_inliers, voxel_max_intensity
+    from crossdomain.testing.voxels import voxel_max_reference
 
     out: dict = {"n": n, "worst": worst}
     if worst:
@@ -76,44 +99,84 @@ def child(n: int, repeats: int, worst: bool) -> dict:
         cloud = road(n)
         xyz, inten = cloud.xyz, cloud.fields["intensity"]
         out["n"] = len(cloud)
+    steps: dict = {}
+    out["steps"] = steps
+
+    # --- voxels
+    wall, cpu, peak, grid = measure(lambda: voxel_max_intensity(xyz, inten, voxel_size_m=0.1), repeats)
+    ours = (wall, cpu, peak)
+    wall, cpu, peak, ref = measure(lambda: voxel_max_reference(xyz, inten, 0.1), 1)
+    same = all(np.array_equal(a, b) for a, b in
+               zip((grid.centroids, grid.max_intensity, grid.counts, grid.voxel_of_point), ref))
+    del ref
+    numpy_ = (wall, cpu, peak)
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
     pc.colors = o3d.utility.Vector3dVector(np.repeat(inten[:, None].astype(np.float64), 3, axis=1))
-    t, grid = best_of(lambda: voxel_max_intensity(xyz, inten, voxel_size_m=0.1), repeats)
-    t_o3d, down = best_of(lambda: pc.voxel_down_sample(0.1), 1 if worst else repeats)
-    out["voxels"] = {"ours_s": t, "open3d_s": t_o3d, "voxels": len(grid), "open3d_voxels": len(down.points)}
+    wall, cpu, peak, down = measure(lambda: pc.voxel_down_sample(0.1), 1 if worst else repeats)
+    steps["voxels 0.1 m"] = {
+        "ours": ours, "peers": {"NumPy": numpy_, "Open3D": (wall, cpu, peak)},
+        "note": f"{len(grid):,} voxels (Open3D {len(down.points):,})",
+        "checks": {"equals the NumPy reference bit for bit": same}}
+    del pc, down
     if worst:
         return out
+
+    # --- radius outlier removal on the voxels
     vox = grid.centroids
-    t, ours = best_of(lambda: radius_outlier_inliers(vox, radius_m=0.3, min_neighbors=3), repeats)
+    wall, cpu, peak, kept = measure(lambda: radius_outlier_inliers(vox, radius_m=0.3, min_neighbors=3), repeats)
+    ours = (wall, cpu, peak)
     vpc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(vox))
-    t_o3d, (_, kept) = best_of(lambda: vpc.remove_radius_outlier(nb_points=3, radius=0.3), 1)
+    wall, cpu, peak, (_, o3d_kept) = measure(lambda: vpc.remove_radius_outlier(nb_points=3, radius=0.3), 1)
     want = np.zeros(len(vox), bool)
-    want[np.asarray(kept)] = True
-    out["outliers"] = {"ours_s": t, "open3d_s": t_o3d, "points": len(vox), "same": bool((ours == want).all())}
+    want[np.asarray(o3d_kept)] = True
+    steps["radius outliers"] = {
+        "ours": ours, "peers": {"Open3D": (wall, cpu, peak)},
+        "note": f"{len(vox):,} voxels, {int(kept.sum()):,} kept",
+        "checks": {"same kept set as Open3D": bool((kept == want).all())}}
+    del vpc
+
+    # --- RANSAC plane
     m = min(len(xyz), 1_000_000)
     sub = xyz[:m] - xyz[:m].mean(axis=0)
-    t, (plane, inl) = best_of(lambda: ransac_plane(sub, distance_m=0.1, iterations=1000), repeats)
+    wall, cpu, peak, (plane, inl, taken) = measure(
+        lambda: _ransac_plane(sub, distance_m=0.1, iterations=1000, max_tilt_deg=15.0, probability=0.999,
+                              rng=np.random.default_rng(0)), repeats)
+    ours = (wall, cpu, peak)
     spc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sub))
-    t_o3d, (model, o3d_inl) = best_of(lambda: spc.segment_plane(distance_threshold=0.1, ransac_n=3,
-                                                                num_iterations=1000), 1)
-    n_o3d = np.asarray(model[:3]) / np.linalg.norm(model[:3])
-    angle = float(np.degrees(np.arccos(min(1.0, abs(float(n_o3d @ plane[:3]))))))
-    out["ransac"] = {"ours_s": t, "open3d_s": t_o3d, "points": m, "angle_deg": angle, "inliers": int(inl.sum()),
-                     "open3d_inliers": len(o3d_inl)}
-    t, result = best_of(lambda: detect_lanes(cloud, config=LaneConfig()), repeats)
-    out["pipeline"] = {"s": t, "lanes": len(result.lanes), "summary": result.summary(),
-                       "stages_s": {k: round(v, 4) for k, v in result.timings.items()}}
+    wall, cpu, peak, (model, o3d_inl) = measure(
+        lambda: spc.segment_plane(distance_threshold=0.1, ransac_n=3, num_iterations=1000, probability=0.999), 1)
+    model = np.asarray(model) / np.linalg.norm(model[:3])
+    model = model if model[2] >= 0 else -model
+    angle = float(np.degrees(np.arccos(min(1.0, float(model[:3] @ plane[:3])))))
+    steps["RANSAC plane"] = {
+        "ours": ours, "peers": {"Open3D": (wall, cpu, peak)}, "points": m,
+        "note": f"{m:,} points, ours {taken} hypotheses, {int(inl.sum()):,} inliers (Open3D {len(o3d_inl):,}); "
+                f"normals {angle:.3f} deg apart, offsets {plane[3]:.4f} / {model[3]:.4f} m",
+        "checks": {"normal within 0.5 deg of Open3D's": angle <= 0.5,
+                   "offset within 5 cm of Open3D's": abs(float(plane[3] - model[3])) <= 0.05}}
+    del spc
+
+    # --- whole pipeline
+    wall, cpu, peak, result = measure(lambda: detect_lanes(cloud, config=LaneConfig()), repeats)
+    steps["detect_lanes"] = {
+        "ours": (wall, cpu, peak), "peers": {},
+        "note": f"{result.summary()}; stages (s) " + ", ".join(f"{k} {v:.3f}" for k, v in result.timings.items()),
+        "checks": {"8 lanes": len(result.lanes) == 8}}
+
+    # --- 1-D DBSCAN of the lateral offsets
     from sklearn.cluster import DBSCAN
 
     from crossdomain.pipelines.lanes.fit import cluster_offsets, road_coordinates
     cand = result.road & (result.voxel_intensity > result.threshold)
     _, offsets = road_coordinates(result.voxels[cand, :2], result.heading_rad, result.center_local)
-    t, ours = best_of(lambda: cluster_offsets(offsets, eps_m=0.2, min_points=10), repeats)
-    t_sk, ref = best_of(lambda: DBSCAN(eps=0.2, min_samples=10).fit_predict(offsets.reshape(-1, 1)), repeats)
-    out["dbscan"] = {"ours_s": t, "sklearn_s": t_sk, "points": int(cand.sum()),
-                     "same_noise": bool(((ours == -1) == (ref == -1)).all()),
-                     "clusters": int(ours.max() + 1), "sklearn_clusters": int(ref.max() + 1)}
-    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    wall, cpu, peak, labels = measure(lambda: cluster_offsets(offsets, eps_m=0.2, min_points=10), repeats)
+    ours = (wall, cpu, peak)
+    wall, cpu, peak, ref = measure(lambda: DBSCAN(eps=0.2, min_samples=10).fit_predict(offsets.reshape(-1, 1)),
+                                   repeats)
+    steps["1-D DBSCAN"] = {
+        "ours": ours, "peers": {"scikit-learn": (wall, cpu, peak)}, "note": f"{int(cand.sum()):,} offsets",
+        "checks": {"same noise and cluster count as scikit-learn":
+                   bool(((labels == -1) == (ref == -1)).all() and labels.max() == ref.max())}}
     return out
 
 
@@ -128,47 +191,45 @@ def main() -> None:
         print(json.dumps(child(args.child, args.repeats, args.worst)))
         return
     print(load())
-    runs = [(n, False) for n in args.sizes] + ([(10_000_000, True)] if 10_000_000 in args.sizes else [])
+    print("times: best wall s / best CPU s (all threads); peak: rise of peak RSS, MB; ratio: peer wall / ours wall")
+    runs = [(n, False) for n in args.sizes] + [(n, True) for n in args.sizes if n >= 5_000_000]
     results = []
+    checks_ok = True
     for n, worst in runs:
         cmd = [sys.executable, __file__, "--child", str(n), "--repeats", str(args.repeats)] + (["--worst"] if worst else [])
-        r = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1])
+        proc = subprocess.run(cmd, check=True, capture_output=True, text=True)
+        r = json.loads(proc.stdout.strip().splitlines()[-1])
         results.append(r)
-        v = r["voxels"]
-        name = "worst case (uniform cube)" if worst else "road"
-        print(f"\n{r['n']:,} points, {name}")
-        print(f"  voxels 0.1 m      ours {v['ours_s']:.3f} s   Open3D {v['open3d_s']:.3f} s   "
-              f"ratio {v['open3d_s'] / v['ours_s']:.1f}x   ({v['voxels']:,} voxels, Open3D {v['open3d_voxels']:,})")
-        if worst:
-            continue
-        o, s, p = r["outliers"], r["ransac"], r["pipeline"]
-        print(f"  radius outliers   ours {o['ours_s']:.3f} s   Open3D {o['open3d_s']:.3f} s   "
-              f"ratio {o['open3d_s'] / o['ours_s']:.1f}x   ({o['points']:,} voxels, same kept set: {o['same']})")
-        print(f"  RANSAC 1000 it.   ours {s['ours_s']:.3f} s   Open3D {s['open3d_s']:.3f} s   "
-              f"ratio {s['open3d_s'] / s['ours_s']:.1f}x   ({s['points']:,} points; normals {s['angle_deg']:.3f} deg apart, "
-              f"inliers {s['inliers']:,} / {s['open3d_inliers']:,})")
-        d = r["dbscan"]
-        print(f"  1-D DBSCAN        ours {d['ours_s']:.4f} s   scikit-learn {d['sklearn_s']:.4f} s   "
-              f"ratio {d['sklearn_s'] / d['ours_s']:.0f}x   ({d['points']:,} offsets; {d['clusters']} / "
-              f"{d['sklearn_clusters']} clusters, same noise: {d['same_noise']})")
-        assert d["same_noise"] and d["clusters"] == d["sklearn_clusters"]
-        print(f"  detect_lanes      {p['s']:.3f} s   {p['summary']}   stages {p['stages_s']}")
-        print(f"  peak RSS          {r['peak_rss_mb']:.0f} MB")
-        assert o["same"], "radius outlier removal disagrees with Open3D"
-        assert s["angle_deg"] < 0.5 and s["inliers"] >= 0.9 * s["open3d_inliers"]
+        print(f"\n{r['n']:,} points, {'worst case (uniform cube)' if worst else 'road'}")
+        for name, s in r["steps"].items():
+            w, c, p = s["ours"]
+            line = f"  {name:16s} ours {w:7.3f} / {c:7.3f} s {p:6.0f} MB"
+            for peer, (pw, pc, pp) in s["peers"].items():
+                line += f" | {peer} {pw:7.3f} / {pc:7.3f} s {pp:6.0f} MB, ratio {pw / w:5.1f}x"
+            print(line)
+            print(f"  {'':16s} {s['note']}")
+            for label, ok in s["checks"].items():
+                print(f"  {'':16s} check: {label}: {ok}")
+                checks_ok &= bool(ok)
     print("\n" + load())
-    print("\ntargets (issue 14; met or not on this run):")
-    by = {(r["n"] >= 5_000_000, r["worst"]): r for r in results}
-    if (True, False) in by:
-        print(f"  voxels, 10M road        <= 0.3 s : {by[(True, False)]['voxels']['ours_s']:.3f} s")
-    if (True, True) in by:
-        print(f"  voxels, 10M worst case  <= 1.5 s : {by[(True, True)]['voxels']['ours_s']:.3f} s")
+    print("\ntargets (issue 14; wall time of this run, CPU time in brackets):")
     for r in results:
-        if not r["worst"]:
-            s = r["ransac"]
-            print(f"  RANSAC per 1M points    <= 0.3 s : {s['ours_s'] * 1e6 / s['points']:.3f} s ({r['n']:,}-point run)")
-    if (False, False) in by:
-        print(f"  detect_lanes, 430k      <  1 s   : {by[(False, False)]['pipeline']['s']:.3f} s")
+        big = r["n"] >= 5_000_000
+        s = r["steps"]
+        w, c, _ = s["voxels 0.1 m"]["ours"]
+        if big and r["worst"]:
+            print(f"  voxels, 10M worst case   <= 1.5 s: {w:.3f} s ({c:.3f}) met: {w <= 1.5}")
+        elif big:
+            print(f"  voxels, 10M road         <= 0.3 s: {w:.3f} s ({c:.3f}) met: {w <= 0.3}")
+        if "RANSAC plane" in s:
+            rw, rc, _ = s["RANSAC plane"]["ours"]
+            k = 1e6 / s["RANSAC plane"]["points"]
+            print(f"  RANSAC per 1M points     <= 0.3 s: {rw * k:.3f} s ({rc * k:.3f}) met: {rw * k <= 0.3} "
+                  f"({r['n']:,}-point run)")
+        if not big and "detect_lanes" in s:
+            pw, pc, _ = s["detect_lanes"]["ours"]
+            print(f"  detect_lanes, 430k       <  1 s  : {pw:.3f} s ({pc:.3f}) met: {pw < 1.0}")
+    print(f"\nall checks hold: {checks_ok}")
 
 
 if __name__ == "__main__":

@@ -1,22 +1,16 @@
-"""Compiled kernels of the lane pipeline: voxel max-intensity hashing and RANSAC plane scoring.
+"""Compiled kernels of the lane pipeline: RANSAC road planes.
 
-Voxel grid (:func:`voxel_max_kernel`): one pass over the points with an open-addressing hash
-table of voxel keys (21 bits per axis) that doubles when half full. The table starts small, so a
-clustered cloud (few voxels) stays in cache; a slot holds the key and the voxel's id, and the
-per-voxel sums (x, y, z, count, max intensity) sit in one row, so a point costs two cache lines.
-Past ``max_voxels`` the table no longer fits the caches and the kernel gives up: the caller
-then radix-sorts the voxel keys (``crossdomain.refine._grid.radix_argsort``, parallel) and
-reduces each run of equal keys (:func:`sorted_voxel_reduce`). The issue's measurements on these
-2 cores: Open3D's ``voxel_down_sample`` 0.33 s on 10M clustered points but 27 s when 9M voxels
-are occupied; NumPy pack + unique + bincount 1.8-2.2 s on both (``benchmarks/lanes.py``).
-
-RANSAC (:func:`ransac_plane_kernel`): the hypotheses (planes through three random points) are
-scored in parallel on a fixed random subset of the points (``score_points``), not on all of
-them: with 20,000 points the inlier fraction of a hypothesis is known to +-0.4 %, which is all
-the choice of the best one needs; the winner is then refit on all its inliers by least squares
-(the caller). Open3D's ``segment_plane`` scores each hypothesis on every point (2.4 s per 1M
-points for 1000 iterations, as the issue measured). :func:`tile_ransac_kernel` runs one RANSAC
-per road tile, tiles in parallel, each stopping at its confidence.
+:func:`ransac_plane_kernel` (one plane for a whole cloud) scores each hypothesis (the plane
+through three random points) on every point, a batch of hypotheses (one per thread) at a
+time, and stops with the standard adaptive rule: once the hypotheses drawn give the wanted
+probability of one all-inlier triple at the best inlier fraction found so far (as Open3D's
+``segment_plane`` does); hypotheses past the stop in the last batch are dropped, so the plane
+is the one a sequential run finds, on any number of threads. The winner is refit on all its
+inliers by least squares (:func:`inlier_moments`, sums over fixed chunks so that they too do not
+depend on the thread count). The road of ``benchmarks/lanes.py`` (82 % inliers in a 0.1 m band)
+stops after 8 hypotheses at probability 0.999. :func:`tile_ransac_kernel` runs one RANSAC per
+road tile, tiles in parallel, each stopping at its confidence and scoring on a random subset of
+``score_points`` of its points. The voxel grid's kernels are in ``_voxel.py``.
 """
 
 from __future__ import annotations
@@ -207,3 +201,108 @@ def centered_columns(points):
         for c in range(3):
             out[c, i] = points[i, c] - center[c]
     return out, center
+
+
+@njit(cache=True, parallel=True)
+def tile_ransac_kernel(points, starts, uniforms, threshold, min_nz, confidence, score_points, inliers_out):
+    """One RANSAC plane per tile of tile-sorted (N, 3) points, tiles in parallel.
+
+    Tile k holds ``points[starts[k]:starts[k + 1]]``, shuffled, so its first ``score_points``
+    are a random subset that scores the hypotheses. Hypothesis h of every tile takes the
+    points at ``uniforms[h] * n`` (H, 3) of it; a tile stops once ``confidence`` is reached.
+    The best plane is refit twice on its inliers (smallest eigenvector of their covariance).
+    Returns (T, 4) planes (NaN where none), (T,) RMS inlier distance, (T,) inlier counts;
+    ``inliers_out`` gets the final inliers.
+    """
+    nt = starts.shape[0] - 1
+    planes = np.full((nt, 4), np.nan)
+    rms = np.full(nt, np.inf)
+    counts = np.zeros(nt, np.int64)
+    for k in prange(nt):
+        s = starts[k]
+        e = starts[k + 1]
+        n = e - s
+        for i in range(s, e):
+            inliers_out[i] = False
+        if n < 3:
+            continue
+        m = min(n, score_points)
+        best = 0
+        needed = uniforms.shape[0]
+        bx = 0.0
+        by = 0.0
+        bz = 0.0
+        bd = 0.0
+        h = 0
+        while h < needed and h < uniforms.shape[0]:
+            a = s + min(np.int64(uniforms[h, 0] * n), n - 1)
+            b = s + min(np.int64(uniforms[h, 1] * n), n - 1)
+            c = s + min(np.int64(uniforms[h, 2] * n), n - 1)
+            h += 1
+            ok, nx, ny, nz, d = _plane_through(points, a, b, c, min_nz)
+            if not ok:
+                continue
+            cnt = 0
+            for i in range(s, s + m):
+                r = nx * points[i, 0] + ny * points[i, 1] + nz * points[i, 2] + d
+                if abs(r) <= threshold:
+                    cnt += 1
+            if cnt > best:
+                best = cnt
+                bx = nx
+                by = ny
+                bz = nz
+                bd = d
+                w = best / m
+                q = 1.0 - w * w * w
+                if q < 1e-12:
+                    q = 1e-12
+                needed = np.int64(np.ceil(np.log(1.0 - confidence) / np.log(q)))
+        if best == 0:
+            continue
+        for it in range(2):
+            mu = np.zeros(3)
+            cnt = 0
+            for i in range(s, e):
+                if abs(bx * points[i, 0] + by * points[i, 1] + bz * points[i, 2] + bd) <= threshold:
+                    for j in range(3):
+                        mu[j] += points[i, j]
+                    cnt += 1
+            if cnt < 3:
+                break
+            mu /= cnt
+            cov = np.zeros((3, 3))
+            for i in range(s, e):
+                if abs(bx * points[i, 0] + by * points[i, 1] + bz * points[i, 2] + bd) <= threshold:
+                    for j in range(3):
+                        for l in range(3):
+                            cov[j, l] += (points[i, j] - mu[j]) * (points[i, l] - mu[l])
+            vec = np.linalg.eigh(cov)[1]
+            nx = vec[0, 0]
+            ny = vec[1, 0]
+            nz = vec[2, 0]
+            if nz < 0:
+                nx = -nx
+                ny = -ny
+                nz = -nz
+            if nz < min_nz:
+                break
+            bx = nx
+            by = ny
+            bz = nz
+            bd = -(nx * mu[0] + ny * mu[1] + nz * mu[2])
+        ss = 0.0
+        cnt = 0
+        for i in range(s, e):
+            r = bx * points[i, 0] + by * points[i, 1] + bz * points[i, 2] + bd
+            if abs(r) <= threshold:
+                inliers_out[i] = True
+                ss += r * r
+                cnt += 1
+        planes[k, 0] = bx
+        planes[k, 1] = by
+        planes[k, 2] = bz
+        planes[k, 3] = bd
+        counts[k] = cnt
+        rms[k] = np.sqrt(ss / cnt) if cnt > 0 else np.inf
+    return planes, rms, counts

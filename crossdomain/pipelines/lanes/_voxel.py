@@ -8,7 +8,7 @@ parallel over chunks or buckets:
 1. :func:`key_histogram`: the key of every point and a histogram of its top ``hist_bits`` bits
    per chunk of points; consecutive histogram bins are grouped into buckets of about
    ``bucket_points`` points (:func:`bucket_table`), so a bucket holds one range of keys.
-2. :func:`scatter_rows`: each point's row (key, index, x, y, z, intensity) goes to its bucket,
+2. :func:`scatter_rows`: each point's row (x, y, z relative to the origin, intensity) goes to its bucket,
    chunks in order, so a bucket's points keep the input order (a stable partition).
 3. :func:`bucket_voxels`: per bucket, an open-addressing hash table of the keys (sized to the
    bucket, so it stays in the core's cache) sums each voxel's coordinates and keeps its max
@@ -30,8 +30,9 @@ import numpy as np
 from numba import njit, prange
 
 _EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
-#: Columns of a bucket row (uint64 and float64 views of one buffer).
-_KEY, _X, _Y, _Z, _V = range(5)
+#: Columns of a bucket row: coordinates relative to the origin and intensity (the key is
+#: recomputed from them: cheaper than moving it through memory).
+_X, _Y, _Z, _V = range(4)
 
 
 @njit(cache=True, inline="always")
@@ -96,7 +97,7 @@ def bucket_table(counts, bucket_points):
 
 
 @njit(cache=True)
-def _scatter_chunk(xyz, intensity, i0, i1, ox, oy, oz, size, sy, sz, sh, bucket_of_bin, pos, rows_u, rows_f,
+def _scatter_chunk(xyz, intensity, i0, i1, ox, oy, oz, size, sy, sz, sh, bucket_of_bin, pos, rows,
                    bucket_of_point):
     for i in range(i0, i1):
         x = xyz[i, 0] - ox
@@ -108,16 +109,14 @@ def _scatter_chunk(xyz, intensity, i0, i1, ox, oy, oz, size, sy, sz, sh, bucket_
         bucket_of_point[i] = b
         t = pos[b]
         pos[b] = t + 1
-        rows_u[t, _KEY] = key
-        rows_f[t, _X] = x
-        rows_f[t, _Y] = y
-        rows_f[t, _Z] = z
-        rows_f[t, _V] = intensity[i]
+        rows[t, _X] = x
+        rows[t, _Y] = y
+        rows[t, _Z] = z
+        rows[t, _V] = intensity[i]
 
 
 @njit(cache=True, parallel=True)
-def scatter_rows(xyz, intensity, origin, size, by, bz, hist_shift, bucket_of_bin, offsets, rows_u, rows_f,
-                 bucket_of_point):
+def scatter_rows(xyz, intensity, origin, size, by, bz, hist_shift, bucket_of_bin, offsets, rows, bucket_of_point):
     """Each point's row to its bucket, chunks in order; ``bucket_of_point`` gets its bucket."""
     n = xyz.shape[0]
     nchunk = offsets.shape[0]
@@ -125,7 +124,7 @@ def scatter_rows(xyz, intensity, origin, size, by, bz, hist_shift, bucket_of_bin
     for p in prange(nchunk):
         _scatter_chunk(xyz, intensity, p * chunk, min(n, (p + 1) * chunk), origin[0], origin[1], origin[2], size,
                        np.uint64(by + bz), np.uint64(bz), np.uint64(hist_shift), bucket_of_bin, offsets[p].copy(),
-                       rows_u, rows_f, bucket_of_point)
+                       rows, bucket_of_point)
 
 
 @njit(cache=True, inline="always")
@@ -142,18 +141,19 @@ def _slot(table, key, bits):
 
 
 @njit(cache=True)
-def _hash_run(rows_u, rows_f, t, end, table, bits, ukey, acc, cnt, u, rank):
+def _hash_run(rows, size, sy, sz, t, end, table, bits, ukey, acc, cnt, u, rank):
     """Rows ``t:end`` into the table until it is half full; returns (next row, voxels)."""
     ucap = ukey.shape[0]
     while t < end:
-        key = rows_u[t, _KEY]
+        key = (np.uint64(np.floor(rows[t, _X] / size)) << sy) | (np.uint64(np.floor(rows[t, _Y] / size)) << sz) | \
+            np.uint64(np.floor(rows[t, _Z] / size))
         h = _slot(table, key, bits)
         if table[h, 0] == key:
             v = np.int64(table[h, 1])
-            acc[v, 0] += rows_f[t, _X]
-            acc[v, 1] += rows_f[t, _Y]
-            acc[v, 2] += rows_f[t, _Z]
-            acc[v, 3] = max(acc[v, 3], rows_f[t, _V])
+            acc[v, 0] += rows[t, _X]
+            acc[v, 1] += rows[t, _Y]
+            acc[v, 2] += rows[t, _Z]
+            acc[v, 3] = max(acc[v, 3], rows[t, _V])
             cnt[v] += 1
         else:
             if u == ucap:
@@ -163,10 +163,10 @@ def _hash_run(rows_u, rows_f, t, end, table, bits, ukey, acc, cnt, u, rank):
             table[h, 0] = key
             table[h, 1] = v
             ukey[v] = key
-            acc[v, 0] = rows_f[t, _X]
-            acc[v, 1] = rows_f[t, _Y]
-            acc[v, 2] = rows_f[t, _Z]
-            acc[v, 3] = rows_f[t, _V]
+            acc[v, 0] = rows[t, _X]
+            acc[v, 1] = rows[t, _Y]
+            acc[v, 2] = rows[t, _Z]
+            acc[v, 3] = rows[t, _V]
             cnt[v] = 1
         rank[t] = v
         t += 1
@@ -192,7 +192,7 @@ def _grown(ukey, acc, cnt, u, bits):
 
 
 @njit(cache=True)
-def _bucket(rows_u, rows_f, s, m, expect, rank, sums, max_intensity, counts):
+def _bucket(rows, size, sy, sz, s, m, expect, rank, sums, max_intensity, counts):
     """The voxels of rows ``s:s + m`` (see :func:`bucket_voxels`); returns their number."""
     bits = 4  # the table starts at twice the voxels expected (or the bucket's points) and doubles when half full
     while (1 << bits) < 2 * min(m, expect):
@@ -202,11 +202,11 @@ def _bucket(rows_u, rows_f, s, m, expect, rank, sums, max_intensity, counts):
     ukey = np.empty(ucap, np.uint64)
     acc = np.empty((ucap, 4), np.float64)
     cnt = np.empty(ucap, np.int64)
-    t, u = _hash_run(rows_u, rows_f, s, s + m, table, bits, ukey, acc, cnt, 0, rank)
+    t, u = _hash_run(rows, size, sy, sz, s, s + m, table, bits, ukey, acc, cnt, 0, rank)
     while t < s + m:
         bits += 1
         ukey, acc, cnt, table = _grown(ukey, acc, cnt, u, bits)
-        t, u = _hash_run(rows_u, rows_f, t, s + m, table, bits, ukey, acc, cnt, u, rank)
+        t, u = _hash_run(rows, size, sy, sz, t, s + m, table, bits, ukey, acc, cnt, u, rank)
     order = _key_order(ukey, u)
     rank_of = np.empty(u, np.int32)
     for r in range(u):
@@ -264,7 +264,7 @@ def _key_order(ukey, u):
 
 
 @njit(cache=True, parallel=True)
-def bucket_voxels(starts, rows_u, rows_f, rank, sums, max_intensity, counts, expect):
+def bucket_voxels(starts, rows, size, by, bz, rank, sums, max_intensity, counts, expect):
     """Per bucket: its voxels, ranked by key; returns (B,) int64 voxel counts.
 
     The voxels of the bucket starting at row ``s`` go to ``sums[s + r]`` (sums of the
@@ -277,7 +277,8 @@ def bucket_voxels(starts, rows_u, rows_f, rank, sums, max_intensity, counts, exp
     for b in prange(nb):
         m = starts[b + 1] - starts[b]
         if m > 0:
-            nvox[b] = _bucket(rows_u, rows_f, starts[b], m, expect, rank, sums, max_intensity, counts)
+            nvox[b] = _bucket(rows, size, np.uint64(by + bz), np.uint64(bz), starts[b], m, expect, rank, sums,
+                              max_intensity, counts)
     return nvox
 
 

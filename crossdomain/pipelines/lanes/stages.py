@@ -19,6 +19,8 @@ from crossdomain.core.validation import as_points, positive, positive_int
 BUCKET_POINTS = 4096
 BUCKET_VOXELS = 2048
 HIST_BITS = 16
+#: Hypotheses :func:`ransac_plane` scores at once (in parallel); the result does not depend on it.
+RANSAC_BATCH = 8
 
 
 @dataclass(eq=False)
@@ -97,17 +99,15 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
     nchunk = 4 * numba.get_num_threads()
     counts = _voxel.key_histogram(xyz, origin, size, by, bz, hist_shift, 1 << hist_bits, nchunk)
     bucket_of_bin, starts, offsets = _voxel.bucket_table(counts, BUCKET_POINTS)
-    rows_u = np.empty((n, 5), np.uint64)
-    rows_f = rows_u.view(np.float64)
+    rows = np.empty((n, 4))
     bucket_of_point = np.empty(n, np.int32)
-    _voxel.scatter_rows(xyz, values, origin, size, by, bz, hist_shift, bucket_of_bin, offsets, rows_u, rows_f,
-                        bucket_of_point)
+    _voxel.scatter_rows(xyz, values, origin, size, by, bz, hist_shift, bucket_of_bin, offsets, rows, bucket_of_point)
     rank = np.empty(n, np.int32)
     sums = np.empty((n, 3))  # voxel rows at their bucket's start: pages past a bucket's voxels stay untouched
     bucket_max = np.empty(n, np.float32)
     bucket_counts = np.empty(n, np.int64)
-    nvox = _voxel.bucket_voxels(starts, rows_u, rows_f, rank, sums, bucket_max, bucket_counts, BUCKET_VOXELS)
-    del rows_u, rows_f
+    nvox = _voxel.bucket_voxels(starts, rows, size, by, bz, rank, sums, bucket_max, bucket_counts, BUCKET_VOXELS)
+    del rows
     nv = int(nvox.sum())
     centroids = np.empty((nv, 3))
     max_intensity = np.empty(nv, np.float32)
@@ -210,8 +210,6 @@ def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
 def _ransac_plane(points: Any, *, distance_m: float, iterations: int, max_tilt_deg: float, probability: float,
                   rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray, int]:
     """:func:`ransac_plane` and the number of hypotheses it took."""
-    import numba
-
     from crossdomain.pipelines.lanes import _kernels
 
     points = as_points(points, name="points")
@@ -227,7 +225,7 @@ def _ransac_plane(points: Any, *, distance_m: float, iterations: int, max_tilt_d
     (x, y, z), center = _kernels.centered_columns(points)
     min_nz = float(np.cos(np.deg2rad(max_tilt_deg)))
     plane, count, scored = _kernels.ransac_plane_kernel(x, y, z, rng.integers(0, n, (iterations, 3)), distance_m,
-                                                        min_nz, probability, numba.get_num_threads())
+                                                        min_nz, probability, RANSAC_BATCH)
     if count == 0:
         return np.full(4, np.nan), np.zeros(n, bool), scored
     for _ in range(2):  # least-squares refit on the inliers (the normal of their scatter matrix)

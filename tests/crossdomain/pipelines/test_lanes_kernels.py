@@ -124,13 +124,14 @@ def test_adaptive_ransac_finds_the_plane_of_the_full_run():
     assert inliers[:6000].mean() > 0.99 and inliers[6000:].mean() < 0.01
 
 
-def test_ransac_is_deterministic_with_a_seed_and_any_thread_count():
+def test_ransac_is_deterministic_with_a_seed_any_thread_count_and_batch(monkeypatch):
     pts = _plane_with_outliers(5)
     runs = []
     threads = numba.get_num_threads()
     try:
-        for t in (threads, 1, threads):  # batches of one hypothesis per thread: the same sequence
+        for t, batch in ((threads, 8), (1, 8), (threads, 1), (threads, 5)):  # a batch past the stop is dropped
             numba.set_num_threads(t)
+            monkeypatch.setattr(stages, "RANSAC_BATCH", batch)
             runs.append(stages._ransac_plane(pts, distance_m=0.05, iterations=1000, max_tilt_deg=15.0,
                                              probability=0.999, rng=np.random.default_rng(7)))
     finally:
