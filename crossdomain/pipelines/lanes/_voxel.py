@@ -192,7 +192,7 @@ def _grown(ukey, acc, cnt, u, bits):
 
 
 @njit(cache=True)
-def _bucket(rows, size, sy, sz, s, m, expect, rank, sums, max_intensity, counts):
+def _bucket(rows, size, sy, sz, s, m, expect, rank, counts):
     """The voxels of rows ``s:s + m`` (see :func:`bucket_voxels`); returns their number."""
     bits = 4  # the table starts at twice the voxels expected (or the bucket's points) and doubles when half full
     while (1 << bits) < 2 * min(m, expect):
@@ -212,10 +212,10 @@ def _bucket(rows, size, sy, sz, s, m, expect, rank, sums, max_intensity, counts)
     for r in range(u):
         v = order[r]
         rank_of[v] = r
-        sums[s + r, 0] = acc[v, 0]
-        sums[s + r, 1] = acc[v, 1]
-        sums[s + r, 2] = acc[v, 2]
-        max_intensity[s + r] = acc[v, 3]
+        rows[s + r, _X] = acc[v, 0]  # the bucket's rows are read: they take its voxels
+        rows[s + r, _Y] = acc[v, 1]
+        rows[s + r, _Z] = acc[v, 2]
+        rows[s + r, _V] = acc[v, 3]
         counts[s + r] = cnt[v]
     for t in range(s, s + m):
         rank[t] = rank_of[rank[t]]
@@ -264,11 +264,12 @@ def _key_order(ukey, u):
 
 
 @njit(cache=True, parallel=True)
-def bucket_voxels(starts, rows, size, by, bz, rank, sums, max_intensity, counts, expect):
+def bucket_voxels(starts, rows, size, by, bz, rank, counts, expect):
     """Per bucket: its voxels, ranked by key; returns (B,) int64 voxel counts.
 
-    The voxels of the bucket starting at row ``s`` go to ``sums[s + r]`` (sums of the
-    coordinates relative to the origin), ``max_intensity[s + r]``, ``counts[s + r]`` for rank
+    The voxels of the bucket starting at row ``s`` replace its rows: ``rows[s + r]`` gets the
+    sums of voxel r's coordinates (relative to the origin) and its max intensity, ``counts[s +
+    r]`` its points, for rank
     ``r``; ``rank[t]`` gets the rank of row t's voxel. ``expect`` voxels per bucket size the
     first hash table (it doubles as needed).
     """
@@ -277,8 +278,7 @@ def bucket_voxels(starts, rows, size, by, bz, rank, sums, max_intensity, counts,
     for b in prange(nb):
         m = starts[b + 1] - starts[b]
         if m > 0:
-            nvox[b] = _bucket(rows, size, np.uint64(by + bz), np.uint64(bz), starts[b], m, expect, rank, sums,
-                              max_intensity, counts)
+            nvox[b] = _bucket(rows, size, np.uint64(by + bz), np.uint64(bz), starts[b], m, expect, rank, counts)
     return nvox
 
 
@@ -292,7 +292,7 @@ def _points_voxels(bucket_of_point, i0, i1, pos, first, rank, voxel_of_point):
 
 
 @njit(cache=True, parallel=True)
-def gather_voxels(starts, nvox, sums, max_intensity, counts, origin, bucket_of_point, offsets, rank,
+def gather_voxels(starts, nvox, rows, counts, origin, bucket_of_point, offsets, rank,
                   out_centroids, out_max, out_counts, voxel_of_point):
     """The voxels of every bucket to their global rows (buckets in key order), and each point's voxel.
 
@@ -309,10 +309,10 @@ def gather_voxels(starts, nvox, sums, max_intensity, counts, origin, bucket_of_p
         f = first[b]
         for r in range(nvox[b]):
             c = counts[s + r]
-            out_centroids[f + r, 0] = sums[s + r, 0] / c + origin[0]
-            out_centroids[f + r, 1] = sums[s + r, 1] / c + origin[1]
-            out_centroids[f + r, 2] = sums[s + r, 2] / c + origin[2]
-            out_max[f + r] = max_intensity[s + r]
+            out_centroids[f + r, 0] = rows[s + r, _X] / c + origin[0]
+            out_centroids[f + r, 1] = rows[s + r, _Y] / c + origin[1]
+            out_centroids[f + r, 2] = rows[s + r, _Z] / c + origin[2]
+            out_max[f + r] = rows[s + r, _V]
             out_counts[f + r] = c
     n = bucket_of_point.shape[0]
     nchunk = offsets.shape[0]

@@ -16,7 +16,7 @@ from crossdomain.core.validation import as_points, positive, positive_int
 #: Points per bucket of :func:`voxel_max_intensity` (its hash table stays in a core's cache), the
 #: voxels its first table is sized for (it doubles as needed), and bits of the key histogram the
 #: buckets are cut from (``crossdomain.pipelines.lanes._voxel``).
-BUCKET_POINTS = 4096
+BUCKET_POINTS = 2048
 BUCKET_VOXELS = 2048
 HIST_BITS = 16
 #: Hypotheses :func:`ransac_plane` scores at once (in parallel); the result does not depend on it.
@@ -103,17 +103,14 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
     bucket_of_point = np.empty(n, np.int32)
     _voxel.scatter_rows(xyz, values, origin, size, by, bz, hist_shift, bucket_of_bin, offsets, rows, bucket_of_point)
     rank = np.empty(n, np.int32)
-    sums = np.empty((n, 3))  # voxel rows at their bucket's start: pages past a bucket's voxels stay untouched
-    bucket_max = np.empty(n, np.float32)
-    bucket_counts = np.empty(n, np.int64)
-    nvox = _voxel.bucket_voxels(starts, rows, size, by, bz, rank, sums, bucket_max, bucket_counts, BUCKET_VOXELS)
-    del rows
+    bucket_counts = np.empty(n, np.int32 if n < 2 ** 31 else np.int64)
+    nvox = _voxel.bucket_voxels(starts, rows, size, by, bz, rank, bucket_counts, BUCKET_VOXELS)
     nv = int(nvox.sum())
     centroids = np.empty((nv, 3))
     max_intensity = np.empty(nv, np.float32)
     voxel_counts = np.empty(nv, np.int64)
-    _voxel.gather_voxels(starts, nvox, sums, bucket_max, bucket_counts, origin, bucket_of_point, offsets, rank,
-                         centroids, max_intensity, voxel_counts, voxel_of_point)
+    _voxel.gather_voxels(starts, nvox, rows, bucket_counts, origin, bucket_of_point, offsets, rank, centroids,
+                         max_intensity, voxel_counts, voxel_of_point)
     return VoxelGrid(centroids, max_intensity, voxel_counts, voxel_of_point)
 
 
