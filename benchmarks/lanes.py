@@ -196,7 +196,8 @@ def main() -> None:
     results = []
     checks_ok = True
     for n, worst in runs:
-        cmd = [sys.executable, __file__, "--child", str(n), "--repeats", str(args.repeats)] + (["--worst"] if worst else [])
+        cmd = [sys.executable, __file__, "--child", str(n), "--repeats", str(args.repeats)]
+        cmd += ["--worst"] if worst else []
         proc = subprocess.run(cmd, check=True, capture_output=True, text=True)
         r = json.loads(proc.stdout.strip().splitlines()[-1])
         results.append(r)

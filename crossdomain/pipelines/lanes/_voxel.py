@@ -12,16 +12,20 @@ parallel over chunks or buckets:
    chunks in order, so a bucket's points keep the input order (a stable partition).
 3. :func:`bucket_voxels`: per bucket, an open-addressing hash table of the keys (sized to the
    bucket, so it stays in the core's cache) sums each voxel's coordinates and keeps its max
-   intensity; the voxels are ranked by key within the bucket (the buckets are key ranges, so
-   the ranks with each bucket's offset are the global sorted order).
-4. :func:`gather_voxels`: the voxels to their global rows, and each point's voxel.
+   intensity; the voxels are ranked by key within the bucket (LSD radix; the buckets are key
+   ranges, so the ranks with each bucket's offset are the global sorted order) and replace the
+   bucket's rows.
+4. :func:`gather_voxels`: the voxels to their global rows, and each point's voxel (the ranks
+   read back chunk by chunk in scatter order, so no random writes).
 
 Every sum runs over a voxel's points in input order, as ``np.bincount`` does, so the centroids
 equal the NumPy reference (pack + ``np.unique`` + ``np.maximum.at`` + ``np.bincount``) bit for
 bit, as do keys, counts, intensities and the point-to-voxel map (``tests/.../test_lanes_kernels``,
 ``benchmarks/lanes.py``). Why not one global hash table: with a million voxels it outgrows the
-caches and every point is a cache miss (3.6 s for the 10M-point road on 2 cores, this module
-0.3 s); why not a radix sort of the keys with a gather of the points: the gather is the same miss.
+caches and every point is a cache miss (the kernel this replaced: 2.4 s on the benchmark's 10M
+road, 6.6 s on 10M points in 9M voxels, 2 shared cores); why not a radix sort of the keys and a
+gather of the points: the gather is the same miss. Memory: a 32-byte row, three 4-byte words
+and the 8-byte voxel index per point (about 0.5 GB at 10M points), besides the output.
 """
 
 from __future__ import annotations

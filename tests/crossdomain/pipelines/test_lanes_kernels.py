@@ -69,8 +69,9 @@ def test_voxels_are_sorted_by_cell():
 
 
 def test_voxel_keys_at_the_packing_limit():
-    size = 1.0  # 2^21 cells along x and y, 2^21 along z: 21 + 21 + 21 = 63 bits, the most a key holds
-    corner = np.array([[0.0, 0.0, 0.0], [2 ** 21 - 0.5, 2 ** 21 - 0.5, 2 ** 21 - 0.5], [5.5, 7.5, 3.5], [5.2, 7.9, 3.1]])
+    size = 1.0  # 2^21 cells along each axis: 21 + 21 + 21 = 63 bits, the most a key holds
+    top = 2 ** 21 - 0.5
+    corner = np.array([[0.0, 0.0, 0.0], [top, top, top], [5.5, 7.5, 3.5], [5.2, 7.9, 3.1]])
     assert stages.voxel_key_bits(corner.max(axis=0), size) == (21, 21, 63)
     grid = _assert_matches_numpy(corner, np.array([0.1, 0.2, 0.3, 0.4]), size=size)
     assert grid.voxel_of_point.tolist() == [0, 2, 1, 1]
