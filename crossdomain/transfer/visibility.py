@@ -181,17 +181,150 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
     >>> bool(np.isin(np.flatnonzero(behind), vv.point_index).any()), vv.visibility.rule
     (False, 'coverage')
     """
-    from crossdomain.core.camera import OrthographicCamera
-    from crossdomain.geometry import project_points, zbuffer
-    from crossdomain.geometry.coverage import CoverageRule, coverage_depth
+    from crossdomain.geometry import zbuffer
 
     camera.check_image(label_image, name="label_image")
-    if confidence_image is not None:
-        camera.check_image(confidence_image, name="confidence_image")
-    if abs_tol_m < 0 or rel_tol < 0:
-        raise ValidationError(f"abs_tol_m, rel_tol: expected values >= 0, got {abs_tol_m}, {rel_tol}")
     if visibility not in VISIBILITY_MODES:
         raise ValidationError(f"visibility: expected one of {VISIBILITY_MODES}, got {visibility!r}")
+    zb = None if visibility == "tracks" else \
+        zbuffer(coverage_canvas(camera) if radius_px is None else camera, cam_from_world, points_in_world,
+                radius_px=0 if radius_px is None else int(radius_px))
+    model = depth_model(camera, zb, radius_px=radius_px, max_radius_px=max_radius_px, abs_tol_m=abs_tol_m,
+                        rel_tol=rel_tol)
+    idx, labels, weights, in_view = votes_against(
+        model, camera, cam_from_world, points_in_world, label_image, confidence_image, visibility=visibility,
+        observed=observed, abs_tol_m=abs_tol_m, rel_tol=rel_tol, normals=normals,
+        incidence_weighting=incidence_weighting, distance_scale_m=distance_scale_m)
+    covered = model.covered
+    if covered is None:   # tracks: the share of the pixels of the visible points
+        proj_rows, proj_cols = _pixels(camera, cam_from_world, points_in_world, idx)
+        filled = np.zeros(camera.height * camera.width, bool)
+        filled[proj_rows * camera.width + proj_cols] = True
+        covered = float(filled.mean())
+    return ViewVotes(point_index=idx, labels=labels, weights=weights,
+                     visibility=model.visibility(visibility, in_view=in_view, visible=int(idx.size), covered=covered))
+
+
+def _pixels(camera, cam_from_world, points_in_world, idx):
+    from crossdomain.geometry import project_points
+
+    proj = project_points(camera, cam_from_world, np.asarray(points_in_world)[idx])
+    return proj.rows.astype(np.int64), proj.cols.astype(np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class DepthModel:
+    """What a view's points are depth-tested against, built from the view's z-buffer alone.
+
+    Everything here is a function of the z-buffer of *all* the cloud's points (of radius 0 for
+    the coverage rule, of ``radius_px`` for a fixed radius), so a tiled run that merges its
+    tiles' z-buffers into one (``crossdomain.parallel.tiled``) gets the same model and the same
+    votes as one that projects the whole cloud at once.
+
+    Attributes
+    ----------
+    closed : (H, W) float32 enclosed-hole depth (coverage rule), (0, 0) otherwise.
+    depth, index : (H, W) float32 / int64 depth and point row the test compares with (the
+        silhouette-dilated one for the coverage rule, the splatted one for a fixed radius).
+    rho : (TY, TX) int64 silhouette margin per ``tile_px`` tile.
+    tile_px, slope : tile side and the slope allowance without normals.
+    test : False for tracks only (no depth test).
+    rule, radius_px, margins, max_scale_px, covered : for :class:`ViewVisibility` (``covered``
+        None: computed from the visible points, tracks only).
+    depth0, index0 : the one-pixel z-buffer of the coverage rule's guard-banded canvas
+        (:func:`coverage_canvas`), for the tangent-plane margin test; (0, 0) otherwise.
+    rho_rows, rho_cols : (TY, TX) int64 margin per tile and direction (coverage rule).
+    off : guard band: canvas pixel = image pixel + ``off`` (coverage rule), else 0.
+    """
+
+    closed: np.ndarray
+    depth: np.ndarray
+    index: np.ndarray
+    rho: np.ndarray
+    tile_px: int
+    slope: float
+    test: bool
+    rule: str
+    radius_px: int | None
+    margins: tuple = ((0, 0), (0, 0))
+    max_scale_px: int = 0
+    covered: float | None = None
+    depth0: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0), np.float32))
+    index0: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0), np.int64))
+    rho_rows: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((1, 1), np.int64))
+    rho_cols: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((1, 1), np.int64))
+    off: int = 0
+
+    def visibility(self, visibility: str, *, in_view: int, visible: int, covered: float) -> ViewVisibility:
+        rule = self.rule + ("+tracks" if visibility == "both" else "")
+        return ViewVisibility(rule=rule, radius_px=self.radius_px, margin_px=self.margins[0],
+                              max_margin_px=self.margins[1], max_scale_px=self.max_scale_px, in_view=int(in_view),
+                              visible=int(visible), covered=float(covered))
+
+
+def coverage_canvas(camera):
+    """``camera`` with a guard band of the coverage rule's largest enclosed scale
+    (``CoverageRule.max_gap_px``) on every side: the canvas its z-buffer is built on, so that a
+    surface that leaves the image still encloses the holes at the border."""
+    from crossdomain.geometry.coverage import CoverageRule
+
+    off = int(CoverageRule().max_gap_px)
+    return dataclasses.replace(camera, width=camera.width + 2 * off, height=camera.height + 2 * off,
+                               cx=camera.cx + off, cy=camera.cy + off)
+
+
+def depth_model(camera, zb, *, radius_px: int | None = None, max_radius_px: int = 6, abs_tol_m: float = 0.02,
+                rel_tol: float = 0.005) -> DepthModel:
+    """The :class:`DepthModel` of a view from its z-buffer ``zb`` (radius 0 on the
+    :func:`coverage_canvas` of ``camera`` when ``radius_px`` is None: the coverage rule; splatted
+    with ``radius_px`` otherwise; None: tracks only)."""
+    from crossdomain.geometry.coverage import CoverageRule, coverage_depth
+
+    if abs_tol_m < 0 or rel_tol < 0:
+        raise ValidationError(f"abs_tol_m, rel_tol: expected values >= 0, got {abs_tol_m}, {rel_tol}")
+    h, w = camera.height, camera.width
+    if zb is None:
+        return DepthModel(closed=np.zeros((0, 0), np.float32), depth=np.zeros((1, 1), np.float32),
+                          index=np.full((1, 1), -1, np.int64), rho=np.zeros((1, 1), np.int64), tile_px=max(h, w),
+                          slope=0.0, test=False, rule="tracks", radius_px=None)
+    if radius_px is not None:
+        return DepthModel(closed=np.zeros((0, 0), np.float32), depth=zb.depth, index=zb.index,
+                          rho=np.full((1, 1), int(radius_px), np.int64), tile_px=max(h, w), slope=0.0, test=True,
+                          rule="radius", radius_px=int(radius_px), covered=float((zb.index >= 0).mean()))
+    rule_cfg = CoverageRule(max_dilation_px=int(max_radius_px))
+    canvas = coverage_canvas(camera)
+    off = (canvas.width - w) // 2
+    cov = coverage_depth(canvas, zb, abs_tol_m=abs_tol_m, rel_tol=rel_tol, rule=rule_cfg)
+    margins = ((0, 0), (0, 0))
+    sampled = (cov.rho_rows >= 0) & (cov.scale_px > 0)
+    if sampled.any():
+        margins = ((int(np.median(cov.rho_rows[sampled])), int(np.median(cov.rho_cols[sampled]))),
+                   (int(cov.rho_rows.max()), int(cov.rho_cols.max())))
+    return DepthModel(closed=cov.closed, depth=cov.dilated.depth, index=cov.dilated.index,
+                      rho=np.maximum(cov.rho_rows, cov.rho_cols), tile_px=cov.tile_px, slope=rule_cfg.margin_slope,
+                      test=True, rule="coverage", radius_px=None, margins=margins,
+                      max_scale_px=int(cov.scale_px.max()) if cov.scale_px.size else 0,
+                      covered=float(np.isfinite(cov.closed[off:off + h, off:off + w]).mean()), depth0=zb.depth,
+                      index0=zb.index, rho_rows=cov.rho_rows, rho_cols=cov.rho_cols, off=off)
+
+
+def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_world: np.ndarray,
+                  label_image: np.ndarray, confidence_image: np.ndarray | None = None, *, visibility: str = "zbuffer",
+                  observed: np.ndarray | None = None, abs_tol_m: float = 0.02, rel_tol: float = 0.005,
+                  normals: np.ndarray | None = None, winner_normals: np.ndarray | None = None,
+                  winner_points: np.ndarray | None = None, incidence_weighting: bool = False,
+                  distance_scale_m: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The votes of ``points_in_world`` tested against ``model`` (the arguments of :func:`view_votes`).
+
+    ``winner_normals`` and ``winner_points`` are the normals and positions ``model.index`` and
+    ``model.index0`` refer to (default ``normals`` and ``points_in_world``: the model indexes
+    these points); a tiled run passes those of the points that won the merged z-buffer's pixels. Returns (rows, labels, weights, points in the image).
+    """
+    from crossdomain.core.camera import OrthographicCamera
+    from crossdomain.geometry import project_points
+
+    if confidence_image is not None:
+        camera.check_image(confidence_image, name="confidence_image")
     if visibility != "zbuffer" and observed is None:
         raise ValidationError(f"observed: required for visibility={visibility!r} (the cloud's tracks or .vis)")
     proj = project_points(camera, cam_from_world, points_in_world)
@@ -203,84 +336,43 @@ def view_votes(camera, cam_from_world: Rigid3, points_in_world: np.ndarray, labe
             raise ValidationError(f"normals: expected shape {np.shape(points_in_world)}, got {normals.shape}")
     elif incidence_weighting:
         raise ValidationError("normals: required for incidence_weighting (compute them with crossdomain.refine)")
+    if normals is None:
+        winner_normals = np.zeros((0, 3), np.float32)
+    elif winner_normals is None:
+        winner_normals = normals
+    if winner_points is None:
+        winner_points = points_in_world
     ortho = isinstance(camera, OrthographicCamera)
     px_m = float(camera.m_per_px) if ortho else 1.0 / float(camera.fx)
-    h, w = camera.height, camera.width
-    margins = ((0, 0), (0, 0))
-    max_scale = 0
-    # the radius-0 z-buffer and the margin per tile, for the coverage rule's per-neighbour margin test
-    depth0, index0 = np.zeros((0, 0), np.float32), np.zeros((0, 0), np.int64)
-    rho_rows = rho_cols = np.zeros((1, 1), np.int64)
-    off = 0  # canvas pixel = image pixel + off (the coverage rule's guard band)
-    if visibility == "tracks":
-        test = False
-        closed, zdepth = np.zeros((0, 0), np.float32), np.zeros((1, 1), np.float32)
-        zindex = np.full((1, 1), -1, np.int64)
-        rho, tile, slope = np.zeros((1, 1), np.int64), max(h, w), 0.0
-        rule = "tracks"
-        covered_pixels = None
-    elif radius_px is None:
-        rule_cfg = CoverageRule(max_dilation_px=int(max_radius_px))
-        # the z-buffer extends a guard band of the largest enclosed scale beyond the image, so that
-        # a surface that leaves the image still encloses the holes next to the border
-        off = int(rule_cfg.max_gap_px)
-        canvas = dataclasses.replace(camera, width=w + 2 * off, height=h + 2 * off, cx=camera.cx + off,
-                                     cy=camera.cy + off)
-        zb0 = zbuffer(canvas, cam_from_world, points_in_world, radius_px=0)
-        cov = coverage_depth(canvas, zb0, abs_tol_m=abs_tol_m, rel_tol=rel_tol, rule=rule_cfg)
-        depth0, index0, rho_rows, rho_cols = zb0.depth, zb0.index, cov.rho_rows, cov.rho_cols
-        test = True
-        closed, zdepth, zindex = cov.closed, cov.dilated.depth, cov.dilated.index
-        rho, tile, slope = np.maximum(cov.rho_rows, cov.rho_cols), cov.tile_px, rule_cfg.margin_slope
-        sampled = (cov.rho_rows >= 0) & (cov.scale_px > 0)
-        if sampled.any():
-            margins = ((int(np.median(cov.rho_rows[sampled])), int(np.median(cov.rho_cols[sampled]))),
-                       (int(cov.rho_rows.max()), int(cov.rho_cols.max())))
-        max_scale = int(cov.scale_px.max()) if cov.scale_px.size else 0
-        rule = "coverage"
-        covered_pixels = float(np.isfinite(cov.closed[off:off + h, off:off + w]).mean())
-    else:
-        zb = zbuffer(camera, cam_from_world, points_in_world, radius_px=int(radius_px))
-        test = True
-        closed, zdepth, zindex = np.zeros((0, 0), np.float32), zb.depth, zb.index
-        rho, tile, slope = np.full((1, 1), int(radius_px), np.int64), max(h, w), 0.0
-        rule = "radius"
-        covered_pixels = float((zb.index >= 0).mean())
     track = np.zeros(n if visibility != "zbuffer" else 0, bool)
     if visibility != "zbuffer":
         obs = np.asarray(observed, dtype=np.int64).ravel()
         if obs.size and (obs.min() < 0 or obs.max() >= n):
             raise ValidationError(f"observed: rows must lie in 0..{n - 1}, got {obs.min()}..{obs.max()}")
         track[obs] = True
-        if visibility == "both":
-            rule += "+tracks"
+    test = model.test and visibility != "tracks"
     conf = np.zeros((0, 0), np.float32) if confidence_image is None else \
         np.ascontiguousarray(confidence_image, dtype=np.float32)
     idx, labels, weights = _visible_votes(
         np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid,
-        np.ascontiguousarray(closed, dtype=np.float32), np.ascontiguousarray(zdepth, dtype=np.float32),
-        np.ascontiguousarray(zindex, dtype=np.int64), np.ascontiguousarray(depth0, dtype=np.float32),
-        np.ascontiguousarray(index0, dtype=np.int64), np.ascontiguousarray(rho_rows, dtype=np.int64),
-        np.ascontiguousarray(rho_cols, dtype=np.int64), off, bool(test), track,
+        np.ascontiguousarray(model.closed, dtype=np.float32), np.ascontiguousarray(model.depth, dtype=np.float32),
+        np.ascontiguousarray(model.index, dtype=np.int64), np.ascontiguousarray(model.depth0, dtype=np.float32),
+        np.ascontiguousarray(model.index0, dtype=np.int64), np.ascontiguousarray(winner_points, dtype=np.float64),
+        np.ascontiguousarray(model.rho_rows, dtype=np.int64), np.ascontiguousarray(model.rho_cols, dtype=np.int64),
+        int(model.off), bool(test), track,
         np.ascontiguousarray(label_image, dtype=np.int32), conf,
-        np.zeros((0, 3), np.float32) if normals is None else normals, cam_from_world.center.astype(np.float64),
-        np.ascontiguousarray(rho, dtype=np.int64), int(tile), px_m, bool(ortho), float(slope),
+        np.zeros((0, 3), np.float32) if normals is None else normals,
+        np.ascontiguousarray(winner_normals, dtype=np.float32), cam_from_world.center.astype(np.float64),
+        np.ascontiguousarray(model.rho, dtype=np.int64), int(model.tile_px), px_m, bool(ortho), float(model.slope),
         float(abs_tol_m), float(rel_tol), float(np.cos(np.deg2rad(SAME_SURFACE_DEG))),
         MAX_SLOPE, bool(incidence_weighting), -1.0 if distance_scale_m is None else float(distance_scale_m))
-    if covered_pixels is None:
-        filled = np.zeros(h * w, bool)
-        filled[rows[idx].astype(np.int64) * w + cols[idx]] = True
-        covered_pixels = float(filled.mean())
-    stats = ViewVisibility(rule=rule, radius_px=None if radius_px is None or visibility == "tracks" else int(radius_px),
-                           margin_px=margins[0], max_margin_px=margins[1], max_scale_px=max_scale,
-                           in_view=int(valid.sum()), visible=int(idx.size), covered=covered_pixels)
-    return ViewVotes(point_index=idx, labels=labels, weights=weights, visibility=stats)
+    return idx, labels, weights, int(valid.sum())
 
 
 @numba.njit(cache=True, nogil=True)
-def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, index0, rho_rows, rho_cols,
-                   off, test, track, label_image, conf,
-                   normals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
+def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, index0, zpoints, rho_rows,
+                   rho_cols, off, test, track, label_image, conf,
+                   normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
                    incidence_weighting, distance_scale):  # pragma: no cover
     """One pass over the points: visibility (depth test with the slope allowance, or the
     tracks), label and weight."""
@@ -312,7 +404,7 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
             tol = abs_tol + rel_tol * d
             seen = d <= closed[r, c] + tol
             if seen and zdepth[r, c] < d - tol:  # a nearer point within the margin: on a nearer surface?
-                seen = _margin_clear(points, normals, centre, depth0, index0, i, r, c, d, tol,
+                seen = _margin_clear(points, normals, zpoints, centre, depth0, index0, i, r, c, d, tol,
                                      rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile])
         elif test and not seen:
             tol = abs_tol + rel_tol * d
@@ -323,8 +415,8 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
                 if has_normals:
                     w = zindex[r, c]
                     if w >= 0:
-                        same = abs(normals[w, 0] * normals[i, 0] + normals[w, 1] * normals[i, 1]
-                                   + normals[w, 2] * normals[i, 2])
+                        same = abs(znormals[w, 0] * normals[i, 0] + znormals[w, 1] * normals[i, 1]
+                                   + znormals[w, 2] * normals[i, 2])
                         if same >= cos_same:
                             tan = max_slope
                             if cos_inc > 0:
@@ -352,7 +444,7 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _margin_clear(points, normals, centre, depth0, index0, i, r, c, d, tol, a, b):  # pragma: no cover
+def _margin_clear(points, normals, zpoints, centre, depth0, index0, i, r, c, d, tol, a, b):  # pragma: no cover
     """True when no point of the radius-0 z-buffer ``depth0`` / ``index0`` within ``a`` rows and
     ``b`` columns of canvas pixel (r, c) lies on a nearer surface than point ``i`` (depth ``d``):
     nearer in depth by more than ``tol`` and in front of the point's tangent plane (on the
@@ -366,8 +458,8 @@ def _margin_clear(points, normals, centre, depth0, index0, i, r, c, d, tol, a, b
             if not np.float64(depth0[rr, cc]) < d - tol:
                 continue
             j = index0[rr, cc]
-            s = sign * (normals[i, 0] * (points[j, 0] - points[i, 0]) + normals[i, 1] * (points[j, 1] - points[i, 1])
-                        + normals[i, 2] * (points[j, 2] - points[i, 2]))
+            s = sign * (normals[i, 0] * (zpoints[j, 0] - points[i, 0]) + normals[i, 1] * (zpoints[j, 1] - points[i, 1])
+                        + normals[i, 2] * (zpoints[j, 2] - points[i, 2]))
             if s > tol:
                 return False
     return True
