@@ -40,20 +40,49 @@ from crossdomain.learn3d.config import IN_CHANNELS, NetConfig
 def knn_indices(x: torch.Tensor, k: int) -> torch.Tensor:
     """(B, N, k) int64 indices of each point's k nearest points in ``x`` (B, N, C), itself first.
 
-    Squared Euclidean distances over the C channels, computed without autograd, one block at a
-    time; k is clipped to N.
+    Squared Euclidean distances over the C channels, without autograd (the graph is not
+    differentiated), one block at a time; k is clipped to N. Points of up to three channels on
+    the CPU (the first EdgeConv's graph on x, y, z) go through a k-d tree
+    (:class:`scipy.spatial.cKDTree`, N log N); wider features, and every graph on CUDA, through
+    one fused ``addmm`` of |x_j|^2 - 2 x_i . x_j per block (|x_i|^2 is the same along a row, so
+    it does not change the ranking) and ``topk`` (memory N^2 per block). Ties are broken
+    either way, so points at equal distance (the repeated points of a padded block) may come
+    in another order than a stable sort gives.
     """
-    B, N, _ = x.shape
+    B, N, C = x.shape
     k = min(k, N)
+    if x.device.type == "cpu" and C <= 3 and N > 0:
+        return _knn_kdtree(x, k)
     out = torch.empty((B, N, k), dtype=torch.int64, device=x.device)
     with torch.no_grad():
+        d = torch.empty((N, N), dtype=x.dtype, device=x.device)  # reused: a fresh N^2 buffer per block costs page faults
         for b in range(B):
             p = x[b]
-            sq = (p * p).sum(-1)
-            d = sq[:, None] - 2.0 * (p @ p.T) + sq[None, :]
-            d.diagonal().fill_(-1.0)  # itself first, whatever the rounding
+            torch.addmm((p * p).sum(-1)[None, :], p, p.T, alpha=-2.0, out=d)
+            d.diagonal().fill_(-float("inf"))  # itself first, whatever the rounding
             out[b] = d.topk(k, dim=-1, largest=False, sorted=True).indices
     return out
+
+
+def _knn_kdtree(x: torch.Tensor, k: int) -> torch.Tensor:
+    """:func:`knn_indices` of (B, N, C <= 3) CPU points by a k-d tree per block, itself first."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    pts = x.detach().numpy().astype(np.float64)
+    B, N, _ = pts.shape
+    own = np.arange(N)
+    out = np.empty((B, N, k), np.int64)
+    for b in range(B):
+        _, idx = cKDTree(pts[b]).query(pts[b], k, workers=torch.get_num_threads())
+        idx = idx.reshape(N, k)
+        if not (idx[:, 0] == own).all():  # a copy at distance 0 came first: put the point itself first
+            cand = np.concatenate([own[:, None], idx], axis=1)
+            keep = np.concatenate([np.ones((N, 1), bool), idx != own[:, None]], axis=1)
+            first = np.argsort(~keep, axis=1, kind="stable")[:, :k]
+            idx = np.take_along_axis(cand, first, axis=1)
+        out[b] = idx
+    return torch.from_numpy(out)
 
 
 def gather_neighbours(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
@@ -64,7 +93,11 @@ def gather_neighbours(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
 
 
 class Layer(nn.Module):
-    """Linear (no bias) + BatchNorm + activation on the last axis of (..., C_in) tensors."""
+    """Linear (no bias) + BatchNorm + activation on the last axis of (..., C_in) tensors.
+
+    In eval mode BatchNorm is an affine map per channel, folded into the linear layer
+    (:meth:`folded`): one pass over the output instead of three.
+    """
 
     def __init__(self, c_in: int, c_out: int, *, leaky: bool = False) -> None:
         super().__init__()
@@ -77,8 +110,26 @@ class Layer(nn.Module):
         shape = y.shape
         return self.act(self.bn(y.reshape(-1, shape[-1]))).view(shape)
 
+    def folded(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """(weight (C_out, C_in), bias (C_out,)) of linear + BatchNorm in eval mode; None while
+        training (BatchNorm then normalises by the batch's statistics)."""
+        bn = self.bn
+        if self.training or bn.running_var is None:
+            return None
+        scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
+        return self.linear.weight * scale[:, None], bn.bias - bn.running_mean * scale
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.post(self.linear(x))
+        f = self.folded()
+        if f is None:
+            return self.post(self.linear(x))
+        return self.act_(nn.functional.linear(x, *f))
+
+    def act_(self, y: torch.Tensor) -> torch.Tensor:
+        """The activation, in place."""
+        if isinstance(self.act, nn.LeakyReLU):
+            return nn.functional.leaky_relu_(y, self.act.negative_slope)
+        return torch.relu_(y)
 
 
 def shared_mlp(c_in: int, sizes: tuple[int, ...], *, leaky: bool = False) -> nn.Sequential:
@@ -117,11 +168,16 @@ class EdgeConv(nn.Module):
         self.c_in = c_in
 
     def forward(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-        w = self.first.linear.weight
+        f = self.first.folded()
+        w = self.first.linear.weight if f is None else f[0]
         w_diff, w_self = w[:, :self.c_in], w[:, self.c_in:]
         a = x @ w_diff.T                      # W_1 x_j, once per point
         b = x @ (w_self - w_diff).T           # (W_2 - W_1) x_i
-        e = self.first.post(gather_neighbours(a, idx) + b.unsqueeze(2))
+        if f is None:
+            e = self.first.post(gather_neighbours(a, idx) + b.unsqueeze(2))
+        else:
+            e = gather_neighbours(a, idx)
+            e = self.first.act_(e.add_((b + f[1]).unsqueeze(2)))
         return self.rest(e).amax(dim=2)
 
 
@@ -186,9 +242,13 @@ class DGPointNet(nn.Module):
 
     def head(self, local: torch.Tensor, global_: torch.Tensor) -> torch.Tensor:
         """(B, N, C) logits from local (B, N, L) and global (B, G) features."""
-        w = self.head_first.linear.weight
-        y = local @ w[:, :self.local_dim].T + (global_ @ w[:, self.local_dim:].T).unsqueeze(1)
-        h = self.head_rest(self.head_first.post(y))
+        f = self.head_first.folded()
+        w = self.head_first.linear.weight if f is None else f[0]
+        per_block = global_ @ w[:, self.local_dim:].T
+        if f is not None:
+            per_block = per_block + f[1]
+        y = local @ w[:, :self.local_dim].T + per_block.unsqueeze(1)
+        h = self.head_rest(self.head_first.post(y) if f is None else self.head_first.act_(y))
         return self.classifier(self.dropout(h))
 
     def forward(self, x: torch.Tensor, *, return_transform: bool = False):
