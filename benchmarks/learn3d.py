@@ -28,9 +28,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import time
 
 import numpy as np
+from _machine import load  # benchmarks/_machine.py (this folder is on sys.path when run as a script)
 
 
 def survey(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -52,11 +54,29 @@ def survey(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return xyz[order], labels[order]
 
 
+class Clock:
+    """Wall and process CPU seconds of a span (CPU time: both threads, so up to 2 x wall on 2 cores)."""
+
+    def __enter__(self):
+        self.wall0, self.cpu0 = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc):
+        self.wall, self.cpu = time.perf_counter() - self.wall0, time.process_time() - self.cpu0
+
+    def __str__(self) -> str:
+        return f"{self.wall:.1f} s wall ({self.cpu:.1f} s CPU)"
+
+
+def peak_rss_gib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
 def speed(args) -> None:
     import torch
 
     from crossdomain.core.pointcloud import PointCloud
-    from crossdomain.learn3d.blocks import LabelledCloud, TrainingBlocks
+    from crossdomain.learn3d.blocks import CellIndex, LabelledCloud, TrainingBlocks, inference_rows, scene_z_range
     from crossdomain.learn3d.config import NetConfig, TrainConfig
     from crossdomain.learn3d.net import DGPointNet, parameter_count
     from crossdomain.learn3d.predict import predict_labels
@@ -64,6 +84,7 @@ def speed(args) -> None:
     from crossdomain.testing.learn3d import forward_reference
 
     device = torch.device(args.device)
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     xyz, labels = survey(args.points)
     config = TrainConfig(net=NetConfig(num_classes=4).scaled(args.width), device=args.device)
     torch.manual_seed(0)
@@ -71,60 +92,79 @@ def speed(args) -> None:
     print(f"survey: {len(xyz):,} points; network width {args.width:g}: {parameter_count(net):,} parameters, "
           f"{config.blocks.num_points} points per {config.blocks.block_size_m:g} m block, k = {config.net.k}, "
           f"batch {config.batch_size}, device {args.device}, torch threads {torch.get_num_threads()}")
+    print(f"before: {load()}")
     sampler = TrainingBlocks([LabelledCloud.from_cloud(PointCloud(xyz, {"labels": labels}), name="survey")], config.blocks)
     batches = [sampler.sample(config.batch_size, np.random.default_rng([0, i]), config) for i in range(args.train_steps + 1)]
     w_class = torch.ones(4, device=device)
 
-    def train_steps(forward) -> float:
+    def train_steps(forward) -> Clock:
         opt = torch.optim.Adam(net.parameters(), lr=1e-4)
         net.train()
-        t = None
+        clock = Clock()
         for i, (f, lab, conf) in enumerate(batches):
             if i == 1:  # the first step warms up
-                if device.type == "cuda":
-                    torch.cuda.synchronize()
-                t = time.perf_counter()
+                sync()
+                clock.__enter__()
             x = torch.from_numpy(f).to(device)
             loss = point_loss(forward(x), torch.from_numpy(lab).to(device), torch.from_numpy(conf).to(device), w_class)
             opt.zero_grad()
             loss.backward()
             opt.step()
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        return (time.perf_counter() - t) / args.train_steps
+        sync()
+        clock.__exit__()
+        return clock
 
     state = {k: v.clone() for k, v in net.state_dict().items()}
     ours = train_steps(net)
     net.load_state_dict(state)
     ref = train_steps(lambda x: forward_reference(net, x))
     net.load_state_dict(state)
-    pts = config.batch_size * config.blocks.num_points
-    print(f"training step ({pts:,} points): ours {ours:.2f} s = {pts / ours:,.0f} points/s; "
-          f"reference formulation {ref:.2f} s = {pts / ref:,.0f} points/s; ratio {ref / ours:.2f}")
+    pts = config.batch_size * config.blocks.num_points * args.train_steps
+    print(f"training, {args.train_steps} steps of {config.batch_size} blocks ({pts:,} points): ours {ours} = "
+          f"{pts / ours.wall:,.0f} points/s wall, {pts / ours.cpu:,.0f} per CPU-s; reference formulation {ref} = "
+          f"{pts / ref.wall:,.0f} points/s wall; ratio (wall) {ref.wall / ours.wall:.2f}, (CPU) {ref.cpu / ours.cpu:.2f}; "
+          f"peak RSS so far {peak_rss_gib():.2f} GiB")
 
     net.eval()
     x = torch.from_numpy(batches[0][0]).to(device)
     with torch.inference_mode():
-        times = {}
+        runs = {}
         for name, fn in (("ours", net), ("reference", lambda v: forward_reference(net, v))):
             fn(x)
-            if device.type == "cuda":
-                torch.cuda.synchronize()
-            t = time.perf_counter()
-            out = fn(x)
-            if device.type == "cuda":
-                torch.cuda.synchronize()
-            times[name] = (time.perf_counter() - t, out)
-        same = torch.allclose(times["ours"][1], times["reference"][1], atol=1e-3)
-    print(f"inference batch ({pts:,} points): ours {times['ours'][0]:.2f} s, reference {times['reference'][0]:.2f} s, "
-          f"ratio {times['reference'][0] / times['ours'][0]:.2f}; same outputs: {same}")
-    assert same
-    t = time.perf_counter()
-    pred = predict_labels(xyz, net, blocks=config.blocks, batch_size=config.batch_size, progress=args.progress)
-    dt = time.perf_counter() - t
-    print(f"predict_labels over the whole survey: {dt:.1f} s = {len(xyz) / dt:,.0f} points/s "
-          f"(each point in 4 blocks); every point labelled: {bool((pred.labels >= 0).all())}")
-    assert (pred.labels >= 0).all()
+            sync()
+            with Clock() as c:
+                out = fn(x)
+                sync()
+            runs[name] = (c, out)
+        same = torch.allclose(runs["ours"][1], runs["reference"][1], atol=1e-3)
+    batch_pts = config.batch_size * config.blocks.num_points
+    fwd = runs["ours"][0]
+    print(f"inference batch ({batch_pts:,} points): ours {fwd}, reference {runs['reference'][0]}, ratio (wall) "
+          f"{runs['reference'][0].wall / fwd.wall:.2f}, (CPU) {runs['reference'][0].cpu / fwd.cpu:.2f}")
+    # the floor: the network's forward passes alone over as many batches as the whole-cloud run makes
+    index = CellIndex.build(xyz, config.blocks.block_size_m / 2)
+    n_sub = sum(len(subsets) for _, subsets in inference_rows(xyz, index, config.blocks, scene_z_range(xyz),
+                                                             np.random.default_rng(0)))
+    n_batches = -(-n_sub // config.batch_size)  # an upper bound: a row's last batch may be short
+    rss0 = peak_rss_gib()
+    with Clock() as whole:
+        pred = predict_labels(xyz, net, blocks=config.blocks, batch_size=config.batch_size, progress=args.progress)
+        sync()
+    floor_wall, floor_cpu = n_batches * fwd.wall, n_batches * fwd.cpu
+    labelled = bool((pred.labels >= 0).all() and ((pred.score > 0) & (pred.score <= 1)).all())
+    print(f"predict_labels over the whole survey ({n_sub:,} block subsets of <= {config.blocks.num_points} points, "
+          f"{n_sub * config.blocks.num_points / len(xyz):.2f} network points per cloud point): {whole} = "
+          f"{len(xyz) / whole.wall:,.0f} points/s wall, {len(xyz) / whole.cpu:,.0f} per CPU-s; peak RSS {peak_rss_gib():.2f} GiB "
+          f"(before {rss0:.2f})")
+    print(f"  floor, {n_batches} forward batches alone at the timed batch: {floor_wall:.1f} s wall ({floor_cpu:.1f} s CPU); "
+          f"whole-cloud / floor (CPU) {whole.cpu / floor_cpu:.2f}")
+    print(f"after: {load()}")
+    checks = {"the rearranged network equals the reference formulation": bool(same),
+              "every point labelled with a score in (0, 1]": labelled,
+              "whole-cloud inference within 1.5 x its forward passes (CPU time)": whole.cpu <= 1.5 * floor_cpu}
+    for k, v in checks.items():
+        print(f"check: {k}: {v}")
+    assert all(checks.values())
 
 
 def bridge(args) -> None:
@@ -194,8 +234,12 @@ def main() -> None:
     p.add_argument("--skip-speed", action="store_true")
     p.add_argument("--skip-bridge", action="store_true")
     p.add_argument("--progress", action="store_true")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (the issue's figure: 2 cores)")
     args = p.parse_args()
-    print(f"cores: {os.cpu_count()}")
+    import torch
+
+    torch.set_num_threads(args.threads)
+    print(f"cores: {os.cpu_count()}, torch threads: {torch.get_num_threads()}")
     if not args.skip_speed:
         speed(args)
     if not args.skip_bridge:
