@@ -31,6 +31,8 @@ import os
 import resource
 import time
 
+from dataclasses import dataclass
+
 import numpy as np
 from _machine import load  # benchmarks/_machine.py (this folder is on sys.path when run as a script)
 
@@ -167,59 +169,135 @@ def speed(args) -> None:
     assert all(checks.values())
 
 
-def bridge(args) -> None:
+@dataclass(eq=False)
+class Scene:
+    """A labelled cloud and its photos; ``truth`` is for scoring only."""
+
+    cloud: object
+    views: list
+    truth: np.ndarray
+
+
+def bridge_scenes():
+    """The demo's bridge (training) and a bridge no step saw (another seed, a longer span and a
+    higher deck), each with its photos; the demo's training photos and refinement."""
+    from dataclasses import replace
+
+    from crossdomain.pipelines.demo import DemoConfig
+    from crossdomain.synthetic.bridge import make_bridge_scene
+
+    demo = DemoConfig()
+    scenes = []
+    for cfg in (demo.scene, replace(demo.scene, seed=1, span_m=28.0, clearance_m=5.0)):
+        b = make_bridge_scene(cfg)
+        scenes.append(Scene(b.cloud, b.views, b.cloud.fields["labels"].astype(np.int64)))
+    return b.class_map, scenes[0], scenes[1], demo.train_views, demo.bridge, demo.rf_estimators
+
+
+def corridor_scenes():
+    """The lidar corridor: scans 0-11 (x 0-24 m) to train, scans 18-29 (x 36-60 m: other debris,
+    another stretch of the path) held out, each merged in the world frame and cropped to its
+    stretch, with photos from every other scan pose (four headings). Refinement is the bridge's
+    region growing without its bridge-specific filter rules."""
+    from dataclasses import replace
+
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.pipelines.bridge import BridgeConfig
+    from crossdomain.synthetic.corridor import corridor_sequence
+    from crossdomain.synthetic.corridor_photos import corridor_photos
+
+    seq = corridor_sequence(n_scans=30, step_m=2.0, azimuth_step_deg=0.2, seed=0)
+    scenes = []
+    for scans, (x0, x1) in ((range(0, 12), (0.0, 24.0)), (range(18, 30), (36.0, 60.0))):
+        xyz = np.concatenate([seq.world_from_scan[i].apply(seq.points_in_scan[i]) for i in scans])
+        lab = np.concatenate([seq.labels[i] for i in scans])
+        keep = (xyz[:, 0] >= x0) & (xyz[:, 0] < x1)
+        views = corridor_photos(seq, scan_indices=list(scans)[::2], seed=scans[0])
+        scenes.append(Scene(PointCloud(xyz[keep]), views, lab[keep].astype(np.int64)))
+    return seq.class_map, scenes[0], scenes[1], (0, 6), replace(BridgeConfig(), rules=()), 50
+
+
+def transferred(scene: Scene, segment, cm, refine_config) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(projected labels, refined labels, confidence) of a scene's cloud from its photos."""
+    from crossdomain.pipelines.bridge import refine_labels
+    from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
+
+    masks = {v.name: segment(v.image) for v in scene.views}
+    tr = transfer_labels(scene.cloud, scene.views, PrecomputedSegmentations(cm, masks), config=refine_config.transfer,
+                         progress=False)
+    projected = tr.cloud.fields["labels"]
+    refined = refine_labels(tr.cloud, cm, config=refine_config, labels=projected).labels
+    conf = np.where(refined == projected, tr.cloud.fields["confidence"], 0.5).astype(np.float32)
+    return projected, refined, np.clip(conf, 0, 1)
+
+
+def loop(args, name: str) -> None:
+    """Photos -> transferred labels -> a network trained on them only -> every point, scored."""
     import tempfile
     from pathlib import Path
 
-    from tqdm.auto import tqdm
+    import torch
 
     from crossdomain.core.pointcloud import PointCloud
     from crossdomain.learn3d.config import BlockConfig, NetConfig, TrainConfig
     from crossdomain.learn3d.predict import PointLabeller
     from crossdomain.learn3d.train import train_network
     from crossdomain.metrics import segmentation_scores
-    from crossdomain.pipelines.bridge import refine_labels
-    from crossdomain.pipelines.demo import DemoConfig
     from crossdomain.segmenters.pixel_rf import train_pixel_classifier
-    from crossdomain.synthetic.bridge import make_bridge_scene
-    from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
 
-    demo = DemoConfig()
-    t0 = time.perf_counter()
-    scene = make_bridge_scene(demo.scene)
-    cloud, cm, views = scene.cloud, scene.class_map, scene.views
-    truth = cloud.fields["labels"].astype(np.int64)
-    seg = train_pixel_classifier([views[i].image for i in demo.train_views], [views[i].mask for i in demo.train_views],
-                                 class_map=cm, n_estimators=demo.rf_estimators, seed=demo.scene.seed)
-    masks = {v.name: seg.segment(v.image).label_image() for v in tqdm(views, desc="segmenting", disable=not args.progress)}
-    tr = transfer_labels(cloud, views, PrecomputedSegmentations(cm, masks), config=demo.bridge.transfer, progress=False)
-    projected = tr.cloud.fields["labels"]
-    refined = refine_labels(tr.cloud, cm, config=demo.bridge, labels=projected).labels
-    print(f"bridge: {len(cloud):,} points, {len(views)} photos; transfer + refinement {time.perf_counter() - t0:.0f} s; "
-          f"labelled by transfer: {np.mean(projected >= 0):.1%} projected, {np.mean(refined >= 0):.1%} refined")
-    conf = np.where(refined == projected, tr.cloud.fields["confidence"], 0.5).astype(np.float32)
-    train_cloud = PointCloud(cloud.xyz, {"labels": refined, "confidence": np.clip(conf, 0, 1)})
-    cfg = TrainConfig(net=NetConfig().scaled(args.bridge_width), blocks=BlockConfig(num_points=args.bridge_points),
-                      epochs=1, steps_per_epoch=args.bridge_steps, batch_size=8, device=args.device)
-    out = Path(tempfile.mkdtemp()) / "bridge.pt"
-    t = time.perf_counter()
-    train_network([train_cloud], out, class_map=cm, config=cfg, progress=args.progress)
-    print(f"network (width {args.bridge_width:g}, {args.bridge_points} points per block) trained on the refined "
-          f"transferred labels for {args.bridge_steps} steps: {time.perf_counter() - t:.0f} s")
+    print(f"\n== {name}: before: {load()}")
+    with Clock() as c:
+        cm, train, test, train_views, refine_config, rf_trees = (bridge_scenes if name == "bridge" else corridor_scenes)()
+        seg = train_pixel_classifier([train.views[i].image for i in train_views], [train.views[i].mask for i in train_views],
+                                     class_map=cm, n_estimators=rf_trees, seed=0)
+        segment = lambda image: seg.segment(image).label_image()  # noqa: E731
+        projected, refined, conf = transferred(train, segment, cm, refine_config)
+        test_projected, test_refined, _ = transferred(test, segment, cm, refine_config)
+    print(f"{name}: training scene {len(train.cloud):,} points, {len(train.views)} photos; held-out scene "
+          f"{len(test.cloud):,} points, {len(test.views)} photos; pixel classifier on photos {list(train_views)}; "
+          f"transfer + refinement of both: {c}; labelled by transfer: {np.mean(projected >= 0):.1%} projected, "
+          f"{np.mean(refined >= 0):.1%} refined")
+    present = [k for k in range(len(cm)) if (train.truth == k).any() and (name != "bridge" or k > 0)]
+    cfg = TrainConfig(net=NetConfig().scaled(args.loop_width), blocks=BlockConfig(num_points=args.loop_points),
+                      epochs=args.loop_epochs, steps_per_epoch=args.loop_steps // args.loop_epochs, batch_size=8,
+                      device=args.device, precise_bn_batches=8)
+    out = Path(tempfile.mkdtemp()) / f"{name}.pt"
+    train_cloud = PointCloud(train.cloud.xyz, {"labels": refined, "confidence": conf})
+    with Clock() as c:
+        train_network([train_cloud], out, class_map=cm, config=cfg, progress=args.progress)
+    steps = cfg.steps_per_epoch * cfg.epochs
+    print(f"network (width {args.loop_width:g}: {sum(p.numel() for p in torch.load(out, weights_only=True)['state_dict'].values()):,} "
+          f"numbers; {args.loop_points} points per {cfg.blocks.block_size_m:g} m block, k = {cfg.net.k}, batch 8) trained "
+          f"on the refined transferred labels only for {steps} steps: {c}, {c.wall / steps:.1f} s wall per step; "
+          f"peak RSS {peak_rss_gib():.2f} GiB")
     labeller = PointLabeller(out, device=args.device)
-    other = make_bridge_scene(type(demo.scene)(**{**demo.scene.__dict__, "seed": 1}))
-    components = list(range(1, len(cm)))
+    with Clock() as c:
+        net_train, net_test = labeller(train.cloud.xyz), labeller(test.cloud.xyz)
+    print(f"network labels of both scenes: {c}")
 
-    def miou(labels, truth_) -> str:
-        s = segmentation_scores(labels, truth_, num_classes=len(cm), class_names=cm.names, mean_over=components)
-        per = " ".join(f"{cm.names[c]} {s['per_class'][cm.names[c]]['iou']:.3f}" for c in components)
-        return f"mIoU {s['miou']:.3f} ({per}), OA {s['oa']:.3f}"
+    def row(what: str, labels: np.ndarray, truth: np.ndarray) -> tuple[str, float]:
+        s = segmentation_scores(labels, truth, num_classes=len(cm), class_names=cm.names, mean_over=present)
+        per = " | ".join(f"{s['per_class'][cm.names[k]]['iou']:.3f}" for k in present)
+        return f"| {what} | {np.mean(labels >= 0):.0%} | {per} | {s['miou']:.3f} | {s['oa']:.3f} |", s["miou"]
 
-    net_labels = labeller(cloud.xyz)
-    print(f"  transfer, projected (unseen points unlabelled): {miou(projected, truth)}")
-    print(f"  transfer, refined:                               {miou(refined, truth)}")
-    print(f"  network, every point of the same bridge:         {miou(net_labels, truth)}")
-    print(f"  network, a second bridge no photo saw (seed 1):  {miou(labeller(other.cloud.xyz), other.cloud.fields['labels'])}")
+    print(f"mIoU over {', '.join(cm.names[k] for k in present)} against the ground truth (no step saw it); "
+          "OA counts unlabelled points as wrong")
+    print(f"| labels | labelled | {' | '.join(cm.names[k] for k in present)} | mIoU | OA |")
+    print("|---" * (len(present) + 4) + "|")
+    results = {}
+    for what, labels, truth in (("transfer, projected (training scene)", projected, train.truth),
+                                ("transfer, refined (training scene)", refined, train.truth),
+                                ("network, training scene", net_train, train.truth),
+                                ("transfer, projected (held-out scene, its photos)", test_projected, test.truth),
+                                ("transfer, refined (held-out scene, its photos)", test_refined, test.truth),
+                                ("network, held-out scene (no photo used)", net_test, test.truth)):
+        line, results[what] = row(what, labels, truth)
+        print(line)
+    print(f"after: {load()}")
+    checks = {"the network labels every point of both scenes": bool((net_train >= 0).all() and (net_test >= 0).all())}
+    for k, v in checks.items():
+        print(f"check: {k}: {v}")
+    assert all(checks.values())
 
 
 def main() -> None:
@@ -228,11 +306,12 @@ def main() -> None:
     p.add_argument("--train-steps", type=int, default=3)
     p.add_argument("--width", type=float, default=1.0)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--bridge-steps", type=int, default=300)
-    p.add_argument("--bridge-width", type=float, default=0.25)
-    p.add_argument("--bridge-points", type=int, default=2048)
+    p.add_argument("--loop", default="bridge,corridor", help="scenes of the transferred-label loop ('' for none)")
+    p.add_argument("--loop-steps", type=int, default=200)
+    p.add_argument("--loop-epochs", type=int, default=2)
+    p.add_argument("--loop-width", type=float, default=0.25)
+    p.add_argument("--loop-points", type=int, default=1024)
     p.add_argument("--skip-speed", action="store_true")
-    p.add_argument("--skip-bridge", action="store_true")
     p.add_argument("--progress", action="store_true")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (the issue's figure: 2 cores)")
     args = p.parse_args()
@@ -242,8 +321,8 @@ def main() -> None:
     print(f"cores: {os.cpu_count()}, torch threads: {torch.get_num_threads()}")
     if not args.skip_speed:
         speed(args)
-    if not args.skip_bridge:
-        bridge(args)
+    for name in filter(None, args.loop.split(",")):
+        loop(args, name)
 
 
 if __name__ == "__main__":

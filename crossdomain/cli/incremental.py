@@ -20,6 +20,8 @@ import click
 @click.option("--segmenter", "spec", default=None,
               help="Online labelling: label each scan from its photo with this segmenter SPEC (masks:DIR, "
                    "torchvision:NAME:WEIGHTS, pixel-rf:FILE, python:MODULE:CALLABLE) instead of its labels field.")
+@click.option("--model", "model_path", default=None, type=click.Path(),
+              help="Online labelling without photos: label each scan with this 3D network (crossdomain train3d).")
 @click.option("--photos", "photos_dir", default=None, type=click.Path(), help="One photo per scan, same stem.")
 @click.option("--camera", "camera_path", default=None, type=click.Path(), help="The photos' camera file.")
 @click.option("--cam-from-scan", "mount_path", default=None, type=click.Path(),
@@ -30,14 +32,15 @@ import click
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write report.html (the map in a 3D viewer by instance and class, instances and scans tables).")
 def incremental(scans_dir, poses_path, out_dir, resume, calib_path, config_path, ignore_labels, truth_field,
-                spec, photos_dir, camera_path, mount_path, classes, device, progress, report) -> None:
+                spec, model_path, photos_dir, camera_path, mount_path, classes, device, progress, report) -> None:
     """Segment object instances scan by scan (the disaster-site paper's Algorithm 1).
 
     SCANS_DIR holds PLY/LAS/LAZ/PCD scans with a `labels` field, or KITTI .bin scans with
     SemanticKITTI .label files beside them (semantic id in the low 16 bits), in file-name order.
     Writes map.ply (x y z, labels, instance), instances.csv, scans.csv (one report per scan) and
     state/ (the map after every scan, so --resume continues a killed run). With --segmenter the
-    labels come from the photo of each scan (--photos, --camera, --cam-from-scan) by label transfer.
+    labels come from the photo of each scan (--photos, --camera, --cam-from-scan) by label transfer;
+    with --model from a 3D network trained by `crossdomain train3d` (no photos).
 
     Example: crossdomain incremental sequences/08/velodyne --poses sequences/08/poses.txt
     --calib sequences/08/calib.txt --ignore-labels 0 --out map08/
@@ -64,6 +67,10 @@ def incremental(scans_dir, poses_path, out_dir, resume, calib_path, config_path,
     poses = poses_for(scans, read_poses(poses_path, calib_tr=calib))
     labeller = None
     online = {"--photos": photos_dir, "--camera": camera_path, "--cam-from-scan": mount_path}
+    if model_path is not None:
+        if spec is not None:
+            raise ValidationError("--model, --segmenter: label scans with one of them, not both")
+        labeller = _network_labeller(model_path, device)
     if spec is not None:
         missing = [k for k, v in online.items() if v is None]
         if missing:
@@ -120,6 +127,19 @@ def _write_report(out, scans_dir, res, class_map):
                 {"title": f"Scans ({len(res.reports)})", "columns": scan_cols,
                  "rows": [[r[c] for c in scan_cols] for r in res.reports]}],
         notes=[f"{len(m):,} map points from {len(res.reports)} scans; colour by instance to see the objects."]))
+
+
+def _network_labeller(model_path, device):
+    """``labeller(scan_path, points_in_scan)`` of a trained 3D network, with its class map."""
+    from crossdomain.learn3d import PointLabeller
+
+    net = PointLabeller(model_path, device=device)
+
+    def labeller(scan_path, points_in_scan):
+        return net(points_in_scan)
+
+    labeller.class_map = net.class_map
+    return labeller
 
 
 def _photo_labeller(spec, photos_dir, camera_path, mount_path, classes, device):
