@@ -132,3 +132,38 @@ def test_train3d_bad_clouds_are_one_line_exit_2(small_model, capsys):
     assert "label 4 outside the 2 classes" in _one_line_error(
         capsys, ["train3d", str(d / "c.ply"), "--classes", "a,b", "--out", str(d / "x.pt"), "--val", str(d / "five.ply")])
     assert "--batch-size: expected at least 2" in _one_line_error(capsys, ["train3d", str(d / "c.ply"), "--out", str(d / "x.pt"), "--batch-size", "1"])
+
+
+def test_incremental_labels_scans_with_a_trained_network(small_model, tmp_path, capsys):
+    """``crossdomain incremental --model``: scans without labels, labelled by the 3D network (the
+    per-scan labeller of the incremental map): the map's labels are the network's."""
+    from scipy.spatial import cKDTree
+
+    from crossdomain.learn3d import PointLabeller
+    from crossdomain.synthetic.corridor import corridor_sequence
+
+    seq = corridor_sequence(n_scans=3, azimuth_step_deg=2.0, seed=1)
+    (tmp_path / "scans").mkdir()
+    for i, p in enumerate(seq.points_in_scan):
+        write_cloud(PointCloud(p), tmp_path / "scans" / f"{i:06d}.ply")  # x y z only
+    (tmp_path / "poses.txt").write_text("".join(" ".join(f"{v:.17g}" for v in t.matrix()[:3].ravel()) + "\n"
+                                                for t in seq.world_from_scan))
+    model = small_model / "m.pt"
+    base = ["incremental", str(tmp_path / "scans"), "--poses", str(tmp_path / "poses.txt"), "--no-progress",
+            "--no-report"]
+    capsys.readouterr()
+    assert main([*base, "--out", str(tmp_path / "out"), "--model", str(model)]) == 0
+    labeller = PointLabeller(model)
+    world = np.concatenate([t.apply(p) for t, p in zip(seq.world_from_scan, seq.points_in_scan)])
+    expect = np.concatenate([labeller(p) for p in seq.points_in_scan])
+    m = read_cloud(tmp_path / "out" / "map.ply")
+    dist, nearest = cKDTree(world).query(m.xyz)
+    same = dist < 1e-6
+    assert same.mean() > 0.5
+    np.testing.assert_array_equal(m.fields["labels"][same], expect[nearest[same]])
+
+    err = _one_line_error(capsys, [*base, "--out", str(tmp_path / "o2"), "--model", str(model), "--segmenter", "masks:x"])
+    assert "--model, --segmenter" in err
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    assert "weights_only=True" in _one_line_error(capsys, [*base, "--out", str(tmp_path / "o3"), "--model",
+                                                           str(tmp_path / "junk.pt")])

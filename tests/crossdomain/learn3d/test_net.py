@@ -70,6 +70,46 @@ def test_knn_indices_match_brute_force_with_self_first():
     assert knn_indices(torch.from_numpy(x[:, :4]), 20).shape == (2, 4, 4)  # k clipped to N
 
 
+def test_knn_of_xyz_by_kd_tree_matches_brute_force_and_puts_copies_after_the_point():
+    rng = np.random.default_rng(4)
+    x = rng.uniform(0, 10, size=(2, 200, 3)).astype(np.float32)
+    x[:, 150:] = x[:, :50]  # a padded block: 50 points twice
+    idx = knn_indices(torch.from_numpy(x), 9).numpy()  # three channels on the CPU: the k-d tree
+    n = np.arange(200)
+    copy = np.where(n < 50, n + 150, np.where(n >= 150, n - 150, -1))  # each point's copy, -1: none
+    for b in range(2):
+        d = ((x[b, :, None].astype(np.float64) - x[b, None]) ** 2).sum(-1)
+        assert (idx[b, :, 0] == n).all()
+        assert (idx[b, copy >= 0, 1] == copy[copy >= 0]).all()  # the copy at distance 0 comes right after
+        got = np.take_along_axis(d, idx[b], axis=1)
+        assert np.allclose(got, np.sort(d, axis=1)[:, :9])  # the 9 nearest distances, nearest first
+    feats = torch.from_numpy(np.concatenate([x, x[..., :1]], axis=-1))  # four channels: addmm + topk
+    d4 = ((feats[0, :, None].double() - feats[0, None].double()) ** 2).sum(-1).numpy()
+    i4 = knn_indices(feats, 9)[0].numpy()
+    assert (i4[:, 0] == np.arange(200)).all()
+    assert np.allclose(np.take_along_axis(d4, i4, axis=1), np.sort(d4, axis=1)[:, :9], atol=1e-4)
+
+
+def test_eval_folds_batchnorm_into_the_layers_without_changing_outputs(monkeypatch):
+    from crossdomain.learn3d.net import Layer
+
+    torch.manual_seed(5)
+    net = DGPointNet(NetConfig(num_classes=3, k=6).scaled(0.125))
+    for m in net.modules():  # BatchNorm statistics and affine parameters far from the identity
+        if isinstance(m, torch.nn.BatchNorm1d):
+            m.running_mean.uniform_(-1, 1)
+            m.running_var.uniform_(0.5, 2)
+            m.weight.data.uniform_(-2, 2)
+            m.bias.data.uniform_(-1, 1)
+    net.eval()
+    x = torch.rand(2, 48, 4)
+    with torch.no_grad():
+        folded = net(x)
+        monkeypatch.setattr(Layer, "folded", lambda self: None)  # BatchNorm applied as its own layer
+        plain = net(x)
+    assert torch.allclose(folded, plain, atol=1e-5)
+
+
 def test_tnets_start_as_identity():
     net = DGPointNet(TINY).eval()
     _, trans = net(torch.rand(2, 20, 4), return_transform=True)
