@@ -1,7 +1,8 @@
 """Benchmark: the 3D network's training and inference speed, and what it learns from transferred labels.
 
-    python benchmarks/learn3d.py [--points 1000000] [--train-steps 3] [--width 1.0] [--device cpu]
-                                 [--bridge-steps 300] [--skip-speed] [--skip-bridge]
+    python benchmarks/learn3d.py [--points 1000000] [--train-steps 3] [--predict-points N] [--width 1.0]
+                                 [--device cpu] [--threads 2] [--loop bridge,corridor] [--loop-steps 200]
+                                 [--loop-width 0.25] [--loop-points 1024] [--skip-speed]
 
 1. Speed, on a synthetic survey of ``--points`` points (ground, walls, columns, vegetation at UTM
    coordinates), the paper's network (``--width 1``: NetConfig defaults, 4,096 points per
@@ -10,16 +11,20 @@
      ours against the reference formulation (:mod:`crossdomain.testing.learn3d`: EdgeConv on
      concatenated [x_j - x_i, x_i] edge features, kNN with autograd, the head on the repeated
      global feature, as the PointNet / DGCNN reference code does it) on the same batches;
-   - inference: points per second of :func:`~crossdomain.learn3d.predict.predict_labels` over
-     the whole cloud (every point voted on by four blocks), and ours against the reference on
-     one batch of blocks.
-2. Label transfer closing the loop, on the synthetic bridge of the demo: the pixel classifier
-   trained on two photos segments all photos, labels are transferred and refined (region
-   growing, filtering), and a network is trained on those labels only (``confidence`` weighting
-   the loss, unlabelled points ignored) for ``--bridge-steps`` steps; it then labels every
-   point. mIoU (the four bridge classes) against the ground truth that no step saw: the labels
-   transfer gave (projected, refined) and the network's, on the same bridge and on a second
-   bridge (another seed) that no photo saw.
+   - inference: the forward batch, ours against the reference; the forward passes alone over
+     the whole cloud's block subsets (counted: every point lies in four blocks), the floor of
+     whole-cloud inference; and :func:`~crossdomain.learn3d.predict.predict_labels` over the
+     whole cloud (or over a survey of ``--predict-points``), timed against its own floor.
+   Wall and CPU seconds (both threads) and the peak RSS are printed; ``--threads`` torch threads.
+2. The loop, on the demo's bridge and on the lidar corridor (``--loop``): a pixel classifier
+   trained on two photos segments every photo of the scene, labels are transferred to the cloud
+   and refined (region growing, and on the bridge the paper's filter rules), and a network is
+   trained on those labels only (``confidence`` weighting the loss, unlabelled points ignored;
+   ``--loop-steps`` steps at ``--loop-width``, ``--loop-points`` points per block). It then
+   labels every point of that scene and of a held-out scene (the bridge: another seed, a 28 m
+   span, a 5 m clearance; the corridor: another 24 m stretch with other debris), and
+   transfer labels the held-out scene from its own photos with the same pixel classifier. mIoU
+   against the ground truth, which no step saw.
 
 Prints the figures and the ratios (> 1: ours faster); the checks it prints must hold.
 """
@@ -30,7 +35,6 @@ import argparse
 import os
 import resource
 import time
-
 from dataclasses import dataclass
 
 import numpy as np
@@ -144,21 +148,31 @@ def speed(args) -> None:
     print(f"inference batch ({batch_pts:,} points): ours {fwd}, reference {runs['reference'][0]}, ratio (wall) "
           f"{runs['reference'][0].wall / fwd.wall:.2f}, (CPU) {runs['reference'][0].cpu / fwd.cpu:.2f}")
     # the floor: the network's forward passes alone over as many batches as the whole-cloud run makes
-    index = CellIndex.build(xyz, config.blocks.block_size_m / 2)
-    n_sub = sum(len(subsets) for _, subsets in inference_rows(xyz, index, config.blocks, scene_z_range(xyz),
+
+    def batches_of(points: np.ndarray) -> tuple[int, int]:
+        index = CellIndex.build(points, config.blocks.block_size_m / 2)
+        n = sum(len(subsets) for _, subsets in inference_rows(points, index, config.blocks, scene_z_range(points),
                                                              np.random.default_rng(0)))
-    n_batches = -(-n_sub // config.batch_size)  # an upper bound: a row's last batch may be short
+        return n, -(-n // config.batch_size)  # an upper bound: a row's last batch may be short
+
+    n_sub, n_batches = batches_of(xyz)
+    print(f"the survey's {len(xyz):,} points make {n_sub:,} block subsets of <= {config.blocks.num_points} points "
+          f"({n_sub * config.blocks.num_points / len(xyz):.2f} network points per cloud point), {n_batches} batches: "
+          f"the forward passes alone {n_batches * fwd.wall:.0f} s wall ({n_batches * fwd.cpu:.0f} s CPU) = "
+          f"{len(xyz) / (n_batches * fwd.wall):,.0f} points/s wall, {len(xyz) / (n_batches * fwd.cpu):,.0f} per CPU-s")
+    if args.predict_points and args.predict_points < len(xyz):
+        xyz = survey(args.predict_points, seed=1)[0]
+        n_sub, n_batches = batches_of(xyz)
     rss0 = peak_rss_gib()
     with Clock() as whole:
         pred = predict_labels(xyz, net, blocks=config.blocks, batch_size=config.batch_size, progress=args.progress)
         sync()
     floor_wall, floor_cpu = n_batches * fwd.wall, n_batches * fwd.cpu
     labelled = bool((pred.labels >= 0).all() and ((pred.score > 0) & (pred.score <= 1)).all())
-    print(f"predict_labels over the whole survey ({n_sub:,} block subsets of <= {config.blocks.num_points} points, "
-          f"{n_sub * config.blocks.num_points / len(xyz):.2f} network points per cloud point): {whole} = "
+    print(f"predict_labels over a whole survey of {len(xyz):,} points ({n_sub:,} block subsets): {whole} = "
           f"{len(xyz) / whole.wall:,.0f} points/s wall, {len(xyz) / whole.cpu:,.0f} per CPU-s; peak RSS {peak_rss_gib():.2f} GiB "
           f"(before {rss0:.2f})")
-    print(f"  floor, {n_batches} forward batches alone at the timed batch: {floor_wall:.1f} s wall ({floor_cpu:.1f} s CPU); "
+    print(f"  its floor, {n_batches} forward batches alone at the timed batch: {floor_wall:.1f} s wall ({floor_cpu:.1f} s CPU); "
           f"whole-cloud / floor (CPU) {whole.cpu / floor_cpu:.2f}")
     print(f"after: {load()}")
     checks = {"the rearranged network equals the reference formulation": bool(same),
@@ -304,6 +318,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--points", type=int, default=1_000_000)
     p.add_argument("--train-steps", type=int, default=3)
+    p.add_argument("--predict-points", type=int, default=None,
+                   help="run the whole-cloud inference on a survey of this many points instead (default: --points)")
     p.add_argument("--width", type=float, default=1.0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--loop", default="bridge,corridor", help="scenes of the transferred-label loop ('' for none)")
