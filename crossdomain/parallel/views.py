@@ -50,27 +50,41 @@ class SegmenterSpec:
     spec: str
     device: str = "cpu"
     class_names: tuple[str, ...] | None = None
+    #: ``--remap`` as (model class, target class) pairs: ``class_names`` are then the targets.
+    remap: tuple[tuple[str, str], ...] | None = None
+    #: ``--mask-values`` of a ``masks:`` SPEC.
+    mask_values: str | None = None
 
     def build(self) -> Any:
-        return _build_segmenter(self.spec, self.device, self.class_names)
+        return _build_segmenter(self.spec, self.device, self.class_names, self.remap, self.mask_values)
 
 
 @lru_cache(maxsize=4)
-def _build_segmenter(spec: str, device: str, class_names: tuple[str, ...] | None) -> Any:
+def _build_segmenter(spec: str, device: str, class_names: tuple[str, ...] | None,
+                     remap: tuple[tuple[str, str], ...] | None = None, mask_values: str | None = None) -> Any:
     from crossdomain.core.classmap import ClassMap
     from crossdomain.segmenters import get_segmenter
 
-    return get_segmenter(spec, device=device, class_map=ClassMap(class_names) if class_names else None)
+    classes = ClassMap(class_names) if class_names else None
+    if remap is not None:
+        seg = get_segmenter(spec, device=device, remap_to=classes, remap=dict(remap))
+    else:
+        seg = get_segmenter(spec, device=device, class_map=classes)
+    if mask_values is not None:
+        from crossdomain.segmenters.masks import parse_mask_values
+
+        seg.values = parse_mask_values(mask_values, seg.class_map)
+    return seg
 
 
 def _view_task(points_in_world: np.ndarray, view: Any, segmenter: Any, images: Any, config: TransferConfig,
-               normals: np.ndarray | None) -> tuple:
+               normals: np.ndarray | None, observations: Any = None) -> tuple:
     """One view's votes as the rows it touched: (rows, votes (R, C) float64, seen (R,) int32,
     voters (R,) int32, view fingerprint, report)."""
     seg = segmenter.build() if isinstance(segmenter, SegmenterSpec) else segmenter
     table = VoteTable(len(points_in_world), len(seg.class_map))
     [report] = accumulate_views(table, points_in_world, [view], seg, images, config=config, normals=normals,
-                                progress=False)
+                                observations=observations, progress=False)
     rows = np.flatnonzero(table.views)
     return rows, table.votes[rows], table.views[rows], table.voters[rows], table.view_fingerprints[view.name], report
 
@@ -116,7 +130,8 @@ def _load_checkpoint(folder: Path, fingerprint: dict, num_points: int, num_class
 
 @contextlib.contextmanager
 def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tuple]], list]]:
-    """A function that runs a list of ``_view_task`` argument tuples and returns results in order."""
+    """A function ``run(calls, fn=_view_task)`` that runs ``fn`` on each argument tuple of ``calls``
+    as Dask tasks and returns their results in order."""
     try:
         import dask
         import distributed  # noqa: F401
@@ -124,8 +139,16 @@ def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tupl
         raise ValidationError("--scheduler: Dask is not installed; pip install 'crossdomain[dask]'") from None
     if scheduler in ("sync", "threads"):
 
-        def run(calls):
-            tasks = [dask.delayed(_view_task, pure=False)(*args) for args in calls]
+        import uuid
+
+        def run(calls, fn=_view_task):
+            # arguments as opaque graph nodes: Dask would otherwise walk every tuple and dataclass in them
+            opaque: dict[int, Any] = {}
+            for args in calls:
+                for a in args:
+                    if id(a) not in opaque:
+                        opaque[id(a)] = dask.delayed(a, name=f"arg-{uuid.uuid4().hex}", traverse=False)
+            tasks = [dask.delayed(fn, pure=False)(*(opaque[id(a)] for a in args)) for args in calls]
             return list(dask.compute(*tasks, scheduler=scheduler, num_workers=workers))
         yield run
         return
@@ -141,13 +164,17 @@ def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tupl
         raise ValidationError(f"--scheduler: {scheduler!r}: expected one of {list(SCHEDULERS)} or tcp://HOST:PORT")
     scattered: dict[int, Any] = {}
 
-    def run(calls):
+    def run(calls, fn=_view_task):
         futures = []
         for args in calls:
-            points = args[0]
-            if id(points) not in scattered:  # the cloud travels to each worker once
-                scattered[id(points)] = client.scatter(points, broadcast=True)
-            futures.append(client.submit(_view_task, scattered[id(points)], *args[1:], pure=False, retries=2))
+            sent = []
+            for a in args:   # the cloud, its normals and observations travel to each worker once
+                if isinstance(a, np.ndarray) or hasattr(a, "points_of"):
+                    if id(a) not in scattered:
+                        scattered[id(a)] = client.scatter(a, broadcast=True)
+                    a = scattered[id(a)]
+                sent.append(a)
+            futures.append(client.submit(fn, *sent, pure=False, retries=2))
         return client.gather(futures)
     try:
         yield run
@@ -159,7 +186,7 @@ def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tupl
 
 def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray, views: Sequence[Any], segmenter: Any,
                             images: Any, *, config: TransferConfig = TransferConfig(), normals: np.ndarray | None = None,
-                            scheduler: str = "sync", workers: int | None = None, batch_size: int = 8,
+                            observations: Any = None, scheduler: str = "sync", workers: int | None = None, batch_size: int = 8,
                             checkpoint: str | os.PathLike | None = None,
                             progress: bool = True) -> tuple[VoteTable, list[ViewReport]]:
     """Accumulate the votes of ``views`` with Dask (module docstring); the result equals one process's.
@@ -176,6 +203,8 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     workers : threads or worker processes (``"threads"`` / ``"local"``); default: one per core.
     batch_size : views per batch; the checkpoint is written after each batch.
     checkpoint : folder for the checkpoint; None keeps nothing.
+    observations : the cloud's tracks or ``.vis`` (:class:`~crossdomain.core.observations.Observations`),
+        used as ``config.visibility`` says.
 
     Returns
     -------
@@ -207,7 +236,7 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     with _runner(scheduler, workers) as run:
         for start in range(0, len(pending), batch_size):
             batch = pending[start:start + batch_size]
-            results = run([(points_in_world, v, segmenter, images, config, normals) for v in batch])
+            results = run([(points_in_world, v, segmenter, images, config, normals, observations) for v in batch])
             for view, (rows, votes, seen, voters, fingerprint, report) in zip(batch, results):
                 table.votes[rows] += votes
                 table.views[rows] += seen
