@@ -1,7 +1,8 @@
 """Benchmark: the 3D network's training and inference speed, and what it learns from transferred labels.
 
-    python benchmarks/learn3d.py [--points 1000000] [--train-steps 3] [--width 1.0] [--device cpu]
-                                 [--bridge-steps 300] [--skip-speed] [--skip-bridge]
+    python benchmarks/learn3d.py [--points 1000000] [--train-steps 3] [--predict-points N] [--width 1.0]
+                                 [--device cpu] [--threads 2] [--loop bridge,corridor] [--loop-steps 200]
+                                 [--loop-width 0.25] [--loop-points 1024] [--skip-speed]
 
 1. Speed, on a synthetic survey of ``--points`` points (ground, walls, columns, vegetation at UTM
    coordinates), the paper's network (``--width 1``: NetConfig defaults, 4,096 points per
@@ -10,16 +11,20 @@
      ours against the reference formulation (:mod:`crossdomain.testing.learn3d`: EdgeConv on
      concatenated [x_j - x_i, x_i] edge features, kNN with autograd, the head on the repeated
      global feature, as the PointNet / DGCNN reference code does it) on the same batches;
-   - inference: points per second of :func:`~crossdomain.learn3d.predict.predict_labels` over
-     the whole cloud (every point voted on by four blocks), and ours against the reference on
-     one batch of blocks.
-2. Label transfer closing the loop, on the synthetic bridge of the demo: the pixel classifier
-   trained on two photos segments all photos, labels are transferred and refined (region
-   growing, filtering), and a network is trained on those labels only (``confidence`` weighting
-   the loss, unlabelled points ignored) for ``--bridge-steps`` steps; it then labels every
-   point. mIoU (the four bridge classes) against the ground truth that no step saw: the labels
-   transfer gave (projected, refined) and the network's, on the same bridge and on a second
-   bridge (another seed) that no photo saw.
+   - inference: the forward batch, ours against the reference; the forward passes alone over
+     the whole cloud's block subsets (counted: every point lies in four blocks), the floor of
+     whole-cloud inference; and :func:`~crossdomain.learn3d.predict.predict_labels` over the
+     whole cloud (or over a survey of ``--predict-points``), timed against its own floor.
+   Wall and CPU seconds (both threads) and the peak RSS are printed; ``--threads`` torch threads.
+2. The loop, on the demo's bridge and on the lidar corridor (``--loop``): a pixel classifier
+   trained on two photos segments every photo of the scene, labels are transferred to the cloud
+   and refined (region growing, and on the bridge the paper's filter rules), and a network is
+   trained on those labels only (``confidence`` weighting the loss, unlabelled points ignored;
+   ``--loop-steps`` steps at ``--loop-width``, ``--loop-points`` points per block). It then
+   labels every point of that scene and of a held-out scene (the bridge: another seed, a 28 m
+   span, a 5 m clearance; the corridor: another 24 m stretch with other debris), and
+   transfer labels the held-out scene from its own photos with the same pixel classifier. mIoU
+   against the ground truth, which no step saw.
 
 Prints the figures and the ratios (> 1: ours faster); the checks it prints must hold.
 """
@@ -28,9 +33,12 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import time
+from dataclasses import dataclass
 
 import numpy as np
+from _machine import load  # benchmarks/_machine.py (this folder is on sys.path when run as a script)
 
 
 def survey(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -52,11 +60,29 @@ def survey(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return xyz[order], labels[order]
 
 
+class Clock:
+    """Wall and process CPU seconds of a span (CPU time: both threads, so up to 2 x wall on 2 cores)."""
+
+    def __enter__(self):
+        self.wall0, self.cpu0 = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc):
+        self.wall, self.cpu = time.perf_counter() - self.wall0, time.process_time() - self.cpu0
+
+    def __str__(self) -> str:
+        return f"{self.wall:.1f} s wall ({self.cpu:.1f} s CPU)"
+
+
+def peak_rss_gib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
 def speed(args) -> None:
     import torch
 
     from crossdomain.core.pointcloud import PointCloud
-    from crossdomain.learn3d.blocks import LabelledCloud, TrainingBlocks
+    from crossdomain.learn3d.blocks import CellIndex, LabelledCloud, TrainingBlocks, inference_rows, scene_z_range
     from crossdomain.learn3d.config import NetConfig, TrainConfig
     from crossdomain.learn3d.net import DGPointNet, parameter_count
     from crossdomain.learn3d.predict import predict_labels
@@ -64,6 +90,7 @@ def speed(args) -> None:
     from crossdomain.testing.learn3d import forward_reference
 
     device = torch.device(args.device)
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     xyz, labels = survey(args.points)
     config = TrainConfig(net=NetConfig(num_classes=4).scaled(args.width), device=args.device)
     torch.manual_seed(0)
@@ -71,135 +98,247 @@ def speed(args) -> None:
     print(f"survey: {len(xyz):,} points; network width {args.width:g}: {parameter_count(net):,} parameters, "
           f"{config.blocks.num_points} points per {config.blocks.block_size_m:g} m block, k = {config.net.k}, "
           f"batch {config.batch_size}, device {args.device}, torch threads {torch.get_num_threads()}")
+    print(f"before: {load()}")
     sampler = TrainingBlocks([LabelledCloud.from_cloud(PointCloud(xyz, {"labels": labels}), name="survey")], config.blocks)
     batches = [sampler.sample(config.batch_size, np.random.default_rng([0, i]), config) for i in range(args.train_steps + 1)]
     w_class = torch.ones(4, device=device)
 
-    def train_steps(forward) -> float:
+    def train_steps(forward) -> Clock:
         opt = torch.optim.Adam(net.parameters(), lr=1e-4)
         net.train()
-        t = None
+        clock = Clock()
         for i, (f, lab, conf) in enumerate(batches):
             if i == 1:  # the first step warms up
-                if device.type == "cuda":
-                    torch.cuda.synchronize()
-                t = time.perf_counter()
+                sync()
+                clock.__enter__()
             x = torch.from_numpy(f).to(device)
             loss = point_loss(forward(x), torch.from_numpy(lab).to(device), torch.from_numpy(conf).to(device), w_class)
             opt.zero_grad()
             loss.backward()
             opt.step()
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        return (time.perf_counter() - t) / args.train_steps
+        sync()
+        clock.__exit__()
+        return clock
 
     state = {k: v.clone() for k, v in net.state_dict().items()}
     ours = train_steps(net)
     net.load_state_dict(state)
     ref = train_steps(lambda x: forward_reference(net, x))
     net.load_state_dict(state)
-    pts = config.batch_size * config.blocks.num_points
-    print(f"training step ({pts:,} points): ours {ours:.2f} s = {pts / ours:,.0f} points/s; "
-          f"reference formulation {ref:.2f} s = {pts / ref:,.0f} points/s; ratio {ref / ours:.2f}")
+    pts = config.batch_size * config.blocks.num_points * args.train_steps
+    print(f"training, {args.train_steps} steps of {config.batch_size} blocks ({pts:,} points): ours {ours} = "
+          f"{pts / ours.wall:,.0f} points/s wall, {pts / ours.cpu:,.0f} per CPU-s; reference formulation {ref} = "
+          f"{pts / ref.wall:,.0f} points/s wall; ratio (wall) {ref.wall / ours.wall:.2f}, (CPU) {ref.cpu / ours.cpu:.2f}; "
+          f"peak RSS so far {peak_rss_gib():.2f} GiB")
 
     net.eval()
     x = torch.from_numpy(batches[0][0]).to(device)
     with torch.inference_mode():
-        times = {}
+        runs = {}
         for name, fn in (("ours", net), ("reference", lambda v: forward_reference(net, v))):
             fn(x)
-            if device.type == "cuda":
-                torch.cuda.synchronize()
-            t = time.perf_counter()
-            out = fn(x)
-            if device.type == "cuda":
-                torch.cuda.synchronize()
-            times[name] = (time.perf_counter() - t, out)
-        same = torch.allclose(times["ours"][1], times["reference"][1], atol=1e-3)
-    print(f"inference batch ({pts:,} points): ours {times['ours'][0]:.2f} s, reference {times['reference'][0]:.2f} s, "
-          f"ratio {times['reference'][0] / times['ours'][0]:.2f}; same outputs: {same}")
-    assert same
-    t = time.perf_counter()
-    pred = predict_labels(xyz, net, blocks=config.blocks, batch_size=config.batch_size, progress=args.progress)
-    dt = time.perf_counter() - t
-    print(f"predict_labels over the whole survey: {dt:.1f} s = {len(xyz) / dt:,.0f} points/s "
-          f"(each point in 4 blocks); every point labelled: {bool((pred.labels >= 0).all())}")
-    assert (pred.labels >= 0).all()
+            sync()
+            with Clock() as c:
+                out = fn(x)
+                sync()
+            runs[name] = (c, out)
+        same = torch.allclose(runs["ours"][1], runs["reference"][1], atol=1e-3)
+    batch_pts = config.batch_size * config.blocks.num_points
+    fwd = runs["ours"][0]
+    print(f"inference batch ({batch_pts:,} points): ours {fwd}, reference {runs['reference'][0]}, ratio (wall) "
+          f"{runs['reference'][0].wall / fwd.wall:.2f}, (CPU) {runs['reference'][0].cpu / fwd.cpu:.2f}")
+    # the floor: the network's forward passes alone over as many batches as the whole-cloud run makes
+
+    def batches_of(points: np.ndarray) -> tuple[int, int]:
+        index = CellIndex.build(points, config.blocks.block_size_m / 2)
+        n = sum(len(subsets) for _, subsets in inference_rows(points, index, config.blocks, scene_z_range(points),
+                                                             np.random.default_rng(0)))
+        return n, -(-n // config.batch_size)  # an upper bound: a row's last batch may be short
+
+    n_sub, n_batches = batches_of(xyz)
+    print(f"the survey's {len(xyz):,} points make {n_sub:,} block subsets of <= {config.blocks.num_points} points "
+          f"({n_sub * config.blocks.num_points / len(xyz):.2f} network points per cloud point), {n_batches} batches: "
+          f"the forward passes alone {n_batches * fwd.wall:.0f} s wall ({n_batches * fwd.cpu:.0f} s CPU) = "
+          f"{len(xyz) / (n_batches * fwd.wall):,.0f} points/s wall, {len(xyz) / (n_batches * fwd.cpu):,.0f} per CPU-s")
+    if args.predict_points and args.predict_points < len(xyz):
+        xyz = survey(args.predict_points, seed=1)[0]
+        n_sub, n_batches = batches_of(xyz)
+    rss0 = peak_rss_gib()
+    with Clock() as whole:
+        pred = predict_labels(xyz, net, blocks=config.blocks, batch_size=config.batch_size, progress=args.progress)
+        sync()
+    floor_wall, floor_cpu = n_batches * fwd.wall, n_batches * fwd.cpu
+    labelled = bool((pred.labels >= 0).all() and ((pred.score > 0) & (pred.score <= 1)).all())
+    print(f"predict_labels over a whole survey of {len(xyz):,} points ({n_sub:,} block subsets): {whole} = "
+          f"{len(xyz) / whole.wall:,.0f} points/s wall, {len(xyz) / whole.cpu:,.0f} per CPU-s; peak RSS {peak_rss_gib():.2f} GiB "
+          f"(before {rss0:.2f})")
+    print(f"  its floor, {n_batches} forward batches alone at the timed batch: {floor_wall:.1f} s wall ({floor_cpu:.1f} s CPU); "
+          f"whole-cloud / floor (CPU) {whole.cpu / floor_cpu:.2f}")
+    print(f"after: {load()}")
+    checks = {"the rearranged network equals the reference formulation": bool(same),
+              "every point labelled with a score in (0, 1]": labelled,
+              "whole-cloud inference within 1.5 x its forward passes (CPU time)": whole.cpu <= 1.5 * floor_cpu}
+    for k, v in checks.items():
+        print(f"check: {k}: {v}")
+    assert all(checks.values())
 
 
-def bridge(args) -> None:
+@dataclass(eq=False)
+class Scene:
+    """A labelled cloud and its photos; ``truth`` is for scoring only."""
+
+    cloud: object
+    views: list
+    truth: np.ndarray
+
+
+def bridge_scenes():
+    """The demo's bridge (training) and a bridge no step saw (another seed, a longer span and a
+    higher deck), each with its photos; the demo's training photos and refinement."""
+    from dataclasses import replace
+
+    from crossdomain.pipelines.demo import DemoConfig
+    from crossdomain.synthetic.bridge import make_bridge_scene
+
+    demo = DemoConfig()
+    scenes = []
+    for cfg in (demo.scene, replace(demo.scene, seed=1, span_m=28.0, clearance_m=5.0)):
+        b = make_bridge_scene(cfg)
+        scenes.append(Scene(b.cloud, b.views, b.cloud.fields["labels"].astype(np.int64)))
+    return b.class_map, scenes[0], scenes[1], demo.train_views, demo.bridge, demo.rf_estimators
+
+
+def corridor_scenes():
+    """The lidar corridor: scans 0-11 (x 0-24 m) to train, scans 18-29 (x 36-60 m: other debris,
+    another stretch of the path) held out, each merged in the world frame and cropped to its
+    stretch, with photos from every other scan pose (four headings). Refinement is the bridge's
+    region growing without its bridge-specific filter rules."""
+    from dataclasses import replace
+
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.pipelines.bridge import BridgeConfig
+    from crossdomain.synthetic.corridor import corridor_sequence
+    from crossdomain.synthetic.corridor_photos import corridor_photos
+
+    seq = corridor_sequence(n_scans=30, step_m=2.0, azimuth_step_deg=0.2, seed=0)
+    scenes = []
+    for scans, (x0, x1) in ((range(0, 12), (0.0, 24.0)), (range(18, 30), (36.0, 60.0))):
+        xyz = np.concatenate([seq.world_from_scan[i].apply(seq.points_in_scan[i]) for i in scans])
+        lab = np.concatenate([seq.labels[i] for i in scans])
+        keep = (xyz[:, 0] >= x0) & (xyz[:, 0] < x1)
+        views = corridor_photos(seq, scan_indices=list(scans)[::2], seed=scans[0])
+        scenes.append(Scene(PointCloud(xyz[keep]), views, lab[keep].astype(np.int64)))
+    return seq.class_map, scenes[0], scenes[1], (0, 6), replace(BridgeConfig(), rules=()), 50
+
+
+def transferred(scene: Scene, segment, cm, refine_config) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(projected labels, refined labels, confidence) of a scene's cloud from its photos."""
+    from crossdomain.pipelines.bridge import refine_labels
+    from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
+
+    masks = {v.name: segment(v.image) for v in scene.views}
+    tr = transfer_labels(scene.cloud, scene.views, PrecomputedSegmentations(cm, masks), config=refine_config.transfer,
+                         progress=False)
+    projected = tr.cloud.fields["labels"]
+    refined = refine_labels(tr.cloud, cm, config=refine_config, labels=projected).labels
+    conf = np.where(refined == projected, tr.cloud.fields["confidence"], 0.5).astype(np.float32)
+    return projected, refined, np.clip(conf, 0, 1)
+
+
+def loop(args, name: str) -> None:
+    """Photos -> transferred labels -> a network trained on them only -> every point, scored."""
     import tempfile
     from pathlib import Path
 
-    from tqdm.auto import tqdm
+    import torch
 
     from crossdomain.core.pointcloud import PointCloud
     from crossdomain.learn3d.config import BlockConfig, NetConfig, TrainConfig
     from crossdomain.learn3d.predict import PointLabeller
     from crossdomain.learn3d.train import train_network
     from crossdomain.metrics import segmentation_scores
-    from crossdomain.pipelines.bridge import refine_labels
-    from crossdomain.pipelines.demo import DemoConfig
     from crossdomain.segmenters.pixel_rf import train_pixel_classifier
-    from crossdomain.synthetic.bridge import make_bridge_scene
-    from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
 
-    demo = DemoConfig()
-    t0 = time.perf_counter()
-    scene = make_bridge_scene(demo.scene)
-    cloud, cm, views = scene.cloud, scene.class_map, scene.views
-    truth = cloud.fields["labels"].astype(np.int64)
-    seg = train_pixel_classifier([views[i].image for i in demo.train_views], [views[i].mask for i in demo.train_views],
-                                 class_map=cm, n_estimators=demo.rf_estimators, seed=demo.scene.seed)
-    masks = {v.name: seg.segment(v.image).label_image() for v in tqdm(views, desc="segmenting", disable=not args.progress)}
-    tr = transfer_labels(cloud, views, PrecomputedSegmentations(cm, masks), config=demo.bridge.transfer, progress=False)
-    projected = tr.cloud.fields["labels"]
-    refined = refine_labels(tr.cloud, cm, config=demo.bridge, labels=projected).labels
-    print(f"bridge: {len(cloud):,} points, {len(views)} photos; transfer + refinement {time.perf_counter() - t0:.0f} s; "
-          f"labelled by transfer: {np.mean(projected >= 0):.1%} projected, {np.mean(refined >= 0):.1%} refined")
-    conf = np.where(refined == projected, tr.cloud.fields["confidence"], 0.5).astype(np.float32)
-    train_cloud = PointCloud(cloud.xyz, {"labels": refined, "confidence": np.clip(conf, 0, 1)})
-    cfg = TrainConfig(net=NetConfig().scaled(args.bridge_width), blocks=BlockConfig(num_points=args.bridge_points),
-                      epochs=1, steps_per_epoch=args.bridge_steps, batch_size=8, device=args.device)
-    out = Path(tempfile.mkdtemp()) / "bridge.pt"
-    t = time.perf_counter()
-    train_network([train_cloud], out, class_map=cm, config=cfg, progress=args.progress)
-    print(f"network (width {args.bridge_width:g}, {args.bridge_points} points per block) trained on the refined "
-          f"transferred labels for {args.bridge_steps} steps: {time.perf_counter() - t:.0f} s")
+    print(f"\n== {name}: before: {load()}")
+    with Clock() as c:
+        cm, train, test, train_views, refine_config, rf_trees = (bridge_scenes if name == "bridge" else corridor_scenes)()
+        seg = train_pixel_classifier([train.views[i].image for i in train_views], [train.views[i].mask for i in train_views],
+                                     class_map=cm, n_estimators=rf_trees, seed=0)
+        segment = lambda image: seg.segment(image).label_image()  # noqa: E731
+        projected, refined, conf = transferred(train, segment, cm, refine_config)
+        test_projected, test_refined, _ = transferred(test, segment, cm, refine_config)
+    print(f"{name}: training scene {len(train.cloud):,} points, {len(train.views)} photos; held-out scene "
+          f"{len(test.cloud):,} points, {len(test.views)} photos; pixel classifier on photos {list(train_views)}; "
+          f"transfer + refinement of both: {c}; labelled by transfer: {np.mean(projected >= 0):.1%} projected, "
+          f"{np.mean(refined >= 0):.1%} refined")
+    present = [k for k in range(len(cm)) if (train.truth == k).any() and (name != "bridge" or k > 0)]
+    cfg = TrainConfig(net=NetConfig().scaled(args.loop_width), blocks=BlockConfig(num_points=args.loop_points),
+                      epochs=args.loop_epochs, steps_per_epoch=args.loop_steps // args.loop_epochs, batch_size=8,
+                      device=args.device, precise_bn_batches=8)
+    out = Path(tempfile.mkdtemp()) / f"{name}.pt"
+    train_cloud = PointCloud(train.cloud.xyz, {"labels": refined, "confidence": conf})
+    with Clock() as c:
+        train_network([train_cloud], out, class_map=cm, config=cfg, progress=args.progress)
+    steps = cfg.steps_per_epoch * cfg.epochs
+    print(f"network (width {args.loop_width:g}: {sum(p.numel() for p in torch.load(out, weights_only=True)['state_dict'].values()):,} "
+          f"numbers; {args.loop_points} points per {cfg.blocks.block_size_m:g} m block, k = {cfg.net.k}, batch 8) trained "
+          f"on the refined transferred labels only for {steps} steps: {c}, {c.wall / steps:.1f} s wall per step; "
+          f"peak RSS {peak_rss_gib():.2f} GiB")
     labeller = PointLabeller(out, device=args.device)
-    other = make_bridge_scene(type(demo.scene)(**{**demo.scene.__dict__, "seed": 1}))
-    components = list(range(1, len(cm)))
+    with Clock() as c:
+        net_train, net_test = labeller(train.cloud.xyz), labeller(test.cloud.xyz)
+    print(f"network labels of both scenes: {c}")
 
-    def miou(labels, truth_) -> str:
-        s = segmentation_scores(labels, truth_, num_classes=len(cm), class_names=cm.names, mean_over=components)
-        per = " ".join(f"{cm.names[c]} {s['per_class'][cm.names[c]]['iou']:.3f}" for c in components)
-        return f"mIoU {s['miou']:.3f} ({per}), OA {s['oa']:.3f}"
+    def row(what: str, labels: np.ndarray, truth: np.ndarray) -> tuple[str, float]:
+        s = segmentation_scores(labels, truth, num_classes=len(cm), class_names=cm.names, mean_over=present)
+        per = " | ".join(f"{s['per_class'][cm.names[k]]['iou']:.3f}" for k in present)
+        return f"| {what} | {np.mean(labels >= 0):.0%} | {per} | {s['miou']:.3f} | {s['oa']:.3f} |", s["miou"]
 
-    net_labels = labeller(cloud.xyz)
-    print(f"  transfer, projected (unseen points unlabelled): {miou(projected, truth)}")
-    print(f"  transfer, refined:                               {miou(refined, truth)}")
-    print(f"  network, every point of the same bridge:         {miou(net_labels, truth)}")
-    print(f"  network, a second bridge no photo saw (seed 1):  {miou(labeller(other.cloud.xyz), other.cloud.fields['labels'])}")
+    print(f"mIoU over {', '.join(cm.names[k] for k in present)} against the ground truth (no step saw it); "
+          "OA counts unlabelled points as wrong")
+    print(f"| labels | labelled | {' | '.join(cm.names[k] for k in present)} | mIoU | OA |")
+    print("|---" * (len(present) + 4) + "|")
+    results = {}
+    for what, labels, truth in (("transfer, projected (training scene)", projected, train.truth),
+                                ("transfer, refined (training scene)", refined, train.truth),
+                                ("network, training scene", net_train, train.truth),
+                                ("transfer, projected (held-out scene, its photos)", test_projected, test.truth),
+                                ("transfer, refined (held-out scene, its photos)", test_refined, test.truth),
+                                ("network, held-out scene (no photo used)", net_test, test.truth)):
+        line, results[what] = row(what, labels, truth)
+        print(line)
+    print(f"after: {load()}")
+    checks = {"the network labels every point of both scenes": bool((net_train >= 0).all() and (net_test >= 0).all())}
+    for k, v in checks.items():
+        print(f"check: {k}: {v}")
+    assert all(checks.values())
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--points", type=int, default=1_000_000)
     p.add_argument("--train-steps", type=int, default=3)
+    p.add_argument("--predict-points", type=int, default=None,
+                   help="run the whole-cloud inference on a survey of this many points instead (default: --points)")
     p.add_argument("--width", type=float, default=1.0)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--bridge-steps", type=int, default=300)
-    p.add_argument("--bridge-width", type=float, default=0.25)
-    p.add_argument("--bridge-points", type=int, default=2048)
+    p.add_argument("--loop", default="bridge,corridor", help="scenes of the transferred-label loop ('' for none)")
+    p.add_argument("--loop-steps", type=int, default=200)
+    p.add_argument("--loop-epochs", type=int, default=2)
+    p.add_argument("--loop-width", type=float, default=0.25)
+    p.add_argument("--loop-points", type=int, default=1024)
     p.add_argument("--skip-speed", action="store_true")
-    p.add_argument("--skip-bridge", action="store_true")
     p.add_argument("--progress", action="store_true")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (the issue's figure: 2 cores)")
     args = p.parse_args()
-    print(f"cores: {os.cpu_count()}")
+    import torch
+
+    torch.set_num_threads(args.threads)
+    print(f"cores: {os.cpu_count()}, torch threads: {torch.get_num_threads()}")
     if not args.skip_speed:
         speed(args)
-    if not args.skip_bridge:
-        bridge(args)
+    for name in filter(None, args.loop.split(",")):
+        loop(args, name)
 
 
 if __name__ == "__main__":
