@@ -41,12 +41,19 @@ def scene(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 
 def numpy_view(camera, cam_from_world, points, labels_img, votes, abs_tol=0.02, rel_tol=0.005):
-    p = points @ cam_from_world.rotation.T + cam_from_world.translation
+    # the kernels' documented arithmetic: the camera centre subtracted first in float64 (survey
+    # coordinates), then the rotation row by row; R X + t instead differs in the last bits and
+    # flips a rare pixel or depth tie
+    d = points - cam_from_world.center
+    rot = cam_from_world.rotation
+    x = rot[0, 0] * d[:, 0] + rot[0, 1] * d[:, 1] + rot[0, 2] * d[:, 2]
+    y = rot[1, 0] * d[:, 0] + rot[1, 1] * d[:, 1] + rot[1, 2] * d[:, 2]
+    zc = rot[2, 0] * d[:, 0] + rot[2, 1] * d[:, 1] + rot[2, 2] * d[:, 2]
     # depths as float32, the z-buffer's documented precision (ZBuffer.depth), compared in float64
-    z = p[:, 2].astype(np.float32).astype(np.float64)
+    z = zc.astype(np.float32).astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = camera.fx * p[:, 0] / p[:, 2] + camera.cx
-        v = camera.fy * p[:, 1] / p[:, 2] + camera.cy
+        u = camera.fx * (x / zc) + camera.cx
+        v = camera.fy * (y / zc) + camera.cy
     c = np.floor(u + 0.5)
     r = np.floor(v + 0.5)
     ok = (z > 0) & (c >= 0) & (c < camera.width) & (r >= 0) & (r < camera.height)
