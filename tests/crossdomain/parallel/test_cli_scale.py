@@ -11,37 +11,12 @@ import numpy as np
 import pytest
 
 from crossdomain.cli.main import main
-from crossdomain.io import write_cloud, write_image
-from crossdomain.io.cameras import Rig, RigView, write_rig
-from crossdomain.pipelines.demo import small_demo_config
-from crossdomain.synthetic.bridge import make_bridge_scene
 from crossdomain.transfer.votes import VoteTable
 
-# a segmenter slow enough (0.4 s a photo) for a run to be interrupted between views
-SLOW = """
-import time
-import numpy as np
-
-def segment(image):
-    time.sleep(0.4)
-    return (image[..., 0] > 110).astype(np.int32) + (image[..., 2] > 150).astype(np.int32)
-"""
-
-
 @pytest.fixture(scope="module")
-def survey(tmp_path_factory):
-    d = tmp_path_factory.mktemp("scale")
-    scene = make_bridge_scene(small_demo_config().scene)
-    (d / "photos").mkdir()
-    views = []
-    for i in range(2):   # every photo twice under another name: 12 views
-        for v in scene.views:
-            write_image(d / "photos" / f"{i}_{v.name}.png", v.image)
-            views.append(RigView(f"{i}_{v.name}.png", v.camera, v.cam_from_world))
-    write_rig(d / "rig.json", Rig(tuple(views)))
-    write_cloud(scene.cloud, d / "cloud.ply")
-    (d / "slow_seg.py").write_text(SLOW)
-    return d
+def survey(tmp_path_factory, write_survey):
+    # a segmenter slow enough (0.4 s a photo) for a run to be interrupted between views
+    return write_survey(tmp_path_factory.mktemp("scale"), "cloud.ply", {"slow_seg": 0.4})
 
 
 def _args(d, out, *extra):

@@ -1,0 +1,45 @@
+"""A small survey on disk for the CLI tests of this folder: the small demo bridge, every photo
+twice under another name (12 views), a rig file, the cloud and colour-threshold segmenters."""
+
+from pathlib import Path
+
+import pytest
+
+from crossdomain.io import write_cloud, write_image
+from crossdomain.io.cameras import Rig, RigView, write_rig
+from crossdomain.pipelines.demo import small_demo_config
+from crossdomain.synthetic.bridge import make_bridge_scene
+
+#: A colour-threshold segmenter (background, red, blue) that sleeps ``{sleep}`` s a photo, so a
+#: run can be interrupted between views.
+SEGMENTER = """
+import time
+import numpy as np
+
+def segment(image):
+    time.sleep({sleep})
+    return (image[..., 0] > 110).astype(np.int32) + (image[..., 2] > 150).astype(np.int32)
+"""
+
+
+def _write_survey(d: Path, cloud_name: str, segmenters: dict[str, float]) -> Path:
+    """Photos in ``d/photos``, ``d/rig.json``, the cloud as ``d/cloud_name`` and, per
+    ``segmenters`` item ``(name, sleep_s)``, ``d/name.py`` with :data:`SEGMENTER`; returns ``d``."""
+    scene = make_bridge_scene(small_demo_config().scene)
+    (d / "photos").mkdir()
+    views = []
+    for i in range(2):
+        for v in scene.views:
+            write_image(d / "photos" / f"{i}_{v.name}.png", v.image)
+            views.append(RigView(f"{i}_{v.name}.png", v.camera, v.cam_from_world))
+    write_rig(d / "rig.json", Rig(tuple(views)))
+    write_cloud(scene.cloud, d / cloud_name)
+    for name, sleep in segmenters.items():
+        (d / f"{name}.py").write_text(SEGMENTER.format(sleep=sleep))
+    return d
+
+
+@pytest.fixture(scope="session")
+def write_survey():
+    """:func:`_write_survey`, for the module-scoped survey fixtures."""
+    return _write_survey
