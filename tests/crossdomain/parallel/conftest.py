@@ -1,6 +1,10 @@
 """A small survey on disk for the CLI tests of this folder: the small demo bridge, every photo
 twice under another name (12 views), a rig file, the cloud and colour-threshold segmenters."""
 
+import os
+import signal
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -43,3 +47,35 @@ def _write_survey(d: Path, cloud_name: str, segmenters: dict[str, float]) -> Pat
 def write_survey():
     """:func:`_write_survey`, for the module-scoped survey fixtures."""
     return _write_survey
+
+
+def _run_killing_a_worker(run):
+    """``run(scheduler_address)`` on a LocalCluster of 2 single-thread worker processes while a
+    thread SIGKILLs the first worker seen inside a view's task; returns ``(result, killed)``."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        pids = client.run(os.getpid)   # worker address -> process id
+        killed = []
+
+        def kill_a_busy_worker():
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                busy = [w for w, keys in client.processing().items() if any("_view_task" in str(k) for k in keys)]
+                if busy:
+                    time.sleep(0.3)   # inside a view's segmentation
+                    os.kill(pids[busy[0]], signal.SIGKILL)
+                    killed.append(busy[0])
+                    return
+                time.sleep(0.02)
+        killer = threading.Thread(target=kill_a_busy_worker)
+        killer.start()
+        result = run(cluster.scheduler_address)
+        killer.join()
+    return result, killed
+
+
+@pytest.fixture(scope="session")
+def run_killing_a_worker():
+    """:func:`_run_killing_a_worker`."""
+    return _run_killing_a_worker

@@ -4,7 +4,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -63,29 +62,12 @@ def test_kill_9_mid_run_then_the_same_command_gives_the_same_file(survey, single
     assert out.read_bytes() == single
 
 
-def test_a_worker_killed_mid_run_changes_nothing(survey, single, tmp_path):
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
-        pids = client.run(os.getpid)   # worker address -> process id
-        killed = []
-
-        def kill_a_busy_worker():
-            deadline = time.monotonic() + 120
-            while time.monotonic() < deadline:
-                busy = [w for w, keys in client.processing().items() if any("_view_task" in str(k) for k in keys)]
-                if busy:
-                    time.sleep(0.3)   # inside a view's segmentation
-                    os.kill(pids[busy[0]], signal.SIGKILL)
-                    killed.append(busy[0])
-                    return
-                time.sleep(0.02)
-        killer = threading.Thread(target=kill_a_busy_worker)
-        killer.start()
-        out = tmp_path / "labelled.ply"
-        assert main(_args(survey, out, "--scheduler", cluster.scheduler_address, "--batch-size", "12")) == 0
-        killer.join()
-        assert killed and out.read_bytes() == single
+def test_a_worker_killed_mid_run_changes_nothing(survey, single, tmp_path, run_killing_a_worker):
+    out = tmp_path / "labelled.ply"
+    rc, killed = run_killing_a_worker(lambda address: main(_args(survey, out, "--scheduler", address,
+                                                                 "--batch-size", "12")))
+    assert rc == 0
+    assert killed and out.read_bytes() == single
 
 
 def test_a_bad_scheduler_is_one_line_and_exit_2(survey, tmp_path, capsys):

@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 
 import numpy as np
@@ -88,30 +87,12 @@ def test_kill_9_mid_run_then_the_same_command_gives_the_same_file(survey, tiled,
     assert _sha(out) == _sha(tiled)
 
 
-def test_a_worker_killed_mid_run_changes_nothing(survey, tiled, tmp_path):
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
-        pids = client.run(os.getpid)
-        killed = []
-
-        def kill_a_busy_worker():
-            deadline = time.monotonic() + 120
-            while time.monotonic() < deadline:
-                busy = [w for w, keys in client.processing().items() if any("_view_task" in str(k) for k in keys)]
-                if busy:
-                    time.sleep(0.3)   # inside a view's segmentation
-                    os.kill(pids[busy[0]], signal.SIGKILL)
-                    killed.append(busy[0])
-                    return
-                time.sleep(0.02)
-        killer = threading.Thread(target=kill_a_busy_worker)
-        killer.start()
-        out = tmp_path / "labelled.laz"
-        assert main(_args(survey, out, "--tile-size", "4", "--scheduler", cluster.scheduler_address,
-                          "--batch-size", "12", seg="slow")) == 0
-        killer.join()
-        assert killed and _sha(out) == _sha(tiled)
+def test_a_worker_killed_mid_run_changes_nothing(survey, tiled, tmp_path, run_killing_a_worker):
+    out = tmp_path / "labelled.laz"
+    rc, killed = run_killing_a_worker(lambda address: main(_args(
+        survey, out, "--tile-size", "4", "--scheduler", address, "--batch-size", "12", seg="slow")))
+    assert rc == 0
+    assert killed and _sha(out) == _sha(tiled)
 
 
 def test_wrong_arguments_are_one_line_and_exit_2(survey, tmp_path, capsys):
