@@ -150,18 +150,33 @@ def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tupl
                         opaque[id(a)] = dask.delayed(a, name=f"arg-{uuid.uuid4().hex}", traverse=False)
             tasks = [dask.delayed(fn, pure=False)(*(opaque[id(a)] for a in args)) for args in calls]
             return list(dask.compute(*tasks, scheduler=scheduler, num_workers=workers))
-        yield run
+        from crossdomain._threads import available_cores, set_kernel_threads
+        from crossdomain.parallel.workers import share
+
+        # task threads share the cores: each one's kernels get cores // threads
+        threads = 1 if scheduler == "sync" else workers or available_cores()
+        previous = set_kernel_threads(share(available_cores(), threads)) if threads > 1 else None
+        try:
+            yield run
+        finally:
+            if threads > 1:
+                set_kernel_threads(previous)
         return
     from distributed import Client, LocalCluster
 
+    from crossdomain._threads import available_cores
+    from crossdomain.parallel.workers import register
+
     if scheduler == "local":
-        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+        cluster = LocalCluster(n_workers=workers or available_cores(), threads_per_worker=1, processes=True,
                                dashboard_address=None)
         client = Client(cluster)
+        client.wait_for_workers(len(cluster.workers))
     elif scheduler.startswith("tcp://"):
         cluster, client = None, Client(scheduler)
     else:
         raise ValidationError(f"--scheduler: {scheduler!r}: expected one of {list(SCHEDULERS)} or tcp://HOST:PORT")
+    register(client)   # each worker's kernels on its share of its machine's cores
     scattered: dict[int, Any] = {}
 
     def run(calls, fn=_view_task):

@@ -110,6 +110,9 @@ class _ProceduralMasks(Mapping):
         rows = (np.arange(h) // (4 * band)) % 2
         return np.ascontiguousarray((cols[None, :] + rows[:, None]) % len(SURVEY_CLASSES), dtype=np.int32)
 
+    def __contains__(self, name) -> bool:   # Mapping's would make the mask to answer
+        return name in self.shapes
+
     def __iter__(self):
         return iter(self.shapes)
 
