@@ -118,6 +118,7 @@ def set_kernel_threads(nthreads: int | None) -> int | None:
     except ImportError:  # pragma: no cover - opencv is a dependency
         pass
     if _pinned is not None:
+        kernel_threads()   # numba loads its threading layer (an OpenMP runtime may come with it) first
         try:
             from threadpoolctl import threadpool_limits
 

@@ -83,3 +83,32 @@ def test_knn_features_and_regions_do_not_depend_on_the_thread_count():
     for a, b in zip(*results):
         np.testing.assert_array_equal(a, b)
     assert _threads.CHUNKS_PER_THREAD >= 1
+
+
+def test_a_pin_caps_the_kernel_pool_opencv_and_blas_and_unpinning_restores_them():
+    import os
+
+    import cv2
+    from threadpoolctl import threadpool_info
+
+    from crossdomain._threads import kernel_threads, set_kernel_threads
+
+    cv_default, omp = cv2.getNumThreads(), os.environ.get("OMP_NUM_THREADS")
+    blas_default = {p["filepath"]: p["num_threads"] for p in threadpool_info()}
+    previous = set_kernel_threads(1)
+    try:
+        assert previous is None
+        assert kernel_threads() == 1 and cv2.getNumThreads() == 1
+        assert os.environ["OMP_NUM_THREADS"] == "1"
+        assert [(p["internal_api"], p["num_threads"]) for p in threadpool_info() if p["num_threads"] != 1] == []
+        threads = []
+        run_chunks(lambda lo, hi: threads.append(threading.current_thread().name), 1000)
+        assert threads == [threading.current_thread().name]   # one call, in the caller's thread
+    finally:
+        set_kernel_threads(None)
+    assert kernel_threads() == numba.get_num_threads()
+    assert cv2.getNumThreads() == cv_default and os.environ.get("OMP_NUM_THREADS") == omp
+    restored = {p["filepath"]: p["num_threads"] for p in threadpool_info()}
+    assert {f: restored[f] for f in blas_default} == blas_default
+    with pytest.raises(ValueError, match="nthreads"):
+        set_kernel_threads(0)

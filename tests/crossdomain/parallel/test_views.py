@@ -57,6 +57,26 @@ def test_confidence_weights_are_summed_in_view_order(scene):
     assert np.array_equal(table.votes, ref.votes)   # bitwise, not allclose
 
 
+def _threads_of_this_worker(_):
+    from crossdomain._threads import kernel_threads
+
+    return kernel_threads()
+
+
+def test_local_cluster_workers_share_the_cores_and_a_thread_pool_pins_its_tasks():
+    from crossdomain._threads import available_cores, kernel_threads
+    from crossdomain.parallel.views import _runner
+    from crossdomain.parallel.workers import share
+
+    cores = available_cores()
+    with _runner("local", 2) as run:
+        assert run([(0,), (1,)], fn=_threads_of_this_worker) == [share(cores, 2)] * 2
+    unpinned = kernel_threads()
+    with _runner("threads", 2) as run:
+        assert run([(0,), (1,)], fn=_threads_of_this_worker) == [min(unpinned, share(cores, 2))] * 2
+    assert kernel_threads() == unpinned
+
+
 def test_a_local_cluster_gives_the_same_table(scene, reference):
     pytest.importorskip("distributed")
     seg = PrecomputedSegmentations(scene.class_map, {v.name: v.mask for v in scene.views})
