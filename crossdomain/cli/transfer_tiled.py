@@ -25,6 +25,9 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
     las = {".las", ".laz"}
     if Path(cloud_path).suffix.lower() not in las or out.suffix.lower() not in las:
         raise ValidationError(f"--tile-size: streams LAS/LAZ to LAS/LAZ; got --cloud {cloud_path} and --out {out}")
+    from crossdomain.io.las import refuse_copc_target
+
+    refuse_copc_target(out, "--out")
     if not Path(cloud_path).is_file():
         raise FileNotFoundError(f"--cloud: {cloud_path}: no such file")
     for flag, value in (("--votes", votes_path), ("--truth-field", truth_field)):

@@ -176,6 +176,25 @@ def _point_format(version: str, *, colors: bool, gps_time: bool) -> int:
 
 
 #: Point format -> the same format with RGB, and with GPS time (LAS 1.2-1.4).
+_COPC_USER = "copc"
+
+
+def refuse_copc_target(path: str | os.PathLike, name: str = "path") -> None:
+    """COPC is read (any LAZ reader streams it), not written: a ``.copc.laz`` target would be
+    a plain LAZ under a COPC name, which COPC readers reject or misread.
+
+    Examples
+    --------
+    >>> refuse_copc_target("out.laz")
+    >>> refuse_copc_target("out.copc.laz", "--out")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: --out: out.copc.laz: crossdomain writes LAS/LAZ, not COPC; name it .laz
+    """
+    if str(path).lower().endswith(".copc.laz"):
+        raise ValidationError(f"{name}: {path}: crossdomain writes LAS/LAZ, not COPC; name it .laz")
+
+
 _WITH_RGB = {0: 2, 1: 3, 4: 5, 6: 7, 9: 10}
 _WITH_GPS = {0: 1, 2: 3}
 _CRS_VLRS = ("WktCoordinateSystemVlr", "GeoKeyDirectoryVlr", "GeoAsciiParamsVlr", "GeoDoubleParamsVlr")
@@ -202,7 +221,8 @@ def _template_header(template: str | os.PathLike, *, colors: bool, gps_time: boo
     header.offsets, header.scales = np.array(src.offsets), np.array(src.scales)
     header.system_identifier, header.file_source_id = src.system_identifier, src.file_source_id
     for vlr in src.vlrs:
-        if type(vlr).__name__ != "ExtraBytesVlr" and not (vlr.user_id == _VLR_USER and vlr.record_id == _VLR_FIELDS):
+        if type(vlr).__name__ != "ExtraBytesVlr" and not (vlr.user_id == _VLR_USER and vlr.record_id == _VLR_FIELDS) \
+                and vlr.user_id != _COPC_USER:   # a COPC input's octree VLRs describe its layout, not ours
             header.vlrs.append(vlr)
     if any(type(v).__name__ == "WktCoordinateSystemVlr" for v in header.vlrs):
         header.global_encoding.wkt = True
@@ -236,6 +256,7 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
     """
     import laspy
 
+    refuse_copc_target(path)
     path = Path(path)
     scale_m = positive(scale_m, name="scale_m")
     if las_version not in _VERSIONS:

@@ -155,3 +155,60 @@ def test_a_laz_larger_than_the_memory_limit_runs_within_it(tmp_path):
     assert grown < limit, f"peak RSS grew by {grown / 2**20:.1f} MiB, limit {limit / 2**20:.1f} MiB"
     got = read_cloud(tmp_path / "big_out.laz")
     assert len(got) == n and (got.fields["views"] > 0).sum() > 10_000
+
+
+def _write_copc(path, xyz):
+    """``xyz`` as a COPC file written by copc-lib: every 8th point in the root node, the others
+    in the depth-1 octant they fall in, so the file's order is not the input's."""
+    copclib = pytest.importorskip("copclib")
+    lo, hi = xyz.min(0), xyz.max(0)
+    offset = np.floor(lo)
+    cfg = copclib.CopcConfigWriter(6, copclib.Vector3(0.001, 0.001, 0.001), copclib.Vector3(*offset))
+    cfg.las_header.min, cfg.las_header.max = copclib.Vector3(*lo), copclib.Vector3(*hi)
+    centre, half = (lo + hi) / 2, float((hi - lo).max()) / 2 + 0.01
+    info = cfg.copc_info
+    info.center_x, info.center_y, info.center_z = map(float, centre)
+    info.halfsize, info.spacing = half, half / 64
+    writer = copclib.FileWriter(str(path), cfg)
+    octant = (xyz >= centre).astype(int)
+    root = np.arange(len(xyz)) % 8 == 0
+    nodes = {(0, 0, 0, 0): np.flatnonzero(root)}
+    for key in {tuple(o) for o in octant[~root]}:
+        nodes[(1, *key)] = np.flatnonzero(~root & (octant == key).all(1))
+    for key, rows in nodes.items():
+        points = copclib.Points(writer.copc_config.las_header)
+        for x, y, z in xyz[rows]:
+            p = points.CreatePoint()
+            p.x, p.y, p.z = float(x), float(y), float(z)
+            points.AddPoint(p)
+        writer.AddNode(copclib.VoxelKey(*key), points)
+    writer.Close()
+
+
+def test_a_copc_input_tiles_like_any_laz_and_the_output_is_a_plain_laz(survey, tmp_path, capsys):
+    import laspy
+    from laspy.copc import CopcReader
+
+    copc = tmp_path / "cloud.copc.laz"
+    _write_copc(copc, read_cloud(survey / "cloud.laz").xyz)
+    with CopcReader.open(str(copc)) as reader:   # a real COPC file: laspy's COPC reader opens it
+        assert reader.header.point_count == len(reader.query()) > 10_000
+
+    def args(out, *extra):
+        a = _args(survey, out, *extra)
+        a[a.index("--cloud") + 1] = str(copc)
+        return a
+    assert main(args(tmp_path / "untiled.laz")) == 0
+    assert main(args(tmp_path / "tiled.laz", "--tile-size", "4")) == 0
+    a, b, src = read_cloud(tmp_path / "untiled.laz"), read_cloud(tmp_path / "tiled.laz"), read_cloud(copc)
+    for name in ("labels", "confidence", "votes", "views"):
+        assert np.array_equal(a.fields[name], b.fields[name]), name
+    assert np.array_equal(b.xyz, src.xyz)   # the COPC file's point order
+    assert (b.fields["labels"] >= 1).sum() > 1000
+    with laspy.open(str(tmp_path / "tiled.laz")) as f:
+        assert not [v for v in f.header.vlrs if v.user_id == "copc"]   # no octree VLRs describing another layout
+    with pytest.raises(Exception):
+        CopcReader.open(str(tmp_path / "tiled.laz"))
+    capsys.readouterr()
+    assert main(args(tmp_path / "tiled.copc.laz", "--tile-size", "4")) == 2
+    assert "--out" in capsys.readouterr().err and not (tmp_path / "tiled.copc.laz").exists()
