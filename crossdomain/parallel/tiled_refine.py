@@ -185,7 +185,7 @@ def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, c
     from crossdomain.parallel.tiled import _save_npy
     from crossdomain.parallel.views import _runner
     from crossdomain.pipelines.bridge import BridgeConfig
-    from crossdomain.refine.filters import FilterRuleWarning, filter_labels
+    from crossdomain.refine.filters import FilterRuleWarning
 
     config = BridgeConfig() if config is None else config
     if halo_m is not None and not halo_m > 0:
@@ -235,36 +235,107 @@ def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, c
         (labelled >= config.min_labelled_fraction * size)
     if config.background_competes:
         take &= ~(counts[:, 0] > counts[np.arange(n_nodes), winner])
-    # per point, gathered for the filter's whole-class quantiles
-    n = tileset.num_points
-    grown = np.empty(n, np.int32)
-    own = np.empty(n, np.int32)
-    inliers = np.empty(n, bool)
-    region = np.empty(n, np.int32)
-    feats = {name: np.empty(n, parts[0][f"feature_{name}"].dtype) for name in rule_features}
+    # per tile: the grown labels; the filter's whole-cloud quantiles and per-class counts are
+    # streamed over the tiles (parallel.quantiles: exact), so no step holds the whole cloud
+    (work / "refined").mkdir(exist_ok=True)
     for t, (tile, p) in enumerate(zip(tileset.tiles, parts)):
-        rows = tileset.index(tile)
         node = np.where(p["comp"] >= 0, root[offsets[t] + np.maximum(p["comp"], 0)], -1)
         reg = np.where(node >= 0, region_of[np.maximum(node, 0)], -1)
         relabel = (reg >= 0) & take[np.maximum(node, 0)]
         g = np.where(relabel, winner[np.maximum(node, 0)], p["labels"])
-        grown[rows] = np.where(p["inliers"], g, -1)
-        own[rows], inliers[rows], region[rows] = p["labels"], p["inliers"], reg
-        for name in rule_features:
-            feats[name][rows] = p[f"feature_{name}"]
-    outcome = filter_labels(grown, feats, config.rules, class_map=class_map, valid=inliers,
-                            max_class_share=config.filter_max_class_share)
-    for message in outcome.warnings:
-        warnings.warn(message, FilterRuleWarning, stacklevel=2)
-    (work / "refined").mkdir(exist_ok=True)
-    for tile in tileset.tiles:
-        rows = tileset.index(tile)
         out = np.empty(tile.count, REFINED_DTYPE)
-        out["labels"] = out["filtered"] = outcome.labels[rows]
-        out["outlier_removal"], out["region_growing"], out["region"] = own[rows], grown[rows], region[rows]
+        out["region_growing"] = np.where(p["inliers"], g, -1)
+        out["outlier_removal"], out["region"] = p["labels"], reg
+        out["labels"] = out["filtered"] = out["region_growing"]
         _save_npy(work / "refined" / f"{tile.name}.npy", out)
+    outcome = _filter_tiles(tileset, work, parts, config, class_map)
+    for message in outcome["warnings"]:
+        warnings.warn(message, FilterRuleWarning, stacklevel=2)
     return {"regions": int(len(regions)), "halo_m": max(d["halo_m"] for d in done),
-            "warnings": list(outcome.warnings)}
+            "warnings": list(outcome["warnings"])}
+
+
+def _filter_tiles(tileset: TileSet, work: Path, parts: list, config: Any, class_map: Any) -> dict:
+    """:func:`~crossdomain.refine.filters.filter_labels` of the whole cloud (``valid`` = inliers),
+    tile by tile: ``labels`` / ``filtered`` of ``work/refined/<tile>.npy`` become the filtered
+    labels. The rules' thresholds are the whole cloud's quantiles (exact, streamed), a class is
+    exempt from a rule on its whole-cloud counts, and each tile is then filtered with those
+    thresholds and exemptions. Returns ``thresholds`` and ``warnings``."""
+    from crossdomain.parallel.quantiles import linear_quantile, order_statistics
+    from crossdomain.parallel.tiled import _save_npy
+    from crossdomain.refine.filters import FilterRule, describe_rule, filter_labels
+
+    names = list(class_map.names)
+    rules = tuple(config.rules)
+    share = float(config.filter_max_class_share)
+
+    def refined(tile):
+        return np.load(work / "refined" / f"{tile.name}.npy")
+
+    def feature_values(name):   # the finite values of the inliers, one tile at a time
+        for p in parts:
+            v = p[f"feature_{name}"][p["inliers"]]
+            yield v[np.isfinite(v)]
+
+    present_counts = np.zeros(len(names), np.int64)
+    finite = {r.feature: 0 for r in rules}
+    dtypes = {}
+    for tile, p in zip(tileset.tiles, parts):
+        lab, inl = refined(tile)["region_growing"], p["inliers"]
+        present_counts += np.bincount(np.maximum(lab[inl], 0), minlength=len(names))[:len(names)]
+        for name in finite:
+            v = p[f"feature_{name}"]
+            dtypes[name] = v.dtype
+            finite[name] += int(np.isfinite(v[inl]).sum())
+    thresholds = []
+    for rule in rules:
+        dtype = np.dtype(dtypes.get(rule.feature, np.float64))
+        if dtype not in (np.float32, np.float64):
+            dtype = np.dtype(np.float64)
+        thresholds.append(linear_quantile(finite[rule.feature], rule.quantile, lambda ranks, f=rule.feature, d=dtype:
+                                          order_statistics(lambda: (v.astype(d) for v in feature_values(f)), ranks, d)))
+    # per (rule, class) counts over the whole cloud, as filter_labels counts them
+    labelled: dict = {}
+    breaking: dict = {}
+    messages: list[str] = []
+    for t, (tile, p) in enumerate(zip(tileset.tiles, parts)):
+        feats = {r.feature: p[f"feature_{r.feature}"] for r in rules}
+        res = filter_labels(refined(tile)["region_growing"], feats, rules, class_map=class_map, valid=p["inliers"],
+                            thresholds=thresholds)
+        if t == 0:
+            messages = [m for m in res.warnings if "no class" in m]   # the class-map warnings (per rule, not data)
+        for r in res.removals:
+            key = (r["rule"] - 1, r["class"])
+            labelled[key] = labelled.get(key, 0) + r["labelled"]
+            breaking[key] = breaking.get(key, 0) + r["breaking"]
+    exempt = set()
+    for (i, c), n_class in labelled.items():
+        n_hit = breaking[(i, c)]
+        if n_class and n_hit > share * n_class:
+            exempt.add((i, c))
+            messages.append(f"filter {describe_rule(rules[i], i)} would remove {n_hit:,} of {n_class:,} {c} points "
+                            f"({n_hit / n_class:.0%}, more than max_class_share {share:.0%}): {c} kept")
+    # the rules as applied: every class it targets in the whole cloud but the exempt ones
+    applied, applied_thresholds = [], []
+    present = [names[c] for c in range(1, len(names)) if present_counts[c]]
+    for i, (rule, threshold) in enumerate(zip(rules, thresholds)):
+        targets = [names[c] if isinstance(c, int) and 1 <= c < len(names) else c for c in rule.classes] \
+            if rule.classes else present
+        keep = tuple(c for c in targets if c in names and (i, c) not in exempt)
+        if keep:
+            applied.append(FilterRule(keep, rule.feature, keep_if=rule.keep_if, quantile=rule.quantile))
+            applied_thresholds.append(threshold)
+    for tile, p in zip(tileset.tiles, parts):
+        out = refined(tile)
+        feats = {r.feature: p[f"feature_{r.feature}"] for r in applied}
+        res = filter_labels(out["region_growing"], feats, applied, class_map=class_map, valid=p["inliers"],
+                            thresholds=applied_thresholds)
+        out["labels"] = out["filtered"] = res.labels
+        _save_npy(work / "refined" / f"{tile.name}.npy", out)
+    # the messages in filter_labels' order: per rule, its class-map warning then its exemptions
+    order = {m: (next((i for i in range(len(rules)) if f"filter {describe_rule(rules[i], i)} " in m), 0),
+                 "no class" not in m) for m in messages}
+    return {"thresholds": thresholds, "warnings": sorted(messages, key=lambda m: order[m])}
 
 
 __all__ = ["REFINED_DTYPE", "refine_tiled"]

@@ -119,11 +119,15 @@ def test_tiled_refinement_gives_the_untiled_stages_regions_and_features(scene, t
 
     seg = _segmentations(scene)
     ref = transfer_labels(scene.cloud, scene.views, seg, progress=False)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
         untiled = refine_labels(ref.cloud, scene.class_map)
         ts, _, _ = _tiled(scene, tmp_path, seg, TransferConfig(), scene.cloud.fields["normals"], tile_size_m=tile_size_m)
+        first = len(said)
         info = refine_tiled(ts, tmp_path / "work", scene.class_map, halo_m=halo_m, progress=False)
+    # the filter's quantiles and class shares are streamed over the tiles: the same rules skip the same classes
+    assert [str(w.message) for w in said[first:]] == [str(w.message) for w in said[:first]] == info["warnings"]
+    assert any("more than max_class_share" in m for m in info["warnings"])
     got = np.concatenate(list(result_chunks(ts, tmp_path / "work", "refined")))
     for stage in ("outlier_removal", "region_growing", "filtered"):
         assert np.array_equal(got[stage], untiled.stages[stage]), stage
