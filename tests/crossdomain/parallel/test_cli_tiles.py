@@ -104,6 +104,9 @@ def test_wrong_arguments_are_one_line_and_exit_2(survey, tmp_path, capsys):
         (_args(survey, tmp_path / "o.laz", "--halo", "2"), "--halo"),
         (_args(survey, tmp_path / "o.laz", "--tile-size", "4", "--halo", "2"), "--halo"),
         (_args(survey, tmp_path / "o.laz", "--tile-size", "4", "--visibility", "tracks"), "--visibility"),
+        (_args(survey, tmp_path / "o.ply", "--tile-size", "4"), "--tile-size"),   # LAS/LAZ out only
+        ([a if not a.startswith("python:") else f"sam:{tmp_path}" for a in _args(survey, tmp_path / "o.laz",
+                                                                                  "--tile-size", "4")], "--tile-size"),
     ]
     for args, flag in cases:
         assert main(args) == 2
