@@ -131,6 +131,20 @@ def _winner_normals(model, tileset: TileSet, tiles: Sequence):
     return replace(model, index=renumber(index), index0=renumber(index0)), normals, xyz
 
 
+_segmenters: dict[int, Any] = {}
+
+
+def _segment_pool():
+    """Threads (made again after a fork) that segment the views being projected: one per view
+    task running at a time (a thread-pool scheduler runs several in one process)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = _segmenters.get(os.getpid())
+    if pool is None:
+        pool = _segmenters[os.getpid()] = ThreadPoolExecutor(64, thread_name_prefix="crossdomain-segment")
+    return pool
+
+
 def _view_task(tileset: TileSet, k: int, view: Any, segmenter: Any, images: Any, config: TransferConfig,
                work: str) -> dict:
     """Votes of view ``k`` per tile, into ``work/views/<k>`` (module docstring); returns its report."""
@@ -146,8 +160,10 @@ def _view_task(tileset: TileSet, k: int, view: Any, segmenter: Any, images: Any,
         return json.loads(done.read_text())
     seg = segmenter.build() if isinstance(segmenter, SegmenterSpec) else segmenter
     load = None if isinstance(seg, PrecomputedSegmentations) else image_source(images)
-    _, segmentation, labels = segment_view(view, seg, load, len(seg.class_map))
-    conf = segmentation.confidence_image() if config.weighting == "confidence" else None
+    # the photo is read and segmented in a thread while this one projects the tiles: pass 1
+    # and the coverage rule do not need the labels (OpenCV's decoding, numpy and the kernels
+    # release the GIL)
+    segmenting = _segment_pool().submit(segment_view, view, seg, load, len(seg.class_map))
     cam, pose = view.camera, view.cam_from_world
     lower, upper = tileset.bounds()
     radius = 0 if config.radius_px is None else int(config.radius_px)
@@ -162,6 +178,8 @@ def _view_task(tileset: TileSet, k: int, view: Any, segmenter: Any, images: Any,
     winner_normals = winner_points = None
     if tileset.has_normals:
         model, winner_normals, winner_points = _winner_normals(model, tileset, tiles)
+    _, segmentation, labels = segmenting.result()
+    conf = segmentation.confidence_image() if config.weighting == "confidence" else None
     if folder.exists():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
