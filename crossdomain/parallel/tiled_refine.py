@@ -131,11 +131,19 @@ def _tile(tileset, t, work, config, halo, rule_features, num_classes) -> dict:
     ok &= np.abs(vert[i] - vert[j]) < config.verticality_threshold_deg
     n_comp, comp = connected_components(coo_matrix((np.ones(int(ok.sum()), np.int8), (i[ok], j[ok])),
                                                    shape=(len(xyz), len(xyz))), directed=False)
+    if config.min_region_size > 1:
+        # a point with no growth edge here has none in the whole cloud (every edge touching a
+        # core point is found here): a region of one point, never kept; only the others go to
+        # the driver, so its merge holds the components of two points or more, not every point
+        alone = np.bincount(comp, minlength=n_comp) == 1
+        renumber = np.where(alone, -1, np.cumsum(~alone) - 1)
+        comp, n_comp = renumber[comp], int((~alone).sum())
     # the core points, in the tile's own order (the tile files' order)
     core_at = np.flatnonzero(core)
     core_at = core_at[np.argsort(pos[core_at])]
     lab = np.where(inliers[core_at], labels_all, -1)
     member = valid[core_at]
+    member &= comp[core_at] >= 0
     cc = comp[core_at]
     size = np.bincount(cc[member], minlength=n_comp)
     planarity = np.asarray(features["planarity"], np.float64)[core_at]
@@ -208,7 +216,7 @@ def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, c
         for u in np.unique(owner):
             sel = owner == u
             there[sel] = parts[u]["comp"][pos[sel]]
-        keep = there >= 0
+        keep = (there >= 0) & (here >= 0)
         a.append(offsets[t] + here[keep])
         b.append(offsets[owner[keep]] + there[keep])
     a, b = np.concatenate(a).astype(np.int64), np.concatenate(b).astype(np.int64)
