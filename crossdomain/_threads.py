@@ -133,6 +133,17 @@ def set_kernel_threads(nthreads: int | None) -> int | None:
     return previous
 
 
+def pin_late_libraries() -> None:
+    """Apply this process's pin to torch when it was loaded after :func:`set_kernel_threads`
+    (a segmenter built inside a worker); cheap, so called once per built segmenter."""
+    import sys
+
+    if _pinned is not None and "torch" in sys.modules:
+        torch = sys.modules["torch"]
+        if torch.get_num_threads() != _pinned:
+            torch.set_num_threads(_pinned)
+
+
 def chunk_bounds(n: int, nchunks: int) -> list[tuple[int, int]]:
     """``nchunks`` (at most ``n``) contiguous, near-equal, non-empty ranges covering ``0:n``.
 

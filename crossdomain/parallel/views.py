@@ -56,7 +56,11 @@ class SegmenterSpec:
     mask_values: str | None = None
 
     def build(self) -> Any:
-        return _build_segmenter(self.spec, self.device, self.class_names, self.remap, self.mask_values)
+        from crossdomain._threads import pin_late_libraries
+
+        seg = _build_segmenter(self.spec, self.device, self.class_names, self.remap, self.mask_values)
+        pin_late_libraries()   # a model's torch, loaded after the worker was pinned, gets the same share
+        return seg
 
 
 @lru_cache(maxsize=4)

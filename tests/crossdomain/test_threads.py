@@ -112,3 +112,18 @@ def test_a_pin_caps_the_kernel_pool_opencv_and_blas_and_unpinning_restores_them(
     assert {f: restored[f] for f in blas_default} == blas_default
     with pytest.raises(ValueError, match="nthreads"):
         set_kernel_threads(0)
+
+
+def test_torch_loaded_after_the_pin_gets_it_from_the_segmenter_build():
+    torch = pytest.importorskip("torch")
+    from crossdomain._threads import pin_late_libraries, set_kernel_threads
+
+    before = torch.get_num_threads()
+    try:
+        set_kernel_threads(1)
+        torch.set_num_threads(max(2, before))   # as a torch loaded after the pin starts
+        pin_late_libraries()
+        assert torch.get_num_threads() == 1
+    finally:
+        set_kernel_threads(None)
+        torch.set_num_threads(before)
