@@ -305,13 +305,14 @@ def _filter_tiles(tileset: TileSet, work: Path, parts: list, config: Any, class_
     # per (rule, class) counts over the whole cloud, as filter_labels counts them
     labelled: dict = {}
     breaking: dict = {}
-    messages: list[str] = []
+    messages: list[tuple[tuple[int, int], str]] = []   # (rule, place of the class in the rule's order), text
     for t, (tile, p) in enumerate(zip(tileset.tiles, parts)):
         feats = {r.feature: p[f"feature_{r.feature}"] for r in rules}
         res = filter_labels(refined(tile)["region_growing"], feats, rules, class_map=class_map, valid=p["inliers"],
                             thresholds=thresholds)
-        if t == 0:
-            messages = [m for m in res.warnings if "no class" in m]   # the class-map warnings (per rule, not data)
+        if t == 0:   # the class-map warnings (per rule, not data): one per rule at most
+            messages = [((next(i for i in range(len(rules)) if m.startswith(f"filter {describe_rule(rules[i], i)} ")),
+                          -1), m) for m in res.warnings if "no class" in m]
         for r in res.removals:
             key = (r["rule"] - 1, r["class"])
             labelled[key] = labelled.get(key, 0) + r["labelled"]
@@ -321,8 +322,11 @@ def _filter_tiles(tileset: TileSet, work: Path, parts: list, config: Any, class_
         n_hit = breaking[(i, c)]
         if n_class and n_hit > share * n_class:
             exempt.add((i, c))
-            messages.append(f"filter {describe_rule(rules[i], i)} would remove {n_hit:,} of {n_class:,} {c} points "
-                            f"({n_hit / n_class:.0%}, more than max_class_share {share:.0%}): {c} kept")
+            named = [names[x] if isinstance(x, int) and 1 <= x < len(names) else x for x in rules[i].classes]
+            place = named.index(c) if c in named else names.index(c)   # filter_labels' order of the classes
+            messages.append(((i, place), f"filter {describe_rule(rules[i], i)} would remove {n_hit:,} of {n_class:,} "
+                                         f"{c} points ({n_hit / n_class:.0%}, more than max_class_share {share:.0%}): "
+                                         f"{c} kept"))
     # the rules as applied: every class it targets in the whole cloud but the exempt ones
     applied, applied_thresholds = [], []
     present = [names[c] for c in range(1, len(names)) if present_counts[c]]
@@ -340,10 +344,8 @@ def _filter_tiles(tileset: TileSet, work: Path, parts: list, config: Any, class_
                             thresholds=applied_thresholds)
         out["labels"] = out["filtered"] = res.labels
         _save_npy(work / "refined" / f"{tile.name}.npy", out)
-    # the messages in filter_labels' order: per rule, its class-map warning then its exemptions
-    order = {m: (next((i for i in range(len(rules)) if f"filter {describe_rule(rules[i], i)} " in m), 0),
-                 "no class" not in m) for m in messages}
-    return {"thresholds": thresholds, "warnings": sorted(messages, key=lambda m: order[m])}
+    # in filter_labels' order: per rule, its class-map warning, then its exempt classes by class id
+    return {"thresholds": thresholds, "warnings": [m for _, m in sorted(messages, key=lambda km: km[0])]}
 
 
 __all__ = ["REFINED_DTYPE", "refine_tiled"]
