@@ -161,7 +161,8 @@ def ceiling_child(args) -> None:
     tiles = tile_las(args.cloud, args.tiles, tile_size_m=args.tile_size)   # the benchmark's, reused
     work = Path(args.work)
     picks = [(args.first + 2 * i) % args.views for i in range(args.ceiling_views)]
-    _view_task(tiles, picks[0], views[picks[0]], seg, None, TransferConfig(), str(work / "warm"))  # compiled kernels loaded
+    # the compiled kernels loaded once before timing
+    _view_task(tiles, picks[0], views[picks[0]], seg, None, TransferConfig(), str(work / "warm"))
     shutil.rmtree(work / "warm")
     t, c = time.perf_counter(), time.process_time()
     for k in picks:

@@ -3,7 +3,8 @@ the memory of one chunk.
 
 The output keeps the input's point records as they are (every standard and extra dimension,
 raw: no rescaling, no colour conversion), its version, point format, scales, offsets and
-VLRs (not a COPC input's octree VLRs: the output is a plain LAS/LAZ in the input's point order), and adds each new field as an extra dimension of its dtype (an existing extra dimension
+VLRs (not a COPC input's octree VLRs: the output is a plain LAS/LAZ in the input's point
+order), and adds each new field as an extra dimension of its dtype (an existing extra dimension
 of that name is overwritten). With a ``class_map`` the ``labels`` field also sets the ASPRS
 classification (:meth:`~crossdomain.core.classmap.ClassMap.to_asprs`) and the input's
 classification is kept in the extra dimension ``classification_in``, as
