@@ -402,9 +402,15 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
         seen = has_track and track[i]
         if test and not seen and has_scan and has_normals:
             tol = abs_tol + rel_tol * d
+            # an enclosed pixel holds the enclosing surface's depth; elsewhere the pixel's own
+            # winner is tested as the margin's points are (the point's own surface at a grazing
+            # angle puts several points in one pixel)
             seen = d <= closed[r, c] + tol
+            if not seen and closed[r, c] >= depth0[r, c] and cos_inc > 0:
+                tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
+                seen = d <= closed[r, c] + tol + (px_m if ortho else d * px_m) * tan
             if seen and zdepth[r, c] < d - tol:  # a nearer point within the margin: on a nearer surface?
-                seen = _margin_clear(points, normals, zpoints, centre, depth0, index0, i, r, c, d, tol,
+                seen = _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol,
                                      rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile])
         elif test and not seen:
             tol = abs_tol + rel_tol * d
@@ -444,11 +450,12 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _margin_clear(points, normals, zpoints, centre, depth0, index0, i, r, c, d, tol, a, b):  # pragma: no cover
+def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol, a, b):  # pragma: no cover
     """True when no point of the radius-0 z-buffer ``depth0`` / ``index0`` within ``a`` rows and
     ``b`` columns of canvas pixel (r, c) lies on a nearer surface than point ``i`` (depth ``d``):
-    nearer in depth by more than ``tol`` and in front of the point's tangent plane (on the
-    camera's side) by more than ``tol``."""
+    nearer in depth by more than ``tol``, and either in front of the point's tangent plane (on
+    the camera's side) by more than ``tol`` or with the point behind its own tangent plane (on
+    the side away from the camera) by more than ``tol``."""
     h, w = depth0.shape
     side = (normals[i, 0] * (centre[0] - points[i, 0]) + normals[i, 1] * (centre[1] - points[i, 1])
             + normals[i, 2] * (centre[2] - points[i, 2]))
@@ -458,8 +465,17 @@ def _margin_clear(points, normals, zpoints, centre, depth0, index0, i, r, c, d, 
             if not np.float64(depth0[rr, cc]) < d - tol:
                 continue
             j = index0[rr, cc]
-            s = sign * (normals[i, 0] * (zpoints[j, 0] - points[i, 0]) + normals[i, 1] * (zpoints[j, 1] - points[i, 1])
-                        + normals[i, 2] * (zpoints[j, 2] - points[i, 2]))
+            ex = zpoints[j, 0] - points[i, 0]
+            ey = zpoints[j, 1] - points[i, 1]
+            ez = zpoints[j, 2] - points[i, 2]
+            s = sign * (normals[i, 0] * ex + normals[i, 1] * ey + normals[i, 2] * ez)
             if s > tol:
+                return False
+            # the point behind the nearer point's tangent plane (crease: the nearer surface
+            # meets the point's own surface, and lies within tol of its plane)
+            qside = (znormals[j, 0] * (centre[0] - zpoints[j, 0]) + znormals[j, 1] * (centre[1] - zpoints[j, 1])
+                     + znormals[j, 2] * (centre[2] - zpoints[j, 2]))
+            t = znormals[j, 0] * ex + znormals[j, 1] * ey + znormals[j, 2] * ez
+            if (t if qside >= 0 else -t) > tol:
                 return False
     return True
