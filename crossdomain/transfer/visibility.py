@@ -70,6 +70,7 @@ from crossdomain.core.rigid import Rigid3
 MAX_SLOPE = 10.0
 #: Largest angle between two normals of one surface, for the slope allowance.
 SAME_SURFACE_DEG = 25.0
+SIN_EPS = 0.5
 #: Visibility sources (module docstring).
 VISIBILITY_MODES = ("zbuffer", "tracks", "both")
 
@@ -476,6 +477,7 @@ def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i,
             qside = (znormals[j, 0] * (centre[0] - zpoints[j, 0]) + znormals[j, 1] * (centre[1] - zpoints[j, 1])
                      + znormals[j, 2] * (centre[2] - zpoints[j, 2]))
             t = znormals[j, 0] * ex + znormals[j, 1] * ey + znormals[j, 2] * ez
-            if (t if qside >= 0 else -t) > tol:
+            cross = abs(znormals[j, 0] * normals[i, 0] + znormals[j, 1] * normals[i, 1] + znormals[j, 2] * normals[i, 2])
+            if cross < SIN_EPS and (t if qside >= 0 else -t) > tol:
                 return False
     return True
