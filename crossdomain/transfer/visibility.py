@@ -70,7 +70,9 @@ from crossdomain.core.rigid import Rigid3
 MAX_SLOPE = 10.0
 #: Largest angle between two normals of one surface, for the slope allowance.
 SAME_SURFACE_DEG = 25.0
-SIN_EPS = 0.5
+CREASE_PX = 1
+CREASE_DEG = 60.0
+COS_CREASE = float(np.cos(np.deg2rad(CREASE_DEG)))
 #: Visibility sources (module docstring).
 VISIBILITY_MODES = ("zbuffer", "tracks", "both")
 
@@ -410,7 +412,7 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
             if not seen and closed[r, c] >= depth0[r, c] and cos_inc > 0:
                 tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
                 seen = d <= closed[r, c] + tol + (px_m if ortho else d * px_m) * tan
-            if seen and zdepth[r, c] < d - tol:  # a nearer point within the margin: on a nearer surface?
+            if seen and (zdepth[r, c] < d - tol or CREASE_PX > 0):  # a nearer point within the margin: on a nearer surface?
                 seen = _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol,
                                      rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile])
         elif test and not seen:
@@ -452,17 +454,20 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol, a, b):  # pragma: no cover
-    """True when no point of the radius-0 z-buffer ``depth0`` / ``index0`` within ``a`` rows and
-    ``b`` columns of canvas pixel (r, c) lies on a nearer surface than point ``i`` (depth ``d``):
-    nearer in depth by more than ``tol``, and either in front of the point's tangent plane (on
-    the camera's side) by more than ``tol`` or with the point behind its own tangent plane (on
-    the side away from the camera) by more than ``tol``."""
+    """True when no point ``q`` of the radius-0 z-buffer ``depth0`` / ``index0`` near canvas pixel
+    (r, c) lies on a nearer surface than point ``i`` (depth ``d``): nearer in depth by more
+    than ``tol`` and, within ``a`` rows and ``b`` columns, in front of the point's tangent plane
+    (on the camera's side) by more than ``tol``; or, within ``max(a, CREASE_PX)`` rows and
+    ``max(b, CREASE_PX)`` columns, on a crease: within ``tol`` of that plane, its normal more
+    than ``CREASE_DEG`` from the point's, and the point behind ``q``'s own tangent plane (on the
+    side away from the camera) by more than ``tol``."""
     h, w = depth0.shape
     side = (normals[i, 0] * (centre[0] - points[i, 0]) + normals[i, 1] * (centre[1] - points[i, 1])
             + normals[i, 2] * (centre[2] - points[i, 2]))
     sign = 1.0 if side >= 0 else -1.0
-    for rr in range(max(0, r - a), min(h, r + a + 1)):
-        for cc in range(max(0, c - b), min(w, c + b + 1)):
+    ca, cb = max(a, CREASE_PX), max(b, CREASE_PX)
+    for rr in range(max(0, r - ca), min(h, r + ca + 1)):
+        for cc in range(max(0, c - cb), min(w, c + cb + 1)):
             if not np.float64(depth0[rr, cc]) < d - tol:
                 continue
             j = index0[rr, cc]
@@ -471,13 +476,17 @@ def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i,
             ez = zpoints[j, 2] - points[i, 2]
             s = sign * (normals[i, 0] * ex + normals[i, 1] * ey + normals[i, 2] * ez)
             if s > tol:
-                return False
-            # the point behind the nearer point's tangent plane (crease: the nearer surface
-            # meets the point's own surface, and lies within tol of its plane)
+                if abs(rr - r) <= a and abs(cc - c) <= b:
+                    return False
+                continue
+            if s < -tol:
+                continue
+            cross = abs(znormals[j, 0] * normals[i, 0] + znormals[j, 1] * normals[i, 1] + znormals[j, 2] * normals[i, 2])
+            if cross >= COS_CREASE:
+                continue
             qside = (znormals[j, 0] * (centre[0] - zpoints[j, 0]) + znormals[j, 1] * (centre[1] - zpoints[j, 1])
                      + znormals[j, 2] * (centre[2] - zpoints[j, 2]))
             t = znormals[j, 0] * ex + znormals[j, 1] * ey + znormals[j, 2] * ez
-            cross = abs(znormals[j, 0] * normals[i, 0] + znormals[j, 1] * normals[i, 1] + znormals[j, 2] * normals[i, 2])
-            if cross < SIN_EPS and (t if qside >= 0 else -t) > tol:
+            if (t if qside >= 0 else -t) > tol:
                 return False
     return True
