@@ -70,7 +70,7 @@ from crossdomain.core.rigid import Rigid3
 MAX_SLOPE = 10.0
 #: Largest angle between two normals of one surface, for the slope allowance.
 SAME_SURFACE_DEG = 25.0
-CREASE_PX = 1
+CREASE_PX = 2
 CREASE_DEG = 60.0
 COS_CREASE = float(np.cos(np.deg2rad(CREASE_DEG)))
 #: Visibility sources (module docstring).
