@@ -356,13 +356,19 @@ def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_w
     test = model.test and visibility != "tracks"
     conf = np.zeros((0, 0), np.float32) if confidence_image is None else \
         np.ascontiguousarray(confidence_image, dtype=np.float32)
+    near = np.zeros((0, 0), np.float32)
+    if normals is not None and test and model.depth0.shape[0] > 0:
+        # nearest depth within the margin or the crease ring: a point with nothing nearer there
+        # skips the scan
+        near = _ring_min(np.ascontiguousarray(model.depth0, dtype=np.float32),
+                         np.ascontiguousarray(model.depth, dtype=np.float32), CREASE_PX)
     idx, labels, weights = _visible_votes(
         np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid,
         np.ascontiguousarray(model.closed, dtype=np.float32), np.ascontiguousarray(model.depth, dtype=np.float32),
         np.ascontiguousarray(model.index, dtype=np.int64), np.ascontiguousarray(model.depth0, dtype=np.float32),
         np.ascontiguousarray(model.index0, dtype=np.int64), np.ascontiguousarray(winner_points, dtype=np.float64),
         np.ascontiguousarray(model.rho_rows, dtype=np.int64), np.ascontiguousarray(model.rho_cols, dtype=np.int64),
-        int(model.off), bool(test), track,
+        int(model.off), bool(test), track, near,
         np.ascontiguousarray(label_image, dtype=np.int32), conf,
         np.zeros((0, 3), np.float32) if normals is None else normals,
         np.ascontiguousarray(winner_normals, dtype=np.float32), cam_from_world.center.astype(np.float64),
@@ -372,9 +378,47 @@ def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_w
     return idx, labels, weights, int(valid.sum())
 
 
+def _ring_min(depth0, margin, k):
+    """(H, W) float32: the minimum of ``depth0`` over the (2k + 1) x (2k + 1) pixels around each
+    pixel and of ``margin`` at the pixel."""
+    from crossdomain._threads import run_chunks
+
+    horiz = np.empty_like(depth0)
+    out = np.empty_like(depth0)
+    run_chunks(_ring_min_rows, depth0.shape[0], depth0, k, horiz)
+    run_chunks(_ring_min_cols, depth0.shape[0], horiz, margin, k, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _ring_min_rows(lo, hi, depth0, k, horiz):  # pragma: no cover
+    w = depth0.shape[1]
+    for r in range(lo, hi):
+        row = depth0[r]
+        out = horiz[r]
+        out[:] = row
+        for t in range(1, k + 1):
+            for c in range(w - t):
+                out[c] = min(out[c], row[c + t])
+            for c in range(t, w):
+                out[c] = min(out[c], row[c - t])
+
+
+@numba.njit(cache=True, nogil=True)
+def _ring_min_cols(lo, hi, horiz, margin, k, out):  # pragma: no cover
+    h, w = horiz.shape
+    for r in range(lo, hi):
+        o = out[r]
+        o[:] = margin[r]
+        for rr in range(max(0, r - k), min(h, r + k + 1)):
+            src = horiz[rr]
+            for c in range(w):
+                o[c] = min(o[c], src[c])
+
+
 @numba.njit(cache=True, nogil=True)
 def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, index0, zpoints, rho_rows,
-                   rho_cols, off, test, track, label_image, conf,
+                   rho_cols, off, test, track, near, label_image, conf,
                    normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
                    incidence_weighting, distance_scale):  # pragma: no cover
     """One pass over the points: visibility (depth test with the slope allowance, or the
@@ -409,10 +453,10 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
             # winner is tested as the margin's points are (the point's own surface at a grazing
             # angle puts several points in one pixel)
             seen = d <= closed[r, c] + tol
-            if not seen and closed[r, c] >= depth0[r, c] and cos_inc > 0:
+            if not seen and cos_inc > 0:
                 tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
-                seen = d <= closed[r, c] + tol + (px_m if ortho else d * px_m) * tan
-            if seen and (zdepth[r, c] < d - tol or CREASE_PX > 0):  # a nearer point within the margin: on a nearer surface?
+                seen = d <= closed[r, c] + tol + (px_m if ortho else d * px_m) * tan and closed[r, c] >= depth0[r, c]
+            if seen and near[r, c] < d - tol:  # a nearer point within the margin or the crease ring
                 seen = _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol,
                                      rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile])
         elif test and not seen:
