@@ -519,10 +519,8 @@ def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i,
             ey = zpoints[j, 1] - points[i, 1]
             ez = zpoints[j, 2] - points[i, 2]
             s = sign * (normals[i, 0] * ex + normals[i, 1] * ey + normals[i, 2] * ez)
-            if s > tol:
-                if abs(rr - r) <= a and abs(cc - c) <= b:
-                    return False
-                continue
+            if s > tol and abs(rr - r) <= a and abs(cc - c) <= b:
+                return False
             if s < -tol:
                 continue
             cross = abs(znormals[j, 0] * normals[i, 0] + znormals[j, 1] * normals[i, 1] + znormals[j, 2] * normals[i, 2])
