@@ -457,8 +457,12 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
                 tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
                 seen = d <= closed[r, c] + tol + (px_m if ortho else d * px_m) * tan and closed[r, c] >= depth0[r, c]
             if seen and near[r, c] < d - tol:  # a nearer point within the margin or the crease ring
+                reach = 0.0
+                if cos_inc > 0:
+                    reach = (px_m if ortho else d * px_m) * min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc,
+                                                                max_slope)
                 seen = _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol,
-                                     rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile])
+                                     rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile], reach)
         elif test and not seen:
             tol = abs_tol + rel_tol * d
             radius = rho[r // tile, c // tile]
@@ -497,7 +501,7 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol, a, b):  # pragma: no cover
+def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol, a, b, reach):  # pragma: no cover
     """True when no point ``q`` of the radius-0 z-buffer ``depth0`` / ``index0`` near canvas pixel
     (r, c) lies on a nearer surface than point ``i`` (depth ``d``): nearer in depth by more
     than ``tol`` and, within ``a`` rows and ``b`` columns, in front of the point's tangent plane
@@ -523,6 +527,8 @@ def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i,
                 return False
             if s < -tol:
                 continue
+            if d - np.float64(depth0[rr, cc]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
+                continue   # farther behind than the point's own surface reaches from there: not a crease
             cross = abs(znormals[j, 0] * normals[i, 0] + znormals[j, 1] * normals[i, 1] + znormals[j, 2] * normals[i, 2])
             if cross >= COS_CREASE:
                 continue
