@@ -8,6 +8,8 @@ not from the points). Used by the tests and ``benchmarks/visibility.py``.
 - :func:`lidar_car_scene`: scan lines of a lidar beside the camera, a car (box) in front of a wall.
 - :func:`sfm_spheres_scene`: a sparse SfM-like model (points on two spheres, a ring of cameras)
   whose tracks are its true visibility.
+- :func:`wall_on_ground_scene`: a wall standing on the ground seen at a grazing angle, with the
+  surfaces' normals: the crease where the wall meets the ground.
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ from crossdomain.core.rigid import Rigid3
 @dataclass(frozen=True, eq=False)
 class OcclusionScene:
     """points (N, 3) float64; cameras, poses and label images per view; ``visible`` (V, N) bool
-    true visibility (in the image and unoccluded); ``truth`` (N,) int32 class of each point."""
+    true visibility (in the image and unoccluded); ``truth`` (N,) int32 class of each point;
+    ``normals`` (N, 3) float64 unit normals of the surfaces where the scene has them, else None."""
 
     points: np.ndarray
     cameras: list
@@ -31,6 +34,7 @@ class OcclusionScene:
     label_images: list
     visible: np.ndarray
     truth: np.ndarray
+    normals: np.ndarray | None = None
 
 
 def _in_image(camera: PinholeCamera, pose: Rigid3, points: np.ndarray) -> np.ndarray:
@@ -212,3 +216,40 @@ def write_colmap_model(scene: OcclusionScene, folder, *, image_names=None, color
             rec.add_point3D(scene.points[i], track, rgb[i])
     rec.write_binary(str(folder))
     return folder
+
+
+def wall_on_ground_scene(ground_points: int = 60000, wall_points: int = 1500, *, seed: int = 0) -> OcclusionScene:
+    """A 4 x 3 m wall (0.4 m thick, its front face sampled with ``wall_points`` random points)
+    standing on the ground 10 m in front of a camera 1.7 m above the ground (f = 120 px,
+    160 x 120, looking along +z; camera frame = world frame, y down), the ground sampled with
+    ``ground_points`` random points from 2 to 30 m. The ground is seen at a grazing angle
+    (many points per pixel far away) and meets the wall at a crease; the ground behind the wall
+    is hidden. Label 1 where a pixel's centre ray hits the wall; truth 1 = wall, 0 = ground;
+    ``normals`` the surfaces' (up for the ground, towards the camera for the wall).
+
+    Examples
+    --------
+    >>> s = wall_on_ground_scene(6000, 300)
+    >>> s.points.shape[1], int(s.truth.sum()), bool((~s.visible[0] & (s.truth == 0)).any())
+    (3, 300, True)
+    """
+    cam = PinholeCamera(width=160, height=120, fx=120.0, fy=120.0, cx=79.5, cy=59.5)
+    rng = np.random.default_rng(seed)
+    ground_y, wall_z, half, top = 1.7, 10.0, 2.0, 1.7 - 3.0
+    g = np.c_[rng.uniform(-8, 8, ground_points), np.full(ground_points, ground_y), rng.uniform(2, 30, ground_points)]
+    g = g[~((np.abs(g[:, 0]) < half) & (g[:, 2] > wall_z) & (g[:, 2] < wall_z + 0.4))]  # under the wall
+    w = np.c_[rng.uniform(-half, half, wall_points), rng.uniform(top, ground_y, wall_points), np.full(wall_points, wall_z)]
+    pts = np.r_[g, w]
+    truth = np.r_[np.zeros(len(g), np.int32), np.ones(len(w), np.int32)]
+    normals = np.r_[np.tile([0.0, -1.0, 0.0], (len(g), 1)), np.tile([0.0, 0.0, -1.0], (len(w), 1))]
+    # a ground point behind the wall is hidden when its ray crosses the wall's face
+    with np.errstate(divide="ignore", invalid="ignore"):
+        at_wall = pts[:, :2] * (wall_z / pts[:, 2:3])
+    hidden = (truth == 0) & (pts[:, 2] > wall_z) & (np.abs(at_wall[:, 0]) <= half) & (at_wall[:, 1] >= top) \
+        & (at_wall[:, 1] <= ground_y)
+    visible = _in_image(cam, Rigid3.identity(), pts) & ~hidden
+    cols = (np.arange(160) - cam.cx) / cam.fx * wall_z
+    rows = (np.arange(120) - cam.cy) / cam.fy * wall_z
+    label = np.zeros((120, 160), np.int32)
+    label[np.ix_((rows >= top) & (rows <= ground_y), np.abs(cols) <= half)] = 1
+    return OcclusionScene(pts, [cam], [Rigid3.identity()], [label], visible[None], truth, normals)

@@ -10,7 +10,7 @@ import pytest
 
 from crossdomain.core.observations import Observations
 from crossdomain.core.rigid import Rigid3
-from crossdomain.synthetic.occlusion import lidar_car_scene, random_board_scene, sfm_spheres_scene
+from crossdomain.synthetic.occlusion import lidar_car_scene, random_board_scene, sfm_spheres_scene, wall_on_ground_scene
 from crossdomain.transfer.visibility import view_votes
 
 
@@ -143,3 +143,21 @@ def test_a_sparse_surface_that_leaves_the_image_still_hides_what_is_behind_it_at
     cols = 64.0 * wall[:, 0] / 6.0 + 31.5
     beside = np.flatnonzero((rows > -0.5) & (rows < 20) & (cols > -0.5) & (cols < 63.5)) + len(board)
     assert seen[beside].mean() >= 0.99
+
+
+def test_wall_on_ground_with_normals_hides_behind_the_crease_and_keeps_the_grazing_ground():
+    from crossdomain.geometry import project_points
+    s = wall_on_ground_scene()
+    in_image = project_points(s.cameras[0], s.poses[0], s.points).valid
+    behind = in_image & ~s.visible[0]
+    assert behind.sum() > 10000                               # 21,152 in the image
+    seen, lab, _ = _labels(s, normals=s.normals)
+    # the ground just behind the wall's foot lies within tol of the wall's samples' ground plane:
+    # the crease test (the point behind the wall sample's own plane) hides it
+    assert (lab[behind] == 1).sum() <= 5                      # measured: 0 (61 before the crease test)
+    # several ground points per pixel far away: the own-pixel slope allowance keeps them
+    assert seen[s.visible[0]].mean() >= 0.94                  # measured: 0.951 (0.30 before the allowance)
+    assert seen[s.visible[0] & (s.truth == 1)].mean() >= 0.98  # measured: 0.989
+    # without normals the z-buffer keeps one surface depth per pixel: the grazing ground is lost
+    seen0, lab0, _ = _labels(s)
+    assert seen0[s.visible[0]].mean() < 0.4 and (lab0[behind] == 1).sum() > 20   # measured: 0.30, 61
