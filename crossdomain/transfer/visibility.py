@@ -29,27 +29,57 @@ nothing hides it: by up to ``r * (z / f) * tan(theta)``, with ``theta`` the angl
 viewing ray and the surface normal. The test has to tell the point's own surface from a nearer
 one:
 
-With normals (the tangent-plane test)
-    Where the margin's nearest depth ``dilated(p)`` is below ``d - tol(d)``, every point ``q``
-    of the one-pixel z-buffer within the margin (``rho_rows`` rows, ``rho_cols`` columns) that
-    is nearer than ``d - tol(d)`` is tested against the point's tangent plane: it hides the
-    point when it lies in front of that plane, on the camera's side, by more than ``tol(d)``,
-    ``sign(n . (C - X)) * n . (X_q - X) > tol(d)`` (``X``, ``n`` the point and its normal, ``C``
-    the camera centre). The point's own surface, however grazing, lies on the plane and hides
-    nothing; a nearer surface (the column in front of the ground) lies in front of it, even
-    where a nearer sample of the point's own surface (the ground in front of the column's foot)
-    is the margin's nearest. Cost: a window scan for the points whose margin holds a nearer
-    depth only.
+With normals
+    Three tests, with ``X``, ``n`` the point and its normal turned towards the camera centre
+    ``C`` (``n . (C - X) >= 0``), ``X_q``, ``n_q`` those of a point ``q`` of the one-pixel
+    z-buffer, ``tan(theta)`` the point's incidence (capped at :data:`MAX_SLOPE`) and
+    ``pixel(d) = d / f``:
+
+    *Own-pixel slope allowance.* Where the point's pixel is not enclosed, the point passes the
+    depth test also with ``d <= depth0(p) + tol(d) + pixel(d) * tan(theta)``: a surface seen at
+    a grazing angle puts several of its points, up to that much apart in depth, in one pixel.
+    Whether the pixel's winner is on the point's own surface is then decided by the two tests
+    below, which look at the winner as at any point of the window.
+
+    *Tangent-plane test* (within the margin, ``rho_rows`` rows, ``rho_cols`` columns): a point
+    ``q`` nearer than ``d - tol(d)`` hides the point when it lies in front of the point's
+    tangent plane by more than ``tol(d)``, ``n . (X_q - X) > tol(d)``. The point's own surface,
+    however grazing, lies on the plane and hides nothing; a nearer surface (the column in front
+    of the ground) lies in front of it, even where a nearer sample of the point's own surface
+    (the ground in front of the column's foot) is the margin's nearest.
+
+    *Crease test* (within ``max(rho, CREASE_PX)`` pixels, :data:`CREASE_PX` = 2): where a nearer
+    surface meets the point's own surface (a column standing on the ground, the deck on a
+    column's top, an abutment on the ground), its samples next to the crease lie within
+    ``tol(d)`` of the point's tangent plane and the tangent-plane test lets the points just
+    behind the crease through. ``q`` also hides the point when, at pixel offset ``k``:
+    ``n . (X_q - X) >= -tol(d)`` (not behind the point's plane), ``d - d_q <= tol(d) +
+    (k + 1) pixel(d) tan(theta)`` (no farther behind ``q`` than the point's own surface reaches
+    from ``q``'s pixel: a crease, not a distant surface beside a silhouette),
+    ``|n . n_q| < cos(CREASE_DEG)`` (:data:`CREASE_DEG` = 60: two surfaces, not one curved or
+    noisy one) and the point lies behind ``q``'s tangent plane by more than ``tol(d)``,
+    ``n_q . (X_q - X) > tol(d)`` (``n_q`` turned towards the camera).
+
+    Cost: a window scan only for the points that pass the depth test and have a depth below
+    ``d - tol(d)`` within the margin or the crease window (one separable min filter of the
+    depth image per view says which).
 Without normals
     ``d <= dilated(p) + tol(d) + r * (z / f) * 10`` (the coverage rule's ``margin_slope``,
     ``r`` the larger margin of the tile): a depth step smaller than a surface tilted 84 degrees
-    gives over the margin is taken for one surface. Nearer surfaces closer than that leak.
+    gives over the margin is taken for one surface. Nearer surfaces closer than that leak, and
+    only the points within ``tol(d)`` of their pixel's nearest depth are visible: a surface
+    seen at a grazing angle keeps one depth per pixel (30 % of the visible ground of
+    :func:`~crossdomain.synthetic.occlusion.wall_on_ground_scene`, 95 % with normals).
 
-Failure modes of the tangent-plane test: a nearer surface that meets the point's own surface
-(a column standing on the ground, the deck on top of a column) lies within ``tol(d)`` of its
-plane near the crease and does not hide the points just behind it; a rough surface (grass)
-whose bumps stand out of the tangent plane by more than ``tol(d)`` hides its own points behind
-a bump within the margin. With a fixed radius the slope allowance applies as without the
+Failure modes with normals: a rough surface (grass) whose bumps stand out of the tangent plane
+by more than ``tol(d)`` hides its own points behind a bump within the margin; a surface behind
+the plane of a perpendicular nearer surface, within 2 px of its samples and within its own
+reach of them, is hidden (the ground just beside a column's silhouette near its foot); a
+convex object whose normals turn by more than 60 degrees within 2 px (a thin rail seen up
+close) can hide its own far side's visible rim; noisy normals (PCA normals of single lidar scan
+lines) make both plane tests unreliable: on KITTI 000008, 94.8 % of the points in the 3D boxes
+keep their class with ``compute_features`` normals, 96.5 % without normals.
+With a fixed radius the slope allowance applies as without the
 coverage rule: ``r * (z / f) * tan(theta)`` (``tan(theta)`` capped at :data:`MAX_SLOPE`)
 where the point that won the pixel has a normal within :data:`SAME_SURFACE_DEG` of the point's
 own, nothing else beyond ``tol``.
@@ -70,7 +100,9 @@ from crossdomain.core.rigid import Rigid3
 MAX_SLOPE = 10.0
 #: Largest angle between two normals of one surface, for the slope allowance.
 SAME_SURFACE_DEG = 25.0
+#: Half-width in pixels of the crease test's window (at least; the silhouette margin where larger).
 CREASE_PX = 2
+#: Smallest angle between the normals of two surfaces that meet at a crease (module docstring).
 CREASE_DEG = 60.0
 COS_CREASE = float(np.cos(np.deg2rad(CREASE_DEG)))
 #: Visibility sources (module docstring).
@@ -503,12 +535,15 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
 @numba.njit(cache=True, nogil=True, inline="always")
 def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol, a, b, reach):  # pragma: no cover
     """True when no point ``q`` of the radius-0 z-buffer ``depth0`` / ``index0`` near canvas pixel
-    (r, c) lies on a nearer surface than point ``i`` (depth ``d``): nearer in depth by more
-    than ``tol`` and, within ``a`` rows and ``b`` columns, in front of the point's tangent plane
-    (on the camera's side) by more than ``tol``; or, within ``max(a, CREASE_PX)`` rows and
-    ``max(b, CREASE_PX)`` columns, on a crease: within ``tol`` of that plane, its normal more
-    than ``CREASE_DEG`` from the point's, and the point behind ``q``'s own tangent plane (on the
-    side away from the camera) by more than ``tol``."""
+    (r, c) lies on a nearer surface than point ``i`` (depth ``d``, module docstring). ``q`` hides
+    the point when it is nearer in depth by more than ``tol`` and either (tangent-plane test,
+    within ``a`` rows and ``b`` columns) lies in front of the point's tangent plane, on the
+    camera's side, by more than ``tol``; or (crease test, within ``max(a, CREASE_PX)`` rows and
+    ``max(b, CREASE_PX)`` columns) lies no more than ``tol`` behind that plane, no farther in
+    front of the point than the point's own surface reaches over that many pixels
+    (``tol + (k + 1) reach``, ``k`` the pixel offset, ``reach`` the depth the point's surface
+    gains per pixel), has a normal more than ``CREASE_DEG`` from the point's, and the point lies
+    behind ``q``'s own tangent plane, away from the camera, by more than ``tol``."""
     h, w = depth0.shape
     side = (normals[i, 0] * (centre[0] - points[i, 0]) + normals[i, 1] * (centre[1] - points[i, 1])
             + normals[i, 2] * (centre[2] - points[i, 2]))
