@@ -54,10 +54,13 @@ def test_post_processing_beats_projection_by_ten_points(demo_run):
     proj = demo_run.metrics["predicted_projected"]
     final = demo_run.metrics["filtered"]
     assert final["miou"] >= proj["miou"] + 0.10
-    # measured +0.091 (0.375 -> 0.467) since issue 12's second visibility pass (before: +0.19):
+    # measured +0.071 (0.396 -> 0.467) since issue 12's crease test and own-pixel slope allowance
+    # (the projection keeps more of the grazing surfaces' visible points; the final recall is
+    # unchanged); +0.091 (0.375 -> 0.467) after its second visibility pass, +0.19 before it:
     # region growing on the small scene's columns keeps far fewer of their points (column IoU
-    # 0.44 -> 0.09), although the projection now keeps more of the truly visible column points
-    assert final["mean"]["recall"] >= proj["mean"]["recall"] + 0.09
+    # 0.44 -> 0.08)
+    assert final["mean"]["recall"] >= proj["mean"]["recall"] + 0.065
+    assert final["mean"]["recall"] >= 0.46
     assert demo_run.metrics["region_growing"]["miou"] >= proj["miou"] + 0.10
 
 
