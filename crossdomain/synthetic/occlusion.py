@@ -238,7 +238,8 @@ def wall_on_ground_scene(ground_points: int = 60000, wall_points: int = 1500, *,
     ground_y, wall_z, half, top = 1.7, 10.0, 2.0, 1.7 - 3.0
     g = np.c_[rng.uniform(-8, 8, ground_points), np.full(ground_points, ground_y), rng.uniform(2, 30, ground_points)]
     g = g[~((np.abs(g[:, 0]) < half) & (g[:, 2] > wall_z) & (g[:, 2] < wall_z + 0.4))]  # under the wall
-    w = np.c_[rng.uniform(-half, half, wall_points), rng.uniform(top, ground_y, wall_points), np.full(wall_points, wall_z)]
+    w = np.c_[rng.uniform(-half, half, wall_points), rng.uniform(top, ground_y, wall_points),
+              np.full(wall_points, wall_z)]
     pts = np.r_[g, w]
     truth = np.r_[np.zeros(len(g), np.int32), np.ones(len(w), np.int32)]
     normals = np.r_[np.tile([0.0, -1.0, 0.0], (len(g), 1)), np.tile([0.0, 0.0, -1.0], (len(w), 1))]

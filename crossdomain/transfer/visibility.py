@@ -533,7 +533,8 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol, a, b, reach):  # pragma: no cover
+def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol, a, b,
+                  reach):  # pragma: no cover
     """True when no point ``q`` of the radius-0 z-buffer ``depth0`` / ``index0`` near canvas pixel
     (r, c) lies on a nearer surface than point ``i`` (depth ``d``, module docstring). ``q`` hides
     the point when it is nearer in depth by more than ``tol`` and either (tangent-plane test,
@@ -564,8 +565,8 @@ def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i,
                 continue
             if d - np.float64(depth0[rr, cc]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
                 continue   # farther behind than the point's own surface reaches from there: not a crease
-            cross = abs(znormals[j, 0] * normals[i, 0] + znormals[j, 1] * normals[i, 1] + znormals[j, 2] * normals[i, 2])
-            if cross >= COS_CREASE:
+            cross = znormals[j, 0] * normals[i, 0] + znormals[j, 1] * normals[i, 1] + znormals[j, 2] * normals[i, 2]
+            if abs(cross) >= COS_CREASE:
                 continue
             qside = (znormals[j, 0] * (centre[0] - zpoints[j, 0]) + znormals[j, 1] * (centre[1] - zpoints[j, 1])
                      + znormals[j, 2] * (centre[2] - zpoints[j, 2]))
