@@ -19,6 +19,12 @@ from crossdomain.core.validation import as_points, positive, positive_int
 BUCKET_POINTS = 2048
 BUCKET_VOXELS = 2048
 HIST_BITS = 16
+#: The few-voxel path (one table per thread, ``crossdomain.pipelines.lanes._voxel_few``) runs when
+#: at most ``FEW_SAMPLE_SHARE`` of ``SAMPLE_POINTS`` points spread through the cloud have distinct
+#: voxels; a thread's table that outgrows ``FEW_TABLE_VOXELS`` sends the cloud to the buckets.
+SAMPLE_POINTS = 1 << 14
+FEW_SAMPLE_SHARE = 0.5
+FEW_TABLE_VOXELS = 1 << 16
 #: Hypotheses :func:`ransac_plane` scores at once (in parallel); the result does not depend on it.
 RANSAC_BATCH = 8
 
@@ -76,12 +82,10 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
     >>> g.centroids[:, 0].round(3).tolist(), g.max_intensity.tolist(), g.voxel_of_point.tolist()
     ([0.02, 0.5], [0.8999999761581421, 0.10000000149011612], [0, 0, 1])
     """
-    import numba
+    from crossdomain._threads import run_chunks
+    from crossdomain.pipelines.lanes import _voxel_few
 
-    from crossdomain.pipelines.lanes import _voxel
-    from crossdomain.refine import _grid
-
-    xyz = as_points(xyz, name="xyz")
+    xyz = as_points(xyz, name="xyz", finite=False)  # finiteness: checked in the bounds pass
     values = np.ascontiguousarray(intensity, dtype=np.float32)
     if values.shape != (xyz.shape[0],):
         raise ValidationError(f"intensity: expected shape ({xyz.shape[0]},), got {values.shape}")
@@ -89,11 +93,56 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
         raise ValidationError(f"intensity: {int((~np.isfinite(values)).sum()):,} values are NaN or inf")
     size = positive(voxel_size_m, name="voxel_size_m")
     n = xyz.shape[0]
-    voxel_of_point = np.empty(n, np.int64)
     if n == 0:
-        return VoxelGrid(np.zeros((0, 3)), np.zeros(0, np.float32), np.zeros(0, np.int64), voxel_of_point)
-    origin, upper = _grid.bounds(xyz)
-    by, bz, total_bits = voxel_key_bits(upper - origin, size)
+        return VoxelGrid(np.zeros((0, 3)), np.zeros(0, np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64))
+    parts = run_chunks(_voxel_few.bounds_range, n, xyz, min_chunk=_voxel_few.MIN_CHUNK)
+    if not all(ok for _, _, ok in parts):
+        as_points(xyz, name="xyz")  # raises, naming the rows
+    origin = np.min([lo for lo, _, _ in parts], axis=0)
+    by, bz, total_bits = voxel_key_bits(np.max([hi for _, hi, _ in parts], axis=0) - origin, size)
+    sample = _voxel_few.sample_keys(xyz, origin, size, by, bz, SAMPLE_POINTS)
+    distinct = int(np.count_nonzero(sample[1:] != sample[:-1])) + 1
+    if distinct <= FEW_SAMPLE_SHARE * len(sample):
+        grid = _few_voxels(xyz, values, origin, size, by, bz, sample, distinct)
+        if grid is not None:
+            return grid
+    return _bucket_voxels(xyz, values, origin, size, by, bz, total_bits)
+
+
+def _few_voxels(xyz, values, origin, size, by, bz, sample, distinct) -> VoxelGrid | None:
+    """The grid from one table per thread (``crossdomain.pipelines.lanes._voxel_few``), or
+    None when a table outgrows ``FEW_TABLE_VOXELS``."""
+    import numba
+
+    from crossdomain._threads import run_chunks
+    from crossdomain.pipelines.lanes import _voxel_few
+
+    threads = numba.get_num_threads()
+    cuts = np.empty(threads + 1, np.uint64)
+    cuts[0], cuts[threads] = 0, np.uint64(2 ** 64 - 1)  # keys have 63 bits at most
+    cuts[1:threads] = sample[(np.arange(1, threads) * len(sample)) // threads]
+    bits = max(4, int(2 * distinct // threads).bit_length())  # the sample's voxels fill half the table
+    n = xyz.shape[0]
+    voxel_of_point = np.empty(n, np.int64)
+    keys = voxel_of_point.view(np.uint64)  # each point's key, then its voxel in place
+    run_chunks(_voxel_few.keys_range, n, xyz, origin, size, by, bz, keys, min_chunk=_voxel_few.MIN_CHUNK)
+    parts = run_chunks(_voxel_few.table_range, threads, xyz, values, keys, origin, cuts, bits, FEW_TABLE_VOXELS,
+                       min_chunk=1)
+    if not all(ok for *_, ok in parts):
+        return None
+    voxel_keys, sums, top, counts = (np.concatenate([p[k] for p in parts]) for k in range(4))
+    table, bits = _voxel_few.rank_table(voxel_keys)
+    run_chunks(_voxel_few.voxel_of_point_range, n, keys, table, bits, voxel_of_point, min_chunk=_voxel_few.MIN_CHUNK)
+    return VoxelGrid(sums / counts[:, None] + origin, top, counts, voxel_of_point)
+
+
+def _bucket_voxels(xyz, values, origin, size, by, bz, total_bits) -> VoxelGrid:
+    """The grid from the bucket partition (``crossdomain.pipelines.lanes._voxel``)."""
+    import numba
+
+    from crossdomain.pipelines.lanes import _voxel
+
+    n = xyz.shape[0]
     hist_bits = min(total_bits, HIST_BITS)
     hist_shift = total_bits - hist_bits
     nchunk = 4 * numba.get_num_threads()
@@ -109,6 +158,7 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
     centroids = np.empty((nv, 3))
     max_intensity = np.empty(nv, np.float32)
     voxel_counts = np.empty(nv, np.int64)
+    voxel_of_point = np.empty(n, np.int64)
     _voxel.gather_voxels(starts, nvox, rows, bucket_counts, origin, bucket_of_point, offsets, rank, centroids,
                          max_intensity, voxel_counts, voxel_of_point)
     return VoxelGrid(centroids, max_intensity, voxel_counts, voxel_of_point)
