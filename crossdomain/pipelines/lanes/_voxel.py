@@ -157,7 +157,8 @@ def _hash_run(rows, size, sy, sz, t, end, table, bits, ukey, acc, cnt, u, rank):
             acc[v, 0] += rows[t, _X]
             acc[v, 1] += rows[t, _Y]
             acc[v, 2] += rows[t, _Z]
-            acc[v, 3] = max(acc[v, 3], rows[t, _V])
+            top = acc[v, 3]  # a tie takes the later value, as np.maximum does (-0.0 then 0.0 gives 0.0)
+            acc[v, 3] = top if top > rows[t, _V] else rows[t, _V]
             cnt[v] += 1
         else:
             if u == ucap:

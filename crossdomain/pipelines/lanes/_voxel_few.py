@@ -113,7 +113,9 @@ def _aggregate(xyz, values, keys, picked, j, m, ox, oy, oz, rows, bits, u):
             rows[h, _SX] += xyz[i, 0] - ox
             rows[h, _SY] += xyz[i, 1] - oy
             rows[h, _SZ] += xyz[i, 2] - oz
-            rows[h, _MAX] = max(rows[h, _MAX], np.float64(values[i]))
+            top = rows[h, _MAX]  # a tie takes the later value, as np.maximum does (-0.0 then 0.0 gives 0.0)
+            value = np.float64(values[i])
+            rows[h, _MAX] = top if top > value else value
             rows[h, _COUNT] += 1.0
         else:
             if u == limit:

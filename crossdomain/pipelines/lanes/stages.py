@@ -19,12 +19,13 @@ from crossdomain.core.validation import as_points, positive, positive_int
 BUCKET_POINTS = 2048
 BUCKET_VOXELS = 2048
 HIST_BITS = 16
-#: The few-voxel path (one table per thread, ``crossdomain.pipelines.lanes._voxel_few``) runs when
-#: at most ``FEW_SAMPLE_SHARE`` of ``SAMPLE_POINTS`` points spread through the cloud have distinct
-#: voxels; a thread's table that outgrows ``FEW_TABLE_VOXELS`` sends the cloud to the buckets.
+#: The few-voxel path of :func:`voxel_max_intensity` (one table per thread, ``crossdomain.
+#: pipelines.lanes._voxel_few``) runs when a sample of ``SAMPLE_POINTS`` points spread through
+#: the cloud estimates at most ``FEW_VOXELS`` voxels per thread (:func:`estimated_voxels`); a
+#: thread whose table passes twice that hands the cloud to the buckets (the estimate is low on
+#: clouds whose voxels hold very unequal numbers of points).
 SAMPLE_POINTS = 1 << 14
-FEW_SAMPLE_SHARE = 0.5
-FEW_TABLE_VOXELS = 1 << 16
+FEW_VOXELS = 1 << 15
 #: Hypotheses :func:`ransac_plane` scores at once (in parallel); the result does not depend on it.
 RANSAC_BATCH = 8
 
@@ -82,6 +83,8 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
     >>> g.centroids[:, 0].round(3).tolist(), g.max_intensity.tolist(), g.voxel_of_point.tolist()
     ([0.02, 0.5], [0.8999999761581421, 0.10000000149011612], [0, 0, 1])
     """
+    import numba
+
     from crossdomain._threads import run_chunks
     from crossdomain.pipelines.lanes import _voxel_few
 
@@ -101,17 +104,40 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
     origin = np.min([lo for lo, _, _ in parts], axis=0)
     by, bz, total_bits = voxel_key_bits(np.max([hi for _, hi, _ in parts], axis=0) - origin, size)
     sample = _voxel_few.sample_keys(xyz, origin, size, by, bz, SAMPLE_POINTS)
-    distinct = int(np.count_nonzero(sample[1:] != sample[:-1])) + 1
-    if distinct <= FEW_SAMPLE_SHARE * len(sample):
-        grid = _few_voxels(xyz, values, origin, size, by, bz, sample, distinct)
+    voxels = estimated_voxels(sample)
+    if voxels <= FEW_VOXELS * numba.get_num_threads():
+        grid = _few_voxels(xyz, values, origin, size, by, bz, sample, voxels)
         if grid is not None:
             return grid
     return _bucket_voxels(xyz, values, origin, size, by, bz, total_bits)
 
 
-def _few_voxels(xyz, values, origin, size, by, bz, sample, distinct) -> VoxelGrid | None:
+def estimated_voxels(sample: np.ndarray) -> int:
+    """The number of distinct values in the population that the sorted ``sample`` was drawn from.
+
+    Chao's estimator (bias-corrected Chao1): the ``d`` distinct values seen plus
+    ``f1 (f1 - 1) / (2 (f2 + 1))`` unseen, from the ``f1`` values seen once and ``f2`` seen
+    twice. Exact when every value repeats; a lower bound when a few voxels hold most points.
+
+    Examples
+    --------
+    >>> estimated_voxels(np.array([1, 1, 2, 2, 3, 3]))
+    3
+    >>> estimated_voxels(np.arange(1000))  # all distinct: many more unseen
+    500500
+    """
+    if len(sample) == 0:
+        return 0
+    edges = np.flatnonzero(np.concatenate([[True], sample[1:] != sample[:-1], [True]]))
+    runs = np.diff(edges)
+    f1 = int(np.count_nonzero(runs == 1))
+    f2 = int(np.count_nonzero(runs == 2))
+    return len(runs) + f1 * (f1 - 1) // (2 * (f2 + 1))
+
+
+def _few_voxels(xyz, values, origin, size, by, bz, sample, voxels) -> VoxelGrid | None:
     """The grid from one table per thread (``crossdomain.pipelines.lanes._voxel_few``), or
-    None when a table outgrows ``FEW_TABLE_VOXELS``."""
+    None when a table passes ``2 * FEW_VOXELS`` voxels."""
     import numba
 
     from crossdomain._threads import run_chunks
@@ -121,12 +147,13 @@ def _few_voxels(xyz, values, origin, size, by, bz, sample, distinct) -> VoxelGri
     cuts = np.empty(threads + 1, np.uint64)
     cuts[0], cuts[threads] = 0, np.uint64(2 ** 64 - 1)  # keys have 63 bits at most
     cuts[1:threads] = sample[(np.arange(1, threads) * len(sample)) // threads]
-    bits = max(4, int(2 * distinct // threads).bit_length())  # the sample's voxels fill half the table
+    expect = min(voxels, xyz.shape[0]) // threads  # voxels a thread expects: they fill half its first table
+    bits = max(4, int(2 * expect).bit_length())
     n = xyz.shape[0]
     voxel_of_point = np.empty(n, np.int64)
     keys = voxel_of_point.view(np.uint64)  # each point's key, then its voxel in place
     run_chunks(_voxel_few.keys_range, n, xyz, origin, size, by, bz, keys, min_chunk=_voxel_few.MIN_CHUNK)
-    parts = run_chunks(_voxel_few.table_range, threads, xyz, values, keys, origin, cuts, bits, FEW_TABLE_VOXELS,
+    parts = run_chunks(_voxel_few.table_range, threads, xyz, values, keys, origin, cuts, bits, 2 * FEW_VOXELS,
                        min_chunk=1)
     if not all(ok for *_, ok in parts):
         return None

@@ -12,33 +12,58 @@ from crossdomain.pipelines.lanes import stages
 from crossdomain.testing.voxels import voxel_max_reference
 
 
+def _bits(a):
+    return np.ascontiguousarray(a).view(np.uint8)
+
+
 def _assert_matches_numpy(xyz, intensity, size=0.1):
     grid = stages.voxel_max_intensity(xyz, intensity, voxel_size_m=size)
     centroids, top, counts, inverse = voxel_max_reference(xyz, intensity, size)
-    np.testing.assert_array_equal(grid.centroids, centroids)  # bit for bit: same sums in the same order
-    np.testing.assert_array_equal(grid.max_intensity, top)
+    # bit for bit (signed zeros included): the same sums in the same order, the same max
+    np.testing.assert_array_equal(_bits(grid.centroids), _bits(centroids))
+    np.testing.assert_array_equal(_bits(grid.max_intensity), _bits(top))
     np.testing.assert_array_equal(grid.counts, counts)
     np.testing.assert_array_equal(grid.voxel_of_point, inverse)
     assert grid.centroids.dtype == np.float64 and grid.max_intensity.dtype == np.float32
+    assert grid.counts.dtype == np.int64 and grid.voxel_of_point.dtype == np.int64
     return grid
 
 
-@pytest.fixture(params=["default", "tiny buckets"])
-def buckets(request, monkeypatch):
-    """The default bucketing, and buckets of 64 points whose tables start at 4 voxels (so that
-    most buckets grow their table and many bins share a bucket)."""
+@pytest.fixture(params=[1, 2], ids=["1 thread", "2 threads"])
+def threads(request):
+    if request.param > numba.config.NUMBA_NUM_THREADS:
+        pytest.skip(f"numba has {numba.config.NUMBA_NUM_THREADS} threads")
+    before = numba.get_num_threads()
+    numba.set_num_threads(request.param)
+    yield request.param
+    numba.set_num_threads(before)
+
+
+@pytest.fixture(params=["default", "few-voxel tables", "tiny tables", "buckets", "tiny buckets"])
+def path(request, monkeypatch, threads):
+    """Each way to the grid on 1 and 2 threads: the default choice; the per-thread tables
+    always; tables starting at 16 rows that grow, and hand clouds of more than 8 voxels per
+    thread to the buckets; the buckets always; buckets of 64 points whose tables start at 4
+    voxels (so that most buckets grow their table and many bins share a bucket)."""
+    if request.param == "few-voxel tables":
+        monkeypatch.setattr(stages, "FEW_VOXELS", 2 ** 40)
+    elif request.param == "tiny tables":
+        monkeypatch.setattr(stages, "estimated_voxels", lambda sample: 1)
+        monkeypatch.setattr(stages, "FEW_VOXELS", 4)
+    elif request.param in ("buckets", "tiny buckets"):
+        monkeypatch.setattr(stages, "FEW_VOXELS", -1)
     if request.param == "tiny buckets":
         monkeypatch.setattr(stages, "BUCKET_POINTS", 64)
         monkeypatch.setattr(stages, "BUCKET_VOXELS", 4)
     return request.param
 
 
-def test_voxels_equal_numpy_on_random_points(buckets):
+def test_voxels_equal_numpy_on_random_points(path):
     rng = np.random.default_rng(0)
     _assert_matches_numpy(rng.uniform(0, 3, (20000, 3)), rng.random(20000))
 
 
-def test_voxels_equal_numpy_on_clustered_points(buckets):
+def test_voxels_equal_numpy_on_clustered_points(path):
     rng = np.random.default_rng(1)  # a few dense blobs: many points per voxel, most voxels empty
     centers = rng.uniform(0, 50, (5, 3))
     xyz = (centers[rng.integers(0, 5, 30000)] + rng.normal(0, 0.15, (30000, 3)))
@@ -46,7 +71,14 @@ def test_voxels_equal_numpy_on_clustered_points(buckets):
     assert grid.counts.max() > 20
 
 
-def test_voxels_equal_numpy_when_every_point_has_its_own_voxel(buckets):
+def test_voxels_equal_numpy_on_few_voxels_of_many_points(path):
+    rng = np.random.default_rng(6)  # 6 x 5 x 4 voxels of ~300 points, in random order
+    xyz = rng.uniform(0, 1, (36000, 3)) * [0.6, 0.5, 0.4] + [-3.0, 7.0, -0.2]
+    grid = _assert_matches_numpy(xyz, rng.random(36000).astype(np.float32))
+    assert len(grid) == 120 and grid.counts.min() > 200
+
+
+def test_voxels_equal_numpy_when_every_point_has_its_own_voxel(path):
     rng = np.random.default_rng(2)  # the worst case: distinct cells, shuffled
     cells = np.column_stack(np.unravel_index(rng.permutation(40 ** 3)[:20000], (40, 40, 40))) + 1
     xyz = np.vstack([cells * 0.1 + 0.05 + rng.uniform(-0.02, 0.02, (20000, 3)), [[0.0, 0.0, 0.0]]])
@@ -54,10 +86,78 @@ def test_voxels_equal_numpy_when_every_point_has_its_own_voxel(buckets):
     assert len(grid) == 20001 and (grid.counts == 1).all()
 
 
-def test_voxels_of_negative_coordinates_and_an_offset_origin():
+def test_voxels_of_negative_coordinates_and_an_offset_origin(path):
     rng = np.random.default_rng(3)
     xyz = rng.uniform(-7.3, -2.1, (5000, 3)) + [-500000.0, 4000000.0, -12.0]
     _assert_matches_numpy(xyz, rng.random(5000), size=0.25)
+
+
+def test_voxels_of_one_voxel(path):
+    rng = np.random.default_rng(4)  # every point in one cell: one thread's key range holds it all
+    xyz = rng.uniform(-1.29, -1.21, (3000, 3))
+    grid = _assert_matches_numpy(xyz, rng.random(3000))
+    assert len(grid) == 1 and grid.counts.tolist() == [3000] and (grid.voxel_of_point == 0).all()
+
+
+def test_voxels_max_intensity_ties_take_the_later_value_as_numpy(path):
+    # equal intensities have equal bits except 0.0 and -0.0: np.maximum keeps the later of a tie
+    xyz = np.repeat(np.array([[0.01, 0.0, 0.0], [0.21, 0.0, 0.0], [0.41, 0.0, 0.0], [0.61, 0, 0]]), 3, axis=0)
+    intensity = np.array([-0.0, 0.0, -0.0, 0.0, -0.0, -0.0, -0.0, 0.0, 0.0, 0.5, 0.5, 0.5], np.float32)
+    grid = _assert_matches_numpy(xyz, intensity)
+    assert np.signbit(grid.max_intensity).tolist() == [True, True, False, False]
+    assert grid.max_intensity[3] == 0.5
+
+
+def test_voxels_take_the_few_voxel_path_up_to_the_estimate_limit(threads, monkeypatch):
+    rng = np.random.default_rng(5)  # 1000 voxels of 8 points (fewer points than a sample: exact count)
+    cells = np.repeat(np.column_stack(np.unravel_index(np.arange(1000), (10, 10, 10))), 8, axis=0)
+    order = rng.permutation(8000)
+    xyz = (cells * 0.1 + rng.uniform(0.01, 0.09, (8000, 3)))[order]
+    intensity = rng.random(8000)
+    taken = []
+    few = stages._few_voxels
+    monkeypatch.setattr(stages, "_few_voxels", lambda *a: taken.append(few(*a)) or taken[-1])
+    for limit, expect in ((1000 // threads, True), (1000 // threads - 1, None), (10, False)):
+        monkeypatch.setattr(stages, "FEW_VOXELS", limit)
+        if expect is False:  # a low estimate: the tables stop past 2 * 10 voxels and the buckets take over
+            monkeypatch.setattr(stages, "estimated_voxels", lambda sample: 1)
+        taken.clear()
+        grid = _assert_matches_numpy(xyz, intensity)
+        assert len(grid) == 1000
+        if expect is None:
+            assert taken == []  # the estimate (exactly 1000) is over the limit: the buckets
+        else:
+            assert len(taken) == 1 and (taken[0] is not None) == expect
+
+
+def test_estimated_voxels():
+    rng = np.random.default_rng(7)
+    assert stages.estimated_voxels(np.zeros(0, np.uint64)) == 0
+    assert stages.estimated_voxels(np.sort(np.repeat(np.arange(50), 3))) == 50
+    sample = np.sort(rng.integers(0, 40000, 16384))  # uniform over 40,000: Chao1 within 10 %
+    assert abs(stages.estimated_voxels(sample) - 40000) < 4000
+
+
+def test_few_voxel_tables_split_by_key_range_concatenate_in_key_order():
+    from crossdomain.pipelines.lanes import _voxel_few
+
+    rng = np.random.default_rng(8)
+    xyz = rng.uniform(0, 2, (20000, 3))
+    values = rng.random(20000).astype(np.float32)
+    origin = xyz.min(axis=0)
+    by, bz, _ = stages.voxel_key_bits(xyz.max(axis=0) - origin, 0.1)
+    keys = np.empty(20000, np.uint64)
+    _voxel_few.keys_range(0, 20000, xyz, origin, 0.1, by, bz, keys)
+    one = _voxel_few.table_range(0, 1, xyz, values, keys, origin, np.array([0, 2 ** 64 - 1], np.uint64), 4, 10 ** 6)
+    sample = np.sort(keys[::7])
+    cuts = np.full(6, 2 ** 64 - 1, np.uint64)  # five key ranges at quantiles of a sample
+    cuts[0] = 0
+    cuts[1:5] = sample[[len(sample) // 5 * k for k in range(1, 5)]]
+    parts = [_voxel_few.table_range(k, k + 1, xyz, values, keys, origin, cuts, 4, 10 ** 6) for k in range(5)]
+    assert all(p[4] for p in parts) and one[4] and min(len(p[0]) for p in parts) > 1000
+    for k in range(4):
+        np.testing.assert_array_equal(np.concatenate([p[k] for p in parts]), one[k])
+    assert (np.diff(one[0].astype(np.float64)) > 0).all() and one[3].sum() == 20000
 
 
 def test_voxels_are_sorted_by_cell():
@@ -68,7 +168,7 @@ def test_voxels_are_sorted_by_cell():
     assert grid.max_intensity.tolist() == [4.0, 3.0, 2.0, 1.0]
 
 
-def test_voxel_keys_at_the_packing_limit():
+def test_voxel_keys_at_the_packing_limit(path):
     size = 1.0  # 2^21 cells along each axis: 21 + 21 + 21 = 63 bits, the most a key holds
     top = 2 ** 21 - 0.5
     corner = np.array([[0.0, 0.0, 0.0], [top, top, top], [5.5, 7.5, 3.5], [5.2, 7.9, 3.1]])
@@ -83,7 +183,7 @@ def test_voxel_keys_at_the_packing_limit():
         stages.voxel_max_intensity(np.array([[0.0, 0, 0], [1e300, 0, 0]]), np.zeros(2), voxel_size_m=0.1)
 
 
-def test_voxels_of_empty_and_single_point_input():
+def test_voxels_of_empty_and_single_point_input(path):
     grid = stages.voxel_max_intensity(np.zeros((0, 3)), np.zeros(0))
     assert len(grid) == 0 and grid.centroids.shape == (0, 3) and grid.voxel_of_point.shape == (0,)
     one = _assert_matches_numpy(np.array([[1.0, 2.0, 3.0]]), np.array([0.5]))
