@@ -1,5 +1,9 @@
 """Compiled voxel max-intensity grid: a parallel bucket partition, then one small hash per bucket.
 
+The way for clouds with many voxels (few points each); clouds with few voxels take one table
+per thread instead (:mod:`crossdomain.pipelines.lanes._voxel_few`, chosen from a sample in
+``stages.voxel_max_intensity``).
+
 A voxel's key packs its cell indices ``(a, b, c) = floor((p - origin) / size)`` into one uint64,
 ``a << (by + bz) | b << bz | c`` with as many bits per axis as the cloud's extent needs, so keys
 sort as the cells do lexicographically (the order of ``np.unique`` on the keys). Steps, each
