@@ -59,6 +59,10 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
     (a 0.1 m staircase of centres would break a 5 cm plane test) and the lanes' lateral
     positions unquantised.
 
+    Compiled, on all cores, one of two ways chosen from a sample of the keys: one table per
+    thread when the voxels are few (many points each), a bucket partition otherwise; the same
+    result either way (``docs/lanes.md``, Kernels).
+
     Parameters
     ----------
     xyz : (N, 3) float64 points, metres.

@@ -190,7 +190,14 @@ def test_voxels_of_empty_and_single_point_input(path):
     assert one.centroids.tolist() == [[1.0, 2.0, 3.0]]
 
 
-def test_voxels_reject_bad_intensity():
+def test_voxels_reject_bad_input():
+    xyz = np.zeros((40000, 3))  # the bounds pass finds it, chunks on every thread
+    xyz[31234, 1] = np.inf
+    with pytest.raises(ValidationError, match=r"xyz: 1 of 40,000 points have NaN or inf coordinates \(first at row 31234\)"):
+        stages.voxel_max_intensity(xyz, np.zeros(40000))
+    xyz[5, 2] = np.nan
+    with pytest.raises(ValidationError, match=r"xyz: 2 of 40,000 points .* \(first at row 5\)"):
+        stages.voxel_max_intensity(xyz, np.zeros(40000))
     with pytest.raises(ValidationError, match=r"intensity: expected shape \(2,\)"):
         stages.voxel_max_intensity(np.zeros((2, 3)), [1.0])
     with pytest.raises(ValidationError, match="intensity: 1 values are NaN or inf"):
