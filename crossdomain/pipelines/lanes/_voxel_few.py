@@ -39,19 +39,23 @@ _KEY, _SX, _SY, _SZ, _MAX, _COUNT = range(6)
 
 @njit(cache=True, nogil=True)
 def bounds_range(lo, hi, xyz):
-    """(3,) lower and upper corners of rows ``lo:hi``, and whether all their values are finite."""
-    lower = np.full(3, np.inf)
-    upper = np.full(3, -np.inf)
-    bad = 0.0
+    """(3,) lower and upper corners of rows ``lo:hi``, and whether all their values are finite
+    (``v - v == 0`` fails for NaN and +-inf: no branch per value)."""
+    x0 = y0 = z0 = np.inf
+    x1 = y1 = z1 = -np.inf
+    finite = True
     for i in range(lo, hi):
-        for c in range(3):
-            v = xyz[i, c]
-            bad += v - v  # NaN for NaN and +-inf: one add instead of a test and a branch
-            if v < lower[c]:
-                lower[c] = v
-            if v > upper[c]:
-                upper[c] = v
-    return lower, upper, bad == 0.0
+        x = xyz[i, 0]
+        y = xyz[i, 1]
+        z = xyz[i, 2]
+        finite &= (x - x == 0.0) & (y - y == 0.0) & (z - z == 0.0)
+        x0 = min(x0, x)
+        x1 = max(x1, x)
+        y0 = min(y0, y)
+        y1 = max(y1, y)
+        z0 = min(z0, z)
+        z1 = max(z1, z)
+    return np.array([x0, y0, z0]), np.array([x1, y1, z1]), finite
 
 
 @njit(cache=True)
