@@ -1,5 +1,9 @@
 """Compiled voxel max-intensity grid: a parallel bucket partition, then one small hash per bucket.
 
+The way for clouds with many voxels (few points each); clouds with few voxels take one table
+per thread instead (:mod:`crossdomain.pipelines.lanes._voxel_few`, chosen from a sample in
+``stages.voxel_max_intensity``).
+
 A voxel's key packs its cell indices ``(a, b, c) = floor((p - origin) / size)`` into one uint64,
 ``a << (by + bz) | b << bz | c`` with as many bits per axis as the cloud's extent needs, so keys
 sort as the cells do lexicographically (the order of ``np.unique`` on the keys). Steps, each
@@ -157,7 +161,8 @@ def _hash_run(rows, size, sy, sz, t, end, table, bits, ukey, acc, cnt, u, rank):
             acc[v, 0] += rows[t, _X]
             acc[v, 1] += rows[t, _Y]
             acc[v, 2] += rows[t, _Z]
-            acc[v, 3] = max(acc[v, 3], rows[t, _V])
+            top = acc[v, 3]  # a tie takes the later value, as np.maximum does (-0.0 then 0.0 gives 0.0)
+            acc[v, 3] = top if top > rows[t, _V] else rows[t, _V]
             cnt[v] += 1
         else:
             if u == ucap:
