@@ -19,6 +19,13 @@ from crossdomain.core.validation import as_points, positive, positive_int
 BUCKET_POINTS = 2048
 BUCKET_VOXELS = 2048
 HIST_BITS = 16
+#: The few-voxel path of :func:`voxel_max_intensity` (one table per thread, ``crossdomain.
+#: pipelines.lanes._voxel_few``) runs when a sample of ``SAMPLE_POINTS`` points spread through
+#: the cloud estimates at most ``FEW_VOXELS`` voxels per thread (:func:`estimated_voxels`); a
+#: thread whose table passes twice that hands the cloud to the buckets (the estimate is low on
+#: clouds whose voxels hold very unequal numbers of points).
+SAMPLE_POINTS = 1 << 14
+FEW_VOXELS = 1 << 15
 #: Hypotheses :func:`ransac_plane` scores at once (in parallel); the result does not depend on it.
 RANSAC_BATCH = 8
 
@@ -52,6 +59,10 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
     (a 0.1 m staircase of centres would break a 5 cm plane test) and the lanes' lateral
     positions unquantised.
 
+    Compiled, on all cores, one of two ways chosen from a sample of the keys: one table per
+    thread when the voxels are few (many points each), a bucket partition otherwise; the same
+    result either way (``docs/lanes.md``, Kernels).
+
     Parameters
     ----------
     xyz : (N, 3) float64 points, metres.
@@ -78,10 +89,10 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
     """
     import numba
 
-    from crossdomain.pipelines.lanes import _voxel
-    from crossdomain.refine import _grid
+    from crossdomain._threads import run_chunks
+    from crossdomain.pipelines.lanes import _voxel_few
 
-    xyz = as_points(xyz, name="xyz")
+    xyz = as_points(xyz, name="xyz", finite=False)  # finiteness: checked in the bounds pass
     values = np.ascontiguousarray(intensity, dtype=np.float32)
     if values.shape != (xyz.shape[0],):
         raise ValidationError(f"intensity: expected shape ({xyz.shape[0]},), got {values.shape}")
@@ -89,11 +100,80 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
         raise ValidationError(f"intensity: {int((~np.isfinite(values)).sum()):,} values are NaN or inf")
     size = positive(voxel_size_m, name="voxel_size_m")
     n = xyz.shape[0]
-    voxel_of_point = np.empty(n, np.int64)
     if n == 0:
-        return VoxelGrid(np.zeros((0, 3)), np.zeros(0, np.float32), np.zeros(0, np.int64), voxel_of_point)
-    origin, upper = _grid.bounds(xyz)
-    by, bz, total_bits = voxel_key_bits(upper - origin, size)
+        return VoxelGrid(np.zeros((0, 3)), np.zeros(0, np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64))
+    parts = run_chunks(_voxel_few.bounds_range, n, xyz, min_chunk=_voxel_few.MIN_CHUNK)
+    if not all(ok for _, _, ok in parts):
+        as_points(xyz, name="xyz")  # raises, naming the rows
+    origin = np.min([lo for lo, _, _ in parts], axis=0)
+    by, bz, total_bits = voxel_key_bits(np.max([hi for _, hi, _ in parts], axis=0) - origin, size)
+    sample = _voxel_few.sample_keys(xyz, origin, size, by, bz, SAMPLE_POINTS)
+    voxels = estimated_voxels(sample)
+    if voxels <= FEW_VOXELS * numba.get_num_threads():
+        grid = _few_voxels(xyz, values, origin, size, by, bz, sample, voxels)
+        if grid is not None:
+            return grid
+    return _bucket_voxels(xyz, values, origin, size, by, bz, total_bits)
+
+
+def estimated_voxels(sample: np.ndarray) -> int:
+    """The number of distinct values in the population that the sorted ``sample`` was drawn from.
+
+    Chao's estimator (bias-corrected Chao1): the ``d`` distinct values seen plus
+    ``f1 (f1 - 1) / (2 (f2 + 1))`` unseen, from the ``f1`` values seen once and ``f2`` seen
+    twice. Exact when every value repeats; a lower bound when a few voxels hold most points.
+
+    Examples
+    --------
+    >>> estimated_voxels(np.array([1, 1, 2, 2, 3, 3]))
+    3
+    >>> estimated_voxels(np.arange(1000))  # all distinct: many more unseen
+    500500
+    """
+    if len(sample) == 0:
+        return 0
+    edges = np.flatnonzero(np.concatenate([[True], sample[1:] != sample[:-1], [True]]))
+    runs = np.diff(edges)
+    f1 = int(np.count_nonzero(runs == 1))
+    f2 = int(np.count_nonzero(runs == 2))
+    return len(runs) + f1 * (f1 - 1) // (2 * (f2 + 1))
+
+
+def _few_voxels(xyz, values, origin, size, by, bz, sample, voxels) -> VoxelGrid | None:
+    """The grid from one table per thread (``crossdomain.pipelines.lanes._voxel_few``), or
+    None when a table passes ``2 * FEW_VOXELS`` voxels."""
+    import numba
+
+    from crossdomain._threads import run_chunks
+    from crossdomain.pipelines.lanes import _voxel_few
+
+    threads = numba.get_num_threads()
+    cuts = np.empty(threads + 1, np.uint64)
+    cuts[0], cuts[threads] = 0, np.uint64(2 ** 64 - 1)  # keys have 63 bits at most
+    cuts[1:threads] = sample[(np.arange(1, threads) * len(sample)) // threads]
+    expect = min(voxels, xyz.shape[0]) // threads  # voxels a thread expects: they fill half its first table
+    bits = max(4, int(2 * expect).bit_length())
+    n = xyz.shape[0]
+    voxel_of_point = np.empty(n, np.int64)
+    keys = voxel_of_point.view(np.uint64)  # each point's key, then its voxel in place
+    run_chunks(_voxel_few.keys_range, n, xyz, origin, size, by, bz, keys, min_chunk=_voxel_few.MIN_CHUNK)
+    parts = run_chunks(_voxel_few.table_range, threads, xyz, values, keys, origin, cuts, bits, 2 * FEW_VOXELS,
+                       min_chunk=1)
+    if not all(ok for *_, ok in parts):
+        return None
+    voxel_keys, sums, top, counts = (np.concatenate([p[k] for p in parts]) for k in range(4))
+    table, bits = _voxel_few.rank_table(voxel_keys)
+    run_chunks(_voxel_few.voxel_of_point_range, n, keys, table, bits, voxel_of_point, min_chunk=_voxel_few.MIN_CHUNK)
+    return VoxelGrid(sums / counts[:, None] + origin, top, counts, voxel_of_point)
+
+
+def _bucket_voxels(xyz, values, origin, size, by, bz, total_bits) -> VoxelGrid:
+    """The grid from the bucket partition (``crossdomain.pipelines.lanes._voxel``)."""
+    import numba
+
+    from crossdomain.pipelines.lanes import _voxel
+
+    n = xyz.shape[0]
     hist_bits = min(total_bits, HIST_BITS)
     hist_shift = total_bits - hist_bits
     nchunk = 4 * numba.get_num_threads()
@@ -109,6 +189,7 @@ def voxel_max_intensity(xyz: Any, intensity: Any, *, voxel_size_m: float = 0.1) 
     centroids = np.empty((nv, 3))
     max_intensity = np.empty(nv, np.float32)
     voxel_counts = np.empty(nv, np.int64)
+    voxel_of_point = np.empty(n, np.int64)
     _voxel.gather_voxels(starts, nvox, rows, bucket_counts, origin, bucket_of_point, offsets, rank, centroids,
                          max_intensity, voxel_counts, voxel_of_point)
     return VoxelGrid(centroids, max_intensity, voxel_counts, voxel_of_point)
