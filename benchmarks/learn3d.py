@@ -151,8 +151,7 @@ def speed(args) -> None:
 
     def batches_of(points: np.ndarray) -> tuple[int, int]:
         index = CellIndex.build(points, config.blocks.block_size_m / 2)
-        n = sum(len(subsets) for _, subsets in inference_rows(points, index, config.blocks, scene_z_range(points),
-                                                             np.random.default_rng(0)))
+        n = sum(len(subsets) for _, subsets in inference_rows(points, index, config.blocks, scene_z_range(points), 0))
         return n, -(-n // config.batch_size)  # an upper bound: a row's last batch may be short
 
     n_sub, n_batches = batches_of(xyz)
@@ -231,8 +230,18 @@ def corridor_scenes():
     return seq.class_map, scenes[0], scenes[1], (0, 6), replace(BridgeConfig(), rules=()), 50
 
 
+#: Per scene: the transfer output the network learns from and the block side (m). The bridge:
+#: the refined labels (the paper's pipeline, whose filter rules are made for bridges) and the
+#: paper's 10 m blocks. The corridor: the projected labels (region growing without the bridge's
+#: rules joins columns and doors to the walls they touch: refined column IoU 0.19, door 0.09,
+#: against 0.81 and 0.52 projected) and 4 m blocks (an 8 m wide, 3 m high corridor puts ~116,000
+#: points in a 10 m block, of which 1,024 are sampled, under 1 %: too few on a column or a door;
+#: a 4 m block holds ~22,500).
+LOOP_DEFAULTS = {"bridge": ("refined", 10.0), "corridor": ("projected", 4.0)}
+
+
 def transferred(scene: Scene, segment, cm, refine_config) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(projected labels, refined labels, confidence) of a scene's cloud from its photos."""
+    """(projected labels, refined labels, transfer confidence) of a scene's cloud from its photos."""
     from crossdomain.pipelines.bridge import refine_labels
     from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
 
@@ -241,8 +250,7 @@ def transferred(scene: Scene, segment, cm, refine_config) -> tuple[np.ndarray, n
                          progress=False)
     projected = tr.cloud.fields["labels"]
     refined = refine_labels(tr.cloud, cm, config=refine_config, labels=projected).labels
-    conf = np.where(refined == projected, tr.cloud.fields["confidence"], 0.5).astype(np.float32)
-    return projected, refined, np.clip(conf, 0, 1)
+    return projected, refined, np.clip(tr.cloud.fields["confidence"], 0, 1).astype(np.float32)
 
 
 def loop(args, name: str) -> None:
@@ -272,17 +280,23 @@ def loop(args, name: str) -> None:
           f"transfer + refinement of both: {c}; labelled by transfer: {np.mean(projected >= 0):.1%} projected, "
           f"{np.mean(refined >= 0):.1%} refined")
     present = [k for k in range(len(cm)) if (train.truth == k).any() and (name != "bridge" or k > 0)]
-    cfg = TrainConfig(net=NetConfig().scaled(args.loop_width), blocks=BlockConfig(num_points=args.loop_points),
+    source, block_m = LOOP_DEFAULTS[name]
+    source = args.loop_labels or source
+    block_m = args.loop_block or block_m
+    learn = refined if source == "refined" else projected
+    cfg = TrainConfig(net=NetConfig().scaled(args.loop_width), blocks=BlockConfig(block_m, args.loop_points),
                       epochs=args.loop_epochs, steps_per_epoch=args.loop_steps // args.loop_epochs, batch_size=8,
                       device=args.device, precise_bn_batches=8)
     out = Path(tempfile.mkdtemp()) / f"{name}.pt"
-    train_cloud = PointCloud(train.cloud.xyz, {"labels": refined, "confidence": conf})
+    if source == "refined":   # the transfer's confidence where refinement kept its label, else 0.5
+        conf = np.where(refined == projected, conf, 0.5).astype(np.float32)
+    train_cloud = PointCloud(train.cloud.xyz, {"labels": learn, "confidence": conf})
     with Clock() as c:
         train_network([train_cloud], out, class_map=cm, config=cfg, progress=args.progress)
     steps = cfg.steps_per_epoch * cfg.epochs
     print(f"network (width {args.loop_width:g}: {sum(p.numel() for p in torch.load(out, weights_only=True)['state_dict'].values()):,} "
           f"numbers; {args.loop_points} points per {cfg.blocks.block_size_m:g} m block, k = {cfg.net.k}, batch 8) trained "
-          f"on the refined transferred labels only for {steps} steps: {c}, {c.wall / steps:.1f} s wall per step; "
+          f"on the {source} transferred labels only for {steps} steps: {c}, {c.wall / steps:.1f} s wall per step; "
           f"peak RSS {peak_rss_gib():.2f} GiB")
     labeller = PointLabeller(out, device=args.device)
     with Clock() as c:
@@ -327,6 +341,9 @@ def main() -> None:
     p.add_argument("--loop-epochs", type=int, default=2)
     p.add_argument("--loop-width", type=float, default=0.25)
     p.add_argument("--loop-points", type=int, default=1024)
+    p.add_argument("--loop-labels", choices=("refined", "projected"), default=None,
+                   help="transfer output the network learns from [default: per scene, LOOP_DEFAULTS]")
+    p.add_argument("--loop-block", type=float, default=None, help="block side, m [default: per scene, LOOP_DEFAULTS]")
     p.add_argument("--skip-speed", action="store_true")
     p.add_argument("--progress", action="store_true")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (the issue's figure: 2 cores)")

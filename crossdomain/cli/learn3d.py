@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import click
+import numpy as np
 
 from crossdomain.cli.options import parse_classes
 
@@ -69,17 +70,24 @@ def train3d(clouds, out_path, val_clouds, classes, config_path, epochs, steps_pe
 @click.argument("cloud_path", metavar="CLOUD", type=click.Path())
 @click.option("--model", "model_path", required=True, type=click.Path(), help="Weights file written by 'crossdomain train3d'.")
 @click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False), help="Labelled cloud to write (.ply/.las/...).")
+@click.option("--tile-size", "tile_size_m", type=float, default=None,
+              help="Stream a LAS/LAZ CLOUD into a LAS/LAZ --out in tiles of this side (m) [default: automatic above "
+                   "10M points, else in memory].")
 @click.option("--batch-size", default=8, show_default=True, type=int, help="Blocks per forward pass.")
 @click.option("--truth-field", default=None, help="Field of CLOUD with ground-truth labels: prints OA and mIoU.")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the split of large blocks.")
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda or cuda:N.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
-def predict3d(cloud_path, model_path, out_path, batch_size, truth_field, seed, device, progress) -> None:
+def predict3d(cloud_path, model_path, out_path, tile_size_m, batch_size, truth_field, seed, device, progress) -> None:
     """Label every point of CLOUD with a trained 3D network: overlapping blocks, votes averaged.
 
     The output holds every input point and field, with 'labels' (the network's class; the
     input's labels, if any, kept as 'labels_input') and 'score' (mean probability of that class
     over the blocks that saw the point).
+
+    A LAS/LAZ CLOUD written to a LAS/LAZ --out is streamed in tiles (one tile and one chunk of
+    the file in memory) when --tile-size is given or when it holds more than 10M points; the
+    labels are those of the in-memory run (scores within 1e-5). Other formats are read whole.
 
     Example: crossdomain predict3d scan.laz --model model.pt --out labelled.ply
     """
@@ -96,7 +104,25 @@ def predict3d(cloud_path, model_path, out_path, batch_size, truth_field, seed, d
         raise ValidationError(f"--out: folder {out.parent} does not exist")
     from crossdomain.io.clouds import cloud_format
     cloud_format(out)
+    las_in = Path(cloud_path).suffix.lower() in (".las", ".laz")
+    las_out = out.suffix.lower() in (".las", ".laz")
+    if tile_size_m is not None:
+        if not (math.isfinite(tile_size_m) and tile_size_m > 0):
+            raise ValidationError(f"--tile-size: expected a side > 0 in metres, got {tile_size_m}")
+        if not las_in or not las_out:
+            raise ValidationError(f"--tile-size: streaming reads and writes LAS/LAZ; got CLOUD {Path(cloud_path).name} "
+                                  f"and --out {out.name}")
     net, info = load_model(model_path, device=device)
+    if las_in and las_out:
+        from crossdomain.parallel import predict3d as streamed
+
+        if not Path(cloud_path).is_file():
+            raise ValidationError(f"CLOUD: {cloud_path} does not exist")
+        if tile_size_m is None and streamed.las_point_count(cloud_path) > streamed.AUTO_STREAM_POINTS:
+            tile_size_m = streamed.auto_tile_size(cloud_path, info.blocks.block_size_m)
+        if tile_size_m is not None:
+            _predict_streamed(cloud_path, out, net, info, tile_size_m, batch_size, truth_field, seed, device, progress)
+            return
     cloud = read_cloud(cloud_path)
     if truth_field is not None and truth_field not in cloud.fields:
         raise ValidationError(f"--truth-field: {cloud_path} has no field {truth_field!r} (it has {sorted(cloud.fields)})")
@@ -106,11 +132,33 @@ def predict3d(cloud_path, model_path, out_path, batch_size, truth_field, seed, d
     cloud.set_field("labels", pred.labels)
     cloud.set_field("score", pred.score)
     write_cloud(cloud, out, class_map=info.class_map)
-    counts = ", ".join(f"{name} {int((pred.labels == c).sum()):,}" for c, name in enumerate(info.class_map.names))
-    click.echo(f"{out}: {len(cloud):,} points labelled ({counts}); mean score {float(pred.score.mean()) if len(cloud) else 0:.3f}")
+    counts = np.bincount(pred.labels, minlength=len(info.class_map))
+    _summary(out, len(cloud), counts, float(pred.score.sum(dtype=np.float64)), info, "")
     if truth_field is not None:
         from crossdomain.metrics import segmentation_scores
 
         truth = cloud.fields[truth_field].astype("int64")
         m = segmentation_scores(pred.labels, truth, num_classes=len(info.class_map), class_names=info.class_map.names)
         click.echo(f"against {truth_field}: OA {m['oa']:.4f}  mIoU {m['miou']:.4f}")
+
+
+def _summary(out, n, counts, score_sum, info, how) -> None:
+    names = ", ".join(f"{name} {int(counts[c]):,}" for c, name in enumerate(info.class_map.names))
+    click.echo(f"{out}: {n:,} points labelled{how} ({names}); mean score {score_sum / n if n else 0:.3f}")
+
+
+def _predict_streamed(cloud_path, out, net, info, tile_size_m, batch_size, truth_field, seed, device, progress) -> None:
+    from crossdomain.parallel.predict3d import predict_las
+    from crossdomain.parallel.tiled import temporary_work
+
+    with temporary_work(None, out) as work:
+        r = predict_las(cloud_path, out, net, info, tile_size_m=tile_size_m, work=work, batch_size=batch_size,
+                        device=device, seed=seed, truth_field=truth_field, progress=progress)
+    _summary(out, r.num_points, r.counts, r.score_sum, info, f" in {r.num_tiles} tiles of {r.tile_size_m:g} m")
+    if r.confusion is not None:
+        cm = r.confusion   # as segmentation_scores: IoU over the classes in the truth or the prediction
+        tp = np.diag(cm[:, :-1]).astype(np.float64)
+        union = cm.sum(axis=1) + cm[:, :-1].sum(axis=0) - tp
+        oa = tp.sum() / max(cm.sum(), 1)
+        miou = float((tp[union > 0] / union[union > 0]).mean()) if (union > 0).any() else float("nan")
+        click.echo(f"against {truth_field}: OA {oa:.4f}  mIoU {miou:.4f}")

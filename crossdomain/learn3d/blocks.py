@@ -32,41 +32,57 @@ from crossdomain.learn3d.config import IN_CHANNELS, BlockConfig, TrainConfig
 class CellIndex:
     """Points sorted by square x, y cells.
 
+    Cells are counted from ``origin_xy`` (by default the points' lowest x, y); an index of a part
+    of a larger cloud built with that cloud's origin numbers its cells as the whole cloud's index
+    does, shifted by ``first_cell`` (what lets a tile of the cloud be labelled as the whole cloud).
+
     Attributes
     ----------
-    origin_xy : (2,) float64, corner of cell (0, 0).
+    origin_xy : (2,) float64, corner of global cell (0, 0).
     cell_m : cell side, metres.
-    shape : (rows along x, columns along y).
+    first_cell : (2,) int64, global cell of local cell (0, 0).
+    shape : (rows along x, columns along y), local.
     order : (N,) int64 point indices in cell order (row-major: x cell, then y cell).
-    keys : (N,) int64 sorted cell keys ``row * columns + column``.
+    keys : (N,) int64 sorted local cell keys ``row * columns + column``.
     """
 
     origin_xy: np.ndarray
     cell_m: float
+    first_cell: np.ndarray
     shape: tuple[int, int]
     order: np.ndarray
     keys: np.ndarray
 
     @classmethod
-    def build(cls, xyz: np.ndarray, cell_m: float) -> "CellIndex":
-        """Index (N, 3) points by cells of ``cell_m`` metres.
+    def build(cls, xyz: np.ndarray, cell_m: float, *, origin_xy: np.ndarray | None = None) -> "CellIndex":
+        """Index (N, 3) points by cells of ``cell_m`` metres from ``origin_xy`` (the points' lowest
+        x, y when None; a given origin must not lie above any point's x or y).
 
         Examples
         --------
         >>> idx = CellIndex.build(np.array([[0.0, 0, 0], [6.0, 1, 0], [1.0, 0.5, 0]]), 5.0)
         >>> idx.shape, idx.order.tolist(), idx.span(0, 0, 0)
         ((2, 1), [0, 2, 1], (0, 2))
+        >>> CellIndex.build(np.array([[6.0, 1, 0]]), 5.0, origin_xy=np.zeros(2)).first_cell.tolist()
+        [1, 0]
         """
         xy = np.asarray(xyz)[:, :2]
-        origin = xy.min(axis=0) if len(xy) else np.zeros(2)
+        if origin_xy is None:
+            origin = xy.min(axis=0) if len(xy) else np.zeros(2)
+        else:
+            origin = np.asarray(origin_xy, np.float64).reshape(2)
         cells = np.floor((xy - origin) / cell_m).astype(np.int64)
+        first = cells.min(axis=0) if len(xy) else np.zeros(2, np.int64)
+        if (first < 0).any():
+            raise ValidationError(f"origin_xy: {origin.tolist()} lies above a point's x or y")
+        cells -= first
         shape = (int(cells[:, 0].max()) + 1, int(cells[:, 1].max()) + 1) if len(xy) else (0, 0)
         keys = cells[:, 0] * max(shape[1], 1) + cells[:, 1]
         order = np.argsort(keys, kind="stable")
-        return cls(origin, float(cell_m), shape, order, keys[order])
+        return cls(origin, float(cell_m), first, shape, order, keys[order])
 
     def span(self, row: int, col0: int, col1: int) -> tuple[int, int]:
-        """Positions [start, stop) in ``order`` of the cells ``row``, ``col0..col1`` (clipped)."""
+        """Positions [start, stop) in ``order`` of the local cells ``row``, ``col0..col1`` (clipped)."""
         nx, ny = self.shape
         if row < 0 or row >= nx:
             return 0, 0
@@ -78,14 +94,14 @@ class CellIndex:
                 int(np.searchsorted(self.keys, base + col1, "right")))
 
     def row_start(self, row: int) -> int:
-        """Position in ``order`` of the first point of cell row ``row`` (clipped to 0..N)."""
+        """Position in ``order`` of the first point of local cell row ``row`` (clipped to 0..N)."""
         row = min(max(row, 0), self.shape[0])
         return int(np.searchsorted(self.keys, row * max(self.shape[1], 1), "left"))
 
     def square(self, xyz: np.ndarray, centre_xy: np.ndarray, half_m: float) -> np.ndarray:
         """Indices of the points with |x - cx| <= half_m and |y - cy| <= half_m."""
-        lo = np.floor((centre_xy - half_m - self.origin_xy) / self.cell_m).astype(int)
-        hi = np.floor((centre_xy + half_m - self.origin_xy) / self.cell_m).astype(int)
+        lo = np.floor((centre_xy - half_m - self.origin_xy) / self.cell_m).astype(int) - self.first_cell
+        hi = np.floor((centre_xy + half_m - self.origin_xy) / self.cell_m).astype(int) - self.first_cell
         parts = [self.order[slice(*self.span(r, lo[1], hi[1]))] for r in range(lo[0], hi[0] + 1)]
         idx = np.concatenate(parts) if parts else np.zeros(0, np.int64)
         d = np.abs(xyz[idx, :2] - centre_xy)
@@ -235,24 +251,29 @@ class BlockSubset:
 
 
 def inference_rows(xyz: np.ndarray, index: CellIndex, config: BlockConfig, z_range: tuple[float, float],
-                   rng: np.random.Generator) -> Iterator[tuple[int, list[BlockSubset]]]:
-    """For each block row i = -1 .. rows - 1: (i, the subsets of the blocks of that row).
+                   seed: int = 0, core: np.ndarray | None = None) -> Iterator[tuple[int, list[BlockSubset]]]:
+    """For each local block row i = -1 .. rows - 1: (i, the subsets of the blocks of that row).
 
-    Block (i, j) covers cells i..i+1 and j..j+1; its points are split into ceil(n / P) random
-    subsets of nearly equal size, each padded to P by repeating its own points.
+    Block (i, j) covers local cells i..i+1 and j..j+1; its points are split into ceil(n / P)
+    random subsets of nearly equal size, each padded to P by repeating its own points. The
+    split is seeded by ``seed`` and the block's global cell, so a block holding the same points
+    in the same order is split the same way in any part of the cloud that holds it. With
+    ``core`` ((N,) bool), blocks without a core point are left out.
     """
     P = config.num_points
     nx, ny = index.shape
+    gi0, gj0 = (int(v) + 1 for v in index.first_cell)   # >= 1: global block rows start at -1
     for i in range(-1, nx):
         subsets: list[BlockSubset] = []
         for j in range(-1, ny):
             parts = [index.order[slice(*index.span(r, j, j + 1))] for r in (i, i + 1)]
             idx = np.concatenate(parts)
-            if idx.size == 0:
+            if idx.size == 0 or (core is not None and not core[idx].any()):
                 continue
             pts = xyz[idx]
-            centre = index.origin_xy + (np.array([i, j]) + 1) * index.cell_m
+            centre = index.origin_xy + (index.first_cell + np.array([i, j]) + 1) * index.cell_m
             floor_z = float(pts[:, 2].min())
+            rng = np.random.default_rng([int(seed) % 2**63, gi0 + i, gj0 + j])
             perm = rng.permutation(idx.size)
             for chunk in np.array_split(perm, -(-idx.size // P)):
                 take = chunk if chunk.size == P else np.concatenate(

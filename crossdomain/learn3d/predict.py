@@ -8,9 +8,11 @@ probability. Every point gets a label and a score.
 
 The work streams over block rows: probabilities are kept for the two cell rows under the
 current block row only, so memory beyond the coordinates and the (N,) outputs is bounded by a
-strip of two cell rows, whatever the size of the cloud. (The cloud readers load whole files;
-tile a cloud that does not fit in memory as coordinates and call this per tile with a margin
-of one block.)
+strip of two cell rows, whatever the size of the cloud. A cloud larger than memory is labelled
+tile by tile (:mod:`crossdomain.parallel.predict3d`, ``crossdomain predict3d --tile-size``):
+:func:`predict_core` labels the points of one tile, loaded with a halo of one block, on the
+whole cloud's block grid and z range, and gives them the labels the whole cloud would (each
+block's split into subsets is seeded by its place on the grid).
 
 :class:`PointLabeller` wraps it as the per-scan semantic labeller that the incremental map
 calls: ``labels = labeller(points)``.
@@ -24,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from crossdomain.core.errors import ValidationError
 from crossdomain.core.validation import as_points, positive_int
 from crossdomain.learn3d.blocks import CellIndex, inference_rows, scene_z_range
 from crossdomain.learn3d.config import BlockConfig
@@ -68,6 +71,52 @@ def predict_labels(points: Any, net: Any, *, blocks: BlockConfig, batch_size: in
     >>> p.labels.shape, p.labels.dtype, bool(((p.score > 0) & (p.score <= 1)).all())
     ((500,), dtype('int32'), True)
     """
+    xyz = as_points(points, name="points")
+    origin = xyz[:, :2].min(axis=0) if len(xyz) else np.zeros(2)
+    return predict_core(xyz, net, blocks=blocks, grid_origin_xy=origin, z_range=scene_z_range(xyz), core=None,
+                        batch_size=batch_size, device=device, seed=seed, progress=progress)
+
+
+def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: Any, z_range: tuple[float, float],
+                 core: np.ndarray | None, batch_size: int = 8, device: str | None = None, seed: int = 0,
+                 progress: bool = False) -> Prediction:
+    """Label the ``core`` points of a part of a larger cloud as :func:`predict_labels` labels them
+    in the whole cloud.
+
+    Parameters
+    ----------
+    points : (N, 3) float64, the part: its core points and every point of the cloud within one
+        block side (x and y) of a core point, in the cloud's order (any order whose restriction
+        to each cell is the cloud's).
+    net, blocks, batch_size, device, seed, progress : as :func:`predict_labels`.
+    grid_origin_xy : (2,) float64, the whole cloud's lowest x, y (the block grid's corner).
+    z_range : the whole cloud's (lowest, highest) z (:func:`~crossdomain.learn3d.blocks.scene_z_range`).
+    core : (N,) bool, the points to label (all when None); only blocks holding one are run.
+
+    Returns
+    -------
+    Prediction
+        For every point of ``points``; labels 0 and score 0 where ``core`` is False. Equal to the
+        whole cloud's for the core points up to float rounding of the forward passes (batches
+        are made of other blocks: scores within 1e-5).
+
+    Examples
+    --------
+    >>> import torch
+    >>> from crossdomain.learn3d.config import NetConfig
+    >>> from crossdomain.learn3d.net import DGPointNet
+    >>> _ = torch.manual_seed(0)
+    >>> net = DGPointNet(NetConfig(num_classes=3, k=4).scaled(0.125))
+    >>> blocks = BlockConfig(block_size_m=4.0, num_points=64)
+    >>> xyz = np.random.default_rng(0).uniform(0, 20, (2000, 3))
+    >>> whole = predict_labels(xyz, net, blocks=blocks)
+    >>> near = xyz[:, 0] < 10 + blocks.block_size_m       # x < 10 and its halo
+    >>> part = predict_core(xyz[near], net, blocks=blocks, grid_origin_xy=xyz[:, :2].min(axis=0),
+    ...                     z_range=(xyz[:, 2].min(), xyz[:, 2].max()), core=xyz[near, 0] < 10)
+    >>> core = xyz[:, 0] < 10
+    >>> bool((part.labels[core[near]] == whole.labels[core]).all())
+    True
+    """
     import torch
     from tqdm.auto import tqdm
 
@@ -75,15 +124,17 @@ def predict_labels(points: Any, net: Any, *, blocks: BlockConfig, batch_size: in
     positive_int(batch_size, name="batch_size")
     C = int(net.config.num_classes)
     N = len(xyz)
+    if core is not None:
+        core = np.asarray(core, bool)
+        if core.shape != (N,):
+            raise ValidationError(f"core: expected ({N},) bool, got shape {core.shape}")
     labels = np.zeros(N, np.int32)
     score = np.zeros(N, np.float32)
     if N == 0:
         return Prediction(labels, score)
     dev = next(net.parameters()).device if device is None else torch.device(device)
     net = net.to(dev).eval()
-    index = CellIndex.build(xyz, blocks.block_size_m / 2)
-    rng = np.random.default_rng(seed)
-    z_range = scene_z_range(xyz)
+    index = CellIndex.build(xyz, blocks.block_size_m / 2, origin_xy=grid_origin_xy)
     pos_of = np.empty(N, np.int64)  # point -> position in cell order
     pos_of[index.order] = np.arange(N)
     rows = index.shape[0]
@@ -97,12 +148,12 @@ def predict_labels(points: Any, net: Any, *, blocks: BlockConfig, batch_size: in
         part = acc[a - start:b - start]
         pts = index.order[a:b]
         labels[pts] = part.argmax(axis=1)
-        votes = part.sum(axis=1)  # each vote's probabilities sum to 1
-        score[pts] = part.max(axis=1) / votes
+        votes = part.sum(axis=1)  # each vote's probabilities sum to 1; 0 for points outside the core
+        score[pts] = np.divide(part.max(axis=1), votes, out=np.zeros_like(votes), where=votes > 0)
 
     with torch.inference_mode():
-        for i, subsets in tqdm(inference_rows(xyz, index, blocks, z_range, rng), total=rows + 1, desc="predicting",
-                               unit="row", disable=not progress, leave=False):
+        for i, subsets in tqdm(inference_rows(xyz, index, blocks, z_range, seed, core), total=rows + 1,
+                               desc="predicting", unit="row", disable=not progress, leave=False):
             # the window holds cell rows i and i + 1
             for b0 in range(0, len(subsets), batch_size):
                 batch = subsets[b0:b0 + batch_size]
@@ -117,6 +168,9 @@ def predict_labels(points: Any, net: Any, *, blocks: BlockConfig, batch_size: in
             acc = np.concatenate([acc[done - start:], np.zeros((new_stop - stop, C), np.float32)])
             start, stop = done, new_stop
     finish(start, stop)
+    if core is not None:
+        labels[~core] = 0
+        score[~core] = 0
     return Prediction(labels, score)
 
 

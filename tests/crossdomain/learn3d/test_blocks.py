@@ -37,7 +37,7 @@ def test_inference_grid_votes_every_point_exactly_four_times():
     index = CellIndex.build(xyz, cfg.block_size_m / 2)
     seen = np.zeros(len(xyz), np.int64)
     rows = []
-    for i, subsets in inference_rows(xyz, index, cfg, (300.0, 305.0), np.random.default_rng(0)):
+    for i, subsets in inference_rows(xyz, index, cfg, (300.0, 305.0), 0):
         rows.append(i)
         for s in subsets:
             assert s.features.shape == (300, 4) and s.features.dtype == np.float32
