@@ -130,14 +130,30 @@ def test_predict3d_tile_size_bad_values(tmp_path, capsys):
 
 
 MEMORY_RUN = """
-import json, resource
+import json, resource, torch
 import crossdomain.parallel.tiles as tiles
-from crossdomain.cli.main import main
+from crossdomain.core.classmap import ClassMap
+from crossdomain.learn3d.config import BlockConfig, NetConfig
+from crossdomain.learn3d.weights import ModelInfo
+from crossdomain.parallel.predict3d import predict_las
+
+class Linear(torch.nn.Module):   # a stand-in network: the streaming is under test, not the network's cost
+    def __init__(self):
+        super().__init__()
+        self.config = NetConfig(num_classes=2)
+        self.w = torch.nn.Linear(4, 2)
+
+    def forward(self, x):
+        return self.w(x - x.mean(dim=1, keepdim=True))
+
+torch.manual_seed(0)
+net, info = Linear(), ModelInfo(NetConfig(num_classes=2), BlockConfig(10.0, 512), ClassMap(("a", "b")), {{}})
 tiles.CHUNK_POINTS = 50_000
-common = ["--model", "{d}/m.pt", "--no-progress", "--batch-size", "64", "--tile-size", "40"]
-assert main(["predict3d", "{d}/small.laz", "--out", "{d}/small_out.laz", *common]) == 0   # imports, activations
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-assert main(["predict3d", "{d}/big.laz", "--out", "{d}/big_out.laz", *common]) == 0
+for name in ("small", "big"):   # the small run: imports and the forward passes' buffers
+    if name == "big":
+        base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    predict_las("{d}/" + name + ".laz", "{d}/" + name + "_out.laz", net, info, tile_size_m=40.0, work="{d}/" + name,
+                batch_size=64)
 print(json.dumps({{"base_kib": base, "peak_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}}))
 """
 
@@ -151,10 +167,9 @@ def test_predict3d_on_a_laz_larger_than_the_memory_limit_runs_within_it(tmp_path
     n = 1_500_000
     write_survey(tmp_path / "big.laz", points=n, extent_m=(400.0, 300.0), chunk_points=500_000)
     write_survey(tmp_path / "small.laz", points=40_000, extent_m=(100.0, 40.0))   # the same density
-    net = DGPointNet(NetConfig(num_classes=2, k=4).scaled(1 / 16))
-    save_weights(tmp_path / "m.pt", net, ModelInfo(net.config, BlockConfig(4.0, 128), ClassMap(("a", "b")), {}))
     script = textwrap.dedent(MEMORY_RUN.format(d=tmp_path))
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=os.environ.copy())
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env=os.environ | {"OMP_NUM_THREADS": "1"})
     assert done.returncode == 0, done.stderr[-2000:]
     rss = json.loads(done.stdout.strip().splitlines()[-1])
     grown = (rss["peak_kib"] - rss["base_kib"]) * 1024
@@ -163,3 +178,4 @@ def test_predict3d_on_a_laz_larger_than_the_memory_limit_runs_within_it(tmp_path
     assert grown < limit, f"peak RSS grew by {grown / 2**20:.1f} MiB, limit {limit / 2**20:.1f} MiB"
     got = read_cloud(tmp_path / "big_out.laz")
     assert len(got) == n and ((got.fields["score"] >= 0.5) & (got.fields["score"] <= 1)).all()
+    assert 0.05 < np.mean(got.fields["labels"] == 1) < 0.95
