@@ -2,7 +2,8 @@
 
     python benchmarks/learn3d.py [--points 1000000] [--train-steps 3] [--predict-points N] [--width 1.0]
                                  [--device cpu] [--threads 2] [--loop bridge,corridor] [--loop-steps 200]
-                                 [--loop-width 0.25] [--loop-points 1024] [--skip-speed]
+                                 [--loop-width 0.25] [--loop-points 1024] [--loop-labels refined|projected]
+                                 [--loop-block M] [--skip-speed]
 
 1. Speed, on a synthetic survey of ``--points`` points (ground, walls, columns, vegetation at UTM
    coordinates), the paper's network (``--width 1``: NetConfig defaults, 4,096 points per
@@ -20,7 +21,8 @@
    trained on two photos segments every photo of the scene, labels are transferred to the cloud
    and refined (region growing, and on the bridge the paper's filter rules), and a network is
    trained on those labels only (``confidence`` weighting the loss, unlabelled points ignored;
-   ``--loop-steps`` steps at ``--loop-width``, ``--loop-points`` points per block). It then
+   ``--loop-steps`` steps at ``--loop-width``, ``--loop-points`` points per block; which
+   transfer output it learns from and the block side: :data:`LOOP_DEFAULTS`, per scene). It then
    labels every point of that scene and of a held-out scene (the bridge: another seed, a 28 m
    span, a 5 m clearance; the corridor: another 24 m stretch with other debris), and
    transfer labels the held-out scene from its own photos with the same pixel classifier. mIoU
