@@ -29,27 +29,57 @@ nothing hides it: by up to ``r * (z / f) * tan(theta)``, with ``theta`` the angl
 viewing ray and the surface normal. The test has to tell the point's own surface from a nearer
 one:
 
-With normals (the tangent-plane test)
-    Where the margin's nearest depth ``dilated(p)`` is below ``d - tol(d)``, every point ``q``
-    of the one-pixel z-buffer within the margin (``rho_rows`` rows, ``rho_cols`` columns) that
-    is nearer than ``d - tol(d)`` is tested against the point's tangent plane: it hides the
-    point when it lies in front of that plane, on the camera's side, by more than ``tol(d)``,
-    ``sign(n . (C - X)) * n . (X_q - X) > tol(d)`` (``X``, ``n`` the point and its normal, ``C``
-    the camera centre). The point's own surface, however grazing, lies on the plane and hides
-    nothing; a nearer surface (the column in front of the ground) lies in front of it, even
-    where a nearer sample of the point's own surface (the ground in front of the column's foot)
-    is the margin's nearest. Cost: a window scan for the points whose margin holds a nearer
-    depth only.
+With normals
+    Three tests, with ``X``, ``n`` the point and its normal turned towards the camera centre
+    ``C`` (``n . (C - X) >= 0``), ``X_q``, ``n_q`` those of a point ``q`` of the one-pixel
+    z-buffer, ``tan(theta)`` the point's incidence (capped at :data:`MAX_SLOPE`) and
+    ``pixel(d) = d / f``:
+
+    *Own-pixel slope allowance.* Where the point's pixel is not enclosed, the point passes the
+    depth test also with ``d <= depth0(p) + tol(d) + pixel(d) * tan(theta)``: a surface seen at
+    a grazing angle puts several of its points, up to that much apart in depth, in one pixel.
+    Whether the pixel's winner is on the point's own surface is then decided by the two tests
+    below, which look at the winner as at any point of the window.
+
+    *Tangent-plane test* (within the margin, ``rho_rows`` rows, ``rho_cols`` columns): a point
+    ``q`` nearer than ``d - tol(d)`` hides the point when it lies in front of the point's
+    tangent plane by more than ``tol(d)``, ``n . (X_q - X) > tol(d)``. The point's own surface,
+    however grazing, lies on the plane and hides nothing; a nearer surface (the column in front
+    of the ground) lies in front of it, even where a nearer sample of the point's own surface
+    (the ground in front of the column's foot) is the margin's nearest.
+
+    *Crease test* (within ``max(rho, CREASE_PX)`` pixels, :data:`CREASE_PX` = 2): where a nearer
+    surface meets the point's own surface (a column standing on the ground, the deck on a
+    column's top, an abutment on the ground), its samples next to the crease lie within
+    ``tol(d)`` of the point's tangent plane and the tangent-plane test lets the points just
+    behind the crease through. ``q`` also hides the point when, at pixel offset ``k``:
+    ``n . (X_q - X) >= -tol(d)`` (not behind the point's plane), ``d - d_q <= tol(d) +
+    (k + 1) pixel(d) tan(theta)`` (no farther behind ``q`` than the point's own surface reaches
+    from ``q``'s pixel: a crease, not a distant surface beside a silhouette),
+    ``|n . n_q| < cos(CREASE_DEG)`` (:data:`CREASE_DEG` = 60: two surfaces, not one curved or
+    noisy one) and the point lies behind ``q``'s tangent plane by more than ``tol(d)``,
+    ``n_q . (X_q - X) > tol(d)`` (``n_q`` turned towards the camera).
+
+    Cost: a window scan only for the points that pass the depth test and have a depth below
+    ``d - tol(d)`` within the margin or the crease window (one separable min filter of the
+    depth image per view says which).
 Without normals
     ``d <= dilated(p) + tol(d) + r * (z / f) * 10`` (the coverage rule's ``margin_slope``,
     ``r`` the larger margin of the tile): a depth step smaller than a surface tilted 84 degrees
-    gives over the margin is taken for one surface. Nearer surfaces closer than that leak.
+    gives over the margin is taken for one surface. Nearer surfaces closer than that leak, and
+    only the points within ``tol(d)`` of their pixel's nearest depth are visible: a surface
+    seen at a grazing angle keeps one depth per pixel (30 % of the visible ground of
+    :func:`~crossdomain.synthetic.occlusion.wall_on_ground_scene`, 95 % with normals).
 
-Failure modes of the tangent-plane test: a nearer surface that meets the point's own surface
-(a column standing on the ground, the deck on top of a column) lies within ``tol(d)`` of its
-plane near the crease and does not hide the points just behind it; a rough surface (grass)
-whose bumps stand out of the tangent plane by more than ``tol(d)`` hides its own points behind
-a bump within the margin. With a fixed radius the slope allowance applies as without the
+Failure modes with normals: a rough surface (grass) whose bumps stand out of the tangent plane
+by more than ``tol(d)`` hides its own points behind a bump within the margin; a surface behind
+the plane of a perpendicular nearer surface, within 2 px of its samples and within its own
+reach of them, is hidden (the ground just beside a column's silhouette near its foot); a
+convex object whose normals turn by more than 60 degrees within 2 px (a thin rail seen up
+close) can hide its own far side's visible rim; noisy normals (PCA normals of single lidar scan
+lines) make both plane tests unreliable: on KITTI 000008, 94.8 % of the points in the 3D boxes
+keep their class with ``compute_features`` normals, 96.5 % without normals.
+With a fixed radius the slope allowance applies as without the
 coverage rule: ``r * (z / f) * tan(theta)`` (``tan(theta)`` capped at :data:`MAX_SLOPE`)
 where the point that won the pixel has a normal within :data:`SAME_SURFACE_DEG` of the point's
 own, nothing else beyond ``tol``.
@@ -70,6 +100,11 @@ from crossdomain.core.rigid import Rigid3
 MAX_SLOPE = 10.0
 #: Largest angle between two normals of one surface, for the slope allowance.
 SAME_SURFACE_DEG = 25.0
+#: Half-width in pixels of the crease test's window (at least; the silhouette margin where larger).
+CREASE_PX = 2
+#: Smallest angle between the normals of two surfaces that meet at a crease (module docstring).
+CREASE_DEG = 60.0
+COS_CREASE = float(np.cos(np.deg2rad(CREASE_DEG)))
 #: Visibility sources (module docstring).
 VISIBILITY_MODES = ("zbuffer", "tracks", "both")
 
@@ -353,13 +388,19 @@ def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_w
     test = model.test and visibility != "tracks"
     conf = np.zeros((0, 0), np.float32) if confidence_image is None else \
         np.ascontiguousarray(confidence_image, dtype=np.float32)
+    near = np.zeros((0, 0), np.float32)
+    if normals is not None and test and model.depth0.shape[0] > 0:
+        # nearest depth within the margin or the crease ring: a point with nothing nearer there
+        # skips the scan
+        near = _ring_min(np.ascontiguousarray(model.depth0, dtype=np.float32),
+                         np.ascontiguousarray(model.depth, dtype=np.float32), CREASE_PX)
     idx, labels, weights = _visible_votes(
         np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid,
         np.ascontiguousarray(model.closed, dtype=np.float32), np.ascontiguousarray(model.depth, dtype=np.float32),
         np.ascontiguousarray(model.index, dtype=np.int64), np.ascontiguousarray(model.depth0, dtype=np.float32),
         np.ascontiguousarray(model.index0, dtype=np.int64), np.ascontiguousarray(winner_points, dtype=np.float64),
         np.ascontiguousarray(model.rho_rows, dtype=np.int64), np.ascontiguousarray(model.rho_cols, dtype=np.int64),
-        int(model.off), bool(test), track,
+        int(model.off), bool(test), track, near,
         np.ascontiguousarray(label_image, dtype=np.int32), conf,
         np.zeros((0, 3), np.float32) if normals is None else normals,
         np.ascontiguousarray(winner_normals, dtype=np.float32), cam_from_world.center.astype(np.float64),
@@ -369,9 +410,47 @@ def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_w
     return idx, labels, weights, int(valid.sum())
 
 
+def _ring_min(depth0, margin, k):
+    """(H, W) float32: the minimum of ``depth0`` over the (2k + 1) x (2k + 1) pixels around each
+    pixel and of ``margin`` at the pixel."""
+    from crossdomain._threads import run_chunks
+
+    horiz = np.empty_like(depth0)
+    out = np.empty_like(depth0)
+    run_chunks(_ring_min_rows, depth0.shape[0], depth0, k, horiz)
+    run_chunks(_ring_min_cols, depth0.shape[0], horiz, margin, k, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _ring_min_rows(lo, hi, depth0, k, horiz):  # pragma: no cover
+    w = depth0.shape[1]
+    for r in range(lo, hi):
+        row = depth0[r]
+        out = horiz[r]
+        out[:] = row
+        for t in range(1, k + 1):
+            for c in range(w - t):
+                out[c] = min(out[c], row[c + t])
+            for c in range(t, w):
+                out[c] = min(out[c], row[c - t])
+
+
+@numba.njit(cache=True, nogil=True)
+def _ring_min_cols(lo, hi, horiz, margin, k, out):  # pragma: no cover
+    h, w = horiz.shape
+    for r in range(lo, hi):
+        o = out[r]
+        o[:] = margin[r]
+        for rr in range(max(0, r - k), min(h, r + k + 1)):
+            src = horiz[rr]
+            for c in range(w):
+                o[c] = min(o[c], src[c])
+
+
 @numba.njit(cache=True, nogil=True)
 def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, index0, zpoints, rho_rows,
-                   rho_cols, off, test, track, label_image, conf,
+                   rho_cols, off, test, track, near, label_image, conf,
                    normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
                    incidence_weighting, distance_scale):  # pragma: no cover
     """One pass over the points: visibility (depth test with the slope allowance, or the
@@ -402,10 +481,20 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
         seen = has_track and track[i]
         if test and not seen and has_scan and has_normals:
             tol = abs_tol + rel_tol * d
+            # an enclosed pixel holds the enclosing surface's depth; elsewhere the pixel's own
+            # winner is tested as the margin's points are (the point's own surface at a grazing
+            # angle puts several points in one pixel)
             seen = d <= closed[r, c] + tol
-            if seen and zdepth[r, c] < d - tol:  # a nearer point within the margin: on a nearer surface?
-                seen = _margin_clear(points, normals, zpoints, centre, depth0, index0, i, r, c, d, tol,
-                                     rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile])
+            if not seen and cos_inc > 0:
+                tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
+                seen = d <= closed[r, c] + tol + (px_m if ortho else d * px_m) * tan and closed[r, c] >= depth0[r, c]
+            if seen and near[r, c] < d - tol:  # a nearer point within the margin or the crease ring
+                reach = 0.0
+                if cos_inc > 0:
+                    reach = (px_m if ortho else d * px_m) * min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc,
+                                                                max_slope)
+                seen = _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol,
+                                     rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile], reach)
         elif test and not seen:
             tol = abs_tol + rel_tol * d
             radius = rho[r // tile, c // tile]
@@ -444,22 +533,44 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _margin_clear(points, normals, zpoints, centre, depth0, index0, i, r, c, d, tol, a, b):  # pragma: no cover
-    """True when no point of the radius-0 z-buffer ``depth0`` / ``index0`` within ``a`` rows and
-    ``b`` columns of canvas pixel (r, c) lies on a nearer surface than point ``i`` (depth ``d``):
-    nearer in depth by more than ``tol`` and in front of the point's tangent plane (on the
-    camera's side) by more than ``tol``."""
+def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol, a, b,
+                  reach):  # pragma: no cover
+    """True when no point ``q`` of the radius-0 z-buffer ``depth0`` / ``index0`` near canvas pixel
+    (r, c) lies on a nearer surface than point ``i`` (depth ``d``, module docstring). ``q`` hides
+    the point when it is nearer in depth by more than ``tol`` and either (tangent-plane test,
+    within ``a`` rows and ``b`` columns) lies in front of the point's tangent plane, on the
+    camera's side, by more than ``tol``; or (crease test, within ``max(a, CREASE_PX)`` rows and
+    ``max(b, CREASE_PX)`` columns) lies no more than ``tol`` behind that plane, no farther in
+    front of the point than the point's own surface reaches over that many pixels
+    (``tol + (k + 1) reach``, ``k`` the pixel offset, ``reach`` the depth the point's surface
+    gains per pixel), has a normal more than ``CREASE_DEG`` from the point's, and the point lies
+    behind ``q``'s own tangent plane, away from the camera, by more than ``tol``."""
     h, w = depth0.shape
     side = (normals[i, 0] * (centre[0] - points[i, 0]) + normals[i, 1] * (centre[1] - points[i, 1])
             + normals[i, 2] * (centre[2] - points[i, 2]))
     sign = 1.0 if side >= 0 else -1.0
-    for rr in range(max(0, r - a), min(h, r + a + 1)):
-        for cc in range(max(0, c - b), min(w, c + b + 1)):
+    ca, cb = max(a, CREASE_PX), max(b, CREASE_PX)
+    for rr in range(max(0, r - ca), min(h, r + ca + 1)):
+        for cc in range(max(0, c - cb), min(w, c + cb + 1)):
             if not np.float64(depth0[rr, cc]) < d - tol:
                 continue
             j = index0[rr, cc]
-            s = sign * (normals[i, 0] * (zpoints[j, 0] - points[i, 0]) + normals[i, 1] * (zpoints[j, 1] - points[i, 1])
-                        + normals[i, 2] * (zpoints[j, 2] - points[i, 2]))
-            if s > tol:
+            ex = zpoints[j, 0] - points[i, 0]
+            ey = zpoints[j, 1] - points[i, 1]
+            ez = zpoints[j, 2] - points[i, 2]
+            s = sign * (normals[i, 0] * ex + normals[i, 1] * ey + normals[i, 2] * ez)
+            if s > tol and abs(rr - r) <= a and abs(cc - c) <= b:
+                return False
+            if s < -tol:
+                continue
+            if d - np.float64(depth0[rr, cc]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
+                continue   # farther behind than the point's own surface reaches from there: not a crease
+            cross = znormals[j, 0] * normals[i, 0] + znormals[j, 1] * normals[i, 1] + znormals[j, 2] * normals[i, 2]
+            if abs(cross) >= COS_CREASE:
+                continue
+            qside = (znormals[j, 0] * (centre[0] - zpoints[j, 0]) + znormals[j, 1] * (centre[1] - zpoints[j, 1])
+                     + znormals[j, 2] * (centre[2] - zpoints[j, 2]))
+            t = znormals[j, 0] * ex + znormals[j, 1] * ey + znormals[j, 2] * ez
+            if (t if qside >= 0 else -t) > tol:
                 return False
     return True
