@@ -108,6 +108,24 @@ def test_predict3d_streamed_equals_in_memory(tmp_path, capsys):
     assert whole_out.splitlines()[0].split("(")[1] == tiled_out.splitlines()[0].split("(")[1]
 
 
+def test_predict3d_streams_a_large_las_without_being_asked(tmp_path, capsys, monkeypatch):
+    import crossdomain.parallel.predict3d as streamed
+
+    labelled_las(tmp_path / "in.las")
+    model_file(tmp_path / "m.pt")
+    args = ["predict3d", str(tmp_path / "in.las"), "--model", str(tmp_path / "m.pt"), "--no-progress",
+            "--batch-size", "16"]
+    monkeypatch.setattr(streamed, "AUTO_STREAM_POINTS", 1999)   # the file holds 2,000
+    monkeypatch.setattr(streamed, "TILE_POINTS", 500)           # ~ 15 m tiles at its density
+    assert main(args + ["--out", str(tmp_path / "auto.las")]) == 0
+    assert "in 4 tiles of 16 m" in capsys.readouterr().out      # at least four 4 m blocks
+    assert main(args + ["--out", str(tmp_path / "auto.ply")]) == 0   # PLY out: read whole
+    out = capsys.readouterr().out
+    assert "tiles" not in out
+    assert np.array_equal(read_cloud(tmp_path / "auto.las").fields["labels"],
+                          read_cloud(tmp_path / "auto.ply").fields["labels"])
+
+
 def test_predict3d_tile_size_bad_values(tmp_path, capsys):
     labelled_las(tmp_path / "in.las")
     write_cloud(PointCloud(mixed_cloud()), tmp_path / "in.ply")
