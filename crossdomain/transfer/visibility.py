@@ -389,18 +389,23 @@ def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_w
     conf = np.zeros((0, 0), np.float32) if confidence_image is None else \
         np.ascontiguousarray(confidence_image, dtype=np.float32)
     near = np.zeros((0, 0), np.float32)
+    wpos, wnrm, spread = np.zeros((0, 0, 3)), np.zeros((0, 0, 3), np.float32), np.zeros((0, 0), np.float32)
     if normals is not None and test and model.depth0.shape[0] > 0:
         # nearest depth within the margin or the crease ring: a point with nothing nearer there
         # skips the scan
         near = _ring_min(np.ascontiguousarray(model.depth0, dtype=np.float32),
                          np.ascontiguousarray(model.depth, dtype=np.float32), CREASE_PX)
+        wpos, wnrm = _winner_images(np.ascontiguousarray(model.index0, dtype=np.int64),
+                                    np.ascontiguousarray(winner_points, dtype=np.float64),
+                                    np.ascontiguousarray(winner_normals, dtype=np.float32),
+                                    cam_from_world.center.astype(np.float64))
+        spread = _normal_spread(wnrm, np.ascontiguousarray(model.depth0, dtype=np.float32), CREASE_PX)
     idx, labels, weights = _visible_votes(
         np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid,
         np.ascontiguousarray(model.closed, dtype=np.float32), np.ascontiguousarray(model.depth, dtype=np.float32),
         np.ascontiguousarray(model.index, dtype=np.int64), np.ascontiguousarray(model.depth0, dtype=np.float32),
-        np.ascontiguousarray(model.index0, dtype=np.int64), np.ascontiguousarray(winner_points, dtype=np.float64),
         np.ascontiguousarray(model.rho_rows, dtype=np.int64), np.ascontiguousarray(model.rho_cols, dtype=np.int64),
-        int(model.off), bool(test), track, near,
+        int(model.off), bool(test), track, near, wpos, wnrm, spread,
         np.ascontiguousarray(label_image, dtype=np.int32), conf,
         np.zeros((0, 3), np.float32) if normals is None else normals,
         np.ascontiguousarray(winner_normals, dtype=np.float32), cam_from_world.center.astype(np.float64),
@@ -408,6 +413,65 @@ def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_w
         float(abs_tol_m), float(rel_tol), float(np.cos(np.deg2rad(SAME_SURFACE_DEG))),
         MAX_SLOPE, bool(incidence_weighting), -1.0 if distance_scale_m is None else float(distance_scale_m))
     return idx, labels, weights, int(valid.sum())
+
+
+def _winner_images(index0, zpoints, znormals, centre):
+    """(H, W, 3) float64 positions and (H, W, 3) float32 normals, turned to face the camera
+    ``centre``, of the points that won the radius-0 z-buffer ``index0`` (zero where none did).
+    The margin scan reads these images in pixel order instead of gathering the winners' rows
+    of the cloud (random rows of a large cloud: the scan cost 2.5x the fixed radius per view at 10M points, 1080p, with them; 1.4x with the images)."""
+    from crossdomain._threads import run_chunks
+
+    h, w = index0.shape
+    pos = np.zeros((h, w, 3))
+    nrm = np.zeros((h, w, 3), np.float32)
+    run_chunks(_winner_rows, h, index0, zpoints, znormals, centre, pos, nrm)
+    return pos, nrm
+
+
+@numba.njit(cache=True, nogil=True)
+def _winner_rows(lo, hi, index0, zpoints, znormals, centre, pos, nrm):  # pragma: no cover
+    for r in range(lo, hi):
+        for c in range(index0.shape[1]):
+            j = index0[r, c]
+            if j < 0:
+                continue
+            for k in range(3):
+                pos[r, c, k] = zpoints[j, k]
+            side = (znormals[j, 0] * (centre[0] - zpoints[j, 0]) + znormals[j, 1] * (centre[1] - zpoints[j, 1])
+                    + znormals[j, 2] * (centre[2] - zpoints[j, 2]))
+            sign = np.float32(1.0) if side >= 0 else np.float32(-1.0)
+            for k in range(3):
+                nrm[r, c, k] = sign * znormals[j, k]
+
+
+def _normal_spread(wnrm, depth0, k):
+    """(H, W) float32: the smallest ``|n . m|`` between the winner normal ``n`` of each pixel and
+    the winner normals ``m`` within ``k`` pixels (0 where the pixel has no winner; pixels without
+    a winner around it do not count)."""
+    from crossdomain._threads import run_chunks
+
+    out = np.empty(depth0.shape, np.float32)
+    run_chunks(_normal_spread_rows, depth0.shape[0], wnrm, depth0, k, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _normal_spread_rows(lo, hi, wnrm, depth0, k, out):  # pragma: no cover
+    h, w = depth0.shape
+    for r in range(lo, hi):
+        for c in range(w):
+            if not depth0[r, c] < np.inf:
+                out[r, c] = 0.0
+                continue
+            lowest = np.float32(1.0)
+            for rr in range(max(0, r - k), min(h, r + k + 1)):
+                for cc in range(max(0, c - k), min(w, c + k + 1)):
+                    if depth0[rr, cc] < np.inf:
+                        dot = abs(wnrm[r, c, 0] * wnrm[rr, cc, 0] + wnrm[r, c, 1] * wnrm[rr, cc, 1]
+                                  + wnrm[r, c, 2] * wnrm[rr, cc, 2])
+                        lowest = min(lowest, dot)
+            out[r, c] = lowest
 
 
 def _ring_min(depth0, margin, k):
@@ -449,8 +513,8 @@ def _ring_min_cols(lo, hi, horiz, margin, k, out):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
-def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, index0, zpoints, rho_rows,
-                   rho_cols, off, test, track, near, label_image, conf,
+def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, rho_rows,
+                   rho_cols, off, test, track, near, wpos, wnrm, spread, label_image, conf,
                    normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
                    incidence_weighting, distance_scale):  # pragma: no cover
     """One pass over the points: visibility (depth test with the slope allowance, or the
@@ -470,31 +534,44 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
             continue
         r, c = rows[i] + off, cols[i] + off  # z-buffer (canvas) pixel; the label image's is (r, c) - off
         d = np.float64(depth[i])
-        cos_inc = 1.0
-        if has_normals:
-            rx = points[i, 0] - centre[0]
-            ry = points[i, 1] - centre[1]
-            rz = points[i, 2] - centre[2]
-            norm = np.sqrt(rx * rx + ry * ry + rz * rz)
-            if norm > 1e-12:
-                cos_inc = abs(rx * normals[i, 0] + ry * normals[i, 1] + rz * normals[i, 2]) / norm
         seen = has_track and track[i]
-        if test and not seen and has_scan and has_normals:
+        scan = test and not seen and has_scan and has_normals
+        cos_inc = 1.0
+        if has_normals and not scan:
+            cos_inc = _cos_incidence(points, normals, centre, i)
+        if scan:
             tol = abs_tol + rel_tol * d
+            pixel = px_m if ortho else d * px_m
             # an enclosed pixel holds the enclosing surface's depth; elsewhere the pixel's own
             # winner is tested as the margin's points are (the point's own surface at a grazing
             # angle puts several points in one pixel)
             seen = d <= closed[r, c] + tol
-            if not seen and cos_inc > 0:
-                tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
-                seen = d <= closed[r, c] + tol + (px_m if ortho else d * px_m) * tan and closed[r, c] >= depth0[r, c]
+            known = False   # cos_inc only where a test needs it: most hidden points fail without it
+            if not seen and d <= closed[r, c] + tol + pixel * max_slope:
+                cos_inc, known = _cos_incidence(points, normals, centre, i), True
+                if cos_inc > 0:
+                    tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
+                    seen = d <= closed[r, c] + tol + pixel * tan and closed[r, c] >= depth0[r, c]
+            if seen and not known and (incidence_weighting or near[r, c] < d - tol):
+                cos_inc = _cos_incidence(points, normals, centre, i)
             if seen and near[r, c] < d - tol:  # a nearer point within the margin or the crease ring
                 reach = 0.0
                 if cos_inc > 0:
                     reach = (px_m if ortho else d * px_m) * min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc,
                                                                 max_slope)
-                seen = _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol,
-                                     rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile], reach)
+                a, b = rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile]
+                # a crease needs a winner within the window whose normal is more than CREASE_DEG
+                # from the point's: impossible when the point's angle to its pixel's winner plus
+                # the window's spread about that winner stays below it (angles between lines obey
+                # the triangle inequality); 1e-4 in cosine keeps float32 rounding on the safe side
+                crease = a > CREASE_PX or b > CREASE_PX
+                if not crease:
+                    ca = min(abs(wnrm[r, c, 0] * normals[i, 0] + wnrm[r, c, 1] * normals[i, 1]
+                                 + wnrm[r, c, 2] * normals[i, 2]), 1.0)
+                    cw = np.float64(spread[r, c])
+                    crease = ca * cw - np.sqrt(max(1.0 - ca * ca, 0.0)) * np.sqrt(max(1.0 - cw * cw, 0.0)) \
+                        <= COS_CREASE + 1e-4
+                seen = _margin_clear(points, normals, wpos, wnrm, centre, depth0, i, r, c, d, tol, a, b, reach, crease)
         elif test and not seen:
             tol = abs_tol + rel_tol * d
             radius = rho[r // tile, c // tile]
@@ -533,9 +610,21 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i, r, c, d, tol, a, b,
-                  reach):  # pragma: no cover
-    """True when no point ``q`` of the radius-0 z-buffer ``depth0`` / ``index0`` near canvas pixel
+def _cos_incidence(points, normals, centre, i):  # pragma: no cover
+    """|cos| of the angle between the ray from ``centre`` to point ``i`` and its normal (1 at the centre)."""
+    rx = points[i, 0] - centre[0]
+    ry = points[i, 1] - centre[1]
+    rz = points[i, 2] - centre[2]
+    norm = np.sqrt(rx * rx + ry * ry + rz * rz)
+    if norm > 1e-12:
+        return abs(rx * normals[i, 0] + ry * normals[i, 1] + rz * normals[i, 2]) / norm
+    return 1.0
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _margin_clear(points, normals, wpos, wnrm, centre, depth0, i, r, c, d, tol, a, b, reach,
+                  crease):  # pragma: no cover
+    """True when no point ``q`` of the radius-0 z-buffer ``depth0`` (winners' positions ``wpos`` and camera-facing normals ``wnrm``, :func:`_winner_images`) near canvas pixel
     (r, c) lies on a nearer surface than point ``i`` (depth ``d``, module docstring). ``q`` hides
     the point when it is nearer in depth by more than ``tol`` and either (tangent-plane test,
     within ``a`` rows and ``b`` columns) lies in front of the point's tangent plane, on the
@@ -544,33 +633,42 @@ def _margin_clear(points, normals, zpoints, znormals, centre, depth0, index0, i,
     front of the point than the point's own surface reaches over that many pixels
     (``tol + (k + 1) reach``, ``k`` the pixel offset, ``reach`` the depth the point's surface
     gains per pixel), has a normal more than ``CREASE_DEG`` from the point's, and the point lies
-    behind ``q``'s own tangent plane, away from the camera, by more than ``tol``."""
+    behind ``q``'s own tangent plane, away from the camera, by more than ``tol``. ``crease`` False:
+    the caller has shown that no winner in the crease window can pass the normal condition, so
+    only the tangent-plane test runs."""
     h, w = depth0.shape
     side = (normals[i, 0] * (centre[0] - points[i, 0]) + normals[i, 1] * (centre[1] - points[i, 1])
             + normals[i, 2] * (centre[2] - points[i, 2]))
     sign = 1.0 if side >= 0 else -1.0
-    ca, cb = max(a, CREASE_PX), max(b, CREASE_PX)
+    ca, cb = (max(a, CREASE_PX), max(b, CREASE_PX)) if crease else (a, b)
     for rr in range(max(0, r - ca), min(h, r + ca + 1)):
         for cc in range(max(0, c - cb), min(w, c + cb + 1)):
             if not np.float64(depth0[rr, cc]) < d - tol:
                 continue
-            j = index0[rr, cc]
-            ex = zpoints[j, 0] - points[i, 0]
-            ey = zpoints[j, 1] - points[i, 1]
-            ez = zpoints[j, 2] - points[i, 2]
+            inside = abs(rr - r) <= a and abs(cc - c) <= b
+            # the crease test's conditions are all needed, so the cheap ones go first
+            if not inside:
+                if d - np.float64(depth0[rr, cc]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
+                    continue
+                cross = wnrm[rr, cc, 0] * normals[i, 0] + wnrm[rr, cc, 1] * normals[i, 1] \
+                    + wnrm[rr, cc, 2] * normals[i, 2]
+                if abs(cross) >= COS_CREASE:
+                    continue
+            ex = wpos[rr, cc, 0] - points[i, 0]
+            ey = wpos[rr, cc, 1] - points[i, 1]
+            ez = wpos[rr, cc, 2] - points[i, 2]
             s = sign * (normals[i, 0] * ex + normals[i, 1] * ey + normals[i, 2] * ez)
-            if s > tol and abs(rr - r) <= a and abs(cc - c) <= b:
+            if s > tol and inside:
                 return False
-            if s < -tol:
+            if s < -tol or not crease:
                 continue
-            if d - np.float64(depth0[rr, cc]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
-                continue   # farther behind than the point's own surface reaches from there: not a crease
-            cross = znormals[j, 0] * normals[i, 0] + znormals[j, 1] * normals[i, 1] + znormals[j, 2] * normals[i, 2]
-            if abs(cross) >= COS_CREASE:
-                continue
-            qside = (znormals[j, 0] * (centre[0] - zpoints[j, 0]) + znormals[j, 1] * (centre[1] - zpoints[j, 1])
-                     + znormals[j, 2] * (centre[2] - zpoints[j, 2]))
-            t = znormals[j, 0] * ex + znormals[j, 1] * ey + znormals[j, 2] * ez
-            if (t if qside >= 0 else -t) > tol:
+            if inside:
+                if d - np.float64(depth0[rr, cc]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
+                    continue   # farther behind than the point's own surface reaches from there: not a crease
+                cross = wnrm[rr, cc, 0] * normals[i, 0] + wnrm[rr, cc, 1] * normals[i, 1] \
+                    + wnrm[rr, cc, 2] * normals[i, 2]
+                if abs(cross) >= COS_CREASE:
+                    continue
+            if wnrm[rr, cc, 0] * ex + wnrm[rr, cc, 1] * ey + wnrm[rr, cc, 2] * ez > tol:
                 return False
     return True
