@@ -419,7 +419,8 @@ def _winner_images(index0, zpoints, znormals, centre):
     """(H, W, 3) float64 positions and (H, W, 3) float32 normals, turned to face the camera
     ``centre``, of the points that won the radius-0 z-buffer ``index0`` (zero where none did).
     The margin scan reads these images in pixel order instead of gathering the winners' rows
-    of the cloud (random rows of a large cloud: the scan cost 2.5x the fixed radius per view at 10M points, 1080p, with them; 1.4x with the images)."""
+    of the cloud (random rows of a large cloud; with the spread test and the lazy incidence,
+    10M points / 1080p: 2.5x -> 1.4x the fixed radius per view)."""
     from crossdomain._threads import run_chunks
 
     h, w = index0.shape
