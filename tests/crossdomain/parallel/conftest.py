@@ -1,8 +1,12 @@
 """A small survey on disk for the CLI tests of this folder: the small demo bridge, every photo
 twice under another name (12 views), a rig file, the cloud and colour-threshold segmenters."""
 
+import json
 import os
 import signal
+import subprocess
+import sys
+import textwrap
 import threading
 import time
 from pathlib import Path
@@ -79,3 +83,21 @@ def _run_killing_a_worker(run):
 def run_killing_a_worker():
     """:func:`_run_killing_a_worker`."""
     return _run_killing_a_worker
+
+
+def _peak_growth(script: str, env: dict | None = None) -> float:
+    """Bytes by which the peak RSS of ``script`` (run in a fresh interpreter) grew past the
+    ``base_kib`` it prints, as its last line, next to ``peak_kib`` (JSON)."""
+    done = subprocess.run([sys.executable, "-c", textwrap.dedent(script)], capture_output=True, text=True,
+                          env=os.environ | (env or {}))
+    assert done.returncode == 0, done.stderr[-2000:]
+    rss = json.loads(done.stdout.strip().splitlines()[-1])
+    grown = (rss["peak_kib"] - rss["base_kib"]) * 1024
+    print(f"peak RSS grew by {grown / 2**20:.1f} MiB")
+    return grown
+
+
+@pytest.fixture(scope="session")
+def peak_growth():
+    """:func:`_peak_growth`."""
+    return _peak_growth

@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 
 import numpy as np
@@ -128,7 +127,7 @@ print(json.dumps({{"base_kib": base, "peak_kib": resource.getrusage(resource.RUS
 """
 
 
-def test_a_laz_larger_than_the_memory_limit_runs_within_it(tmp_path):
+def test_a_laz_larger_than_the_memory_limit_runs_within_it(tmp_path, peak_growth):
     """3M points (72 MB of coordinates, 200+ MB in memory as a PointCloud with its vote table): the
     tiled run may grow the process's peak RSS by at most a third of the coordinates alone."""
     from crossdomain.core import PinholeCamera
@@ -148,13 +147,8 @@ def test_a_laz_larger_than_the_memory_limit_runs_within_it(tmp_path):
     (tmp_path / "bands.py").write_text("import numpy as np\ndef segment(image):\n"
                                        "    return np.broadcast_to((np.arange(image.shape[1]) // 40) % 2, "
                                        "image.shape[:2]).astype(np.int32)\n")
-    script = textwrap.dedent(MEMORY_RUN.format(d=tmp_path, tile=20))
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=os.environ.copy())
-    assert done.returncode == 0, done.stderr[-2000:]
-    rss = json.loads(done.stdout.strip().splitlines()[-1])
-    grown = (rss["peak_kib"] - rss["base_kib"]) * 1024
+    grown = peak_growth(MEMORY_RUN.format(d=tmp_path, tile=20))
     limit = n * 24 / 3
-    print(f"grown {grown / 2**20:.1f} MiB limit {limit / 2**20:.1f} MiB")
     assert grown < limit, f"peak RSS grew by {grown / 2**20:.1f} MiB, limit {limit / 2**20:.1f} MiB"
     got = read_cloud(tmp_path / "big_out.laz")
     assert len(got) == n and (got.fields["views"] > 0).sum() > 10_000

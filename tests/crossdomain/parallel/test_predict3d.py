@@ -2,11 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-import textwrap
 
 import numpy as np
 import pytest
@@ -176,7 +171,7 @@ print(json.dumps({{"base_kib": base, "peak_kib": resource.getrusage(resource.RUS
 """
 
 
-def test_predict3d_on_a_laz_larger_than_the_memory_limit_runs_within_it(tmp_path):
+def test_predict3d_on_a_laz_larger_than_the_memory_limit_runs_within_it(tmp_path, peak_growth):
     """1.5M points (36 MB of coordinates; a PointCloud with its fields and the in-memory
     inference's per-point arrays take ~100 MB): the streamed run may grow the process's peak RSS
     by at most a third of the coordinates alone."""
@@ -185,14 +180,8 @@ def test_predict3d_on_a_laz_larger_than_the_memory_limit_runs_within_it(tmp_path
     n = 1_500_000
     write_survey(tmp_path / "big.laz", points=n, extent_m=(400.0, 300.0), chunk_points=500_000)
     write_survey(tmp_path / "small.laz", points=40_000, extent_m=(100.0, 40.0))   # the same density
-    script = textwrap.dedent(MEMORY_RUN.format(d=tmp_path))
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          env=os.environ | {"OMP_NUM_THREADS": "1"})
-    assert done.returncode == 0, done.stderr[-2000:]
-    rss = json.loads(done.stdout.strip().splitlines()[-1])
-    grown = (rss["peak_kib"] - rss["base_kib"]) * 1024
+    grown = peak_growth(MEMORY_RUN.format(d=tmp_path), {"OMP_NUM_THREADS": "1"})
     limit = n * 24 / 3
-    print(f"grown {grown / 2**20:.1f} MiB limit {limit / 2**20:.1f} MiB")
     assert grown < limit, f"peak RSS grew by {grown / 2**20:.1f} MiB, limit {limit / 2**20:.1f} MiB"
     got = read_cloud(tmp_path / "big_out.laz")
     assert len(got) == n and ((got.fields["score"] >= 0.5) & (got.fields["score"] <= 1)).all()
