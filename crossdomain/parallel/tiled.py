@@ -338,21 +338,40 @@ def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, image
     positions = {tile.name: t for t, tile in enumerate(tileset.tiles)}
     bar = tqdm(total=len(views), initial=state["merged"], desc="views", unit="view", disable=not progress)
     tbar = tqdm(total=n_tiles, desc="tiles", unit="tile", disable=not progress, leave=False)
+    views_dir = work / "views"
+    if views_dir.is_dir():   # folders of merged views a killed run left (killed before deleting them)
+        for folder in views_dir.iterdir():
+            if folder.name.isdigit() and int(folder.name) < state["merged"]:
+                shutil.rmtree(folder, ignore_errors=True)
+    batches = [(a, min(a + batch_size, len(views))) for a in range(state["merged"], len(views), batch_size)]
     with _runner(scheduler, workers) as run:
-        for start in range(state["merged"], len(views), batch_size):
-            stop = min(start + batch_size, len(views))
-            reports = run([(tileset, k, views[k], segmenter, images, config, str(work)) for k in range(start, stop)],
-                          fn=_view_task)
+        # a distributed scheduler gets the next batch's views while this batch's views finish and
+        # its merges run (the merges first: a higher priority), so no worker waits at a batch's end;
+        # the merges of a batch start after the previous batch's have finished (view order per tile)
+        pipelined = hasattr(run, "submit")
+
+        def views_of(i):
+            calls = [(tileset, k, views[k], segmenter, images, config, str(work)) for k in range(*batches[i])]
+            return run.submit(calls, fn=_view_task) if pipelined else calls
+        pending = {0: views_of(0)} if batches else {}
+        for i, (start, stop) in enumerate(batches):
+            if pipelined and i + 1 < len(batches):
+                pending[i + 1] = views_of(i + 1)
+            reports = run.gather(pending.pop(i)) if pipelined else run(pending.pop(i), fn=_view_task)
             touched = sorted({positions[name] for r in reports for name in r["tiles"]})
             tbar.reset(total=len(touched))
-            for _ in run([(tileset, t, start, stop, str(work), num_classes) for t in touched], fn=_merge_task):
+            merges = [(tileset, t, start, stop, str(work), num_classes) for t in touched]
+            for _ in (run.gather(run.submit(merges, fn=_merge_task, priority=1)) if pipelined
+                      else run(merges, fn=_merge_task)):
                 tbar.update()
             state = {"merged": stop, "reports": state["reports"] + [
                 {k: r[k] for k in ("name", "seen", "labelled", "visibility", "culled")} for r in reports]}
             write_atomic(state_path, lambda tmp: tmp.write_text(json.dumps(state)))
             for k in range(start, stop):
-                shutil.rmtree(work / "views" / f"{k:06d}", ignore_errors=True)
+                shutil.rmtree(views_dir / f"{k:06d}", ignore_errors=True)
             bar.update(stop - start)
+            if not pipelined and i + 1 < len(batches):
+                pending[i + 1] = views_of(i + 1)
         run([(tileset, t, str(work), num_classes, config.min_votes, config.min_agreement) for t in range(n_tiles)],
             fn=_resolve_task)
     bar.close()

@@ -135,7 +135,9 @@ def _load_checkpoint(folder: Path, fingerprint: dict, num_points: int, num_class
 @contextlib.contextmanager
 def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tuple]], list]]:
     """A function ``run(calls, fn=_view_task)`` that runs ``fn`` on each argument tuple of ``calls``
-    as Dask tasks and returns their results in order."""
+    as Dask tasks and returns their results in order. On a distributed scheduler it also has
+    ``run.submit(calls, fn, priority=0)`` (futures, returned at once; a higher priority runs
+    first, equal ones in submission order) and ``run.gather(futures)``."""
     try:
         import dask
         import distributed  # noqa: F401
@@ -183,7 +185,7 @@ def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tupl
     register(client)   # each worker's kernels on its share of its machine's cores
     scattered: dict[int, Any] = {}
 
-    def run(calls, fn=_view_task):
+    def submit(calls, fn=_view_task, priority=0):
         futures = []
         for args in calls:
             sent = []
@@ -193,8 +195,13 @@ def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tupl
                         scattered[id(a)] = client.scatter(a, broadcast=True)
                     a = scattered[id(a)]
                 sent.append(a)
-            futures.append(client.submit(fn, *sent, pure=False, retries=2))
-        return client.gather(futures)
+            futures.append(client.submit(fn, *sent, pure=False, retries=2, priority=priority))
+        return futures
+
+    def run(calls, fn=_view_task):
+        return client.gather(submit(calls, fn))
+    # tasks in flight across calls (a pipelined driver): futures now, results later, in order
+    run.submit, run.gather = submit, client.gather
     try:
         yield run
     finally:

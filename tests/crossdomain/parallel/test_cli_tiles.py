@@ -66,9 +66,11 @@ def test_tiled_refine_writes_the_untiled_stages(survey, tmp_path):
     assert (a.fields["labels"] != a.fields["labels_projected"]).sum() > 100
 
 
-def test_kill_9_mid_run_then_the_same_command_gives_the_same_file(survey, tiled, tmp_path):
+@pytest.mark.parametrize("scheduler", [[], ["--scheduler", "local", "--workers", "2"]], ids=["sync", "local"])
+def test_kill_9_mid_run_then_the_same_command_gives_the_same_file(survey, tiled, tmp_path, scheduler):
+    # local: the next batch's views run while a batch merges, so the kill finds views done past the checkpoint
     out, ck = tmp_path / "labelled.laz", tmp_path / "ck"
-    args = _args(survey, out, "--tile-size", "4", "--checkpoint", str(ck), "--batch-size", "2", seg="slow")
+    args = _args(survey, out, "--tile-size", "4", "--checkpoint", str(ck), "--batch-size", "2", *scheduler, seg="slow")
     code = "import sys; from crossdomain.cli.main import main; sys.exit(main(sys.argv[1:]))"
     proc = subprocess.Popen([sys.executable, "-c", code, *args], env=os.environ.copy())
     try:

@@ -105,9 +105,25 @@ def test_resumes_from_any_state_of_the_work_folder(scene, tmp_path):
             transfer_tiled(ts, scene.views, seg, None, work=b / "w", batch_size=4, progress=False)
     finally:
         tiled._merge_task = real
+    # as a kill -9 may leave it: a view of the batch half written (votes of another run in a tile
+    # file, no report.json): recomputed, not trusted
+    import json
+
+    half = b / "w" / "views" / f"{1:06d}"
+    voted = json.loads((half / "report.json").read_text())["tiles"]
+    (half / "report.json").unlink()
+    by_batch = {n for k in (0, 2, 3) for n in json.loads((half.parent / f"{k:06d}" / "report.json").read_text())["tiles"]}
+    other = next(t for t in ts.tiles if t.name in by_batch and t.name not in voted)   # merged, without view 1
+    np.savez(half / f"{other.name}.npz", rows=np.arange(other.count), labels=np.zeros(other.count, np.int32),
+             weights=np.ones(other.count, np.float32))
     transfer_tiled(ts, scene.views, seg, None, work=b / "w", batch_size=4, progress=False)
     res = np.concatenate(list(result_chunks(ts, b / "w")))
     assert np.array_equal(res, full)
+    # killed after writing state.json, before deleting the merged views' folders: deleted on resume
+    stale = b / "w" / "views" / f"{0:06d}"
+    stale.mkdir(parents=True)
+    transfer_tiled(ts, scene.views, seg, None, work=b / "w", batch_size=4, progress=False)
+    assert not stale.exists() and np.array_equal(np.concatenate(list(result_chunks(ts, b / "w"))), full)
 
 
 @pytest.mark.parametrize("tile_size_m, halo_m", [(4.0, None), (8.0, 0.05)])   # 0.05 m: far too small, grown
