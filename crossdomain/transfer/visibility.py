@@ -388,24 +388,20 @@ def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_w
     test = model.test and visibility != "tracks"
     conf = np.zeros((0, 0), np.float32) if confidence_image is None else \
         np.ascontiguousarray(confidence_image, dtype=np.float32)
-    near = np.zeros((0, 0), np.float32)
-    wpos, wnrm, spread = np.zeros((0, 0, 3)), np.zeros((0, 0, 3), np.float32), np.zeros((0, 0), np.float32)
+    records = np.zeros((0, 0, RECORD), np.float32)
     if normals is not None and test and model.depth0.shape[0] > 0:
-        # nearest depth within the margin or the crease ring: a point with nothing nearer there
-        # skips the scan
-        near = _ring_min(np.ascontiguousarray(model.depth0, dtype=np.float32),
-                         np.ascontiguousarray(model.depth, dtype=np.float32), CREASE_PX)
-        wpos, wnrm = _winner_images(np.ascontiguousarray(model.index0, dtype=np.int64),
-                                    np.ascontiguousarray(winner_points, dtype=np.float64),
-                                    np.ascontiguousarray(winner_normals, dtype=np.float32),
-                                    cam_from_world.center.astype(np.float64))
-        spread = _normal_spread(wnrm, np.ascontiguousarray(model.depth0, dtype=np.float32), CREASE_PX)
+        records = _pixel_records(np.ascontiguousarray(model.depth0, dtype=np.float32),
+                                 np.ascontiguousarray(model.depth, dtype=np.float32),
+                                 np.ascontiguousarray(model.index0, dtype=np.int64),
+                                 np.ascontiguousarray(winner_points, dtype=np.float64),
+                                 np.ascontiguousarray(winner_normals, dtype=np.float32),
+                                 cam_from_world.center.astype(np.float64))
     idx, labels, weights = _visible_votes(
         np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid,
         np.ascontiguousarray(model.closed, dtype=np.float32), np.ascontiguousarray(model.depth, dtype=np.float32),
         np.ascontiguousarray(model.index, dtype=np.int64), np.ascontiguousarray(model.depth0, dtype=np.float32),
         np.ascontiguousarray(model.rho_rows, dtype=np.int64), np.ascontiguousarray(model.rho_cols, dtype=np.int64),
-        int(model.off), bool(test), track, near, wpos, wnrm, spread,
+        int(model.off), bool(test), track, records,
         np.ascontiguousarray(label_image, dtype=np.int32), conf,
         np.zeros((0, 3), np.float32) if normals is None else normals,
         np.ascontiguousarray(winner_normals, dtype=np.float32), cam_from_world.center.astype(np.float64),
@@ -415,64 +411,63 @@ def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_w
     return idx, labels, weights, int(valid.sum())
 
 
-def _winner_images(index0, zpoints, znormals, centre):
-    """(H, W, 3) float64 positions and (H, W, 3) float32 normals, turned to face the camera
-    ``centre``, of the points that won the radius-0 z-buffer ``index0`` (zero where none did).
-    The margin scan reads these images in pixel order instead of gathering the winners' rows
-    of the cloud (random rows of a large cloud; with the spread test and the lazy incidence,
-    10M points / 1080p: 2.5x -> 1.4x the fixed radius per view)."""
+RECORD = 8   # float32 per pixel: nearest depth around, normal spread, normal (3), position (3)
+
+
+def _pixel_records(depth0, margin, index0, zpoints, znormals, centre):
+    """(H, W, 8) float32 per canvas pixel, what the margin scan reads about it: 0 the nearest
+    depth within :data:`CREASE_PX` pixels and the margin depth ``margin`` at the pixel (a point
+    with nothing nearer there skips the scan); 1 the normal spread (:func:`_normal_spread_rows`);
+    2-4 the normal of the pixel's radius-0 winner (``index0`` rows of ``zpoints`` / ``znormals``) turned to face the
+    camera ``centre``; 5-7 the winner's position minus ``centre`` (float32: micrometres at
+    survey distances, against tolerances of centimetres). One record is one cache line's half:
+    the scan's points lie anywhere in the image, and reading five images cost five misses a
+    point (10M points / 1080p with normals, idle: 0.97 -> 0.88 s per view; the fixed radius
+    0.52-0.65 s)."""
     from crossdomain._threads import run_chunks
 
     h, w = index0.shape
-    pos = np.zeros((h, w, 3))
-    nrm = np.zeros((h, w, 3), np.float32)
-    run_chunks(_winner_rows, h, index0, zpoints, znormals, centre, pos, nrm)
-    return pos, nrm
+    rec = np.zeros((h, w, RECORD), np.float32)
+    run_chunks(_winner_rows, h, index0, zpoints, znormals, centre, rec)
+    run_chunks(_normal_spread_rows, h, rec, depth0, CREASE_PX)
+    rec[:, :, 0] = _ring_min(depth0, margin, CREASE_PX)
+    return rec
 
 
 @numba.njit(cache=True, nogil=True)
-def _winner_rows(lo, hi, index0, zpoints, znormals, centre, pos, nrm):  # pragma: no cover
+def _winner_rows(lo, hi, index0, zpoints, znormals, centre, rec):  # pragma: no cover
     for r in range(lo, hi):
         for c in range(index0.shape[1]):
             j = index0[r, c]
             if j < 0:
                 continue
-            for k in range(3):
-                pos[r, c, k] = zpoints[j, k]
             side = (znormals[j, 0] * (centre[0] - zpoints[j, 0]) + znormals[j, 1] * (centre[1] - zpoints[j, 1])
                     + znormals[j, 2] * (centre[2] - zpoints[j, 2]))
             sign = np.float32(1.0) if side >= 0 else np.float32(-1.0)
             for k in range(3):
-                nrm[r, c, k] = sign * znormals[j, k]
-
-
-def _normal_spread(wnrm, depth0, k):
-    """(H, W) float32: the smallest ``|n . m|`` between the winner normal ``n`` of each pixel and
-    the winner normals ``m`` within ``k`` pixels (0 where the pixel has no winner; pixels without
-    a winner around it do not count)."""
-    from crossdomain._threads import run_chunks
-
-    out = np.empty(depth0.shape, np.float32)
-    run_chunks(_normal_spread_rows, depth0.shape[0], wnrm, depth0, k, out)
-    return out
+                rec[r, c, 2 + k] = sign * znormals[j, k]
+                rec[r, c, 5 + k] = zpoints[j, k] - centre[k]
 
 
 @numba.njit(cache=True, nogil=True)
-def _normal_spread_rows(lo, hi, wnrm, depth0, k, out):  # pragma: no cover
+def _normal_spread_rows(lo, hi, rec, depth0, k):  # pragma: no cover
+    """Record field 1: the smallest ``|n . m|`` between the winner normal ``n`` of each pixel and
+    the winner normals ``m`` within ``k`` pixels (0 where the pixel has no winner; pixels
+    without a winner around it do not count)."""
     h, w = depth0.shape
     for r in range(lo, hi):
         for c in range(w):
             if not depth0[r, c] < np.inf:
-                out[r, c] = 0.0
+                rec[r, c, 1] = 0.0
                 continue
             lowest = np.float32(1.0)
             for rr in range(max(0, r - k), min(h, r + k + 1)):
                 for cc in range(max(0, c - k), min(w, c + k + 1)):
                     if depth0[rr, cc] < np.inf:
-                        dot = abs(wnrm[r, c, 0] * wnrm[rr, cc, 0] + wnrm[r, c, 1] * wnrm[rr, cc, 1]
-                                  + wnrm[r, c, 2] * wnrm[rr, cc, 2])
+                        dot = abs(rec[r, c, 2] * rec[rr, cc, 2] + rec[r, c, 3] * rec[rr, cc, 3]
+                                  + rec[r, c, 4] * rec[rr, cc, 4])
                         lowest = min(lowest, dot)
-            out[r, c] = lowest
+            rec[r, c, 1] = lowest
 
 
 def _ring_min(depth0, margin, k):
@@ -515,7 +510,7 @@ def _ring_min_cols(lo, hi, horiz, margin, k, out):  # pragma: no cover
 
 @numba.njit(cache=True, nogil=True)
 def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, rho_rows,
-                   rho_cols, off, test, track, near, wpos, wnrm, spread, label_image, conf,
+                   rho_cols, off, test, track, rec, label_image, conf,
                    normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
                    incidence_weighting, distance_scale):  # pragma: no cover
     """One pass over the points: visibility (depth test with the slope allowance, or the
@@ -553,9 +548,9 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
                 if cos_inc > 0:
                     tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
                     seen = d <= closed[r, c] + tol + pixel * tan and closed[r, c] >= depth0[r, c]
-            if seen and not known and (incidence_weighting or near[r, c] < d - tol):
+            if seen and not known and (incidence_weighting or rec[r, c, 0] < d - tol):
                 cos_inc = _cos_incidence(points, normals, centre, i)
-            if seen and near[r, c] < d - tol:  # a nearer point within the margin or the crease ring
+            if seen and rec[r, c, 0] < d - tol:  # a nearer point within the margin or the crease ring
                 reach = 0.0
                 if cos_inc > 0:
                     reach = (px_m if ortho else d * px_m) * min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc,
@@ -567,12 +562,12 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
                 # the triangle inequality); 1e-4 in cosine keeps float32 rounding on the safe side
                 crease = a > CREASE_PX or b > CREASE_PX
                 if not crease:
-                    ca = min(abs(wnrm[r, c, 0] * normals[i, 0] + wnrm[r, c, 1] * normals[i, 1]
-                                 + wnrm[r, c, 2] * normals[i, 2]), 1.0)
-                    cw = np.float64(spread[r, c])
+                    ca = min(abs(rec[r, c, 2] * normals[i, 0] + rec[r, c, 3] * normals[i, 1]
+                                 + rec[r, c, 4] * normals[i, 2]), 1.0)
+                    cw = np.float64(rec[r, c, 1])
                     crease = ca * cw - np.sqrt(max(1.0 - ca * ca, 0.0)) * np.sqrt(max(1.0 - cw * cw, 0.0)) \
                         <= COS_CREASE + 1e-4
-                seen = _margin_clear(points, normals, wpos, wnrm, centre, depth0, i, r, c, d, tol, a, b, reach, crease)
+                seen = _margin_clear(points, normals, rec, centre, depth0, i, r, c, d, tol, a, b, reach, crease)
         elif test and not seen:
             tol = abs_tol + rel_tol * d
             radius = rho[r // tile, c // tile]
@@ -623,9 +618,10 @@ def _cos_incidence(points, normals, centre, i):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _margin_clear(points, normals, wpos, wnrm, centre, depth0, i, r, c, d, tol, a, b, reach,
+def _margin_clear(points, normals, rec, centre, depth0, i, r, c, d, tol, a, b, reach,
                   crease):  # pragma: no cover
-    """True when no point ``q`` of the radius-0 z-buffer ``depth0`` (winners' positions ``wpos`` and camera-facing normals ``wnrm``, :func:`_winner_images`) near canvas pixel
+    """True when no point ``q`` of the radius-0 z-buffer ``depth0`` (their
+    :func:`_pixel_records` ``rec``) near canvas pixel
     (r, c) lies on a nearer surface than point ``i`` (depth ``d``, module docstring). ``q`` hides
     the point when it is nearer in depth by more than ``tol`` and either (tangent-plane test,
     within ``a`` rows and ``b`` columns) lies in front of the point's tangent plane, on the
@@ -638,6 +634,7 @@ def _margin_clear(points, normals, wpos, wnrm, centre, depth0, i, r, c, d, tol, 
     the caller has shown that no winner in the crease window can pass the normal condition, so
     only the tangent-plane test runs."""
     h, w = depth0.shape
+    px, py, pz = points[i, 0] - centre[0], points[i, 1] - centre[1], points[i, 2] - centre[2]
     side = (normals[i, 0] * (centre[0] - points[i, 0]) + normals[i, 1] * (centre[1] - points[i, 1])
             + normals[i, 2] * (centre[2] - points[i, 2]))
     sign = 1.0 if side >= 0 else -1.0
@@ -651,13 +648,13 @@ def _margin_clear(points, normals, wpos, wnrm, centre, depth0, i, r, c, d, tol, 
             if not inside:
                 if d - np.float64(depth0[rr, cc]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
                     continue
-                cross = wnrm[rr, cc, 0] * normals[i, 0] + wnrm[rr, cc, 1] * normals[i, 1] \
-                    + wnrm[rr, cc, 2] * normals[i, 2]
+                cross = rec[rr, cc, 2] * normals[i, 0] + rec[rr, cc, 3] * normals[i, 1] \
+                    + rec[rr, cc, 4] * normals[i, 2]
                 if abs(cross) >= COS_CREASE:
                     continue
-            ex = wpos[rr, cc, 0] - points[i, 0]
-            ey = wpos[rr, cc, 1] - points[i, 1]
-            ez = wpos[rr, cc, 2] - points[i, 2]
+            ex = np.float64(rec[rr, cc, 5]) - px
+            ey = np.float64(rec[rr, cc, 6]) - py
+            ez = np.float64(rec[rr, cc, 7]) - pz
             s = sign * (normals[i, 0] * ex + normals[i, 1] * ey + normals[i, 2] * ez)
             if s > tol and inside:
                 return False
@@ -666,10 +663,10 @@ def _margin_clear(points, normals, wpos, wnrm, centre, depth0, i, r, c, d, tol, 
             if inside:
                 if d - np.float64(depth0[rr, cc]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
                     continue   # farther behind than the point's own surface reaches from there: not a crease
-                cross = wnrm[rr, cc, 0] * normals[i, 0] + wnrm[rr, cc, 1] * normals[i, 1] \
-                    + wnrm[rr, cc, 2] * normals[i, 2]
+                cross = rec[rr, cc, 2] * normals[i, 0] + rec[rr, cc, 3] * normals[i, 1] \
+                    + rec[rr, cc, 4] * normals[i, 2]
                 if abs(cross) >= COS_CREASE:
                     continue
-            if wnrm[rr, cc, 0] * ex + wnrm[rr, cc, 1] * ey + wnrm[rr, cc, 2] * ez > tol:
+            if rec[rr, cc, 2] * ex + rec[rr, cc, 3] * ey + rec[rr, cc, 4] * ez > tol:
                 return False
     return True
