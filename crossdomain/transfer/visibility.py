@@ -418,8 +418,8 @@ def _pixel_records(depth0, margin, index0, zpoints, znormals, centre):
     """(H, W, 8) float32 per canvas pixel, what the margin scan reads about it: 0 the nearest
     depth within :data:`CREASE_PX` pixels and the margin depth ``margin`` at the pixel (a point
     with nothing nearer there skips the scan); 1 the normal spread (:func:`_normal_spread_rows`);
-    2-4 the normal of the pixel's radius-0 winner (``index0`` rows of ``zpoints`` / ``znormals``) turned to face the
-    camera ``centre``; 5-7 the winner's position minus ``centre`` (float32: micrometres at
+    2-4 the normal of the pixel's radius-0 winner (``index0`` rows of ``zpoints`` /
+    ``znormals``) turned to face the camera ``centre``; 5-7 the winner's position minus ``centre`` (float32: micrometres at
     survey distances, against tolerances of centimetres). One record is one cache line's half:
     the scan's points lie anywhere in the image, and reading five images cost five misses a
     point (10M points / 1080p with normals, idle: 0.97 -> 0.88 s per view; the fixed radius
