@@ -1,0 +1,275 @@
+"""The per-point kernels of :func:`crossdomain.transfer.visibility.votes_against`: one pass over
+the points that decides visibility and reads each point's label and weight, and the per-pixel
+records its margin and crease tests read (the rule: :mod:`crossdomain.transfer.visibility`)."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+#: Half-width in pixels of the crease test's window (at least; the silhouette margin where larger).
+CREASE_PX = 2
+#: Smallest angle between the normals of two surfaces that meet at a crease (module docstring of
+#: :mod:`crossdomain.transfer.visibility`).
+CREASE_DEG = 60.0
+COS_CREASE = float(np.cos(np.deg2rad(CREASE_DEG)))
+
+RECORD = 8   # float32 per pixel: nearest depth around, normal spread, normal (3), position (3)
+
+
+def _pixel_records(depth0, margin, index0, zpoints, znormals, centre):
+    """(H, W, 8) float32 per canvas pixel, what the margin scan reads about it: 0 the nearest
+    depth within :data:`CREASE_PX` pixels and the margin depth ``margin`` at the pixel (a point
+    with nothing nearer there skips the scan); 1 the normal spread (:func:`_normal_spread_rows`);
+    2-4 the normal of the pixel's radius-0 winner (``index0`` rows of ``zpoints`` /
+    ``znormals``) turned to face the camera ``centre``; 5-7 the winner's position minus ``centre`` (float32: micrometres at
+    survey distances, against tolerances of centimetres). One record is one cache line's half:
+    the scan's points lie anywhere in the image, and reading five images cost five misses a
+    point (10M points / 1080p with normals, idle: 0.97 -> 0.88 s per view; the fixed radius
+    0.52-0.65 s)."""
+    from crossdomain._threads import run_chunks
+
+    h, w = index0.shape
+    rec = np.zeros((h, w, RECORD), np.float32)
+    run_chunks(_winner_rows, h, index0, zpoints, znormals, centre, rec)
+    run_chunks(_normal_spread_rows, h, rec, depth0, CREASE_PX)
+    rec[:, :, 0] = _ring_min(depth0, margin, CREASE_PX)
+    return rec
+
+
+@numba.njit(cache=True, nogil=True)
+def _winner_rows(lo, hi, index0, zpoints, znormals, centre, rec):  # pragma: no cover
+    for r in range(lo, hi):
+        for c in range(index0.shape[1]):
+            j = index0[r, c]
+            if j < 0:
+                continue
+            side = (znormals[j, 0] * (centre[0] - zpoints[j, 0]) + znormals[j, 1] * (centre[1] - zpoints[j, 1])
+                    + znormals[j, 2] * (centre[2] - zpoints[j, 2]))
+            sign = np.float32(1.0) if side >= 0 else np.float32(-1.0)
+            for k in range(3):
+                rec[r, c, 2 + k] = sign * znormals[j, k]
+                rec[r, c, 5 + k] = zpoints[j, k] - centre[k]
+
+
+@numba.njit(cache=True, nogil=True)
+def _normal_spread_rows(lo, hi, rec, depth0, k):  # pragma: no cover
+    """Record field 1: the smallest ``|n . m|`` between the winner normal ``n`` of each pixel and
+    the winner normals ``m`` within ``k`` pixels (0 where the pixel has no winner; pixels
+    without a winner around it do not count)."""
+    h, w = depth0.shape
+    for r in range(lo, hi):
+        for c in range(w):
+            if not depth0[r, c] < np.inf:
+                rec[r, c, 1] = 0.0
+                continue
+            lowest = np.float32(1.0)
+            for rr in range(max(0, r - k), min(h, r + k + 1)):
+                for cc in range(max(0, c - k), min(w, c + k + 1)):
+                    if depth0[rr, cc] < np.inf:
+                        dot = abs(rec[r, c, 2] * rec[rr, cc, 2] + rec[r, c, 3] * rec[rr, cc, 3]
+                                  + rec[r, c, 4] * rec[rr, cc, 4])
+                        lowest = min(lowest, dot)
+            rec[r, c, 1] = lowest
+
+
+def _ring_min(depth0, margin, k):
+    """(H, W) float32: the minimum of ``depth0`` over the (2k + 1) x (2k + 1) pixels around each
+    pixel and of ``margin`` at the pixel."""
+    from crossdomain._threads import run_chunks
+
+    horiz = np.empty_like(depth0)
+    out = np.empty_like(depth0)
+    run_chunks(_ring_min_rows, depth0.shape[0], depth0, k, horiz)
+    run_chunks(_ring_min_cols, depth0.shape[0], horiz, margin, k, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _ring_min_rows(lo, hi, depth0, k, horiz):  # pragma: no cover
+    w = depth0.shape[1]
+    for r in range(lo, hi):
+        row = depth0[r]
+        out = horiz[r]
+        out[:] = row
+        for t in range(1, k + 1):
+            for c in range(w - t):
+                out[c] = min(out[c], row[c + t])
+            for c in range(t, w):
+                out[c] = min(out[c], row[c - t])
+
+
+@numba.njit(cache=True, nogil=True)
+def _ring_min_cols(lo, hi, horiz, margin, k, out):  # pragma: no cover
+    h, w = horiz.shape
+    for r in range(lo, hi):
+        o = out[r]
+        o[:] = margin[r]
+        for rr in range(max(0, r - k), min(h, r + k + 1)):
+            src = horiz[rr]
+            for c in range(w):
+                o[c] = min(o[c], src[c])
+
+
+@numba.njit(cache=True, nogil=True)
+def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, rho_rows,
+                   rho_cols, off, test, track, rec, label_image, conf,
+                   normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
+                   incidence_weighting, distance_scale):  # pragma: no cover
+    """One pass over the points: visibility (depth test with the slope allowance, or the
+    tracks), label and weight."""
+    n = rows.shape[0]
+    has_normals = normals.shape[0] == n
+    has_conf = conf.shape[0] > 0
+    has_track = track.shape[0] == n
+    has_closed = closed.shape[0] > 0
+    has_scan = depth0.shape[0] > 0
+    idx = np.empty(n, np.int64)
+    out_labels = np.empty(n, np.int32)
+    out_weights = np.empty(n, np.float64)
+    m = 0
+    for i in range(n):
+        if not valid[i]:
+            continue
+        r, c = rows[i] + off, cols[i] + off  # z-buffer (canvas) pixel; the label image's is (r, c) - off
+        d = np.float64(depth[i])
+        seen = has_track and track[i]
+        scan = test and not seen and has_scan and has_normals
+        cos_inc = 1.0
+        if has_normals and not scan:
+            cos_inc = _cos_incidence(points, normals, centre, i)
+        if scan:
+            tol = abs_tol + rel_tol * d
+            pixel = px_m if ortho else d * px_m
+            # an enclosed pixel holds the enclosing surface's depth; elsewhere the pixel's own
+            # winner is tested as the margin's points are (the point's own surface at a grazing
+            # angle puts several points in one pixel)
+            seen = d <= closed[r, c] + tol
+            known = False   # cos_inc only where a test needs it: most hidden points fail without it
+            if not seen and d <= closed[r, c] + tol + pixel * max_slope:
+                cos_inc, known = _cos_incidence(points, normals, centre, i), True
+                if cos_inc > 0:
+                    tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
+                    seen = d <= closed[r, c] + tol + pixel * tan and closed[r, c] >= depth0[r, c]
+            if seen and not known and (incidence_weighting or rec[r, c, 0] < d - tol):
+                cos_inc = _cos_incidence(points, normals, centre, i)
+            if seen and rec[r, c, 0] < d - tol:  # a nearer point within the margin or the crease ring
+                reach = 0.0
+                if cos_inc > 0:
+                    reach = (px_m if ortho else d * px_m) * min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc,
+                                                                max_slope)
+                a, b = rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile]
+                # a crease needs a winner within the window whose normal is more than CREASE_DEG
+                # from the point's: impossible when the point's angle to its pixel's winner plus
+                # the window's spread about that winner stays below it (angles between lines obey
+                # the triangle inequality); 1e-4 in cosine keeps float32 rounding on the safe side
+                crease = a > CREASE_PX or b > CREASE_PX
+                if not crease:
+                    ca = min(abs(rec[r, c, 2] * normals[i, 0] + rec[r, c, 3] * normals[i, 1]
+                                 + rec[r, c, 4] * normals[i, 2]), 1.0)
+                    cw = np.float64(rec[r, c, 1])
+                    crease = ca * cw - np.sqrt(max(1.0 - ca * ca, 0.0)) * np.sqrt(max(1.0 - cw * cw, 0.0)) \
+                        <= COS_CREASE + 1e-4
+                seen = _margin_clear(points, normals, rec, centre, depth0, i, r, c, d, tol, a, b, reach, crease)
+        elif test and not seen:
+            tol = abs_tol + rel_tol * d
+            radius = rho[r // tile, c // tile]
+            allow = 0.0
+            if radius > 0:
+                pixel = px_m if ortho else d * px_m
+                if has_normals:
+                    w = zindex[r, c]
+                    if w >= 0:
+                        same = abs(znormals[w, 0] * normals[i, 0] + znormals[w, 1] * normals[i, 1]
+                                   + znormals[w, 2] * normals[i, 2])
+                        if same >= cos_same:
+                            tan = max_slope
+                            if cos_inc > 0:
+                                tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
+                            allow = radius * pixel * tan
+                else:
+                    allow = radius * pixel * slope
+            seen = d <= zdepth[r, c] + tol + allow
+            if has_closed and seen:
+                seen = d <= closed[r, c] + tol
+        if not seen:
+            continue
+        weight = 1.0
+        if has_conf:
+            weight *= min(max(np.float64(conf[r - off, c - off]), 0.0), 1.0)
+        if incidence_weighting:
+            weight *= cos_inc
+        if distance_scale > 0:
+            weight /= 1.0 + (d / distance_scale) ** 2
+        idx[m] = i
+        out_labels[m] = label_image[r - off, c - off]
+        out_weights[m] = weight
+        m += 1
+    return idx[:m].copy(), out_labels[:m].copy(), out_weights[:m].copy()
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cos_incidence(points, normals, centre, i):  # pragma: no cover
+    """|cos| of the angle between the ray from ``centre`` to point ``i`` and its normal (1 at the centre)."""
+    rx = points[i, 0] - centre[0]
+    ry = points[i, 1] - centre[1]
+    rz = points[i, 2] - centre[2]
+    norm = np.sqrt(rx * rx + ry * ry + rz * rz)
+    if norm > 1e-12:
+        return abs(rx * normals[i, 0] + ry * normals[i, 1] + rz * normals[i, 2]) / norm
+    return 1.0
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _margin_clear(points, normals, rec, centre, depth0, i, r, c, d, tol, a, b, reach,
+                  crease):  # pragma: no cover
+    """True when no point ``q`` of the radius-0 z-buffer ``depth0`` (their
+    :func:`_pixel_records` ``rec``) near canvas pixel
+    (r, c) lies on a nearer surface than point ``i`` (depth ``d``, module docstring). ``q`` hides
+    the point when it is nearer in depth by more than ``tol`` and either (tangent-plane test,
+    within ``a`` rows and ``b`` columns) lies in front of the point's tangent plane, on the
+    camera's side, by more than ``tol``; or (crease test, within ``max(a, CREASE_PX)`` rows and
+    ``max(b, CREASE_PX)`` columns) lies no more than ``tol`` behind that plane, no farther in
+    front of the point than the point's own surface reaches over that many pixels
+    (``tol + (k + 1) reach``, ``k`` the pixel offset, ``reach`` the depth the point's surface
+    gains per pixel), has a normal more than ``CREASE_DEG`` from the point's, and the point lies
+    behind ``q``'s own tangent plane, away from the camera, by more than ``tol``. ``crease`` False:
+    the caller has shown that no winner in the crease window can pass the normal condition, so
+    only the tangent-plane test runs."""
+    h, w = depth0.shape
+    px, py, pz = points[i, 0] - centre[0], points[i, 1] - centre[1], points[i, 2] - centre[2]
+    side = (normals[i, 0] * (centre[0] - points[i, 0]) + normals[i, 1] * (centre[1] - points[i, 1])
+            + normals[i, 2] * (centre[2] - points[i, 2]))
+    sign = 1.0 if side >= 0 else -1.0
+    ca, cb = (max(a, CREASE_PX), max(b, CREASE_PX)) if crease else (a, b)
+    for rr in range(max(0, r - ca), min(h, r + ca + 1)):
+        for cc in range(max(0, c - cb), min(w, c + cb + 1)):
+            if not np.float64(depth0[rr, cc]) < d - tol:
+                continue
+            inside = abs(rr - r) <= a and abs(cc - c) <= b
+            # the crease test's conditions are all needed, so the cheap ones go first
+            if not inside:
+                if d - np.float64(depth0[rr, cc]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
+                    continue
+                cross = rec[rr, cc, 2] * normals[i, 0] + rec[rr, cc, 3] * normals[i, 1] \
+                    + rec[rr, cc, 4] * normals[i, 2]
+                if abs(cross) >= COS_CREASE:
+                    continue
+            ex = np.float64(rec[rr, cc, 5]) - px
+            ey = np.float64(rec[rr, cc, 6]) - py
+            ez = np.float64(rec[rr, cc, 7]) - pz
+            s = sign * (normals[i, 0] * ex + normals[i, 1] * ey + normals[i, 2] * ez)
+            if s > tol and inside:
+                return False
+            if s < -tol or not crease:
+                continue
+            if inside:
+                if d - np.float64(depth0[rr, cc]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
+                    continue   # farther behind than the point's own surface reaches from there: not a crease
+                cross = rec[rr, cc, 2] * normals[i, 0] + rec[rr, cc, 3] * normals[i, 1] \
+                    + rec[rr, cc, 4] * normals[i, 2]
+                if abs(cross) >= COS_CREASE:
+                    continue
+            if rec[rr, cc, 2] * ex + rec[rr, cc, 3] * ey + rec[rr, cc, 4] * ez > tol:
+                return False
+    return True
