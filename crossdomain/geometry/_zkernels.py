@@ -24,11 +24,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from llvmlite import ir
-from numba import njit, types
-from numba.core import cgutils
-from numba.extending import intrinsic
+from numba import njit
 
+from crossdomain._prefetch import prefetch_write as _prefetch_write
 from crossdomain._threads import run_chunks
 from crossdomain.geometry.zbuffer import NEAR_PLANE_M
 
@@ -63,25 +61,6 @@ def view_vector(camera, cam_from_world) -> np.ndarray:
         else:
             v[26] = np.inf
     return v
-
-
-@intrinsic
-def _prefetch_write(typingctx, array, index):
-    """Hint that ``array[index]`` (1-D) is about to be written (``llvm.prefetch``, no effect
-    on results)."""
-    sig = types.void(array, index)
-
-    def codegen(context, builder, signature, args):
-        arytype = signature.args[0]
-        ary = context.make_array(arytype)(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, arytype, ary, [args[1]], wraparound=False)
-        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
-        fn = cgutils.get_or_insert_function(
-            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]), "llvm.prefetch.p0i8")
-        builder.call(fn, [builder.bitcast(ptr, i8p), i32(1), i32(3), i32(1)])
-        return context.get_dummy_value()
-
-    return sig, codegen
 
 
 # per-block passes --------------------------------------------------------------------------

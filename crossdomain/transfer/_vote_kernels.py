@@ -7,6 +7,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from crossdomain._prefetch import prefetch_read
+
 #: Half-width in pixels of the crease test's window (at least; the silhouette margin where larger).
 CREASE_PX = 2
 #: Smallest angle between the normals of two surfaces that meet at a crease (module docstring of
@@ -14,27 +16,43 @@ CREASE_PX = 2
 CREASE_DEG = 60.0
 COS_CREASE = float(np.cos(np.deg2rad(CREASE_DEG)))
 
-RECORD = 8   # float32 per pixel: nearest depth around, normal spread, normal (3), position (3)
+RECORD = 8   # float32 per pixel: depth, normal spread, normal (3), position (3)
+#: Points between a prefetch and its use (the per-pixel reads of the next points are in flight
+#: while this one is tested).
+AHEAD = 16
 
 
-def _pixel_records(depth0, margin, index0, zpoints, znormals, centre):
-    """(H, W, 8) float32 per canvas pixel, what the margin scan reads about it: 0 the nearest
-    depth within :data:`CREASE_PX` pixels and the margin depth ``margin`` at the pixel (a point
-    with nothing nearer there skips the scan); 1 the normal spread (:func:`_normal_spread_rows`);
+def _pixel_records(depth0, margin, closed, index0, zpoints, znormals, centre):
+    """What the per-point pass reads at a point's canvas pixel, in two images.
+
+    ``hot`` (H, W, 2) float32, read for every point in the image: 0 the enclosed-hole depth
+    ``closed``; 1 the nearest depth within :data:`CREASE_PX` pixels and the margin depth
+    ``margin`` at the pixel (a point with nothing nearer there skips the scan).
+
+    ``rec`` (H, W, 8) float32, read only where the depth test may pass, and over the scan's
+    window: 0 the radius-0 depth ``depth0``; 1 the normal spread (:func:`_normal_spread_rows`);
     2-4 the normal of the pixel's radius-0 winner (``index0`` rows of ``zpoints`` /
-    ``znormals``) turned to face the camera ``centre``; 5-7 the winner's position minus ``centre`` (float32: micrometres at
-    survey distances, against tolerances of centimetres). One record is one cache line's half:
-    the scan's points lie anywhere in the image, and reading five images cost five misses a
-    point (10M points / 1080p with normals, idle: 0.97 -> 0.88 s per view; the fixed radius
-    0.52-0.65 s)."""
+    ``znormals``) turned to face the camera ``centre``; 5-7 the winner's position minus
+    ``centre`` (float32: micrometres at survey distances, against tolerances of centimetres).
+
+    One record is half a cache line, so one miss per pixel. The split keeps the image read for
+    every point small enough for the last-level cache (18 MB at 1080p with the guard band), and
+    :func:`_visible_votes` prefetches both a few points ahead. Measured with 10M points and
+    1080p, with normals, on the idle machine: five separate images took 0.97 s per view, one
+    record 0.88 s, and this split with prefetch 0.60 s (the fixed radius 1 took 0.52-0.65 s
+    before prefetch).
+    """
     from crossdomain._threads import run_chunks
 
     h, w = index0.shape
     rec = np.zeros((h, w, RECORD), np.float32)
+    rec[:, :, 0] = depth0
     run_chunks(_winner_rows, h, index0, zpoints, znormals, centre, rec)
     run_chunks(_normal_spread_rows, h, rec, depth0, CREASE_PX)
-    rec[:, :, 0] = _ring_min(depth0, margin, CREASE_PX)
-    return rec
+    hot = np.empty((h, w, 2), np.float32)
+    hot[:, :, 0] = closed
+    hot[:, :, 1] = _ring_min(depth0, margin, CREASE_PX)
+    return hot, rec
 
 
 @numba.njit(cache=True, nogil=True)
@@ -113,99 +131,175 @@ def _ring_min_cols(lo, hi, horiz, margin, k, out):  # pragma: no cover
 
 @numba.njit(cache=True, nogil=True)
 def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, rho_rows,
-                   rho_cols, off, test, track, rec, label_image, conf,
+                   rho_cols, off, test, track, hot, rec, label_image, conf,
                    normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
                    incidence_weighting, distance_scale):  # pragma: no cover
-    """One pass over the points: visibility (depth test with the slope allowance, or the
-    tracks), label and weight."""
+    """Visibility (the depth test with the slope allowance and the margin scan, or the tracks),
+    label and weight of every point; returns (rows, labels, weights) of the visible points in
+    row order.
+
+    Two passes. The first decides every point that its pixel's depths settle and defers the
+    others: with the margin scan, the points that the slope allowance may let through or that
+    have a nearer depth within the margin or crease window. Those read the point's normal and
+    the per-pixel records, so the second pass takes them in row order with those reads
+    prefetched (a single pass mixed them with the cheap points, and their reads were not in
+    flight in time: 10M points / 1080p, a view of a grazing roof, idle: 0.62 -> 0.38 s)."""
     n = rows.shape[0]
     has_normals = normals.shape[0] == n
     has_conf = conf.shape[0] > 0
     has_track = track.shape[0] == n
     has_closed = closed.shape[0] > 0
-    has_scan = depth0.shape[0] > 0
+    scan_all = test and depth0.shape[0] > 0 and has_normals
     idx = np.empty(n, np.int64)
     out_labels = np.empty(n, np.int32)
     out_weights = np.empty(n, np.float64)
-    m = 0
+    later = np.empty(n if scan_all else 0, np.int64)
+    m = nl = 0
     for i in range(n):
+        j = i + AHEAD
+        if j < n and valid[j]:
+            rj, cj = rows[j] + off, cols[j] + off
+            if scan_all:
+                prefetch_read(hot, rj, cj)
+            elif test:
+                prefetch_read(zdepth, rj, cj)
+                if has_closed:
+                    prefetch_read(closed, rj, cj)
+            prefetch_read(label_image, rj - off, cj - off)
         if not valid[i]:
             continue
         r, c = rows[i] + off, cols[i] + off  # z-buffer (canvas) pixel; the label image's is (r, c) - off
         d = np.float64(depth[i])
         seen = has_track and track[i]
-        scan = test and not seen and has_scan and has_normals
         cos_inc = 1.0
-        if has_normals and not scan:
-            cos_inc = _cos_incidence(points, normals, centre, i)
-        if scan:
+        if scan_all and not seen:
             tol = abs_tol + rel_tol * d
-            pixel = px_m if ortho else d * px_m
-            # an enclosed pixel holds the enclosing surface's depth; elsewhere the pixel's own
-            # winner is tested as the margin's points are (the point's own surface at a grazing
-            # angle puts several points in one pixel)
-            seen = d <= closed[r, c] + tol
-            known = False   # cos_inc only where a test needs it: most hidden points fail without it
-            if not seen and d <= closed[r, c] + tol + pixel * max_slope:
-                cos_inc, known = _cos_incidence(points, normals, centre, i), True
-                if cos_inc > 0:
-                    tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
-                    seen = d <= closed[r, c] + tol + pixel * tan and closed[r, c] >= depth0[r, c]
-            if seen and not known and (incidence_weighting or rec[r, c, 0] < d - tol):
+            if d > hot[r, c, 0] + tol + (px_m if ortho else d * px_m) * max_slope:
+                continue   # behind the enclosing surface by more than any slope allowance
+            if d > hot[r, c, 0] + tol or hot[r, c, 1] < d - tol:
+                later[nl] = i
+                nl += 1
+                continue
+            seen = True
+            if incidence_weighting:
                 cos_inc = _cos_incidence(points, normals, centre, i)
-            if seen and rec[r, c, 0] < d - tol:  # a nearer point within the margin or the crease ring
-                reach = 0.0
-                if cos_inc > 0:
-                    reach = (px_m if ortho else d * px_m) * min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc,
-                                                                max_slope)
-                a, b = rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile]
-                # a crease needs a winner within the window whose normal is more than CREASE_DEG
-                # from the point's: impossible when the point's angle to its pixel's winner plus
-                # the window's spread about that winner stays below it (angles between lines obey
-                # the triangle inequality); 1e-4 in cosine keeps float32 rounding on the safe side
-                crease = a > CREASE_PX or b > CREASE_PX
-                if not crease:
-                    ca = min(abs(rec[r, c, 2] * normals[i, 0] + rec[r, c, 3] * normals[i, 1]
-                                 + rec[r, c, 4] * normals[i, 2]), 1.0)
-                    cw = np.float64(rec[r, c, 1])
-                    crease = ca * cw - np.sqrt(max(1.0 - ca * ca, 0.0)) * np.sqrt(max(1.0 - cw * cw, 0.0)) \
-                        <= COS_CREASE + 1e-4
-                seen = _margin_clear(points, normals, rec, centre, depth0, i, r, c, d, tol, a, b, reach, crease)
-        elif test and not seen:
-            tol = abs_tol + rel_tol * d
-            radius = rho[r // tile, c // tile]
-            allow = 0.0
-            if radius > 0:
-                pixel = px_m if ortho else d * px_m
-                if has_normals:
-                    w = zindex[r, c]
-                    if w >= 0:
-                        same = abs(znormals[w, 0] * normals[i, 0] + znormals[w, 1] * normals[i, 1]
-                                   + znormals[w, 2] * normals[i, 2])
-                        if same >= cos_same:
-                            tan = max_slope
-                            if cos_inc > 0:
-                                tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
-                            allow = radius * pixel * tan
-                else:
-                    allow = radius * pixel * slope
-            seen = d <= zdepth[r, c] + tol + allow
-            if has_closed and seen:
-                seen = d <= closed[r, c] + tol
+        else:
+            if has_normals:
+                cos_inc = _cos_incidence(points, normals, centre, i)
+            if test and not seen:
+                # the depth test against the splatted (fixed radius) or dilated (coverage rule
+                # without normals) z-buffer, with the slope allowance
+                tol = abs_tol + rel_tol * d
+                radius = rho[r // tile, c // tile]
+                allow = 0.0
+                if radius > 0:
+                    pixel = px_m if ortho else d * px_m
+                    if has_normals:
+                        w = zindex[r, c]
+                        if w >= 0:
+                            same = abs(znormals[w, 0] * normals[i, 0] + znormals[w, 1] * normals[i, 1]
+                                       + znormals[w, 2] * normals[i, 2])
+                            if same >= cos_same:
+                                tan = max_slope
+                                if cos_inc > 0:
+                                    tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
+                                allow = radius * pixel * tan
+                    else:
+                        allow = radius * pixel * slope
+                seen = d <= zdepth[r, c] + tol + allow
+                if has_closed and seen:
+                    seen = d <= closed[r, c] + tol
         if not seen:
             continue
-        weight = 1.0
-        if has_conf:
-            weight *= min(max(np.float64(conf[r - off, c - off]), 0.0), 1.0)
-        if incidence_weighting:
-            weight *= cos_inc
-        if distance_scale > 0:
-            weight /= 1.0 + (d / distance_scale) ** 2
         idx[m] = i
         out_labels[m] = label_image[r - off, c - off]
-        out_weights[m] = weight
+        out_weights[m] = _weight(conf, has_conf, r - off, c - off, incidence_weighting, cos_inc, d, distance_scale)
         m += 1
-    return idx[:m].copy(), out_labels[:m].copy(), out_weights[:m].copy()
+    if nl == 0:
+        return idx[:m].copy(), out_labels[:m].copy(), out_weights[:m].copy()
+    idx2 = np.empty(nl, np.int64)
+    labels2 = np.empty(nl, np.int32)
+    weights2 = np.empty(nl, np.float64)
+    m2 = 0
+    for k in range(nl):
+        if k + AHEAD < nl:
+            j = later[k + AHEAD]
+            rj, cj = rows[j] + off, cols[j] + off
+            prefetch_read(rec, rj, cj)
+            prefetch_read(points, j, 0)
+            prefetch_read(normals, j, 0)
+            prefetch_read(label_image, rj - off, cj - off)
+        i = later[k]
+        r, c = rows[i] + off, cols[i] + off
+        d = np.float64(depth[i])
+        seen, cos_inc = _scan_seen(points, normals, hot, rec, rho_rows, rho_cols, tile, centre, i, r, c, d, px_m,
+                                   ortho, abs_tol, rel_tol, max_slope)
+        if not seen:
+            continue
+        idx2[m2] = i
+        labels2[m2] = label_image[r - off, c - off]
+        weights2[m2] = _weight(conf, has_conf, r - off, c - off, incidence_weighting, cos_inc, d, distance_scale)
+        m2 += 1
+    # both lists are in row order: merge them
+    out_idx = np.empty(m + m2, np.int64)
+    out_l = np.empty(m + m2, np.int32)
+    out_w = np.empty(m + m2, np.float64)
+    p = q = 0
+    for t in range(m + m2):
+        if q >= m2 or (p < m and idx[p] < idx2[q]):
+            out_idx[t], out_l[t], out_w[t] = idx[p], out_labels[p], out_weights[p]
+            p += 1
+        else:
+            out_idx[t], out_l[t], out_w[t] = idx2[q], labels2[q], weights2[q]
+            q += 1
+    return out_idx, out_l, out_w
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _weight(conf, has_conf, r, c, incidence_weighting, cos_inc, d, distance_scale):  # pragma: no cover
+    weight = 1.0
+    if has_conf:
+        weight *= min(max(np.float64(conf[r, c]), 0.0), 1.0)
+    if incidence_weighting:
+        weight *= cos_inc
+    if distance_scale > 0:
+        weight /= 1.0 + (d / distance_scale) ** 2
+    return weight
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _scan_seen(points, normals, hot, rec, rho_rows, rho_cols, tile, centre, i, r, c, d, px_m, ortho, abs_tol,
+               rel_tol, max_slope):  # pragma: no cover
+    """(visible, |cos incidence|) of a point the first pass of :func:`_visible_votes` deferred:
+    the own-pixel slope allowance, then the margin scan."""
+    tol = abs_tol + rel_tol * d
+    pixel = px_m if ortho else d * px_m
+    cos_inc = _cos_incidence(points, normals, centre, i)
+    tan = 0.0
+    if cos_inc > 0:
+        tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
+    # an enclosed pixel holds the enclosing surface's depth; elsewhere the pixel's own winner is
+    # tested as the margin's points are (the point's own surface at a grazing angle puts several
+    # points in one pixel)
+    seen = d <= hot[r, c, 0] + tol
+    if not seen and cos_inc > 0:
+        seen = d <= hot[r, c, 0] + tol + pixel * tan and hot[r, c, 0] >= rec[r, c, 0]
+    if seen and hot[r, c, 1] < d - tol:  # a nearer point within the margin or the crease ring
+        reach = pixel * tan
+        a, b = rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile]
+        # a crease needs a winner within the window whose normal is more than CREASE_DEG from
+        # the point's: impossible when the point's angle to its pixel's winner plus the window's
+        # spread about that winner stays below it (angles between lines obey the triangle
+        # inequality); 1e-4 in cosine keeps float32 rounding on the safe side
+        crease = a > CREASE_PX or b > CREASE_PX
+        if not crease:
+            ca = min(abs(rec[r, c, 2] * normals[i, 0] + rec[r, c, 3] * normals[i, 1]
+                         + rec[r, c, 4] * normals[i, 2]), 1.0)
+            cw = np.float64(rec[r, c, 1])
+            crease = ca * cw - np.sqrt(max(1.0 - ca * ca, 0.0)) * np.sqrt(max(1.0 - cw * cw, 0.0)) \
+                <= COS_CREASE + 1e-4
+        seen = _margin_clear(points, normals, rec, centre, i, r, c, d, tol, a, b, reach, crease)
+    return seen, cos_inc
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -221,7 +315,7 @@ def _cos_incidence(points, normals, centre, i):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _margin_clear(points, normals, rec, centre, depth0, i, r, c, d, tol, a, b, reach,
+def _margin_clear(points, normals, rec, centre, i, r, c, d, tol, a, b, reach,
                   crease):  # pragma: no cover
     """True when no point ``q`` of the radius-0 z-buffer ``depth0`` (their
     :func:`_pixel_records` ``rec``) near canvas pixel
@@ -236,7 +330,7 @@ def _margin_clear(points, normals, rec, centre, depth0, i, r, c, d, tol, a, b, r
     behind ``q``'s own tangent plane, away from the camera, by more than ``tol``. ``crease`` False:
     the caller has shown that no winner in the crease window can pass the normal condition, so
     only the tangent-plane test runs."""
-    h, w = depth0.shape
+    h, w = rec.shape[0], rec.shape[1]
     px, py, pz = points[i, 0] - centre[0], points[i, 1] - centre[1], points[i, 2] - centre[2]
     side = (normals[i, 0] * (centre[0] - points[i, 0]) + normals[i, 1] * (centre[1] - points[i, 1])
             + normals[i, 2] * (centre[2] - points[i, 2]))
@@ -244,12 +338,12 @@ def _margin_clear(points, normals, rec, centre, depth0, i, r, c, d, tol, a, b, r
     ca, cb = (max(a, CREASE_PX), max(b, CREASE_PX)) if crease else (a, b)
     for rr in range(max(0, r - ca), min(h, r + ca + 1)):
         for cc in range(max(0, c - cb), min(w, c + cb + 1)):
-            if not np.float64(depth0[rr, cc]) < d - tol:
+            if not np.float64(rec[rr, cc, 0]) < d - tol:
                 continue
             inside = abs(rr - r) <= a and abs(cc - c) <= b
             # the crease test's conditions are all needed, so the cheap ones go first
             if not inside:
-                if d - np.float64(depth0[rr, cc]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
+                if d - np.float64(rec[rr, cc, 0]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
                     continue
                 cross = rec[rr, cc, 2] * normals[i, 0] + rec[rr, cc, 3] * normals[i, 1] \
                     + rec[rr, cc, 4] * normals[i, 2]
@@ -264,7 +358,7 @@ def _margin_clear(points, normals, rec, centre, depth0, i, r, c, d, tol, a, b, r
             if s < -tol or not crease:
                 continue
             if inside:
-                if d - np.float64(depth0[rr, cc]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
+                if d - np.float64(rec[rr, cc, 0]) > tol + (max(abs(rr - r), abs(cc - c)) + 1) * reach:
                     continue   # farther behind than the point's own surface reaches from there: not a crease
                 cross = rec[rr, cc, 2] * normals[i, 0] + rec[rr, cc, 3] * normals[i, 1] \
                     + rec[rr, cc, 4] * normals[i, 2]

@@ -384,20 +384,21 @@ def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_w
     test = model.test and visibility != "tracks"
     conf = np.zeros((0, 0), np.float32) if confidence_image is None else \
         np.ascontiguousarray(confidence_image, dtype=np.float32)
-    records = np.zeros((0, 0, RECORD), np.float32)
+    hot, records = np.zeros((0, 0, 2), np.float32), np.zeros((0, 0, RECORD), np.float32)
     if normals is not None and test and model.depth0.shape[0] > 0:
-        records = _pixel_records(np.ascontiguousarray(model.depth0, dtype=np.float32),
-                                 np.ascontiguousarray(model.depth, dtype=np.float32),
-                                 np.ascontiguousarray(model.index0, dtype=np.int64),
-                                 np.ascontiguousarray(winner_points, dtype=np.float64),
-                                 np.ascontiguousarray(winner_normals, dtype=np.float32),
-                                 cam_from_world.center.astype(np.float64))
+        hot, records = _pixel_records(np.ascontiguousarray(model.depth0, dtype=np.float32),
+                                      np.ascontiguousarray(model.depth, dtype=np.float32),
+                                      np.ascontiguousarray(model.closed, dtype=np.float32),
+                                      np.ascontiguousarray(model.index0, dtype=np.int64),
+                                      np.ascontiguousarray(winner_points, dtype=np.float64),
+                                      np.ascontiguousarray(winner_normals, dtype=np.float32),
+                                      cam_from_world.center.astype(np.float64))
     idx, labels, weights = _visible_votes(
         np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid,
         np.ascontiguousarray(model.closed, dtype=np.float32), np.ascontiguousarray(model.depth, dtype=np.float32),
         np.ascontiguousarray(model.index, dtype=np.int64), np.ascontiguousarray(model.depth0, dtype=np.float32),
         np.ascontiguousarray(model.rho_rows, dtype=np.int64), np.ascontiguousarray(model.rho_cols, dtype=np.int64),
-        int(model.off), bool(test), track, records,
+        int(model.off), bool(test), track, hot, records,
         np.ascontiguousarray(label_image, dtype=np.int32), conf,
         np.zeros((0, 3), np.float32) if normals is None else normals,
         np.ascontiguousarray(winner_normals, dtype=np.float32), cam_from_world.center.astype(np.float64),
