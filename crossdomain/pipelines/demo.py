@@ -171,7 +171,7 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
 
 #: Kernels of the stages after the scene; when the cache holds them all, no warm-up runs.
 _LATE_KERNELS = (("crossdomain.refine._knn", "_knn_cells"), ("crossdomain.refine._pca", "_pca_range"),
-                 ("crossdomain.refine.regions", "_union_parts"), ("crossdomain.transfer._vote_kernels", "_visible_votes"),
+                 ("crossdomain.refine.regions", "_union_parts"), ("crossdomain.transfer._vote_kernels", "_first_pass"),
                  ("crossdomain.geometry._ckernels", "_close_enclosed_rows"))
 
 

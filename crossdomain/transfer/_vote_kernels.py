@@ -129,31 +129,55 @@ def _ring_min_cols(lo, hi, horiz, margin, k, out):  # pragma: no cover
                 o[c] = min(o[c], src[c])
 
 
-@numba.njit(cache=True, nogil=True)
-def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, rho_rows,
-                   rho_cols, off, test, track, hot, rec, label_image, conf,
-                   normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol, cos_same, max_slope,
-                   incidence_weighting, distance_scale):  # pragma: no cover
+def visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, rho_rows, rho_cols, off, test,
+                  track, hot, rec, label_image, conf, normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol,
+                  rel_tol, cos_same, max_slope, incidence_weighting, distance_scale):
     """Visibility (the depth test with the slope allowance and the margin scan, or the tracks),
     label and weight of every point; returns (rows, labels, weights) of the visible points in
     row order.
 
-    Two passes. The first decides every point that its pixel's depths settle and defers the
-    others: with the margin scan, the points that the slope allowance may let through or that
-    have a nearer depth within the margin or crease window. Those read the point's normal and
-    the per-pixel records, so the second pass takes them in row order with those reads
-    prefetched (a single pass mixed them with the cheap points, and their reads were not in
-    flight in time: 10M points / 1080p, a view of a grazing roof, idle: 0.62 -> 0.38 s)."""
+    Two passes. The first (:func:`_first_pass`) decides every point that its pixel's depths
+    settle and defers the others: with the margin scan, the points that the slope allowance may
+    let through or that have a nearer depth within the margin or crease window. Those read the
+    point's normal and the per-pixel records, so the second (:func:`_second_pass`) takes them in
+    row order with those reads prefetched; a single pass mixed them with the cheap points, and
+    their reads were not in flight in time. The output buffers are NumPy's, which asks the
+    kernel for huge pages: arrays allocated in the kernels fault in every 4 KiB page, 20-40
+    thousand faults a view at 10M points (0.07-0.1 s of system time on the 2-core machine).
+    """
+    n = rows.shape[0]
+    scan_all = bool(test) and depth0.shape[0] > 0 and normals.shape[0] == n
+    idx = np.empty(n, np.int64)
+    labels = np.empty(n, np.int32)
+    weights = np.empty(n, np.float64)
+    later = np.empty(n if scan_all else 0, np.int64)
+    m, nl = _first_pass(points, rows, cols, depth, valid, closed, zdepth, zindex, scan_all, off, test, track, hot,
+                        label_image, conf, normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol,
+                        rel_tol, cos_same, max_slope, incidence_weighting, distance_scale, idx, labels, weights, later)
+    if nl == 0:
+        return idx[:m].copy(), labels[:m].copy(), weights[:m].copy()
+    labels2 = np.empty(nl, np.int32)
+    weights2 = np.empty(nl, np.float64)
+    m2 = _second_pass(points, rows, cols, depth, off, hot, rec, label_image, conf, normals, centre, rho_rows, rho_cols,
+                      tile, px_m, ortho, abs_tol, rel_tol, max_slope, incidence_weighting, distance_scale, later, nl,
+                      labels2, weights2)
+    out = np.empty(m + m2, np.int64), np.empty(m + m2, np.int32), np.empty(m + m2, np.float64)
+    _merge_rows(idx, labels, weights, m, later, labels2, weights2, m2, *out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _first_pass(points, rows, cols, depth, valid, closed, zdepth, zindex, scan_all, off, test, track, hot, label_image,
+                conf, normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol, rel_tol,
+                cos_same, max_slope, incidence_weighting, distance_scale, idx, out_labels, out_weights,
+                later):  # pragma: no cover
+    """The first pass of :func:`visible_votes`: the visible points it settles into ``idx``,
+    ``out_labels``, ``out_weights``, the deferred ones into ``later``; returns their counts."""
     n = rows.shape[0]
     has_normals = normals.shape[0] == n
     has_conf = conf.shape[0] > 0
     has_track = track.shape[0] == n
     has_closed = closed.shape[0] > 0
-    scan_all = test and depth0.shape[0] > 0 and has_normals
-    idx = np.empty(n, np.int64)
-    out_labels = np.empty(n, np.int32)
-    out_weights = np.empty(n, np.float64)
-    later = np.empty(n if scan_all else 0, np.int64)
     m = nl = 0
     for i in range(n):
         j = i + AHEAD
@@ -215,11 +239,17 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
         out_labels[m] = label_image[r - off, c - off]
         out_weights[m] = _weight(conf, has_conf, r - off, c - off, incidence_weighting, cos_inc, d, distance_scale)
         m += 1
-    if nl == 0:
-        return idx[:m].copy(), out_labels[:m].copy(), out_weights[:m].copy()
-    idx2 = np.empty(nl, np.int64)
-    labels2 = np.empty(nl, np.int32)
-    weights2 = np.empty(nl, np.float64)
+    return m, nl
+
+
+@numba.njit(cache=True, nogil=True)
+def _second_pass(points, rows, cols, depth, off, hot, rec, label_image, conf, normals, centre, rho_rows, rho_cols,
+                 tile, px_m, ortho, abs_tol, rel_tol, max_slope, incidence_weighting, distance_scale, later, nl,
+                 labels2, weights2):  # pragma: no cover
+    """The second pass of :func:`visible_votes` over the ``nl`` deferred rows ``later``: the
+    visible ones overwrite the start of ``later`` in order, their labels and weights go to
+    ``labels2``, ``weights2``; returns their count."""
+    has_conf = conf.shape[0] > 0
     m2 = 0
     for k in range(nl):
         if k + AHEAD < nl:
@@ -236,23 +266,24 @@ def _visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dep
                                    ortho, abs_tol, rel_tol, max_slope)
         if not seen:
             continue
-        idx2[m2] = i
+        later[m2] = i   # in place: m2 <= k
         labels2[m2] = label_image[r - off, c - off]
         weights2[m2] = _weight(conf, has_conf, r - off, c - off, incidence_weighting, cos_inc, d, distance_scale)
         m2 += 1
-    # both lists are in row order: merge them
-    out_idx = np.empty(m + m2, np.int64)
-    out_l = np.empty(m + m2, np.int32)
-    out_w = np.empty(m + m2, np.float64)
+    return m2
+
+
+@numba.njit(cache=True, nogil=True)
+def _merge_rows(idx, labels, weights, m, idx2, labels2, weights2, m2, out_idx, out_l, out_w):  # pragma: no cover
+    """Merge the first ``m`` and ``m2`` entries of two lists in row order into ``out_*``."""
     p = q = 0
     for t in range(m + m2):
         if q >= m2 or (p < m and idx[p] < idx2[q]):
-            out_idx[t], out_l[t], out_w[t] = idx[p], out_labels[p], out_weights[p]
+            out_idx[t], out_l[t], out_w[t] = idx[p], labels[p], weights[p]
             p += 1
         else:
             out_idx[t], out_l[t], out_w[t] = idx2[q], labels2[q], weights2[q]
             q += 1
-    return out_idx, out_l, out_w
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

@@ -95,7 +95,7 @@ import numpy as np
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.rigid import Rigid3
 from crossdomain.transfer._vote_kernels import (  # noqa: F401  (CREASE_*: documented here)
-    COS_CREASE, CREASE_DEG, CREASE_PX, RECORD, _pixel_records, _visible_votes)
+    COS_CREASE, CREASE_DEG, CREASE_PX, RECORD, _pixel_records, visible_votes)
 
 #: Largest tan(incidence) used by the slope allowance (about 84 degrees).
 MAX_SLOPE = 10.0
@@ -393,7 +393,7 @@ def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_w
                                       np.ascontiguousarray(winner_points, dtype=np.float64),
                                       np.ascontiguousarray(winner_normals, dtype=np.float32),
                                       cam_from_world.center.astype(np.float64))
-    idx, labels, weights = _visible_votes(
+    idx, labels, weights = visible_votes(
         np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid,
         np.ascontiguousarray(model.closed, dtype=np.float32), np.ascontiguousarray(model.depth, dtype=np.float32),
         np.ascontiguousarray(model.index, dtype=np.int64), np.ascontiguousarray(model.depth0, dtype=np.float32),
