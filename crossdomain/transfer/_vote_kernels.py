@@ -45,9 +45,8 @@ def _pixel_records(depth0, margin, closed, index0, zpoints, znormals, centre):
     from crossdomain._threads import run_chunks
 
     h, w = index0.shape
-    rec = np.zeros((h, w, RECORD), np.float32)
-    rec[:, :, 0] = depth0
-    run_chunks(_winner_rows, h, index0, zpoints, znormals, centre, rec)
+    rec = np.empty((h, w, RECORD), np.float32)
+    run_chunks(_winner_rows, h, depth0, index0, zpoints, znormals, centre, rec)
     run_chunks(_normal_spread_rows, h, rec, depth0, CREASE_PX)
     hot = np.empty((h, w, 2), np.float32)
     hot[:, :, 0] = closed
@@ -56,15 +55,27 @@ def _pixel_records(depth0, margin, closed, index0, zpoints, znormals, centre):
 
 
 @numba.njit(cache=True, nogil=True)
-def _winner_rows(lo, hi, index0, zpoints, znormals, centre, rec):  # pragma: no cover
+def _winner_rows(lo, hi, depth0, index0, zpoints, znormals, centre, rec):  # pragma: no cover
+    """Record fields 0 and 2-7 of rows lo..hi (zeros where no point won the pixel); the winners'
+    rows are prefetched a few pixels ahead (they lie anywhere in the cloud)."""
+    w = index0.shape[1]
     for r in range(lo, hi):
-        for c in range(index0.shape[1]):
+        for c in range(w):
+            if c + AHEAD < w:
+                jn = index0[r, c + AHEAD]
+                if jn >= 0:
+                    prefetch_read(zpoints, jn, 0)
+                    prefetch_read(znormals, jn, 0)
+            rec[r, c, 0] = depth0[r, c]
             j = index0[r, c]
             if j < 0:
+                for k in range(1, RECORD):
+                    rec[r, c, k] = 0.0
                 continue
             side = (znormals[j, 0] * (centre[0] - zpoints[j, 0]) + znormals[j, 1] * (centre[1] - zpoints[j, 1])
                     + znormals[j, 2] * (centre[2] - zpoints[j, 2]))
             sign = np.float32(1.0) if side >= 0 else np.float32(-1.0)
+            rec[r, c, 1] = 0.0
             for k in range(3):
                 rec[r, c, 2 + k] = sign * znormals[j, k]
                 rec[r, c, 5 + k] = zpoints[j, k] - centre[k]
