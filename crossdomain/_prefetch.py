@@ -39,7 +39,7 @@ def prefetch_write(typingctx, array, index):
 @intrinsic
 def prefetch_read(typingctx, array, row, col):
     """Hint that ``array[row, col]`` (the first element there of a 2-D or 3-D array) is about to
-    be read. The indices need not be in bounds: the address is only a hint."""
+    be read."""
     sig = types.void(array, row, col)
 
     def codegen(context, builder, signature, args):

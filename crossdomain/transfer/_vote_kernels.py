@@ -36,11 +36,9 @@ def _pixel_records(depth0, margin, closed, index0, zpoints, znormals, centre):
     ``centre`` (float32: micrometres at survey distances, against tolerances of centimetres).
 
     One record is half a cache line, so one miss per pixel. The split keeps the image read for
-    every point small enough for the last-level cache (18 MB at 1080p with the guard band), and
-    :func:`_visible_votes` prefetches both a few points ahead. Measured with 10M points and
-    1080p, with normals, on the idle machine: five separate images took 0.97 s per view, one
-    record 0.88 s, and this split with prefetch 0.60 s (the fixed radius 1 took 0.52-0.65 s
-    before prefetch).
+    every point small enough for the last-level cache (18 MB at 1080p with the guard band, against
+    73 MB of records); :func:`visible_votes` prefetches both (measurements: docs/transfer.md,
+    "Cost").
     """
     from crossdomain._threads import run_chunks
 
