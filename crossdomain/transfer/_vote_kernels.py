@@ -8,6 +8,7 @@ import numba
 import numpy as np
 
 from crossdomain._prefetch import prefetch_read
+from crossdomain._threads import run_chunks
 
 #: Half-width in pixels of the crease test's window (at least; the silhouette margin where larger).
 CREASE_PX = 2
@@ -20,6 +21,8 @@ RECORD = 8   # float32 per pixel: depth, normal spread, normal (3), position (3)
 #: Points between a prefetch and its use (the per-pixel reads of the next points are in flight
 #: while this one is tested).
 AHEAD = 16
+#: Fewest deferred points a thread of the second pass takes.
+SECOND_PASS_CHUNK = 16384
 
 
 def _pixel_records(depth0, margin, closed, index0, zpoints, znormals, centre):
@@ -40,8 +43,6 @@ def _pixel_records(depth0, margin, closed, index0, zpoints, znormals, centre):
     73 MB of records); :func:`visible_votes` prefetches both (measurements: docs/transfer.md,
     "Cost").
     """
-    from crossdomain._threads import run_chunks
-
     h, w = index0.shape
     rec = np.empty((h, w, RECORD), np.float32)
     run_chunks(_winner_rows, h, depth0, index0, zpoints, znormals, centre, rec)
@@ -103,8 +104,6 @@ def _normal_spread_rows(lo, hi, rec, depth0, k):  # pragma: no cover
 def _ring_min(depth0, margin, k):
     """(H, W) float32: the minimum of ``depth0`` over the (2k + 1) x (2k + 1) pixels around each
     pixel and of ``margin`` at the pixel."""
-    from crossdomain._threads import run_chunks
-
     horiz = np.empty_like(depth0)
     out = np.empty_like(depth0)
     run_chunks(_ring_min_rows, depth0.shape[0], depth0, k, horiz)
@@ -167,11 +166,13 @@ def visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dept
         return idx[:m].copy(), labels[:m].copy(), weights[:m].copy()
     labels2 = np.empty(nl, np.int32)
     weights2 = np.empty(nl, np.float64)
-    m2 = _second_pass(points, rows, cols, depth, off, hot, rec, label_image, conf, normals, centre, rho_rows, rho_cols,
-                      tile, px_m, ortho, abs_tol, rel_tol, max_slope, incidence_weighting, distance_scale, later, nl,
-                      labels2, weights2)
+    counts = run_chunks(_second_pass, nl, points, rows, cols, depth, off, hot, rec, label_image, conf, normals, centre,
+                        rho_rows, rho_cols, tile, px_m, ortho, abs_tol, rel_tol, max_slope, incidence_weighting,
+                        distance_scale, later, labels2, weights2, min_chunk=SECOND_PASS_CHUNK)
+    idx2, labels2, weights2 = (np.concatenate([a[lo:lo + k] for lo, k in counts]) for a in (later, labels2, weights2))
+    m2 = idx2.size
     out = np.empty(m + m2, np.int64), np.empty(m + m2, np.int32), np.empty(m + m2, np.float64)
-    _merge_rows(idx, labels, weights, m, later, labels2, weights2, m2, *out)
+    _merge_rows(idx, labels, weights, m, idx2, labels2, weights2, m2, *out)
     return out
 
 
@@ -252,16 +253,16 @@ def _first_pass(points, rows, cols, depth, valid, closed, zdepth, zindex, scan_a
 
 
 @numba.njit(cache=True, nogil=True)
-def _second_pass(points, rows, cols, depth, off, hot, rec, label_image, conf, normals, centre, rho_rows, rho_cols,
-                 tile, px_m, ortho, abs_tol, rel_tol, max_slope, incidence_weighting, distance_scale, later, nl,
+def _second_pass(lo, hi, points, rows, cols, depth, off, hot, rec, label_image, conf, normals, centre, rho_rows,
+                 rho_cols, tile, px_m, ortho, abs_tol, rel_tol, max_slope, incidence_weighting, distance_scale, later,
                  labels2, weights2):  # pragma: no cover
-    """The second pass of :func:`visible_votes` over the ``nl`` deferred rows ``later``: the
-    visible ones overwrite the start of ``later`` in order, their labels and weights go to
-    ``labels2``, ``weights2``; returns their count."""
+    """The second pass of :func:`visible_votes` over the deferred rows ``later[lo:hi]``: the
+    visible ones overwrite the start of that range in order, their labels and weights go to the
+    same places of ``labels2``, ``weights2``; returns ``lo`` and their count."""
     has_conf = conf.shape[0] > 0
-    m2 = 0
-    for k in range(nl):
-        if k + AHEAD < nl:
+    m2 = lo
+    for k in range(lo, hi):
+        if k + AHEAD < hi:
             j = later[k + AHEAD]
             rj, cj = rows[j] + off, cols[j] + off
             prefetch_read(rec, rj, cj)
@@ -279,7 +280,7 @@ def _second_pass(points, rows, cols, depth, off, hot, rec, label_image, conf, no
         labels2[m2] = label_image[r - off, c - off]
         weights2[m2] = _weight(conf, has_conf, r - off, c - off, incidence_weighting, cos_inc, d, distance_scale)
         m2 += 1
-    return m2
+    return lo, m2 - lo
 
 
 @numba.njit(cache=True, nogil=True)
@@ -310,7 +311,7 @@ def _weight(conf, has_conf, r, c, incidence_weighting, cos_inc, d, distance_scal
 @numba.njit(cache=True, nogil=True, inline="always")
 def _scan_seen(points, normals, hot, rec, rho_rows, rho_cols, tile, centre, i, r, c, d, px_m, ortho, abs_tol,
                rel_tol, max_slope):  # pragma: no cover
-    """(visible, |cos incidence|) of a point the first pass of :func:`_visible_votes` deferred:
+    """(visible, |cos incidence|) of a point the first pass of :func:`visible_votes` deferred:
     the own-pixel slope allowance, then the margin scan."""
     tol = abs_tol + rel_tol * d
     pixel = px_m if ortho else d * px_m
