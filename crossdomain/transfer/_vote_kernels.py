@@ -273,7 +273,7 @@ def _second_pass(lo, hi, points, rows, cols, depth, off, hot, rec, label_image, 
         r, c = rows[i] + off, cols[i] + off
         d = np.float64(depth[i])
         seen, cos_inc = _scan_seen(points, normals, hot, rec, rho_rows, rho_cols, tile, centre, i, r, c, d, px_m,
-                                   ortho, abs_tol, rel_tol, max_slope)
+                                   ortho, abs_tol, rel_tol, max_slope, incidence_weighting)
         if not seen:
             continue
         later[m2] = i   # in place: m2 <= k
@@ -310,23 +310,23 @@ def _weight(conf, has_conf, r, c, incidence_weighting, cos_inc, d, distance_scal
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _scan_seen(points, normals, hot, rec, rho_rows, rho_cols, tile, centre, i, r, c, d, px_m, ortho, abs_tol,
-               rel_tol, max_slope):  # pragma: no cover
+               rel_tol, max_slope, incidence_weighting):  # pragma: no cover
     """(visible, |cos incidence|) of a point the first pass of :func:`visible_votes` deferred:
-    the own-pixel slope allowance, then the margin scan."""
+    the own-pixel slope allowance, then the margin scan. The cosine is -1 where no test needed
+    it and ``incidence_weighting`` is False."""
     tol = abs_tol + rel_tol * d
     pixel = px_m if ortho else d * px_m
-    cos_inc = _cos_incidence(points, normals, centre, i)
-    tan = 0.0
-    if cos_inc > 0:
-        tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
+    # the incidence only where a test needs it (two square roots and two divisions on the chain
+    # that decides the point): most points that the enclosing depth lets through need none
+    cos_inc, tan = -1.0, 0.0
     # an enclosed pixel holds the enclosing surface's depth; elsewhere the pixel's own winner is
     # tested as the margin's points are (the point's own surface at a grazing angle puts several
     # points in one pixel)
     seen = d <= hot[r, c, 0] + tol
-    if not seen and cos_inc > 0:
-        seen = d <= hot[r, c, 0] + tol + pixel * tan and hot[r, c, 0] >= rec[r, c, 0]
+    if not seen:
+        cos_inc, tan = _incidence(points, normals, centre, i, max_slope)
+        seen = cos_inc > 0 and d <= hot[r, c, 0] + tol + pixel * tan and hot[r, c, 0] >= rec[r, c, 0]
     if seen and hot[r, c, 1] < d - tol:  # a nearer point within the margin or the crease ring
-        reach = pixel * tan
         a, b = rho_rows[r // tile, c // tile], rho_cols[r // tile, c // tile]
         # a crease needs a winner within the window whose normal is more than CREASE_DEG from
         # the point's: impossible when the point's angle to its pixel's winner plus the window's
@@ -339,8 +339,23 @@ def _scan_seen(points, normals, hot, rec, rho_rows, rho_cols, tile, centre, i, r
             cw = np.float64(rec[r, c, 1])
             crease = ca * cw - np.sqrt(max(1.0 - ca * ca, 0.0)) * np.sqrt(max(1.0 - cw * cw, 0.0)) \
                 <= COS_CREASE + 1e-4
-        seen = _margin_clear(points, normals, rec, centre, i, r, c, d, tol, a, b, reach, crease)
+        if crease and cos_inc < 0:
+            cos_inc, tan = _incidence(points, normals, centre, i, max_slope)
+        seen = _margin_clear(points, normals, rec, centre, i, r, c, d, tol, a, b, pixel * tan, crease)
+    if seen and cos_inc < 0 and incidence_weighting:
+        cos_inc = _cos_incidence(points, normals, centre, i)
     return seen, cos_inc
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _incidence(points, normals, centre, i, max_slope):  # pragma: no cover
+    """(|cos|, tan) of point ``i``'s incidence (:func:`_cos_incidence`), tan capped at
+    ``max_slope`` and 0 where the cosine is 0."""
+    cos_inc = _cos_incidence(points, normals, centre, i)
+    tan = 0.0
+    if cos_inc > 0:
+        tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
+    return cos_inc, tan
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
