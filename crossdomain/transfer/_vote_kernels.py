@@ -151,7 +151,9 @@ def visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dept
     row order with those reads prefetched; a single pass mixed them with the cheap points, and
     their reads were not in flight in time. The output buffers are NumPy's, which asks the
     kernel for huge pages: arrays allocated in the kernels fault in every 4 KiB page, 20-40
-    thousand faults a view at 10M points (0.07-0.1 s of system time on the 2-core machine).
+    thousand faults a view at 10M points (0.07-0.1 s of system time on the 2-core machine). The
+    second pass's visible points are merged into the first's in place, and the results are
+    views of the buffers.
     """
     n = rows.shape[0]
     scan_all = bool(test) and depth0.shape[0] > 0 and normals.shape[0] == n
@@ -162,18 +164,17 @@ def visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dept
     m, nl = _first_pass(points, rows, cols, depth, valid, closed, zdepth, zindex, scan_all, off, test, track, hot,
                         label_image, conf, normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol,
                         rel_tol, cos_same, max_slope, incidence_weighting, distance_scale, idx, labels, weights, later)
-    if nl == 0:
-        return idx[:m].copy(), labels[:m].copy(), weights[:m].copy()
-    labels2 = np.empty(nl, np.int32)
-    weights2 = np.empty(nl, np.float64)
-    counts = run_chunks(_second_pass, nl, points, rows, cols, depth, off, hot, rec, label_image, conf, normals, centre,
-                        rho_rows, rho_cols, tile, px_m, ortho, abs_tol, rel_tol, max_slope, incidence_weighting,
-                        distance_scale, later, labels2, weights2, min_chunk=SECOND_PASS_CHUNK)
-    idx2, labels2, weights2 = (np.concatenate([a[lo:lo + k] for lo, k in counts]) for a in (later, labels2, weights2))
-    m2 = idx2.size
-    out = np.empty(m + m2, np.int64), np.empty(m + m2, np.int32), np.empty(m + m2, np.float64)
-    _merge_rows(idx, labels, weights, m, idx2, labels2, weights2, m2, *out)
-    return out
+    if nl:
+        labels2 = np.empty(nl, np.int32)
+        weights2 = np.empty(nl, np.float64)
+        segments = np.array(run_chunks(_second_pass, nl, points, rows, cols, depth, off, hot, rec, label_image, conf,
+                                       normals, centre, rho_rows, rho_cols, tile, px_m, ortho, abs_tol, rel_tol,
+                                       max_slope, incidence_weighting, distance_scale, later, labels2, weights2,
+                                       min_chunk=SECOND_PASS_CHUNK), np.int64).reshape(-1, 2)
+        m = _merge_back(idx, labels, weights, m, later, labels2, weights2, segments)
+    # views of the buffers: only their first m entries were ever touched, so only those hold
+    # memory, and a copy would fault in as many new pages
+    return idx[:m], labels[:m], weights[:m]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -284,16 +285,30 @@ def _second_pass(lo, hi, points, rows, cols, depth, off, hot, rec, label_image, 
 
 
 @numba.njit(cache=True, nogil=True)
-def _merge_rows(idx, labels, weights, m, idx2, labels2, weights2, m2, out_idx, out_l, out_w):  # pragma: no cover
-    """Merge the first ``m`` and ``m2`` entries of two lists in row order into ``out_*``."""
-    p = q = 0
-    for t in range(m + m2):
-        if q >= m2 or (p < m and idx[p] < idx2[q]):
-            out_idx[t], out_l[t], out_w[t] = idx[p], labels[p], weights[p]
-            p += 1
+def _merge_back(idx, labels, weights, m, idx2, labels2, weights2, segments):  # pragma: no cover
+    """Merge in row order, in place, the first ``m`` entries of ``idx``, ``labels``, ``weights``
+    with the entries ``lo:lo + k`` of ``idx2``, ``labels2``, ``weights2`` for each ``(lo, k)``
+    row of ``segments`` (each segment and the segments in turn in row order); returns the merged
+    count. Filled from the back: the write position stays above every entry not yet read."""
+    total = m
+    for s in range(segments.shape[0]):
+        total += segments[s, 1]
+    t = total - 1
+    p = m - 1
+    s = segments.shape[0] - 1
+    q = segments[s, 0] + segments[s, 1] - 1
+    while t > p:
+        while q < segments[s, 0]:   # the segment is used up (or empty): the one before
+            s -= 1
+            q = segments[s, 0] + segments[s, 1] - 1
+        if p >= 0 and idx[p] > idx2[q]:
+            idx[t], labels[t], weights[t] = idx[p], labels[p], weights[p]
+            p -= 1
         else:
-            out_idx[t], out_l[t], out_w[t] = idx2[q], labels2[q], weights2[q]
-            q += 1
+            idx[t], labels[t], weights[t] = idx2[q], labels2[q], weights2[q]
+            q -= 1
+        t -= 1
+    return total
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

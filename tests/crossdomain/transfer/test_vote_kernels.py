@@ -53,3 +53,33 @@ def test_the_votes_do_not_depend_on_the_order_of_the_rows(scene):
     assert np.array_equal(back[order], vv.point_index)
     assert np.array_equal(pv.labels[order], vv.labels)
     assert np.array_equal(pv.weights[order], vv.weights)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_merge_back_in_place_equals_a_sorted_union(seed):
+    """The second pass's segments (some empty, some at the ends) merged into the first pass's
+    list in place: the union in row order, each row with its own label and weight."""
+    from crossdomain.transfer._vote_kernels import _merge_back
+
+    rng = np.random.default_rng(seed)
+    n = 200
+    rows = rng.permutation(1000)[:n]
+    first = np.sort(rows[: rng.integers(0, n)])
+    second = np.sort(rows[first.size:])
+    cuts = np.sort(rng.integers(0, second.size + 1, 3))
+    parts = np.split(second, cuts)   # 4 segments in row order, any of them empty
+    gap = 5                          # each segment sits at the start of its own chunk
+    idx2 = np.full(sum(p.size for p in parts) + gap * len(parts), -7, np.int64)
+    segments, lo = [], 0
+    for p in parts:
+        idx2[lo:lo + p.size] = p
+        segments.append((lo, p.size))
+        lo += p.size + gap
+    labels, weights = np.empty(n, np.int32), np.empty(n)
+    idx = np.full(n, -9, np.int64)
+    idx[:first.size] = first
+    labels[:first.size], weights[:first.size] = first * 2, first * 0.5
+    total = _merge_back(idx, labels, weights, first.size, idx2, idx2.astype(np.int32) * 2, idx2 * 0.5,
+                        np.array(segments, np.int64).reshape(-1, 2))
+    assert total == n and np.array_equal(idx[:total], np.sort(rows))
+    assert np.array_equal(labels[:total], np.sort(rows) * 2) and np.array_equal(weights[:total], np.sort(rows) * 0.5)
