@@ -200,6 +200,8 @@ def _first_pass(points, rows, cols, depth, valid, closed, zdepth, zindex, scan_a
                 prefetch_read(zdepth, rj, cj)
                 if has_closed:
                     prefetch_read(closed, rj, cj)
+                if has_normals:
+                    prefetch_read(zindex, rj, cj)
             prefetch_read(label_image, rj - off, cj - off)
         if not valid[i]:
             continue
@@ -219,31 +221,32 @@ def _first_pass(points, rows, cols, depth, valid, closed, zdepth, zindex, scan_a
             if incidence_weighting:
                 cos_inc = _cos_incidence(points, normals, centre, i)
         else:
-            if has_normals:
-                cos_inc = _cos_incidence(points, normals, centre, i)
             if test and not seen:
                 # the depth test against the splatted (fixed radius) or dilated (coverage rule
-                # without normals) z-buffer, with the slope allowance
+                # without normals) z-buffer, with the slope allowance; the pixel's winner and the
+                # incidence only where the allowance can decide (most hidden points lie beyond it)
                 tol = abs_tol + rel_tol * d
                 radius = rho[r // tile, c // tile]
-                allow = 0.0
-                if radius > 0:
+                seen = d <= zdepth[r, c] + tol
+                if not seen and radius > 0:
                     pixel = px_m if ortho else d * px_m
                     if has_normals:
                         w = zindex[r, c]
-                        if w >= 0:
+                        if w >= 0 and d <= zdepth[r, c] + tol + radius * pixel * max_slope:
                             same = abs(znormals[w, 0] * normals[i, 0] + znormals[w, 1] * normals[i, 1]
                                        + znormals[w, 2] * normals[i, 2])
                             if same >= cos_same:
+                                cos_inc = _cos_incidence(points, normals, centre, i)
                                 tan = max_slope
                                 if cos_inc > 0:
                                     tan = min(np.sqrt(max(1.0 - cos_inc * cos_inc, 0.0)) / cos_inc, max_slope)
-                                allow = radius * pixel * tan
+                                seen = d <= zdepth[r, c] + tol + radius * pixel * tan
                     else:
-                        allow = radius * pixel * slope
-                seen = d <= zdepth[r, c] + tol + allow
+                        seen = d <= zdepth[r, c] + tol + radius * pixel * slope
                 if has_closed and seen:
                     seen = d <= closed[r, c] + tol
+            if seen and has_normals and incidence_weighting:
+                cos_inc = _cos_incidence(points, normals, centre, i)
         if not seen:
             continue
         idx[m] = i
