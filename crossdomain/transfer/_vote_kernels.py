@@ -137,7 +137,7 @@ def _ring_min_cols(lo, hi, horiz, margin, k, out):  # pragma: no cover
                 o[c] = min(o[c], src[c])
 
 
-def visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, depth0, rho_rows, rho_cols, off, test,
+def visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, rho_rows, rho_cols, off, test,
                   track, hot, rec, label_image, conf, normals, znormals, centre, rho, tile, px_m, ortho, slope, abs_tol,
                   rel_tol, cos_same, max_slope, incidence_weighting, distance_scale):
     """Visibility (the depth test with the slope allowance and the margin scan, or the tracks),
@@ -156,7 +156,7 @@ def visible_votes(points, rows, cols, depth, valid, closed, zdepth, zindex, dept
     views of the buffers.
     """
     n = rows.shape[0]
-    scan_all = bool(test) and depth0.shape[0] > 0 and normals.shape[0] == n
+    scan_all = hot.shape[0] > 0   # the records exist: the coverage rule with normals
     idx = np.empty(n, np.int64)
     labels = np.empty(n, np.int32)
     weights = np.empty(n, np.float64)

@@ -396,7 +396,7 @@ def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_w
     idx, labels, weights = visible_votes(
         np.ascontiguousarray(points_in_world, dtype=np.float64), rows, cols, depth, valid,
         np.ascontiguousarray(model.closed, dtype=np.float32), np.ascontiguousarray(model.depth, dtype=np.float32),
-        np.ascontiguousarray(model.index, dtype=np.int64), np.ascontiguousarray(model.depth0, dtype=np.float32),
+        np.ascontiguousarray(model.index, dtype=np.int64),
         np.ascontiguousarray(model.rho_rows, dtype=np.int64), np.ascontiguousarray(model.rho_cols, dtype=np.int64),
         int(model.off), bool(test), track, hot, records,
         np.ascontiguousarray(label_image, dtype=np.int32), conf,
