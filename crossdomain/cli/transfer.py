@@ -93,7 +93,7 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
     """
     from crossdomain.core.errors import ValidationError
     from crossdomain.io import write_cloud
-    from crossdomain.io.colmap import read_cloud_observations
+    from crossdomain.io.clouds import read_cloud_observations
     from crossdomain.io.atomic import write_atomic
     from crossdomain.segmenters import get_segmenter
     from crossdomain.transfer.labels import TransferConfig, transfer_labels

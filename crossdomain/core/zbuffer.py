@@ -8,6 +8,10 @@ import numpy as np
 
 from crossdomain.core.errors import ValidationError
 
+#: Camera-frame z (metres) at or below which points are ignored: at z -> 0 the pinhole division
+#: overflows. The z-buffer kernels and their Python wrappers share it from here.
+NEAR_PLANE_M = 1e-6
+
 
 @dataclass(frozen=True, eq=False)
 class ZBuffer:

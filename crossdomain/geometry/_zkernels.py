@@ -28,7 +28,7 @@ from numba import njit
 
 from crossdomain._prefetch import prefetch_write as _prefetch_write
 from crossdomain._threads import run_chunks
-from crossdomain.geometry.zbuffer import NEAR_PLANE_M
+from crossdomain.core.zbuffer import NEAR_PLANE_M
 
 #: Points farther than the largest float32 are ignored (their depth would round to inf).
 FAR_PLANE_M = float(np.finfo(np.float32).max)

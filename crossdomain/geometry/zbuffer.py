@@ -42,11 +42,8 @@ from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.core.rigid import Rigid3
 from crossdomain.core.validation import as_points, positive_int
-from crossdomain.core.zbuffer import ZBuffer
+from crossdomain.core.zbuffer import NEAR_PLANE_M, ZBuffer
 
-#: Camera-frame z (metres) at or below which points are ignored: at z -> 0 the pinhole division
-#: overflows.
-NEAR_PLANE_M = 1e-6
 #: Largest accepted splat radius in pixels (the padded rasters grow with it).
 MAX_RADIUS_PX = 64
 #: Splat footprints.

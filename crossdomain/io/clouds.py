@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Sequence
 
 from crossdomain.core.classmap import ClassMap
+from crossdomain.core.observations import Observations
 from crossdomain.core.errors import UnsupportedFormatError, ValidationError
 from crossdomain.core.pointcloud import PointCloud
 
@@ -206,3 +207,16 @@ def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassM
         return write_text(cloud, path, delimiter=delimiter, crs=crs)
     from crossdomain.io.kitti import write_kitti
     return write_kitti(cloud, path)
+
+
+def read_cloud_observations(path: str | os.PathLike) -> tuple[PointCloud, Observations | None]:
+    """``--cloud``: a COLMAP sparse model folder (with its tracks), a ``fused.ply`` (with its
+    ``.vis`` when present) or any other cloud file (no observations)."""
+    from crossdomain.io.colmap import is_colmap_model, read_colmap_cloud, read_fused_cloud
+
+    p = Path(path)
+    if p.is_dir() and is_colmap_model(p):
+        return read_colmap_cloud(p)
+    if p.suffix.lower() == ".ply" and p.with_name(p.name + ".vis").is_file():
+        return read_fused_cloud(p)
+    return read_cloud(p), None

@@ -231,16 +231,3 @@ def read_fused_cloud(path: str | os.PathLike, *, model_dir: str | os.PathLike | 
     if top >= len(names):
         raise FileFormatError(f"{vis}: image index {top} but {model} has {len(names)} registered images")
     return cloud, Observations(tuple(names), indptr, image_index, kind="vis")
-
-
-def read_cloud_observations(path: str | os.PathLike) -> tuple[PointCloud, Observations | None]:
-    """``--cloud``: a COLMAP sparse model folder (with its tracks), a ``fused.ply`` (with its
-    ``.vis`` when present) or any other cloud file (no observations)."""
-    p = Path(path)
-    if p.is_dir() and is_colmap_model(p):
-        return read_colmap_cloud(p)
-    if p.suffix.lower() == ".ply" and p.with_name(p.name + ".vis").is_file():
-        return read_fused_cloud(p)
-    from crossdomain.io.clouds import read_cloud
-
-    return read_cloud(p), None

@@ -7,7 +7,8 @@ import pytest
 
 from crossdomain.core.errors import FileFormatError
 from crossdomain.io import read_cloud, write_cloud
-from crossdomain.io.colmap import read_cloud_observations, read_colmap_cloud, read_fused_cloud
+from crossdomain.io.clouds import read_cloud_observations
+from crossdomain.io.colmap import read_colmap_cloud, read_fused_cloud
 from crossdomain.synthetic.occlusion import sfm_spheres_scene, write_colmap_model
 
 
