@@ -36,7 +36,7 @@ import time
 import numba
 import numpy as np
 
-from crossdomain.pipelines.depthcam import (DepthCamConfig, cluster_cloud, cube_clusters, evaluate_clusters,
+from crossdomain.pipelines.depthcam.cluster import (DepthCamConfig, cluster_cloud, cube_clusters, evaluate_clusters,
                                             organized_statistical_inliers)
 from crossdomain.synthetic.room import ROOM_CLASSES, RoomConfig, make_room_scene
 from _machine import load  # benchmarks/_machine.py (this folder is on sys.path when run as a script)
@@ -105,7 +105,7 @@ def main() -> None:
                                                                 window_px=config.sor_window_px), args.repeats)
     t_sor_o3d, _, _ = best_of(lambda: pcd.remove_statistical_outlier(nb_neighbors=config.sor_k, std_ratio=2.0),
                               max(1, args.repeats // 2))
-    from crossdomain.pipelines.depthcam import voxelize
+    from crossdomain.pipelines.depthcam.cluster import voxelize
     t_vox, _, _ = best_of(lambda: voxelize(cloud.xyz, config.voxel_size_m), args.repeats)
     t_vox_o3d, _, _ = best_of(lambda: pcd.voxel_down_sample(config.voxel_size_m), args.repeats)
     print(f"after:  {load()}")

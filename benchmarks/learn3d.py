@@ -198,7 +198,7 @@ def bridge_scenes():
     higher deck), each with its photos; the demo's training photos and refinement."""
     from dataclasses import replace
 
-    from crossdomain.pipelines.demo import DemoConfig
+    from crossdomain.pipelines.bridge.demo import DemoConfig
     from crossdomain.synthetic.bridge import make_bridge_scene
 
     demo = DemoConfig()
@@ -217,7 +217,7 @@ def corridor_scenes():
     from dataclasses import replace
 
     from crossdomain.core.pointcloud import PointCloud
-    from crossdomain.pipelines.bridge import BridgeConfig
+    from crossdomain.pipelines.bridge.workflow import BridgeConfig
     from crossdomain.synthetic.corridor import corridor_sequence
     from crossdomain.synthetic.corridor_photos import corridor_photos
 
@@ -244,7 +244,7 @@ LOOP_DEFAULTS = {"bridge": ("refined", 10.0), "corridor": ("projected", 4.0)}
 
 def transferred(scene: Scene, segment, cm, refine_config) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(projected labels, refined labels, transfer confidence) of a scene's cloud from its photos."""
-    from crossdomain.pipelines.bridge import refine_labels
+    from crossdomain.pipelines.bridge.workflow import refine_labels
     from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
 
     masks = {v.name: segment(v.image) for v in scene.views}

@@ -19,8 +19,7 @@ import crossdomain
 from crossdomain.io import read_cloud, read_image, read_mask, write_cloud, write_image, write_mask
 from crossdomain.io.cameras import Rig, RigView, read_rig, write_rig
 from crossdomain.metrics import segmentation_scores
-from crossdomain.pipelines.bridge import BridgeConfig, run_bridge
-from crossdomain.pipelines.demo import small_demo_config
+from crossdomain.pipelines.bridge import BridgeConfig, run_bridge, small_demo_config
 from crossdomain.segmenters.pixel_rf import train_pixel_classifier
 from crossdomain.synthetic.bridge import BRIDGE_CLASSES, BridgeSceneConfig, make_bridge_scene
 

@@ -24,7 +24,7 @@ def demo(out_dir, small, progress, report) -> None:
     scores every stage against the ground truth.
     """
     from crossdomain.core.errors import ValidationError
-    from crossdomain.pipelines.demo import DemoConfig, run_demo, small_demo_config
+    from crossdomain.pipelines.bridge.demo import DemoConfig, run_demo, small_demo_config
 
     if out_dir is not None and Path(out_dir).exists():
         if not Path(out_dir).is_dir():

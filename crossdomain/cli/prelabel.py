@@ -67,8 +67,8 @@ def prelabel(frames_dir, fmt, spec, out_dir, classes, camera_path, camera_preset
     from crossdomain.core.errors import ValidationError
     from crossdomain.io.cameras import read_camera
     from crossdomain.io.rgbd import PRESET_CAMERAS
-    from crossdomain.pipelines.gpcp import GPCPConfig
-    from crossdomain.pipelines.prelabel import PrelabelOptions, default_camera, discover_frames, prelabel_dataset
+    from crossdomain.pipelines.rgbd.gpcp import GPCPConfig
+    from crossdomain.pipelines.rgbd.prelabel import PrelabelOptions, default_camera, discover_frames, prelabel_dataset
     from crossdomain.segmenters import get_segmenter
 
     if camera_path is not None and camera_preset is not None:
@@ -115,7 +115,7 @@ def _write_report(out_dir, frames, summary, segmenter, options, camera, spec):
     from crossdomain.io import read_cloud
     from crossdomain.io.rgbd import read_rgbd
     from crossdomain.io.runs import view_entry, write_run_manifest, write_view_thumbnails
-    from crossdomain.pipelines.prelabel import SUMMARY_COLUMNS
+    from crossdomain.pipelines.rgbd.prelabel import SUMMARY_COLUMNS
     from crossdomain.report import build_report
 
     out = Path(out_dir)

@@ -186,7 +186,7 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
     if refine:
         import warnings
 
-        from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
+        from crossdomain.pipelines.bridge.workflow import BridgeConfig, refine_labels
         bridge_cfg = BridgeConfig.load(config_path) if config_path else BridgeConfig()
         t_refine = time.perf_counter()
         with warnings.catch_warnings():

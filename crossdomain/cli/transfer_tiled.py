@@ -54,7 +54,7 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
             import warnings
 
             from crossdomain.parallel.tiled_refine import refine_tiled
-            from crossdomain.pipelines.bridge import STAGES, BridgeConfig
+            from crossdomain.pipelines.bridge.workflow import STAGES, BridgeConfig
 
             bridge_cfg = BridgeConfig.load(config_path) if config_path else BridgeConfig()
             with warnings.catch_warnings():

@@ -192,7 +192,7 @@ def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, c
 
     from crossdomain.parallel.tiled import _save_npy
     from crossdomain.parallel.views import _runner
-    from crossdomain.pipelines.bridge import BridgeConfig
+    from crossdomain.pipelines.bridge.workflow import BridgeConfig
     from crossdomain.refine.filters import FilterRuleWarning
 
     config = BridgeConfig() if config is None else config

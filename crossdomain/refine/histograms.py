@@ -49,7 +49,7 @@ def histogram_image(features: Mapping[str, np.ndarray], *,
     """
     import cv2
 
-    from crossdomain.io.figure import put_text, stack, text_band, text_width
+    from crossdomain.io.figures import put_text, stack, text_band, text_width
 
     bins = positive_int(bins, name="bins")
     if not names:

@@ -9,7 +9,7 @@ from crossdomain.cli.main import main
 from crossdomain.io import read_cloud, write_cloud, write_image, write_mask
 from crossdomain.io.cameras import Rig, RigView, write_rig
 from crossdomain.metrics import validate_metrics
-from crossdomain.pipelines.demo import small_demo_config
+from crossdomain.pipelines.bridge.demo import small_demo_config
 from crossdomain.synthetic.bridge import BRIDGE_CLASSES, make_bridge_scene
 
 CLASSES = ",".join(BRIDGE_CLASSES.names)

@@ -11,7 +11,7 @@ pytest.importorskip("transformers")
 from crossdomain.cli.main import main  # noqa: E402
 from crossdomain.io import read_cloud, write_cloud, write_image  # noqa: E402
 from crossdomain.io.cameras import Rig, RigView, write_rig  # noqa: E402
-from crossdomain.pipelines.demo import small_demo_config  # noqa: E402
+from crossdomain.pipelines.bridge.demo import small_demo_config  # noqa: E402
 from crossdomain.synthetic.bridge import BRIDGE_CLASSES, make_bridge_scene  # noqa: E402
 from crossdomain.testing.hf_models import tiny_sam, tiny_segformer  # noqa: E402
 

@@ -15,7 +15,7 @@ import pytest
 
 from crossdomain.io import write_cloud, write_image
 from crossdomain.io.cameras import Rig, RigView, write_rig
-from crossdomain.pipelines.demo import small_demo_config
+from crossdomain.pipelines.bridge.demo import small_demo_config
 from crossdomain.synthetic.bridge import make_bridge_scene
 
 #: A colour-threshold segmenter (background, red, blue) that sleeps ``{sleep}`` s a photo, so a

@@ -6,7 +6,7 @@ import pytest
 from crossdomain.core.errors import ValidationError
 from crossdomain.parallel.tiled import merged_zbuffer, result_chunks, transfer_tiled
 from crossdomain.parallel.tiles import TileSet, tile_las, tile_points
-from crossdomain.pipelines.demo import small_demo_config
+from crossdomain.pipelines.bridge.demo import small_demo_config
 from crossdomain.synthetic.bridge import make_bridge_scene
 from crossdomain.transfer.labels import PrecomputedSegmentations, TransferConfig, transfer_labels
 
@@ -131,7 +131,7 @@ def test_tiled_refinement_gives_the_untiled_stages_regions_and_features(scene, t
     import warnings
 
     from crossdomain.parallel.tiled_refine import refine_tiled
-    from crossdomain.pipelines.bridge import refine_labels
+    from crossdomain.pipelines.bridge.workflow import refine_labels
 
     seg = _segmentations(scene)
     ref = transfer_labels(scene.cloud, scene.views, seg, progress=False)
@@ -165,7 +165,7 @@ def test_a_real_lidar_scan_tiled_gives_the_untiled_labels_and_refinement(real_da
     from crossdomain.geometry.convert import camera_from_projection
     from crossdomain.io.cameras import RigView
     from crossdomain.parallel.tiled_refine import refine_tiled
-    from crossdomain.pipelines.bridge import refine_labels
+    from crossdomain.pipelines.bridge.workflow import refine_labels
 
     folder = real_data / "kitti_object_000008"
     info = json.loads((folder / "000008_info.json").read_text())["data_list"][0]

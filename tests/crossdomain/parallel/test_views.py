@@ -5,7 +5,7 @@ import pytest
 
 from crossdomain.core.errors import ValidationError
 from crossdomain.parallel.views import SegmenterSpec, transfer_votes_parallel
-from crossdomain.pipelines.demo import small_demo_config
+from crossdomain.pipelines.bridge.demo import small_demo_config
 from crossdomain.synthetic.bridge import make_bridge_scene
 from crossdomain.transfer.labels import PrecomputedSegmentations, TransferConfig, transfer_labels
 

@@ -6,8 +6,8 @@ import pytest
 
 from crossdomain.cli.main import main
 from crossdomain.metrics import segmentation_scores, validate_metrics
-from crossdomain.pipelines.bridge import BridgeConfig, run_bridge
-from crossdomain.pipelines.demo import DEMO_STAGES, run_demo, small_demo_config
+from crossdomain.pipelines.bridge.workflow import BridgeConfig, run_bridge
+from crossdomain.pipelines.bridge.demo import DEMO_STAGES, run_demo, small_demo_config
 from crossdomain.refine.filters import FilterRule
 from crossdomain.synthetic.bridge import make_bridge_scene
 from crossdomain.transfer.labels import PrecomputedSegmentations, TransferConfig
@@ -122,7 +122,7 @@ def test_demo_cli_refuses_a_used_folder(demo_run, capsys):
                                     {"filter_max_class_share": 0.0}, {"filter_max_class_share": 1.5}])
 def test_bridge_config_rejects_bad_outlier_and_share_values(change):
     from crossdomain.core.errors import ValidationError
-    from crossdomain.pipelines.bridge import BridgeConfig
+    from crossdomain.pipelines.bridge.workflow import BridgeConfig
 
     with pytest.raises(ValidationError, match=next(iter(change))):
         BridgeConfig(**change)

@@ -10,7 +10,7 @@ PROBE = """
 import json, sys, tempfile
 import numba
 from numba.core.registry import CPUDispatcher
-from crossdomain.pipelines.demo import _warm_up, run_demo, small_demo_config
+from crossdomain.pipelines.bridge.demo import _warm_up, run_demo, small_demo_config
 _warm_up(small_demo_config())  # what the warm-up child compiles must be what the demo then runs
 run_demo(tempfile.mkdtemp() + "/demo", config=small_demo_config(), progress=False, say=lambda s: None)
 kernels = {}

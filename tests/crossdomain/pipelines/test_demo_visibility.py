@@ -23,7 +23,7 @@ import pytest
 
 from crossdomain.geometry import project_points
 from crossdomain.metrics import segmentation_scores
-from crossdomain.pipelines.demo import DemoConfig
+from crossdomain.pipelines.bridge.demo import DemoConfig
 from crossdomain.synthetic.bridge import make_bridge_scene
 from crossdomain.transfer.labels import PrecomputedSegmentations, TransferConfig, transfer_labels
 

@@ -5,7 +5,7 @@ from crossdomain.core.camera import PinholeCamera
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.io.rgbd import RGBDFrame
-from crossdomain.pipelines.depthcam import (DepthCamConfig, cluster_cloud, crf_smooth_segments, evaluate_clusters,
+from crossdomain.pipelines.depthcam.cluster import (DepthCamConfig, cluster_cloud, crf_smooth_segments, evaluate_clusters,
                                             organized_statistical_inliers, voxelize, window_offsets)
 from crossdomain.refine.neighbors import knn_graph, statistical_inliers
 from crossdomain.synthetic.room import ROOM_CLASSES, RoomConfig, make_room_scene
@@ -204,7 +204,7 @@ def test_stages_and_config(tmp_path, room):
 
 
 def test_method_beats_the_one_metre_cube_baseline_on_object_level_scores(room, noisy_room):
-    from crossdomain.pipelines.depthcam import cube_clusters
+    from crossdomain.pipelines.depthcam.cluster import cube_clusters
 
     for scene, cloud in (room, noisy_room):
         truth, inst = cloud.fields["labels"], cloud.fields["instance"]
@@ -229,7 +229,7 @@ def test_noise_points_score_as_singletons():
 
 
 def test_occlusion_completion_fills_dropouts_and_shadows_without_joining_objects():
-    from crossdomain.pipelines.depthcam import complete_depth
+    from crossdomain.pipelines.depthcam.cluster import complete_depth
 
     depth = np.full((40, 60), 2.0, np.float32)
     depth[:, 30:] = 3.5                                  # a near object (left) before a wall (right)
@@ -250,7 +250,7 @@ def test_occlusion_completion_fills_dropouts_and_shadows_without_joining_objects
 
 
 def test_cluster_frame_completes_and_self_supervised_costs_run(room):
-    from crossdomain.pipelines.depthcam import cluster_frame, cube_clusters
+    from crossdomain.pipelines.depthcam.cluster import cluster_frame, cube_clusters
 
     scene, _ = room
     view = scene.views[0]

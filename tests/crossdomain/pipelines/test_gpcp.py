@@ -10,8 +10,8 @@ from crossdomain.core.rigid import Rigid3
 from crossdomain.geometry.visibility import project_points
 from crossdomain.io.images import read_image
 from crossdomain.io.rgbd import RGBDFrame
-from crossdomain.pipelines.gpcp import (GPCPConfig, gpcp_label_cloud, label_frame, orbit_view, perturbation,
-                                        render_labels_png, render_virtual_image)
+from crossdomain.io.figures import orbit_view, render_labels_png
+from crossdomain.pipelines.rgbd.gpcp import GPCPConfig, gpcp_label_cloud, label_frame, perturbation, render_virtual_image
 from crossdomain.segmenters import CallableSegmenter
 from crossdomain.synthetic.room import ROOM_CLASSES, make_room_scene
 

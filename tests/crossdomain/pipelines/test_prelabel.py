@@ -7,8 +7,8 @@ import pytest
 from crossdomain.core.errors import FileFormatError, ValidationError
 from crossdomain.io.clouds import read_cloud
 from crossdomain.io.images import read_image
-from crossdomain.pipelines.gpcp import GPCPConfig
-from crossdomain.pipelines.prelabel import (PrelabelOptions, associate_timestamps, discover_frames, prelabel_dataset,
+from crossdomain.pipelines.rgbd.gpcp import GPCPConfig
+from crossdomain.pipelines.rgbd.prelabel import (PrelabelOptions, associate_timestamps, discover_frames, prelabel_dataset,
                                             read_timestamp_list)
 from crossdomain.segmenters import CallableSegmenter
 from crossdomain.synthetic.room import ROOM_CLASSES, RoomConfig, make_room_scene, write_room_frames

@@ -4,7 +4,7 @@ import numpy as np
 
 from crossdomain.core import ClassMap, PinholeCamera
 from crossdomain.geometry.poses import look_at
-from crossdomain.pipelines.report import confusion_image, labelled_figure, photos_figure
+from crossdomain.io.figures import confusion_image, labelled_figure, photos_figure
 
 CM = ClassMap(("background", "deck", "railing"), colors=[[110, 110, 110], [31, 119, 180], [255, 127, 14]])
 

@@ -1,6 +1,6 @@
 import pytest
 
-from crossdomain.pipelines.demo import run_demo, small_demo_config
+from crossdomain.pipelines.bridge.demo import run_demo, small_demo_config
 
 
 @pytest.fixture(scope="session")

@@ -120,7 +120,7 @@ def test_seeded_segmenter_checks_its_seeds():
 def test_sam_transfer_on_the_bridge_is_deterministic(tmp_path):
     pytest.importorskip("transformers")
     from crossdomain.core import PointCloud
-    from crossdomain.pipelines.demo import small_demo_config
+    from crossdomain.pipelines.bridge.demo import small_demo_config
     from crossdomain.segmenters import get_segmenter
     from crossdomain.synthetic.bridge import BRIDGE_CLASSES, make_bridge_scene
     from crossdomain.testing.hf_models import tiny_sam

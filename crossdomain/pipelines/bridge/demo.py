@@ -27,9 +27,9 @@ import numpy as np
 from crossdomain.core.errors import ValidationError
 from crossdomain.io.config import config_to_dict
 from crossdomain.metrics import metrics_document
-from crossdomain.pipelines.bridge import BridgeConfig, refine_labels
+from crossdomain.pipelines.bridge.workflow import BridgeConfig, refine_labels
 from crossdomain.refine.filters import FilterRuleWarning
-from crossdomain.pipelines.report import confusion_image, labelled_figure, overview_cameras, photos_figure, stage_table
+from crossdomain.io.figures import confusion_image, labelled_figure, overview_cameras, photos_figure, stage_table
 from crossdomain.synthetic.bridge import BridgeSceneConfig, make_bridge_scene
 from crossdomain.transfer.labels import PrecomputedSegmentations, transfer_labels
 
@@ -199,7 +199,7 @@ def _start_warm_up(config: DemoConfig) -> subprocess.Popen | None:
     if _kernels_cached():
         return None
     try:
-        child = subprocess.Popen([sys.executable, "-c", "from crossdomain.pipelines.demo import _warm_up_main; "
+        child = subprocess.Popen([sys.executable, "-c", "from crossdomain.pipelines.bridge.demo import _warm_up_main; "
                                   "_warm_up_main()"], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                  stderr=subprocess.DEVNULL)
         child.stdin.write(pickle.dumps(config))

@@ -48,7 +48,7 @@ import numpy as np
 from crossdomain.core.camera import PinholeCamera
 from crossdomain.core.errors import CrossdomainError, FileFormatError, ValidationError
 from crossdomain.io.rgbd import FORMATS
-from crossdomain.pipelines.gpcp import GPCPConfig
+from crossdomain.pipelines.rgbd.gpcp import GPCPConfig
 
 COLOR_DIRS = ("color", "rgb", "image")
 COLOR_EXTENSIONS = (".png", ".jpg", ".jpeg", ".ppm", ".bmp", ".tif", ".tiff")
@@ -372,7 +372,8 @@ def prelabel_frame(pair: FramePair, segmenter: Any, out_dir: str | os.PathLike, 
     """
     from crossdomain.io.clouds import write_cloud
     from crossdomain.io.rgbd import RGBDFrame, read_rgbd
-    from crossdomain.pipelines.gpcp import label_frame, orbit_view, render_labels_png
+    from crossdomain.io.figures import orbit_view, render_labels_png
+    from crossdomain.pipelines.rgbd.gpcp import label_frame
 
     t0 = time.perf_counter()
     out = Path(out_dir)

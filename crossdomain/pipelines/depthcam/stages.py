@@ -1,4 +1,4 @@
-"""The stages of :mod:`crossdomain.pipelines.depthcam` as functions on arrays.
+"""The stages of :mod:`crossdomain.pipelines.depthcam.cluster` as functions on arrays.
 
 Outlier removal of organised clouds (pixel-window neighbours), the voxel grid (a hash), the
 normalised density, seed scores and seed selection, and the CRF smoothing of segment ids over a
@@ -30,7 +30,7 @@ def _image_shape(rows: np.ndarray, cols: np.ndarray, image_shape: tuple[int, int
 def _window_mean_distance(xyz: np.ndarray, rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int], k: int,
                           window_px: int) -> np.ndarray:
     """(N,) mean distance to the k nearest points in the pixel window (NaN with fewer there)."""
-    from crossdomain.pipelines import _depthcam_kernels as K
+    from crossdomain.pipelines.depthcam import _kernels as K
 
     h, w = shape
     pad = window_px
@@ -125,7 +125,7 @@ def voxelize(xyz: np.ndarray, voxel_size_m: float) -> tuple[np.ndarray, int]:
     >>> ids.tolist(), n
     ([0, 1, 0], 2)
     """
-    from crossdomain.pipelines import _depthcam_kernels as K
+    from crossdomain.pipelines.depthcam import _kernels as K
 
     if len(xyz) == 0:
         return np.zeros(0, np.int64), 0

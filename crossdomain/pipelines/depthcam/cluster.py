@@ -6,7 +6,7 @@ large size model point cloud unsupervised class segmentation", made concrete:
 0. **Occlusion completion** (frames only, :func:`cluster_frame`): small gaps of the depth image
    are filled, across a dropout inside one surface by inpainting, at an occlusion edge with the
    farther surface continuing behind the occluder
-   (:func:`~crossdomain.pipelines.depthcam_stages.complete_depth`). The paper says only that
+   (:func:`~crossdomain.pipelines.depthcam.stages.complete_depth`). The paper says only that
    "immediate, detectable gaps" are reconstructed; this is our reading.
 1. **Statistical outlier removal** (PCL / Open3D's rule: a point goes when its mean distance to
    its ``sor_k - 1`` nearest neighbours exceeds ``mean + sor_std_ratio * std`` of that mean over
@@ -35,7 +35,7 @@ large size model point cloud unsupervised class segmentation", made concrete:
    a seed of its own at first. **Self-supervised pre-training** (``edge_cost="self_supervised"``,
    off by default): the hand-weighted edge cost is replaced by a boundary probability learnt
    without labels from the cloud's own edges, or from other clouds (``edge_model``); see
-   :mod:`crossdomain.pipelines.depthcam_pretrain` for the reading. On three views of the
+   :mod:`crossdomain.pipelines.depthcam.pretrain` for the reading. On three views of the
    synthetic room it changes nothing that matters (mean ARI 0.412 either way; the cuts and the
    seed spacing decide the segments), so the default keeps the cheaper weighted cost.
    The paper's sweeps "until no point changes its segment" converge to the
@@ -69,7 +69,7 @@ import numpy as np
 from crossdomain.core.errors import ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.core.rigid import Rigid3
-from crossdomain.pipelines.depthcam_stages import (_compact, _image_shape, _statistical_rule,
+from crossdomain.pipelines.depthcam.stages import (_compact, _image_shape, _statistical_rule,
                                                   _window_mean_distance, colour_segments, complete_depth, crf_smooth_segments,
                                                   normalised_density, organized_statistical_inliers, seed_scores,
                                                   select_seeds, voxelize, window_offsets)
@@ -116,10 +116,10 @@ class DepthCamConfig(ConfigFile):
         0 iterations skips it.
     label_outliers : outliers take the segment of their nearest voxel (else -1).
     edge_cost : ``"weighted"`` (the colour / density / normal weights above) or
-        ``"self_supervised"`` (:mod:`~crossdomain.pipelines.depthcam_pretrain`).
+        ``"self_supervised"`` (:mod:`~crossdomain.pipelines.depthcam.pretrain`).
     boundary_weight : self-supervised cost ``D (1 + boundary_weight P(boundary))``.
     completion_max_hole_px, completion_max_step_m : occlusion completion of a frame's depth
-        image (:func:`cluster_frame`, :func:`~crossdomain.pipelines.depthcam_stages.complete_depth`):
+        image (:func:`cluster_frame`, :func:`~crossdomain.pipelines.depthcam.stages.complete_depth`):
         largest gap filled, largest depth spread of a gap's ring within one surface; 0 pixels
         turns it off. Clouds given to :func:`cluster_cloud` are used as they are.
     """
@@ -220,7 +220,7 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     cam_from_cloud : pose of the depth camera; depth is the camera-frame z. Identity (the
         cloud is in the camera frame) when None.
     image_shape : (H, W) of an organised cloud's image (largest row / col + 1 when None).
-    edge_model : a pre-trained :class:`~crossdomain.pipelines.depthcam_pretrain.EdgeModel`
+    edge_model : a pre-trained :class:`~crossdomain.pipelines.depthcam.pretrain.EdgeModel`
         (:func:`pretrain_edge_model`) for the growth cost; with ``edge_cost="self_supervised"``
         and none given, one is fitted to this cloud's own edges.
 
@@ -244,7 +244,7 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     """
     from scipy.spatial import cKDTree
 
-    from crossdomain.pipelines import _depthcam_kernels as K
+    from crossdomain.pipelines.depthcam import _kernels as K
     from crossdomain.refine.features import compute_features
     from crossdomain.refine.merge import merge_small_segments
     from crossdomain.refine.neighbors import knn_graph, statistical_inliers
@@ -306,7 +306,7 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
                  float(config.voxel_size_m), float(config.max_step_m), float(config.color_weight),
                  float(config.density_weight), float(config.normal_weight), cost, contrast)
     if config.edge_cost == "self_supervised" or edge_model is not None:
-        from crossdomain.pipelines.depthcam_pretrain import edge_differences, fit_edge_model
+        from crossdomain.pipelines.depthcam.pretrain import edge_differences, fit_edge_model
 
         diff, usable = edge_differences(graph, seed_colors if vcolor is not None else np.zeros((n_vox, 3)),
                                         normals, log_rho, max_step_m=config.max_step_m)
@@ -383,7 +383,7 @@ def cluster_frame(frame: Any, *, config: DepthCamConfig = DepthCamConfig()) -> t
     (16, True, True)
     """
     from crossdomain.io.rgbd import RGBDFrame
-    from crossdomain.pipelines.depthcam_stages import complete_depth
+    from crossdomain.pipelines.depthcam.stages import complete_depth
 
     if not isinstance(frame, RGBDFrame):
         raise ValidationError(f"frame: expected an RGBDFrame, got {type(frame).__name__}")

@@ -1,14 +1,150 @@
-"""Pictures and tables of a run: confusion matrix, labelled-cloud renders, per-stage score table."""
+"""The toolkit's pictures, in one place: captions drawn with OpenCV (title bands, colour legends,
+cropping) and the figures built from them (labelled-cloud renders, photo strips, confusion
+matrices, per-stage score tables, orbit views of RGB-D frames).
+
+matplotlib is not a dependency; a figure here is an RGB uint8 array with its explanation drawn
+into it (what it shows, the colour key, the units), so a picture read on its own says what it is.
+"""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from crossdomain.core.camera import PinholeCamera
 from crossdomain.core.classmap import ClassMap
+from crossdomain.core.errors import ValidationError
+from crossdomain.core.pointcloud import PointCloud
+from crossdomain.core.rigid import Rigid3
 from crossdomain.geometry.poses import look_at
+
+FONT_SCALE = 0.45
+_WHITE = (255, 255, 255)
+
+
+def text_width(text: str, scale: float = FONT_SCALE) -> int:
+    """Width in pixels of ``text`` in the figures' font.
+
+    Examples
+    --------
+    >>> text_width("abc") > 0
+    True
+    """
+    import cv2
+
+    return int(cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)[0][0])
+
+
+def put_text(image: np.ndarray, text: str, x: int, y: int, *, scale: float = FONT_SCALE,
+             color: Sequence[int] = (0, 0, 0)) -> None:
+    """Draw ``text`` with its baseline at pixel row ``y`` starting at column ``x`` (in place)."""
+    import cv2
+
+    cv2.putText(image, text, (int(x), int(y)), cv2.FONT_HERSHEY_SIMPLEX, scale, tuple(int(c) for c in color), 1,
+                cv2.LINE_AA)
+
+
+def _wrap(text: str, width_px: int, scale: float) -> list[str]:
+    lines: list[str] = []
+    for paragraph in text.split("\n"):
+        line = ""
+        for word in paragraph.split(" "):
+            trial = f"{line} {word}".strip()
+            if line and text_width(trial, scale) > width_px:
+                lines.append(line)
+                line = word
+            else:
+                line = trial
+        lines.append(line)
+    return lines
+
+
+def text_band(text: str, width: int, *, scale: float = FONT_SCALE, pad: int = 6) -> np.ndarray:
+    """(H, width, 3) white band with ``text`` wrapped to the width (``\\n`` starts a line).
+
+    Examples
+    --------
+    >>> text_band("one\\ntwo", 200).shape
+    (42, 200, 3)
+    """
+    lines = _wrap(text, width - 2 * pad, scale)
+    line_h = int(round(34 * scale))
+    band = np.full((pad * 2 + line_h * len(lines), width, 3), 255, np.uint8)
+    for i, line in enumerate(lines):
+        put_text(band, line, pad, pad + line_h * (i + 1) - int(round(8 * scale)), scale=scale)
+    return band
+
+
+def legend_band(entries: Sequence[tuple[str, Sequence[int]]], width: int, *, scale: float = FONT_SCALE,
+                pad: int = 6) -> np.ndarray:
+    """(H, width, 3) white band of colour swatches with their names, wrapped onto rows.
+
+    Examples
+    --------
+    >>> legend_band([("deck", (31, 119, 180)), ("railing", (255, 127, 14))], 300).shape
+    (30, 300, 3)
+    """
+    import cv2
+
+    sw, gap, row_h = 14, 14, 18
+    rows: list[list[tuple[int, str, Sequence[int]]]] = [[]]
+    x = pad
+    for name, color in entries:
+        w = sw + 4 + text_width(name, scale)
+        if rows[-1] and x + w > width - pad:
+            rows.append([])
+            x = pad
+        rows[-1].append((x, name, color))
+        x += w + gap
+    band = np.full((pad * 2 + row_h * len(rows), width, 3), 255, np.uint8)
+    for r, row in enumerate(rows):
+        y = pad + r * row_h
+        for x, name, color in row:
+            cv2.rectangle(band, (x, y + 2), (x + sw, y + 2 + sw), tuple(int(c) for c in color), -1)
+            cv2.rectangle(band, (x, y + 2), (x + sw, y + 2 + sw), (90, 90, 90), 1)
+            put_text(band, name, x + sw + 4, y + sw, scale=scale)
+    return band
+
+
+def stack(parts: Sequence[np.ndarray], *, fill: Sequence[int] = _WHITE) -> np.ndarray:
+    """Stack images top to bottom, padding narrower ones on the right with ``fill``.
+
+    Examples
+    --------
+    >>> stack([np.zeros((2, 3, 3), np.uint8), np.zeros((1, 5, 3), np.uint8)]).shape
+    (3, 5, 3)
+    """
+    width = max(p.shape[1] for p in parts)
+    out = []
+    for p in parts:
+        if p.shape[1] < width:
+            pad = np.empty((p.shape[0], width - p.shape[1], 3), np.uint8)
+            pad[:] = fill
+            p = np.concatenate([p, pad], axis=1)
+        out.append(p)
+    return np.concatenate(out, axis=0)
+
+
+def crop_to_content(image: np.ndarray, background: Sequence[int], *, margin_px: int = 10) -> np.ndarray:
+    """``image`` cut to the box of the pixels that differ from ``background``, plus a margin.
+
+    Examples
+    --------
+    >>> im = np.full((50, 60, 3), 255, np.uint8)
+    >>> im[20:25, 30:40] = 0
+    >>> crop_to_content(im, (255, 255, 255), margin_px=2).shape
+    (9, 14, 3)
+    """
+    content = np.any(image != np.asarray(background, np.uint8), axis=2)
+    if not content.any():
+        return image
+    rows, cols = np.flatnonzero(content.any(axis=1)), np.flatnonzero(content.any(axis=0))
+    r0, r1 = max(rows[0] - margin_px, 0), min(rows[-1] + 1 + margin_px, image.shape[0])
+    c0, c1 = max(cols[0] - margin_px, 0), min(cols[-1] + 1 + margin_px, image.shape[1])
+    return image[r0:r1, c0:c1]
 
 
 def _share_color(share: float, correct: bool) -> tuple[int, int, int]:
@@ -32,7 +168,6 @@ def confusion_image(confusion: Any, class_names: Sequence[str], *, stage: str, c
     """
     import cv2
 
-    from crossdomain.io.figure import put_text, stack, text_band, text_width
 
     cm = np.asarray(confusion, dtype=np.int64)
     c = cm.shape[0]
@@ -109,7 +244,6 @@ def labelled_figure(points_in_world: np.ndarray, labels: np.ndarray, class_map: 
     """:func:`render_labelled` cut to the cloud, with a title band and a legend of the classes
     (and of the unlabelled points, drawn pale grey or, without ``colors``, black)."""
     from crossdomain.core.classmap import UNLABELLED_COLOR
-    from crossdomain.io.figure import crop_to_content, legend_band, stack, text_band
 
     image = crop_to_content(render_labelled(points_in_world, labels, class_map, camera, cam_from_world, colors=colors),
                             (255, 255, 255))
@@ -127,7 +261,6 @@ def photos_figure(images: Sequence[np.ndarray], masks: Sequence[np.ndarray], nam
     with the colour key of the classes."""
     import cv2
 
-    from crossdomain.io.figure import legend_band, put_text, stack, text_band, text_width
 
     tiles = []
     for image, mask, name in zip(images, masks, names):
@@ -166,3 +299,56 @@ def stage_table(metrics: Mapping[str, Mapping], class_names: Sequence[str], *, c
                 f"{num(m['miou']):>8.3f}{num(m.get('coverage')):>8.3f}")
         lines.append(row)
     return "\n".join(lines) + "\n(per-class columns: IoU; means over the listed classes)"
+
+
+def orbit_view(points: np.ndarray, *, yaw_deg: float = 30.0, pitch_deg: float = 20.0) -> Rigid3:
+    """``view_from_cam``: a viewpoint that circles the cloud's median point, for a 3D-looking render.
+
+    The sensor at the origin is rotated about the median point by ``yaw_deg`` about the
+    camera's vertical (y) axis and ``pitch_deg`` about its horizontal (x) axis, and looks at
+    the median point with the image's up kept up.
+
+    Examples
+    --------
+    >>> pts = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 2.0]])
+    >>> orbit_view(pts, yaw_deg=0.0, pitch_deg=0.0).allclose(Rigid3.identity())
+    True
+    """
+
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
+        raise ValidationError(f"points: expected a non-empty (N, 3) array, got shape {p.shape}")
+    target = np.median(p, axis=0)
+    turn = Rigid3.from_euler_zyx(0.0, np.deg2rad(yaw_deg), np.deg2rad(-pitch_deg)).rotation
+    eye = target + turn @ (-target)
+    return look_at(eye, target, up=turn @ np.array([0.0, -1.0, 0.0]))
+
+
+def render_labels_png(path: str | os.PathLike, cloud: PointCloud, labels: np.ndarray, class_map: ClassMap,
+                      camera: PinholeCamera, *, view_from_cam: Rigid3 | None = None, radius_px: int = 1) -> Path:
+    """Write a PNG of the cloud coloured by class (``class_map.colorize``; unlabelled black).
+
+    Parameters
+    ----------
+    path : ``.png`` file to write (atomically).
+    cloud : points in the camera frame.
+    labels : (N,) int labels, -1 unlabelled.
+    class_map : palette of the classes.
+    camera : intrinsics of the render.
+    view_from_cam : viewpoint (identity: the sensor's own; :func:`orbit_view` for a 3D look).
+    radius_px : splat half-width of the points.
+
+    Returns
+    -------
+    The path written.
+    """
+    from crossdomain.geometry.render import render_colors
+    from crossdomain.io.images import write_image
+
+    labels = np.asarray(labels)
+    if labels.shape != (len(cloud),):
+        raise ValidationError(f"labels: expected shape ({len(cloud)},), got {labels.shape}")
+    pose = Rigid3.identity() if view_from_cam is None else view_from_cam
+    image = render_colors(camera, pose, cloud.xyz, class_map.colorize(labels), radius_px=radius_px,
+                          background=(255, 255, 255))
+    return write_image(path, image)

@@ -1,4 +1,4 @@
-"""Compiled kernels of :mod:`crossdomain.pipelines.depthcam` (plain arrays in and out).
+"""Compiled kernels of :mod:`crossdomain.pipelines.depthcam.cluster` (plain arrays in and out).
 
 - ``window_knn_mean``: mean distance to the k nearest points among a pixel window of an
   organised cloud (the neighbour search of statistical outlier removal on depth images, the way
