@@ -242,87 +242,27 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     >>> res.clusters.shape == (view.labels.size,), bool(res.inliers.mean() > 0.95), res.n_clusters > 5
     (True, True, True)
     """
-    from scipy.spatial import cKDTree
-
     from crossdomain.pipelines.depthcam import _kernels as K
-    from crossdomain.refine.features import compute_features
     from crossdomain.refine.merge import merge_small_segments
-    from crossdomain.refine.neighbors import knn_graph, statistical_inliers
 
-    if not isinstance(cloud, PointCloud):
-        raise ValidationError(f"cloud: expected a PointCloud, got {type(cloud).__name__}")
-    if not isinstance(config, DepthCamConfig):
-        raise ValidationError(f"config: expected a DepthCamConfig, got {type(config).__name__}")
-    n = len(cloud)
-    if n < config.sor_k:
-        raise ValidationError(f"cloud: expected at least sor_k = {config.sor_k} points, got {n}")
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    xyz = cloud.xyz
-    points_in_cam = xyz if cam_from_cloud is None else cam_from_cloud.apply(xyz)
-    depth = points_in_cam[:, 2]
-    if (depth <= 0).any():
-        raise ValidationError(f"cloud: {(depth <= 0).sum():,} points are on or behind the camera plane (depth <= 0)")
+    points_in_cam = _check_cluster_inputs(cloud, config, cam_from_cloud)
+    n, xyz, depth = len(cloud), cloud.xyz, points_in_cam[:, 2]
     colors = cloud.fields.get("colors")
-
-    # 1. statistical outlier removal
-    shape = None
-    if config.neighbors != "knn" and "row" in cloud.fields and "col" in cloud.fields:
-        rows, cols = np.asarray(cloud.fields["row"]), np.asarray(cloud.fields["col"])
-        shape = _image_shape(rows, cols, image_shape)
-    if config.neighbors == "organized" and shape is None:
-        raise ValidationError("cloud: neighbors='organized' needs row / col fields with one point per pixel")
-    if shape is not None:
-        mean = _window_mean_distance(points_in_cam, rows, cols, shape, config.sor_k - 1, config.sor_window_px)
-        inliers = _statistical_rule(mean, config.sor_std_ratio)
-    else:
-        inliers = statistical_inliers(knn_graph(xyz, k=config.sor_k), std_ratio=config.sor_std_ratio)
-    timings["outlier_removal"] = time.perf_counter() - t0
-
-    # 2. voxel grid
+    timings: dict[str, float] = {}
+    t0 = t = time.perf_counter()
+    inliers = _outlier_removal(cloud, points_in_cam, config, image_shape)                      # 1
+    timings["outlier_removal"] = time.perf_counter() - t
     t = time.perf_counter()
-    kept = np.flatnonzero(inliers)
-    voxel_kept, n_vox = voxelize(xyz[kept], config.voxel_size_m)
-    if n_vox < config.graph_k:
-        raise ValidationError(f"cloud: {n_vox} voxels of {config.voxel_size_m} m after outlier removal; "
-                              f"expected at least graph_k = {config.graph_k}")
-    centroids, vdepth, vcolor, counts = K.voxel_means(kept, voxel_kept, n_vox, xyz, np.ascontiguousarray(depth),
-                                                      np.zeros((0, 3), np.uint8) if colors is None else colors)
-    if colors is None:
-        vcolor = None
+    kept, voxel_kept, centroids, vdepth, vcolor, counts = _voxel_grid(xyz, depth, colors, inliers, config)  # 2
     timings["voxel_grid"] = time.perf_counter() - t
-
-    # 3-4. graph, normalised density, seeds
     t = time.perf_counter()
-    graph = knn_graph(centroids, k=config.graph_k)
-    feats = compute_features(centroids, graph=graph)
-    density = normalised_density(counts, vdepth)
-    log_rho = np.log(np.maximum(density, 1e-6))
-    seed_colors = np.zeros((n_vox, 1)) if vcolor is None else np.ascontiguousarray(vcolor)
-    normals = np.ascontiguousarray(np.nan_to_num(feats["normals"].astype(np.float64)))
-    cost = np.empty(graph.n_edges)
-    contrast = np.empty(n_vox)
-    K.edge_costs(graph.indptr, graph.indices, graph.distances, seed_colors, normals, log_rho,
-                 float(config.voxel_size_m), float(config.max_step_m), float(config.color_weight),
-                 float(config.density_weight), float(config.normal_weight), cost, contrast)
-    if config.edge_cost == "self_supervised" or edge_model is not None:
-        from crossdomain.pipelines.depthcam.pretrain import edge_differences, fit_edge_model
-
-        diff, usable = edge_differences(graph, seed_colors if vcolor is not None else np.zeros((n_vox, 3)),
-                                        normals, log_rho, max_step_m=config.max_step_m)
-        model = edge_model if edge_model is not None else fit_edge_model([diff[usable]])
-        p_boundary = np.zeros(graph.n_edges)
-        p_boundary[usable] = model.boundary_probability(diff[usable])
-        cost = np.where(usable, graph.distances / config.voxel_size_m * (1.0 + config.boundary_weight * p_boundary),
-                        np.inf)
-    else:
-        model = None
-    scores = seed_scores(feats["surface_variation"].astype(np.float64), contrast, density)
-    seeds = select_seeds(centroids, scores, density >= config.min_seed_density, config.seed_spacing_m)
+    graph, cost, scores, seeds, model, seed_colors = _growth_inputs(centroids, vdepth, vcolor, counts, config,
+                                                                    edge_model)                # 3-4
     timings["features_seeds"] = time.perf_counter() - t
 
     # 5. growth with the depth (and colour) cut
     t = time.perf_counter()
+    n_vox = len(centroids)
     candidates = np.lexsort((np.arange(n_vox), -scores)).astype(np.int64)
     grown, seed_nodes = K.grow(graph.indptr, graph.indices, cost, vdepth, seed_colors, seeds,
                                candidates, float(config.depth_threshold_m), float(config.color_threshold))
@@ -346,17 +286,110 @@ def cluster_cloud(cloud: PointCloud, *, config: DepthCamConfig = DepthCamConfig(
     t = time.perf_counter()
     voxel_of_point = np.full(n, -1, np.int64)
     voxel_of_point[kept] = voxel_kept
-    clusters = np.full(n, -1, np.int32)
-    clusters[kept] = smoothed[voxel_kept]
-    outliers = np.flatnonzero(~inliers)
-    if config.label_outliers and outliers.size:
-        _, nearest = cKDTree(centroids).query(xyz[outliers], k=1, workers=-1)
-        clusters[outliers] = smoothed[nearest]
+    clusters = _labels_back(xyz, inliers, kept, voxel_kept, centroids, smoothed, config.label_outliers)
     timings["labels_back"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     return DepthCamResult(clusters=clusters, inliers=inliers, voxel_of_point=voxel_of_point, voxel_centroids=centroids,
                           voxel_segments={"grown": grown.astype(np.int32), "merged": merged, "smoothed": smoothed},
                           seeds=seed_nodes, timings=timings, edge_model=model)
+
+
+def _check_cluster_inputs(cloud: Any, config: Any, cam_from_cloud: Rigid3 | None) -> np.ndarray:
+    """``points_in_cam`` (N, 3) after the boundary checks of :func:`cluster_cloud`."""
+    if not isinstance(cloud, PointCloud):
+        raise ValidationError(f"cloud: expected a PointCloud, got {type(cloud).__name__}")
+    if not isinstance(config, DepthCamConfig):
+        raise ValidationError(f"config: expected a DepthCamConfig, got {type(config).__name__}")
+    if len(cloud) < config.sor_k:
+        raise ValidationError(f"cloud: expected at least sor_k = {config.sor_k} points, got {len(cloud)}")
+    points_in_cam = cloud.xyz if cam_from_cloud is None else cam_from_cloud.apply(cloud.xyz)
+    depth = points_in_cam[:, 2]
+    if (depth <= 0).any():
+        raise ValidationError(f"cloud: {(depth <= 0).sum():,} points are on or behind the camera plane (depth <= 0)")
+    return points_in_cam
+
+
+def _outlier_removal(cloud: PointCloud, points_in_cam: np.ndarray, config: DepthCamConfig,
+                     image_shape: tuple[int, int] | None) -> np.ndarray:
+    """Step 1: (N,) bool inliers of the statistical outlier rule (image windows when organised)."""
+    from crossdomain.refine.neighbors import knn_graph, statistical_inliers
+
+    shape = None
+    if config.neighbors != "knn" and "row" in cloud.fields and "col" in cloud.fields:
+        rows, cols = np.asarray(cloud.fields["row"]), np.asarray(cloud.fields["col"])
+        shape = _image_shape(rows, cols, image_shape)
+    if config.neighbors == "organized" and shape is None:
+        raise ValidationError("cloud: neighbors='organized' needs row / col fields with one point per pixel")
+    if shape is not None:
+        mean = _window_mean_distance(points_in_cam, rows, cols, shape, config.sor_k - 1, config.sor_window_px)
+        return _statistical_rule(mean, config.sor_std_ratio)
+    return statistical_inliers(knn_graph(cloud.xyz, k=config.sor_k), std_ratio=config.sor_std_ratio)
+
+
+def _voxel_grid(xyz: np.ndarray, depth: np.ndarray, colors: np.ndarray | None, inliers: np.ndarray,
+                config: DepthCamConfig) -> tuple:
+    """Step 2: ``(kept, voxel_kept, centroids, depth, colors or None, counts)`` of the inliers' voxels."""
+    from crossdomain.pipelines.depthcam import _kernels as K
+
+    kept = np.flatnonzero(inliers)
+    voxel_kept, n_vox = voxelize(xyz[kept], config.voxel_size_m)
+    if n_vox < config.graph_k:
+        raise ValidationError(f"cloud: {n_vox} voxels of {config.voxel_size_m} m after outlier removal; "
+                              f"expected at least graph_k = {config.graph_k}")
+    centroids, vdepth, vcolor, counts = K.voxel_means(kept, voxel_kept, n_vox, xyz, np.ascontiguousarray(depth),
+                                                      np.zeros((0, 3), np.uint8) if colors is None else colors)
+    return kept, voxel_kept, centroids, vdepth, None if colors is None else vcolor, counts
+
+
+def _growth_inputs(centroids: np.ndarray, vdepth: np.ndarray, vcolor: np.ndarray | None, counts: np.ndarray,
+                   config: DepthCamConfig, edge_model: Any) -> tuple:
+    """Steps 3-4: the voxel graph, its edge costs, seed scores and seeds.
+
+    Returns ``(graph, cost, scores, seeds, edge model or None, seed colours)``."""
+    from crossdomain.pipelines.depthcam import _kernels as K
+    from crossdomain.refine.features import compute_features
+    from crossdomain.refine.neighbors import knn_graph
+
+    n_vox = len(centroids)
+    graph = knn_graph(centroids, k=config.graph_k)
+    feats = compute_features(centroids, graph=graph)
+    density = normalised_density(counts, vdepth)
+    log_rho = np.log(np.maximum(density, 1e-6))
+    seed_colors = np.zeros((n_vox, 1)) if vcolor is None else np.ascontiguousarray(vcolor)
+    normals = np.ascontiguousarray(np.nan_to_num(feats["normals"].astype(np.float64)))
+    cost = np.empty(graph.n_edges)
+    contrast = np.empty(n_vox)
+    K.edge_costs(graph.indptr, graph.indices, graph.distances, seed_colors, normals, log_rho,
+                 float(config.voxel_size_m), float(config.max_step_m), float(config.color_weight),
+                 float(config.density_weight), float(config.normal_weight), cost, contrast)
+    model = None
+    if config.edge_cost == "self_supervised" or edge_model is not None:
+        from crossdomain.pipelines.depthcam.pretrain import edge_differences, fit_edge_model
+
+        diff, usable = edge_differences(graph, seed_colors if vcolor is not None else np.zeros((n_vox, 3)),
+                                        normals, log_rho, max_step_m=config.max_step_m)
+        model = edge_model if edge_model is not None else fit_edge_model([diff[usable]])
+        p_boundary = np.zeros(graph.n_edges)
+        p_boundary[usable] = model.boundary_probability(diff[usable])
+        cost = np.where(usable, graph.distances / config.voxel_size_m * (1.0 + config.boundary_weight * p_boundary),
+                        np.inf)
+    scores = seed_scores(feats["surface_variation"].astype(np.float64), contrast, density)
+    seeds = select_seeds(centroids, scores, density >= config.min_seed_density, config.seed_spacing_m)
+    return graph, cost, scores, seeds, model, seed_colors
+
+
+def _labels_back(xyz: np.ndarray, inliers: np.ndarray, kept: np.ndarray, voxel_kept: np.ndarray,
+                 centroids: np.ndarray, voxel_segments: np.ndarray, label_outliers: bool) -> np.ndarray:
+    """Step 8: (N,) int32 cluster of every point; outliers take their nearest voxel's when asked, else -1."""
+    from scipy.spatial import cKDTree
+
+    clusters = np.full(len(xyz), -1, np.int32)
+    clusters[kept] = voxel_segments[voxel_kept]
+    outliers = np.flatnonzero(~inliers)
+    if label_outliers and outliers.size:
+        _, nearest = cKDTree(centroids).query(xyz[outliers], k=1, workers=-1)
+        clusters[outliers] = voxel_segments[nearest]
+    return clusters
 
 
 def cluster_frame(frame: Any, *, config: DepthCamConfig = DepthCamConfig()) -> tuple[PointCloud, DepthCamResult]:
