@@ -24,7 +24,9 @@ from typing import Callable
 
 import numpy as np
 
+from crossdomain.core.classmap import ClassMap
 from crossdomain.core.errors import ValidationError
+from crossdomain.core.pointcloud import PointCloud
 from crossdomain.io.config import config_to_dict
 from crossdomain.metrics import metrics_document
 from crossdomain.pipelines.bridge.workflow import BridgeConfig, refine_labels
@@ -66,23 +68,11 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     ``truth_aerial.png``, ``photos.png`` (every photo with its predicted mask) and
     ``config.yaml`` (everything that made the run).
     """
-    from crossdomain.io import write_cloud, write_image
-    from crossdomain.io.atomic import write_atomic
-    from crossdomain.io.config import save_config
-    from crossdomain.refine import compute_features, knn_graph, write_feature_histograms
-    from crossdomain.segmenters.pixel_rf import train_pixel_classifier
+    from crossdomain.refine import compute_features, knn_graph
 
     t0 = time.perf_counter()
     clock = _StageClock()
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ValidationError(f"out_dir: {out} is a file; give a folder (new or empty)")
-    if out.exists() and any(out.iterdir()):
-        raise ValidationError(f"out_dir: {out} exists and is not empty; choose a new folder")
-    n_views = len(config.scene.scan_positions_xy) * len(config.scene.yaw_offsets_deg)
-    if not config.train_views or any(not 0 <= i < n_views for i in config.train_views):
-        raise ValidationError(f"train_views: expected indices in 0..{n_views - 1}, got {list(config.train_views)}")
-    out.mkdir(parents=True, exist_ok=True)
+    out, n_views = _new_out_dir(out_dir, config)
     # with a cold kernel cache, a second process compiles the kernels of the later stages on a
     # tiny bridge while this one builds the scene and trains (no GIL or compiler lock shared)
     warm_up = _start_warm_up(config)
@@ -95,13 +85,7 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     clock.lap("scene")
 
     say(f"training the pixel classifier on photos {', '.join(views[i].name for i in config.train_views)}...")
-    segmenter = train_pixel_classifier([views[i].image for i in config.train_views],
-                                       [views[i].mask for i in config.train_views], class_map=cm,
-                                       n_estimators=config.rf_estimators, seed=config.scene.seed, n_jobs=2)
-    segmenter.classifier.set_params(n_jobs=None)  # trees fit in parallel (same trees); predictions in one order
-    from tqdm.auto import tqdm
-    predicted = {v.name: segmenter.segment(v.image).label_image()
-                 for v in tqdm(views, desc="segmenting", unit="photo", disable=not progress)}
+    predicted = _segment_photos(config, views, cm, progress)
     clock.lap("training and segmentation")
 
     _finish_warm_up(warm_up)
@@ -126,35 +110,78 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     stages = {"gt_masks_projected": gt.cloud.fields["labels"], "predicted_projected": pred.cloud.fields["labels"],
               **ref.stages}
     seen = pred.cloud.fields["views"] > 0
-    components = list(range(1, len(cm)))
     doc = metrics_document(stages, truth, class_names=cm.names, seen=seen, views=len(views))
     metrics = doc["stages"]
     for name, extra in ref.stage_report(cm.names).items():  # per-stage extras: counts per rule, ...
         metrics[name].update(extra)
-    table = stage_table(metrics, cm.names, classes=components)
+    table = stage_table(metrics, cm.names, classes=list(range(1, len(cm))))
 
     say("writing results...")
-    files: list[Path] = []
     labelled = pred.cloud.copy()
     for name, lab in stages.items():
         labelled.set_field(f"labels_{name}", lab)
     labelled.set_field("labels", ref.labels)
     labelled.set_field("truth", truth.astype(np.int32))
     labelled.set_field("region", ref.regions.astype(np.int32))
+    files = _write_results(out, config, labelled, cm, views, predicted, doc, features)
+    (out / "summary.txt").write_text(table + "\n\n" + ref.summary(cm.names, stages["predicted_projected"]) + "\n")
+    files.append(out / "summary.txt")
+    clock.lap("writing results")
+    files.append(_write_manifest(out, files, cloud, cm, views, predicted, clock.laps))
+    return DemoResult(out_dir=out, metrics=metrics, table=table, files=files, seconds=time.perf_counter() - t0)
+
+
+def _new_out_dir(out_dir: str | os.PathLike, config: DemoConfig) -> tuple[Path, int]:
+    """``(folder, number of photos)``: the checked, created output folder of :func:`run_demo`."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValidationError(f"out_dir: {out} is a file; give a folder (new or empty)")
+    if out.exists() and any(out.iterdir()):
+        raise ValidationError(f"out_dir: {out} exists and is not empty; choose a new folder")
+    n_views = len(config.scene.scan_positions_xy) * len(config.scene.yaw_offsets_deg)
+    if not config.train_views or any(not 0 <= i < n_views for i in config.train_views):
+        raise ValidationError(f"train_views: expected indices in 0..{n_views - 1}, got {list(config.train_views)}")
+    out.mkdir(parents=True, exist_ok=True)
+    return out, n_views
+
+
+def _segment_photos(config: DemoConfig, views: list, cm: ClassMap, progress: bool) -> dict[str, np.ndarray]:
+    """The pixel classifier trained on the training photos' masks; ``{photo name: (H, W) labels}`` of every photo."""
+    from tqdm.auto import tqdm
+
+    from crossdomain.segmenters.pixel_rf import train_pixel_classifier
+
+    segmenter = train_pixel_classifier([views[i].image for i in config.train_views],
+                                       [views[i].mask for i in config.train_views], class_map=cm,
+                                       n_estimators=config.rf_estimators, seed=config.scene.seed, n_jobs=2)
+    segmenter.classifier.set_params(n_jobs=None)  # trees fit in parallel (same trees); predictions in one order
+    return {v.name: segmenter.segment(v.image).label_image()
+            for v in tqdm(views, desc="segmenting", unit="photo", disable=not progress)}
+
+
+def _write_results(out: Path, config: DemoConfig, labelled: PointCloud, cm: ClassMap, views: list,
+                   predicted: dict[str, np.ndarray], doc: dict, features: dict) -> list[Path]:
+    """Write the labelled clouds, metrics, pictures and config of :func:`run_demo`; the paths written."""
+    from crossdomain.io import write_cloud, write_image
+    from crossdomain.io.atomic import write_atomic
+    from crossdomain.io.config import save_config
+    from crossdomain.refine import write_feature_histograms
+
+    files: list[Path] = []
     for suffix in (".las", ".ply"):
         files.append(write_cloud(labelled, out / f"labelled{suffix}", class_map=cm))
     files.append(write_atomic(out / "metrics.json", lambda tmp: tmp.write_text(json.dumps(doc, indent=2))))
-    files.append(write_image(out / "confusion.png", confusion_image(metrics["filtered"]["confusion"], cm.names,
+    files.append(write_image(out / "confusion.png", confusion_image(doc["stages"]["filtered"]["confusion"], cm.names,
                                                                      stage="filtered")))
     files.append(write_feature_histograms(features, out / "feature_histograms.png"))
-    n = len(cloud)
-    for name, cam, pose in overview_cameras(cloud.xyz):
+    xyz, final, truth, n = labelled.xyz, labelled.fields["labels"], labelled.fields["truth"], len(labelled)
+    for name, cam, pose in overview_cameras(xyz):
         files.append(write_image(out / f"render_{name}.png", labelled_figure(
-            cloud.xyz, ref.labels, cm, cam, pose, colors=cloud.fields["colors"],
+            xyz, final, cm, cam, pose, colors=labelled.fields["colors"],
             title=f"Final labels (stage 'filtered') of the {n:,} points, {name} view")))
         if name == "aerial":
             files.append(write_image(out / "truth_aerial.png", labelled_figure(
-                cloud.xyz, truth, cm, cam, pose, title=f"Ground-truth labels of the {n:,} points, {name} view")))
+                xyz, truth, cm, cam, pose, title=f"Ground-truth labels of the {n:,} points, {name} view")))
     trained = ", ".join(views[i].name for i in config.train_views)
     files.append(write_image(out / "photos.png", photos_figure(
         [v.image for v in views], [predicted[v.name] for v in views],
@@ -162,11 +189,7 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
         title=f"All {len(views)} photos (top) and their predicted masks (bottom): the pixel classifier trained on "
               f"the ground-truth masks of {trained}")))
     files.append(save_config(config, out / "config.yaml"))
-    (out / "summary.txt").write_text(table + "\n\n" + ref.summary(cm.names, stages["predicted_projected"]) + "\n")
-    files.append(out / "summary.txt")
-    clock.lap("writing results")
-    files.append(_write_manifest(out, files, cloud, cm, views, predicted, clock.laps))
-    return DemoResult(out_dir=out, metrics=metrics, table=table, files=files, seconds=time.perf_counter() - t0)
+    return files
 
 
 #: Kernels of the stages after the scene; when the cache holds them all, no warm-up runs.
