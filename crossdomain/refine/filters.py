@@ -332,19 +332,8 @@ def filter_labels(labels: Any, features: Mapping[str, np.ndarray], rules: Iterab
     >>> len(out.warnings)
     2
     """
-    lab = np.asarray(labels)
-    if lab.ndim != 1 or not np.issubdtype(lab.dtype, np.integer):
-        raise ValidationError(f"labels: expected an (N,) integer array, got shape {lab.shape} {lab.dtype}")
-    share = float(max_class_share)
-    if not 0.0 < share <= 1.0:
-        raise ValidationError(f"max_class_share: expected a value in (0, 1], got {max_class_share!r}")
+    lab, ok, t, share = _check_filter_inputs(labels, max_class_share, valid, truth)
     rules = tuple(rules)
-    ok = np.ones(lab.shape, bool) if valid is None else np.asarray(valid, dtype=bool)
-    if ok.shape != lab.shape:
-        raise ValidationError(f"valid: expected shape {lab.shape}, got {ok.shape}")
-    t = None if truth is None else np.asarray(truth)
-    if t is not None and t.shape != lab.shape:
-        raise ValidationError(f"truth: expected shape {lab.shape}, got {t.shape}")
     if thresholds is None:
         masked = {}
         for rule in rules:
@@ -364,21 +353,9 @@ def filter_labels(labels: Any, features: Mapping[str, np.ndarray], rules: Iterab
         values = _feature(features, rule.feature)
         if values.shape != lab.shape:
             raise ValidationError(f"rule feature {rule.feature!r}: expected {lab.shape[0]:,} values, got {values.shape[0]:,}")
-        if rule.classes:
-            wanted, missing = [], []
-            for c in rule.classes:
-                if isinstance(c, str):
-                    (wanted.append(names.index(c)) if c in names else missing.append(c))
-                elif 1 <= int(c) < len(names):
-                    wanted.append(int(c))
-                else:
-                    missing.append(str(c))
-            if missing:
-                what = "skipped" if not wanted else f"applied to {', '.join(names[c] for c in wanted)} only"
-                warns.append(f"filter {describe_rule(rule, i)} {what}: no class {', '.join(missing)} in the class map "
-                             f"({', '.join(names)}); bind rules to your classes with --config (see docs/refine.md)")
-        else:
-            wanted = present
+        wanted, warning = _rule_classes(rule, i, names, present)
+        if warning:
+            warns.append(warning)
         if not np.isfinite(threshold):
             continue
         with np.errstate(invalid="ignore"):
@@ -404,3 +381,40 @@ def filter_labels(labels: Any, features: Mapping[str, np.ndarray], rules: Iterab
     per_class = {names[c]: int((relabel & (lab == c)).sum()) for c in range(1, len(names))}
     return FilterOutcome(labels=out, removals=removals, removed_per_class=per_class, warnings=warns,
                          thresholds=[float(x) for x in thresholds])
+
+
+def _check_filter_inputs(labels: Any, max_class_share: float, valid: Any, truth: Any) -> tuple:
+    """``(labels, valid, truth or None, max_class_share)`` of :func:`filter_labels`, checked."""
+    lab = np.asarray(labels)
+    if lab.ndim != 1 or not np.issubdtype(lab.dtype, np.integer):
+        raise ValidationError(f"labels: expected an (N,) integer array, got shape {lab.shape} {lab.dtype}")
+    share = float(max_class_share)
+    if not 0.0 < share <= 1.0:
+        raise ValidationError(f"max_class_share: expected a value in (0, 1], got {max_class_share!r}")
+    ok = np.ones(lab.shape, bool) if valid is None else np.asarray(valid, dtype=bool)
+    if ok.shape != lab.shape:
+        raise ValidationError(f"valid: expected shape {lab.shape}, got {ok.shape}")
+    t = None if truth is None else np.asarray(truth)
+    if t is not None and t.shape != lab.shape:
+        raise ValidationError(f"truth: expected shape {lab.shape}, got {t.shape}")
+    return lab, ok, t, share
+
+
+def _rule_classes(rule: FilterRule, i: int, names: list[str], present: list[int]) -> tuple[list[int], str | None]:
+    """``(class ids the rule applies to, warning or None)``: a rule without classes applies to
+    every ``present`` class; names missing from the class map are dropped with a warning."""
+    if not rule.classes:
+        return present, None
+    wanted, missing = [], []
+    for c in rule.classes:
+        if isinstance(c, str):
+            (wanted.append(names.index(c)) if c in names else missing.append(c))
+        elif 1 <= int(c) < len(names):
+            wanted.append(int(c))
+        else:
+            missing.append(str(c))
+    if not missing:
+        return wanted, None
+    what = "skipped" if not wanted else f"applied to {', '.join(names[c] for c in wanted)} only"
+    return wanted, (f"filter {describe_rule(rule, i)} {what}: no class {', '.join(missing)} in the class map "
+                    f"({', '.join(names)}); bind rules to your classes with --config (see docs/refine.md)")
