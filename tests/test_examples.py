@@ -20,7 +20,7 @@ def test_bridge_notebook_executes(monkeypatch):
     from nbclient import NotebookClient
 
     monkeypatch.setenv("CROSSDOMAIN_NOTEBOOK_SMALL", "1")
-    nb = nbformat.read(ROOT / "notebooks" / "bridge_workflow.ipynb", as_version=4)
+    nb = nbformat.read(ROOT / "docs" / "notebooks" / "bridge_workflow.ipynb", as_version=4)
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(ROOT)}}).execute()
     images = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if "image/png" in o.get("data", {})]

@@ -21,6 +21,10 @@ from crossdomain.refine import _knn as _knn_kernels
 class NeighborGraph:
     """Per-point neighbour lists in CSR form: ``indices[indptr[i]:indptr[i + 1]]``.
 
+    A graph is built from either numbering and derives the other on first use:
+    :func:`knn_graph` writes only the sorted one (what the features and region growing read),
+    so ``indices`` and ``distances`` cost a permutation the first time they are read.
+
     Attributes
     ----------
     indptr : (N + 1,) int64 row offsets.
@@ -28,15 +32,13 @@ class NeighborGraph:
     distances : (nnz,) float32 Euclidean distances in metres, ascending within a row.
     order : (N,) int64 spatial (Z-order) permutation of the rows; kernels visit points in this
         order so that neighbours are hot in cache. Any permutation is correct.
-    sorted_indptr, sorted_ranks, sorted_distances : the same graph renumbered by ``order``:
+    sorted_indptr : (N + 1,) int64 row offsets of the same graph renumbered by ``order``:
         row t lists the neighbours of point ``order[t]`` as positions in ``order``. Kernels
         walk these sequentially over arrays permuted by ``order``, whatever the input order.
+    sorted_ranks : (nnz,) int32 neighbours of the renumbered graph, as positions in ``order``.
+    sorted_distances : (nnz,) float32 distances of the renumbered graph.
     k : neighbours per row (the point included) for a kNN graph, else None.
     radius_m : search radius for a radius graph, else None.
-
-    A graph is built from either numbering and derives the other on first use:
-    :func:`knn_graph` writes only the sorted one (what the features and region growing read),
-    so ``indices`` and ``distances`` cost a permutation the first time they are read.
 
     Examples
     --------

@@ -213,16 +213,16 @@ def mask_class(mask: np.ndarray, prompts: Prompts, *, own: int | None = None) ->
 class SAMSegmenter(BaseSegmenter):
     """SAM or SAM 2 from a folder saved with ``save_pretrained``, prompted by labelled seeds.
 
+    ``segment(image_rgb, prompts)`` segments one photo; without ``prompts`` it raises (SAM
+    cannot tell classes). :class:`crossdomain.transfer.prompts.SeededSegmenter` makes the
+    prompts of each view from a partly labelled cloud.
+
     Parameters
     ----------
     folder : model and processor of a ``sam`` or ``sam2`` model.
     class_map : the classes the prompts' labels stand for (SAM has none of its own).
     device : ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
     config : prompt choice and mask filters.
-
-    ``segment(image_rgb, prompts)`` segments one photo; without ``prompts`` it raises (SAM
-    cannot tell classes). :class:`crossdomain.transfer.prompts.SeededSegmenter` makes the
-    prompts of each view from a partly labelled cloud.
     """
 
     def __init__(self, folder: str | os.PathLike, *, class_map: ClassMap, device: str = "cpu",
