@@ -268,5 +268,7 @@ def _transfer_parallel(cloud, views, segmenter, spec, images_dir, config, table,
     table, reports = transfer_votes_parallel(table, cloud.xyz, views, seg, images_dir, config=config,
                                              normals=cloud.fields.get("normals"), observations=observations,
                                              scheduler=scheduler, workers=workers,
-                                             batch_size=batch_size, checkpoint=checkpoint_dir, progress=progress)
+                                             batch_size=batch_size, checkpoint=checkpoint_dir,
+                                             identity=spec.identity() if checkpoint_dir is not None else None,
+                                             progress=progress)
     return TransferResult(cloud=resolve_cloud(cloud, table, config=config), table=table, views=reports)

@@ -48,7 +48,9 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
         click.echo(f"{cloud_path}: {tiles.num_points:,} points in {len(tiles.tiles)} tiles of {tile_size:g} m",
                    err=True)
         reports = transfer_tiled(tiles, views, seg, str(Path(images_dir).resolve()), work=work, config=config,
-                                 scheduler=scheduler, workers=workers, batch_size=batch_size, progress=progress)
+                                 scheduler=scheduler, workers=workers, batch_size=batch_size,
+                                 identity=spec.identity() if checkpoint_dir is not None else None,
+                                 progress=progress)
         fields = dict(FIELDS)
         if refine:
             import warnings

@@ -273,11 +273,8 @@ def _save_npy(path: Path, array: np.ndarray) -> None:
     write_atomic(path, write)
 
 
-def _fingerprint(tileset: TileSet, views, segmenter, config: TransferConfig) -> dict:
-    from crossdomain.parallel.views import SegmenterSpec
-
-    seg = segmenter.spec if isinstance(segmenter, SegmenterSpec) else type(segmenter).__name__
-    return {"format": "crossdomain.tiled-transfer/1",
+def _fingerprint(tileset: TileSet, views, seg: Any, config: TransferConfig) -> dict:
+    return {"format": "crossdomain.tiled-transfer/2",
             "cloud": {"points": tileset.num_points, "xyz_sha1": tileset.xyz_sha1, "tile_size_m": tileset.tile_size_m},
             "views": [{"name": v.name, "camera": v.camera.to_dict(), "cam_from_world": v.cam_from_world.to_dict()}
                       for v in views],
@@ -286,7 +283,7 @@ def _fingerprint(tileset: TileSet, views, segmenter, config: TransferConfig) -> 
 
 def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, images: Any, *, work: str | os.PathLike,
                    config: TransferConfig = TransferConfig(), scheduler: str = "sync", workers: int | None = None,
-                   batch_size: int = 8, progress: bool = True) -> list[ViewReport]:
+                   batch_size: int = 8, identity: Any = None, progress: bool = True) -> list[ViewReport]:
     """Vote over the tiles of ``tileset`` (module docstring) and resolve every tile into
     ``work/result``; returns the reports of all views, in view order.
 
@@ -298,12 +295,12 @@ def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, image
         a :class:`~crossdomain.parallel.views.SegmenterSpec` (worker processes build their own).
     images : folder of the photos (the same path on every worker) or a name -> RGB mapping.
     work : the checkpoint folder (resumed when it holds this run; module docstring).
-    scheduler, workers, batch_size : as :func:`~crossdomain.parallel.views.transfer_votes_parallel`.
+    scheduler, workers, batch_size, identity : as :func:`~crossdomain.parallel.views.transfer_votes_parallel`.
     """
     from tqdm.auto import tqdm
 
     from crossdomain.io.atomic import write_atomic
-    from crossdomain.parallel.views import SegmenterSpec, _runner
+    from crossdomain.parallel.views import SegmenterSpec, _runner, segmenter_identity
 
     if batch_size < 1:
         raise ValidationError(f"batch_size: expected >= 1, got {batch_size}")
@@ -320,7 +317,7 @@ def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, image
         local.mask_paths([Path(images) / v.name for v in views])  # one mask per photo, checked before any work
     work = Path(work).resolve()   # absolute: tasks on other machines open it by this path
     work.mkdir(parents=True, exist_ok=True)
-    fingerprint = _fingerprint(tileset, views, segmenter, config)
+    fingerprint = _fingerprint(tileset, views, segmenter_identity(segmenter) if identity is None else identity, config)
     meta, state_path = work / "run.json", work / "state.json"
     if meta.is_file():
         try:

@@ -18,7 +18,8 @@ task is a pure function of its inputs the result does not change.
 
 Checkpoints: with ``checkpoint=DIR`` the table is saved atomically after every batch of views
 (``DIR/votes.npz``) beside a fingerprint of the inputs (``DIR/checkpoint.json``: the cloud's
-size and a hash of its coordinates, the views, the segmenter and the transfer config). A run
+size and a hash of its coordinates, the views, the segmenter (its SPEC, classes, remap and mask
+values, and a hash of the content of the files it names) and the transfer config). A run
 killed at any moment and started again with the same inputs resumes after the last saved batch
 and ends with the same table; other inputs are refused with one line.
 """
@@ -55,12 +56,74 @@ class SegmenterSpec:
     #: ``--mask-values`` of a ``masks:`` SPEC.
     mask_values: str | None = None
 
+    def identity(self) -> dict:
+        """What the checkpoint fingerprint holds of this segmenter: every field, and the SHA-1 of
+        the content of each file the SPEC names (a ``python:`` module, a ``masks:`` or ``hf:``
+        folder, a weights or model file), so that another segmenter behind the same path is seen.
+
+        Examples
+        --------
+        >>> SegmenterSpec("masks:no/such/dir", class_names=("bg", "crack")).identity()["files"]
+        {}
+        """
+        return {"spec": self.spec, "device": self.device,
+                "class_names": None if self.class_names is None else list(self.class_names),
+                "remap": None if self.remap is None else [list(pair) for pair in self.remap],
+                "mask_values": self.mask_values, "files": spec_files_sha1(self.spec)}
+
     def build(self) -> Any:
         from crossdomain._threads import pin_late_libraries
 
         seg = _build_segmenter(self.spec, self.device, self.class_names, self.remap, self.mask_values)
         pin_late_libraries()   # a model's torch, loaded after the worker was pinned, gets the same share
         return seg
+
+
+def spec_files_sha1(spec: str) -> dict[str, str]:
+    """SHA-1 of each file or folder (all its files, by relative path) that a segmenter SPEC names.
+
+    The argument is split at its colons; a part that is an existing path, or the importable
+    module of a ``python:module:callable`` SPEC, is hashed. Keys are the parts as written.
+    """
+    import importlib.util
+
+    kind, _, arg = spec.partition(":")
+    parts = arg.split(":")
+    out: dict[str, str] = {}
+    for i, part in enumerate(parts):
+        path = Path(part) if part else None
+        if (path is None or not path.exists()) and kind == "python" and i == 0 and len(parts) > 1:
+            try:
+                found = importlib.util.find_spec(part)
+            except (ImportError, ValueError):
+                found = None
+            path = Path(found.origin) if found is not None and found.origin not in (None, "built-in", "frozen") else None
+        if path is not None and path.exists():
+            out[part] = _path_sha1(path)
+    return out
+
+
+def _path_sha1(path: Path) -> str:
+    digest = hashlib.sha1()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    for f in files:
+        digest.update(str(f.relative_to(path) if f != path else f.name).encode() + b"\0")
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+        digest.update(b"\0")
+    return digest.hexdigest()
+
+
+def segmenter_identity(segmenter: Any) -> Any:
+    """The segmenter part of a checkpoint fingerprint: :meth:`SegmenterSpec.identity` for a SPEC;
+    for an object, its type, name and class names (an object built from a SPEC is better named
+    by the SPEC: pass ``identity=``)."""
+    if isinstance(segmenter, SegmenterSpec):
+        return segmenter.identity()
+    class_map = getattr(segmenter, "class_map", None)
+    return {"type": type(segmenter).__name__, "name": str(getattr(segmenter, "name", "")),
+            "class_names": None if class_map is None else list(class_map.names)}
 
 
 @lru_cache(maxsize=4)
@@ -98,9 +161,8 @@ def _coordinates_sha1(points_in_world: np.ndarray) -> str:
     return hashlib.sha1(np.ascontiguousarray(points_in_world, dtype=np.float64).tobytes()).hexdigest()
 
 
-def _fingerprint(points_in_world, views, segmenter, config: TransferConfig) -> dict:
-    seg = segmenter.spec if isinstance(segmenter, SegmenterSpec) else type(segmenter).__name__
-    return {"format": "crossdomain.checkpoint/1",
+def _fingerprint(points_in_world, views, seg: Any, config: TransferConfig) -> dict:
+    return {"format": "crossdomain.checkpoint/2",
             "cloud": {"points": int(len(points_in_world)), "xyz_sha1": _coordinates_sha1(points_in_world)},
             "views": [{"name": v.name, "camera": v.camera.to_dict(), "cam_from_world": v.cam_from_world.to_dict()}
                       for v in views],
@@ -213,7 +275,7 @@ def _runner(scheduler: str, workers: int | None) -> Iterator[Callable[[list[tupl
 def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray, views: Sequence[Any], segmenter: Any,
                             images: Any, *, config: TransferConfig = TransferConfig(), normals: np.ndarray | None = None,
                             observations: Any = None, scheduler: str = "sync", workers: int | None = None, batch_size: int = 8,
-                            checkpoint: str | os.PathLike | None = None,
+                            checkpoint: str | os.PathLike | None = None, identity: Any = None,
                             progress: bool = True) -> tuple[VoteTable, list[ViewReport]]:
     """Accumulate the votes of ``views`` with Dask (module docstring); the result equals one process's.
 
@@ -229,6 +291,9 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     workers : threads or worker processes (``"threads"`` / ``"local"``); default: one per core.
     batch_size : views per batch; the checkpoint is written after each batch.
     checkpoint : folder for the checkpoint; None keeps nothing.
+    identity : what names the segmenter in the checkpoint's fingerprint (JSON-able); default
+        :func:`segmenter_identity` (the CLI passes its SPEC's, so that the content of the
+        files it names, ``--classes``, ``--remap`` and ``--mask-values`` are part of it).
     observations : the cloud's tracks or ``.vis`` (:class:`~crossdomain.core.observations.Observations`),
         used as ``config.visibility`` says.
 
@@ -248,7 +313,7 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     if not isinstance(images, Mapping) and images is not None and hasattr(local, "mask_paths"):
         local.mask_paths([Path(images) / v.name for v in views])  # one mask per photo, checked across all views
     if checkpoint is not None:
-        saved = _load_checkpoint(Path(checkpoint), _fingerprint(points_in_world, views, segmenter, config),
+        saved = _load_checkpoint(Path(checkpoint), _fingerprint(points_in_world, views, segmenter_identity(segmenter) if identity is None else identity, config),
                                  len(points_in_world), len(class_map))
         if table is None or saved.views_done:
             table = saved
@@ -277,4 +342,4 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     return table, reports
 
 
-__all__ = ["SCHEDULERS", "SegmenterSpec", "transfer_votes_parallel"]
+__all__ = ["SCHEDULERS", "SegmenterSpec", "segmenter_identity", "spec_files_sha1", "transfer_votes_parallel"]
