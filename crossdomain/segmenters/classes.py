@@ -153,6 +153,29 @@ class ClassRemap:
         C, H, W = scores.shape
         return (onehot @ scores.reshape(C, H * W).astype(np.float32, copy=False)).reshape(len(self.target), H, W)
 
+    def scores_fn(self, scores_fn):
+        """A tile scorer ((B, h, w, 3) uint8 -> (B, C_src, h, w) probabilities) whose classes are
+        summed into the target classes: (B, C_tgt, h, w) float32, at most 1 (float rounding of
+        a sum of probabilities is clipped).
+
+        Examples
+        --------
+        >>> src = ClassMap(("background", "wall", "building", "tree"))
+        >>> remap = ClassRemap.by_name(src, ClassMap(("background", "abutment", "tree")),
+        ...                            {"wall": "abutment", "building": "abutment"})
+        >>> fn = remap.scores_fn(lambda b: np.array([0.0, 0.3, 0.3, 0.4], np.float32).reshape(1, 4, 1, 1))
+        >>> fn(np.zeros((1, 1, 1, 3), np.uint8)).ravel().round(6).tolist()
+        [0.0, 0.6, 0.4]
+        """
+        onehot = np.zeros((len(self.target), len(self.source)), dtype=np.float32)
+        onehot[self.lut, np.arange(len(self.source))] = 1.0
+
+        def merged(tiles_rgb: np.ndarray) -> np.ndarray:
+            scores = np.asarray(scores_fn(tiles_rgb), dtype=np.float32)
+            out = np.moveaxis(np.tensordot(onehot, scores, axes=([1], [1])), 0, 1)
+            return np.minimum(out, np.float32(1.0), out=np.ascontiguousarray(out))
+        return merged
+
     def segmentation(self, seg: Segmentation) -> Segmentation:
         """Remap a Segmentation; instances that land on background are dropped."""
         instances = [InstanceMask(mask=m.mask, label=int(self.lut[m.label]), score=m.score)
@@ -164,6 +187,11 @@ class ClassRemap:
 
 class RemappedSegmenter(BaseSegmenter):
     """A segmenter whose output is sent through a :class:`ClassRemap`.
+
+    A segmenter that scores classes (``tile_scores``: torchvision and hf semantic models,
+    pixel-rf) has its scores summed into the target classes *before* the argmax, so merging
+    ``wall`` (0.3) and ``building`` (0.3) into ``abutment`` beats ``tree`` (0.4): abutment,
+    confidence 0.6. Other segmenters' labels (and instances) are remapped.
 
     Examples
     --------
@@ -184,15 +212,24 @@ class RemappedSegmenter(BaseSegmenter):
         self.device = getattr(inner, "device", "cpu")
         self.name = getattr(inner, "name", type(inner).__name__)
 
+    def _scores_first(self) -> bool:
+        """Whether the inner segmenter's class scores are merged before its argmax."""
+        return callable(getattr(self.inner, "tile_scores", None)) and not getattr(self.inner, "return_scores", False)
+
     def _segment(self, image_rgb: np.ndarray) -> Segmentation:
+        if self._scores_first():
+            from crossdomain.segmenters.tiling import segment_tiled
+
+            return segment_tiled(image_rgb, self.remap.scores_fn(self.inner.tile_scores), num_classes=len(self.class_map),
+                                 tiling=self.inner.tiling, batch_size=getattr(self.inner, "batch_size", 1))
         return self.remap.segmentation(self.inner.segment(image_rgb))
 
     def segment_batch(self, images_rgb: Sequence[np.ndarray]) -> list[Segmentation]:
-        if not hasattr(self.inner, "segment_batch"):
+        if self._scores_first() or not hasattr(self.inner, "segment_batch"):
             return super().segment_batch(images_rgb)
         return [self.remap.segmentation(s) for s in self.inner.segment_batch(images_rgb)]
 
     def segment_file(self, path: str | os.PathLike) -> Segmentation:
-        if not hasattr(self.inner, "segment_file"):
+        if self._scores_first() or not hasattr(self.inner, "segment_file"):
             return super().segment_file(path)
         return self.remap.segmentation(self.inner.segment_file(path))

@@ -292,6 +292,10 @@ class HFSemanticSegmenter(BaseSegmenter):
         self.return_scores = bool(return_scores)
         self._scores = hf_scores_fn(self.model, self.processor, self._torch_device, offset=self.offset)
 
+    def tile_scores(self, tiles_rgb: np.ndarray) -> np.ndarray:
+        """(B, h, w, 3) uint8 RGB tiles -> (B, C, h, w) float32 class probabilities (background 0)."""
+        return self._scores(tiles_rgb)
+
     def _segment(self, image_rgb: np.ndarray) -> Segmentation:
         return segment_tiled(image_rgb, self._scores, num_classes=len(self.class_map), tiling=self.tiling,
                              batch_size=self.batch_size, return_scores=self.return_scores)

@@ -103,6 +103,9 @@ class PixelRFSegmenter(BaseSegmenter):
             out[b, self._columns] = proba.T.reshape(len(self._columns), h, w)
         return out
 
+    #: What :class:`~crossdomain.segmenters.classes.RemappedSegmenter` merges before the argmax.
+    tile_scores = predict_scores
+
     def _segment(self, image_rgb: np.ndarray) -> Segmentation:
         return segment_tiled(image_rgb, self.predict_scores, num_classes=len(self.class_map), tiling=self.tiling,
                              batch_size=1, return_scores=self.return_scores)

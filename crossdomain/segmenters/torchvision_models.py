@@ -204,6 +204,10 @@ class TorchvisionSegmenter(BaseSegmenter):
         self.name = f"torchvision:{model_name}" + (f":{weights}" if weights is not None else "")
         self._scores = semantic_scores_fn(self.model, self._torch_device)
 
+    def tile_scores(self, tiles_rgb: np.ndarray) -> np.ndarray:
+        """(B, h, w, 3) uint8 RGB tiles -> (B, C, h, w) float32 class probabilities."""
+        return self._scores(tiles_rgb)
+
     def _segment(self, image_rgb: np.ndarray) -> Segmentation:
         return segment_tiled(image_rgb, self._scores, num_classes=len(self.class_map), tiling=self.tiling,
                              batch_size=self.batch_size, return_scores=self.return_scores)

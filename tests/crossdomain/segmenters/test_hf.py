@@ -81,17 +81,25 @@ def test_segformer_tiles_large_photos(folders):
     np.testing.assert_allclose(tiled.confidence[:, :30], first.confidence[:, :30], atol=1e-6)
 
 
-def test_remap_merges_model_classes_into_the_users(folders):
+def test_remap_sums_the_scores_of_merged_classes_before_the_argmax(folders):
+    """wall + building -> abutment: a pixel is abutment where wall + building outscore sky, not
+    only where one of them alone won (the argmax of the model's own classes)."""
     spec = f"hf:{folders['segformer']}"
     image = _image(seed=2)
-    own = get_segmenter(spec).segment(image).labels
+    own = HFSemanticSegmenter(folders["segformer"], return_scores=True).segment(image).scores   # bg, wall, building, sky
     mine = ClassMap(("background", "abutment", "sky"))
     merged = get_segmenter(spec, remap_to=mine, remap={"wall": "abutment", "building": "abutment"})
     assert merged.class_map == mine
-    expected = np.array([0, 1, 1, 2])[own]                            # background, wall, building, sky
-    np.testing.assert_array_equal(merged.segment(image).labels, expected)
+    sums = np.stack([own[0], own[1] + own[2], own[3]])
+    out = merged.segment(image)
+    np.testing.assert_array_equal(out.labels, np.argmax(sums, axis=0))
+    np.testing.assert_allclose(out.confidence, sums.max(axis=0), atol=1e-6)
+    argmax_then_remap = np.array([0, 1, 1, 2])[np.argmax(own, axis=0)]
+    assert (out.labels != argmax_then_remap).sum() > 50              # sky won alone, lost to wall + building
+    assert [seg.labels.tolist() for seg in merged.segment_batch([image, image[:20]])] == \
+        [out.labels.tolist(), merged.segment(image[:20]).labels.tolist()]
     only_sky = get_segmenter(spec, remap_to=ClassMap(("background", "sky"))).segment(image).labels
-    np.testing.assert_array_equal(only_sky, (own == 3).astype(np.int32))
+    np.testing.assert_array_equal(only_sky, (own[3] > own[:3].sum(axis=0)).astype(np.int32))
 
 
 def test_class_map_renames_or_points_to_remap(folders):
