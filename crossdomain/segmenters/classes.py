@@ -164,7 +164,7 @@ class ClassRemap:
         >>> remap = ClassRemap.by_name(src, ClassMap(("background", "abutment", "tree")),
         ...                            {"wall": "abutment", "building": "abutment"})
         >>> fn = remap.scores_fn(lambda b: np.array([0.0, 0.3, 0.3, 0.4], np.float32).reshape(1, 4, 1, 1))
-        >>> fn(np.zeros((1, 1, 1, 3), np.uint8)).ravel().round(6).tolist()
+        >>> [round(float(v), 6) for v in fn(np.zeros((1, 1, 1, 3), np.uint8)).ravel()]
         [0.0, 0.6, 0.4]
         """
         onehot = np.zeros((len(self.target), len(self.source)), dtype=np.float32)
