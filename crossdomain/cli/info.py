@@ -6,6 +6,8 @@ import json
 
 import click
 
+from crossdomain.cli.options import bin_layout_option
+
 
 def rounded_bounds(bounds, scales=None) -> list[list[float]]:
     """(2, 3) bounds at the precision the file stores: LAS ``scales`` (the decimals of each axis's
@@ -68,13 +70,14 @@ def _las_scales(path: str):
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
 @click.option("--columns", default=None, metavar="SPEC",
               help="Text files: column names, e.g. 'x y z intensity' or 'lat lon alt intensity'.")
-def info(file: str, as_json: bool, columns: str | None) -> None:
+@bin_layout_option
+def info(file: str, as_json: bool, columns: str | None, bin_layout: str | None) -> None:
     """Point count, fields with dtypes, bounds and CRS of FILE (.ply .pcd .las .laz .e57 .xyz
     .txt .csv .pts .bin)."""
     from crossdomain.io._crs import describe
     from crossdomain.io.clouds import read_cloud
 
-    cloud = read_cloud(file, columns=columns)
+    cloud = read_cloud(file, columns=columns, bin_layout=bin_layout)
     summary = cloud_info(cloud, scales=_las_scales(file))
     if as_json:
         click.echo(json.dumps(summary))

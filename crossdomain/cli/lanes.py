@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from crossdomain.cli.options import bin_layout_option
+
 from crossdomain.pipelines.lanes.detect import LaneConfig
 
 _HELP = {
@@ -63,14 +65,15 @@ def _config_options(func):
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Output folder (created).")
 @click.option("--columns", default=None, metavar="SPEC",
               help="Text input: column names, e.g. 'lat lon alt intensity' (as for crossdomain info).")
+@bin_layout_option
 @click.option("--config", "config_path", default=None, type=click.Path(dir_okay=False),
               help="LaneConfig file (YAML/JSON); options given here override it.")
 @_config_options
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the stages.")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write report.html (the voxels by lane and stage in a 3D viewer, the lanes table, the picture).")
-def lanes(input_path: str, out_dir: str, columns: str | None, config_path: str | None, progress: bool,
-          report: bool, **overrides) -> None:
+def lanes(input_path: str, out_dir: str, columns: str | None, bin_layout: str | None, config_path: str | None,
+          progress: bool, report: bool, **overrides) -> None:
     """Lane markings of INPUT (.csv/.txt rows of lat lon alt intensity, .las .laz .ply .pcd, KITTI .bin).
 
     Writes lanes.geojson, lanes.json, lanes_cloud.<ext> (a 'lane' field, -1 off lane),
@@ -87,7 +90,7 @@ def lanes(input_path: str, out_dir: str, columns: str | None, config_path: str |
         if name in given:
             given[name] = _number_or_word(given[name])
     config = LaneConfig.from_dict({**config.to_dict(), **given})
-    cloud = read_lane_input(input_path, columns=columns)
+    cloud = read_lane_input(input_path, columns=columns, bin_layout=bin_layout)
     result = detect_lanes(cloud, config=config, progress=progress and sys.stderr.isatty())
     paths = write_lane_outputs(result, cloud, out_dir, config=config, input_path=input_path)
     click.echo(result.summary())

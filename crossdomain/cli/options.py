@@ -5,8 +5,18 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import click
+
 from crossdomain.core.classmap import ClassMap
 from crossdomain.core.errors import ValidationError
+
+
+#: ``--bin-layout``: how the commands that read clouds read a headerless ``.bin`` file.
+bin_layout_option = click.option(
+    "--bin-layout", "bin_layout", default=None, metavar="LAYOUT",
+    help=".bin clouds: kitti (4 float32: x y z reflectance), nuscenes (5: x y z intensity ring) or the column "
+         "names, e.g. 'x y z r g b' (ScanNet, SUN RGB-D); default: nuscenes for *.pcd.bin, else kitti when the "
+         "values look like a KITTI scan (else one line asks for this option).")
 
 
 def parse_classes(value: str | None) -> ClassMap | None:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from crossdomain.cli.options import parse_classes, parse_remap, read_views
+from crossdomain.cli.options import bin_layout_option, parse_classes, parse_remap, read_views
 
 SPEC_HELP = (
     "Segmenter SPEC: masks:DIR (one mask per photo, at the photo's relative path or with its file stem: "
@@ -25,6 +25,7 @@ SPEC_HELP = (
 @click.option("--cloud", "cloud_path", required=True, type=click.Path(),
               help="Input cloud (PLY, LAS/LAZ, PCD, E57, XYZ, ...), a COLMAP sparse model folder (with its tracks) or "
                    "a dense fused.ply (with fused.ply.vis beside it).")
+@bin_layout_option
 @click.option("--rig", required=True, type=click.Path(), help="Rig file (JSON/YAML) or COLMAP sparse model folder.")
 @click.option("--images", "images_dir", required=True, type=click.Path(), help="Folder holding the rig's photos.")
 @click.option("--segmenter", "spec", required=True, help=SPEC_HELP)
@@ -76,7 +77,7 @@ SPEC_HELP = (
                    "k-th-neighbour distance; grown until every kNN list is the whole cloud's]. docs/scale.md.")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write OUT_STEM.report.html (3D viewer, scores, photos with masks) and OUT_STEM.run.json beside --out.")
-def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, remap_path, seed_field, instance_field,
+def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, mask_values, remap_path, seed_field, instance_field,
              sam_grid, refine, config_path, radius_px, visibility, min_agreement, min_votes, weighting, votes_path,
              truth_field, metrics_path, device, progress, scheduler, workers, checkpoint_dir, batch_size, tile_size,
              halo, report) -> None:
@@ -125,6 +126,8 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
             segmenter.values = parse_mask_values(mask_values, segmenter.class_map)
         except ValidationError as exc:
             raise ValidationError(f"--mask-values: {exc}") from None
+    if bin_layout is not None and Path(cloud_path).suffix.lower() != ".bin":
+        raise ValidationError(f"--bin-layout: only for a .bin --cloud, got {cloud_path}")
     if halo is not None and tile_size is None:
         raise ValidationError("--halo: only with --tile-size")
     if tile_size is not None:
@@ -136,7 +139,7 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
             refine=refine, config_path=config_path, votes_path=votes_path, truth_field=truth_field, report=report,
             progress=progress, scheduler=scheduler, workers=workers, checkpoint_dir=checkpoint_dir,
             batch_size=batch_size, tile_size=tile_size, halo=halo)
-    cloud, observations = read_cloud_observations(cloud_path)
+    cloud, observations = read_cloud_observations(cloud_path, bin_layout=bin_layout)
     truth = None
     if truth_field is not None:
         if truth_field not in cloud.fields:

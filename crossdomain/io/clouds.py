@@ -71,7 +71,8 @@ def _refuse_colmap_model_file(path: Path) -> None:
 
 def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None = None,
                class_map: ClassMap | None = None, label_path: str | os.PathLike | None = None,
-               crs: str | None = None, delimiter: str | None = None, skip_rows: int = 0) -> PointCloud:
+               crs: str | None = None, delimiter: str | None = None, skip_rows: int = 0,
+               bin_layout: str | None = None) -> PointCloud:
     """Read a point cloud; the extension (any case) picks the format.
 
     Parameters
@@ -87,6 +88,9 @@ def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None =
     crs : text only: target CRS for ``lat lon`` columns (UTM of the data when None), or the CRS
         of ``x y z`` columns.
     delimiter, skip_rows : text only: column separator (sniffed when None), lines to skip first.
+    bin_layout : ``.bin`` only: ``"kitti"``, ``"nuscenes"`` or column names such as
+        ``"x y z r g b"`` (:mod:`crossdomain.io.bin_layout`); None: nuScenes for ``*.pcd.bin``,
+        KITTI for other files whose values look like a KITTI scan, else a one-line refusal.
 
     Returns
     -------
@@ -123,6 +127,8 @@ def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None =
                                 "or a COLMAP model folder")
     _refuse_colmap_model_file(path)
     fmt = cloud_format(path)
+    if bin_layout is not None and fmt != "kitti":
+        raise ValidationError(f"bin_layout: only for .bin files, got {path}")
     if fmt == "ply":
         from crossdomain.io.ply import read_ply
         return read_ply(path)
@@ -139,7 +145,7 @@ def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None =
         from crossdomain.io.text import read_text
         return read_text(path, columns=columns, delimiter=delimiter, skip_rows=skip_rows, crs=crs)
     from crossdomain.io.kitti import read_kitti
-    return read_kitti(path, label_path=label_path)
+    return read_kitti(path, label_path=label_path, layout=bin_layout)
 
 
 def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap | None = None,

@@ -233,9 +233,11 @@ def read_fused_cloud(path: str | os.PathLike, *, model_dir: str | os.PathLike | 
     return cloud, Observations(tuple(names), indptr, image_index, kind="vis")
 
 
-def read_cloud_observations(path: str | os.PathLike) -> tuple[PointCloud, Observations | None]:
+def read_cloud_observations(path: str | os.PathLike, *,
+                            bin_layout: str | None = None) -> tuple[PointCloud, Observations | None]:
     """``--cloud``: a COLMAP sparse model folder (with its tracks), a ``fused.ply`` (with its
-    ``.vis`` when present) or any other cloud file (no observations)."""
+    ``.vis`` when present) or any other cloud file (no observations; ``bin_layout`` as
+    :func:`~crossdomain.io.read_cloud`)."""
     p = Path(path)
     if p.is_dir() and is_colmap_model(p):
         return read_colmap_cloud(p)
@@ -243,4 +245,4 @@ def read_cloud_observations(path: str | os.PathLike) -> tuple[PointCloud, Observ
         return read_fused_cloud(p)
     from crossdomain.io.clouds import read_cloud
 
-    return read_cloud(p), None
+    return read_cloud(p, bin_layout=bin_layout), None

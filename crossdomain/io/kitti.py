@@ -1,5 +1,8 @@
 """KITTI / SemanticKITTI scans: ``.bin`` (float32 x y z reflectance) and ``.label`` files.
 
+Other ``.bin`` layouts (nuScenes' 5 float32, ScanNet's 6, named columns) are read too; a file
+that does not look like the layout it is read as is refused (:mod:`crossdomain.io.bin_layout`).
+
 A ``.label`` file holds one uint32 per point: the low 16 bits are the semantic class id (the
 raw SemanticKITTI id, e.g. 10 car, 40 road; 0 is "unlabeled"), the high 16 bits the instance
 id (0 for none). They become the int32 fields ``labels`` and ``instance`` unchanged; mapping
@@ -23,6 +26,7 @@ import numpy as np
 from crossdomain.core.errors import FileFormatError, ValidationError
 from crossdomain.core.pointcloud import PointCloud
 from crossdomain.io.atomic import write_atomic
+from crossdomain.io.bin_layout import BinLayout, detect_bin_layout, parse_bin_layout, split_columns
 
 #: Largest float32 rounding of a coordinate that :func:`write_kitti` accepts, in metres.
 MAX_ROUNDING_M = 1e-3
@@ -120,24 +124,31 @@ def label_path_for(scan_path: str | os.PathLike) -> Path | None:
     return None
 
 
-def read_kitti(path: str | os.PathLike, *, label_path: str | os.PathLike | None = None) -> PointCloud:
-    """Read a KITTI ``.bin`` scan, with its SemanticKITTI labels when there are any.
+def read_kitti(path: str | os.PathLike, *, label_path: str | os.PathLike | None = None,
+               layout: str | BinLayout | None = None) -> PointCloud:
+    """Read a ``.bin`` scan (KITTI, nuScenes or named float32 columns), with its SemanticKITTI
+    labels when there are any.
 
     Parameters
     ----------
-    path : an existing ``.bin`` file (float32 x, y, z, reflectance per point, sensor frame, metres).
+    path : an existing ``.bin`` file (KITTI: float32 x, y, z, reflectance per point, sensor
+        frame, metres).
     label_path : the ``.label`` file; found by :func:`label_path_for` when None.
+    layout : ``"kitti"``, ``"nuscenes"`` or column names (:mod:`crossdomain.io.bin_layout`);
+        None: nuScenes for ``*.pcd.bin``, else KITTI when the values look like it.
 
     Returns
     -------
     PointCloud with ``xyz`` float64, ``intensity`` float32 (reflectance) and, with a label file,
-    ``labels`` and ``instance`` int32.
+    ``labels`` and ``instance`` int32; nuScenes adds ``ring`` int32, ``r g b`` columns ``colors``.
 
     Raises
     ------
     FileFormatError
-        A file size that is not a multiple of 16 bytes, non-finite values, or a label file for a
-        different count.
+        A file size that is not a whole number of points, non-finite or implausible values (a
+        ``.bin`` of another layout read as KITTI), or a label file for a different count.
+    ValidationError
+        A malformed ``layout``.
 
     Examples
     --------
@@ -149,20 +160,19 @@ def read_kitti(path: str | os.PathLike, *, label_path: str | os.PathLike | None 
     ([0.5], [40], [0])
     """
     path = Path(path)
-    raw = _read_array(path, "<f4", 4, "float32 x y z reflectance").reshape(-1, 4)
-    bad = int((~np.isfinite(raw)).any(axis=1).sum())
-    if bad:
-        raise FileFormatError(f"{path}: {bad:,} of {len(raw):,} points hold NaN or infinite values; not a KITTI "
-                              "scan (float32 x y z reflectance per point)")
-    fields = {"intensity": raw[:, 3].copy()}
+    chosen = None if layout is None else parse_bin_layout(layout)
+    values = _read_array(path, "<f4", 1, "float32 values")
+    if chosen is None:
+        chosen = detect_bin_layout(path, values)
+    xyz, fields = split_columns(path, values, chosen)
     labels_file = label_path_for(path) if label_path is None else _existing(label_path)
     if labels_file is not None:
         semantic, instance = read_kitti_label(labels_file)
-        if len(semantic) != len(raw):
+        if len(semantic) != len(xyz):
             raise FileFormatError(f"{labels_file}: holds {len(semantic):,} labels, the scan {path.name} "
-                                  f"has {len(raw):,} points")
+                                  f"has {len(xyz):,} points")
         fields["labels"], fields["instance"] = semantic, instance
-    return PointCloud(raw[:, :3].astype(np.float64), fields)
+    return PointCloud(xyz, fields)
 
 
 def write_kitti(cloud: PointCloud, path: str | os.PathLike) -> Path:

@@ -36,13 +36,14 @@ PALETTE = np.array([[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200],
 _GEOGRAPHIC_NAMES = {"lat", "lon"}
 
 
-def read_lane_input(path: str | os.PathLike, *, columns: str | Sequence[str] | None = None) -> PointCloud:
+def read_lane_input(path: str | os.PathLike, *, columns: str | Sequence[str] | None = None,
+                    bin_layout: str | None = None) -> PointCloud:
     """A cloud for :func:`~crossdomain.pipelines.lanes.detect_lanes` from any format ``read_cloud`` reads.
 
     Text files with ``lat lon alt`` columns (from ``columns`` or the header, named as
     ``crossdomain info --columns`` names them) keep longitude / latitude in degrees with
     ``crs="EPSG:4326"``, so the pipeline's local frame is east-north-up around their mean
-    (instead of the UTM projection ``read_cloud`` makes of them).
+    (instead of the UTM projection ``read_cloud`` makes of them). ``bin_layout``: as ``read_cloud``.
     """
     from crossdomain.io import text
     from crossdomain.io.clouds import cloud_format, read_cloud
@@ -54,7 +55,7 @@ def read_lane_input(path: str | os.PathLike, *, columns: str | Sequence[str] | N
             names = text._parse_spec(header) if header else []
         if _GEOGRAPHIC_NAMES <= set(names):
             return read_cloud(path, columns=columns, crs="EPSG:4326")
-    return read_cloud(path, columns=columns)
+    return read_cloud(path, columns=columns, bin_layout=bin_layout)
 
 
 def _input_coordinates(result: LaneResult, local: np.ndarray) -> np.ndarray:
