@@ -38,6 +38,9 @@ class PointCloud:
     fields : mapping of name to (N,) or (N, K) arrays.
     crs : coordinate reference system of ``xyz``, as a string that ``pyproj.CRS.from_user_input``
         accepts (WKT as read from a file, or ``"EPSG:32632"``); None when unknown or local.
+    file_layout : how the file it was read from stores it, for the writer of that format to keep
+        (a LAS/LAZ reader's :class:`~crossdomain.io.las.LasLayout`: scales, offsets, point format,
+        VLRs/EVLRs, global encoding); None otherwise. Subsets and copies keep it.
 
     Examples
     --------
@@ -51,6 +54,7 @@ class PointCloud:
     xyz: np.ndarray
     fields: dict[str, np.ndarray] = field(default_factory=dict)
     crs: str | None = None
+    file_layout: Any = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         self.xyz = as_points(self.xyz, name="xyz")
@@ -83,10 +87,11 @@ class PointCloud:
 
     def __getitem__(self, selection: Any) -> "PointCloud":
         """Subset of points by boolean mask, index array or slice; fields follow."""
-        return PointCloud(self.xyz[selection], {k: v[selection] for k, v in self.fields.items()}, self.crs)
+        return PointCloud(self.xyz[selection], {k: v[selection] for k, v in self.fields.items()}, self.crs,
+                          self.file_layout)
 
     def copy(self) -> "PointCloud":
-        return PointCloud(self.xyz.copy(), {k: v.copy() for k, v in self.fields.items()}, self.crs)
+        return PointCloud(self.xyz.copy(), {k: v.copy() for k, v in self.fields.items()}, self.crs, self.file_layout)
 
     def bounds(self) -> np.ndarray:
         """(2, 3) float64: minimum and maximum corner; NaN for an empty cloud."""

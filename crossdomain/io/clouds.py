@@ -149,8 +149,8 @@ def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None =
 
 
 def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap | None = None,
-                crs: str | None = None, binary: bool = True, scale_m: float = 0.001,
-                las_version: str = "1.4", delimiter: str | None = None,
+                crs: str | None = None, binary: bool = True, scale_m: float | None = None,
+                las_version: str | None = None, delimiter: str | None = None,
                 las_template: str | os.PathLike | None = None) -> Path:
     """Write a point cloud atomically; the extension (any case) picks the format.
 
@@ -163,8 +163,10 @@ def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassM
     crs : CRS to record (LAS/LAZ VLR, PLY comment, E57 ``coordinateMetadata``, text comment);
         ``cloud.crs`` when None. PCD and KITTI have no place for one.
     binary : PLY and PCD: binary (True) or ASCII.
-    scale_m : LAS/LAZ coordinate resolution in metres.
-    las_version : LAS/LAZ: ``"1.2"``, ``"1.3"`` or ``"1.4"``.
+    scale_m : LAS/LAZ coordinate resolution in metres; None: the grid of the LAS/LAZ file the
+        cloud was read from (``cloud.file_layout``: scales, offsets, point format, VLRs, EVLRs,
+        GPS time type), else 0.001 m. Given (or ``las_version``), a new grid.
+    las_version : LAS/LAZ: ``"1.2"``, ``"1.3"`` or ``"1.4"``; None: as ``scale_m`` (else 1.4).
     delimiter : text: column separator (``,`` for ``.csv``, space otherwise, when None).
     las_template : LAS/LAZ: a LAS/LAZ file whose version, point format, scales, offsets and VLRs
         to keep (re-exporting a scan without moving its points; :mod:`crossdomain.io.las`).
@@ -192,7 +194,7 @@ def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassM
     fmt = cloud_format(path)
     if not isinstance(cloud, PointCloud):
         raise ValidationError(f"cloud: expected a PointCloud, got {type(cloud).__name__}")
-    cloud = PointCloud(cloud.xyz, cloud.fields, cloud.crs)  # re-checks fields edited in place
+    cloud = PointCloud(cloud.xyz, cloud.fields, cloud.crs, cloud.file_layout)  # re-checks fields edited in place
     path = Path(path)
     if fmt == "ply":
         from crossdomain.io.ply import write_ply

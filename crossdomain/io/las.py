@@ -28,10 +28,13 @@ Fields
     records are the truth, so dimensions another tool filled in after us are read too.
 
 Re-export
-    ``las_template`` (a LAS/LAZ file, typically the input of a run) makes the writer keep that
-    file's version, point format (raised to one with RGB or GPS time only when the cloud has
-    colours or ``gps_time`` the format lacks), scales, offsets and VLRs, so a 0.1 mm scan stays a
-    0.1 mm scan and points do not move.
+    A cloud read from LAS/LAZ carries the file's :class:`LasLayout` (``cloud.file_layout``):
+    version, point format, scales, offsets, VLRs and EVLRs, and the global encoding (GPS time
+    type: week time or standard GPS time; synthetic return numbers). ``write_las`` keeps it unless
+    told otherwise (``scale_m`` or ``las_version`` given), and ``las_template`` (a LAS/LAZ file,
+    typically the input of a run) does the same from a file: the point format is raised to one
+    with RGB or GPS time only when the cloud has colours or ``gps_time`` the format lacks, so a
+    0.1 mm scan stays a 0.1 mm scan, points do not move and a CRS in an EVLR stays there.
 
 Point formats
     Version 1.4: format 6, or 7 with colours. Versions 1.2 and 1.3: format 0, +1 with
@@ -48,7 +51,9 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -70,6 +75,40 @@ _VERSIONS = ("1.2", "1.3", "1.4")
 _SKIP = {"X", "Y", "Z", "red", "green", "blue", "intensity", "classification"}
 
 
+@dataclass(frozen=True, eq=False)
+class LasLayout:
+    """How a LAS/LAZ file stores its points, beyond the points: what a writer keeps.
+
+    ``vlrs`` and ``evlrs`` are laspy records (without the extra-bytes description, our fields
+    VLR and a COPC input's octree records, which describe that file's layout, not the output's);
+    ``global_encoding`` is the header's raw bit field (GPS time type, synthetic return numbers,
+    WKT); ``source`` the file it was read from, for messages.
+    """
+
+    version: str
+    point_format: int
+    scales: tuple[float, float, float]
+    offsets: tuple[float, float, float]
+    vlrs: tuple[Any, ...]
+    evlrs: tuple[Any, ...]
+    global_encoding: int
+    system_identifier: str
+    file_source_id: int
+    source: str
+
+    @classmethod
+    def of(cls, header, source: str | os.PathLike) -> "LasLayout":
+        """The layout of a laspy header (read with its EVLRs)."""
+        def kept(vlr) -> bool:
+            return type(vlr).__name__ != "ExtraBytesVlr" and vlr.user_id != _COPC_USER \
+                and not (vlr.user_id == _VLR_USER and vlr.record_id == _VLR_FIELDS)
+        return cls(f"{header.version.major}.{header.version.minor}", int(header.point_format.id),
+                   tuple(float(s) for s in header.scales), tuple(float(o) for o in header.offsets),
+                   tuple(v for v in header.vlrs if kept(v)), tuple(v for v in (header.evlrs or ()) if kept(v)),
+                   int(header.global_encoding.value), str(header.system_identifier), int(header.file_source_id),
+                   str(source))
+
+
 def read_las(path: str | os.PathLike, *, class_map: ClassMap | None = None) -> PointCloud:
     """Read a LAS or LAZ file (versions 1.2-1.4).
 
@@ -82,7 +121,8 @@ def read_las(path: str | os.PathLike, *, class_map: ClassMap | None = None) -> P
 
     Returns
     -------
-    PointCloud with float64 ``xyz``, ``crs`` from the header, and fields as the module notes say.
+    PointCloud with float64 ``xyz``, ``crs`` from the header, fields as the module notes say, and
+    the file's :class:`LasLayout` as ``file_layout`` (which :func:`write_las` keeps).
 
     Raises
     ------
@@ -147,7 +187,7 @@ def read_las(path: str | os.PathLike, *, class_map: ClassMap | None = None) -> P
         import warnings
         warnings.warn(f"{path}: ignoring its CRS VLR ({exc})", stacklevel=3)
         crs = None
-    return PointCloud(xyz, fields, None if crs is None else crs.to_wkt())
+    return PointCloud(xyz, fields, None if crs is None else crs.to_wkt(), LasLayout.of(las.header, path))
 
 
 def _listed_fields(las) -> set[str] | None:
@@ -200,19 +240,28 @@ _WITH_GPS = {0: 1, 2: 3}
 _CRS_VLRS = ("WktCoordinateSystemVlr", "GeoKeyDirectoryVlr", "GeoAsciiParamsVlr", "GeoDoubleParamsVlr")
 
 
-def _template_header(template: str | os.PathLike, *, colors: bool, gps_time: bool):
-    """A new header with ``template``'s version, point format, scales, offsets and VLRs."""
+def read_las_layout(path: str | os.PathLike, name: str = "las_template") -> LasLayout:
+    """The :class:`LasLayout` of a LAS/LAZ file (its header and EVLRs; no points are read)."""
     import laspy
 
-    path = Path(template)
+    path = Path(path)
     try:
         with laspy.open(str(path)) as f:
-            src = f.header
+            return LasLayout.of(f.header, path)
     except Exception as exc:  # laspy and lazrs raise their own types for missing or bad files
-        raise ValidationError(f"las_template: {path} is not a readable LAS/LAZ file ({type(exc).__name__}: {exc})") \
+        raise ValidationError(f"{name}: {path} is not a readable LAS/LAZ file ({type(exc).__name__}: {exc})") \
             from None
-    fmt = src.point_format.id
-    names = set(src.point_format.standard_dimension_names)
+
+
+def _template_header(template: str | os.PathLike | LasLayout, *, colors: bool, gps_time: bool):
+    """A new header with ``template``'s (a file or a :class:`LasLayout`) version, point format,
+    scales, offsets, VLRs, EVLRs (``header.evlrs``) and global encoding."""
+    import laspy
+    from laspy.vlrs.vlrlist import VLRList
+
+    src = template if isinstance(template, LasLayout) else read_las_layout(template)
+    fmt = src.point_format
+    names = set(laspy.PointFormat(fmt).standard_dimension_names)
     if colors and "red" not in names:
         fmt = _WITH_RGB.get(fmt, fmt)
     if gps_time and "gps_time" not in names:
@@ -220,17 +269,37 @@ def _template_header(template: str | os.PathLike, *, colors: bool, gps_time: boo
     header = laspy.LasHeader(point_format=fmt, version=src.version)
     header.offsets, header.scales = np.array(src.offsets), np.array(src.scales)
     header.system_identifier, header.file_source_id = src.system_identifier, src.file_source_id
+    header.global_encoding.value = src.global_encoding
     for vlr in src.vlrs:
-        if type(vlr).__name__ != "ExtraBytesVlr" and not (vlr.user_id == _VLR_USER and vlr.record_id == _VLR_FIELDS) \
-                and vlr.user_id != _COPC_USER:   # a COPC input's octree VLRs describe its layout, not ours
-            header.vlrs.append(vlr)
-    if any(type(v).__name__ == "WktCoordinateSystemVlr" for v in header.vlrs):
-        header.global_encoding.wkt = True
+        header.vlrs.append(vlr)
+    if src.evlrs and header.version.minor >= 4:
+        header.evlrs = VLRList()
+        for vlr in src.evlrs:
+            header.evlrs.append(vlr)
+    header.global_encoding.wkt = any(type(v).__name__ == "WktCoordinateSystemVlr" for v in _all_vlrs(header))
     return header
 
 
+def _all_vlrs(header) -> list:
+    return list(header.vlrs) + list(header.evlrs or ())
+
+
+def _same_crs(header, target) -> bool:
+    """Whether ``header`` (VLRs or EVLRs) already records ``target``."""
+    try:
+        have = header.parse_crs()
+    except Exception:  # a CRS record pyproj cannot parse
+        return False
+    return have is not None and have == target
+
+
+#: Coordinate resolution of a LAS/LAZ written without a layout to keep, metres.
+DEFAULT_SCALE_M = 0.001
+DEFAULT_VERSION = "1.4"
+
+
 def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap | None = None,
-              crs: str | None = None, scale_m: float = 0.001, las_version: str = "1.4",
+              crs: str | None = None, scale_m: float | None = None, las_version: str | None = None,
               las_template: str | os.PathLike | None = None) -> Path:
     """Write ``cloud`` as LAS, or LAZ when the suffix is ``.laz`` (see the module notes).
 
@@ -241,10 +310,13 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
     class_map : maps ``labels`` to ASPRS classification codes; without it the classification
         comes from a ``classification`` field, or is 0 ("never classified").
     crs : CRS to record; ``cloud.crs`` when None.
-    scale_m : coordinate resolution in metres (LAS scale factor), the same on all three axes.
-    las_version : "1.2", "1.3" or "1.4".
-    las_template : a LAS/LAZ file whose version, point format, scales, offsets and VLRs the
-        output keeps (``scale_m`` and ``las_version`` are then not used); see the module notes.
+    scale_m : coordinate resolution in metres (LAS scale factor), the same on all three axes;
+        None: the layout the cloud was read with (``cloud.file_layout``), else
+        :data:`DEFAULT_SCALE_M`. Given, it writes a new grid (offsets ``floor(min)``).
+    las_version : "1.2", "1.3" or "1.4"; None: as ``scale_m`` (else :data:`DEFAULT_VERSION`).
+    las_template : a LAS/LAZ file whose version, point format, scales, offsets, VLRs, EVLRs and
+        global encoding the output keeps (``scale_m`` and ``las_version`` are then not used);
+        see the module notes.
 
     Raises
     ------
@@ -258,20 +330,28 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
 
     refuse_copc_target(path)
     path = Path(path)
-    scale_m = positive(scale_m, name="scale_m")
-    if las_version not in _VERSIONS:
+    if scale_m is not None:
+        scale_m = positive(scale_m, name="scale_m")
+    if las_version is not None and las_version not in _VERSIONS:
         raise ValidationError(f"las_version: expected one of {list(_VERSIONS)}, got {las_version!r}")
     fields = dict(cloud.fields)
     n = len(cloud)
-    if las_template is not None:
-        header = _template_header(las_template, colors="colors" in fields, gps_time="gps_time" in fields)
+    keep = las_template
+    if keep is None and scale_m is None and las_version is None and isinstance(cloud.file_layout, LasLayout):
+        keep = cloud.file_layout
+    if keep is not None:
+        header = _template_header(keep, colors="colors" in fields, gps_time="gps_time" in fields)
         fmt, las_version = header.point_format.id, f"{header.version.major}.{header.version.minor}"
         grid = np.round((cloud.xyz - header.offsets) / header.scales) if n else np.zeros((0, 3))
         info = np.iinfo(np.int32)
         if n and (grid.min() < info.min or grid.max() > info.max):
-            raise ValidationError(f"las_template: the cloud does not fit the int32 grid of {las_template} (scales "
-                                  f"{list(header.scales)}, offsets {list(header.offsets)}); write without a template")
+            name = "las_template" if las_template is not None else "cloud.file_layout"
+            source = keep.source if isinstance(keep, LasLayout) else keep
+            raise ValidationError(f"{name}: the cloud does not fit the int32 grid of {source} (scales "
+                                  f"{list(header.scales)}, offsets {list(header.offsets)}); give scale_m for a new grid")
     else:
+        scale_m = DEFAULT_SCALE_M if scale_m is None else scale_m
+        las_version = DEFAULT_VERSION if las_version is None else las_version
         fmt = _point_format(las_version, colors="colors" in fields, gps_time="gps_time" in fields)
         header = laspy.LasHeader(point_format=fmt, version=las_version)
         offset = np.floor(cloud.xyz.min(axis=0)) if n else np.zeros(3)
@@ -322,7 +402,9 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
         if las_version != "1.4" and target.to_epsg() is None:
             raise ValidationError(f"crs: LAS {las_version} stores a CRS as GeoTIFF keys, which need an EPSG "
                                   "code; this one has none: write LAS 1.4 (WKT) instead")
-        header.add_crs(target)
+        if not _same_crs(header, target):
+            _drop_crs(header)
+            header.add_crs(target)
 
     las = laspy.LasData(header)
     if n:
@@ -339,6 +421,13 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
         if n:
             las[name] = values
     return write_atomic(path, lambda tmp: las.write(str(tmp)))
+
+
+def _drop_crs(header) -> None:
+    """Remove the CRS records (VLRs and EVLRs) a kept layout brought, before another CRS is added."""
+    header.vlrs[:] = [v for v in header.vlrs if type(v).__name__ not in _CRS_VLRS]
+    if header.evlrs is not None:
+        header.evlrs[:] = [v for v in header.evlrs if type(v).__name__ not in _CRS_VLRS]
 
 
 def _dimension_range(dim) -> tuple[float, float]:
