@@ -7,7 +7,10 @@ values: every value maps to an unsigned key with the order of the floats (the si
 for positives, all bits for negatives), and each pass over the data histograms the next 16
 bits of the keys that share the prefix found so far (65,536 counts per wanted rank). A float32
 takes 2 passes, a float64 4; memory is one chunk of values plus the histograms, whatever ``n``.
-The result equals ``np.quantile`` of all the values bit for bit (tested against it).
+The result equals ``np.quantile(values, q)`` of all the values, with ``values`` of their own
+dtype and ``q`` a Python float as the untiled filters call it, bit for bit (tested against it):
+NumPy interpolates between the two order statistics in the values' dtype (float32 for float32
+features), so :func:`linear_quantile` does too.
 """
 
 from __future__ import annotations
@@ -78,18 +81,21 @@ def order_statistics(passes: Callable[[], Iterable[np.ndarray]], ranks: Sequence
     return [found[int(r)] for r in ranks]
 
 
-def linear_quantile(n: int, q: float, select: Callable[[Sequence[int]], Sequence[float]]) -> float:
-    """``np.quantile(values, q)`` (method ``linear``) of ``n`` values from their order statistics:
-    ``select(ranks)`` returns the values of the 0-based ``ranks`` (as float64); NaN when ``n`` is 0.
+def linear_quantile(n: int, q: float, select: Callable[[Sequence[int]], Sequence[float]],
+                    dtype=np.float64) -> float:
+    """``np.quantile(values, float(q))`` (method ``linear``) of ``n`` values of ``dtype`` from
+    their order statistics: ``select(ranks)`` returns the values of the 0-based ``ranks``; the
+    interpolation is in ``dtype``, as NumPy's; NaN when ``n`` is 0.
 
     Examples
     --------
-    >>> v = np.sort(np.random.default_rng(0).normal(size=101))
-    >>> linear_quantile(len(v), 0.75, lambda r: v[list(r)]) == float(np.quantile(v, 0.75))
+    >>> v = np.sort(np.random.default_rng(0).normal(size=101)).astype(np.float32)
+    >>> linear_quantile(len(v), 0.75, lambda r: v[list(r)], np.float32) == float(np.quantile(v, 0.75))
     True
     """
     if n == 0:
         return float("nan")
+    kind = np.dtype(dtype).type
     q64 = np.float64(q)
     virtual = (n - 1) * q64   # as numpy's linear method computes it
     if virtual >= n - 1:
@@ -97,10 +103,10 @@ def linear_quantile(n: int, q: float, select: Callable[[Sequence[int]], Sequence
     if virtual < 0:
         return float(select([0])[0])
     lo = int(np.floor(virtual))
-    gamma = np.float64(virtual - lo)
-    a, b = (np.float64(x) for x in select([lo, lo + 1]))
+    gamma = float(virtual - lo)   # a Python float: NumPy's weak promotion keeps the values' dtype
+    a, b = (kind(x) for x in select([lo, lo + 1]))
     diff = b - a
-    return float(b - diff * (1 - gamma) if gamma >= 0.5 else a + diff * gamma)   # numpy's _lerp
+    return float(b - diff * kind(1 - gamma) if gamma >= 0.5 else a + diff * kind(gamma))   # numpy's _lerp
 
 
 __all__ = ["linear_quantile", "order_statistics"]
