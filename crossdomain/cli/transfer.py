@@ -212,6 +212,9 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
     seen = labelled.fields["views"] > 0
     for view_report in res.views:
         click.echo(f"  {view_report.describe()}")
+    mask_note = mask_summary(segmenter)
+    if mask_note:
+        click.echo(mask_note)
     click.echo(f"{out}: {len(labelled):,} points, {int(seen.sum()):,} seen by a view, "
                f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.table.views_done)} views"
                + (f" ({resumed} of them resumed from --votes)" if resumed else ""))
@@ -250,6 +253,13 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
                     {"path": str(rig), "views": len(views)}],
             views=entries, metrics=mpath if truth is not None else None, config=None, timings_s=timings, notes=notes)
         click.echo(f"{build_report(manifest)}: report")
+
+
+def mask_summary(segmenter) -> str | None:
+    """The line a ``masks:`` segmenter (wrapped or not) has on its ambiguous JPEG pixels, or None."""
+    while segmenter is not None and not hasattr(segmenter, "ambiguity_summary"):
+        segmenter = getattr(segmenter, "inner", None)
+    return None if segmenter is None else segmenter.ambiguity_summary()
 
 
 def _spec(spec, device, class_map, remap, mask_values):

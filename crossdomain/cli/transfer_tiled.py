@@ -85,6 +85,11 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
                           chunk_points=tiles.chunk_points)
     for r in reports:
         click.echo(f"  {r.describe()}")
+    from crossdomain.cli.transfer import mask_summary
+
+    mask_note = mask_summary(segmenter)
+    if mask_note:
+        click.echo(mask_note)
     click.echo(f"{out}: {tiles.num_points:,} points, {counts['seen']:,} seen by a view, {counts['labelled']:,} "
                f"labelled, {len(reports)} views ({len(tiles.tiles)} tiles)")
     if report:

@@ -27,6 +27,12 @@ Mask values (``values``, ``--mask-values`` on the command line)
     255, ``"ids"`` otherwise. (A two-class id mask holding only background and unlabelled
     pixels is ambiguous: pass ``"ids"``.) A JPEG with more classes needs a mapping: its
     compression does not keep class ids.
+
+JPEG masks saved in colour: their grey level is the luminance (ITU-R BT.601, as PIL's ``"L"``).
+Pixels whose channels differ by more than :data:`JPEG_TOLERANCE` (colour noise along the
+edges of a grey mask, as photogrammetry tools write them) are decided on that luminance too and
+counted as *ambiguous* (:attr:`MaskFolderSegmenter.ambiguous`, printed by ``transfer``); a mask
+where more than :data:`MAX_TINTED_SHARE` of the pixels are coloured is a colour mask and refused.
 """
 
 from __future__ import annotations
@@ -124,6 +130,8 @@ class MaskFolderSegmenter(BaseSegmenter):
         self.values = values if isinstance(values, MaskValues) else parse_mask_values(values, class_map)
         self.name = f"masks:{self.folder}"
         self._masks = _index(self.folder)
+        #: mask file -> (ambiguous pixels, largest channel spread) of the JPEG masks read with colour noise.
+        self.ambiguous: dict[str, tuple[int, int]] = {}
 
     def mask_path(self, image_path: str | os.PathLike) -> Path:
         """The mask file of ``image_path``: by its path relative to the images folder first
@@ -177,7 +185,10 @@ class MaskFolderSegmenter(BaseSegmenter):
         """The labels of the photo at ``path`` from its mask, checked against the class map and,
         when the photo exists, against its size (read from the header only)."""
         mask_file = self.mask_path(path)
-        labels = read_mask_labels(mask_file, self.class_map, self.values, ignore_value=self.ignore_value)
+        notes: dict = {}
+        labels = read_mask_labels(mask_file, self.class_map, self.values, ignore_value=self.ignore_value, notes=notes)
+        if notes.get("ambiguous_px"):
+            self.ambiguous[str(mask_file)] = (notes["ambiguous_px"], notes["spread"])
         image = Path(path)
         if image.is_file():
             from PIL import Image, UnidentifiedImageError
@@ -195,12 +206,33 @@ class MaskFolderSegmenter(BaseSegmenter):
         raise ValidationError(
             f"{self.name}: masks are looked up by the photo's file name; call segment_file(path) instead of segment(image)")
 
+    def ambiguity_summary(self) -> str | None:
+        """One line on the JPEG masks read so far whose colour noise made pixels ambiguous, or None.
+
+        Examples
+        --------
+        >>> import tempfile
+        >>> seg = MaskFolderSegmenter(tempfile.mkdtemp(), class_map=ClassMap(("background", "statue")))
+        >>> seg.ambiguous = {"m/a.jpg": (1_012, 51), "m/b.jpg": (40, 36)}
+        >>> seg.ambiguity_summary()
+        'masks: 1,052 pixels of 2 JPEG masks were ambiguous (channels up to 51 grey levels apart, colour noise at edges); decided on their luminance'
+        """
+        if not self.ambiguous:
+            return None
+        pixels = sum(n for n, _ in self.ambiguous.values())
+        spread = max(s for _, s in self.ambiguous.values())
+        return (f"masks: {pixels:,} pixels of {len(self.ambiguous)} JPEG mask{'s' if len(self.ambiguous) > 1 else ''} "
+                f"were ambiguous (channels up to {spread} grey levels apart, colour noise at edges); decided on their "
+                "luminance")
+
 
 # mask values -------------------------------------------------------------------------------
 #: Largest distance in grey levels from a listed value that a JPEG pixel still takes.
 JPEG_TOLERANCE = 32
 #: Grey level from which a JPEG pixel of a binary mask is foreground.
 JPEG_THRESHOLD = 128
+#: Largest share of a JPEG mask's pixels whose channels may differ by more than JPEG_TOLERANCE.
+MAX_TINTED_SHARE = 0.02
 
 
 @dataclass(frozen=True)
@@ -260,8 +292,9 @@ def parse_mask_values(text: str, class_map: ClassMap) -> MaskValues:
     return MaskValues("mapping", tuple(sorted(pairs.items())))
 
 
-def _read_grey(path: Path) -> np.ndarray:
-    """A JPEG mask as (H, W) int32 grey levels (a colour JPEG whose channels agree is accepted)."""
+def _read_grey(path: Path, notes: dict | None = None) -> np.ndarray:
+    """A JPEG mask as (H, W) int32 grey levels: a colour JPEG's luminance, its pixels whose
+    channels differ by more than JPEG_TOLERANCE counted in ``notes`` (module docstring)."""
     from PIL import Image, UnidentifiedImageError
 
     from crossdomain.core.errors import FileFormatError
@@ -273,17 +306,23 @@ def _read_grey(path: Path) -> np.ndarray:
         raise FileFormatError(f"{path}: not a readable mask image ({exc})") from None
     if arr.ndim == 3:
         rgb = arr[..., :3].astype(np.int32)
-        diff = int(np.abs(rgb - rgb[..., :1]).max()) if rgb.size else 0
-        if diff > JPEG_TOLERANCE:
-            raise FileFormatError(f"{path}: a colour JPEG (its channels differ by up to {diff} grey levels); "
-                                  "expected a grey mask")
-        arr = rgb.mean(-1).round()
+        spread = rgb.max(-1) - rgb.min(-1) if rgb.size else np.zeros(rgb.shape[:2], np.int32)
+        tinted = int((spread > JPEG_TOLERANCE).sum())
+        if tinted > MAX_TINTED_SHARE * spread.size:
+            raise FileFormatError(f"{path}: a colour JPEG ({tinted / spread.size:.1%} of its pixels have channels up to "
+                                  f"{int(spread.max())} grey levels apart; colour noise on up to "
+                                  f"{MAX_TINTED_SHARE:.0%} of the pixels is accepted); expected a grey mask")
+        if notes is not None and tinted:
+            notes.update(ambiguous_px=tinted, spread=int(spread.max()))
+        arr = np.rint(rgb @ np.array([0.299, 0.587, 0.114]))   # BT.601 luminance, as PIL's "L"
     return arr.astype(np.int32)
 
 
 def read_mask_labels(path: str | os.PathLike, class_map: ClassMap, values: MaskValues = MaskValues(), *,
-                     ignore_value: int | None = None) -> np.ndarray:
+                     ignore_value: int | None = None, notes: dict | None = None) -> np.ndarray:
     """A mask file's (H, W) int32 class ids under ``values`` (module docstring), -1 unlabelled.
+
+    ``notes``, when given, gets ``ambiguous_px`` and ``spread`` for a JPEG with colour noise.
 
     Raises
     ------
@@ -291,7 +330,7 @@ def read_mask_labels(path: str | os.PathLike, class_map: ClassMap, values: MaskV
         Binary values with a class map of other than two classes, a JPEG with more classes and
         no mapping, a lossless mask value that the mapping does not list.
     FileFormatError
-        Not an image; a colour mask.
+        Not an image; a colour mask (more than :data:`MAX_TINTED_SHARE` of its pixels coloured).
 
     Examples
     --------
@@ -306,7 +345,7 @@ def read_mask_labels(path: str | os.PathLike, class_map: ClassMap, values: MaskV
     """
     p = Path(path)
     lossy = p.suffix.lower() in JPEG_EXTENSIONS
-    raw = _read_grey(p) if lossy else read_mask(p, ignore_value=-2)  # every value as stored
+    raw = _read_grey(p, notes) if lossy else read_mask(p, ignore_value=-2)  # every value as stored
     kind = values.kind
     if kind == "auto":
         if len(class_map) == 2 and (lossy or (raw.size and np.isin(raw, (0, 255)).all() and (raw == 255).any())):

@@ -9,7 +9,8 @@ from PIL import Image
 from crossdomain.core.classmap import ClassMap
 from crossdomain.core.errors import FileFormatError, ValidationError
 from crossdomain.io.images import write_mask
-from crossdomain.segmenters.masks import MaskFolderSegmenter, MaskValues, parse_mask_values, read_mask_labels
+from crossdomain.segmenters.masks import (JPEG_TOLERANCE, MaskFolderSegmenter, MaskValues, parse_mask_values,
+                                          read_mask_labels)
 
 TWO = ClassMap(("background", "crack"))
 THREE = ClassMap(("background", "deck", "railing"))
@@ -86,3 +87,45 @@ def test_mask_folder_finds_jpeg_masks_and_rejects_colour_ones(tmp_path):
         seg.segment_file("IMG_2.png")
     write_mask(tmp_path / "IMG_3.png", np.array([[0, 1], [1, -1]]))
     assert seg.segment_file("IMG_3.jpg").labels.tolist() == [[0, 1], [1, -1]]   # ids stay ids
+
+
+def _statue(h=300, w=400, seed=0):
+    """A photogrammetry-style object mask (white statue on black), irregular outline."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[:h, :w]
+    angle = np.arctan2(y - h / 2, x - w / 2)
+    radius = 100 + sum(rng.uniform(4, 14) * np.sin(k * angle + rng.uniform(0, 6)) for k in range(2, 7))
+    return (np.hypot((y - h / 2) * 1.3, x - w / 2) < radius).astype(np.uint8) * 255
+
+
+def tinted_jpeg(path, mask, *, specks=1000, spread=51, seed=0, quality=92):
+    """``mask`` saved as an RGB JPEG with ``specks`` edge pixels tinted (channels ``spread`` apart)."""
+    rgb = np.repeat(mask[..., None], 3, axis=2).astype(np.int32)
+    edge = np.argwhere(mask != np.roll(mask, 1, axis=1))
+    rng = np.random.default_rng(seed)
+    for y, x in edge[rng.choice(len(edge), min(specks, len(edge)), replace=False)]:
+        base = 128 + rng.integers(-20, 20)
+        rgb[y, x] = (base + spread // 2, base - (spread - spread // 2), base)
+    Image.fromarray(np.clip(rgb, 0, 255).astype(np.uint8)).save(path, quality=quality, subsampling=0)   # 4:4:4
+    return path
+
+
+def test_a_grey_jpeg_mask_with_tinted_specks_on_its_edges_is_read_on_its_luminance(tmp_path):
+    truth = _statue()
+    jpg = tinted_jpeg(tmp_path / "statue.jpg", truth)
+    rgb = np.asarray(Image.open(jpg)).astype(int)
+    assert (rgb.max(-1) - rgb.min(-1)).max() > JPEG_TOLERANCE             # refused as "a colour JPEG" before
+    notes: dict = {}
+    for values in (MaskValues(), MaskValues("binary")):
+        labels = read_mask_labels(jpg, TWO, values, notes=notes)
+        luminance = np.rint(rgb @ np.array([0.299, 0.587, 0.114]))
+        np.testing.assert_array_equal(labels, (luminance >= 128).astype(int))
+        assert (labels != truth // 255).mean() < 0.003
+    tinted = int(((rgb.max(-1) - rgb.min(-1)) > JPEG_TOLERANCE).sum())
+    assert notes["ambiguous_px"] == tinted and 100 < tinted < 3000 and notes["spread"] > JPEG_TOLERANCE
+    # a real colour mask is still refused
+    colour = np.zeros((60, 80, 3), np.uint8)
+    colour[:, 40:] = (200, 40, 40)
+    Image.fromarray(colour).save(tmp_path / "colour.jpg", quality=92)
+    with pytest.raises(FileFormatError, match="a colour JPEG .* of its pixels"):
+        read_mask_labels(tmp_path / "colour.jpg", TWO)
