@@ -140,6 +140,8 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
             progress=progress, scheduler=scheduler, workers=workers, checkpoint_dir=checkpoint_dir,
             batch_size=batch_size, tile_size=tile_size, halo=halo)
     cloud, observations = read_cloud_observations(cloud_path, bin_layout=bin_layout)
+    if len(cloud) == 0:
+        raise ValidationError(f"--cloud: {cloud_path} holds no points; nothing to label (nothing written)")
     truth = None
     if truth_field is not None:
         if truth_field not in cloud.fields:

@@ -30,6 +30,14 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
     refuse_copc_target(out, "--out")
     if not Path(cloud_path).is_file():
         raise FileNotFoundError(f"--cloud: {cloud_path}: no such file")
+    from crossdomain.io.las import read_las_layout
+
+    read_las_layout(cloud_path, "--cloud")   # a readable LAS/LAZ header, before any work is done
+    import laspy
+
+    with laspy.open(str(cloud_path)) as reader:
+        if reader.header.point_count == 0:
+            raise ValidationError(f"--cloud: {cloud_path} holds no points; nothing to label (nothing written)")
     for flag, value in (("--votes", votes_path), ("--truth-field", truth_field)):
         if value is not None:
             raise ValidationError(f"{flag}: not with --tile-size yet (docs/scale.md, 'Not yet here')")
