@@ -6,7 +6,7 @@ import json
 
 import click
 
-from crossdomain.cli.options import bin_layout_option
+from crossdomain.cli.options import bin_layout_option, read_with_warnings
 
 
 def rounded_bounds(bounds, scales=None) -> list[list[float]]:
@@ -55,9 +55,11 @@ def cloud_info(cloud, *, scales=None) -> dict:
 
 def _las_scales(path: str):
     """The LAS header's scale factors, or None for other formats."""
+    from pathlib import Path
+
     from crossdomain.io.clouds import cloud_format
 
-    if cloud_format(path) != "las":
+    if Path(path).is_dir() or cloud_format(path) != "las":
         return None
     import laspy
 
@@ -66,18 +68,18 @@ def _las_scales(path: str):
 
 
 @click.command("info")
-@click.argument("file", type=click.Path(dir_okay=False))
+@click.argument("file", type=click.Path())
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
 @click.option("--columns", default=None, metavar="SPEC",
               help="Text files: column names, e.g. 'x y z intensity' or 'lat lon alt intensity'.")
 @bin_layout_option
 def info(file: str, as_json: bool, columns: str | None, bin_layout: str | None) -> None:
     """Point count, fields with dtypes, bounds and CRS of FILE (.ply .pcd .las .laz .e57 .xyz
-    .txt .csv .pts .bin)."""
+    .txt .csv .pts .bin, or a COLMAP sparse model folder)."""
     from crossdomain.io._crs import describe
     from crossdomain.io.clouds import read_cloud
 
-    cloud = read_cloud(file, columns=columns, bin_layout=bin_layout)
+    cloud = read_with_warnings(read_cloud, file, columns=columns, bin_layout=bin_layout)
     summary = cloud_info(cloud, scales=_las_scales(file))
     if as_json:
         click.echo(json.dumps(summary))

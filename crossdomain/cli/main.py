@@ -105,7 +105,10 @@ def main(argv: list[str] | None = None) -> int:
         return exc.exit_code if exc.exit_code else 2
     except (CrossdomainError, ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError,
             PermissionError) as exc:
-        message = "; ".join(line.strip() for line in str(exc).strip().splitlines() if line.strip())
+        text = str(exc)
+        if isinstance(exc, OSError) and exc.strerror and exc.filename is not None:   # not "[Errno 2] ..."
+            text = f"{exc.filename}: {exc.strerror[:1].lower()}{exc.strerror[1:]}"
+        message = "; ".join(line.strip() for line in text.strip().splitlines() if line.strip())
         print(f"crossdomain: error: {in_cli_terms(message, args)}", file=sys.stderr)
         return 2
     except click.exceptions.Exit as exc:

@@ -19,6 +19,50 @@ bin_layout_option = click.option(
          "values look like a KITTI scan (else one line asks for this option).")
 
 
+def output_path(value: str, option: str = "--out") -> Path:
+    """An output file path whose folder exists or can be made: refused in one line when an
+    ancestor is a file, or the nearest existing folder cannot be written. Nothing is created
+    here (:func:`make_parent` does, once the inputs are checked)."""
+    import os
+
+    path = Path(value)
+    if path.is_dir():
+        raise ValidationError(f"{option}: {path} is a folder; expected a file path")
+    for ancestor in path.absolute().parents:
+        if ancestor.exists():
+            if not ancestor.is_dir():
+                raise ValidationError(f"{option}: {ancestor} is a file, not a folder")
+            if not os.access(ancestor, os.W_OK | os.X_OK):
+                raise ValidationError(f"{option}: cannot write in {ancestor} (permission denied)")
+            break
+    return path
+
+
+def make_parent(path: Path) -> Path:
+    """Create the folder of an output file (and its parents) when missing; returns ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def echo_warnings(caught) -> None:
+    """Warnings recorded while reading an input, one ``crossdomain: warning:`` line each on stderr."""
+    for w in caught:
+        text = " ".join(str(w.message).split())
+        click.echo(f"crossdomain: warning: {text}", err=True)
+
+
+def read_with_warnings(read, *args, **kwargs):
+    """``read(*args, **kwargs)`` with its warnings printed as one line each (:func:`echo_warnings`)
+    instead of Python's two-line form with a source line."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = read(*args, **kwargs)
+    echo_warnings(caught)
+    return out
+
+
 def parse_classes(value: str | None) -> ClassMap | None:
     """``--classes``: a JSON/YAML file (a list of names, or ``{"names": [...], "colors": ..., "asprs_codes": ...}``)
     or a comma-separated list of names, background first."""

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import click
 
-from crossdomain.cli.options import bin_layout_option, parse_classes, parse_remap, read_views
+from crossdomain.cli.options import (bin_layout_option, make_parent, output_path, parse_classes, parse_remap,
+                                     read_views, read_with_warnings)
 
 SPEC_HELP = (
     "Segmenter SPEC: masks:DIR (one mask per photo, at the photo's relative path or with its file stem: "
@@ -100,9 +101,13 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
     from crossdomain.transfer.labels import TransferConfig, transfer_labels
     from crossdomain.transfer.votes import VoteTable
 
-    out = Path(out_path)
-    if not out.parent.is_dir():
-        raise ValidationError(f"--out: folder {out.parent} does not exist")
+    import sys
+
+    out = output_path(out_path)
+    for option, value in (("--metrics", metrics_path), ("--votes", votes_path)):
+        if value is not None:
+            output_path(value, option)
+    progress = progress and sys.stderr.isatty()   # no bars in logs and pipes
     class_map = parse_classes(classes)
     views = read_views(rig)
     if not Path(images_dir).is_dir():
@@ -139,7 +144,7 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
             refine=refine, config_path=config_path, votes_path=votes_path, truth_field=truth_field, report=report,
             progress=progress, scheduler=scheduler, workers=workers, checkpoint_dir=checkpoint_dir,
             batch_size=batch_size, tile_size=tile_size, halo=halo)
-    cloud, observations = read_cloud_observations(cloud_path, bin_layout=bin_layout)
+    cloud, observations = read_with_warnings(read_cloud_observations, cloud_path, bin_layout=bin_layout)
     if len(cloud) == 0:
         raise ValidationError(f"--cloud: {cloud_path} holds no points; nothing to label (nothing written)")
     truth = None
@@ -166,6 +171,7 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
         segmenter = seeded(segmenter, cloud, seed_field, instance_field, sam_grid, config=config, cloud_path=cloud_path)
     elif seed_field or instance_field or sam_grid:
         raise ValidationError("--seeds, --seed-instances, --sam-grid: only for sam: segmenters")
+    make_parent(out)   # the inputs are checked: the output's folder may be made now
     clock = {"start": time.perf_counter()}
     thumbs: dict[str, tuple] = {}
 
@@ -183,7 +189,7 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
                                  progress, observations)
     timings = {"segmentation, projection and voting": time.perf_counter() - clock["start"]}
     if votes_path is not None:
-        res.table.save(votes_path)
+        res.table.save(make_parent(Path(votes_path)))
     labelled = res.cloud
     stages = {"projected": labelled.fields["labels"].copy()}
     meta: dict = {"transfer": config.to_dict()}
@@ -231,7 +237,7 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
         # per view: what it saw and labelled ("views" is their count)
         doc["view_reports"] = [{"name": r.name, "seen": r.seen, "labelled": r.labelled, **asdict(r.visibility),
                                 "hidden_share": r.visibility.hidden_share} for r in res.views]
-        mpath = Path(metrics_path) if metrics_path else out.with_suffix(".metrics.json")
+        mpath = make_parent(Path(metrics_path)) if metrics_path else out.with_suffix(".metrics.json")
         write_atomic(mpath, lambda tmp: tmp.write_text(json.dumps(doc, indent=2)))
 
         def f3(v) -> str:

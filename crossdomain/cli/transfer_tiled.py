@@ -51,6 +51,9 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
                             weighting=weighting, visibility="zbuffer")
     scheduler = scheduler or "sync"
     seg = segmenter if scheduler in ("sync", "threads") else spec
+    from crossdomain.cli.options import make_parent
+
+    make_parent(out)   # the inputs are checked
     with temporary_work(checkpoint_dir, out) as work:
         tiles = tile_las(cloud_path, Path(work) / "tiles", tile_size_m=float(tile_size))
         click.echo(f"{cloud_path}: {tiles.num_points:,} points in {len(tiles.tiles)} tiles of {tile_size:g} m",

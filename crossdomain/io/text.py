@@ -195,8 +195,11 @@ def _cloud(cols: dict[str, np.ndarray], *, path: Path, crs: str | None) -> Point
         if lat.size and (np.abs(lat).max() > 90 or np.abs(lon).max() > 180):
             raise FileFormatError(f"{path}: latitudes {lat.min()}..{lat.max()} or longitudes {lon.min()}..{lon.max()} "
                                   "are outside -90..90 / -180..180 (are lat and lon swapped?)")
-        cloud_crs = crs if crs is not None else utm_crs(lon, lat)
-        xyz = np.column_stack([*project_lonlat(lon, lat, cloud_crs), alt])
+        if crs is None and lat.size == 0:   # no positions to choose a UTM zone from
+            cloud_crs, xyz = None, np.zeros((0, 3))
+        else:
+            cloud_crs = crs if crs is not None else utm_crs(lon, lat)
+            xyz = np.column_stack([*project_lonlat(lon, lat, cloud_crs), alt])
     else:
         raise ValidationError(f"columns: expected x y z or lat lon alt among {sorted(cols)}")
     fields: dict[str, np.ndarray] = {}

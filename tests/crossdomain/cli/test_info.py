@@ -9,7 +9,7 @@ import pytest
 
 from crossdomain.cli.main import main
 from crossdomain.core import PointCloud
-from crossdomain.io import write_cloud
+from crossdomain.io import read_cloud, write_cloud
 
 
 @pytest.fixture
@@ -110,3 +110,33 @@ def test_real_fragment(real_data, capsys):
     assert summary["points"] == 113_662
     assert summary["fields"] == {"colors": "uint8[3]", "normals": "float32[3]", "curvature": "float32"}
     assert summary["crs"] is None
+
+
+def test_a_colmap_model_folder_is_what_its_points3d_file_points_to(tmp_path, capsys):
+    from crossdomain.synthetic.occlusion import sfm_spheres_scene, write_colmap_model
+
+    folder = write_colmap_model(sfm_spheres_scene(200, views=3), tmp_path / "sparse" / "0")
+    assert main(["info", str(folder / "points3D.bin")]) == 2
+    assert f"give the model folder {folder}" in capsys.readouterr().err
+    assert main(["info", str(folder), "--json"]) == 0           # the folder it points to is read
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["points"] == len(read_cloud(folder)) > 100 and {"colors", "track_length"} <= set(summary["fields"])
+
+
+def test_a_header_only_lat_lon_csv_has_no_crs(tmp_path, capsys):
+    (tmp_path / "road.csv").write_text("lat,lon,alt,intensity\n")
+    assert main(["info", str(tmp_path / "road.csv"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["points"] == 0 and summary["crs"] is None       # no UTM zone for no positions
+
+
+def test_an_organised_pcd_says_what_it_dropped_in_one_warning_line(tmp_path, capsys):
+    header = ("# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 3\nHEIGHT 2\n"
+              "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 6\nDATA ascii\n")
+    rows = ["0 0 1", "nan nan nan", "1 0 1", "0 1 1", "1 1 1", "nan nan nan"]
+    (tmp_path / "organised.pcd").write_text(header + "\n".join(rows) + "\n")
+    assert main(["info", str(tmp_path / "organised.pcd")]) == 0
+    io = capsys.readouterr()
+    assert "points: 4" in io.out
+    assert io.err.splitlines() == [f"crossdomain: warning: {tmp_path / 'organised.pcd'}: dropped 2 of 6 points with NaN "
+                                   "or inf coordinates (missing returns of an organised cloud)"]
