@@ -5,8 +5,62 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import click
+
 from crossdomain.core.classmap import ClassMap
 from crossdomain.core.errors import ValidationError
+
+
+#: ``--bin-layout``: how the commands that read clouds read a headerless ``.bin`` file.
+bin_layout_option = click.option(
+    "--bin-layout", "bin_layout", default=None, metavar="LAYOUT",
+    help=".bin clouds: kitti (4 float32: x y z reflectance), nuscenes (5: x y z intensity ring) or the column "
+         "names, e.g. 'x y z r g b' (ScanNet, SUN RGB-D); default: nuscenes for *.pcd.bin, else kitti when the "
+         "values look like a KITTI scan (else one line asks for this option).")
+
+
+def output_path(value: str, option: str = "--out") -> Path:
+    """An output file path whose folder exists or can be made: refused in one line when an
+    ancestor is a file, or the nearest existing folder cannot be written. Nothing is created
+    here (:func:`make_parent` does, once the inputs are checked)."""
+    import os
+
+    path = Path(value)
+    if path.is_dir():
+        raise ValidationError(f"{option}: {path} is a folder; expected a file path")
+    for ancestor in path.absolute().parents:
+        if ancestor.exists():
+            if not ancestor.is_dir():
+                raise ValidationError(f"{option}: {ancestor} is a file, not a folder")
+            if not os.access(ancestor, os.W_OK | os.X_OK):
+                raise ValidationError(f"{option}: cannot write in {ancestor} (permission denied)")
+            break
+    return path
+
+
+def make_parent(path: Path) -> Path:
+    """Create the folder of an output file (and its parents) when missing; returns ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def echo_warnings(caught) -> None:
+    """Warnings recorded while reading an input, one ``crossdomain: warning:`` line each on stderr."""
+    for w in caught:
+        text = " ".join(str(w.message).split())
+        click.echo(f"crossdomain: warning: {text}", err=True)
+
+
+def read_with_warnings(read, *args, **kwargs):
+    """``read(*args, **kwargs)`` with its warnings printed as one line each (:func:`echo_warnings`)
+    instead of Python's two-line form with a source line."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = read(*args, **kwargs)
+    echo_warnings(caught)
+    return out
 
 
 def parse_classes(value: str | None) -> ClassMap | None:
@@ -89,3 +143,10 @@ def seeded(segmenter, cloud, seed_field: str | None, instance_field: str | None,
     return SeededSegmenter(segmenter, cloud.xyz, cloud.fields[seed_field],
                            instance_ids=None if instance_field is None else cloud.fields[instance_field],
                            normals=cloud.fields.get("normals"), config=config)
+
+
+def mask_summary(segmenter) -> str | None:
+    """The line a ``masks:`` segmenter (wrapped or not) has on its ambiguous JPEG pixels, or None."""
+    while segmenter is not None and not hasattr(segmenter, "ambiguity_summary"):
+        segmenter = getattr(segmenter, "inner", None)
+    return None if segmenter is None else segmenter.ambiguity_summary()

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import click
 
-from crossdomain.cli.options import parse_classes, parse_remap, read_views
+from crossdomain.cli.options import (bin_layout_option, make_parent, output_path, parse_classes, parse_remap,
+                                     mask_summary, read_views, read_with_warnings)
 
 SPEC_HELP = (
     "Segmenter SPEC: masks:DIR (one mask per photo, at the photo's relative path or with its file stem: "
@@ -25,6 +26,7 @@ SPEC_HELP = (
 @click.option("--cloud", "cloud_path", required=True, type=click.Path(),
               help="Input cloud (PLY, LAS/LAZ, PCD, E57, XYZ, ...), a COLMAP sparse model folder (with its tracks) or "
                    "a dense fused.ply (with fused.ply.vis beside it).")
+@bin_layout_option
 @click.option("--rig", required=True, type=click.Path(), help="Rig file (JSON/YAML) or COLMAP sparse model folder.")
 @click.option("--images", "images_dir", required=True, type=click.Path(), help="Folder holding the rig's photos.")
 @click.option("--segmenter", "spec", required=True, help=SPEC_HELP)
@@ -76,7 +78,7 @@ SPEC_HELP = (
                    "k-th-neighbour distance; grown until every kNN list is the whole cloud's]. docs/scale.md.")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write OUT_STEM.report.html (3D viewer, scores, photos with masks) and OUT_STEM.run.json beside --out.")
-def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, remap_path, seed_field, instance_field,
+def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, mask_values, remap_path, seed_field, instance_field,
              sam_grid, refine, config_path, radius_px, visibility, min_agreement, min_votes, weighting, votes_path,
              truth_field, metrics_path, device, progress, scheduler, workers, checkpoint_dir, batch_size, tile_size,
              halo, report) -> None:
@@ -99,9 +101,13 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
     from crossdomain.transfer.labels import TransferConfig, transfer_labels
     from crossdomain.transfer.votes import VoteTable
 
-    out = Path(out_path)
-    if not out.parent.is_dir():
-        raise ValidationError(f"--out: folder {out.parent} does not exist")
+    import sys
+
+    out = output_path(out_path)
+    for option, value in (("--metrics", metrics_path), ("--votes", votes_path)):
+        if value is not None:
+            output_path(value, option)
+    progress = progress and sys.stderr.isatty()   # no bars in logs and pipes
     class_map = parse_classes(classes)
     views = read_views(rig)
     if not Path(images_dir).is_dir():
@@ -125,6 +131,8 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
             segmenter.values = parse_mask_values(mask_values, segmenter.class_map)
         except ValidationError as exc:
             raise ValidationError(f"--mask-values: {exc}") from None
+    if bin_layout is not None and Path(cloud_path).suffix.lower() != ".bin":
+        raise ValidationError(f"--bin-layout: only for a .bin --cloud, got {cloud_path}")
     if halo is not None and tile_size is None:
         raise ValidationError("--halo: only with --tile-size")
     if tile_size is not None:
@@ -136,7 +144,9 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
             refine=refine, config_path=config_path, votes_path=votes_path, truth_field=truth_field, report=report,
             progress=progress, scheduler=scheduler, workers=workers, checkpoint_dir=checkpoint_dir,
             batch_size=batch_size, tile_size=tile_size, halo=halo)
-    cloud, observations = read_cloud_observations(cloud_path)
+    cloud, observations = read_with_warnings(read_cloud_observations, cloud_path, bin_layout=bin_layout)
+    if len(cloud) == 0:
+        raise ValidationError(f"--cloud: {cloud_path} holds no points; nothing to label (nothing written)")
     truth = None
     if truth_field is not None:
         if truth_field not in cloud.fields:
@@ -161,6 +171,7 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
         segmenter = seeded(segmenter, cloud, seed_field, instance_field, sam_grid, config=config, cloud_path=cloud_path)
     elif seed_field or instance_field or sam_grid:
         raise ValidationError("--seeds, --seed-instances, --sam-grid: only for sam: segmenters")
+    make_parent(out)   # the inputs are checked: the output's folder may be made now
     clock = {"start": time.perf_counter()}
     thumbs: dict[str, tuple] = {}
 
@@ -178,7 +189,7 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
                                  progress, observations)
     timings = {"segmentation, projection and voting": time.perf_counter() - clock["start"]}
     if votes_path is not None:
-        res.table.save(votes_path)
+        res.table.save(make_parent(Path(votes_path)))
     labelled = res.cloud
     stages = {"projected": labelled.fields["labels"].copy()}
     meta: dict = {"transfer": config.to_dict()}
@@ -209,6 +220,9 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
     seen = labelled.fields["views"] > 0
     for view_report in res.views:
         click.echo(f"  {view_report.describe()}")
+    mask_note = mask_summary(segmenter)
+    if mask_note:
+        click.echo(mask_note)
     click.echo(f"{out}: {len(labelled):,} points, {int(seen.sum()):,} seen by a view, "
                f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.table.views_done)} views"
                + (f" ({resumed} of them resumed from --votes)" if resumed else ""))
@@ -223,7 +237,7 @@ def transfer(cloud_path, rig, images_dir, spec, out_path, classes, mask_values, 
         # per view: what it saw and labelled ("views" is their count)
         doc["view_reports"] = [{"name": r.name, "seen": r.seen, "labelled": r.labelled, **asdict(r.visibility),
                                 "hidden_share": r.visibility.hidden_share} for r in res.views]
-        mpath = Path(metrics_path) if metrics_path else out.with_suffix(".metrics.json")
+        mpath = make_parent(Path(metrics_path)) if metrics_path else out.with_suffix(".metrics.json")
         write_atomic(mpath, lambda tmp: tmp.write_text(json.dumps(doc, indent=2)))
 
         def f3(v) -> str:
@@ -268,5 +282,7 @@ def _transfer_parallel(cloud, views, segmenter, spec, images_dir, config, table,
     table, reports = transfer_votes_parallel(table, cloud.xyz, views, seg, images_dir, config=config,
                                              normals=cloud.fields.get("normals"), observations=observations,
                                              scheduler=scheduler, workers=workers,
-                                             batch_size=batch_size, checkpoint=checkpoint_dir, progress=progress)
+                                             batch_size=batch_size, checkpoint=checkpoint_dir,
+                                             identity=spec.identity() if checkpoint_dir is not None else None,
+                                             progress=progress)
     return TransferResult(cloud=resolve_cloud(cloud, table, config=config), table=table, views=reports)

@@ -30,6 +30,14 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
     refuse_copc_target(out, "--out")
     if not Path(cloud_path).is_file():
         raise FileNotFoundError(f"--cloud: {cloud_path}: no such file")
+    from crossdomain.io.las import read_las_layout
+
+    read_las_layout(cloud_path, "--cloud")   # a readable LAS/LAZ header, before any work is done
+    import laspy
+
+    with laspy.open(str(cloud_path)) as reader:
+        if reader.header.point_count == 0:
+            raise ValidationError(f"--cloud: {cloud_path} holds no points; nothing to label (nothing written)")
     for flag, value in (("--votes", votes_path), ("--truth-field", truth_field)):
         if value is not None:
             raise ValidationError(f"{flag}: not with --tile-size yet (docs/scale.md, 'Not yet here')")
@@ -43,12 +51,17 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
                             weighting=weighting, visibility="zbuffer")
     scheduler = scheduler or "sync"
     seg = segmenter if scheduler in ("sync", "threads") else spec
+    from crossdomain.cli.options import make_parent
+
+    make_parent(out)   # the inputs are checked
     with temporary_work(checkpoint_dir, out) as work:
         tiles = tile_las(cloud_path, Path(work) / "tiles", tile_size_m=float(tile_size))
         click.echo(f"{cloud_path}: {tiles.num_points:,} points in {len(tiles.tiles)} tiles of {tile_size:g} m",
                    err=True)
         reports = transfer_tiled(tiles, views, seg, str(Path(images_dir).resolve()), work=work, config=config,
-                                 scheduler=scheduler, workers=workers, batch_size=batch_size, progress=progress)
+                                 scheduler=scheduler, workers=workers, batch_size=batch_size,
+                                 identity=spec.identity() if checkpoint_dir is not None else None,
+                                 progress=progress)
         fields = dict(FIELDS)
         if refine:
             import warnings
@@ -83,6 +96,11 @@ def transfer_tiled_command(*, cloud_path, views, images_dir, segmenter, spec, ou
                           chunk_points=tiles.chunk_points)
     for r in reports:
         click.echo(f"  {r.describe()}")
+    from crossdomain.cli.options import mask_summary
+
+    mask_note = mask_summary(segmenter)
+    if mask_note:
+        click.echo(mask_note)
     click.echo(f"{out}: {tiles.num_points:,} points, {counts['seen']:,} seen by a view, {counts['labelled']:,} "
                f"labelled, {len(reports)} views ({len(tiles.tiles)} tiles)")
     if report:

@@ -72,7 +72,8 @@ def _refuse_colmap_model_file(path: Path) -> None:
 
 def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None = None,
                class_map: ClassMap | None = None, label_path: str | os.PathLike | None = None,
-               crs: str | None = None, delimiter: str | None = None, skip_rows: int = 0) -> PointCloud:
+               crs: str | None = None, delimiter: str | None = None, skip_rows: int = 0,
+               bin_layout: str | None = None) -> PointCloud:
     """Read a point cloud; the extension (any case) picks the format.
 
     Parameters
@@ -88,6 +89,9 @@ def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None =
     crs : text only: target CRS for ``lat lon`` columns (UTM of the data when None), or the CRS
         of ``x y z`` columns.
     delimiter, skip_rows : text only: column separator (sniffed when None), lines to skip first.
+    bin_layout : ``.bin`` only: ``"kitti"``, ``"nuscenes"`` or column names such as
+        ``"x y z r g b"`` (:mod:`crossdomain.io.bin_layout`); None: nuScenes for ``*.pcd.bin``,
+        KITTI for other files whose values look like a KITTI scan, else a one-line refusal.
 
     Returns
     -------
@@ -124,6 +128,8 @@ def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None =
                                 "or a COLMAP model folder")
     _refuse_colmap_model_file(path)
     fmt = cloud_format(path)
+    if bin_layout is not None and fmt != "kitti":
+        raise ValidationError(f"bin_layout: only for .bin files, got {path}")
     if fmt == "ply":
         from crossdomain.io.ply import read_ply
         return read_ply(path)
@@ -140,12 +146,12 @@ def read_cloud(path: str | os.PathLike, *, columns: str | Sequence[str] | None =
         from crossdomain.io.text import read_text
         return read_text(path, columns=columns, delimiter=delimiter, skip_rows=skip_rows, crs=crs)
     from crossdomain.io.kitti import read_kitti
-    return read_kitti(path, label_path=label_path)
+    return read_kitti(path, label_path=label_path, layout=bin_layout)
 
 
 def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap | None = None,
-                crs: str | None = None, binary: bool = True, scale_m: float = 0.001,
-                las_version: str = "1.4", delimiter: str | None = None,
+                crs: str | None = None, binary: bool = True, scale_m: float | None = None,
+                las_version: str | None = None, delimiter: str | None = None,
                 las_template: str | os.PathLike | None = None) -> Path:
     """Write a point cloud atomically; the extension (any case) picks the format.
 
@@ -158,8 +164,10 @@ def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassM
     crs : CRS to record (LAS/LAZ VLR, PLY comment, E57 ``coordinateMetadata``, text comment);
         ``cloud.crs`` when None. PCD and KITTI have no place for one.
     binary : PLY and PCD: binary (True) or ASCII.
-    scale_m : LAS/LAZ coordinate resolution in metres.
-    las_version : LAS/LAZ: ``"1.2"``, ``"1.3"`` or ``"1.4"``.
+    scale_m : LAS/LAZ coordinate resolution in metres; None: the grid of the LAS/LAZ file the
+        cloud was read from (``cloud.file_layout``: scales, offsets, point format, VLRs, EVLRs,
+        GPS time type), else 0.001 m. Given (or ``las_version``), a new grid.
+    las_version : LAS/LAZ: ``"1.2"``, ``"1.3"`` or ``"1.4"``; None: as ``scale_m`` (else 1.4).
     delimiter : text: column separator (``,`` for ``.csv``, space otherwise, when None).
     las_template : LAS/LAZ: a LAS/LAZ file whose version, point format, scales, offsets and VLRs
         to keep (re-exporting a scan without moving its points; :mod:`crossdomain.io.las`).
@@ -187,7 +195,7 @@ def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassM
     fmt = cloud_format(path)
     if not isinstance(cloud, PointCloud):
         raise ValidationError(f"cloud: expected a PointCloud, got {type(cloud).__name__}")
-    cloud = PointCloud(cloud.xyz, cloud.fields, cloud.crs)  # re-checks fields edited in place
+    cloud = PointCloud(cloud.xyz, cloud.fields, cloud.crs, cloud.file_layout)  # re-checks fields edited in place
     path = Path(path)
     if fmt == "ply":
         from crossdomain.io.ply import write_ply
@@ -209,9 +217,11 @@ def write_cloud(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassM
     return write_kitti(cloud, path)
 
 
-def read_cloud_observations(path: str | os.PathLike) -> tuple[PointCloud, Observations | None]:
+def read_cloud_observations(path: str | os.PathLike, *,
+                            bin_layout: str | None = None) -> tuple[PointCloud, Observations | None]:
     """``--cloud``: a COLMAP sparse model folder (with its tracks), a ``fused.ply`` (with its
-    ``.vis`` when present) or any other cloud file (no observations)."""
+    ``.vis`` when present) or any other cloud file (no observations; ``bin_layout`` as
+    :func:`read_cloud`)."""
     from crossdomain.io.colmap import is_colmap_model, read_colmap_cloud, read_fused_cloud
 
     p = Path(path)
@@ -219,4 +229,4 @@ def read_cloud_observations(path: str | os.PathLike) -> tuple[PointCloud, Observ
         return read_colmap_cloud(p)
     if p.suffix.lower() == ".ply" and p.with_name(p.name + ".vis").is_file():
         return read_fused_cloud(p)
-    return read_cloud(p), None
+    return read_cloud(p, bin_layout=bin_layout), None
