@@ -436,7 +436,17 @@ def _check_image_size(image: Any, width: int, height: int, name: str) -> None:
 
 
 def camera_from_dict(d: dict) -> Camera:
-    """Inverse of ``camera.to_dict()``."""
+    """Inverse of ``camera.to_dict()``.
+
+    Examples
+    --------
+    >>> cam = camera_from_dict({"model": "pinhole", "width": 4, "height": 3,
+    ...                         "fx": 2.0, "fy": 2.0, "cx": 1.5, "cy": 1.0})
+    >>> type(cam).__name__, cam.width, cam.height, cam.fx
+    ('PinholeCamera', 4, 3, 2.0)
+    >>> camera_from_dict(cam.to_dict()) == cam
+    True
+    """
     if not isinstance(d, dict):
         raise ValidationError(f"camera: expected a mapping, got {type(d).__name__}")
     model = d.get("model", "pinhole")

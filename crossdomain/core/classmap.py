@@ -27,7 +27,15 @@ UNLABELLED_COLOR = np.array([0, 0, 0], dtype=np.uint8)
 
 
 def default_palette(n: int) -> np.ndarray:
-    """(n, 3) uint8 RGB colours, cycling a categorical palette."""
+    """(n, 3) uint8 RGB colours, cycling a categorical palette.
+
+    Examples
+    --------
+    >>> default_palette(3).tolist()
+    [[80, 80, 80], [31, 119, 180], [255, 127, 14]]
+    >>> default_palette(21)[20].tolist() == default_palette(1)[0].tolist()
+    True
+    """
     return _PALETTE[np.arange(n) % len(_PALETTE)].copy()
 
 

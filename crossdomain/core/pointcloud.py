@@ -120,5 +120,11 @@ class PointCloud:
 
 
 def field_summary(fields: Mapping[str, np.ndarray]) -> dict[str, str]:
-    """Name -> dtype string (with width for (N, K) fields), as ``crossdomain info`` prints."""
+    """Name -> dtype string (with width for (N, K) fields), as ``crossdomain info`` prints.
+
+    Examples
+    --------
+    >>> field_summary({"intensity": np.zeros(4, np.uint16), "rgb": np.zeros((4, 3), np.uint8)})
+    {'intensity': 'uint16', 'rgb': 'uint8[3]'}
+    """
     return {k: (f"{v.dtype}[{v.shape[1]}]" if v.ndim == 2 else str(v.dtype)) for k, v in fields.items()}

@@ -11,7 +11,14 @@ from crossdomain.core.errors import ValidationError
 
 @dataclass(frozen=True)
 class InstanceMask:
-    """One instance: a (H, W) bool mask, its class label and the detector's score in [0, 1]."""
+    """One instance: a (H, W) bool mask, its class label and the detector's score in [0, 1].
+
+    Examples
+    --------
+    >>> m = InstanceMask(mask=np.array([[True, False, False], [True, True, False]]), label=2, score=0.9)
+    >>> int(m.mask.sum()), m.label, m.score
+    (3, 2, 0.9)
+    """
 
     mask: np.ndarray
     label: int

@@ -14,7 +14,13 @@ from crossdomain.core.errors import ValidationError
 
 
 def describe(array: Any) -> str:
-    """Short 'shape dtype' description of an array-like, for error messages."""
+    """Short 'shape dtype' description of an array-like, for error messages.
+
+    Examples
+    --------
+    >>> describe(np.zeros((2, 3), dtype=np.float32))
+    'shape (2, 3) float32'
+    """
     a = np.asarray(array)
     return f"shape {a.shape} {a.dtype}"
 
@@ -115,7 +121,17 @@ def positive(value: Any, *, name: str, allow_zero: bool = False) -> float:
 
 
 def positive_int(value: Any, *, name: str, allow_zero: bool = False) -> int:
-    """Return ``value`` as an int, checking that it is > 0 (or >= 0)."""
+    """Return ``value`` as an int, checking that it is > 0 (or >= 0).
+
+    Examples
+    --------
+    >>> positive_int(3.0, name="radius_px"), positive_int(0, name="radius_px", allow_zero=True)
+    (3, 0)
+    >>> positive_int(0, name="radius_px")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: radius_px: expected an integer > 0, got 0
+    """
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         if isinstance(value, (float, np.floating)) and float(value).is_integer():
             value = int(value)

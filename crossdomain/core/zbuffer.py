@@ -21,6 +21,12 @@ class ZBuffer:
     ----------
     depth : (H, W) float32, camera-frame z in metres of the nearest point; +inf where empty.
     index : (H, W) int64, row of that point in the input array; -1 where empty.
+
+    Examples
+    --------
+    >>> zb = ZBuffer(depth=np.array([[2.0, np.inf]], dtype=np.float32), index=np.array([[5, -1]]))
+    >>> zb.shape, zb.filled.tolist(), zb.coverage()
+    ((1, 2), [[True, False]], 0.5)
     """
 
     depth: np.ndarray
