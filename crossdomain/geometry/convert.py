@@ -184,6 +184,13 @@ def camera_to_colmap(camera: PinholeCamera, *, model: str | None = None, camera_
     """:class:`PinholeCamera` -> ``pycolmap.Camera`` (principal point moved by +0.5 px).
 
     ``model`` as in :func:`camera_to_colmap_params`.
+
+    Examples
+    --------
+    >>> cam = PinholeCamera(width=64, height=48, fx=50.0, fy=51.0, cx=31.5, cy=23.5)
+    >>> cc = camera_to_colmap(cam)
+    >>> cc.model.name, cc.params.tolist(), cc.camera_id
+    ('PINHOLE', [50.0, 51.0, 32.0, 24.0], 1)
     """
     import pycolmap
 
@@ -198,6 +205,13 @@ def rigid_from_colmap(rigid3d: Any) -> Rigid3:
     Read through the rotation matrix, so the quaternion order question does not arise; for the
     record, ``rigid3d.rotation.quat`` is (x, y, z, w) and ``Rigid3.from_quaternion`` takes
     ``np.roll(quat, 1)``.
+
+    Examples
+    --------
+    >>> import pycolmap
+    >>> rigid3d = pycolmap.Rigid3d(pycolmap.Rotation3d(np.eye(3)), np.array([1.0, 2.0, 3.0]))
+    >>> rigid_from_colmap(rigid3d)
+    Rigid3(rotvec=[0.0, 0.0, 0.0], translation=[1.0, 2.0, 3.0])
     """
     if not hasattr(rigid3d, "matrix"):
         raise ValidationError(f"rigid3d: expected a pycolmap.Rigid3d, got {type(rigid3d).__name__}")
@@ -205,7 +219,14 @@ def rigid_from_colmap(rigid3d: Any) -> Rigid3:
 
 
 def rigid_to_colmap(rigid: Rigid3) -> Any:
-    """:class:`Rigid3` -> ``pycolmap.Rigid3d`` with the same frames (``cam_from_world`` stays so)."""
+    """:class:`Rigid3` -> ``pycolmap.Rigid3d`` with the same frames (``cam_from_world`` stays so).
+
+    Examples
+    --------
+    >>> rigid3d = rigid_to_colmap(Rigid3(np.eye(3), np.array([1.0, 2.0, 3.0])))
+    >>> rigid3d.rotation.quat.tolist(), np.asarray(rigid3d.translation).tolist()   # quat is (x, y, z, w)
+    ([0.0, 0.0, 0.0, 1.0], [1.0, 2.0, 3.0])
+    """
     import pycolmap
 
     if not isinstance(rigid, Rigid3):
@@ -219,6 +240,12 @@ def camera_from_open3d(intrinsic: Any) -> PinholeCamera:
 
     Open3D's depth unprojection computes ``x = (u - cx) z / fx`` at integer pixel indices, so its
     principal point is already in our convention.
+
+    Examples
+    --------
+    >>> import open3d as o3d
+    >>> camera_from_open3d(o3d.camera.PinholeCameraIntrinsic(640, 480, 525.0, 525.0, 319.5, 239.5))
+    PinholeCamera(width=640, height=480, fx=525.0, fy=525.0, cx=319.5, cy=239.5, distortion=None)
     """
     for attr in ("width", "height", "intrinsic_matrix"):
         if not hasattr(intrinsic, attr):
@@ -232,6 +259,12 @@ def camera_to_open3d(camera: PinholeCamera) -> Any:
 
     Raises ``ValidationError`` for a camera with distortion: Open3D's pinhole model has none
     (undistort the images first, e.g. with ``cv2.undistort``).
+
+    Examples
+    --------
+    >>> intrinsic = camera_to_open3d(PinholeCamera(width=64, height=48, fx=50.0, fy=51.0, cx=31.5, cy=23.5))
+    >>> intrinsic.width, intrinsic.height, intrinsic.get_principal_point()
+    (64, 48, (31.5, 23.5))
     """
     import open3d as o3d
 
@@ -246,12 +279,25 @@ def camera_to_open3d(camera: PinholeCamera) -> Any:
 
 def rigid_from_open3d_extrinsic(extrinsic: Any) -> Rigid3:
     """Open3D's 4x4 ``extrinsic`` (``PinholeCameraParameters.extrinsic``, the ``extrinsic``
-    argument of ``create_from_depth_image``) -> ``cam_from_world``. It is the same matrix."""
+    argument of ``create_from_depth_image``) -> ``cam_from_world``. It is the same matrix.
+
+    Examples
+    --------
+    >>> extrinsic = np.eye(4); extrinsic[:3, 3] = [1.0, 2.0, 3.0]
+    >>> rigid_from_open3d_extrinsic(extrinsic)
+    Rigid3(rotvec=[0.0, 0.0, 0.0], translation=[1.0, 2.0, 3.0])
+    """
     return Rigid3.from_matrix(extrinsic, name="extrinsic")
 
 
 def rigid_to_open3d_extrinsic(cam_from_world: Rigid3) -> np.ndarray:
-    """``cam_from_world`` -> Open3D's (4, 4) float64 ``extrinsic``."""
+    """``cam_from_world`` -> Open3D's (4, 4) float64 ``extrinsic``.
+
+    Examples
+    --------
+    >>> rigid_to_open3d_extrinsic(Rigid3(np.eye(3), np.array([1.0, 2.0, 3.0])))[:3, 3].tolist()
+    [1.0, 2.0, 3.0]
+    """
     if not isinstance(cam_from_world, Rigid3):
         raise ValidationError(f"cam_from_world: expected a Rigid3, got {type(cam_from_world).__name__}")
     return cam_from_world.matrix()
@@ -283,7 +329,17 @@ def from_opengl_pose(world_from_glcam: Any) -> Rigid3:
 
 
 def to_opengl_pose(cam_from_world: Rigid3) -> np.ndarray:
-    """Our ``cam_from_world`` -> (4, 4) float64 OpenGL / NeRF camera-to-world ``world_from_glcam``."""
+    """Our ``cam_from_world`` -> (4, 4) float64 OpenGL / NeRF camera-to-world ``world_from_glcam``.
+
+    Examples
+    --------
+    >>> cam_from_world = Rigid3(np.eye(3), np.array([0.0, 0.0, 5.0]))   # 5 m in front of the camera
+    >>> world_from_glcam = to_opengl_pose(cam_from_world)
+    >>> np.diag(world_from_glcam).tolist(), world_from_glcam[:3, 3].tolist()
+    ([1.0, -1.0, -1.0, 1.0], [0.0, 0.0, -5.0])
+    >>> np.allclose(from_opengl_pose(world_from_glcam).matrix(), cam_from_world.matrix())
+    True
+    """
     if not isinstance(cam_from_world, Rigid3):
         raise ValidationError(f"cam_from_world: expected a Rigid3, got {type(cam_from_world).__name__}")
     return (cam_from_world.inverse() @ _GL_FROM_CV.inverse()).matrix()
@@ -362,6 +418,12 @@ class LogFrame:
         count or fragment ids).
     world_from_cam : the frame's 4x4 matrix, camera-to-world, as Open3D's
         ``read_pinhole_camera_trajectory`` reads it (its ``extrinsic`` is the inverse).
+
+    Examples
+    --------
+    >>> frame = LogFrame((0, 0, 1), Rigid3(np.eye(3), np.array([2.0, 0.0, 0.0])))
+    >>> frame.metadata, frame.world_from_cam.translation.tolist()
+    ((0, 0, 1), [2.0, 0.0, 0.0])
     """
 
     metadata: tuple[int, int, int]
@@ -417,6 +479,16 @@ def read_trajectory_log(path: str | os.PathLike) -> list[LogFrame]:
     """Read a Redwood / Open3D ``.log`` trajectory (camera-to-world 4x4 per frame).
 
     See :func:`parse_trajectory_log`; ``FileNotFoundError`` when the file is missing.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     path = Path(tmp) / "trajectory.log"
+    ...     _ = path.write_text("0 0 1\\n1 0 0 2\\n0 1 0 0\\n0 0 1 0\\n0 0 0 1\\n")
+    ...     frames = read_trajectory_log(path)
+    >>> len(frames), frames[0].world_from_cam.translation.tolist()
+    (1, [2.0, 0.0, 0.0])
     """
     path = Path(path)
     try:
@@ -430,6 +502,18 @@ def format_trajectory_log(frames: Sequence[LogFrame]) -> str:
     """``.log`` text for ``frames`` (17 significant digits, so parsing gives the same poses).
 
     Write it with ``crossdomain.io.atomic.write_atomic``.
+
+    Examples
+    --------
+    >>> frame = LogFrame((0, 0, 1), Rigid3(np.eye(3), np.array([2.0, 0.0, 0.0])))
+    >>> print(format_trajectory_log([frame]), end="")
+    0 0 1
+    1 0 0 2
+    0 1 0 0
+    0 0 1 0
+    0 0 0 1
+    >>> parse_trajectory_log(format_trajectory_log([frame]))[0].world_from_cam.translation.tolist()
+    [2.0, 0.0, 0.0]
     """
     out = []
     for i, frame in enumerate(frames):
