@@ -102,6 +102,15 @@ class CoverageRule:
         the margin is for silhouettes, so a depth step smaller than this is taken for one
         surface; with normals the same-surface test of ``transfer.visibility`` applies).
     min_sides : side squares (of 4) that must hold the nearer surface.
+
+    Examples
+    --------
+    >>> CoverageRule(tile_px=16).max_gap_px
+    32
+    >>> CoverageRule(max_gap_px=24)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: CoverageRule: tile_px >= 1 and max_gap_px a power of 2 >= 2 expected, got 32, 24
     """
 
     tile_px: int = 32
@@ -134,6 +143,18 @@ class CoverageDepth:
     scale_px : (TY, TX) int64 largest enclosed scale per tile (0: none).
     tile_px : tile side.
     enclosed : number of pixels closed by the surround test.
+
+    Examples
+    --------
+    A board sampled on every other pixel in front of a dense wall (as in :func:`coverage_depth`):
+
+    >>> from crossdomain.core import PinholeCamera
+    >>> cam = PinholeCamera(width=40, height=40, fx=40.0, fy=40.0, cx=19.5, cy=19.5)
+    >>> depth = np.full((40, 40), 6.0, np.float32)
+    >>> depth[10:30:2, 10:30:2] = 3.0
+    >>> cov = coverage_depth(cam, ZBuffer(depth=depth, index=np.arange(1600).reshape(40, 40)))
+    >>> cov.enclosed, cov.scale_px.tolist(), cov.rho_rows.tolist(), cov.covered_share()
+    (261, [[4, 4], [4, 4]], [[0, 0], [0, 0]], 1.0)
     """
 
     closed: np.ndarray

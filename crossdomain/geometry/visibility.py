@@ -39,6 +39,14 @@ class Projection(NamedTuple):
     depth : (N,) float32 camera-frame z in metres of every point (also those outside the image
         or behind the camera, where it is <= 0).
     valid : (N,) bool, the point is in front of the camera and its pixel is inside the image.
+
+    Examples
+    --------
+    >>> from crossdomain.core import PinholeCamera, Rigid3
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> p = project_points(cam, Rigid3.identity(), [[0.0, 0.0, 2.0], [0.0, 0.0, -1.0]])
+    >>> p.rows[p.valid].tolist(), p.cols[p.valid].tolist(), int(p.valid.sum())
+    ([1], [2], 1)
     """
 
     rows: np.ndarray

@@ -81,7 +81,18 @@ def _scratch(slot: str, shape: tuple[int, ...]) -> np.ndarray:
 @contextmanager
 def kernel_threads(work: int) -> Iterator[int]:
     """Run the numba kernels inside on one thread when ``work`` (points + pixels) is small;
-    yields the thread count in effect."""
+    yields the thread count in effect.
+
+    Examples
+    --------
+    >>> import numba
+    >>> before = numba.get_num_threads()
+    >>> with kernel_threads(100) as threads:
+    ...     print(threads, numba.get_num_threads())
+    1 1
+    >>> numba.get_num_threads() == before
+    True
+    """
     import numba
 
     previous = numba.get_num_threads()
@@ -97,12 +108,35 @@ def kernel_threads(work: int) -> Iterator[int]:
 
 # validation at the public boundary ----------------------------------------------------------
 def check_camera(camera: Any, *, name: str = "camera") -> PinholeCamera | OrthographicCamera:
+    """Return ``camera`` if it is a PinholeCamera or OrthographicCamera, else raise ValidationError.
+
+    Examples
+    --------
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> check_camera(cam) is cam
+    True
+    >>> check_camera(cam.K)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: camera: expected a PinholeCamera or OrthographicCamera, got ndarray
+    """
     if not isinstance(camera, (PinholeCamera, OrthographicCamera)):
         raise ValidationError(f"{name}: expected a PinholeCamera or OrthographicCamera, got {type(camera).__name__}")
     return camera
 
 
 def check_pose(cam_from_world: Any, *, name: str = "cam_from_world") -> Rigid3:
+    """Return ``cam_from_world`` if it is a Rigid3, else raise ValidationError.
+
+    Examples
+    --------
+    >>> check_pose(Rigid3.identity())
+    Rigid3(rotvec=[0.0, 0.0, 0.0], translation=[0.0, 0.0, 0.0])
+    >>> check_pose(np.eye(4))
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: cam_from_world: expected a Rigid3 (Rigid3.from_matrix(T) for a 4x4 matrix), got ndarray
+    """
     if not isinstance(cam_from_world, Rigid3):
         raise ValidationError(
             f"{name}: expected a Rigid3 (Rigid3.from_matrix(T) for a 4x4 matrix), got {type(cam_from_world).__name__}")
@@ -115,6 +149,14 @@ def points_array(points: Any, *, name: str = "points_in_world") -> np.ndarray:
     Shape and dtype are checked here; NaN / inf are found by the kernels in the same pass that
     uses the points (a separate ``np.isfinite`` pass costs a tenth of the z-buffer) and reported
     by :func:`raise_nonfinite`.
+
+    Examples
+    --------
+    >>> a = points_array([[0, 0, 1], [1, 2, float("nan")]])
+    >>> a.shape, a.dtype, a.flags.c_contiguous    # NaN passes here: the kernels report it
+    ((2, 3), dtype('float64'), True)
+    >>> points_array(PointCloud(np.zeros((4, 3)))).shape
+    (4, 3)
     """
     if isinstance(points, PointCloud):
         points = points.xyz
@@ -125,7 +167,15 @@ def points_array(points: Any, *, name: str = "points_in_world") -> np.ndarray:
 
 
 def raise_nonfinite(points: np.ndarray, *, name: str = "points_in_world") -> None:
-    """Raise the ValidationError for a kernel that met non-finite camera-frame coordinates."""
+    """Raise the ValidationError for a kernel that met non-finite camera-frame coordinates.
+
+    Examples
+    --------
+    >>> raise_nonfinite(np.array([[0.0, 0.0, 1.0], [np.inf, 0.0, 1.0]]))
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: points_in_world: 1 of 2 points have NaN or inf coordinates (first at row 1)
+    """
     finite = np.isfinite(points).all(axis=1)
     bad = np.flatnonzero(~finite)
     if bad.size:
@@ -135,6 +185,17 @@ def raise_nonfinite(points: np.ndarray, *, name: str = "points_in_world") -> Non
 
 
 def check_radius(radius_px: Any, footprint: Any) -> tuple[int, str]:
+    """Return (``radius_px`` as an int in 0..:data:`MAX_RADIUS_PX`, ``footprint``), or raise ValidationError.
+
+    Examples
+    --------
+    >>> check_radius(2.0, "disc")
+    (2, 'disc')
+    >>> check_radius(1, "circle")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: footprint: expected one of ('square', 'disc'), got 'circle'
+    """
     radius = positive_int(radius_px, name="radius_px", allow_zero=True)
     if radius > MAX_RADIUS_PX:
         raise ValidationError(f"radius_px: expected at most {MAX_RADIUS_PX}, got {radius}")
@@ -190,7 +251,16 @@ def zbuffer(camera: PinholeCamera | OrthographicCamera, cam_from_world: Rigid3, 
 
 def zbuffer_arrays(camera: PinholeCamera | OrthographicCamera, cam_from_world: Rigid3, points: np.ndarray,
                    radius: int, footprint: str, *, name: str = "points_in_world") -> tuple[np.ndarray, np.ndarray]:
-    """(depth, index) for validated arguments (``points`` from :func:`points_array`)."""
+    """(depth, index) for validated arguments (``points`` from :func:`points_array`).
+
+    Examples
+    --------
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.0, cy=1.0)
+    >>> points = points_array([[0.0, 0.0, 2.0], [0.0, 0.0, 1.0]])
+    >>> depth, index = zbuffer_arrays(cam, Rigid3.identity(), points, 0, "square")
+    >>> depth.dtype, index.tolist()
+    (dtype('float32'), [[-1, -1, -1, -1], [-1, 1, -1, -1], [-1, -1, -1, -1]])
+    """
     from crossdomain.geometry import _zkernels as K
 
     width, height, pad = camera.width, camera.height, radius
