@@ -214,6 +214,16 @@ def validate_metrics(doc: Mapping) -> None:
     ------
     ValidationError
         The first violation, with its path in the document.
+
+    Examples
+    --------
+    >>> doc = metrics_document({"projected": [0, 1, 2, -1]}, [0, 1, 1, 2], class_names=["background", "a", "b"])
+    >>> validate_metrics(doc) is None
+    True
+    >>> validate_metrics({**doc, "points": -1})
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: metrics document: at points: -1 is less than the minimum of 0
     """
     import json
 
@@ -268,6 +278,11 @@ def majority_class_per_cluster(clusters: Any, truth: Any) -> np.ndarray:
     """(N,) int: each point gets the most frequent true class of its cluster (evaluation only).
 
     Clusters of -1 stay -1. Used to score unsupervised segmentations with OA / MCA / mIoU.
+
+    Examples
+    --------
+    >>> majority_class_per_cluster([0, 0, 0, 1, 1, -1], [2, 2, 1, 0, 0, 1]).tolist()
+    [2, 2, 2, 0, 0, -1]
     """
     cl, t = _labels_pair(clusters, truth)
     out = np.full(cl.shape, -1, dtype=np.int64)
