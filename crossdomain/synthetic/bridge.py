@@ -53,7 +53,17 @@ _SKY_BOTTOM = np.array([205, 220, 235], dtype=np.float64)
 
 @dataclass(frozen=True)
 class BridgeSceneConfig:
-    """Size, sampling and cameras of the synthetic bridge (metres, pixels)."""
+    """Size, sampling and cameras of the synthetic bridge (metres, pixels).
+
+    Examples
+    --------
+    >>> BridgeSceneConfig(span_m=12.0).span_m, BridgeSceneConfig().image_width
+    (12.0, 320)
+    >>> BridgeSceneConfig(span_m=0)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: span_m: expected a value > 0, got 0
+    """
 
     span_m: float = 24.0
     width_m: float = 7.0
@@ -86,7 +96,17 @@ class BridgeSceneConfig:
 
 @dataclass(eq=False)
 class SyntheticView:
-    """One photo of a synthetic scene: image (H, W, 3) uint8 RGB and its ground-truth mask (H, W) int32."""
+    """One photo of a synthetic scene: image (H, W, 3) uint8 RGB and its ground-truth mask (H, W) int32.
+
+    Examples
+    --------
+    >>> from crossdomain.core import PinholeCamera
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> view = SyntheticView("scan00_cam00", cam, Rigid3.identity(), np.zeros((3, 4, 3), np.uint8),
+    ...                      np.full((3, 4), DECK, np.int32), scan_index=0)
+    >>> view.name, view.image.shape, BRIDGE_CLASSES.names[view.mask[0, 0]]
+    ('scan00_cam00', (3, 4, 3), 'deck')
+    """
 
     name: str
     camera: PinholeCamera
@@ -103,6 +123,19 @@ class BridgeScene:
     ``shapes`` are the analytic surfaces the cloud samples (:mod:`crossdomain.synthetic.raycast`),
     ``shape_surface`` (S,) and ``point_surface`` (N,) int64 the surface each shape and each point
     belongs to (the road and the grass are one ground surface); :meth:`visible` uses them.
+
+    Examples
+    --------
+    A small bridge seen by one 32 x 24 px camera:
+
+    >>> cfg = BridgeSceneConfig(span_m=8.0, width_m=3.0, ground_extent_m=(12.0, 10.0), density_per_m2=2,
+    ...                         vegetation_clumps=0, image_width=32, image_height=24, focal_px=23.0,
+    ...                         scan_positions_xy=((0.0, -6.0),), yaw_offsets_deg=(0.0,))
+    >>> scene = make_bridge_scene(cfg)
+    >>> len(scene.cloud), sorted(scene.cloud.fields), len(scene.views), scene.views[0].image.shape
+    (695, ['colors', 'labels', 'normals'], 1, (24, 32, 3))
+    >>> scene.point_surface.shape, scene.class_map.names[2]
+    ((695,), 'deck')
     """
 
     cloud: PointCloud
