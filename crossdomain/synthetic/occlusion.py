@@ -26,7 +26,16 @@ from crossdomain.core.rigid import Rigid3
 class OcclusionScene:
     """points (N, 3) float64; cameras, poses and label images per view; ``visible`` (V, N) bool
     true visibility (in the image and unoccluded); ``truth`` (N,) int32 class of each point;
-    ``normals`` (N, 3) float64 unit normals of the surfaces where the scene has them, else None."""
+    ``normals`` (N, 3) float64 unit normals of the surfaces where the scene has them, else None.
+
+    Examples
+    --------
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> s = OcclusionScene(np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0]]), [cam], [Rigid3.identity()],
+    ...                    [np.ones((3, 4), np.int32)], np.array([[True, False]]), np.array([1, 0], np.int32))
+    >>> s.visible.shape, s.truth[s.visible[0]].tolist(), s.normals is None
+    ((1, 2), [1], True)
+    """
 
     points: np.ndarray
     cameras: list
@@ -186,6 +195,15 @@ def write_colmap_model(scene: OcclusionScene, folder, *, image_names=None, color
     observations at the true projections (COLMAP's pixel convention). Returns the folder.
 
     ``image_names`` default to ``view000.png``, ...; ``colors`` (N, 3) uint8 to grey.
+
+    Examples
+    --------
+    >>> import tempfile, pycolmap
+    >>> s = sfm_spheres_scene(50, views=2)
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     rec = pycolmap.Reconstruction(str(write_colmap_model(s, tmp)))
+    >>> sorted(im.name for im in rec.images.values()), len(rec.points3D) == int(s.visible.any(0).sum())
+    (['view000.png', 'view001.png'], True)
     """
     from pathlib import Path
 

@@ -29,7 +29,19 @@ _EPS = 1e-9
 
 @dataclass(frozen=True)
 class Rectangle:
-    """The parallelogram ``origin + s * edge_u + t * edge_v``, s, t in [0, 1] (metres)."""
+    """The parallelogram ``origin + s * edge_u + t * edge_v``, s, t in [0, 1] (metres).
+
+    Examples
+    --------
+    A 2 x 2 m square 2 m ahead: the ray along +z meets it, the one backwards and the one off to
+    the side do not.
+
+    >>> square = Rectangle((-1.0, -1.0, 2.0), (2.0, 0.0, 0.0), (0.0, 2.0, 0.0))
+    >>> square.intersect(np.zeros(3), np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [3.0, 0.0, 1.0]])).tolist()
+    [2.0, inf, inf]
+    >>> square.corners()[3].tolist()
+    [1.0, 1.0, 2.0]
+    """
 
     origin: tuple[float, float, float]
     edge_u: tuple[float, float, float]
@@ -56,7 +68,16 @@ class Rectangle:
 
 @dataclass(frozen=True)
 class Cylinder:
-    """The side of a cylinder of ``radius`` from ``base`` along ``axis`` (its length is the height)."""
+    """The side of a cylinder of ``radius`` from ``base`` along ``axis`` (its length is the height).
+
+    Examples
+    --------
+    A 2 m tall tube of radius 1 m standing 5 m ahead (``axis`` along y):
+
+    >>> tube = Cylinder((0.0, 0.0, 5.0), (0.0, 2.0, 0.0), 1.0)
+    >>> tube.intersect(np.zeros(3), np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])).tolist()
+    [4.0, inf]
+    """
 
     base: tuple[float, float, float]
     axis: tuple[float, float, float]
@@ -96,7 +117,16 @@ class Cylinder:
 
 @dataclass(frozen=True)
 class Ball:
-    """A solid ball (its sphere is what a ray meets)."""
+    """A solid ball (its sphere is what a ray meets).
+
+    Examples
+    --------
+    >>> ball = Ball((0.0, 0.0, 5.0), 1.0)
+    >>> ball.intersect(np.zeros(3), np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])).tolist()
+    [4.0, inf]
+    >>> ball.intersect(np.array([0.0, 0.0, 5.0]), np.array([[0.0, 0.0, 1.0]])).tolist()   # from inside
+    [1.0]
+    """
 
     center: tuple[float, float, float]
     radius: float
