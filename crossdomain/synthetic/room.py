@@ -55,6 +55,16 @@ class RoomConfig:
     The default boxes: box 0 on the floor in front of box 1, which stands farther back on the
     floor and is partly hidden by it (same colour: they touch in the image and differ in depth
     only), and box 2 on the table.
+
+    Examples
+    --------
+    >>> cfg = RoomConfig(image_width=8, image_height=6, focal_px=6.0)
+    >>> cfg.camera().K.tolist()
+    [[6.0, 0.0, 3.5], [0.0, 6.0, 2.5], [0.0, 0.0, 1.0]]
+    >>> RoomConfig(focal_px=0)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: focal_px: expected a value > 0, got 0
     """
 
     room_size_m: tuple[float, float, float] = (5.0, 4.5, 2.6)
@@ -118,6 +128,15 @@ class RoomView:
     labels : (H, W) int32 class of :data:`ROOM_CLASSES` per pixel, -1 where depth is invalid.
     instances : (H, W) int32 object id per pixel (see :attr:`RoomScene.instance_names`), -1
         where depth is invalid.
+
+    Examples
+    --------
+    >>> cfg = RoomConfig(image_width=8, image_height=6, focal_px=6.0)
+    >>> view = render_room(cfg, cfg.camera(), look_at((2.5, 0.5, 1.3), (2.5, 4.0, 1.3)), name="frame_000")
+    >>> view.name, view.labels.shape, view.frame.color.dtype
+    ('frame_000', (6, 8), dtype('uint8'))
+    >>> view.cloud()
+    PointCloud(48 points; row: int32, col: int32, colors: uint8[3], labels: int32, instance: int32)
     """
 
     name: str
@@ -138,7 +157,16 @@ class RoomView:
 
 @dataclass(eq=False)
 class RoomScene:
-    """The rendered frames of the room, its class map and the name of every instance id."""
+    """The rendered frames of the room, its class map and the name of every instance id.
+
+    Examples
+    --------
+    >>> scene = make_room_scene(RoomConfig(image_width=8, image_height=6, focal_px=6.0))
+    >>> len(scene.views), scene.instance_names[:3], scene.class_map.names[3]
+    (1, ('floor', 'ceiling', 'wall_x0'), 'table')
+    >>> scene.fused_cloud()
+    PointCloud(48 points; row: int32, col: int32, colors: uint8[3], labels: int32, instance: int32, view: int32)
+    """
 
     views: list[RoomView]
     instance_names: tuple[str, ...]
@@ -163,6 +191,14 @@ def room_solids(config: RoomConfig) -> tuple[list[_Solid], tuple[str, ...]]:
 
     Instance ids: 0 floor, 1 ceiling, 2..5 walls (x = 0, x = max, y = 0, y = max), 6 table (top
     and legs are one object), then one per box.
+
+    Examples
+    --------
+    >>> solids, names = room_solids(RoomConfig())
+    >>> len(solids), names[6:]       # table top + 4 legs + 3 boxes; the instances from 6 on
+    (8, ('table', 'box_0', 'box_1', 'box_2'))
+    >>> ROOM_CLASSES.names[solids[0].label], solids[-1].instance
+    ('table', 9)
     """
     names = ["floor", "ceiling", "wall_x0", "wall_x1", "wall_y0", "wall_y1", "table"]
     solids = []
@@ -335,6 +371,16 @@ def write_room_frames(scene: RoomScene, folder: str | os.PathLike, *, format: st
 
     NYU raw frames are written with the depth as the colour camera sees it (the synthetic
     camera is registered), so they read back with ``registered=False`` but aligned colours.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> scene = make_room_scene(RoomConfig(image_width=8, image_height=6, focal_px=6.0))
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     names = write_room_frames(scene, tmp)
+    ...     files = sorted(p.relative_to(tmp).as_posix() for p in Path(tmp).rglob("*") if p.is_file())
+    >>> names, files
+    (['frame_000'], ['camera.json', 'color/frame_000.png', 'depth/frame_000.png'])
     """
     from crossdomain.io.cameras import write_camera
     from crossdomain.io.rgbd import FORMATS, write_rgbd
