@@ -25,7 +25,14 @@ from crossdomain.transfer.visibility import view_votes
 @dataclass(eq=False)
 class InstanceResult:
     """instance (N,) int32 object id per point (-1: none), instance_class (K,) int32 class of each
-    object, instance_score (K,) float32 mean detector score of its masks."""
+    object, instance_score (K,) float32 mean detector score of its masks.
+
+    Examples
+    --------
+    >>> r = InstanceResult(np.array([0, 0, -1], np.int32), np.array([3], np.int32), np.array([0.9], np.float32))
+    >>> r.instance_class[r.instance[:2]].tolist(), float(r.instance_score[0]) > 0.5
+    ([3, 3], True)
+    """
 
     instance: np.ndarray
     instance_class: np.ndarray
@@ -33,7 +40,18 @@ class InstanceResult:
 
 
 def instance_image(seg: Segmentation, shape: tuple[int, int]) -> np.ndarray:
-    """(H, W) int32 index into ``seg.instances``, -1 where no mask; higher scores win overlaps."""
+    """(H, W) int32 index into ``seg.instances``, -1 where no mask; higher scores win overlaps.
+
+    Examples
+    --------
+    >>> from crossdomain.core.segmentation import InstanceMask
+    >>> left = np.zeros((3, 4), bool); left[:, :2] = True
+    >>> mid = np.zeros((3, 4), bool); mid[:, 1:3] = True
+    >>> seg = Segmentation(labels=np.ones((3, 4), np.int32),
+    ...                    instances=[InstanceMask(left, 1, 0.9), InstanceMask(mid, 1, 0.6)])
+    >>> instance_image(seg, (3, 4))[0].tolist()   # column 1: both masks, the 0.9 one wins
+    [0, 0, 1, -1]
+    """
     out = np.full(shape, -1, np.int32)
     best = np.full(shape, -np.inf, np.float32)
     for k, inst in enumerate(seg.instances):
@@ -49,7 +67,15 @@ def instance_image(seg: Segmentation, shape: tuple[int, int]) -> np.ndarray:
 @dataclass(frozen=True)
 class LiftedInstances:
     """The instances of one view at the points it sees: point_index (M,), local instance id (M,)
-    into ``classes`` / ``scores`` (K,) of that view."""
+    into ``classes`` / ``scores`` (K,) of that view.
+
+    Examples
+    --------
+    >>> li = LiftedInstances(np.array([0, 1, 2]), np.array([0, 0, 1]), np.array([1, 1], np.int32),
+    ...                      np.array([0.9, 0.6], np.float32))
+    >>> li.classes[li.local_id].tolist()     # class of the instance each point is in
+    [1, 1, 1]
+    """
 
     point_index: np.ndarray
     local_id: np.ndarray
@@ -60,7 +86,24 @@ class LiftedInstances:
 def lift_instances(view: Any, seg: Segmentation, points_in_world: np.ndarray, *, radius_px: int | None = None,
                    normals: np.ndarray | None = None, abs_tol_m: float = 0.02, rel_tol: float = 0.005,
                    visibility: str = "zbuffer", observed: np.ndarray | None = None) -> LiftedInstances:
-    """Look one view's instance image up at the points the view sees (same visibility as labels)."""
+    """Look one view's instance image up at the points the view sees (same visibility as labels).
+
+    Examples
+    --------
+    >>> from crossdomain.core import PinholeCamera, Rigid3
+    >>> from crossdomain.core.segmentation import InstanceMask
+    >>> from crossdomain.io.cameras import RigView
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> rows, cols = np.mgrid[0:3, 0:4]
+    >>> points = np.c_[cols.ravel() - 1.5, rows.ravel() - 1.0, np.full(12, 2.0)]   # one per pixel, 2 m ahead
+    >>> left = np.zeros((3, 4), bool); left[:, :2] = True
+    >>> mid = np.zeros((3, 4), bool); mid[:, 1:3] = True
+    >>> seg = Segmentation(labels=np.ones((3, 4), np.int32),
+    ...                    instances=[InstanceMask(left, 1, 0.9), InstanceMask(mid, 1, 0.6)])
+    >>> li = lift_instances(RigView("a.png", cam, Rigid3.identity()), seg, points, radius_px=0)
+    >>> li.point_index[:4].tolist(), li.local_id[:4].tolist(), li.classes.tolist()
+    ([0, 1, 2, 4], [0, 0, 1, 0], [1, 1])
+    """
     shape = (view.camera.height, view.camera.width)
     vv = view_votes(view.camera, view.cam_from_world, points_in_world, instance_image(seg, shape),
                     radius_px=radius_px, normals=normals, abs_tol_m=abs_tol_m, rel_tol=rel_tol,
@@ -84,6 +127,27 @@ def merge_instances(num_points: int, views: Sequence[Any], segmentations: Mappin
     segmentations : view name -> Segmentation with ``instances``.
     points_in_world : (N, 3) float64.
     min_iou : overlap two same-class instances need to be merged, in (0, 1].
+
+    Examples
+    --------
+    View ``a`` splits the points in two instances of class 1, view ``b`` sees one covering both;
+    ``b``'s instance overlaps each of ``a``'s enough, so all three are one object:
+
+    >>> from crossdomain.core import PinholeCamera, Rigid3
+    >>> from crossdomain.core.segmentation import InstanceMask
+    >>> from crossdomain.io.cameras import RigView
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> rows, cols = np.mgrid[0:3, 0:4]
+    >>> points = np.c_[cols.ravel() - 1.5, rows.ravel() - 1.0, np.full(12, 2.0)]   # one per pixel, 2 m ahead
+    >>> left = np.zeros((3, 4), bool); left[:, :2] = True
+    >>> mid = np.zeros((3, 4), bool); mid[:, 1:3] = True
+    >>> seg = Segmentation(labels=np.ones((3, 4), np.int32),
+    ...                    instances=[InstanceMask(left, 1, 0.9), InstanceMask(mid, 1, 0.6)])
+    >>> views = [RigView("a.png", cam, Rigid3.identity()), RigView("b.png", cam, Rigid3.identity())]
+    >>> seg_b = Segmentation(labels=np.ones((3, 4), np.int32), instances=[InstanceMask(left | mid, 1, 0.8)])
+    >>> res = merge_instances(12, views, {"a.png": seg, "b.png": seg_b}, points, radius_px=0)
+    >>> res.instance.reshape(3, 4)[0].tolist(), res.instance_class.tolist(), round(float(res.instance_score[0]), 3)
+    ([0, 0, 0, -1], [1], 0.767)
     """
     if not 0 < min_iou <= 1:
         raise ValidationError(f"min_iou: expected a value in (0, 1], got {min_iou}")
@@ -94,7 +158,19 @@ def merge_instances(num_points: int, views: Sequence[Any], segmentations: Mappin
 
 
 def merge_lifted(num_points: int, lifted: Sequence[LiftedInstances], *, min_iou: float = 0.25) -> InstanceResult:
-    """Merge the lifted instances of several views into objects (rule in the module docstring)."""
+    """Merge the lifted instances of several views into objects (rule in the module docstring).
+
+    Examples
+    --------
+    Two views' instances of class 1 over points {0, 1, 2} and {1, 2, 3}: IoU 0.5.
+
+    >>> a = LiftedInstances(np.array([0, 1, 2]), np.zeros(3, np.int64), np.array([1], np.int32), np.array([0.9], np.float32))
+    >>> b = LiftedInstances(np.array([1, 2, 3]), np.zeros(3, np.int64), np.array([1], np.int32), np.array([0.7], np.float32))
+    >>> merge_lifted(5, [a, b]).instance.tolist()
+    [0, 0, 0, 0, -1]
+    >>> merge_lifted(5, [a, b], min_iou=0.6).instance.tolist()   # two objects; ties go to the smaller id
+    [0, 0, 0, 1, -1]
+    """
     from scipy.sparse import coo_matrix, csr_matrix
     from scipy.sparse.csgraph import connected_components
 
