@@ -36,6 +36,15 @@ class TransferConfig:
     min_agreement : share of the votes the winner needs, in [0, 1].
     instance_min_iou : overlap two views' instances of one class need to be merged into one
         object (instance segmenters only; :mod:`crossdomain.transfer.instances`).
+
+    Examples
+    --------
+    >>> TransferConfig(min_votes=2, radius_px=1).to_dict()["min_votes"]
+    2
+    >>> TransferConfig(weighting="max")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: weighting 'max': expected 'uniform' or 'confidence'
     """
 
     radius_px: int | None = None
@@ -72,6 +81,17 @@ class PrecomputedSegmentations:
 
     Passed where a segmenter goes; the photos themselves are then not needed. Values are
     :class:`~crossdomain.core.segmentation.Segmentation` objects or (H, W) int label images.
+
+    Examples
+    --------
+    >>> from crossdomain.core import ClassMap
+    >>> segs = PrecomputedSegmentations(ClassMap(("background", "deck")), {"a.png": [[0, 1], [1, 1]]})
+    >>> segs.for_view("a.png").label_image().tolist()
+    [[0, 1], [1, 1]]
+    >>> segs.for_view("b.png")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: segmentations: none for view 'b.png'
     """
 
     class_map: Any
@@ -89,7 +109,22 @@ class PrecomputedSegmentations:
 @dataclass(eq=False)
 class ViewReport:
     """What one view contributed: points seen, votes cast, and how visibility was decided
-    (rule, its parameters, share of in-view points hidden, share of the image covered)."""
+    (rule, its parameters, share of in-view points hidden, share of the image covered).
+
+    Examples
+    --------
+    >>> from crossdomain.core import ClassMap, PinholeCamera, Rigid3
+    >>> from crossdomain.io.cameras import RigView
+    >>> view = RigView("a.png", PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0), Rigid3.identity())
+    >>> cloud = PointCloud(np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]]))  # point 1 behind 0
+    >>> segs = PrecomputedSegmentations(ClassMap(("background", "deck", "rail")),
+    ...                                 {"a.png": np.tile([1, 1, 2, 2], (3, 1))})   # left deck, right rail
+    >>> report = transfer_labels(cloud, [view], segs, progress=False).views[0]
+    >>> report.name, report.seen, report.labelled, report.radius_px    # None: the coverage rule
+    ('a.png', 2, 2, None)
+    >>> report.describe()[:32]
+    'a.png: 2 seen, 2 labelled; cover'
+    """
 
     name: str
     seen: int
@@ -106,7 +141,19 @@ class ViewReport:
 
 def visibility_mode(config: TransferConfig, observations: Any) -> str:
     """The visibility source ``config.visibility`` selects for a cloud with ``observations``
-    (an :class:`~crossdomain.core.observations.Observations` or None)."""
+    (an :class:`~crossdomain.core.observations.Observations` or None).
+
+    Examples
+    --------
+    >>> from crossdomain.core.observations import Observations
+    >>> tracks = Observations.from_lists(["a.png"], [[0], [], [0]], kind="tracks")
+    >>> visibility_mode(TransferConfig(), None), visibility_mode(TransferConfig(), tracks)
+    ('zbuffer', 'tracks')
+    >>> visibility_mode(TransferConfig(visibility="tracks"), None)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: visibility 'tracks': the cloud carries no observations (SfM tracks or an MVS .vis); use 'zbuffer'
+    """
     if config.visibility == "auto":
         return "zbuffer" if observations is None else ("tracks" if observations.kind == "tracks" else "both")
     if config.visibility != "zbuffer" and observations is None:
@@ -119,7 +166,22 @@ def visibility_mode(config: TransferConfig, observations: Any) -> str:
 class TransferResult:
     """The labelled cloud (input points and fields plus ``labels``, ``confidence``, ``votes``,
     ``views``), the vote table it was resolved from and a report per view (points seen, and the
-    view's :class:`~crossdomain.transfer.visibility.ViewVisibility`)."""
+    view's :class:`~crossdomain.transfer.visibility.ViewVisibility`).
+
+    Examples
+    --------
+    >>> from crossdomain.core import ClassMap, PinholeCamera, Rigid3
+    >>> from crossdomain.io.cameras import RigView
+    >>> view = RigView("a.png", PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0), Rigid3.identity())
+    >>> cloud = PointCloud(np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]]))  # point 1 behind 0
+    >>> segs = PrecomputedSegmentations(ClassMap(("background", "deck", "rail")),
+    ...                                 {"a.png": np.tile([1, 1, 2, 2], (3, 1))})   # left deck, right rail
+    >>> result = transfer_labels(cloud, [view], segs, progress=False)
+    >>> result.cloud
+    PointCloud(3 points; labels: int32, confidence: float32, votes: float32, views: int32)
+    >>> result.table.views_done, [r.seen for r in result.views]
+    (['a.png'], [2])
+    """
 
     cloud: PointCloud
     table: VoteTable
@@ -127,6 +189,29 @@ class TransferResult:
 
 
 def image_source(images: Any) -> Callable[[Any], tuple[np.ndarray | None, Path | None]]:
+    """A function ``view -> (image_rgb, None)`` for a mapping of view name to (H, W, 3) array, or
+    ``view -> (None, path)`` for a folder holding ``view.name`` files (read by the caller).
+
+    Raises ``FileNotFoundError`` for a missing folder (here) or image file (when called),
+    ``ValidationError`` for a view the mapping lacks.
+
+    Examples
+    --------
+    >>> from crossdomain.core import PinholeCamera, Rigid3
+    >>> from crossdomain.io.cameras import RigView
+    >>> view = RigView("a.png", PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0), Rigid3.identity())
+    >>> image, path = image_source({"a.png": np.zeros((3, 4, 3), np.uint8)})(view)
+    >>> image.shape, path
+    ((3, 4, 3), None)
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     load = image_source(tmp)
+    ...     try:
+    ...         load(view)
+    ...     except FileNotFoundError as exc:
+    ...         print(str(exc).replace(tmp, "TMP"))
+    TMP/a.png: image of view 'a.png' not found
+    """
     if isinstance(images, Mapping):
         def from_mapping(view):
             if view.name not in images:
@@ -147,7 +232,24 @@ def image_source(images: Any) -> Callable[[Any], tuple[np.ndarray | None, Path |
 
 def segment_view(view: Any, segmenter: Any, load: Callable | None, num_classes: int) -> tuple:
     """(image_rgb or None, Segmentation, (H, W) int32 labels) of one view, checked against its camera and
-    ``num_classes``. ``load`` is :func:`image_source`'s function (None for precomputed segmentations)."""
+    ``num_classes``. ``load`` is :func:`image_source`'s function (None for precomputed segmentations).
+
+    Examples
+    --------
+    >>> from crossdomain.core import ClassMap, PinholeCamera, Rigid3
+    >>> from crossdomain.io.cameras import RigView
+    >>> view = RigView("a.png", PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0), Rigid3.identity())
+    >>> cloud = PointCloud(np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]]))  # point 1 behind 0
+    >>> segs = PrecomputedSegmentations(ClassMap(("background", "deck", "rail")),
+    ...                                 {"a.png": np.tile([1, 1, 2, 2], (3, 1))})   # left deck, right rail
+    >>> image, seg, labels = segment_view(view, segs, None, 3)
+    >>> image, labels.dtype, labels[0].tolist()
+    (None, dtype('int32'), [1, 1, 2, 2])
+    >>> segment_view(view, segs, None, 2)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: segmenter: labels 1..2 for view 'a.png' lie outside its class map (-1..1)
+    """
     from crossdomain.io.images import read_image
 
     image = None
@@ -193,6 +295,22 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
     synthetic views, ...). ``images`` is a folder holding ``view.name`` files or a mapping from
     view name to (H, W, 3) uint8 RGB arrays. ``observations`` (the cloud's tracks or ``.vis``,
     :class:`~crossdomain.core.observations.Observations`) are used as ``config.visibility`` says.
+
+    Examples
+    --------
+    >>> from crossdomain.core import ClassMap, PinholeCamera, Rigid3
+    >>> from crossdomain.io.cameras import RigView
+    >>> view = RigView("a.png", PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0), Rigid3.identity())
+    >>> cloud = PointCloud(np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]]))  # point 1 behind 0
+    >>> segs = PrecomputedSegmentations(ClassMap(("background", "deck", "rail")),
+    ...                                 {"a.png": np.tile([1, 1, 2, 2], (3, 1))})   # left deck, right rail
+    >>> table = VoteTable(3, 3)
+    >>> [r.seen for r in accumulate_views(table, cloud.xyz, [view], segs, None, progress=False)]
+    [2]
+    >>> table.votes.tolist()          # point 0 voted rail, point 2 deck, point 1 hidden
+    [[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
+    >>> accumulate_views(table, cloud.xyz, [view], segs, None, progress=False)   # done already: skipped
+    []
     """
     if table.num_classes != len(segmenter.class_map):
         raise ValidationError(f"segmenter: {len(segmenter.class_map)} classes, the vote table has {table.num_classes}")
@@ -237,7 +355,18 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
 
 def resolve_cloud(cloud: PointCloud, table: VoteTable, *, config: TransferConfig = TransferConfig()) -> PointCloud:
     """A copy of ``cloud`` with the fields ``labels``, ``confidence``, ``votes`` and ``views`` of
-    ``table`` resolved under ``config``'s thresholds (see :func:`transfer_labels`)."""
+    ``table`` resolved under ``config``'s thresholds (see :func:`transfer_labels`).
+
+    Examples
+    --------
+    >>> table = VoteTable(3, 3)
+    >>> table.add(np.array([0, 0, 2]), np.array([2, 2, 1]))
+    >>> out = resolve_cloud(PointCloud(np.zeros((3, 3))), table)
+    >>> out.fields["labels"].tolist(), out.fields["views"].tolist()
+    ([2, -1, 1], [2, 0, 1])
+    >>> resolve_cloud(PointCloud(np.zeros((3, 3))), table, config=TransferConfig(min_votes=2)).fields["labels"].tolist()
+    [2, -1, -1]
+    """
     res = table.resolve(min_votes=config.min_votes, min_agreement=config.min_agreement)
     out = cloud.copy()
     out.set_field("labels", res.labels)
@@ -274,6 +403,20 @@ def transfer_labels(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, 
     gave enough evidence), ``confidence`` (winner's vote share), ``votes`` (total weight) and
     ``views`` (number of views that saw the point), and ``instance`` (int32 object id, -1 for
     none) when the segmenter returns instance masks.
+
+    Examples
+    --------
+    One 4 x 3 px photo whose left half is deck and right half rail; point 1 lies behind point 0:
+
+    >>> from crossdomain.core import ClassMap, PinholeCamera, Rigid3
+    >>> from crossdomain.io.cameras import RigView
+    >>> view = RigView("a.png", PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0), Rigid3.identity())
+    >>> cloud = PointCloud(np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]]))  # point 1 behind 0
+    >>> segs = PrecomputedSegmentations(ClassMap(("background", "deck", "rail")),
+    ...                                 {"a.png": np.tile([1, 1, 2, 2], (3, 1))})   # left deck, right rail
+    >>> result = transfer_labels(cloud, [view], segs, progress=False)
+    >>> result.cloud.fields["labels"].tolist(), result.cloud.fields["views"].tolist()
+    ([2, -1, 1], [1, 0, 1])
     """
     if table is None:
         table = VoteTable(len(cloud), len(segmenter.class_map))
