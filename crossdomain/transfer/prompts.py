@@ -108,6 +108,32 @@ class SeededSegmenter:
     instance_ids : (N,) int instance ids (-1 = none): box prompts.
     normals : (N, 3) unit normals of the cloud (visibility's slope allowance).
     config : the transfer's visibility settings (use the same as the transfer's).
+
+    Examples
+    --------
+    A stand-in for SAM that gives each prompted column the prompt's class; two seeds label the
+    unlabelled point 3 that shares a column with seed 1 (point 2 is hidden behind seed 0):
+
+    >>> from crossdomain.core import ClassMap, PinholeCamera, PointCloud, Rigid3
+    >>> from crossdomain.io.cameras import RigView
+    >>> from crossdomain.transfer.labels import transfer_labels
+    >>> class ColumnPainter:
+    ...     class_map = ClassMap(("background", "deck", "rail"))
+    ...     def segment(self, image_rgb, prompts):
+    ...         labels = np.full(image_rgb.shape[:2], -1, np.int32)
+    ...         for (x, _), c in zip(prompts.points_px.astype(int), prompts.point_labels):
+    ...             labels[:, x] = c
+    ...         return Segmentation(labels=labels)
+    >>> view = RigView("a.png", PinholeCamera(width=20, height=10, fx=10.0, fy=10.0, cx=9.0, cy=4.0), Rigid3.identity())
+    >>> xyz = np.array([[0.0, 0.0, 2.0], [0.4, 0.2, 2.0], [0.0, 0.0, 4.0], [0.4, -0.2, 2.0]])
+    >>> config = TransferConfig(radius_px=1)
+    >>> seeded = SeededSegmenter(ColumnPainter(), xyz, np.array([1, 2, -1, -1]), config=config)
+    >>> seeded.prompts_for(view).points_px.tolist()
+    [[9.0, 4.0], [11.0, 5.0]]
+    >>> result = transfer_labels(PointCloud(xyz), [view], seeded, images={"a.png": np.zeros((10, 20, 3), np.uint8)},
+    ...                          config=config, progress=False)
+    >>> result.cloud.fields["labels"].tolist()
+    [1, 2, -1, 2]
     """
 
     def __init__(self, segmenter: Any, points_in_world: np.ndarray, seed_labels: np.ndarray, *,
