@@ -119,6 +119,12 @@ class ViewVisibility:
     visible : of those, points found visible.
     covered : share of the image's pixels that hold a point (of the one-pixel z-buffer for the
         coverage rule, of the splatted one for a fixed radius, of the visible points for tracks).
+
+    Examples
+    --------
+    >>> vis = ViewVisibility("radius", 0, (0, 0), (0, 0), 0, in_view=3, visible=2, covered=0.25)
+    >>> round(vis.hidden_share, 3), vis.describe()
+    (0.333, 'radius 0 px: 33.3% of 3 points in view hidden, 25.0% of the image covered')
     """
 
     rule: str
@@ -155,6 +161,16 @@ class ViewVotes:
     labels : (M,) int32 label at their pixel (-1 where the segmenter made no decision).
     weights : (M,) float64 vote weights.
     visibility : ViewVisibility, how visibility was decided.
+
+    Examples
+    --------
+    >>> from crossdomain.core import PinholeCamera
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> pts = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]])   # point 1 behind point 0
+    >>> labels = np.tile([1, 1, 2, 2], (3, 1))
+    >>> vv = view_votes(cam, Rigid3.identity(), pts, labels, radius_px=0)
+    >>> vv.point_index.tolist(), vv.labels.tolist(), vv.weights.tolist(), vv.radius_px
+    ([0, 2], [2, 1], [1.0, 1.0], 0)
     """
 
     point_index: np.ndarray
@@ -266,6 +282,17 @@ class DepthModel:
         (:func:`coverage_canvas`), for the tangent-plane margin test; (0, 0) otherwise.
     rho_rows, rho_cols : (TY, TX) int64 margin per tile and direction (coverage rule).
     off : guard band: canvas pixel = image pixel + ``off`` (coverage rule), else 0.
+
+    Examples
+    --------
+    >>> from crossdomain.core import PinholeCamera
+    >>> from crossdomain.geometry import zbuffer
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> model = depth_model(cam, zbuffer(coverage_canvas(cam), Rigid3.identity(), [[0.0, 0.0, 2.0]]))
+    >>> model.rule, model.off, model.depth0.shape, round(model.covered, 3)   # 1 of 12 pixels
+    ('coverage', 32, (67, 68), 0.083)
+    >>> model.visibility("zbuffer", in_view=1, visible=1, covered=model.covered).rule
+    'coverage'
     """
 
     closed: np.ndarray
@@ -296,7 +323,15 @@ class DepthModel:
 def coverage_canvas(camera):
     """``camera`` with a guard band of the coverage rule's largest enclosed scale
     (``CoverageRule.max_gap_px``) on every side: the canvas its z-buffer is built on, so that a
-    surface that leaves the image still encloses the holes at the border."""
+    surface that leaves the image still encloses the holes at the border.
+
+    Examples
+    --------
+    >>> from crossdomain.core import PinholeCamera
+    >>> canvas = coverage_canvas(PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0))
+    >>> canvas.width, canvas.height, canvas.cx, canvas.cy, canvas.fx
+    (68, 67, 33.5, 33.0, 2.0)
+    """
     from crossdomain.geometry.coverage import CoverageRule
 
     off = int(CoverageRule().max_gap_px)
@@ -308,7 +343,21 @@ def depth_model(camera, zb, *, radius_px: int | None = None, max_radius_px: int 
                 rel_tol: float = 0.005) -> DepthModel:
     """The :class:`DepthModel` of a view from its z-buffer ``zb`` (radius 0 on the
     :func:`coverage_canvas` of ``camera`` when ``radius_px`` is None: the coverage rule; splatted
-    with ``radius_px`` otherwise; None: tracks only)."""
+    with ``radius_px`` otherwise; None: tracks only).
+
+    Examples
+    --------
+    >>> from crossdomain.core import PinholeCamera
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> pts = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]])   # point 1 behind point 0
+    >>> labels = np.tile([1, 1, 2, 2], (3, 1))
+    >>> from crossdomain.geometry import zbuffer
+    >>> m = depth_model(cam, zbuffer(cam, Rigid3.identity(), pts, radius_px=1), radius_px=1)
+    >>> m.rule, m.radius_px, m.covered, m.depth.shape
+    ('radius', 1, 1.0, (3, 4))
+    >>> depth_model(cam, None).rule, depth_model(cam, None).test
+    ('tracks', False)
+    """
     from crossdomain.geometry.coverage import CoverageRule, coverage_depth
 
     if abs_tol_m < 0 or rel_tol < 0:
@@ -350,6 +399,21 @@ def votes_against(model: DepthModel, camera, cam_from_world: Rigid3, points_in_w
     ``winner_normals`` and ``winner_points`` are the normals and positions ``model.index`` and
     ``model.index0`` refer to (default ``normals`` and ``points_in_world``: the model indexes
     these points); a tiled run passes those of the points that won the merged z-buffer's pixels. Returns (rows, labels, weights, points in the image).
+
+    Examples
+    --------
+    >>> from crossdomain.core import PinholeCamera
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> pts = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]])   # point 1 behind point 0
+    >>> labels = np.tile([1, 1, 2, 2], (3, 1))
+    >>> from crossdomain.geometry import zbuffer
+    >>> model = depth_model(cam, zbuffer(cam, Rigid3.identity(), pts, radius_px=1), radius_px=1)
+    >>> rows, votes, weights, in_view = votes_against(model, cam, Rigid3.identity(), pts, labels)
+    >>> rows.tolist(), votes.tolist(), weights.tolist(), in_view
+    ([0, 2], [2, 1], [1.0, 1.0], 3)
+    >>> votes_against(depth_model(cam, None), cam, Rigid3.identity(), pts, labels, visibility="tracks",
+    ...               observed=np.array([1]))[0].tolist()    # tracks: no depth test
+    [1]
     """
     from crossdomain.core.camera import OrthographicCamera
     from crossdomain.geometry import project_points
