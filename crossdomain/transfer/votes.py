@@ -58,7 +58,18 @@ def cloud_fingerprint(points_in_world: np.ndarray) -> dict:
 
 
 def view_fingerprint(view: Any) -> str:
-    """A hash of a view's name, camera (every parameter) and ``cam_from_world`` pose."""
+    """A hash of a view's name, camera (every parameter) and ``cam_from_world`` pose.
+
+    Examples
+    --------
+    >>> from crossdomain.core import PinholeCamera, Rigid3
+    >>> from crossdomain.io.cameras import RigView
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> a = view_fingerprint(RigView("a.png", cam, Rigid3.identity()))
+    >>> moved = view_fingerprint(RigView("a.png", cam, Rigid3(np.eye(3), np.array([0.0, 0.0, 0.001]))))
+    >>> len(a), a == view_fingerprint(RigView("a.png", cam, Rigid3.identity())), a == moved
+    (64, True, False)
+    """
     import dataclasses
 
     cam = view.camera
@@ -92,6 +103,14 @@ class Resolution:
     votes : (N,) float32, total vote weight.
     views : (N,) int32, number of views that saw the point (labelled or not).
     voters : (N,) int32, number of views that cast a class vote for the point.
+
+    Examples
+    --------
+    >>> t = VoteTable(2, 2)
+    >>> t.add(np.array([0, 0, 1]), np.array([1, 1, -1]))
+    >>> r = t.resolve()
+    >>> r.labels.tolist(), r.views.tolist(), r.voters.tolist(), r.votes.tolist()
+    ([1, -1], [2, 1], [2, 0], [2.0, 0.0])
     """
 
     labels: np.ndarray
