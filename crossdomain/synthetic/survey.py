@@ -31,7 +31,17 @@ def _ground(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def survey_chunk(first: int, n: int, *, extent_m: tuple[float, float], seed: int) -> np.ndarray:
     """(n, 3) float64 points ``first .. first + n - 1`` of the survey (the same whatever the chunking
-    when chunks start at multiples of their size)."""
+    when chunks start at multiples of their size).
+
+    Examples
+    --------
+    >>> chunk = survey_chunk(1000, 500, extent_m=(100.0, 40.0), seed=0)
+    >>> chunk.shape, bool(np.array_equal(chunk, survey_chunk(1000, 500, extent_m=(100.0, 40.0), seed=0)))
+    ((500, 3), True)
+    >>> height = chunk[:, 2] - _ground(chunk[:, 0], chunk[:, 1])     # piers stand up to 8 m above the ground
+    >>> bool((height > -0.1).all() and (height < 8.1).all()), bool(0.1 < (height > 0.1).mean() < 0.3)
+    (True, True)
+    """
     rng = np.random.default_rng([seed, first])
     pier = rng.random(n) < 0.2
     xy = rng.uniform((0.0, 0.0), extent_m, (n, 2))
@@ -78,7 +88,16 @@ def write_survey(path: str | os.PathLike, *, points: int, extent_m: tuple[float,
 
 def survey_views(n_views: int, *, megapixels: float = 24.0, extent_m: tuple[float, float] = (1000.0, 400.0)) -> list:
     """``n_views`` RigViews (names ``view0000.png`` ...) of 3:2 photos of ``megapixels`` each, 45
-    degrees down from 60 m, evenly spaced along x on the survey's southern edge, looking north."""
+    degrees down from 60 m, evenly spaced along x on the survey's southern edge, looking north.
+
+    Examples
+    --------
+    >>> views = survey_views(3, megapixels=0.06)
+    >>> [v.name for v in views], views[0].camera.width, views[0].camera.height
+    (['view0000.png', 'view0001.png', 'view0002.png'], 300, 200)
+    >>> np.round(views[1].cam_from_world.center, 6).tolist()
+    [500.0, -10.0, 60.0]
+    """
     from crossdomain.core.camera import PinholeCamera
     from crossdomain.geometry.poses import look_at
     from crossdomain.io.cameras import RigView
@@ -123,7 +142,15 @@ class _ProceduralMasks(Mapping):
 @dataclass(eq=False)
 class ProceduralSegmentations(PrecomputedSegmentations):
     """Segmentations of :func:`survey_views` made per view when asked for (no disk, no photo);
-    picklable, so worker processes make their own."""
+    picklable, so worker processes make their own.
+
+    Examples
+    --------
+    >>> segs = ProceduralSegmentations(survey_views(2, megapixels=0.06))
+    >>> labels = segs.for_view("view0001.png").label_image()
+    >>> labels.shape, np.unique(labels).tolist(), segs.class_map.names[2]
+    ((200, 300), [0, 1, 2, 3], 'pier')
+    """
 
     def __init__(self, views):
         super().__init__(ClassMap(SURVEY_CLASSES),
