@@ -51,6 +51,17 @@ def rig_from_colmap(model_dir: str | os.PathLike, *, images_dir: str | os.PathLi
     Returns
     -------
     Rig whose metadata records the model folder and whether the images were undistorted.
+
+    Examples
+    --------
+    A synthetic two-view model written with pycolmap and read back:
+
+    >>> import tempfile
+    >>> from crossdomain.synthetic.occlusion import sfm_spheres_scene, write_colmap_model
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     rig = rig_from_colmap(write_colmap_model(sfm_spheres_scene(50, views=2), Path(tmp) / "sparse"))
+    >>> [v.name for v in rig.views], rig.metadata["source"], rig.views[0].camera.cx   # OpenCV pixel centres
+    (['view000.png', 'view001.png'], 'colmap', 399.5)
     """
     from calibration.undistort import undistort_views
     views = read_colmap(model_dir)

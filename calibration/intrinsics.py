@@ -197,6 +197,16 @@ class CalibrationResult:
     std : standard deviations of fx, fy, cx, cy (pixels) and the distortion terms, as OpenCV
         estimates them.
     pattern : the board's description (``Checkerboard.describe()``), {} for bare points.
+
+    Examples
+    --------
+    >>> cam = PinholeCamera(width=320, height=240, fx=300.0, fy=300.0, cx=160.0, cy=120.0)
+    >>> result = CalibrationResult(cam, rms_px=0.21, per_image_rms_px={"a.png": 0.2, "b.png": 0.22},
+    ...                            cam_from_board={"a.png": Rigid3.identity(), "b.png": Rigid3.identity()},
+    ...                            skipped={"c.png": "not a readable image"})
+    >>> meta = result.metadata()
+    >>> meta["source"], meta["images_used"], meta["skipped"]
+    ('calibration.intrinsics', 2, {'c.png': 'not a readable image'})
     """
 
     camera: PinholeCamera
@@ -340,6 +350,35 @@ def calibrate_images(images: str | os.PathLike | Sequence[str | os.PathLike], pa
     -----
     CalibrationWarning
         Once per skipped image, naming it.
+
+    Examples
+    --------
+    Four pinhole photos of a 5 x 6 checkerboard (3 cm squares) made by warping its texture, and a
+    blank photo:
+
+    >>> import cv2, tempfile, warnings
+    >>> from crossdomain.geometry.poses import look_at
+    >>> cam = PinholeCamera(width=320, height=240, fx=300.0, fy=300.0, cx=160.0, cy=120.0)
+    >>> px, sq = 20, 0.03
+    >>> j, i = np.mgrid[0:7 * px, 0:8 * px] // px           # 5 x 6 squares and a white margin
+    >>> texture = np.where(((i + j) % 2 == 0) & (j >= 1) & (j <= 5) & (i >= 1) & (i <= 6), 0, 255).astype(np.uint8)
+    >>> board_from_texture = np.array([[sq / px, 0, sq / px / 2 - 2 * sq], [0, sq / px, sq / px / 2 - 2 * sq], [0, 0, 1]])
+    >>> center = np.array([2 * sq, 1.5 * sq, 0.0])
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     for k in range(4):
+    ...         a = np.pi / 2 * k
+    ...         pose = look_at(center + [0.12 * np.cos(a), 0.12 * np.sin(a), -0.3], center, up=(0.0, -1.0, 0.0))
+    ...         h = cam.K @ np.column_stack([pose.rotation[:, :2], pose.translation]) @ board_from_texture
+    ...         _ = cv2.imwrite(f"{tmp}/view{k}.png", cv2.warpPerspective(texture, h, (320, 240), borderValue=255))
+    ...     _ = cv2.imwrite(f"{tmp}/blank.png", np.full((240, 320), 255, np.uint8))
+    ...     with warnings.catch_warnings(record=True):
+    ...         warnings.simplefilter("always")
+    ...         result = calibrate_images(tmp, Checkerboard(rows=5, cols=6, square_m=sq), distortion_terms=0,
+    ...                                   progress=False)
+    >>> abs(result.camera.fx - 300.0) < 2.0, abs(result.camera.cx - 160.0) < 1.0, result.rms_px < 0.1
+    (True, True, True)
+    >>> sorted(result.per_image_rms_px), result.skipped
+    (['view0.png', 'view1.png', 'view2.png', 'view3.png'], {'blank.png': 'checkerboard of 5 x 6 squares not found'})
     """
     from tqdm import tqdm
     if not isinstance(pattern, (Checkerboard, Charuco)):
