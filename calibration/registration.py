@@ -47,6 +47,13 @@ class PoseEstimate:
     rms_before_px : RMS reprojection error over the inliers before refinement: of the initial pose
         when one was given, else of the RANSAC pose.
     rms_after_px : RMS reprojection error over the inliers of the refined pose.
+
+    Examples
+    --------
+    >>> est = PoseEstimate(Rigid3.identity(), np.array([True, True, False]), np.array([0.5, 1.0, 9.0]),
+    ...                    rms_before_px=3.2, rms_after_px=0.79)
+    >>> est.n_inliers, est.residuals_px[est.inliers].tolist()
+    (2, [0.5, 1.0])
     """
 
     cam_from_world: Rigid3

@@ -61,6 +61,17 @@ class Mount:
     name : the mount's name (used in image names and as the rig's camera id).
     camera : the mounted camera's intrinsics.
     scan_from_cam : camera frame -> scanner frame, metres.
+
+    Examples
+    --------
+    >>> cam = PinholeCamera(width=64, height=48, fx=50.0, fy=50.0, cx=31.5, cy=23.5)
+    >>> mount = Mount("front", cam, Rigid3.from_rotvec([0, 0, 0], [0, 0, 0.21]))
+    >>> mount.name, mount.scan_from_cam.translation.tolist()
+    ('front', [0.0, 0.0, 0.21])
+    >>> Mount("", cam, Rigid3.identity())
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: name: expected a non-empty string, got ''
     """
 
     name: str
@@ -86,6 +97,24 @@ def read_mounts(path: str | os.PathLike) -> list[Mount]:
         No such mount file, or a camera file it names is missing.
     FileFormatError
         A missing key, a wrong type, a bad transform, duplicate mount names.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     path = Path(tmp) / "mount.json"
+    ...     _ = path.write_text('{"version": 1, "kind": "mount", "mounts": [{"name": "front", '
+    ...                         '"camera": {"width": 64, "height": 48, "fx": 50.0, "fy": 50.0, "cx": 31.5, "cy": 23.5}, '
+    ...                         '"scan_from_cam": {"rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "translation": [0, 0, 0.21]}}]}')
+    ...     mounts = read_mounts(path)
+    ...     _ = path.write_text('{"version": 1, "kind": "mount", "mounts": [{"name": "front", "camera": "camera.json"}]}')
+    ...     try:
+    ...         read_mounts(path)
+    ...     except FileFormatError as exc:
+    ...         print(str(exc).replace(tmp, "TMP"))
+    TMP/mount.json: mounts[0]: missing key(s) 'scan_from_cam'
+    >>> [(m.name, m.camera.width, m.scan_from_cam.translation.tolist()) for m in mounts]
+    [('front', 64, [0.0, 0.0, 0.21])]
     """
     p, doc = read_document(path, kind="mount", newest_version=MOUNT_FILE_VERSION)
     items = doc.get("mounts")
@@ -142,7 +171,21 @@ def write_mounts(path: str | os.PathLike, mounts: Sequence[Mount]) -> Path:
 
 # scan poses --------------------------------------------------------------------------------------
 def read_scan_poses(path: str | os.PathLike) -> dict[str, Rigid3]:
-    """``world_from_scan`` per scan name from an ``.e57`` file's headers or a ``.csv``, in file order."""
+    """``world_from_scan`` per scan name from an ``.e57`` file's headers or a ``.csv``, in file order.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     _ = (Path(tmp) / "scans.csv").write_text("scan,tx,ty,tz,qw,qx,qy,qz\\nA,10,20,1.5,1,0,0,0\\nB,0,0,0,1,0,0,0\\n")
+    ...     poses = read_scan_poses(Path(tmp) / "scans.csv")
+    >>> list(poses), poses["A"].translation.tolist()
+    (['A', 'B'], [10.0, 20.0, 1.5])
+    >>> read_scan_poses("poses.txt")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.UnsupportedFormatError: poses.txt: scan poses are read from .e57 or .csv files, got '.txt'
+    """
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix == ".e57":
@@ -163,6 +206,22 @@ def read_scan_poses_e57(path: str | os.PathLike) -> dict[str, Rigid3]:
         No such file.
     FileFormatError
         Not an E57 file, no scans, duplicate scan names, a bad pose.
+
+    Examples
+    --------
+    An E57 file with a named scan at (10, 20, 1.5) and an unnamed one, written with pye57:
+
+    >>> import tempfile, pye57
+    >>> xyz = {"cartesianX": np.zeros(3), "cartesianY": np.zeros(3), "cartesianZ": np.arange(3.0)}
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     e57 = pye57.E57(f"{tmp}/scans.e57", mode="w")
+    ...     e57.write_scan_raw(xyz, name="station_A", rotation=np.array([1.0, 0, 0, 0]),
+    ...                        translation=np.array([10.0, 20.0, 1.5]))
+    ...     e57.write_scan_raw(xyz, name="")
+    ...     e57.close()
+    ...     poses = read_scan_poses_e57(f"{tmp}/scans.e57")
+    >>> list(poses), poses["station_A"].translation.tolist()
+    (['station_A', 'scan001'], [10.0, 20.0, 1.5])
     """
     import pye57
     p = Path(path)
