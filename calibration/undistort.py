@@ -91,6 +91,20 @@ def undistort_image(image: np.ndarray, camera: PinholeCamera, *, alpha: float = 
     """Undistort one (H, W[, C]) image; returns ``(image, pinhole camera of that image)``.
 
     For many images of one camera, build an :class:`Undistorter` once instead.
+
+    Examples
+    --------
+    A grey photo of a barrel-distorted camera: at ``alpha=1`` every source pixel is kept and the
+    middle of the top edge, beyond the source image, is black; at ``alpha=0`` no pixel is.
+
+    >>> barrel = PinholeCamera(width=64, height=48, fx=50.0, fy=50.0, cx=31.5, cy=23.5,
+    ...                        distortion=(-0.2, 0.0, 0.0, 0.0))
+    >>> image = np.full((48, 64), 200, np.uint8)
+    >>> full, camera = undistort_image(image, barrel, alpha=1.0)
+    >>> int(full[24, 32]), int(full[0, 32]), camera.distortion, round(camera.fx, 2)
+    (200, 0, None, 40.77)
+    >>> int(undistort_image(image, barrel)[0].min())
+    200
     """
     undistorter = Undistorter(camera, alpha=alpha)
     return undistorter(image), undistorter.target
@@ -112,6 +126,24 @@ def undistort_views(views: Sequence[RigView], images_dir: str | os.PathLike, out
     Returns
     -------
     list of RigView: the same names and poses, pinhole cameras without distortion.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.core import Rigid3
+    >>> from crossdomain.io.images import write_image
+    >>> barrel = PinholeCamera(width=64, height=48, fx=50.0, fy=50.0, cx=31.5, cy=23.5,
+    ...                        distortion=(-0.2, 0.0, 0.0, 0.0))
+    >>> pinhole = PinholeCamera(width=64, height=48, fx=50.0, fy=50.0, cx=31.5, cy=23.5)
+    >>> views = [RigView("a.png", barrel, Rigid3.identity()), RigView("b.png", pinhole, Rigid3.identity())]
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     (Path(tmp) / "photos").mkdir()
+    ...     for v in views:
+    ...         _ = write_image(Path(tmp) / "photos" / v.name, np.full((48, 64, 3), 200, np.uint8))
+    ...     new = undistort_views(views, Path(tmp) / "photos", Path(tmp) / "pinhole", alpha=1.0, progress=False)
+    ...     written = sorted(p.name for p in (Path(tmp) / "pinhole").iterdir())
+    >>> [(v.name, v.camera.distortion, round(v.camera.fx, 2)) for v in new], written
+    ([('a.png', None, 40.77), ('b.png', None, 50.0)], ['a.png', 'b.png'])
     """
     from tqdm import tqdm
 
