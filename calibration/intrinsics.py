@@ -362,7 +362,8 @@ def calibrate_images(images: str | os.PathLike | Sequence[str | os.PathLike], pa
     >>> px, sq = 20, 0.03
     >>> j, i = np.mgrid[0:7 * px, 0:8 * px] // px           # 5 x 6 squares and a white margin
     >>> texture = np.where(((i + j) % 2 == 0) & (j >= 1) & (j <= 5) & (i >= 1) & (i <= 6), 0, 255).astype(np.uint8)
-    >>> board_from_texture = np.array([[sq / px, 0, sq / px / 2 - 2 * sq], [0, sq / px, sq / px / 2 - 2 * sq], [0, 0, 1]])
+    >>> m, o = sq / px, sq / px / 2 - 2 * sq                # texture pixel -> board metres
+    >>> board_from_texture = np.array([[m, 0, o], [0, m, o], [0, 0, 1]])
     >>> center = np.array([2 * sq, 1.5 * sq, 0.0])
     >>> with tempfile.TemporaryDirectory() as tmp:
     ...     for k in range(4):

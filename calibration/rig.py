@@ -101,13 +101,16 @@ def read_mounts(path: str | os.PathLike) -> list[Mount]:
     Examples
     --------
     >>> import tempfile
+    >>> import json, tempfile
+    >>> camera = {"width": 64, "height": 48, "fx": 50.0, "fy": 50.0, "cx": 31.5, "cy": 23.5}
+    >>> front = {"name": "front", "camera": camera,
+    ...          "scan_from_cam": {"rotation": np.eye(3).tolist(), "translation": [0, 0, 0.21]}}
     >>> with tempfile.TemporaryDirectory() as tmp:
     ...     path = Path(tmp) / "mount.json"
-    ...     _ = path.write_text('{"version": 1, "kind": "mount", "mounts": [{"name": "front", '
-    ...                         '"camera": {"width": 64, "height": 48, "fx": 50.0, "fy": 50.0, "cx": 31.5, "cy": 23.5}, '
-    ...                         '"scan_from_cam": {"rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "translation": [0, 0, 0.21]}}]}')
+    ...     _ = path.write_text(json.dumps({"version": 1, "kind": "mount", "mounts": [front]}))
     ...     mounts = read_mounts(path)
-    ...     _ = path.write_text('{"version": 1, "kind": "mount", "mounts": [{"name": "front", "camera": "camera.json"}]}')
+    ...     del front["scan_from_cam"]
+    ...     _ = path.write_text(json.dumps({"version": 1, "kind": "mount", "mounts": [front]}))
     ...     try:
     ...         read_mounts(path)
     ...     except FileFormatError as exc:
@@ -177,7 +180,8 @@ def read_scan_poses(path: str | os.PathLike) -> dict[str, Rigid3]:
     --------
     >>> import tempfile
     >>> with tempfile.TemporaryDirectory() as tmp:
-    ...     _ = (Path(tmp) / "scans.csv").write_text("scan,tx,ty,tz,qw,qx,qy,qz\\nA,10,20,1.5,1,0,0,0\\nB,0,0,0,1,0,0,0\\n")
+    ...     text = "scan,tx,ty,tz,qw,qx,qy,qz\\nA,10,20,1.5,1,0,0,0\\nB,0,0,0,1,0,0,0\\n"
+    ...     _ = (Path(tmp) / "scans.csv").write_text(text)
     ...     poses = read_scan_poses(Path(tmp) / "scans.csv")
     >>> list(poses), poses["A"].translation.tolist()
     (['A', 'B'], [10.0, 20.0, 1.5])

@@ -76,7 +76,7 @@ def cylinder(base, axis, radius: float, *, density_per_m2: float, rng: np.random
     Examples
     --------
     >>> pts, normals = cylinder((0, 0, 0), (0, 0, 2), 0.5, density_per_m2=100, rng=np.random.default_rng(0))
-    >>> bool(np.allclose(np.linalg.norm(pts[:, :2], axis=1), 0.5)), bool((0 <= pts[:, 2]).all() and (pts[:, 2] <= 2).all())
+    >>> bool(np.allclose(np.linalg.norm(pts[:, :2], axis=1), 0.5)), bool(((0 <= pts[:, 2]) & (pts[:, 2] <= 2)).all())
     (True, True)
     >>> bool(np.allclose(normals[:, :2] * 0.5, pts[:, :2], atol=1e-6)), float(np.abs(normals[:, 2]).max())
     (True, 0.0)

@@ -164,8 +164,10 @@ def merge_lifted(num_points: int, lifted: Sequence[LiftedInstances], *, min_iou:
     --------
     Two views' instances of class 1 over points {0, 1, 2} and {1, 2, 3}: IoU 0.5.
 
-    >>> a = LiftedInstances(np.array([0, 1, 2]), np.zeros(3, np.int64), np.array([1], np.int32), np.array([0.9], np.float32))
-    >>> b = LiftedInstances(np.array([1, 2, 3]), np.zeros(3, np.int64), np.array([1], np.int32), np.array([0.7], np.float32))
+    >>> def lifted(points, score):      # one instance of class 1 over ``points``
+    ...     return LiftedInstances(np.array(points), np.zeros(3, np.int64), np.array([1], np.int32),
+    ...                            np.array([score], np.float32))
+    >>> a, b = lifted([0, 1, 2], 0.9), lifted([1, 2, 3], 0.7)
     >>> merge_lifted(5, [a, b]).instance.tolist()
     [0, 0, 0, 0, -1]
     >>> merge_lifted(5, [a, b], min_iou=0.6).instance.tolist()   # two objects; ties go to the smaller id
