@@ -90,19 +90,17 @@ def lift_instances(view: Any, seg: Segmentation, points_in_world: np.ndarray, *,
 
     Examples
     --------
+    A 2 x 1 px view with one instance mask over its right pixel; point 2 is hidden behind point 1:
+
     >>> from crossdomain.core import PinholeCamera, Rigid3
     >>> from crossdomain.core.segmentation import InstanceMask
     >>> from crossdomain.io.cameras import RigView
-    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
-    >>> rows, cols = np.mgrid[0:3, 0:4]
-    >>> points = np.c_[cols.ravel() - 1.5, rows.ravel() - 1.0, np.full(12, 2.0)]   # one per pixel, 2 m ahead
-    >>> left = np.zeros((3, 4), bool); left[:, :2] = True
-    >>> mid = np.zeros((3, 4), bool); mid[:, 1:3] = True
-    >>> seg = Segmentation(labels=np.ones((3, 4), np.int32),
-    ...                    instances=[InstanceMask(left, 1, 0.9), InstanceMask(mid, 1, 0.6)])
-    >>> li = lift_instances(RigView("a.png", cam, Rigid3.identity()), seg, points, radius_px=0)
-    >>> li.point_index[:4].tolist(), li.local_id[:4].tolist(), li.classes.tolist()
-    ([0, 1, 2, 4], [0, 0, 1, 0], [1, 1])
+    >>> view = RigView("b.png", PinholeCamera(width=2, height=1, fx=1.0, fy=1.0, cx=0.5, cy=0.0), Rigid3.identity())
+    >>> seg = Segmentation(labels=[[0, 1]], instances=[InstanceMask(np.array([[False, True]]), label=1, score=0.8)])
+    >>> xyz = np.array([[-0.5, 0.0, 1.0], [0.5, 0.0, 1.0], [1.5, 0.0, 3.0]])
+    >>> li = lift_instances(view, seg, xyz, radius_px=0)
+    >>> li.point_index.tolist(), li.local_id.tolist(), li.classes.tolist()
+    ([1], [0], [1])
     """
     shape = (view.camera.height, view.camera.width)
     vv = view_votes(view.camera, view.cam_from_world, points_in_world, instance_image(seg, shape),

@@ -113,17 +113,11 @@ class ViewReport:
 
     Examples
     --------
-    >>> from crossdomain.core import ClassMap, PinholeCamera, Rigid3
-    >>> from crossdomain.io.cameras import RigView
-    >>> view = RigView("a.png", PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0), Rigid3.identity())
-    >>> cloud = PointCloud(np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]]))  # point 1 behind 0
-    >>> segs = PrecomputedSegmentations(ClassMap(("background", "deck", "rail")),
-    ...                                 {"a.png": np.tile([1, 1, 2, 2], (3, 1))})   # left deck, right rail
-    >>> report = transfer_labels(cloud, [view], segs, progress=False).views[0]
-    >>> report.name, report.seen, report.labelled, report.radius_px    # None: the coverage rule
-    ('a.png', 2, 2, None)
-    >>> report.describe()[:32]
-    'a.png: 2 seen, 2 labelled; cover'
+    >>> from crossdomain.transfer.visibility import ViewVisibility
+    >>> vis = ViewVisibility("radius", 1, (0, 0), (0, 0), 0, in_view=4, visible=3, covered=0.5)
+    >>> report = ViewReport("a.png", seen=3, labelled=2, visibility=vis)
+    >>> report.radius_px, report.describe()
+    (1, 'a.png: 3 seen, 2 labelled; radius 1 px: 25.0% of 4 points in view hidden, 50.0% of the image covered')
     """
 
     name: str
@@ -170,17 +164,11 @@ class TransferResult:
 
     Examples
     --------
-    >>> from crossdomain.core import ClassMap, PinholeCamera, Rigid3
-    >>> from crossdomain.io.cameras import RigView
-    >>> view = RigView("a.png", PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0), Rigid3.identity())
-    >>> cloud = PointCloud(np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]]))  # point 1 behind 0
-    >>> segs = PrecomputedSegmentations(ClassMap(("background", "deck", "rail")),
-    ...                                 {"a.png": np.tile([1, 1, 2, 2], (3, 1))})   # left deck, right rail
-    >>> result = transfer_labels(cloud, [view], segs, progress=False)
-    >>> result.cloud
-    PointCloud(3 points; labels: int32, confidence: float32, votes: float32, views: int32)
-    >>> result.table.views_done, [r.seen for r in result.views]
-    (['a.png'], [2])
+    >>> table = VoteTable(2, 3)
+    >>> table.add(np.array([0]), np.array([2]))
+    >>> result = TransferResult(resolve_cloud(PointCloud(np.zeros((2, 3))), table), table)
+    >>> result.cloud.fields["labels"].tolist(), result.views
+    ([2, -1], [])
     """
 
     cloud: PointCloud
@@ -237,18 +225,17 @@ def segment_view(view: Any, segmenter: Any, load: Callable | None, num_classes: 
     Examples
     --------
     >>> from crossdomain.core import ClassMap, PinholeCamera, Rigid3
+    >>> from crossdomain.core.segmentation import Segmentation
     >>> from crossdomain.io.cameras import RigView
-    >>> view = RigView("a.png", PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0), Rigid3.identity())
-    >>> cloud = PointCloud(np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]]))  # point 1 behind 0
-    >>> segs = PrecomputedSegmentations(ClassMap(("background", "deck", "rail")),
-    ...                                 {"a.png": np.tile([1, 1, 2, 2], (3, 1))})   # left deck, right rail
-    >>> image, seg, labels = segment_view(view, segs, None, 3)
-    >>> image, labels.dtype, labels[0].tolist()
-    (None, dtype('int32'), [1, 1, 2, 2])
-    >>> segment_view(view, segs, None, 2)
+    >>> segs = PrecomputedSegmentations(ClassMap(("background", "car")), {"b.png": Segmentation(labels=[[0, 1]])})
+    >>> view = RigView("b.png", PinholeCamera(width=2, height=1, fx=1.0, fy=1.0, cx=0.5, cy=0.0), Rigid3.identity())
+    >>> image, seg, labels = segment_view(view, segs, None, 2)
+    >>> image, labels.dtype, labels.tolist()
+    (None, dtype('int32'), [[0, 1]])
+    >>> segment_view(view, segs, None, 1)
     Traceback (most recent call last):
     ...
-    crossdomain.core.errors.ValidationError: segmenter: labels 1..2 for view 'a.png' lie outside its class map (-1..1)
+    crossdomain.core.errors.ValidationError: segmenter: labels 0..1 for view 'b.png' lie outside its class map (-1..0)
     """
     from crossdomain.io.images import read_image
 
@@ -300,16 +287,15 @@ def accumulate_views(table: VoteTable, points_in_world: np.ndarray, views: Itera
     --------
     >>> from crossdomain.core import ClassMap, PinholeCamera, Rigid3
     >>> from crossdomain.io.cameras import RigView
-    >>> view = RigView("a.png", PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0), Rigid3.identity())
-    >>> cloud = PointCloud(np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]]))  # point 1 behind 0
-    >>> segs = PrecomputedSegmentations(ClassMap(("background", "deck", "rail")),
-    ...                                 {"a.png": np.tile([1, 1, 2, 2], (3, 1))})   # left deck, right rail
-    >>> table = VoteTable(3, 3)
-    >>> [r.seen for r in accumulate_views(table, cloud.xyz, [view], segs, None, progress=False)]
+    >>> view = RigView("b.png", PinholeCamera(width=2, height=1, fx=1.0, fy=1.0, cx=0.5, cy=0.0), Rigid3.identity())
+    >>> segs = PrecomputedSegmentations(ClassMap(("background", "car")), {"b.png": [[0, 1]]})
+    >>> xyz = np.array([[-0.5, 0.0, 1.0], [0.5, 0.0, 1.0], [1.5, 0.0, 3.0]])   # point 2 behind point 1
+    >>> table = VoteTable(3, 2)
+    >>> [r.seen for r in accumulate_views(table, xyz, [view], segs, None, progress=False)]
     [2]
-    >>> table.votes.tolist()          # point 0 voted rail, point 2 deck, point 1 hidden
-    [[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
-    >>> accumulate_views(table, cloud.xyz, [view], segs, None, progress=False)   # done already: skipped
+    >>> table.votes.tolist()
+    [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]
+    >>> accumulate_views(table, xyz, [view], segs, None, progress=False)   # done already: skipped
     []
     """
     if table.num_classes != len(segmenter.class_map):

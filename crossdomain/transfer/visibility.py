@@ -165,12 +165,11 @@ class ViewVotes:
     Examples
     --------
     >>> from crossdomain.core import PinholeCamera
-    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
-    >>> pts = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]])   # point 1 behind point 0
-    >>> labels = np.tile([1, 1, 2, 2], (3, 1))
-    >>> vv = view_votes(cam, Rigid3.identity(), pts, labels, radius_px=0)
+    >>> cam = PinholeCamera(width=2, height=1, fx=1.0, fy=1.0, cx=0.5, cy=0.0)
+    >>> xyz = np.array([[-0.5, 0.0, 1.0], [0.5, 0.0, 1.0], [1.5, 0.0, 3.0]])   # point 2 behind point 1
+    >>> vv = view_votes(cam, Rigid3.identity(), xyz, np.array([[0, 1]]), radius_px=0)
     >>> vv.point_index.tolist(), vv.labels.tolist(), vv.weights.tolist(), vv.radius_px
-    ([0, 2], [2, 1], [1.0, 1.0], 0)
+    ([0, 1], [0, 1], [1.0, 1.0], 0)
     """
 
     point_index: np.ndarray
@@ -348,13 +347,11 @@ def depth_model(camera, zb, *, radius_px: int | None = None, max_radius_px: int 
     Examples
     --------
     >>> from crossdomain.core import PinholeCamera
-    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
-    >>> pts = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 4.0], [-1.5, 0.0, 2.0]])   # point 1 behind point 0
-    >>> labels = np.tile([1, 1, 2, 2], (3, 1))
     >>> from crossdomain.geometry import zbuffer
-    >>> m = depth_model(cam, zbuffer(cam, Rigid3.identity(), pts, radius_px=1), radius_px=1)
-    >>> m.rule, m.radius_px, m.covered, m.depth.shape
-    ('radius', 1, 1.0, (3, 4))
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> m = depth_model(cam, zbuffer(cam, Rigid3.identity(), [[0.0, 0.0, 2.0]], radius_px=1), radius_px=1)
+    >>> m.rule, m.radius_px, m.covered, m.depth.shape     # a 3 x 3 splat covers 9 of 12 pixels
+    ('radius', 1, 0.75, (3, 4))
     >>> depth_model(cam, None).rule, depth_model(cam, None).test
     ('tracks', False)
     """
