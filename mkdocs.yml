@@ -43,6 +43,7 @@ validation:
 nav:
   - Home: index.md
   - User guide:
+      - The demo: demo.md
       - Label transfer: transfer.md
       - Segmenters: segmenters.md
       - 3D refinement: refine.md
@@ -57,6 +58,7 @@ nav:
       - Cameras and poses: geometry-cameras.md
       - Z-buffer and visibility: geometry-zbuffer.md
       - "Notebook: the bridge workflow": notebooks/bridge_workflow.ipynb
+      - Performance: performance.md
   - API reference:
       - crossdomain: api/crossdomain.md
       - core: api/core.md
