@@ -336,6 +336,45 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
         raise ValidationError(f"las_version: expected one of {list(_VERSIONS)}, got {las_version!r}")
     fields = dict(cloud.fields)
     n = len(cloud)
+    header, fmt, las_version = _output_header(cloud, fields, scale_m=scale_m, las_version=las_version,
+                                              las_template=las_template)
+    dims, extra, listed = _point_columns(fields, header, class_map)
+    header.add_extra_dims([laspy.ExtraBytesParams(name, v.dtype) for name, v in extra])
+    header.vlrs.append(laspy.VLR(user_id=_VLR_USER, record_id=_VLR_FIELDS, description="fields written",
+                                 record_data=json.dumps({"standard_fields": sorted(set(listed))}).encode()))
+    target = _crs.parse(crs if crs is not None else cloud.crs)
+    if target is not None:
+        if las_version != "1.4" and target.to_epsg() is None:
+            raise ValidationError(f"crs: LAS {las_version} stores a CRS as GeoTIFF keys, which need an EPSG "
+                                  "code; this one has none: write LAS 1.4 (WKT) instead")
+        if not _same_crs(header, target):
+            _drop_crs(header)
+            header.add_crs(target)
+
+    las = laspy.LasData(header)
+    if n:
+        las.x, las.y, las.z = cloud.xyz[:, 0], cloud.xyz[:, 1], cloud.xyz[:, 2]
+    for name, values in dims.items():
+        dim = header.point_format.dimension_by_name(name)
+        lo, hi = _dimension_range(dim)
+        if values.size and (np.min(values) < lo or np.max(values) > hi):
+            raise ValidationError(f"field {name!r}: LAS {las_version} point format {fmt} stores {lo}..{hi}, "
+                                  f"got {np.min(values)}..{np.max(values)}")
+        if n:
+            las[name] = values
+    for name, values in extra:
+        if n:
+            las[name] = values
+    return write_atomic(path, lambda tmp: las.write(str(tmp)))
+
+
+def _output_header(cloud: PointCloud, fields: dict, *, scale_m: float | None, las_version: str | None,
+                   las_template: str | os.PathLike | None) -> tuple:
+    """``(header, point format id, version)`` of :func:`write_las`: the template's or the cloud's
+    own layout, else a new grid at ``scale_m``."""
+    import laspy
+
+    n = len(cloud)
     keep = las_template
     if keep is None and scale_m is None and las_version is None and isinstance(cloud.file_layout, LasLayout):
         keep = cloud.file_layout
@@ -362,6 +401,12 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
         header.offsets = offset
         header.scales = np.full(3, scale_m)
 
+    return header, fmt, las_version
+
+
+def _point_columns(fields: dict, header, class_map: ClassMap | None) -> tuple:
+    """``(standard dimensions, extra-byte columns, standard fields listed)`` of :func:`write_las`;
+    takes the columns it writes out of ``fields``."""
     standard = set(header.point_format.standard_dimension_names) - _SKIP
     dims: dict[str, np.ndarray] = {}
     extra: list[tuple[str, np.ndarray]] = []
@@ -394,33 +439,7 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
     for name, _ in extra:
         if len(name.encode()) > 32:
             raise ValidationError(f"field column {name!r}: LAS extra-byte names hold at most 32 bytes")
-    header.add_extra_dims([laspy.ExtraBytesParams(name, v.dtype) for name, v in extra])
-    header.vlrs.append(laspy.VLR(user_id=_VLR_USER, record_id=_VLR_FIELDS, description="fields written",
-                                 record_data=json.dumps({"standard_fields": sorted(set(listed))}).encode()))
-    target = _crs.parse(crs if crs is not None else cloud.crs)
-    if target is not None:
-        if las_version != "1.4" and target.to_epsg() is None:
-            raise ValidationError(f"crs: LAS {las_version} stores a CRS as GeoTIFF keys, which need an EPSG "
-                                  "code; this one has none: write LAS 1.4 (WKT) instead")
-        if not _same_crs(header, target):
-            _drop_crs(header)
-            header.add_crs(target)
-
-    las = laspy.LasData(header)
-    if n:
-        las.x, las.y, las.z = cloud.xyz[:, 0], cloud.xyz[:, 1], cloud.xyz[:, 2]
-    for name, values in dims.items():
-        dim = header.point_format.dimension_by_name(name)
-        lo, hi = _dimension_range(dim)
-        if values.size and (np.min(values) < lo or np.max(values) > hi):
-            raise ValidationError(f"field {name!r}: LAS {las_version} point format {fmt} stores {lo}..{hi}, "
-                                  f"got {np.min(values)}..{np.max(values)}")
-        if n:
-            las[name] = values
-    for name, values in extra:
-        if n:
-            las[name] = values
-    return write_atomic(path, lambda tmp: las.write(str(tmp)))
+    return dims, extra, listed
 
 
 def _drop_crs(header) -> None:
