@@ -31,6 +31,17 @@ class Segmenter(Protocol):
     ``segment_batch`` does so for several images, ``segment_file`` for the photo at a path.
     ``device`` is where it runs ("cpu", "cuda", "cuda:N"). A user's object needs only
     ``class_map`` and ``segment``: ``python:`` SPECs wrap it into a full Segmenter.
+
+    Examples
+    --------
+    >>> class Plain:
+    ...     class_map = ClassMap(("background", "deck"))
+    ...     device = "cpu"
+    ...     def segment(self, image_rgb): ...
+    ...     def segment_batch(self, images_rgb): ...
+    ...     def segment_file(self, path): ...
+    >>> isinstance(Plain(), Segmenter), isinstance(object(), Segmenter)
+    (True, False)
     """
 
     class_map: ClassMap
@@ -49,6 +60,20 @@ class BaseSegmenter:
     Subclasses set ``class_map`` (and ``device``) and implement ``_segment(image_rgb)``; the
     public :meth:`segment` validates the image, calls it and checks the result against the
     class map, so a segmenter can never hand out labels its class map does not name.
+
+    Examples
+    --------
+    >>> class Bright(BaseSegmenter):
+    ...     class_map = ClassMap(("background", "deck"))
+    ...     def _segment(self, image_rgb):
+    ...         return Segmentation(labels=(image_rgb[..., 0] > 127).astype(np.int64))
+    >>> image = np.zeros((2, 3, 3), np.uint8)
+    >>> image[0, 1] = 255
+    >>> seg = Bright().segment(image)
+    >>> seg.labels.tolist(), seg.labels.dtype
+    ([[0, 1, 0], [0, 0, 0]], dtype('int32'))
+    >>> len(Bright().segment_batch([image, image[:1]])), Bright()
+    (2, Bright('segmenter', 2 classes, device='cpu'))
     """
 
     class_map: ClassMap
@@ -115,7 +140,17 @@ def check_device(device: Any) -> str:
 
 
 def cpu_only(device: Any, *, kind: str) -> str:
-    """Check that a NumPy-only segmenter was asked for the CPU."""
+    """Check that a NumPy-only segmenter was asked for the CPU.
+
+    Examples
+    --------
+    >>> cpu_only("cpu", kind="color")
+    'cpu'
+    >>> cpu_only("cuda", kind="color")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: device: the color segmenter runs on the CPU only, got 'cuda'
+    """
     device = check_device(device)
     if device != "cpu":
         raise ValidationError(f"device: the {kind} segmenter runs on the CPU only, got {device!r}")

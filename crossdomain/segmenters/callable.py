@@ -91,6 +91,17 @@ class CheckedSegmenter(BaseSegmenter):
     """A user's Segmenter object whose every output is checked against its class map.
 
     Its own ``segment_batch`` and ``segment_file`` are used when it has them.
+
+    Examples
+    --------
+    >>> class Mine:
+    ...     class_map = ClassMap(("background", "deck"))
+    ...     def segment(self, image_rgb):
+    ...         return np.full(image_rgb.shape[:2], 2)
+    >>> CheckedSegmenter(Mine(), name="python:m:Mine").segment(np.zeros((1, 2, 3), np.uint8))
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: python:m:Mine: returned labels 2..2, outside its class map's -1..1 (2 classes: background, deck)
     """
 
     def __init__(self, inner: Segmenter, *, name: str | None = None) -> None:
@@ -169,6 +180,18 @@ def segmenter_from_object(obj: Any, *, class_map: ClassMap | None = None, name: 
       returns must be such an object;
     - a callable of one image: wrapped by :class:`CallableSegmenter`, with ``class_map`` or, when
       that is not given, the callable's own ``class_map`` attribute.
+
+    Examples
+    --------
+    >>> def dark(image_rgb):
+    ...     return (image_rgb.sum(axis=2) < 30).astype(np.int32)
+    >>> seg = segmenter_from_object(dark, class_map=ClassMap(("background", "dark")), name="python:m:dark")
+    >>> type(seg).__name__, seg.segment(np.array([[[0, 0, 0], [90, 90, 90]]], np.uint8)).labels.tolist()
+    ('CallableSegmenter', [[1, 0]])
+    >>> segmenter_from_object(dark)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: python: a per-image callable needs a class map: give class_map=..., or set a ClassMap attribute 'class_map' on the callable
     """
     if inspect.isclass(obj):
         if _required_positional(obj) > 0:

@@ -58,6 +58,23 @@ def pair_images_and_masks(images_dir: str | os.PathLike, masks_dir: str | os.Pat
         A folder that does not exist.
     ValidationError
         No photos, or photos without a mask (the message names them).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.io.images import write_image, write_mask
+    >>> d = Path(tempfile.mkdtemp())
+    >>> (d / "photos").mkdir(); (d / "masks").mkdir()
+    >>> _ = write_image(d / "photos" / "a.png", np.zeros((2, 3, 3), np.uint8))
+    >>> _ = write_mask(d / "masks" / "a.png", np.array([[0, 1, 1], [0, 0, -1]]))
+    >>> [s] = pair_images_and_masks(d / "photos", d / "masks")
+    >>> s.labels.name, s.load()[1].tolist()
+    ('a.png', [[0, 1, 1], [0, 0, -1]])
+    >>> _ = write_image(d / "photos" / "b.png", np.zeros((2, 3, 3), np.uint8))
+    >>> pair_images_and_masks(d / "photos", d / "masks")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: ...masks: no mask for 1 of 2 images: b.png
     """
     images = list_images(images_dir)
     if not images:
@@ -140,6 +157,21 @@ def read_coco_samples(coco_json: str | os.PathLike, images_dir: str | os.PathLik
 
     Categories are matched to ``class_map`` by name; a category whose name the class map does
     not have is an error (so nothing is silently dropped).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.io.images import write_image
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = write_image(d / "a.png", np.zeros((4, 4, 3), np.uint8))
+    >>> coco = {"images": [{"id": 1, "file_name": "a.png", "height": 4, "width": 4}],
+    ...         "categories": [{"id": 7, "name": "deck"}],
+    ...         "annotations": [{"id": 1, "image_id": 1, "category_id": 7, "area": 4,
+    ...                          "segmentation": [[1, 1, 3, 1, 3, 3, 1, 3]]}]}
+    >>> _ = (d / "coco.json").write_text(json.dumps(coco))
+    >>> [s] = read_coco_samples(d / "coco.json", d, class_map=ClassMap(("background", "deck")))
+    >>> s.image.name, s.labels.tolist()
+    ('a.png', [[0, 0, 0, 0], [0, 1, 1, 0], [0, 1, 1, 0], [0, 0, 0, 0]])
     """
     p = Path(coco_json)
     if not p.is_file():
