@@ -61,6 +61,11 @@ def require_transformers(what: str) -> Any:
     ------
     MissingDependencyError
         transformers (or torch) is not installed.
+
+    Examples
+    --------
+    >>> require_transformers("hf:models/segformer").__name__
+    'transformers'
     """
     try:
         import torch  # noqa: F401
@@ -204,6 +209,19 @@ def load_hf_model(folder: str | os.PathLike, *, spec: str | None = None, kinds: 
     ``kind`` is ``"semantic"``, ``"mask"`` (mask classification) or ``"promptable"``; a folder
     of a kind not in ``kinds`` is an :class:`UnsupportedFormatError` that says which SPEC
     fits it.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.testing.hf_models import tiny_segformer
+    >>> folder = tiny_segformer(Path(tempfile.mkdtemp()) / "segformer", {0: "wall", 1: "sky"})
+    >>> model, processor, kind, model_type = load_hf_model(folder)
+    >>> kind, model_type, model.training
+    ('semantic', 'segformer', False)
+    >>> load_hf_model(folder, spec="sam:DIR", kinds=("promptable",))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.UnsupportedFormatError: sam:DIR: ...segformer holds a 'segformer' model, which is used as hf:DIR
     """
     spec = spec or f"hf:{folder}"
     transformers = require_transformers(spec)
@@ -240,7 +258,18 @@ def load_hf_model(folder: str | os.PathLike, *, spec: str | None = None, kinds: 
 
 def hf_scores_fn(model: Any, processor: Any, device: Any, *, offset: int) -> ScoresFn:
     """(B, h, w, 3) uint8 -> (B, C, h, w) float32 class probabilities of a semantic model, a zero
-    background channel in front when ``offset`` is 1."""
+    background channel in front when ``offset`` is 1.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.testing.hf_models import tiny_segformer
+    >>> folder = tiny_segformer(Path(tempfile.mkdtemp()) / "segformer", {0: "wall", 1: "sky"})
+    >>> model, processor, _, _ = load_hf_model(folder)
+    >>> probs = hf_scores_fn(model, processor, "cpu", offset=1)(np.zeros((2, 6, 8, 3), np.uint8))
+    >>> probs.shape, probs.dtype, float(probs[:, 0].max()), bool(np.allclose(probs.sum(axis=1), 1.0))
+    ((2, 3, 6, 8), dtype('float32'), 0.0, True)
+    """
     import torch
     import torch.nn.functional as F
 
@@ -275,6 +304,18 @@ class HFSemanticSegmenter(BaseSegmenter):
     tiling : when and how large photos are tiled.
     batch_size : images or tiles per forward pass.
     return_scores : (C, H, W) float32 probabilities instead of labels + confidence.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.testing.hf_models import tiny_segformer
+    >>> folder = tiny_segformer(Path(tempfile.mkdtemp()) / "segformer", {0: "wall", 1: "sky"})
+    >>> seg = HFSemanticSegmenter(folder)
+    >>> seg.class_map.names, seg.offset
+    (('background', 'wall', 'sky'), 1)
+    >>> out = seg.segment(np.zeros((6, 8, 3), np.uint8))
+    >>> out.labels.shape, sorted(set(np.unique(out.labels)) - {1, 2})
+    ((6, 8), [])
     """
 
     def __init__(self, folder: str | os.PathLike, *, class_map: ClassMap | None = None, device: str = "cpu",
@@ -308,6 +349,16 @@ class HFMaskSegmenter(BaseSegmenter):
     device : ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
     score_threshold : queries whose class probability is below this are dropped.
     mask_threshold : mask probability at which a pixel belongs to an instance.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.testing.hf_models import tiny_segformer
+    >>> folder = tiny_segformer(Path(tempfile.mkdtemp()) / "segformer", {0: "wall", 1: "sky"})
+    >>> HFMaskSegmenter(folder)  # a semantic model: hf_segmenter picks HFSemanticSegmenter for it
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.UnsupportedFormatError: hf:...segformer: ...segformer holds a 'segformer' model, which is used as hf:DIR
     """
 
     def __init__(self, folder: str | os.PathLike, *, class_map: ClassMap | None = None, device: str = "cpu",
@@ -365,7 +416,17 @@ class HFMaskSegmenter(BaseSegmenter):
 def hf_segmenter(folder: str | os.PathLike, *, class_map: ClassMap | None = None, device: str = "cpu",
                  tiling: Tiling | None = None) -> BaseSegmenter:
     """The segmenter of a saved transformers folder: :class:`HFSemanticSegmenter` or
-    :class:`HFMaskSegmenter` by the model type in its ``config.json``."""
+    :class:`HFMaskSegmenter` by the model type in its ``config.json``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.testing.hf_models import tiny_segformer
+    >>> folder = tiny_segformer(Path(tempfile.mkdtemp()) / "segformer", {0: "background", 1: "deck"})
+    >>> seg = hf_segmenter(folder)
+    >>> type(seg).__name__, seg.class_map.names, seg.offset
+    ('HFSemanticSegmenter', ('background', 'deck'), 0)
+    """
     _, model_type = read_model_type(folder, spec="hf")
     if model_type in MASK_CLASSIFICATION_TYPES:
         return HFMaskSegmenter(folder, class_map=class_map, device=device)
