@@ -34,7 +34,25 @@ _HEAD_KEY = "roi_heads.box_predictor.cls_score.weight"
 
 def load_maskrcnn(name: str, weights: str | os.PathLike | None, *, class_map: ClassMap | None = None,
                   num_classes: int | None = None) -> tuple[Any, ClassMap]:
-    """Build Mask R-CNN ``name`` with ``weights`` (path, ``"pretrained"`` or None) and its class map."""
+    """Build Mask R-CNN ``name`` with ``weights`` (path, ``"pretrained"`` or None) and its class map.
+
+    Examples
+    --------
+    Untrained weights need the number of classes, and a weights file must be a Mask R-CNN's:
+
+    >>> load_maskrcnn("maskrcnn_resnet50_fpn", None)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: torchvision maskrcnn_resnet50_fpn with untrained weights: give class_map or num_classes
+    >>> import tempfile, torch
+    >>> from pathlib import Path
+    >>> path = Path(tempfile.mkdtemp()) / "fcn.pt"
+    >>> torch.save({"classifier.4.weight": torch.zeros(3, 512, 1, 1)}, path)
+    >>> load_maskrcnn("maskrcnn_resnet50_fpn_v2", path)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.FileFormatError: ...fcn.pt: not weights of torchvision maskrcnn_resnet50_fpn_v2 (no 'roi_heads.box_predictor.cls_score.weight' parameter)
+    """
     from torchvision.models import detection, get_model_weights
 
     check_model_name(name, INSTANCE_MODELS)
@@ -153,6 +171,22 @@ def instances_to_segmentation(scores: Any, labels: Any, mask_probs: Any, shape: 
     -------
     Segmentation with ``labels`` (H, W) int32, ``confidence`` (H, W) float32 and the instances,
     highest score first.
+
+    Examples
+    --------
+    Two overlapping detections on a 2x5 photo; the better one wins where they overlap:
+
+    >>> import torch
+    >>> probs = torch.zeros(2, 1, 2, 5)
+    >>> probs[0, 0, :, :3] = 0.9
+    >>> probs[1, 0, :, 2:4] = 0.8
+    >>> seg = instances_to_segmentation(torch.tensor([0.5, 0.75]), torch.tensor([1, 2]), probs, (2, 5))
+    >>> seg.labels.tolist()
+    [[1, 1, 2, 2, 0], [1, 1, 2, 2, 0]]
+    >>> seg.confidence[0].round(2).tolist()
+    [0.5, 0.5, 0.75, 0.75, 1.0]
+    >>> [(m.label, m.score, int(m.mask.sum())) for m in seg.instances]
+    [(2, 0.75, 4), (1, 0.5, 6)]
     """
     import torch
     import torch.nn.functional as F

@@ -42,6 +42,17 @@ PRETRAINED = "pretrained"
 
 
 def check_model_name(name: str, names: Sequence[str]) -> str:
+    """Return ``name`` if it is one of ``names``, else raise UnsupportedFormatError listing them.
+
+    Examples
+    --------
+    >>> check_model_name("fcn_resnet50", SEMANTIC_MODELS)
+    'fcn_resnet50'
+    >>> check_model_name("unet", ("fcn_resnet50", "fcn_resnet101"))
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.UnsupportedFormatError: torchvision model 'unet': expected one of ['fcn_resnet50', 'fcn_resnet101']
+    """
     if name not in names:
         raise UnsupportedFormatError(f"torchvision model {name!r}: expected one of {list(names)}")
     return name
@@ -64,7 +75,18 @@ def _head_key(name: str) -> str:
 
 
 def num_classes_in(state_dict: dict[str, Any], name: str, *, path: str | os.PathLike) -> int:
-    """Number of classes of a semantic model's state dict (rows of its last classifier layer)."""
+    """Number of classes of a semantic model's state dict (rows of its last classifier layer).
+
+    Examples
+    --------
+    >>> import torch
+    >>> num_classes_in({"classifier.4.weight": torch.zeros(5, 256, 1, 1)}, "fcn_resnet50", path="m.pt")
+    5
+    >>> num_classes_in({"backbone.conv1.weight": torch.zeros(1)}, "lraspp_mobilenet_v3_large", path="m.pt")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.FileFormatError: m.pt: not weights of torchvision lraspp_mobilenet_v3_large (no 'classifier.low_classifier.weight' parameter)
+    """
     key = _head_key(name)
     if key not in state_dict:
         raise FileFormatError(f"{path}: not weights of torchvision {name} (no {key!r} parameter)")
@@ -72,7 +94,22 @@ def num_classes_in(state_dict: dict[str, Any], name: str, *, path: str | os.Path
 
 
 def resolve_class_map(n_classes: int, *, path: str | os.PathLike, class_map: ClassMap | None) -> ClassMap:
-    """Class map of a weights file holding ``n_classes``: given, else its ``.classes.json``, else generic."""
+    """Class map of a weights file holding ``n_classes``: given, else its ``.classes.json``, else generic.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> resolve_class_map(3, path=d / "m.pt", class_map=None).names
+    ('background', 'class_1', 'class_2')
+    >>> _ = write_class_map_json(d / "m.classes.json", ClassMap(("background", "deck")), model_name="fcn_resnet50")
+    >>> resolve_class_map(2, path=d / "m.pt", class_map=None).names
+    ('background', 'deck')
+    >>> resolve_class_map(3, path=d / "m.pt", class_map=None)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.FileFormatError: ...m.pt: holds weights for 3 classes, the class map (...m.classes.json) has 2: ['background', 'deck']
+    """
     if class_map is None:
         side = classes_path(path)
         class_map = load_class_map(side) if side.is_file() else generic_class_map(n_classes)
@@ -85,7 +122,14 @@ def resolve_class_map(n_classes: int, *, path: str | os.PathLike, class_map: Cla
 
 
 def build_semantic_model(name: str, *, num_classes: int, aux_loss: bool = False) -> Any:
-    """A torchvision semantic model with untrained weights (``weights=None, weights_backbone=None``)."""
+    """A torchvision semantic model with untrained weights (``weights=None, weights_backbone=None``).
+
+    Examples
+    --------
+    >>> model = build_semantic_model("lraspp_mobilenet_v3_large", num_classes=2)
+    >>> type(model).__name__, model.classifier.low_classifier.out_channels
+    ('LRASPP', 2)
+    """
     from torchvision.models import segmentation as tvseg
 
     check_model_name(name, SEMANTIC_MODELS)
@@ -96,7 +140,17 @@ def build_semantic_model(name: str, *, num_classes: int, aux_loss: bool = False)
 
 
 def pretrained_semantic_model(name: str) -> tuple[Any, ClassMap]:
-    """torchvision's pretrained model and its (VOC) class map; downloads on first use."""
+    """torchvision's pretrained model and its (VOC) class map; downloads on first use.
+
+    Examples
+    --------
+    The name is checked before anything is fetched:
+
+    >>> pretrained_semantic_model("deeplabv3_resnet18")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.UnsupportedFormatError: torchvision model 'deeplabv3_resnet18': expected one of ['deeplabv3_resnet50', ...]
+    """
     from torchvision.models import get_model_weights
     from torchvision.models import segmentation as tvseg
 
@@ -109,7 +163,22 @@ def pretrained_semantic_model(name: str) -> tuple[Any, ClassMap]:
 
 def load_semantic_model(name: str, weights: str | os.PathLike | None, *, class_map: ClassMap | None = None,
                         num_classes: int | None = None) -> tuple[Any, ClassMap]:
-    """Build model ``name`` with ``weights`` (path, ``"pretrained"`` or None) and find its class map."""
+    """Build model ``name`` with ``weights`` (path, ``"pretrained"`` or None) and find its class map.
+
+    Examples
+    --------
+    >>> import tempfile, torch
+    >>> name = "lraspp_mobilenet_v3_large"
+    >>> model, cm = load_semantic_model(name, None, class_map=ClassMap(("background", "deck")))
+    >>> cm.names, model.classifier.high_classifier.out_channels
+    (('background', 'deck'), 2)
+    >>> d = Path(tempfile.mkdtemp())
+    >>> torch.save(model.state_dict(), d / "deck.pt")
+    >>> _ = write_class_map_json(d / "deck.classes.json", cm, model_name=name)
+    >>> again, cm2 = load_semantic_model(name, d / "deck.pt")
+    >>> cm2.names, bool(torch.equal(again.classifier.low_classifier.weight, model.classifier.low_classifier.weight))
+    (('background', 'deck'), True)
+    """
     check_model_name(name, SEMANTIC_MODELS)
     if weights is None:
         if class_map is None and num_classes is None:
@@ -138,6 +207,13 @@ def replace_head(model: Any, name: str, num_classes: int) -> Any:
 
     The final 1x1 convolution of the classifier (both of them for LR-ASPP) is replaced; the
     auxiliary classifier, used only for an auxiliary training loss, is removed.
+
+    Examples
+    --------
+    >>> model = build_semantic_model("lraspp_mobilenet_v3_large", num_classes=21)
+    >>> head = replace_head(model, "lraspp_mobilenet_v3_large", 3).classifier
+    >>> head.low_classifier.out_channels, head.high_classifier.out_channels, model.aux_classifier
+    (3, 3, None)
     """
     import torch.nn as nn
 
@@ -155,7 +231,15 @@ def replace_head(model: Any, name: str, num_classes: int) -> Any:
 
 
 def semantic_scores_fn(model: Any, device: Any) -> ScoresFn:
-    """(B, h, w, 3) uint8 -> (B, C, h, w) float32 softmax probabilities of ``model`` (eval mode)."""
+    """(B, h, w, 3) uint8 -> (B, C, h, w) float32 softmax probabilities of ``model`` (eval mode).
+
+    Examples
+    --------
+    >>> model = build_semantic_model("lraspp_mobilenet_v3_large", num_classes=3).eval()
+    >>> probs = semantic_scores_fn(model, "cpu")(np.zeros((1, 8, 8, 3), np.uint8))
+    >>> probs.shape, probs.dtype, bool(np.allclose(probs.sum(axis=1), 1.0))
+    ((1, 3, 8, 8), dtype('float32'), True)
+    """
     import torch
 
     def scores(batch: np.ndarray) -> np.ndarray:
@@ -235,7 +319,17 @@ class TorchvisionSegmenter(BaseSegmenter):
 
 
 def write_class_map_json(path: str | os.PathLike, class_map: ClassMap, *, model_name: str) -> Path:
-    """Write ``class_map`` (plus the model name) as the JSON that goes with a weights file, atomically."""
+    """Write ``class_map`` (plus the model name) as the JSON that goes with a weights file, atomically.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = write_class_map_json(Path(tempfile.mkdtemp()) / "deck.classes.json",
+    ...                          ClassMap(("background", "deck")), model_name="fcn_resnet50")
+    >>> data = json.loads(p.read_text())
+    >>> data["names"], data["model"]
+    (['background', 'deck'], 'fcn_resnet50')
+    """
     from crossdomain.io.atomic import write_atomic
 
     data = dict(class_map.to_dict(), model=model_name)
