@@ -74,6 +74,23 @@ class PixelRFSegmenter(BaseSegmenter):
     ``segment`` returns labels with the forest's class probability as confidence (or the
     (C, H, W) probabilities with ``return_scores``); classes absent from the training labels
     get probability 0.
+
+    Examples
+    --------
+    Any fitted scikit-learn classifier of the features will do; here a tree on a 4x6 photo:
+
+    >>> from sklearn.tree import DecisionTreeClassifier
+    >>> image = np.zeros((4, 6, 3), np.uint8); image[:, 3:] = 255
+    >>> features = PixelFeatures(sigma_max_px=2.0)
+    >>> X = features.compute(image).reshape(24, -1)
+    >>> tree = DecisionTreeClassifier(random_state=0).fit(X, np.arange(24) % 6 >= 3)
+    >>> seg = PixelRFSegmenter(tree, class_map=ClassMap(("background", "white")), features=features)
+    >>> seg.segment(image).labels[0].tolist()
+    [0, 0, 0, 1, 1, 1]
+    >>> import tempfile
+    >>> path = seg.save(Path(tempfile.mkdtemp()) / "white.joblib")
+    >>> PixelRFSegmenter.load(path).predict_scores(image[None]).shape
+    (1, 2, 4, 6)
     """
 
     def __init__(self, classifier: Any, *, class_map: ClassMap, features: PixelFeatures = PixelFeatures(),
@@ -153,7 +170,16 @@ class PixelRFSegmenter(BaseSegmenter):
 
 def training_pixels(label_images: Sequence[np.ndarray], *, max_pixels_per_class: int, seed: int) -> list[np.ndarray]:
     """Flat indices of the labelled pixels kept per image: at most ``max_pixels_per_class`` of
-    each class over all images, drawn uniformly without replacement."""
+    each class over all images, drawn uniformly without replacement.
+
+    Examples
+    --------
+    Class 0 has 5 labelled pixels over the two images, class 1 has 3: two of each are kept.
+
+    >>> labels = [np.array([[0, 0, 0, 1], [-1, -1, 1, 1]]), np.array([[0, 0, 2]])]
+    >>> [p.tolist() for p in training_pixels(labels, max_pixels_per_class=2, seed=0)]
+    [[3, 7], [0, 1, 2]]
+    """
     rng = np.random.default_rng(seed)
     flat = [np.asarray(lab).ravel() for lab in label_images]
     offsets = np.cumsum([0] + [f.size for f in flat])
