@@ -102,6 +102,15 @@ class SAMConfig:
         still classify the masks).
     grid_min_predicted_iou : grid masks with a lower predicted IoU are dropped.
     batch_size : prompts per mask-decoder pass.
+
+    Examples
+    --------
+    >>> SAMConfig(grid_points_per_side=16).grid_min_predicted_iou
+    0.88
+    >>> SAMConfig(points_per_class=0)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: points_per_class: expected an integer > 0, got 0
     """
 
     points_per_class: int = 8
@@ -223,6 +232,20 @@ class SAMSegmenter(BaseSegmenter):
     class_map : the classes the prompts' labels stand for (SAM has none of its own).
     device : ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
     config : prompt choice and mask filters.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from crossdomain.testing.hf_models import tiny_sam
+    >>> folder = tiny_sam(Path(tempfile.mkdtemp()) / "sam", image_px=64)
+    >>> seg = SAMSegmenter(folder, class_map=ClassMap(("background", "deck")))
+    >>> seg.model_type, seg.class_map.names, seg.config.points_per_class
+    ('sam', ('background', 'deck'), 8)
+    >>> seg.segment(np.zeros((12, 16, 3), np.uint8))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: prompts: sam:...sam needs labelled prompts (a Prompts), got NoneType; in a transfer, give seeds (CLI: --seeds FIELD)
     """
 
     def __init__(self, folder: str | os.PathLike, *, class_map: ClassMap, device: str = "cpu",
