@@ -56,6 +56,15 @@ class TrainConfig:
     seed : seeds the split, the crops and the new head.
     device : ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
     tiling : how validation images are segmented (as the saved segmenter will).
+
+    Examples
+    --------
+    >>> TrainConfig(model="lraspp_mobilenet_v3_large", epochs=3).crop_px
+    512
+    >>> TrainConfig(batch_size=1)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: batch_size: expected at least 2 (BatchNorm layers need two samples per batch), got 1
     """
 
     model: str = "deeplabv3_resnet50"
@@ -87,7 +96,14 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class EpochStats:
-    """One epoch: mean training loss, validation mIoU (NaN without validation), seconds."""
+    """One epoch: mean training loss, validation mIoU (NaN without validation), seconds.
+
+    Examples
+    --------
+    >>> s = EpochStats(epoch=1, train_loss=0.72, val_miou=float("nan"), seconds=12.9)
+    >>> s.epoch, s.train_loss, math.isnan(s.val_miou)
+    (1, 0.72, True)
+    """
 
     epoch: int
     train_loss: float
@@ -97,7 +113,17 @@ class EpochStats:
 
 @dataclass(frozen=True)
 class TrainResult:
-    """Where the model went and how training went (``step_losses``: one per optimiser step)."""
+    """Where the model went and how training went (``step_losses``: one per optimiser step).
+
+    Examples
+    --------
+    :func:`finetune` returns one; its paths lie side by side:
+
+    >>> r = TrainResult(Path("run/deck.pt"), Path("run/deck.classes.json"), Path("run/deck.history.json"),
+    ...                 ClassMap(("background", "deck")), [EpochStats(1, 0.7, 0.5, 3.0)], [0.8, 0.6], best_epoch=1)
+    >>> r.weights_path.with_name(r.weights_path.stem + ".classes.json") == r.class_map_path, r.epochs[0].val_miou
+    (True, 0.5)
+    """
 
     weights_path: Path
     class_map_path: Path
@@ -109,7 +135,15 @@ class TrainResult:
 
 
 def confusion_matrix(truth: np.ndarray, pred: np.ndarray, num_classes: int) -> np.ndarray:
-    """(C, C) int64 counts of (true, predicted) over the pixels where ``truth`` >= 0."""
+    """(C, C) int64 counts of (true, predicted) over the pixels where ``truth`` >= 0.
+
+    Examples
+    --------
+    >>> truth = np.array([[0, 0, 1], [1, -1, 1]])
+    >>> pred = np.array([[0, 1, 1], [1, 1, 0]])
+    >>> confusion_matrix(truth, pred, 2).tolist()
+    [[1, 1], [1, 2]]
+    """
     keep = truth >= 0
     idx = truth[keep].astype(np.int64) * num_classes + pred[keep].astype(np.int64)
     return np.bincount(idx, minlength=num_classes * num_classes).reshape(num_classes, num_classes)
@@ -130,7 +164,23 @@ def mean_iou(confusion: np.ndarray) -> float:
 
 
 def initial_model(config: TrainConfig, num_classes: int) -> Any:
-    """The model to fine-tune: ``config.init``'s weights with a head for ``num_classes``."""
+    """The model to fine-tune: ``config.init``'s weights with a head for ``num_classes``.
+
+    Examples
+    --------
+    Start from a 5-class state dict and fine-tune for 2 classes: the backbone is kept, the head is new.
+
+    >>> import tempfile, torch
+    >>> name = "lraspp_mobilenet_v3_large"
+    >>> path = Path(tempfile.mkdtemp()) / "five.pt"
+    >>> five = build_semantic_model(name, num_classes=5)
+    >>> torch.save(five.state_dict(), path)
+    >>> model = initial_model(TrainConfig(model=name, init=str(path)), 2)
+    >>> model.classifier.low_classifier.out_channels, model.aux_classifier
+    (2, None)
+    >>> bool(torch.equal(model.backbone["0"][0].weight, five.backbone["0"][0].weight))
+    True
+    """
     if config.init is None:
         return build_semantic_model(config.model, num_classes=num_classes)
     if str(config.init) == PRETRAINED:
@@ -169,6 +219,21 @@ def finetune_samples(samples: Sequence[LabelledImage], out_path: str | os.PathLi
         an existing folder at ``out_path``.
     MissingDependencyError
         PyTorch / torchvision are not installed (the ``crossdomain[torch]`` extra).
+
+    Examples
+    --------
+    :func:`finetune` shows a run; the inputs are checked before any model is built:
+
+    >>> import tempfile
+    >>> sample = LabelledImage(image=np.zeros((8, 8, 3), np.uint8), labels=np.zeros((8, 8), np.int32))
+    >>> finetune_samples([sample], Path(tempfile.mkdtemp()) / "deck.pt", class_map=ClassMap(("background",)))
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: class_map: expected at least 2 classes (background and one more), got ['background']
+    >>> finetune_samples([sample], "deck.pth", class_map=ClassMap(("background", "deck")))
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: out_path: expected a .pt file name, got deck.pth
     """
     require_torch("training a torchvision model")
     import torch
