@@ -122,6 +122,15 @@ class DepthCamConfig(ConfigFile):
         image (:func:`cluster_frame`, :func:`~crossdomain.pipelines.depthcam.stages.complete_depth`):
         largest gap filled, largest depth spread of a gap's ring within one surface; 0 pixels
         turns it off. Clouds given to :func:`cluster_cloud` are used as they are.
+
+    Examples
+    --------
+    >>> DepthCamConfig(voxel_size_m=0.05).depth_threshold_m
+    0.5
+    >>> DepthCamConfig(edge_cost="learnt")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: edge_cost: expected 'weighted' or 'self_supervised', got 'learnt'
     """
 
     sor_k: int = 9
@@ -191,6 +200,23 @@ class DepthCamResult:
     timings : seconds per stage.
     edge_model : the self-supervised edge model used (``edge_cost="self_supervised"``), None
         otherwise; pass it as ``edge_model`` to segment other clouds with it.
+
+    Examples
+    --------
+    A red and a blue patch 10 cm apart, 800 points at random on the plane z = 1 m:
+
+    >>> rng = np.random.default_rng(0)
+    >>> xy = rng.uniform(0, 0.6, (800, 2))
+    >>> red = xy[:, 0] < 0.3
+    >>> xy[~red, 0] += 0.1
+    >>> colors = np.where(red[:, None], [200, 30, 30], [30, 30, 200]).astype(np.uint8)
+    >>> cloud = PointCloud(np.c_[xy, np.ones(800)], {"colors": colors})
+    >>> config = DepthCamConfig(voxel_size_m=0.05, max_step_m=0.15, seed_spacing_m=1.0, min_segment_voxels=3)
+    >>> res = cluster_cloud(cloud, config=config)
+    >>> res.n_clusters, np.unique(res.clusters[red]).tolist(), np.unique(res.clusters[~red]).tolist()
+    (2, [1], [0])
+    >>> res.voxel_centroids.shape[1], sorted(res.voxel_segments), res.edge_model is None
+    (3, ['grown', 'merged', 'smoothed'], True)
     """
 
     clusters: np.ndarray

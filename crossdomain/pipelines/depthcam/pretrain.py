@@ -29,7 +29,23 @@ _EPS = 1e-3
 def edge_differences(graph: Any, colors: np.ndarray, normals: np.ndarray, log_density: np.ndarray, *,
                      max_step_m: float) -> tuple[np.ndarray, np.ndarray]:
     """(nnz, 3) float64 log differences (:data:`FEATURES`) of every graph pair and (nnz,) bool
-    usable (not a self pair, not longer than ``max_step_m``)."""
+    usable (not a self pair, not longer than ``max_step_m``).
+
+    Examples
+    --------
+    Four voxels on a line, red, red, blue, blue; the kNN graph (k=2) holds each voxel and its nearest:
+
+    >>> from crossdomain.refine.neighbors import knn_graph
+    >>> graph = knn_graph(np.array([[0.0, 0, 0], [0.1, 0, 0], [0.2, 0, 0], [1.0, 0, 0]]), k=2)
+    >>> colors = np.array([[1.0, 0, 0], [1.0, 0, 0], [0, 0, 1.0], [0, 0, 1.0]])
+    >>> x, usable = edge_differences(graph, colors, np.tile([0, 0, 1.0], (4, 1)), np.zeros(4), max_step_m=0.5)
+    >>> list(zip(graph.rows().tolist(), graph.indices.tolist()))
+    [(0, 0), (0, 1), (1, 1), (1, 0), (2, 2), (2, 1), (3, 3), (3, 2)]
+    >>> x[:, 0].round(2).tolist()          # log(1e-3 + colour distance)
+    [-6.91, -6.91, -6.91, -6.91, -6.91, 0.35, -6.91, -6.91]
+    >>> usable.tolist()                    # no self pairs, nothing longer than 0.5 m
+    [False, True, False, True, False, True, False, False]
+    """
     rows, cols = graph.rows(), graph.indices.astype(np.int64)
     dc = np.linalg.norm(colors[rows] - colors[cols], axis=1)
     dn = 1.0 - np.abs((normals[rows] * normals[cols]).sum(axis=1))
@@ -42,7 +58,20 @@ def edge_differences(graph: Any, colors: np.ndarray, normals: np.ndarray, log_de
 @dataclass(frozen=True)
 class EdgeModel:
     """A two-component Gaussian mixture over edge differences; component ``boundary`` is the
-    one of larger mean difference. Plain arrays, so it saves to JSON (``to_dict``)."""
+    one of larger mean difference. Plain arrays, so it saves to JSON (``to_dict``).
+
+    Examples
+    --------
+    :func:`fit_edge_model` fits one; by hand, a boundary component of large colour difference:
+
+    >>> eye = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    >>> model = EdgeModel(weights=(0.9, 0.1), means=((-6.0, -6.0, -6.0), (0.0, -6.0, -6.0)),
+    ...                   covariances=(eye, eye), boundary=1)
+    >>> model.boundary_probability(np.array([[-6.9, -6.9, -6.9], [0.35, -6.9, -6.9]])).round(3).tolist()
+    [0.0, 1.0]
+    >>> EdgeModel.from_dict(model.to_dict()) == model
+    True
+    """
 
     weights: tuple[float, float]
     means: tuple[tuple[float, ...], tuple[float, ...]]
