@@ -62,6 +62,15 @@ class GPCPConfig(ConfigFile):
     seed : random seed of the perturbation.
     abs_tol_m, rel_tol : depth tolerance of the visibility test (``d <= zbuffer + abs_tol_m +
         rel_tol * d``).
+
+    Examples
+    --------
+    >>> GPCPConfig(rotation_noise_deg=2.0, seed=1).radius_px
+    1
+    >>> GPCPConfig(radius_px=-1)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: radius_px: expected an integer >= 0, got -1
     """
 
     radius_px: int = 1
@@ -95,6 +104,17 @@ class VirtualImage:
         filled it); -1 where inpainted or empty.
     holes : (H, W) bool, pixels that show nothing (``background`` colour).
     inpainted : (H, W) bool, pixels filled by inpainting.
+
+    Examples
+    --------
+    A 4x3 view of 11 points, one pixel short; without splats that pixel is inpainted:
+
+    >>> rows, cols = np.divmod(np.arange(11), 4)
+    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> points = cam.unproject(np.c_[cols, rows].astype(float), np.ones(11))
+    >>> v = render_virtual_image(cam, Rigid3.identity(), points, np.full((11, 3), 200, np.uint8), radius_px=0)
+    >>> v.index.tolist(), int(v.holes.sum()), np.argwhere(v.inpainted).tolist(), v.image.shape
+    ([[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, -1]], 0, [[2, 3]], (3, 4, 3))
     """
 
     image: np.ndarray
@@ -115,6 +135,18 @@ class GPCPResult:
     virtual : the VirtualImage that was segmented.
     virtual_labels : (H, W) int32 the segmenter's labels on it, -1 on holes.
     virtual_from_cam : Rigid3 pose of the virtual camera in the frame's camera coordinates.
+
+    Examples
+    --------
+    >>> from crossdomain.segmenters.callable import CallableSegmenter
+    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
+    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # one pixel without depth
+    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
+    ...                         class_map=ClassMap(("background", "red")))
+    >>> res = gpcp_label_cloud(RGBDFrame(color, depth, cam).to_cloud(), cam, red)
+    >>> res.virtual_labels.tolist(), res.hole_fraction, res.virtual_from_cam.allclose(Rigid3.identity())
+    ([[1, 1, 0, 0], [1, 1, 0, 0], [1, 1, 0, 0]], 0.0, True)
     """
 
     labels: np.ndarray
@@ -226,6 +258,23 @@ def gpcp_label_cloud(cloud: PointCloud, camera: PinholeCamera, segmenter: Any, *
     ------
     ValidationError
         A cloud without ``colors``, a segmenter label outside its class map.
+
+    Examples
+    --------
+    Seen from the sensor itself, every point gets the segmenter's label at its own pixel:
+
+    >>> from crossdomain.segmenters.callable import CallableSegmenter
+    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
+    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # one pixel without depth
+    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
+    ...                         class_map=ClassMap(("background", "red")))
+    >>> cloud = RGBDFrame(color, depth, cam).to_cloud()
+    >>> res = gpcp_label_cloud(cloud, cam, red)
+    >>> res.labels.tolist()
+    [1, 1, 0, 0, 1, 1, 0, 0, 1, 1, 0]
+    >>> res.confidence.tolist() == [1.0] * 11
+    True
     """
     from crossdomain.transfer.visibility import view_votes
 
@@ -269,6 +318,18 @@ class FrameLabels:
     result : the GPCPResult.
     report : see :func:`label_frame`.
     real_labels : (H, W) int32 the segmenter's labels on the real photo (None without report).
+
+    Examples
+    --------
+    >>> from crossdomain.segmenters.callable import CallableSegmenter
+    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
+    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # one pixel without depth
+    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
+    ...                         class_map=ClassMap(("background", "red")))
+    >>> out = label_frame(RGBDFrame(color, depth, cam), red)
+    >>> sorted(out.cloud.fields), out.cloud.fields["labels"][:4].tolist(), out.real_labels[0].tolist()
+    (['col', 'colors', 'confidence', 'labels', 'row'], [1, 1, 0, 0], [1, 1, 0, 0])
     """
 
     cloud: PointCloud
@@ -303,6 +364,21 @@ def label_frame(frame: RGBDFrame, segmenter: Any, *, config: GPCPConfig = GPCPCo
     ------
     ValidationError
         A frame whose colours are not registered to its depth (raw NYU).
+
+    Examples
+    --------
+    A virtual camera turned by a random rotation (2 degrees standard deviation per angle):
+
+    >>> from crossdomain.segmenters.callable import CallableSegmenter
+    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
+    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # one pixel without depth
+    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
+    ...                         class_map=ClassMap(("background", "red")))
+    >>> out = label_frame(RGBDFrame(color, depth, cam), red, config=GPCPConfig(rotation_noise_deg=2.0, seed=1))
+    >>> r = out.report
+    >>> r["points"], r["labelled"], round(r["rotation_deg"], 2), r["agreement"], r["compared"]
+    (11, 1.0, 1.9, 1.0, 11)
     """
     if not isinstance(frame, RGBDFrame):
         raise ValidationError(f"frame: expected an RGBDFrame, got {type(frame).__name__}")
