@@ -60,7 +60,22 @@ _NYU = re.compile(r"^([rd])-(\d+(?:\.\d+)?)-(\d+)$")
 @dataclass(frozen=True)
 class FramePair:
     """One colour + depth pair: its name (the output file stem), paths, and for timestamp-paired
-    formats the time between the two images in seconds (else None)."""
+    formats the time between the two images in seconds (else None).
+
+    Examples
+    --------
+    A TUM sequence whose depth image came 10 ms after the colour image:
+
+    >>> import tempfile
+    >>> from crossdomain.io.rgbd import RGBDFrame, write_rgbd
+    >>> d = Path(tempfile.mkdtemp()); (d / "rgb").mkdir(); (d / "depth").mkdir()
+    >>> cam = PinholeCamera(width=2, height=1, fx=1.0, fy=1.0, cx=0.5, cy=0.0)
+    >>> frame = RGBDFrame(np.zeros((1, 2, 3), np.uint8), np.ones((1, 2), np.float32), cam)
+    >>> _ = write_rgbd(frame, d / "rgb" / "1.000.png", d / "depth" / "1.010.png", format="tum")
+    >>> [pair] = discover_frames(d, format="tum")
+    >>> pair.name, pair.color.name, pair.depth.name, round(pair.time_difference_s, 3)
+    ('1.000', '1.000.png', '1.010.png', 0.01)
+    """
 
     name: str
     color: Path
@@ -228,6 +243,25 @@ def discover_frames(frames_dir: str | os.PathLike, *, format: str = "plain", max
     ValidationError
         Unknown format, a folder that is not in the format's layout, no frame found, two
         frames of one name.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.io.cameras import write_camera
+    >>> from crossdomain.io.rgbd import RGBDFrame, write_rgbd
+    >>> d = Path(tempfile.mkdtemp()); (d / "color").mkdir(); (d / "depth").mkdir()
+    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
+    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # 1 m, one pixel without depth
+    >>> for name in ("00000", "00001"):
+    ...     _ = write_rgbd(RGBDFrame(color, depth, cam), d / "color" / f"{name}.png", d / "depth" / f"{name}.png")
+    >>> _ = write_camera(d / "camera.json", cam)
+    >>> [(f.name, f.color.parent.name, f.depth.parent.name) for f in discover_frames(d)]
+    [('00000', 'color', 'depth'), ('00001', 'color', 'depth')]
+    >>> discover_frames(d, format="tum")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: ...: the tum layout needs rgb/ and depth/ folders (or rgb.txt and depth.txt)
     """
     root = Path(frames_dir)
     if not root.is_dir():
@@ -257,7 +291,20 @@ def discover_frames(frames_dir: str | os.PathLike, *, format: str = "plain", max
 
 def default_camera(frames_dir: str | os.PathLike) -> PinholeCamera | None:
     """The camera of a plain dataset folder: its only ``camera*.json`` (our camera file or an
-    Open3D intrinsic JSON), None when there is none."""
+    Open3D intrinsic JSON), None when there is none.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.io.cameras import write_camera
+    >>> d = Path(tempfile.mkdtemp())
+    >>> print(default_camera(d))
+    None
+    >>> cam = PinholeCamera(width=640, height=480, fx=525.0, fy=525.0, cx=319.5, cy=239.5)
+    >>> _ = write_camera(d / "camera.json", cam)
+    >>> default_camera(d) == cam
+    True
+    """
     from crossdomain.io.cameras import read_camera
 
     found = sorted(Path(frames_dir).glob("camera*.json"))
@@ -284,6 +331,16 @@ class PrelabelOptions:
         registered (raw NYU).
     depth_units_per_m : plain format: depth values per metre (None: 1000, millimetres).
     max_time_difference_s, sun_depth : see :func:`discover_frames`.
+
+    Examples
+    --------
+    >>> opts = PrelabelOptions(format="tum", color_by="rgb")
+    >>> opts.gpcp.radius_px, opts.to_dict()["color_by"]
+    (1, 'rgb')
+    >>> PrelabelOptions(color_by="class")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: color_by: expected 'labels' or 'rgb', got 'class'
     """
 
     format: str = "plain"
@@ -309,7 +366,33 @@ class PrelabelOptions:
 
 @dataclass(eq=False)
 class PrelabelSummary:
-    """Rows of ``summary.csv`` (one dict per frame, :data:`SUMMARY_COLUMNS`) and the counts."""
+    """Rows of ``summary.csv`` (one dict per frame, :data:`SUMMARY_COLUMNS`) and the counts.
+
+    Examples
+    --------
+    A second run over the same output folder skips the frames done:
+
+    >>> import tempfile
+    >>> from crossdomain.io.cameras import write_camera
+    >>> from crossdomain.io.rgbd import RGBDFrame, write_rgbd
+    >>> d = Path(tempfile.mkdtemp()); (d / "color").mkdir(); (d / "depth").mkdir()
+    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
+    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # 1 m, one pixel without depth
+    >>> for name in ("00000", "00001"):
+    ...     _ = write_rgbd(RGBDFrame(color, depth, cam), d / "color" / f"{name}.png", d / "depth" / f"{name}.png")
+    >>> _ = write_camera(d / "camera.json", cam)
+    >>> from crossdomain.core.classmap import ClassMap
+    >>> from crossdomain.segmenters.callable import CallableSegmenter
+    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
+    ...                         class_map=ClassMap(("background", "red")))
+    >>> first = prelabel_dataset(discover_frames(d), red, d / "out", camera=cam, progress=False)
+    >>> again = prelabel_dataset(discover_frames(d), red, d / "out", camera=cam, progress=False)
+    >>> (first.written, first.skipped), (again.written, again.skipped, again.failed)
+    ((2, 0), (0, 2, 0))
+    >>> [(row["name"], row["status"], row["labelled"]) for row in again.rows]
+    [('00000', 'labelled', '1.000000'), ('00001', 'labelled', '1.000000')]
+    """
 
     rows: list[dict]
     written: int
@@ -369,6 +452,30 @@ def prelabel_frame(pair: FramePair, segmenter: Any, out_dir: str | os.PathLike, 
     Returns
     -------
     The summary row of the frame (:data:`SUMMARY_COLUMNS`).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.io.cameras import write_camera
+    >>> from crossdomain.io.rgbd import RGBDFrame, write_rgbd
+    >>> d = Path(tempfile.mkdtemp()); (d / "color").mkdir(); (d / "depth").mkdir()
+    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
+    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # 1 m, one pixel without depth
+    >>> for name in ("00000", "00001"):
+    ...     _ = write_rgbd(RGBDFrame(color, depth, cam), d / "color" / f"{name}.png", d / "depth" / f"{name}.png")
+    >>> _ = write_camera(d / "camera.json", cam)
+    >>> from crossdomain.core.classmap import ClassMap
+    >>> from crossdomain.segmenters.callable import CallableSegmenter
+    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
+    ...                         class_map=ClassMap(("background", "red")))
+    >>> (d / "labels").mkdir()
+    >>> row = prelabel_frame(discover_frames(d)[0], red, d / "labels", camera=cam)
+    >>> row["status"], row["points"], row["labelled"], row["agreement"]
+    ('labelled', 11, '1.000000', '1.000000')
+    >>> from crossdomain.io.clouds import read_cloud
+    >>> read_cloud(d / "labels" / "00000.ply").fields["labels"].tolist()
+    [1, 1, 0, 0, 1, 1, 0, 0, 1, 1, 0]
     """
     from crossdomain.io.clouds import write_cloud
     from crossdomain.io.rgbd import RGBDFrame, read_rgbd
@@ -432,6 +539,31 @@ def prelabel_dataset(frames: Sequence[FramePair], segmenter: Any, out_dir: str |
     ------
     ValidationError
         ``out_dir`` holds a run with other settings; a bad frame without ``skip_bad``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.io.cameras import write_camera
+    >>> from crossdomain.io.rgbd import RGBDFrame, write_rgbd
+    >>> d = Path(tempfile.mkdtemp()); (d / "color").mkdir(); (d / "depth").mkdir()
+    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
+    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # 1 m, one pixel without depth
+    >>> for name in ("00000", "00001"):
+    ...     _ = write_rgbd(RGBDFrame(color, depth, cam), d / "color" / f"{name}.png", d / "depth" / f"{name}.png")
+    >>> _ = write_camera(d / "camera.json", cam)
+    >>> from crossdomain.core.classmap import ClassMap
+    >>> from crossdomain.segmenters.callable import CallableSegmenter
+    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
+    ...                         class_map=ClassMap(("background", "red")))
+    >>> summary = prelabel_dataset(discover_frames(d), red, d / "out", camera=cam, progress=False)
+    >>> summary.written, summary.failed, sorted(p.name for p in (d / "out").iterdir())
+    (2, 0, ['00000.ply', '00001.ply', 'prelabel.json', 'summary.csv'])
+    >>> prelabel_dataset(discover_frames(d), red, d / "out", options=PrelabelOptions(color_by="rgb"),
+    ...                  camera=cam, progress=False)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: ...out: holds a run with other settings (options differ); use another output folder or delete that one
     """
     from tqdm import tqdm
 
