@@ -53,6 +53,16 @@ class BridgeConfig(ConfigFile):
     filter_max_class_share : a rule that would relabel more than this share of a class's
         labelled points leaves the class alone, with a warning (thin classes such as railings
         are "curved" everywhere); 1.0 is the paper's behaviour.
+
+    Examples
+    --------
+    >>> config = BridgeConfig(k=10, outlier_distance_m=None)
+    >>> config.k, config.min_region_size, len(config.rules)
+    (10, 50, 2)
+    >>> BridgeConfig(filter_max_class_share=0.0)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: filter_max_class_share: expected a share in (0, 1], got 0.0
     """
 
     transfer: TransferConfig = TransferConfig()
@@ -89,6 +99,27 @@ class RefineResult:
     inliers : (N,) bool, kept by the outlier check.
     filter : :class:`~crossdomain.refine.filters.FilterOutcome` (per rule and class removals).
     warnings : rules skipped for a class (also issued as ``FilterRuleWarning``).
+
+    Examples
+    --------
+    A 4 m board of 1600 points of which 300 were labelled, and a stray point 5 m above it:
+
+    >>> plane = np.stack(np.meshgrid(np.arange(40) * 0.1, np.arange(40) * 0.1, [0.0]), -1).reshape(-1, 3)
+    >>> xyz = np.concatenate([plane, [[2.0, 2.0, 5.0]]])
+    >>> labels = np.full(len(xyz), -1, np.int32); labels[:300] = 1; labels[-1] = 1
+    >>> res = refine_labels(PointCloud(xyz), ClassMap(("background", "board")), labels=labels,
+    ...                     config=BridgeConfig(rules=()))
+    >>> {name: int((stage == 1).sum()) for name, stage in res.stages.items()}
+    {'outlier_removal': 300, 'region_growing': 1600, 'filtered': 1600}
+    >>> int(res.regions.max()) + 1, int((~res.inliers).sum()), res.warnings
+    (1, 1, [])
+    >>> print(res.summary(("background", "board")))
+    points per class after each stage
+    class           outlier_removal   region_growing         filtered
+    background                    0                0                0
+    board                       300            1,600            1,600
+    unlabelled                1,301                1                1
+    outliers (nearest point farther than the limit): 1
     """
 
     labels: np.ndarray
@@ -232,7 +263,26 @@ def _keep_background_regions(regions: np.ndarray, labels: np.ndarray, grown: np.
 @dataclass(eq=False)
 class BridgeResult:
     """The labelled cloud (fields ``labels`` = final, ``labels_<stage>`` per stage, ``confidence``,
-    ``votes``, ``views``, ``region``), each stage's labels and the per-view reports."""
+    ``votes``, ``views``, ``region``), each stage's labels and the per-view reports.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from crossdomain.synthetic.bridge import BridgeSceneConfig, make_bridge_scene
+    >>> from crossdomain.transfer.labels import PrecomputedSegmentations
+    >>> scene = make_bridge_scene(BridgeSceneConfig(      # a tiny bridge seen by two 48x36 photos
+    ...     density_per_m2=4.0, vegetation_clumps=2, vegetation_points=40, image_width=48, image_height=36,
+    ...     focal_px=34.5, scan_positions_xy=((-9.0, -11.0), (0.0, -12.5)), yaw_offsets_deg=(-28.0,)))
+    >>> masks = PrecomputedSegmentations(scene.class_map, {v.name: v.mask for v in scene.views})
+    >>> config = BridgeConfig(min_region_size=5, min_labelled_points=2)
+    >>> with warnings.catch_warnings():                   # deck and column exempt from rule 2 here
+    ...     warnings.simplefilter("ignore")
+    ...     res = run_bridge(scene.cloud, scene.views, masks, config=config, progress=False)
+    >>> len(res.cloud) == len(scene.cloud), list(res.stages), [r.name for r in res.view_reports]
+    (True, ['projected', 'outlier_removal', 'region_growing', 'filtered'], ['scan00_cam00', 'scan01_cam00'])
+    >>> bool((res.cloud.fields["labels"] == res.stages["filtered"]).all()), res.refine.labels is res.stages["filtered"]
+    (True, True)
+    """
 
     cloud: PointCloud
     stages: dict[str, np.ndarray]
@@ -251,6 +301,33 @@ def run_bridge(cloud: PointCloud, views: Sequence[Any], segmenter: Any, *, image
     views, segmenter, images : as :func:`~crossdomain.transfer.labels.transfer_labels`.
     config : BridgeConfig.
     features, graph, truth : as :func:`refine_labels`.
+
+    Examples
+    --------
+    The ground-truth masks of the photos as the segmenter; region growing labels more points than
+    the photos saw, at about the same accuracy:
+
+    >>> import warnings
+    >>> from crossdomain.synthetic.bridge import BridgeSceneConfig, make_bridge_scene
+    >>> from crossdomain.transfer.labels import PrecomputedSegmentations
+    >>> scene = make_bridge_scene(BridgeSceneConfig(      # a tiny bridge seen by two 48x36 photos
+    ...     density_per_m2=4.0, vegetation_clumps=2, vegetation_points=40, image_width=48, image_height=36,
+    ...     focal_px=34.5, scan_positions_xy=((-9.0, -11.0), (0.0, -12.5)), yaw_offsets_deg=(-28.0,)))
+    >>> masks = PrecomputedSegmentations(scene.class_map, {v.name: v.mask for v in scene.views})
+    >>> config = BridgeConfig(min_region_size=5, min_labelled_points=2)
+    >>> with warnings.catch_warnings():                   # deck and column exempt from rule 2 here
+    ...     warnings.simplefilter("ignore")
+    ...     res = run_bridge(scene.cloud, scene.views, masks, config=config, progress=False)
+    >>> truth = scene.cloud.fields["labels"]
+    >>> for name, stage in res.stages.items():
+    ...     seen = stage >= 0
+    ...     print(f"{name:<16} labelled {seen.mean():.3f}  correct {(stage[seen] == truth[seen]).mean():.3f}")
+    projected        labelled 0.306  correct 0.954
+    outlier_removal  labelled 0.306  correct 0.954
+    region_growing   labelled 0.362  correct 0.956
+    filtered         labelled 0.362  correct 0.946
+    >>> sorted(f for f in res.cloud.fields if f.startswith("labels_"))
+    ['labels_filtered', 'labels_outlier_removal', 'labels_projected', 'labels_region_growing']
     """
     tr = transfer_labels(cloud, views, segmenter, images=images, config=config.transfer, progress=progress)
     projected = tr.cloud.fields["labels"].copy()
