@@ -40,7 +40,14 @@ DEMO_STAGES = ("gt_masks_projected", "predicted_projected", "outlier_removal", "
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """Scene, training photos and pipeline settings of the demo."""
+    """Scene, training photos and pipeline settings of the demo.
+
+    Examples
+    --------
+    >>> config = DemoConfig(train_views=(0, 5), rf_estimators=10)
+    >>> config.scene.image_width, config.bridge.k, config_to_dict(config)["train_views"]
+    (320, 20, [0, 5])
+    """
 
     scene: BridgeSceneConfig = BridgeSceneConfig()
     train_views: tuple[int, ...] = (1, 7)
@@ -50,6 +57,24 @@ class DemoConfig:
 
 @dataclass(eq=False)
 class DemoResult:
+    """What :func:`run_demo` wrote: the folder, the metrics per stage, the stage table, the files.
+
+    Attributes
+    ----------
+    out_dir : the output folder.
+    metrics : {stage: metrics} for :data:`DEMO_STAGES` (``miou``, ``oa``, ``confusion``, ...).
+    table : the per-stage table printed at the end of a run.
+    files : every file written, ``run.json`` last.
+    seconds : wall time of the run.
+
+    Examples
+    --------
+    >>> res = DemoResult(out_dir=Path("demo"), metrics={"filtered": {"miou": 0.71}}, table="",
+    ...                  files=[Path("demo/labelled.las"), Path("demo/run.json")])
+    >>> res.metrics["filtered"]["miou"], [f.name for f in res.files], res.seconds
+    (0.71, ['labelled.las', 'run.json'], 0.0)
+    """
+
     out_dir: Path
     metrics: dict
     table: str
@@ -67,6 +92,22 @@ def run_demo(out_dir: str | os.PathLike, *, config: DemoConfig = DemoConfig(), p
     ``feature_histograms.png``, ``render_aerial.png`` / ``render_side.png`` (final labels) and
     ``truth_aerial.png``, ``photos.png`` (every photo with its predicted mask) and
     ``config.yaml`` (everything that made the run).
+
+    Examples
+    --------
+    A run (``crossdomain demo``) writes the files above; the folder and the training photos are
+    checked before anything is built:
+
+    >>> import tempfile
+    >>> run_demo(Path(tempfile.mkdtemp()), config=DemoConfig(train_views=(1, 12)))
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: train_views: expected indices in 0..11, got [1, 12]
+    >>> full = Path(tempfile.mkdtemp()); _ = (full / "old.txt").write_text("a previous run")
+    >>> run_demo(full)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: out_dir: ... exists and is not empty; choose a new folder
     """
     from crossdomain.refine import compute_features, knn_graph
 
@@ -313,7 +354,17 @@ def _write_manifest(out: Path, files: list[Path], cloud, class_map, views, predi
 
 
 def small_demo_config() -> DemoConfig:
-    """A reduced demo for tests and quick looks (about a tenth of the points, 6 photos)."""
+    """A reduced demo for tests and quick looks (about a tenth of the points, 6 photos).
+
+    Examples
+    --------
+    >>> config = small_demo_config()
+    >>> scene = config.scene
+    >>> len(scene.scan_positions_xy) * len(scene.yaw_offsets_deg), (scene.image_width, scene.image_height)
+    (6, (160, 120))
+    >>> scene.density_per_m2, config.train_views, config.rf_estimators
+    (30.0, (1, 4), 20)
+    """
     return DemoConfig(scene=BridgeSceneConfig(density_per_m2=30.0, vegetation_clumps=12, vegetation_points=300,
                                               image_width=160, image_height=120, focal_px=115.0,
                                               scan_positions_xy=((-9.0, -11.0), (0.0, -12.5), (9.0, -11.0)),
