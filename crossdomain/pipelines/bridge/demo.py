@@ -354,7 +354,7 @@ def _write_manifest(out: Path, files: list[Path], cloud, class_map, views, predi
 
 
 def small_demo_config() -> DemoConfig:
-    """A reduced demo for tests and quick looks (about a tenth of the points, 6 photos).
+    """A reduced demo for tests and quick looks (about a quarter of the points, 6 photos).
 
     Examples
     --------
