@@ -264,9 +264,9 @@ def hf_scores_fn(model: Any, processor: Any, device: Any, *, offset: int) -> Sco
     --------
     >>> import tempfile
     >>> from crossdomain.testing.hf_models import tiny_segformer
-    >>> folder = tiny_segformer(Path(tempfile.mkdtemp()) / "segformer", {0: "wall", 1: "sky"})
-    >>> model, processor, _, _ = load_hf_model(folder)
-    >>> probs = hf_scores_fn(model, processor, "cpu", offset=1)(np.zeros((2, 6, 8, 3), np.uint8))
+    >>> seg = HFSemanticSegmenter(tiny_segformer(Path(tempfile.mkdtemp()) / "ade", {0: "wall", 1: "sky"}))
+    >>> scores = hf_scores_fn(seg.model, seg.processor, "cpu", offset=seg.offset)
+    >>> probs = scores(np.zeros((2, 6, 8, 3), np.uint8))
     >>> probs.shape, probs.dtype, float(probs[:, 0].max()), bool(np.allclose(probs.sum(axis=1), 1.0))
     ((2, 3, 6, 8), dtype('float32'), 0.0, True)
     """
@@ -422,8 +422,7 @@ def hf_segmenter(folder: str | os.PathLike, *, class_map: ClassMap | None = None
     --------
     >>> import tempfile
     >>> from crossdomain.testing.hf_models import tiny_segformer
-    >>> folder = tiny_segformer(Path(tempfile.mkdtemp()) / "segformer", {0: "background", 1: "deck"})
-    >>> seg = hf_segmenter(folder)
+    >>> seg = hf_segmenter(tiny_segformer(Path(tempfile.mkdtemp()) / "deck", {0: "background", 1: "deck"}))
     >>> type(seg).__name__, seg.class_map.names, seg.offset
     ('HFSemanticSegmenter', ('background', 'deck'), 0)
     """

@@ -267,17 +267,16 @@ class BridgeResult:
 
     Examples
     --------
-    >>> import warnings
-    >>> from crossdomain.synthetic.bridge import BridgeSceneConfig, make_bridge_scene
+    Two 48x36 photos of a tiny synthetic bridge, their ground-truth masks as the segmenter, no filter rules:
+
+    >>> from crossdomain.synthetic import bridge
     >>> from crossdomain.transfer.labels import PrecomputedSegmentations
-    >>> scene = make_bridge_scene(BridgeSceneConfig(      # a tiny bridge seen by two 48x36 photos
-    ...     density_per_m2=4.0, vegetation_clumps=2, vegetation_points=40, image_width=48, image_height=36,
-    ...     focal_px=34.5, scan_positions_xy=((-9.0, -11.0), (0.0, -12.5)), yaw_offsets_deg=(-28.0,)))
-    >>> masks = PrecomputedSegmentations(scene.class_map, {v.name: v.mask for v in scene.views})
-    >>> config = BridgeConfig(min_region_size=5, min_labelled_points=2)
-    >>> with warnings.catch_warnings():                   # deck and column exempt from rule 2 here
-    ...     warnings.simplefilter("ignore")
-    ...     res = run_bridge(scene.cloud, scene.views, masks, config=config, progress=False)
+    >>> tiny = bridge.BridgeSceneConfig(density_per_m2=4.0, vegetation_clumps=2, vegetation_points=40, image_width=48,
+    ...                                 image_height=36, focal_px=34.5, scan_positions_xy=((-9.0, -11.0), (0.0, -12.5)),
+    ...                                 yaw_offsets_deg=(-28.0,))
+    >>> scene = bridge.make_bridge_scene(tiny)
+    >>> gt = PrecomputedSegmentations(scene.class_map, {view.name: view.mask for view in scene.views})
+    >>> res = run_bridge(scene.cloud, scene.views, gt, config=BridgeConfig(rules=(), min_region_size=5), progress=False)
     >>> len(res.cloud) == len(scene.cloud), list(res.stages), [r.name for r in res.view_reports]
     (True, ['projected', 'outlier_removal', 'region_growing', 'filtered'], ['scan00_cam00', 'scan01_cam00'])
     >>> bool((res.cloud.fields["labels"] == res.stages["filtered"]).all()), res.refine.labels is res.stages["filtered"]

@@ -139,12 +139,10 @@ class GPCPResult:
     Examples
     --------
     >>> from crossdomain.segmenters.callable import CallableSegmenter
+    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32), class_map=ClassMap(("bg", "red")))
     >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
     >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
-    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # one pixel without depth
-    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
-    ...                         class_map=ClassMap(("background", "red")))
-    >>> res = gpcp_label_cloud(RGBDFrame(color, depth, cam).to_cloud(), cam, red)
+    >>> res = gpcp_label_cloud(RGBDFrame(color, np.ones((3, 4), np.float32), cam).to_cloud(), cam, red)
     >>> res.virtual_labels.tolist(), res.hole_fraction, res.virtual_from_cam.allclose(Rigid3.identity())
     ([[1, 1, 0, 0], [1, 1, 0, 0], [1, 1, 0, 0]], 0.0, True)
     """
@@ -263,13 +261,13 @@ def gpcp_label_cloud(cloud: PointCloud, camera: PinholeCamera, segmenter: Any, *
     --------
     Seen from the sensor itself, every point gets the segmenter's label at its own pixel:
 
-    >>> from crossdomain.segmenters.callable import CallableSegmenter
     >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
     >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
     >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # one pixel without depth
-    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
-    ...                         class_map=ClassMap(("background", "red")))
     >>> cloud = RGBDFrame(color, depth, cam).to_cloud()
+    >>> from crossdomain.segmenters.callable import segmenter_from_object
+    >>> red = segmenter_from_object(lambda im: (im[..., 0] > 127).astype(np.int32),
+    ...                             class_map=ClassMap(("background", "red")))
     >>> res = gpcp_label_cloud(cloud, cam, red)
     >>> res.labels.tolist()
     [1, 1, 0, 0, 1, 1, 0, 0, 1, 1, 0]
@@ -322,12 +320,11 @@ class FrameLabels:
     Examples
     --------
     >>> from crossdomain.segmenters.callable import CallableSegmenter
-    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
     >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
-    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # one pixel without depth
-    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
-    ...                         class_map=ClassMap(("background", "red")))
-    >>> out = label_frame(RGBDFrame(color, depth, cam), red)
+    >>> camera = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> frame = RGBDFrame(color, np.ones((3, 4), np.float32), camera)
+    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32), class_map=ClassMap(("bg", "red")))
+    >>> out = label_frame(frame, red)
     >>> sorted(out.cloud.fields), out.cloud.fields["labels"][:4].tolist(), out.real_labels[0].tolist()
     (['col', 'colors', 'confidence', 'labels', 'row'], [1, 1, 0, 0], [1, 1, 0, 0])
     """
@@ -369,10 +366,10 @@ def label_frame(frame: RGBDFrame, segmenter: Any, *, config: GPCPConfig = GPCPCo
     --------
     A virtual camera turned by a random rotation (2 degrees standard deviation per angle):
 
-    >>> from crossdomain.segmenters.callable import CallableSegmenter
     >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
-    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
     >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # one pixel without depth
+    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
+    >>> from crossdomain.segmenters.callable import CallableSegmenter
     >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
     ...                         class_map=ClassMap(("background", "red")))
     >>> out = label_frame(RGBDFrame(color, depth, cam), red, config=GPCPConfig(rotation_noise_deg=2.0, seed=1))

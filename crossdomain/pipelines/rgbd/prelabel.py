@@ -246,18 +246,14 @@ def discover_frames(frames_dir: str | os.PathLike, *, format: str = "plain", max
 
     Examples
     --------
+    Pairs are found by file stem (the files are not read here); a photo without depth is left out:
+
     >>> import tempfile
-    >>> from crossdomain.io.cameras import write_camera
-    >>> from crossdomain.io.rgbd import RGBDFrame, write_rgbd
     >>> d = Path(tempfile.mkdtemp()); (d / "color").mkdir(); (d / "depth").mkdir()
-    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
-    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
-    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # 1 m, one pixel without depth
-    >>> for name in ("00000", "00001"):
-    ...     _ = write_rgbd(RGBDFrame(color, depth, cam), d / "color" / f"{name}.png", d / "depth" / f"{name}.png")
-    >>> _ = write_camera(d / "camera.json", cam)
-    >>> [(f.name, f.color.parent.name, f.depth.parent.name) for f in discover_frames(d)]
-    [('00000', 'color', 'depth'), ('00001', 'color', 'depth')]
+    >>> for p in ("color/00000.jpg", "depth/00000.png", "color/00001.jpg", "depth/00002.png"):
+    ...     _ = (d / p).write_bytes(b"")
+    >>> [(f.name, f.color.name, f.depth.name, f.time_difference_s) for f in discover_frames(d)]
+    [('00000', '00000.jpg', '00000.png', None)]
     >>> discover_frames(d, format="tum")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
@@ -370,28 +366,13 @@ class PrelabelSummary:
 
     Examples
     --------
-    A second run over the same output folder skips the frames done:
+    :func:`prelabel_dataset` returns one (its example shows a run); ``rows`` are ``summary.csv``'s:
 
-    >>> import tempfile
-    >>> from crossdomain.io.cameras import write_camera
-    >>> from crossdomain.io.rgbd import RGBDFrame, write_rgbd
-    >>> d = Path(tempfile.mkdtemp()); (d / "color").mkdir(); (d / "depth").mkdir()
-    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
-    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
-    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # 1 m, one pixel without depth
-    >>> for name in ("00000", "00001"):
-    ...     _ = write_rgbd(RGBDFrame(color, depth, cam), d / "color" / f"{name}.png", d / "depth" / f"{name}.png")
-    >>> _ = write_camera(d / "camera.json", cam)
-    >>> from crossdomain.core.classmap import ClassMap
-    >>> from crossdomain.segmenters.callable import CallableSegmenter
-    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
-    ...                         class_map=ClassMap(("background", "red")))
-    >>> first = prelabel_dataset(discover_frames(d), red, d / "out", camera=cam, progress=False)
-    >>> again = prelabel_dataset(discover_frames(d), red, d / "out", camera=cam, progress=False)
-    >>> (first.written, first.skipped), (again.written, again.skipped, again.failed)
-    ((2, 0), (0, 2, 0))
-    >>> [(row["name"], row["status"], row["labelled"]) for row in again.rows]
-    [('00000', 'labelled', '1.000000'), ('00001', 'labelled', '1.000000')]
+    >>> summary = PrelabelSummary(rows=[{"name": "00000", "status": "labelled"},
+    ...                                 {"name": "00001", "status": "failed", "message": "no depth"}],
+    ...                           written=1, skipped=0, failed=1)
+    >>> [row["status"] for row in summary.rows], summary.written + summary.skipped + summary.failed
+    (['labelled', 'failed'], 2)
     """
 
     rows: list[dict]
@@ -455,27 +436,25 @@ def prelabel_frame(pair: FramePair, segmenter: Any, out_dir: str | os.PathLike, 
 
     Examples
     --------
+    One TUM frame (depth 5000 units per metre) of a 4x3 camera, red on the left:
+
     >>> import tempfile
-    >>> from crossdomain.io.cameras import write_camera
     >>> from crossdomain.io.rgbd import RGBDFrame, write_rgbd
-    >>> d = Path(tempfile.mkdtemp()); (d / "color").mkdir(); (d / "depth").mkdir()
-    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
-    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
-    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # 1 m, one pixel without depth
-    >>> for name in ("00000", "00001"):
-    ...     _ = write_rgbd(RGBDFrame(color, depth, cam), d / "color" / f"{name}.png", d / "depth" / f"{name}.png")
-    >>> _ = write_camera(d / "camera.json", cam)
+    >>> from crossdomain.segmenters.callable import segmenter_from_object
     >>> from crossdomain.core.classmap import ClassMap
-    >>> from crossdomain.segmenters.callable import CallableSegmenter
-    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
-    ...                         class_map=ClassMap(("background", "red")))
-    >>> (d / "labels").mkdir()
-    >>> row = prelabel_frame(discover_frames(d)[0], red, d / "labels", camera=cam)
+    >>> d = Path(tempfile.mkdtemp())
+    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> photo = np.zeros((3, 4, 3), np.uint8); photo[:, :2, 0] = 200
+    >>> pair = FramePair("t0", *write_rgbd(RGBDFrame(photo, np.full((3, 4), 2.0, np.float32), cam),
+    ...                                    d / "t0.png", d / "t0_depth.png", format="tum"))
+    >>> fn = lambda image_rgb: (image_rgb[..., 0] > 100).astype(np.int32)
+    >>> seg = segmenter_from_object(fn, class_map=ClassMap(("background", "red")))
+    >>> row = prelabel_frame(pair, seg, d, options=PrelabelOptions(format="tum"), camera=cam)
     >>> row["status"], row["points"], row["labelled"], row["agreement"]
-    ('labelled', 11, '1.000000', '1.000000')
+    ('labelled', 12, '1.000000', '1.000000')
     >>> from crossdomain.io.clouds import read_cloud
-    >>> read_cloud(d / "labels" / "00000.ply").fields["labels"].tolist()
-    [1, 1, 0, 0, 1, 1, 0, 0, 1, 1, 0]
+    >>> read_cloud(d / "t0.ply").fields["labels"].tolist()
+    [1, 1, 0, 0, 1, 1, 0, 0, 1, 1, 0, 0]
     """
     from crossdomain.io.clouds import write_cloud
     from crossdomain.io.rgbd import RGBDFrame, read_rgbd
@@ -559,6 +538,9 @@ def prelabel_dataset(frames: Sequence[FramePair], segmenter: Any, out_dir: str |
     >>> summary = prelabel_dataset(discover_frames(d), red, d / "out", camera=cam, progress=False)
     >>> summary.written, summary.failed, sorted(p.name for p in (d / "out").iterdir())
     (2, 0, ['00000.ply', '00001.ply', 'prelabel.json', 'summary.csv'])
+    >>> again = prelabel_dataset(discover_frames(d), red, d / "out", camera=cam, progress=False)
+    >>> again.written, again.skipped, [(row["name"], row["labelled"]) for row in again.rows]
+    (0, 2, [('00000', '1.000000'), ('00001', '1.000000')])
     >>> prelabel_dataset(discover_frames(d), red, d / "out", options=PrelabelOptions(color_by="rgb"),
     ...                  camera=cam, progress=False)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
