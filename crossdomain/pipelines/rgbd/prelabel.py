@@ -60,7 +60,22 @@ _NYU = re.compile(r"^([rd])-(\d+(?:\.\d+)?)-(\d+)$")
 @dataclass(frozen=True)
 class FramePair:
     """One colour + depth pair: its name (the output file stem), paths, and for timestamp-paired
-    formats the time between the two images in seconds (else None)."""
+    formats the time between the two images in seconds (else None).
+
+    Examples
+    --------
+    A TUM sequence whose depth image came 10 ms after the colour image:
+
+    >>> import tempfile
+    >>> from crossdomain.io.rgbd import RGBDFrame, write_rgbd
+    >>> d = Path(tempfile.mkdtemp()); (d / "rgb").mkdir(); (d / "depth").mkdir()
+    >>> cam = PinholeCamera(width=2, height=1, fx=1.0, fy=1.0, cx=0.5, cy=0.0)
+    >>> frame = RGBDFrame(np.zeros((1, 2, 3), np.uint8), np.ones((1, 2), np.float32), cam)
+    >>> _ = write_rgbd(frame, d / "rgb" / "1.000.png", d / "depth" / "1.010.png", format="tum")
+    >>> [pair] = discover_frames(d, format="tum")
+    >>> pair.name, pair.color.name, pair.depth.name, round(pair.time_difference_s, 3)
+    ('1.000', '1.000.png', '1.010.png', 0.01)
+    """
 
     name: str
     color: Path
@@ -228,6 +243,21 @@ def discover_frames(frames_dir: str | os.PathLike, *, format: str = "plain", max
     ValidationError
         Unknown format, a folder that is not in the format's layout, no frame found, two
         frames of one name.
+
+    Examples
+    --------
+    Pairs are found by file stem (the files are not read here); a photo without depth is left out:
+
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp()); (d / "color").mkdir(); (d / "depth").mkdir()
+    >>> for p in ("color/00000.jpg", "depth/00000.png", "color/00001.jpg", "depth/00002.png"):
+    ...     _ = (d / p).write_bytes(b"")
+    >>> [(f.name, f.color.name, f.depth.name, f.time_difference_s) for f in discover_frames(d)]
+    [('00000', '00000.jpg', '00000.png', None)]
+    >>> discover_frames(d, format="tum")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: ...: the tum layout needs rgb/ and depth/ folders (or rgb.txt and depth.txt)
     """
     root = Path(frames_dir)
     if not root.is_dir():
@@ -257,7 +287,20 @@ def discover_frames(frames_dir: str | os.PathLike, *, format: str = "plain", max
 
 def default_camera(frames_dir: str | os.PathLike) -> PinholeCamera | None:
     """The camera of a plain dataset folder: its only ``camera*.json`` (our camera file or an
-    Open3D intrinsic JSON), None when there is none."""
+    Open3D intrinsic JSON), None when there is none.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.io.cameras import write_camera
+    >>> d = Path(tempfile.mkdtemp())
+    >>> print(default_camera(d))
+    None
+    >>> cam = PinholeCamera(width=640, height=480, fx=525.0, fy=525.0, cx=319.5, cy=239.5)
+    >>> _ = write_camera(d / "camera.json", cam)
+    >>> default_camera(d) == cam
+    True
+    """
     from crossdomain.io.cameras import read_camera
 
     found = sorted(Path(frames_dir).glob("camera*.json"))
@@ -284,6 +327,16 @@ class PrelabelOptions:
         registered (raw NYU).
     depth_units_per_m : plain format: depth values per metre (None: 1000, millimetres).
     max_time_difference_s, sun_depth : see :func:`discover_frames`.
+
+    Examples
+    --------
+    >>> opts = PrelabelOptions(format="tum", color_by="rgb")
+    >>> opts.gpcp.radius_px, opts.to_dict()["color_by"]
+    (1, 'rgb')
+    >>> PrelabelOptions(color_by="class")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: color_by: expected 'labels' or 'rgb', got 'class'
     """
 
     format: str = "plain"
@@ -309,7 +362,18 @@ class PrelabelOptions:
 
 @dataclass(eq=False)
 class PrelabelSummary:
-    """Rows of ``summary.csv`` (one dict per frame, :data:`SUMMARY_COLUMNS`) and the counts."""
+    """Rows of ``summary.csv`` (one dict per frame, :data:`SUMMARY_COLUMNS`) and the counts.
+
+    Examples
+    --------
+    :func:`prelabel_dataset` returns one (its example shows a run); ``rows`` are ``summary.csv``'s:
+
+    >>> summary = PrelabelSummary(rows=[{"name": "00000", "status": "labelled"},
+    ...                                 {"name": "00001", "status": "failed", "message": "no depth"}],
+    ...                           written=1, skipped=0, failed=1)
+    >>> [row["status"] for row in summary.rows], summary.written + summary.skipped + summary.failed
+    (['labelled', 'failed'], 2)
+    """
 
     rows: list[dict]
     written: int
@@ -369,6 +433,28 @@ def prelabel_frame(pair: FramePair, segmenter: Any, out_dir: str | os.PathLike, 
     Returns
     -------
     The summary row of the frame (:data:`SUMMARY_COLUMNS`).
+
+    Examples
+    --------
+    One TUM frame (depth 5000 units per metre) of a 4x3 camera, red on the left:
+
+    >>> import tempfile
+    >>> from crossdomain.io.rgbd import RGBDFrame, write_rgbd
+    >>> from crossdomain.segmenters.callable import segmenter_from_object
+    >>> from crossdomain.core.classmap import ClassMap
+    >>> d = Path(tempfile.mkdtemp())
+    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> photo = np.zeros((3, 4, 3), np.uint8); photo[:, :2, 0] = 200
+    >>> pair = FramePair("t0", *write_rgbd(RGBDFrame(photo, np.full((3, 4), 2.0, np.float32), cam),
+    ...                                    d / "t0.png", d / "t0_depth.png", format="tum"))
+    >>> fn = lambda image_rgb: (image_rgb[..., 0] > 100).astype(np.int32)
+    >>> seg = segmenter_from_object(fn, class_map=ClassMap(("background", "red")))
+    >>> row = prelabel_frame(pair, seg, d, options=PrelabelOptions(format="tum"), camera=cam)
+    >>> row["status"], row["points"], row["labelled"], row["agreement"]
+    ('labelled', 12, '1.000000', '1.000000')
+    >>> from crossdomain.io.clouds import read_cloud
+    >>> read_cloud(d / "t0.ply").fields["labels"].tolist()
+    [1, 1, 0, 0, 1, 1, 0, 0, 1, 1, 0, 0]
     """
     from crossdomain.io.clouds import write_cloud
     from crossdomain.io.rgbd import RGBDFrame, read_rgbd
@@ -432,6 +518,34 @@ def prelabel_dataset(frames: Sequence[FramePair], segmenter: Any, out_dir: str |
     ------
     ValidationError
         ``out_dir`` holds a run with other settings; a bad frame without ``skip_bad``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.io.cameras import write_camera
+    >>> from crossdomain.io.rgbd import RGBDFrame, write_rgbd
+    >>> d = Path(tempfile.mkdtemp()); (d / "color").mkdir(); (d / "depth").mkdir()
+    >>> cam = PinholeCamera(width=4, height=3, fx=4.0, fy=4.0, cx=1.5, cy=1.0)
+    >>> color = np.zeros((3, 4, 3), np.uint8); color[:, :2, 0] = 255     # red left half
+    >>> depth = np.ones((3, 4), np.float32); depth[2, 3] = 0              # 1 m, one pixel without depth
+    >>> for name in ("00000", "00001"):
+    ...     _ = write_rgbd(RGBDFrame(color, depth, cam), d / "color" / f"{name}.png", d / "depth" / f"{name}.png")
+    >>> _ = write_camera(d / "camera.json", cam)
+    >>> from crossdomain.core.classmap import ClassMap
+    >>> from crossdomain.segmenters.callable import CallableSegmenter
+    >>> red = CallableSegmenter(lambda im: (im[..., 0] > 127).astype(np.int32),
+    ...                         class_map=ClassMap(("background", "red")))
+    >>> summary = prelabel_dataset(discover_frames(d), red, d / "out", camera=cam, progress=False)
+    >>> summary.written, summary.failed, sorted(p.name for p in (d / "out").iterdir())
+    (2, 0, ['00000.ply', '00001.ply', 'prelabel.json', 'summary.csv'])
+    >>> again = prelabel_dataset(discover_frames(d), red, d / "out", camera=cam, progress=False)
+    >>> again.written, again.skipped, [(row["name"], row["labelled"]) for row in again.rows]
+    (0, 2, [('00000', '1.000000'), ('00001', '1.000000')])
+    >>> prelabel_dataset(discover_frames(d), red, d / "out", options=PrelabelOptions(color_by="rgb"),
+    ...                  camera=cam, progress=False)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: ...out: holds a run with other settings (options differ); use another output folder or delete that one
     """
     from tqdm import tqdm
 
