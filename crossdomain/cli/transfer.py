@@ -84,8 +84,10 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
              halo, report) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
-    Each photo is segmented, the points it really sees (z-buffer visibility) take the label at
-    their pixel, and each point gets the majority label of its views (-1 where no view saw it).
+    Each photo is segmented, the points it really sees take the label at their pixel, and each
+    point gets the majority label of its views (-1 where no view saw it). What a photo sees
+    (--visibility): a z-buffer of the cloud, or the cloud's own observations (the tracks of a
+    COLMAP sparse model, the default for one; the .vis of a fused.ply, with the z-buffer).
     The output holds every input point with the fields labels, confidence, votes and views.
     A LAS/LAZ output of a LAS/LAZ input keeps the input's scales, offsets, point format and
     VLRs, and its classification (as the extra dimension classification_in).

@@ -136,7 +136,18 @@ class ViewVisibility:
         return 1.0 - self.visible / self.in_view if self.in_view else 0.0
 
     def describe(self) -> str:
-        """One line: rule and parameters, hidden share, covered share."""
+        """One line: rule and parameters, hidden share, covered share; for ``tracks`` the points
+        the photo's own tracks hold (a sparse model covers next to no pixels, and a point no
+        track of this photo names is not "hidden": SfM simply did not match it here).
+
+        Examples
+        --------
+        >>> ViewVisibility("tracks", None, (0, 0), (0, 0), 0, in_view=976, visible=69, covered=0.0004).describe()
+        'tracks: 69 of the 976 points in view are observed in this photo (its SfM tracks / .vis)'
+        """
+        if self.rule == "tracks":
+            return (f"tracks: {self.visible:,} of the {self.in_view:,} points in view are observed in this photo "
+                    "(its SfM tracks / .vis)")
         if self.rule.startswith("coverage"):
             how = (f"{self.rule} (margin {self.margin_px[0]}/{self.margin_px[1]} px rows/cols, up to "
                    f"{self.max_margin_px[0]}/{self.max_margin_px[1]}; holes closed up to {self.max_scale_px} px)")

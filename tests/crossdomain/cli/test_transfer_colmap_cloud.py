@@ -45,7 +45,9 @@ def test_sparse_model_folder_as_cloud_uses_its_tracks(workspace, capsys, tmp_pat
     code, io = _run(capsys, "--cloud", d / "sparse" / "0", "--rig", d / "sparse" / "0", "--images", d / "images",
                     "--segmenter", f"masks:{d / 'masks'}", "--classes", "background,sphere", "--out", out)
     assert code == 0, io.err
-    assert io.out.count("; tracks: ") == 4 and "hidden" in io.out
+    # what each view's tracks hold, not "92.9 % of 976 points in view hidden, 0.0 % of the image covered"
+    assert io.out.count("; tracks: ") == 4 and io.out.count("points in view are observed in this photo") == 4
+    assert "hidden" not in io.out and "of the image covered" not in io.out
     labelled = read_cloud(out)
     cloud, obs = read_colmap_cloud(d / "sparse" / "0")
     assert (labelled.fields["views"] == obs.track_length()).all()      # exactly the track observations
@@ -79,3 +81,10 @@ def test_tracks_without_observations_and_bad_mask_values_are_one_line_errors(wor
         lines = io.err.strip().splitlines()
         assert code == 2 and len(lines) == 1 and message in lines[0], io.err
     assert not (tmp_path / "x.ply").exists()
+
+
+def test_help_says_what_decides_visibility(capsys):
+    assert main(["transfer", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(z-buffer visibility)" not in text
+    assert "the tracks of a COLMAP sparse model, the default for one" in text
