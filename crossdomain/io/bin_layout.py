@@ -42,6 +42,7 @@ MIN_POINTS_FOR_STATISTICS = 64
 SAMPLE_FLOATS = 600_000
 #: Another width wins over KITTI's when its column mixing is below this share of KITTI's.
 MIXING_RATIO = 0.7
+_NAMED = {"kitti": "a KITTI scan", "nuscenes": "a nuScenes sweep"}
 _HINT = "give bin_layout kitti, nuscenes or the column names (e.g. 'x y z r g b'); docs/io.md"
 
 
@@ -163,8 +164,8 @@ def split_columns(path: str | os.PathLike, values: np.ndarray, layout: BinLayout
     table = values.reshape(-1, w)
     bad = int((~np.isfinite(table)).any(axis=1).sum())
     if bad:
-        raise FileFormatError(f"{path}: {bad:,} of {len(table):,} points hold NaN or infinite values; not a "
-                              f"{layout.name} .bin ({what}); {_HINT}")
+        raise FileFormatError(f"{path}: {bad:,} of {len(table):,} points hold NaN or infinite values; not "
+                              f"{_NAMED.get(layout.name, 'a .bin of this layout')} ({what}); {_HINT}")
     col = {name: table[:, i] for i, name in enumerate(layout.columns) if name != "_"}
     xyz = np.column_stack([col.pop(a) for a in "xyz"]).astype(np.float64)
     fields: dict[str, np.ndarray] = {}

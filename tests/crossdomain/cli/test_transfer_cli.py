@@ -107,7 +107,7 @@ def test_transfer_reads_a_colmap_model_and_refines(survey, capsys, tmp_path):
     ({"--rig": "missing.json"}, "missing.json"),
     ({"--segmenter": "segformer:b0"}, "unknown kind 'segformer'"),
     ({"--classes": "onlyone"}, "--classes"),
-    ({"--out": "no/such/dir/x.las"}, "--out"),
+    ({"--out": "."}, "--out"),                          # a folder (a missing folder is made: test_transfer_inputs)
     ({"--truth-field": "nothing"}, "--truth-field"),
 ])
 def test_bad_arguments_are_one_line_and_exit_2(survey, capsys, tmp_path, change, message):
