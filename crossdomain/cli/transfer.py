@@ -100,7 +100,7 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
     from crossdomain.io.colmap import read_cloud_observations
     from crossdomain.io.atomic import write_atomic
     from crossdomain.segmenters import get_segmenter
-    from crossdomain.transfer.labels import TransferConfig, transfer_labels
+    from crossdomain.transfer.labels import TransferConfig, transfer_labels, visibility_mode
     from crossdomain.transfer.votes import VoteTable
 
     import sys
@@ -225,6 +225,7 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
     mask_note = mask_summary(segmenter)
     if mask_note:
         click.echo(mask_note)
+    mpath = None
     click.echo(f"{out}: {len(labelled):,} points, {int(seen.sum()):,} seen by a view, "
                f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.table.views_done)} views"
                + (f" ({resumed} of them resumed from --votes)" if resumed else ""))
@@ -249,20 +250,47 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
             click.echo(f"{stage:>22}: OA {f3(m['oa'])}  mIoU {f3(m['miou'])}  mean recall {f3(m['mean']['recall'])}"
                        "  (means over the classes but background)")
     if report:
-        from crossdomain.io.runs import view_entry, write_run_manifest
-        from crossdomain.report import build_report
+        settings = {"segmenter": spec, "visibility": visibility_mode(config, observations)
+                    + ("" if visibility != "auto" else " (auto)"),
+                    "classes": list(segmenter.class_map.names), "mask values": mask_values,
+                    "remap": remap, "min agreement": min_agreement, "min votes": min_votes, "weighting": weighting,
+                    **({} if visibility_mode(config, observations) == "tracks" else
+                       {"splat radius px": "coverage rule" if radius_px is None else radius_px}),
+                    "refine": refine, "device": device, "scheduler": scheduler or "in-process"}
+        _write_report(out, cloud, cloud_path, rig, images_dir, views, res.views, thumbs, segmenter, spec, settings,
+                      mpath if truth is not None else None, config_path, timings, votes_path,
+                      [n for n in (mask_note,) if n])
 
-        source = f"segmenter {spec}"
-        entries = [view_entry(v, image=thumbs[v.name][0], mask=thumbs[v.name][1], mask_source=source)
-                   if v.name in thumbs else view_entry(v) for v in views]
-        notes = [] if len(thumbs) == len(views) else [
-            f"{len(views) - len(thumbs)} views came from the resumed vote table {votes_path}; their photos are not shown."]
-        manifest = write_run_manifest(
-            out.with_name(f"{out.stem}.run.json"), command="transfer", class_map=segmenter.class_map, cloud=out,
-            inputs=[{"path": str(cloud_path), "points": len(cloud), **({"crs": str(cloud.crs)} if cloud.crs else {})},
-                    {"path": str(rig), "views": len(views)}],
-            views=entries, metrics=mpath if truth is not None else None, config=None, timings_s=timings, notes=notes)
-        click.echo(f"{build_report(manifest)}: report")
+
+def _write_report(out, cloud, cloud_path, rig, images_dir, views, reports, thumbs, segmenter, spec, settings,
+                  metrics, config_path, timings, votes_path, notes) -> None:
+    """``OUT_STEM.run.json`` (inputs relative to its folder, the run's settings, each view's
+    printed line) and ``OUT_STEM.report.html``."""
+    from crossdomain.io.runs import view_entry, write_run_manifest
+    from crossdomain.report import build_report
+    from crossdomain.report.data import up_from_cameras
+
+    source = f"segmenter {spec}"
+    lines = {r.name: r.describe() for r in reports}
+    entries = [view_entry(v, image=thumbs[v.name][0], mask=thumbs[v.name][1], mask_source=source,
+                          report=lines.get(v.name)) if v.name in thumbs else view_entry(v, report=lines.get(v.name))
+               for v in views]
+    if len(thumbs) != len(views):
+        notes = notes + [f"{len(views) - len(thumbs)} views came from the resumed vote table {votes_path}; "
+                         "their photos are not shown."]
+    cloud_entry = {"path": str(cloud_path), "role": "cloud", "points": len(cloud),
+                   **({"crs": str(cloud.crs)} if cloud.crs else {})}
+    if Path(rig).resolve() == Path(cloud_path).resolve():   # a COLMAP model: the cloud and the rig
+        cloud_entry.update(role="cloud and rig", views=len(views))
+        inputs = [cloud_entry]
+    else:
+        inputs = [cloud_entry, {"path": str(rig), "role": "rig", "views": len(views)}]
+    inputs.append({"path": str(images_dir), "role": "photos"})
+    manifest = write_run_manifest(
+        out.with_name(f"{out.stem}.run.json"), command="transfer", class_map=segmenter.class_map, cloud=out,
+        inputs=inputs, views=entries, metrics=metrics, config=config_path, timings_s=timings, notes=notes,
+        settings=settings, up=up_from_cameras([v.cam_from_world for v in views], crs=cloud.crs))
+    click.echo(f"{build_report(manifest)}: report")
 
 
 def mask_summary(segmenter) -> str | None:

@@ -13,11 +13,17 @@ Schema (``"format": "crossdomain-run/1"``)::
     created      str                       UTC time, ISO 8601
     cloud        str | null                labelled cloud file (fields ``labels`` and others)
     class_map    {names, colors, asprs_codes?}
-    inputs       [{path, points?, crs?}]   what the run read
-    views        [{name, camera, cam_from_world, image?, mask?, mask_source?}]
+    inputs       [{path, points?, views?, crs?, role?}]
+                                           what the run read; a path that exists is stored
+                                           relative to the manifest's folder
+    settings     {name: value}             how the run was configured (transfer: the segmenter
+                                           SPEC, the visibility mode used, the classes, mask
+                                           values, remap, voting options), shown on the page
+    views        [{name, camera, cam_from_world, image?, mask?, mask_source?, report?}]
                                            camera: PinholeCamera.to_dict(); cam_from_world:
                                            Rigid3.to_dict(); image / mask: thumbnails written
-                                           by :func:`write_view_thumbnails`
+                                           by :func:`write_view_thumbnails`; report: the line
+                                           the command printed for the view (visibility)
     metrics      str | null                metrics JSON file
     config       str | null                config file (YAML / JSON)
     pictures     [{file, title}]           PNGs of the run
@@ -58,8 +64,9 @@ def _relative(path: str | os.PathLike | None, folder: Path) -> str | None:
 
 
 def view_entry(view: Any, *, image: str | os.PathLike | None = None, mask: str | os.PathLike | None = None,
-               mask_source: str | None = None) -> dict:
-    """Manifest entry of one view (an object with ``name``, ``camera``, ``cam_from_world``)."""
+               mask_source: str | None = None, report: str | None = None) -> dict:
+    """Manifest entry of one view (an object with ``name``, ``camera``, ``cam_from_world``);
+    ``report``: what the run printed for it (points seen and labelled, how visibility was decided)."""
     entry: dict = {"name": str(view.name), "camera": view.camera.to_dict(),
                    "cam_from_world": view.cam_from_world.to_dict()}
     if image is not None:
@@ -68,6 +75,8 @@ def view_entry(view: Any, *, image: str | os.PathLike | None = None, mask: str |
         entry["mask"] = mask
     if mask_source is not None:
         entry["mask_source"] = mask_source
+    if report is not None:
+        entry["report"] = str(report)
     return entry
 
 
@@ -116,8 +125,10 @@ def write_run_manifest(path: str | os.PathLike, *, command: str, class_map: Any,
                        metrics: str | os.PathLike | None = None, config: str | os.PathLike | None = None,
                        pictures: Sequence[tuple[str | os.PathLike, str]] = (),
                        timings_s: dict[str, float] | None = None, notes: Sequence[str] = (),
-                       tables: Sequence[dict] = (), up: Sequence[float] = (0.0, 0.0, 1.0)) -> Path:
-    """Write a run manifest (JSON, atomically); file paths are stored relative to its folder.
+                       tables: Sequence[dict] = (), up: Sequence[float] = (0.0, 0.0, 1.0),
+                       settings: dict | None = None) -> Path:
+    """Write a run manifest (JSON, atomically); file paths are stored relative to its folder
+    (inputs too, when they name an existing file or folder).
 
     ``views`` entries come from :func:`view_entry`; their ``image`` / ``mask`` paths are made
     relative here. ``pictures`` are ``(png_path, title)`` pairs; ``tables`` are
@@ -152,7 +163,8 @@ def write_run_manifest(path: str | os.PathLike, *, command: str, class_map: Any,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "cloud": _relative(cloud, folder),
         "class_map": class_map.to_dict(),
-        "inputs": [dict(i) for i in inputs],
+        "inputs": [_relative_input(i, folder) for i in inputs],
+        "settings": {str(k): _plain_setting(v) for k, v in (settings or {}).items()},
         "views": rel_views,
         "metrics": _relative(metrics, folder),
         "config": _relative(config, folder),
@@ -164,6 +176,25 @@ def write_run_manifest(path: str | os.PathLike, *, command: str, class_map: Any,
         "up": [float(u) for u in up],
     }
     return write_atomic(path, lambda tmp: tmp.write_text(json.dumps(doc, indent=2)))
+
+
+def _relative_input(entry: dict, folder: Path) -> dict:
+    entry = dict(entry)
+    path = entry.get("path")
+    if path is not None and Path(path).exists():
+        entry["path"] = _relative(path, folder)
+    return entry
+
+
+def _plain_setting(value: Any) -> Any:
+    """A setting as JSON: numbers, strings, None, lists and dicts of those; anything else as text."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, dict):
+        return {str(k): _plain_setting(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain_setting(v) for v in value]
+    return str(value)
 
 
 def find_run_manifest(run: str | os.PathLike) -> Path:

@@ -22,6 +22,8 @@ from crossdomain.core.errors import ValidationError
 
 #: Points the viewer receives at most (a uniform random sample above it).
 DEFAULT_MAX_POINTS = 2_000_000
+#: Percentiles of the shown points per axis that the viewer frames (stray SfM points left out).
+FRAME_PERCENTILES = (2.0, 98.0)
 
 
 def _b64(array: np.ndarray) -> str:
@@ -102,9 +104,13 @@ def _point_payload(cloud: Any, idx: np.ndarray, class_map: ClassMap) -> dict:
         put("lane", np.asarray(f["lane"])[idx].astype(np.int32), "instance")
     if "colors" in f:
         put("colors", np.asarray(f["colors"])[idx].astype(np.uint8).reshape(-1), "rgb")
+    local = xyz - centre
+    lo_f, hi_f = (np.percentile(local, FRAME_PERCENTILES, axis=0) if len(local) else np.zeros((2, 3)))
     return {
         "total": int(len(cloud)),
         "shown": int(len(idx)),
+        # what the viewer frames: the box of the 2nd..98th percentiles, in the centred frame
+        "frame": {"centre": [float(c) for c in (lo_f + hi_f) / 2], "extent": [float(e) for e in hi_f - lo_f]},
         "sampling": (f"all {len(cloud):,} points" if len(idx) == len(cloud) else
                      f"a uniform random sample of {len(idx):,} of {len(cloud):,} points (seed 0)"),
         "centre": [float(c) for c in centre],
@@ -132,8 +138,35 @@ def _views_payload(views: list[dict], folder: Path, centre: np.ndarray) -> list[
             "image": _data_uri(folder / v["image"]) if v.get("image") else None,
             "mask": _data_uri(folder / v["mask"]) if v.get("mask") else None,
             "mask_source": v.get("mask_source"),
+            "report": v.get("report"),
         })
     return out
+
+
+def up_from_cameras(cams_from_world, *, crs: str | None = None) -> list[float]:
+    """The up direction a viewer should use for a cloud photographed by cameras with these
+    ``cam_from_world`` poses (:class:`~crossdomain.core.rigid.Rigid3`, OpenCV axes).
+
+    A cloud in a CRS is z-up. Otherwise photos are mostly taken upright, so up is the mean of the
+    cameras' up axes (minus their y axis) when they agree (mean length at least 0.5: COLMAP
+    models, whose world frame is the first camera's, have up about -y); else z.
+
+    Examples
+    --------
+    >>> from crossdomain.core.rigid import Rigid3
+    >>> up_from_cameras([Rigid3.identity(), Rigid3.identity()])     # level cameras of a COLMAP model
+    [0.0, -1.0, 0.0]
+    >>> up_from_cameras([Rigid3.identity()], crs="EPSG:25832")
+    [0.0, 0.0, 1.0]
+    """
+    poses = list(cams_from_world)
+    if crs is not None or not poses:
+        return [0.0, 0.0, 1.0]
+    ups = np.array([-np.asarray(p.rotation)[1] for p in poses])   # row 1 of R_cam_from_world: camera y in world
+    mean = ups.mean(axis=0)
+    if np.linalg.norm(mean) < 0.5:
+        return [0.0, 0.0, 1.0]
+    return [float(round(v, 6)) + 0.0 for v in mean / np.linalg.norm(mean)]
 
 
 def report_data(run: str | os.PathLike, *, max_points: int = DEFAULT_MAX_POINTS, seed: int = 0) -> dict:
@@ -185,7 +218,7 @@ def report_data(run: str | os.PathLike, *, max_points: int = DEFAULT_MAX_POINTS,
         if uri is not None:
             pictures.append({"title": pic["title"], "file": Path(pic["file"]).name, "uri": uri})
     return {
-        "run": {k: manifest.get(k) for k in ("command", "version", "created", "inputs", "notes")}
+        "run": {k: manifest.get(k) for k in ("command", "version", "created", "inputs", "notes", "settings")}
         | {"cloud": manifest["cloud"], "manifest": path.name},
         "classes": {"names": list(class_map.names), "colors": class_map.colors.tolist()},
         "points": points,
@@ -200,4 +233,4 @@ def report_data(run: str | os.PathLike, *, max_points: int = DEFAULT_MAX_POINTS,
     }
 
 
-__all__ = ["DEFAULT_MAX_POINTS", "class_counts", "report_data", "sample_points", "stage_metrics"]
+__all__ = ["DEFAULT_MAX_POINTS", "class_counts", "report_data", "sample_points", "stage_metrics", "up_from_cameras"]

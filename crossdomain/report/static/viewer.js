@@ -26,8 +26,10 @@
 
   // ---------- header, inputs, timings, config, pictures ----------
   const run = data.run;
+  const settings = run.settings || {};
   document.getElementById("run-meta").textContent =
-    `crossdomain ${run.version} · ${run.command} · ${run.created} · cloud ${run.cloud} · ${int(data.points.total)} points · ${data.views.length} views`;
+    `crossdomain ${run.version} · ${run.command} · ${run.created} · cloud ${run.cloud} · ${int(data.points.total)} points · ${data.views.length} views` +
+    (settings.segmenter ? ` · segmenter ${settings.segmenter}` : "") + (settings.visibility ? ` · visibility ${settings.visibility}` : "");
   document.getElementById("sampling").textContent =
     `Viewer shows ${data.points.sampling}. Coordinates relative to the centre (${data.points.centre.map((c) => c.toFixed(3)).join(", ")}).` +
     (run.notes && run.notes.length ? " " + run.notes.join(" ") : "");
@@ -51,9 +53,16 @@
     return t;
   }
 
+  const show = (v) => v === null || v === undefined ? "–" : Array.isArray(v) ? v.map(show).join(", ")
+    : typeof v === "object" ? Object.entries(v).map(([a, b]) => `${a} → ${show(b)}`).join(", ") : String(v);
+  const settingRows = Object.entries(settings);
+  if (settingRows.length) document.getElementById("inputs").appendChild(table("Run settings", ["setting", "value"],
+    settingRows.map(([k, v]) => [k, show(v)]), { id: "settings-table" }));
   const inputs = run.inputs || [];
-  document.getElementById("inputs").appendChild(table("Inputs", ["file", "points", "CRS"],
-    inputs.map((i) => [i.path, i.points != null ? int(i.points) : "–", i.crs || "–"])));
+  document.getElementById("inputs").appendChild(table(
+    "Inputs (paths relative to the run folder, where this report and its run.json are)", ["file", "role", "points", "views", "CRS"],
+    inputs.map((i) => [i.path, i.role || "–", i.points != null ? int(i.points) : "–", i.views != null ? int(i.views) : "–",
+      i.crs || "–"]), { id: "inputs-table" }));
   const timings = Object.entries(data.timings_s || {});
   if (timings.length) {
     const total = timings.reduce((s, [, v]) => s + v, 0);
@@ -65,9 +74,15 @@
     document.getElementById("tables").appendChild(table(t.title, t.columns,
       t.rows.map((r) => r.map((c) => (c === null || c === undefined) ? "–" : typeof c === "number" ? (Number.isInteger(c) ? int(c) : fmt(c)) : String(c)))));
   }
-  document.getElementById("config").textContent = data.config || "(no config file recorded)";
+  if (data.config) document.getElementById("config").textContent = data.config;
+  else document.getElementById("config-section").hidden = true;   // the run settings say what ran
+  if (data.views.some((v) => v.report)) {
+    document.getElementById("tables-section").hidden = false;
+    document.getElementById("tables").appendChild(table(`Views (${data.views.length}): what the run printed for each`,
+      ["view", "points seen and labelled; visibility"], data.views.map((v) => [v.name, v.report || "–"]), { id: "views-table" }));
+  }
   const pics = document.getElementById("pictures");
-  if (!data.pictures.length) pics.textContent = "(no pictures)";
+  document.getElementById("pictures-section").hidden = !data.pictures.length;
   for (const p of data.pictures) {
     const f = el("figure");
     f.appendChild(el("figcaption", {}, `${p.title} (${p.file})`));
@@ -80,7 +95,10 @@
   // ---------- scores, counts, confusion ----------
   const stages = Object.entries(data.stages || {});
   const metricsDiv = document.getElementById("metrics");
-  if (!stages.length) metricsDiv.textContent = "No scores: the run had no ground truth.";
+  if (!stages.length) {
+    metricsDiv.textContent = "No scores: the run had no ground truth (--truth-field).";
+    document.getElementById("confusion-section").hidden = true;
+  }
   else {
     const names = classes.names;
     const meanOver = stages[0][1].mean_over || null;
@@ -91,6 +109,7 @@
       { id: "scores-table" }));
     if (meanOver) metricsDiv.appendChild(el("p", { class: "note" }, `Means over: ${meanOver.join(", ")}.`));
     const conf = document.getElementById("confusion");
+    document.getElementById("confusion-section").hidden = !stages.some(([, m]) => m.confusion);
     for (const [s, m] of stages) {
       if (!m.confusion) continue;
       const cm = m.confusion;
@@ -230,10 +249,11 @@
   const material = new THREE.PointsMaterial({ size: 2, sizeAttenuation: false, vertexColors: true });
   scene.add(new THREE.Points(geometry, material));
 
-  // Camera frusta: apex at the camera centre, image-plane corners at a depth of 4 % of the scene.
+  // Camera frusta: apex at the camera centre, image-plane corners at a depth of 6 % of the framed cloud.
+  const frame = P.frame || { centre: [0, 0, 0], extent: P.extent };
   const frusta = new THREE.Group();
   const pickables = [];
-  const depth = 0.04 * Math.hypot(...P.extent);
+  const depth = 0.06 * Math.max(Math.hypot(...frame.extent), 1e-6);
   data.views.forEach((v, i) => {
     const R = v.rotation, t = v.centre;
     const toWorld = (x, y, z) => new THREE.Vector3(
@@ -258,12 +278,14 @@
   scene.add(frusta);
 
   const controls = new THREE.OrbitControls(camera, canvas);
-  const radius = 0.5 * Math.hypot(...P.extent);
+  // frame the cloud's bulk (2nd..98th percentiles per axis), not stray points or the camera frusta
+  const target = new THREE.Vector3(...frame.centre);
+  const radius = Math.max(0.5 * Math.hypot(...frame.extent), 1e-6);
   // an oblique view from above: back along the scene's horizontal axis, raised along up
   const side = Math.abs(up.z) > 0.9 ? new THREE.Vector3(-0.5, -1, 0) : new THREE.Vector3(0.35, 0, -1);
   side.sub(up.clone().multiplyScalar(side.dot(up))).normalize();
-  camera.position.copy(side.multiplyScalar(1.45 * radius).add(up.clone().multiplyScalar(0.85 * radius)));
-  controls.target.set(0, 0, 0);
+  camera.position.copy(side.multiplyScalar(1.45 * radius).add(up.clone().multiplyScalar(0.85 * radius)).add(target));
+  controls.target.copy(target);
   controls.update();
 
   function resize() {
@@ -286,7 +308,8 @@
     panel.hidden = false;
     document.getElementById("photo-title").textContent = `View ${i + 1} of ${data.views.length}: ${v.name}`;
     document.getElementById("photo-note").textContent =
-      `${v.width}×${v.height} px, fx ${fmt(v.fx, 1)}, fy ${fmt(v.fy, 1)}` + (v.image ? "" : " — the run kept no copy of this photo");
+      `${v.width}×${v.height} px, fx ${fmt(v.fx, 1)}, fy ${fmt(v.fy, 1)}` + (v.image ? "" : " — the run kept no copy of this photo") +
+      (v.report ? ` — ${v.report}` : "");
     const img = document.getElementById("photo-image"), mask = document.getElementById("photo-mask");
     img.src = v.image || ""; img.parentElement.hidden = !v.image;
     mask.src = v.mask || ""; mask.parentElement.hidden = !v.mask;
@@ -325,5 +348,13 @@
       return { x: r.left + (p.x + 1) / 2 * r.width, y: r.top + (1 - p.y) / 2 * r.height, visible: Math.abs(p.x) < 1 && Math.abs(p.y) < 1 && p.z < 1 };
     },
     get selected() { return selected; },
+    up: data.up,
+    target: frame.centre,
+    // where the scene's up points on screen, in pixels from the framed centre (negative y: upwards)
+    screenUp() {
+      const a = target.clone().project(camera), b = target.clone().add(up.clone().multiplyScalar(0.2 * radius)).project(camera);
+      const r = canvas.getBoundingClientRect();
+      return { dx: (b.x - a.x) / 2 * r.width, dy: -(b.y - a.y) / 2 * r.height };
+    },
   };
 })();
