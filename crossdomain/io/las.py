@@ -276,7 +276,8 @@ def _template_header(template: str | os.PathLike | LasLayout, *, colors: bool, g
         header.evlrs = VLRList()
         for vlr in src.evlrs:
             header.evlrs.append(vlr)
-    header.global_encoding.wkt = any(type(v).__name__ == "WktCoordinateSystemVlr" for v in _all_vlrs(header))
+    if any(type(v).__name__ == "WktCoordinateSystemVlr" for v in _all_vlrs(header)):
+        header.global_encoding.wkt = True
     return header
 
 
