@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -78,9 +79,9 @@ SPEC_HELP = (
                    "k-th-neighbour distance; grown until every kNN list is the whole cloud's]. docs/scale.md.")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write OUT_STEM.report.html (3D viewer, scores, photos with masks) and OUT_STEM.run.json beside --out.")
-def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, mask_values, remap_path, seed_field, instance_field,
-             sam_grid, refine, config_path, radius_px, visibility, min_agreement, min_votes, weighting, votes_path,
-             truth_field, metrics_path, device, progress, scheduler, workers, checkpoint_dir, batch_size, tile_size,
+def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, mask_values, remap_path, seed_field,
+             instance_field, sam_grid, refine, config_path, radius_px, visibility, min_agreement, min_votes, weighting,
+             votes_path, truth_field, metrics_path, device, progress, scheduler, workers, checkpoint_dir, batch_size, tile_size,
              halo, report) -> None:
     """Label every point of CLOUD from the photos of RIG by multi-view voting.
 
@@ -102,8 +103,6 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
     from crossdomain.segmenters import get_segmenter
     from crossdomain.transfer.labels import TransferConfig, transfer_labels, visibility_mode
     from crossdomain.transfer.votes import VoteTable
-
-    import sys
 
     out = output_path(out_path)
     for option, value in (("--metrics", metrics_path), ("--votes", votes_path)):
@@ -250,11 +249,11 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
             click.echo(f"{stage:>22}: OA {f3(m['oa'])}  mIoU {f3(m['miou'])}  mean recall {f3(m['mean']['recall'])}"
                        "  (means over the classes but background)")
     if report:
-        settings = {"segmenter": spec, "visibility": visibility_mode(config, observations)
-                    + ("" if visibility != "auto" else " (auto)"),
+        mode = visibility_mode(config, observations)
+        settings = {"segmenter": spec, "visibility": mode + (" (auto)" if visibility == "auto" else ""),
                     "classes": list(segmenter.class_map.names), "mask values": mask_values,
                     "remap": remap, "min agreement": min_agreement, "min votes": min_votes, "weighting": weighting,
-                    **({} if visibility_mode(config, observations) == "tracks" else
+                    **({} if mode == "tracks" else
                        {"splat radius px": "coverage rule" if radius_px is None else radius_px}),
                     "refine": refine, "device": device, "scheduler": scheduler or "in-process"}
         _write_report(out, cloud, cloud_path, rig, images_dir, views, res.views, thumbs, segmenter, spec, settings,

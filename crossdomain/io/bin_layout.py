@@ -120,8 +120,8 @@ def detect_bin_layout(path: str | os.PathLike, values: np.ndarray) -> BinLayout:
     fits = [w for w in OTHER_WIDTHS if values.size % w == 0 and values.size]
     if values.size % 4:
         also = f"; {' or '.join(map(str, fits))} float32 a point would fit" if fits else ""
-        raise FileFormatError(f"{path}: {size:,} bytes is not a whole number of points (16 bytes each: KITTI's float32 x "
-                              f"y z reflectance){also}: truncated, or another layout? {_HINT}")
+        raise FileFormatError(f"{path}: {size:,} bytes is not a whole number of points (16 bytes each: KITTI's "
+                              f"float32 x y z reflectance){also}: truncated, or another layout? {_HINT}")
     table = values.reshape(-1, 4)
     finite = bool(np.isfinite(values).all())
     sample = values[:(min(values.size, SAMPLE_FLOATS) // 60) * 60]   # whole rows of every width tried

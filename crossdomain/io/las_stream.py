@@ -5,9 +5,9 @@ The output keeps the input's point records as they are (every standard and extra
 raw: no rescaling, no colour conversion), its version, point format, scales, offsets, global
 encoding (GPS time type), VLRs and EVLRs (not a COPC input's octree records: the output is a
 plain LAS/LAZ in the input's point order), and adds each new field as an extra dimension of
-its dtype (an existing extra dimension of that name is overwritten). With a ``class_map`` the ``labels`` field also sets the ASPRS
-classification (:meth:`~crossdomain.core.classmap.ClassMap.to_asprs`) and the input's
-classification is kept in the extra dimension ``classification_in``, as
+its dtype (an existing extra dimension of that name is overwritten). With a ``class_map`` the
+``labels`` field also sets the ASPRS classification
+(:meth:`~crossdomain.core.classmap.ClassMap.to_asprs`) and the input's classification is kept in the extra dimension ``classification_in``, as
 :func:`~crossdomain.io.las.write_las` does. The file is written atomically.
 """
 

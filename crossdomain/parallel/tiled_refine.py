@@ -300,9 +300,10 @@ def _filter_tiles(tileset: TileSet, work: Path, parts: list, config: Any, class_
         dtype = np.dtype(dtypes.get(rule.feature, np.float64))
         if dtype not in (np.float32, np.float64):
             dtype = np.dtype(np.float64)
-        thresholds.append(linear_quantile(finite[rule.feature], float(rule.quantile), lambda ranks, f=rule.feature, d=dtype:
-                                          order_statistics(lambda: (v.astype(d) for v in feature_values(f)), ranks, d),
-                                          dtype))
+        thresholds.append(linear_quantile(
+            finite[rule.feature], float(rule.quantile),
+            lambda ranks, f=rule.feature, d=dtype: order_statistics(lambda: (v.astype(d) for v in feature_values(f)), ranks, d),
+            dtype))
     # per (rule, class) counts over the whole cloud, as filter_labels counts them
     labelled: dict = {}
     breaking: dict = {}

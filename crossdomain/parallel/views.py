@@ -313,7 +313,8 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     if not isinstance(images, Mapping) and images is not None and hasattr(local, "mask_paths"):
         local.mask_paths([Path(images) / v.name for v in views])  # one mask per photo, checked across all views
     if checkpoint is not None:
-        saved = _load_checkpoint(Path(checkpoint), _fingerprint(points_in_world, views, segmenter_identity(segmenter) if identity is None else identity, config),
+        seg_id = segmenter_identity(segmenter) if identity is None else identity
+        saved = _load_checkpoint(Path(checkpoint), _fingerprint(points_in_world, views, seg_id, config),
                                  len(points_in_world), len(class_map))
         if table is None or saved.views_done:
             table = saved
