@@ -7,8 +7,8 @@ encoding (GPS time type), VLRs and EVLRs (not a COPC input's octree records: the
 plain LAS/LAZ in the input's point order), and adds each new field as an extra dimension of
 its dtype (an existing extra dimension of that name is overwritten). With a ``class_map`` the
 ``labels`` field also sets the ASPRS classification
-(:meth:`~crossdomain.core.classmap.ClassMap.to_asprs`) and the input's classification is kept in the extra dimension ``classification_in``, as
-:func:`~crossdomain.io.las.write_las` does. The file is written atomically.
+(:meth:`~crossdomain.core.classmap.ClassMap.to_asprs`) and the input's classification is kept
+in the extra dimension ``classification_in``, as :func:`~crossdomain.io.las.write_las` does. The file is written atomically.
 """
 
 from __future__ import annotations
