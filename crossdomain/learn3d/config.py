@@ -55,6 +55,8 @@ class NetConfig:
     head : the shared MLP on [PointNet local, PointNet global, every EdgeConv output, DGCNN
         global] per point; then dropout and a linear layer to C scores.
     dropout : dropout probability before the last layer.
+    in_channels : input channels per point: the 4 geometric ones (:data:`IN_CHANNELS`) and
+        those of the input features (:mod:`crossdomain.learn3d.features`), set by training.
 
     Examples
     --------
@@ -76,8 +78,11 @@ class NetConfig:
     edge_global: int = 1024
     head: tuple[int, ...] = (512, 256, 128)
     dropout: float = 0.5
+    in_channels: int = IN_CHANNELS
 
     def __post_init__(self) -> None:
+        if positive_int(self.in_channels, name="in_channels") < IN_CHANNELS:
+            raise ValidationError(f"in_channels: expected at least the {IN_CHANNELS} geometric channels, got {self.in_channels}")
         if positive_int(self.num_classes, name="num_classes") < 2:
             raise ValidationError(f"num_classes: expected at least 2, got {self.num_classes}")
         positive_int(self.k, name="k")
@@ -155,6 +160,17 @@ class TrainConfig(ConfigFile):
         (a step's randomness depends only on the seed and the step number, so a resumed run
         repeats the uninterrupted one).
     device : ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
+    arch : the network (:data:`~crossdomain.learn3d.arch_configs.ARCHS`): ``dgpointnet``,
+        ``pointnet`` and ``dgcnn`` take their sizes from ``net``, ``pointnet2`` from
+        ``pointnet2``, ``contextual`` (the lane paper's network) from ``contextual``.
+    pointnet2, contextual : the settings of those architectures.
+    features : fields of the clouds fed to the network besides geometry
+        (:mod:`crossdomain.learn3d.features`), e.g. ``("intensity",)``.
+    ensemble : bagging without replacement: this many models, each trained on its own share of
+        a random split of the training clouds' block cells (:mod:`crossdomain.learn3d.ensemble`).
+    label_field : the clouds' field holding the training labels.
+    binary_labels : class 1 where ``label_field`` is >= 0, class 0 elsewhere (-1 included): the
+        ``lane`` field of ``crossdomain lanes`` (a lane id, -1 off lane) as marking / not marking.
     """
 
     net: NetConfig = field(default_factory=NetConfig)
@@ -173,8 +189,25 @@ class TrainConfig(ConfigFile):
     precise_bn_batches: int = 8
     seed: int = 0
     device: str = "cpu"
+    arch: str = "dgpointnet"
+    pointnet2: "PointNet2Config" = field(default_factory=lambda: PointNet2Config())
+    contextual: "ContextualConfig" = field(default_factory=lambda: ContextualConfig())
+    features: tuple[str, ...] = ()
+    ensemble: int = 1
+    label_field: str = "labels"
+    binary_labels: bool = False
 
     def __post_init__(self) -> None:
+        from crossdomain.learn3d.arch_configs import check_arch
+        from crossdomain.learn3d.features import parse_feature_names
+
+        check_arch(self.arch)
+        object.__setattr__(self, "features", parse_feature_names(self.features))
+        positive_int(self.ensemble, name="ensemble")
+        if not isinstance(self.label_field, str) or not self.label_field:
+            raise ValidationError(f"label_field: expected a field name, got {self.label_field!r}")
+        if self.label_field in self.features:
+            raise ValidationError(f"features: {self.label_field!r} is the label field; a network fed its labels learns nothing")
         positive_int(self.epochs, name="epochs")
         if self.steps_per_epoch is not None:
             positive_int(self.steps_per_epoch, name="steps_per_epoch")
@@ -192,3 +225,118 @@ class TrainConfig(ConfigFile):
         positive_int(self.precise_bn_batches, name="precise_bn_batches", allow_zero=True)
         from crossdomain.segmenters.base import check_device
         check_device(self.device)
+
+    def arch_config(self, *, num_classes: int, in_channels: int):
+        """The settings of :attr:`arch` with the class and input channel counts set."""
+        base = {"pointnet2": self.pointnet2, "contextual": self.contextual}.get(self.arch, self.net)
+        return replace(base, num_classes=num_classes, in_channels=in_channels)
+
+
+def _scale(sizes: tuple[int, ...], w: float) -> tuple[int, ...]:
+    return tuple(max(4, int(round(c * w))) for c in sizes)
+
+
+def _check_common(cfg) -> None:
+    if positive_int(cfg.num_classes, name="num_classes") < 2:
+        raise ValidationError(f"num_classes: expected at least 2, got {cfg.num_classes}")
+    if positive_int(cfg.in_channels, name="in_channels") < IN_CHANNELS:
+        raise ValidationError(f"in_channels: expected at least {IN_CHANNELS}, got {cfg.in_channels}")
+    if positive_int(cfg.sample_ratio, name="sample_ratio") < 2:
+        raise ValidationError(f"sample_ratio: expected at least 2, got {cfg.sample_ratio}")
+    positive_int(cfg.group_k, name="group_k")
+    for name in ("head",):
+        object.__setattr__(cfg, name, _sizes(getattr(cfg, name), name=name))
+    sa = tuple(_sizes(m, name="sa_mlps") for m in cfg.sa_mlps)
+    fp = tuple(_sizes(m, name="fp_mlps") for m in cfg.fp_mlps)
+    if not sa or len(fp) != len(sa):
+        raise ValidationError(f"fp_mlps: expected one feature propagation per set abstraction ({len(sa)}), got {len(fp)}")
+    object.__setattr__(cfg, "sa_mlps", sa)
+    object.__setattr__(cfg, "fp_mlps", fp)
+    if not 0.0 <= float(cfg.dropout) < 1.0:
+        raise ValidationError(f"dropout: expected a probability in [0, 1), got {cfg.dropout!r}")
+
+
+@dataclass(frozen=True)
+class PointNet2Config:
+    """PointNet++ segmentation (SSG) settings; see :mod:`crossdomain.learn3d.pointnet2`.
+
+    Attributes
+    ----------
+    num_classes, in_channels : as :class:`~crossdomain.learn3d.config.NetConfig`.
+    sample_ratio : each set abstraction keeps 1 / sample_ratio of its input as centres.
+    group_k : points grouped around each centre (nearest neighbours).
+    sa_mlps : shared MLP of each set abstraction level.
+    fp_mlps : shared MLP of each feature propagation level, from the coarsest up.
+    head : shared MLP on the full-resolution features; then dropout and a linear layer.
+    dropout : before the last layer.
+
+    Examples
+    --------
+    >>> PointNet2Config(num_classes=2).scaled(0.25).sa_mlps[0]
+    (8, 8, 16)
+    """
+
+    num_classes: int = 8
+    in_channels: int = IN_CHANNELS
+    sample_ratio: int = 4
+    group_k: int = 32
+    sa_mlps: tuple[tuple[int, ...], ...] = ((32, 32, 64), (64, 64, 128), (128, 128, 256), (256, 256, 512))
+    fp_mlps: tuple[tuple[int, ...], ...] = ((256, 256), (256, 256), (256, 128), (128, 128, 128))
+    head: tuple[int, ...] = (128,)
+    dropout: float = 0.5
+
+    def __post_init__(self) -> None:
+        _check_common(self)
+
+    def scaled(self, width: float) -> "PointNet2Config":
+        """Every layer ``width`` times as wide (at least 4 channels)."""
+        w = positive(width, name="width")
+        return replace(self, sa_mlps=tuple(_scale(m, w) for m in self.sa_mlps),
+                       fp_mlps=tuple(_scale(m, w) for m in self.fp_mlps), head=_scale(self.head, w))
+
+
+@dataclass(frozen=True)
+class ContextualConfig:
+    """The lane paper's network; see :mod:`crossdomain.learn3d.contextual`.
+
+    Attributes
+    ----------
+    num_classes, in_channels : as :class:`~crossdomain.learn3d.config.NetConfig`.
+    enrich_k : neighbours fused into each point by the gated point enrichment.
+    enrich : width of the enriched point representation.
+    sample_ratio, group_k, sa_mlps, fp_mlps : the encoder-decoder, as :class:`PointNet2Config`.
+    attention_k : neighbours of each centre in the graph attention after each encoder level.
+    reduction : channel attention's bottleneck: C / reduction hidden units (at least 4).
+    head, dropout : as :class:`PointNet2Config`.
+
+    Examples
+    --------
+    >>> ContextualConfig(num_classes=2).scaled(0.5).enrich
+    32
+    """
+
+    num_classes: int = 8
+    in_channels: int = IN_CHANNELS
+    enrich_k: int = 16
+    enrich: int = 64
+    sample_ratio: int = 4
+    group_k: int = 32
+    sa_mlps: tuple[tuple[int, ...], ...] = ((32, 32, 64), (64, 64, 128), (128, 128, 256), (256, 256, 512))
+    fp_mlps: tuple[tuple[int, ...], ...] = ((256, 256), (256, 256), (256, 128), (128, 128, 128))
+    attention_k: int = 16
+    reduction: int = 16
+    head: tuple[int, ...] = (128,)
+    dropout: float = 0.5
+
+    def __post_init__(self) -> None:
+        _check_common(self)
+        positive_int(self.enrich_k, name="enrich_k")
+        positive_int(self.enrich, name="enrich")
+        positive_int(self.attention_k, name="attention_k")
+        positive_int(self.reduction, name="reduction")
+
+    def scaled(self, width: float) -> "ContextualConfig":
+        """Every layer ``width`` times as wide (at least 4 channels)."""
+        w = positive(width, name="width")
+        return replace(self, enrich=_scale((self.enrich,), w)[0], sa_mlps=tuple(_scale(m, w) for m in self.sa_mlps),
+                       fp_mlps=tuple(_scale(m, w) for m in self.fp_mlps), head=_scale(self.head, w))

@@ -34,7 +34,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from crossdomain.learn3d.config import IN_CHANNELS, NetConfig
+from crossdomain.learn3d.config import NetConfig
 
 
 def knn_indices(x: torch.Tensor, k: int) -> torch.Tensor:
@@ -200,10 +200,10 @@ class DGPointNet(nn.Module):
         self.config = config
         c = config
         self.input_tnet = TNet(3, c.tnet_mlp, c.tnet_fc) if c.input_transform else None
-        self.mlp1 = shared_mlp(IN_CHANNELS, c.point_mlp1)
+        self.mlp1 = shared_mlp(c.in_channels, c.point_mlp1)
         self.feature_tnet = TNet(c.point_mlp1[-1], c.tnet_mlp, c.tnet_fc) if c.feature_transform else None
         self.mlp2 = shared_mlp(c.point_mlp1[-1], c.point_mlp2)
-        edges, c_in = [], IN_CHANNELS
+        edges, c_in = [], c.in_channels
         for sizes in c.edge_convs:
             edges.append(EdgeConv(c_in, sizes))
             c_in = sizes[-1]
@@ -252,12 +252,17 @@ class DGPointNet(nn.Module):
         return self.classifier(self.dropout(h))
 
     def forward(self, x: torch.Tensor, *, return_transform: bool = False):
-        """(B, N, 4) -> (B, N, C) logits (and the feature transform when ``return_transform``)."""
-        if x.ndim != 3 or x.shape[-1] != IN_CHANNELS:
-            raise ValueError(f"x: expected shape (B, N, {IN_CHANNELS}), got {tuple(x.shape)}")
+        """(B, N, in_channels) -> (B, N, C) logits (and the feature transform when ``return_transform``)."""
+        check_input(x, self.config.in_channels)
         local, global_, trans = self.features(x)
         logits = self.head(local, global_)
         return (logits, trans) if return_transform else logits
+
+
+def check_input(x: torch.Tensor, in_channels: int) -> None:
+    """A ValueError unless ``x`` is (B, N, in_channels)."""
+    if x.ndim != 3 or x.shape[-1] != in_channels:
+        raise ValueError(f"x: expected shape (B, N, {in_channels}), got {tuple(x.shape)}")
 
 
 def transform_regulariser(trans: torch.Tensor | None) -> torch.Tensor | float:

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from crossdomain.core.errors import ValidationError
+from crossdomain.core.sensor_scale import FULL_SCALES, intensity_full_scale  # noqa: F401 (re-exported)
 from crossdomain.core.validation import as_points, positive, positive_int
 
 #: Points per bucket of :func:`voxel_max_intensity` (its hash table stays in a core's cache), the
@@ -409,25 +410,6 @@ def _continuous_tiles(planes: np.ndarray, ok: np.ndarray, counts: np.ndarray, ce
 
 
 # --- intensity -------------------------------------------------------------------------------------
-
-#: Nominal full scales of lidar intensity: 0-1 (KITTI), 0-100 (the paper), 8 and 16 bits (LAS).
-FULL_SCALES = (1.0, 100.0, 255.0, 65535.0)
-
-
-def intensity_full_scale(intensity: Any) -> float:
-    """The smallest nominal full scale (:data:`FULL_SCALES`) that holds the 99.9th percentile.
-
-    Examples
-    --------
-    >>> intensity_full_scale([0.1, 0.8]), intensity_full_scale([3.0, 87.0]), intensity_full_scale([300.0])
-    (1.0, 100.0, 65535.0)
-    """
-    values = np.asarray(intensity, np.float64)
-    if values.size == 0:
-        return 1.0
-    top = float(np.percentile(values, 99.9))
-    return next((s for s in FULL_SCALES if top <= s), FULL_SCALES[-1])
-
 
 def otsu_threshold(values: Any) -> float:
     """Otsu's threshold (scikit-image) of the normalised intensities above their median.
