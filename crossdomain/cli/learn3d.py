@@ -30,17 +30,35 @@ from crossdomain.cli.options import parse_classes
 @click.option("--init", "init_path", default=None, type=click.Path(), help="Start from a weights file of the same classes.")
 @click.option("--resume/--no-resume", default=False, show_default=True, help="Continue from OUT.ckpt.pt when it exists.")
 @click.option("--device", default=None, help="cpu, cuda or cuda:N [default: cpu].")
+@click.option("--arch", default=None, type=click.Choice(["dgpointnet", "pointnet", "pointnet2", "dgcnn", "contextual"]),
+              help="Network: DGPointNet, its PointNet / PointNet++ baselines, DGCNN (its ablation) or 'contextual', "
+                   "the lane paper's network [default: dgpointnet].")
+@click.option("--features", default=None, metavar="FIELD,...",
+              help="Fields fed to the network besides geometry, e.g. 'intensity' or 'intensity,colors,normals' "
+                   "(each divided by its sensor's full scale); needed again at prediction.")
+@click.option("--ensemble", type=int, default=None,
+              help="Bagging: train N networks on disjoint random shares of the training blocks, saved as one file "
+                   "whose predictions average them [default: 1].")
+@click.option("--label-field", default=None, help="Field holding the training labels [default: labels].")
+@click.option("--binary/--no-binary", "binary_labels", default=None,
+              help="Class 1 where --label-field >= 0, class 0 elsewhere: the 'lane' field of 'crossdomain lanes' "
+                   "as marking / not marking.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="A progress bar per epoch.")
 def train3d(clouds, out_path, val_clouds, classes, config_path, epochs, steps_per_epoch, batch_size, num_points,
-            block_size_m, width, k, lr, seed, init_path, resume, device, progress) -> None:
-    """Train the 3D network (DGPointNet: PointNet + DGCNN) on labelled CLOUDS, e.g. the outputs
-    of 'crossdomain transfer': their 'labels' (-1 = unlabelled, ignored) and 'confidence'
+            block_size_m, width, k, lr, seed, init_path, resume, device, arch, features, ensemble, label_field,
+            binary_labels, progress) -> None:
+    """Train the 3D network (DGPointNet: PointNet + DGCNN, or --arch) on labelled CLOUDS, e.g. the
+    outputs of 'crossdomain transfer': their 'labels' (-1 = unlabelled, ignored) and 'confidence'
     (weights the loss). Prints the loss and validation mIoU of each epoch.
 
     Example: crossdomain train3d labelled_a.las labelled_b.las --val labelled_c.las --out model.pt
+
+    Lane markings learnt from the classical pipeline: crossdomain train3d road_a/lanes_cloud.ply
+    --label-field lane --binary --classes road,marking --features intensity --arch contextual --out lanes.pt
     """
     from dataclasses import replace
 
+    from crossdomain.core.errors import ValidationError
     from crossdomain.segmenters._torch import require_torch
 
     require_torch("crossdomain train3d")
@@ -49,18 +67,32 @@ def train3d(clouds, out_path, val_clouds, classes, config_path, epochs, steps_pe
 
     config = TrainConfig.load(config_path) if config_path else TrainConfig()
     top = {k_: v for k_, v in {"epochs": epochs, "steps_per_epoch": steps_per_epoch, "batch_size": batch_size, "lr": lr,
-                               "seed": seed, "device": device}.items() if v is not None}
+                               "seed": seed, "device": device, "arch": arch, "features": features, "ensemble": ensemble,
+                               "label_field": label_field, "binary_labels": binary_labels}.items() if v is not None}
     blocks = {k_: v for k_, v in {"num_points": num_points, "block_size_m": block_size_m}.items() if v is not None}
     net = config.net if k is None else replace(config.net, k=k)
+    pn2, ctx = config.pointnet2, config.contextual
     if width is not None:
-        net = net.scaled(width)
-    config = replace(config, **top, net=net, blocks=replace(config.blocks, **blocks))
+        net, pn2, ctx = net.scaled(width), pn2.scaled(width), ctx.scaled(width)
+    config = replace(config, **top, net=net, pointnet2=pn2, contextual=ctx, blocks=replace(config.blocks, **blocks))
     epochs_total = config.epochs
 
     def report(stats) -> None:
         miou = "n/a" if math.isnan(stats.val_miou) else f"{stats.val_miou:.4f}"
         click.echo(f"epoch {stats.epoch}/{epochs_total}  loss {stats.train_loss:.4f}  val mIoU {miou}  ({stats.seconds:.1f} s)")
 
+    if config.ensemble > 1:
+        from crossdomain.learn3d.ensemble import train_ensemble
+
+        if init_path is not None:
+            raise ValidationError("--init: an ensemble trains its members from scratch; drop --init or --ensemble")
+        r = train_ensemble(list(clouds), out_path, class_map=parse_classes(classes), config=config, val=list(val_clouds),
+                           resume=resume, progress=progress, on_epoch=report,
+                           on_member=lambda m, n: click.echo(f"member {m}/{n}"))
+        miou = "" if math.isnan(r.val_miou) else f"; ensemble val mIoU {r.val_miou:.4f}"
+        click.echo(f"wrote {r.weights_path} ({len(r.members)} members: "
+                   f"{', '.join(m.weights_path.name for m in r.members)}){miou}")
+        return
     result = train_network(list(clouds), out_path, class_map=parse_classes(classes), config=config, val=list(val_clouds),
                            resume=resume, init=init_path, progress=progress, on_epoch=report)
     click.echo(f"wrote {result.weights_path} (epoch {result.best_epoch}), {result.checkpoint_path}, {result.history_path}")
@@ -113,7 +145,10 @@ def predict3d(cloud_path, model_path, out_path, tile_size_m, batch_size, truth_f
             raise ValidationError(f"--tile-size: streaming reads and writes LAS/LAZ; got CLOUD {Path(cloud_path).name} "
                                   f"and --out {out.name}")
     net, info = load_model(model_path, device=device)
-    if las_in and las_out:
+    if info.features and tile_size_m is not None:
+        raise ValidationError(f"--tile-size: the model reads the fields {[f.name for f in info.features]}, which "
+                              "streaming does not carry; label the cloud in memory (no --tile-size)")
+    if las_in and las_out and not info.features:
         from crossdomain.parallel import predict3d as streamed
 
         if not Path(cloud_path).is_file():
@@ -126,7 +161,11 @@ def predict3d(cloud_path, model_path, out_path, tile_size_m, batch_size, truth_f
     cloud = read_cloud(cloud_path)
     if truth_field is not None and truth_field not in cloud.fields:
         raise ValidationError(f"--truth-field: {cloud_path} has no field {truth_field!r} (it has {sorted(cloud.fields)})")
-    pred = predict_labels(cloud.xyz, net, blocks=info.blocks, batch_size=batch_size, seed=seed, progress=progress)
+    from crossdomain.learn3d.features import feature_matrix
+
+    feats = feature_matrix(cloud.fields, info.features, what=f"CLOUD {cloud_path}", n=len(cloud))
+    pred = predict_labels(cloud.xyz, net, blocks=info.blocks, batch_size=batch_size, seed=seed, progress=progress,
+                          features=feats)
     if "labels" in cloud.fields:
         cloud.set_field("labels_input", cloud.fields["labels"])
     cloud.set_field("labels", pred.labels)

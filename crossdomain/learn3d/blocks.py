@@ -158,17 +158,25 @@ def augment(features: np.ndarray, rng: np.random.Generator, config: TrainConfig)
 
 @dataclass(eq=False)
 class LabelledCloud:
-    """A training or validation cloud: points, labels (-1 ignored) and per-point loss weights."""
+    """A training or validation cloud: points, labels (-1 ignored), per-point loss weights and
+    the normalised input features (N, F) float32 (None without features)."""
 
     name: str
     xyz: np.ndarray
     labels: np.ndarray
     confidence: np.ndarray
+    features: np.ndarray | None = None
+    feature_specs: tuple = ()
 
     @classmethod
-    def from_cloud(cls, cloud, *, name: str, num_classes: int | None = None) -> "LabelledCloud":
+    def from_cloud(cls, cloud, *, name: str, num_classes: int | None = None, label_field: str = "labels",
+                   binary_labels: bool = False, features: tuple = ()) -> "LabelledCloud":
         """From a :class:`~crossdomain.core.pointcloud.PointCloud` with ``labels`` (and optionally
         ``confidence`` in 0..1; 1 where absent).
+
+        ``label_field`` names the labels' field; with ``binary_labels`` class 1 is where it is
+        >= 0 and class 0 elsewhere. ``features`` are the
+        :class:`~crossdomain.learn3d.features.FeatureSpec` of the input features.
 
         Raises
         ------
@@ -176,9 +184,11 @@ class LabelledCloud:
             No ``labels`` field, no labelled point, labels below -1 or not below ``num_classes``,
             confidence outside 0..1.
         """
-        if "labels" not in cloud.fields:
-            raise ValidationError(f"{name}: no 'labels' field (it has {sorted(cloud.fields)})")
-        labels = np.asarray(cloud.fields["labels"]).astype(np.int64)
+        if label_field not in cloud.fields:
+            raise ValidationError(f"{name}: no {label_field!r} field (it has {sorted(cloud.fields)})")
+        labels = np.asarray(cloud.fields[label_field]).astype(np.int64)
+        if binary_labels:
+            labels = (labels >= 0).astype(np.int64)
         if labels.size and labels.min() < -1:
             raise ValidationError(f"{name}: labels down to {labels.min()}; expected -1 (unlabelled) or a class 0..C-1")
         if num_classes is not None and labels.size and labels.max() >= num_classes:
@@ -191,7 +201,10 @@ class LabelledCloud:
         conf = np.asarray(conf, np.float32)
         if conf.ndim != 1 or not np.isfinite(conf).all() or (conf.size and (conf.min() < 0 or conf.max() > 1)):
             raise ValidationError(f"{name}: 'confidence' must be one finite value in 0..1 per point")
-        return cls(name, as_points(cloud.xyz, name=f"{name} xyz"), labels, conf)
+        from crossdomain.learn3d.features import feature_matrix
+
+        feats = feature_matrix(cloud.fields, features, what=name, n=len(cloud))
+        return cls(name, as_points(cloud.xyz, name=f"{name} xyz"), labels, conf, feats, tuple(features))
 
 
 class TrainingBlocks:
@@ -220,9 +233,10 @@ class TrainingBlocks:
 
     def sample(self, batch_size: int, rng: np.random.Generator,
                config: TrainConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A batch: features (B, P, 4) float32, labels (B, P) int64 (-1 ignored), confidence (B, P) float32."""
+        """A batch: features (B, P, 4 + F) float32, labels (B, P) int64 (-1 ignored), confidence (B, P) float32."""
         P = self.config.num_points
-        feats = np.empty((batch_size, P, IN_CHANNELS), np.float32)
+        extra = self.clouds[0].features
+        feats = np.empty((batch_size, P, IN_CHANNELS + (0 if extra is None else extra.shape[1])), np.float32)
         labels = np.empty((batch_size, P), np.int64)
         conf = np.empty((batch_size, P), np.float32)
         for b in range(batch_size):
@@ -235,7 +249,10 @@ class TrainingBlocks:
             pts = cloud.xyz[idx]
             floor_z = float(pts[:, 2].min())
             take = idx[sample_points(len(idx), P, rng)]
-            feats[b] = augment(block_features(cloud.xyz[take], centre, floor_z, self.z_ranges[c]), rng, config)
+            feats[b, :, :IN_CHANNELS] = augment(block_features(cloud.xyz[take], centre, floor_z, self.z_ranges[c]), rng,
+                                                config)
+            if cloud.features is not None:
+                feats[b, :, IN_CHANNELS:] = cloud.features[take]
             labels[b] = cloud.labels[take]
             conf[b] = cloud.confidence[take]
         return feats, labels, conf
@@ -244,21 +261,23 @@ class TrainingBlocks:
 @dataclass(eq=False)
 class BlockSubset:
     """One network input at inference: ``points`` (m,) indices into the cloud (each once) and
-    ``features`` (P, 4), whose first m rows are those points and the rest repeats."""
+    ``features`` (P, 4 + F), whose first m rows are those points and the rest repeats."""
 
     points: np.ndarray
     features: np.ndarray
 
 
 def inference_rows(xyz: np.ndarray, index: CellIndex, config: BlockConfig, z_range: tuple[float, float],
-                   seed: int = 0, core: np.ndarray | None = None) -> Iterator[tuple[int, list[BlockSubset]]]:
+                   seed: int = 0, core: np.ndarray | None = None,
+                   features: np.ndarray | None = None) -> Iterator[tuple[int, list[BlockSubset]]]:
     """For each local block row i = -1 .. rows - 1: (i, the subsets of the blocks of that row).
 
     Block (i, j) covers local cells i..i+1 and j..j+1; its points are split into ceil(n / P)
     random subsets of nearly equal size, each padded to P by repeating its own points. The
     split is seeded by ``seed`` and the block's global cell, so a block holding the same points
     in the same order is split the same way in any part of the cloud that holds it. With
-    ``core`` ((N,) bool), blocks without a core point are left out.
+    ``core`` ((N,) bool), blocks without a core point are left out. ``features`` ((N, F)
+    float32, the normalised input features) are appended to each point's channels.
     """
     P = config.num_points
     nx, ny = index.shape
@@ -278,5 +297,8 @@ def inference_rows(xyz: np.ndarray, index: CellIndex, config: BlockConfig, z_ran
             for chunk in np.array_split(perm, -(-idx.size // P)):
                 take = chunk if chunk.size == P else np.concatenate(
                     [chunk, chunk[rng.integers(0, chunk.size, P - chunk.size)]])  # unique points first
-                subsets.append(BlockSubset(idx[chunk], block_features(pts[take], centre, floor_z, z_range)))
+                f = block_features(pts[take], centre, floor_z, z_range)
+                if features is not None:
+                    f = np.concatenate([f, features[idx[take]]], axis=1)
+                subsets.append(BlockSubset(idx[chunk], f))
         yield i, subsets

@@ -42,7 +42,7 @@ class Prediction:
 
 
 def predict_labels(points: Any, net: Any, *, blocks: BlockConfig, batch_size: int = 8, device: str | None = None,
-                   seed: int = 0, progress: bool = False) -> Prediction:
+                   seed: int = 0, progress: bool = False, features: np.ndarray | None = None) -> Prediction:
     """Label every point with a trained network (see the module docstring).
 
     Parameters
@@ -54,6 +54,8 @@ def predict_labels(points: Any, net: Any, *, blocks: BlockConfig, batch_size: in
     device : where to run; the network's device when None.
     seed : seeds the split of large blocks into subsets.
     progress : tqdm bar over block rows.
+    features : (N, F) float32 normalised input features, for a network trained with them
+        (:func:`~crossdomain.learn3d.features.feature_matrix`).
 
     Returns
     -------
@@ -74,12 +76,12 @@ def predict_labels(points: Any, net: Any, *, blocks: BlockConfig, batch_size: in
     xyz = as_points(points, name="points")
     origin = xyz[:, :2].min(axis=0) if len(xyz) else np.zeros(2)
     return predict_core(xyz, net, blocks=blocks, grid_origin_xy=origin, z_range=scene_z_range(xyz), core=None,
-                        batch_size=batch_size, device=device, seed=seed, progress=progress)
+                        batch_size=batch_size, device=device, seed=seed, progress=progress, features=features)
 
 
 def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: Any, z_range: tuple[float, float],
                  core: np.ndarray | None, batch_size: int = 8, device: str | None = None, seed: int = 0,
-                 progress: bool = False) -> Prediction:
+                 progress: bool = False, features: np.ndarray | None = None) -> Prediction:
     """Label the ``core`` points of a part of a larger cloud as :func:`predict_labels` labels them
     in the whole cloud.
 
@@ -92,6 +94,7 @@ def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: 
     grid_origin_xy : (2,) float64, the whole cloud's lowest x, y (the block grid's corner).
     z_range : the whole cloud's (lowest, highest) z (:func:`~crossdomain.learn3d.blocks.scene_z_range`).
     core : (N,) bool, the points to label (all when None); only blocks holding one are run.
+    features : (N, F) float32 input features of ``points`` (as :func:`predict_labels`).
 
     Returns
     -------
@@ -128,6 +131,7 @@ def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: 
         core = np.asarray(core, bool)
         if core.shape != (N,):
             raise ValidationError(f"core: expected ({N},) bool, got shape {core.shape}")
+    features = _check_features(features, net, N)
     labels = np.zeros(N, np.int32)
     score = np.zeros(N, np.float32)
     if N == 0:
@@ -152,7 +156,7 @@ def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: 
         score[pts] = np.divide(part.max(axis=1), votes, out=np.zeros_like(votes), where=votes > 0)
 
     with torch.inference_mode():
-        for i, subsets in tqdm(inference_rows(xyz, index, blocks, z_range, seed, core), total=rows + 1,
+        for i, subsets in tqdm(inference_rows(xyz, index, blocks, z_range, seed, core, features), total=rows + 1,
                                desc="predicting", unit="row", disable=not progress, leave=False):
             # the window holds cell rows i and i + 1
             for b0 in range(0, len(subsets), batch_size):
@@ -174,18 +178,36 @@ def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: 
     return Prediction(labels, score)
 
 
+def _check_features(features: Any, net: Any, n: int) -> np.ndarray | None:
+    """``features`` as (n, F) float32 with F the network's input channels beyond geometry."""
+    from crossdomain.learn3d.config import IN_CHANNELS
+
+    want = int(getattr(net.config, "in_channels", IN_CHANNELS)) - IN_CHANNELS
+    if features is None:
+        if want:
+            raise ValidationError(f"features: the network reads {want} feature channel(s) beyond geometry; none given")
+        return None
+    f = np.asarray(features, np.float32)
+    if f.shape != (n, want):
+        raise ValidationError(f"features: expected ({n}, {want}) for this network, got shape {f.shape}")
+    return np.ascontiguousarray(f)
+
+
 class PointLabeller:
     """A trained 3D network as a per-scan semantic labeller: points in, labels out.
 
     ``labeller(points) -> labels``: ``points`` (N, 3) float64 metres, z up (a scan in its own
-    frame or in the map's: only relative positions and heights matter), ``labels`` (N,) int32
+    frame or in the map's: only relative positions and heights matter), or a
+    :class:`~crossdomain.core.pointcloud.PointCloud` holding the fields of the model's input
+    features (required when it was trained with ``--features``), ``labels`` (N,) int32
     in 0..C-1 of :attr:`class_map`, every point labelled. :meth:`predict` also gives the score.
     This is the callable the incremental map (``crossdomain.pipelines.incremental``) takes for
     its per-scan labels: ``map.add_scan(points_in_scan, labeller(points_in_scan), world_from_scan)``.
 
     Parameters
     ----------
-    weights : a file written by ``crossdomain train3d`` / :func:`~crossdomain.learn3d.train.train_network`.
+    weights : a file written by ``crossdomain train3d`` / :func:`~crossdomain.learn3d.train.train_network`
+        (one network or an ensemble, whose members' probabilities are averaged).
     device : ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
     batch_size : blocks per forward pass.
     seed : seeds the split of large blocks into subsets (so a scan always gets the same labels).
@@ -203,9 +225,19 @@ class PointLabeller:
         return self.info.class_map
 
     def predict(self, points: Any, *, progress: bool = False) -> Prediction:
-        """Labels and scores of (N, 3) points."""
+        """Labels and scores of (N, 3) points or of a PointCloud (with the model's feature fields)."""
+        from crossdomain.core.pointcloud import PointCloud
+        from crossdomain.learn3d.features import feature_matrix
+
+        feats = None
+        if isinstance(points, PointCloud):
+            feats = feature_matrix(points.fields, self.info.features, what="points", n=len(points))
+            points = points.xyz
+        elif self.info.features:
+            names = [f.name for f in self.info.features]
+            raise ValidationError(f"points: the model reads the fields {names}; pass a PointCloud holding them")
         return predict_labels(points, self.net, blocks=self.info.blocks, batch_size=self.batch_size, seed=self.seed,
-                              progress=progress)
+                              progress=progress, features=feats)
 
     def __call__(self, points: Any) -> np.ndarray:
         return self.predict(points).labels

@@ -122,16 +122,26 @@ def precise_batchnorm(net: Any, sampler: TrainingBlocks, config: TrainConfig, *,
         m.momentum = mom
 
 
-def labelled_clouds(clouds: Sequence[PointCloud | str | os.PathLike], *, what: str,
-                    num_classes: int | None = None) -> list[LabelledCloud]:
-    """Clouds (or cloud files) with ``labels`` as :class:`LabelledCloud` objects."""
+def labelled_clouds(clouds: Sequence[PointCloud | LabelledCloud | str | os.PathLike], *, what: str,
+                    num_classes: int | None = None, config: TrainConfig = TrainConfig(),
+                    features: tuple | None = None) -> list[LabelledCloud]:
+    """Clouds (or cloud files) with labels as :class:`LabelledCloud` objects (those given as
+    such pass through), their labels read from ``config.label_field`` and their input features
+    ``config.features`` with the widths of ``features`` (the specs; when None, of the first cloud)."""
     from crossdomain.io import read_cloud
+    from crossdomain.learn3d.features import feature_specs
 
     out = []
     for k, c in enumerate(clouds):
+        if isinstance(c, LabelledCloud):
+            out.append(c)
+            continue
         name = f"{what} cloud {k}" if isinstance(c, PointCloud) else str(c)
         cloud = c if isinstance(c, PointCloud) else read_cloud(c)
-        out.append(LabelledCloud.from_cloud(cloud, name=name, num_classes=num_classes))
+        if features is None:
+            features = feature_specs(cloud.fields, config.features, what=name)
+        out.append(LabelledCloud.from_cloud(cloud, name=name, num_classes=num_classes, label_field=config.label_field,
+                                            binary_labels=config.binary_labels, features=features))
     return out
 
 
@@ -150,7 +160,8 @@ def validation_miou(net: Any, clouds: Sequence[LabelledCloud], *, config: TrainC
 
     preds, truths = [], []
     for c in clouds:
-        preds.append(predict_labels(c.xyz, net, blocks=config.blocks, batch_size=config.batch_size, seed=config.seed).labels)
+        preds.append(predict_labels(c.xyz, net, blocks=config.blocks, batch_size=config.batch_size, seed=config.seed,
+                                    features=c.features).labels)
         truths.append(c.labels)
     return float(segmentation_scores(np.concatenate(preds), np.concatenate(truths), num_classes=num_classes)["miou"])
 
@@ -160,7 +171,8 @@ def train_network(train: Sequence[PointCloud | str | os.PathLike], out_path: str
                   val: Sequence[PointCloud | str | os.PathLike] = (), resume: bool = False,
                   init: str | os.PathLike | None = None, progress: bool = True,
                   on_epoch: Callable[[EpochStats], None] | None = None) -> TrainResult:
-    """Train a DGPointNet on labelled clouds (see the module docstring).
+    """Train one 3D network (``config.arch``, DGPointNet by default) on labelled clouds (see the
+    module docstring); :func:`~crossdomain.learn3d.ensemble.train_ensemble` trains an ensemble.
 
     Parameters
     ----------
@@ -203,11 +215,15 @@ def train_network(train: Sequence[PointCloud | str | os.PathLike], out_path: str
     import torch
     from tqdm.auto import tqdm
 
-    from crossdomain.learn3d.net import DGPointNet, transform_regulariser
+    from crossdomain.learn3d.arch_configs import build_network
+    from crossdomain.learn3d.net import transform_regulariser
     from crossdomain.learn3d.weights import load_model, save_weights
     from crossdomain.segmenters._torch import torch_device
 
     out = Path(out_path)
+    if config.ensemble != 1:
+        raise ValidationError(f"config.ensemble: train_network trains one network, got {config.ensemble}; "
+                              "use crossdomain.learn3d.ensemble.train_ensemble")
     if out.suffix != ".pt":
         raise ValidationError(f"out_path: expected a .pt file name, got {out}")
     if out.is_dir():
@@ -222,7 +238,9 @@ def train_network(train: Sequence[PointCloud | str | os.PathLike], out_path: str
     if init is not None:
         init_net, init_info = load_model(init)
         class_map = class_map or init_info.class_map
-    clouds = labelled_clouds(train, what="training", num_classes=None if class_map is None else len(class_map))
+    clouds = labelled_clouds(train, what="training", num_classes=None if class_map is None else len(class_map),
+                             config=config)
+    specs = clouds[0].feature_specs
     if class_map is None:
         C = max(2, max(int(c.labels.max()) for c in clouds) + 1)
         class_map = ClassMap(tuple(str(i) for i in range(C)))
@@ -233,21 +251,29 @@ def train_network(train: Sequence[PointCloud | str | os.PathLike], out_path: str
         if init_info.net.num_classes != C:
             raise ValidationError(f"init: {init} has {init_info.net.num_classes} classes {list(init_info.class_map.names)}, "
                                   f"the training data {C} {list(class_map.names)}")
-        config = replace(config, net=init_info.net, blocks=init_info.blocks)
+        if init_info.arch != config.arch or init_info.features != specs:
+            raise ValidationError(f"init: {init} is a {init_info.arch} on features {[f.name for f in init_info.features]}, "
+                                  f"this run a {config.arch} on {list(config.features)}")
+        arch_field = {"pointnet2": "pointnet2", "contextual": "contextual"}.get(config.arch, "net")
+        config = replace(config, blocks=init_info.blocks, **{arch_field: init_info.net})
     config = replace(config, net=replace(config.net, num_classes=C))
-    val_clouds = labelled_clouds(val, what="validation", num_classes=C)
+    from crossdomain.learn3d.config import IN_CHANNELS
+    from crossdomain.learn3d.features import feature_channels
+
+    net_config = config.arch_config(num_classes=C, in_channels=IN_CHANNELS + feature_channels(specs))
+    val_clouds = labelled_clouds(val, what="validation", num_classes=C, config=config, features=specs)
     sampler = TrainingBlocks(clouds, config.blocks)
     weights_c = class_weights(sampler.class_counts(C)) if config.class_balance else np.ones(C, np.float32)
     steps = config.steps_per_epoch or max(1, math.ceil(sampler.num_labelled / (config.batch_size * config.blocks.num_points)))
     total = steps * config.epochs
 
     torch.manual_seed(config.seed)
-    net = DGPointNet(config.net)
+    net = build_network(config.arch, net_config)
     if init_net is not None:
         net.load_state_dict(init_net.state_dict())
     net = net.to(device)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    info = ModelInfo(config.net, config.blocks, class_map)
+    info = ModelInfo(net_config, config.blocks, class_map, arch=config.arch, features=specs)
     ckpt_path, hist_path = checkpoint_path(out), out.with_name(out.stem + ".history.json")
     history: list[EpochStats] = []
     step, best_miou, best_epoch = 0, -math.inf, 0

@@ -4,9 +4,16 @@ Layout (plain containers of tensors, strings and numbers, nothing pickled beyond
 
     {"format": "crossdomain.learn3d", "version": 1,
      "state_dict": {parameter name: tensor},
-     "net": NetConfig as a dict, "blocks": BlockConfig as a dict,
+     "arch": "dgpointnet" | "pointnet" | "pointnet2" | "dgcnn" | "contextual" (absent: dgpointnet),
+     "net": the architecture's config (NetConfig, PointNet2Config, ContextualConfig) as a dict,
+     "blocks": BlockConfig as a dict,
+     "features": [[field name, channels], ...] (the input features; absent: none),
      "class_map": {"names": [...], "colors": [[r, g, b], ...], "asprs_codes": [...] or None},
      "meta": {"epoch": ..., "val_miou": ..., "train_clouds": [...], ...}}
+
+An ensemble (``crossdomain train3d --ensemble N``) holds ``"members": [state_dict, ...]`` in
+place of ``"state_dict"``, all of the one architecture; :func:`load_model` gives it as one
+:class:`~crossdomain.learn3d.ensemble.Ensemble` whose scores average the members'.
 
 A file that is not of this layout (a torchvision state dict, a checkpoint of another tool), a
 state dict that does not fit the architecture it names, or a class map whose size differs from
@@ -23,6 +30,7 @@ from typing import Any
 from crossdomain.core.classmap import ClassMap
 from crossdomain.core.errors import FileFormatError, ValidationError
 from crossdomain.learn3d.config import BlockConfig, NetConfig
+from crossdomain.learn3d.features import FeatureSpec
 
 FORMAT = "crossdomain.learn3d"
 VERSION = 1
@@ -30,12 +38,14 @@ VERSION = 1
 
 @dataclass(frozen=True)
 class ModelInfo:
-    """What a weights file says besides its parameters."""
+    """What a weights file says besides its parameters (``net``: the config of ``arch``)."""
 
     net: NetConfig
     blocks: BlockConfig
     class_map: ClassMap
     meta: dict = field(default_factory=dict)
+    arch: str = "dgpointnet"
+    features: tuple[FeatureSpec, ...] = ()
 
 
 def class_map_dict(class_map: ClassMap) -> dict:
@@ -47,9 +57,14 @@ def weights_payload(net: Any, info: ModelInfo) -> dict:
     """The dict that :func:`save_weights` writes (parameters copied to the CPU)."""
     from crossdomain.io.config import config_to_dict
 
-    return {"format": FORMAT, "version": VERSION,
-            "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
+    def state(module: Any) -> dict:
+        return {k: v.detach().cpu().clone() for k, v in module.state_dict().items()}
+
+    members = getattr(net, "members", None)
+    params = {"members": [state(m) for m in members]} if members is not None else {"state_dict": state(net)}
+    return {"format": FORMAT, "version": VERSION, **params, "arch": info.arch,
             "net": config_to_dict(info.net), "blocks": config_to_dict(info.blocks),
+            "features": [[f.name, f.channels] for f in info.features],
             "class_map": class_map_dict(info.class_map), "meta": dict(info.meta)}
 
 
@@ -87,8 +102,14 @@ def parse_info(data: Any, *, path: str | os.PathLike) -> ModelInfo:
                               "expected one written by 'crossdomain train3d')")
     if data.get("version") != VERSION:
         raise FileFormatError(f"{path}: weights file version {data.get('version')!r}, this crossdomain reads {VERSION}")
+    from crossdomain.learn3d.arch_configs import ARCHS, config_class
+
+    arch = data.get("arch", "dgpointnet")
+    if arch not in ARCHS:
+        raise FileFormatError(f"{path}: architecture {arch!r}, this crossdomain knows {sorted(ARCHS)}")
     try:
-        net = config_from_dict(NetConfig, data["net"], where=f"{path} net")
+        net = config_from_dict(config_class(arch), data["net"], where=f"{path} net")
+        features = tuple(FeatureSpec(str(n), int(c)) for n, c in data.get("features", []))
         blocks = config_from_dict(BlockConfig, data["blocks"], where=f"{path} blocks")
         cm = data["class_map"]
         class_map = ClassMap(tuple(cm["names"]), colors=cm.get("colors"), asprs_codes=cm.get("asprs_codes"))
@@ -97,7 +118,13 @@ def parse_info(data: Any, *, path: str | os.PathLike) -> ModelInfo:
     if len(class_map) != net.num_classes:
         raise FileFormatError(f"{path}: class map of {len(class_map)} classes {list(class_map.names)} "
                               f"but a network with {net.num_classes} outputs")
-    return ModelInfo(net, blocks, class_map, dict(data.get("meta") or {}))
+    from crossdomain.learn3d.config import IN_CHANNELS
+    from crossdomain.learn3d.features import feature_channels
+
+    if net.in_channels != IN_CHANNELS + feature_channels(features):
+        raise FileFormatError(f"{path}: a network of {net.in_channels} input channels but features "
+                              f"{[[f.name, f.channels] for f in features]} (expected {IN_CHANNELS} + their channels)")
+    return ModelInfo(net, blocks, class_map, dict(data.get("meta") or {}), arch, features)
 
 
 def load_state(net: Any, state: Any, *, path: str | os.PathLike) -> None:
@@ -107,8 +134,12 @@ def load_state(net: Any, state: Any, *, path: str | os.PathLike) -> None:
     if not isinstance(state, dict) or not state:
         raise FileFormatError(f"{path}: no parameters in the weights file")
     c = net.config
-    what = (f"the 3D network it describes ({c.num_classes} classes, EdgeConv {list(map(list, c.edge_convs))}, "
-            f"PointNet {list(c.point_mlp1)}+{list(c.point_mlp2)}, head {list(c.head)})")
+    if isinstance(c, NetConfig):
+        what = (f"the 3D network it describes ({c.num_classes} classes, EdgeConv {list(map(list, c.edge_convs))}, "
+                f"PointNet {list(c.point_mlp1)}+{list(c.point_mlp2)}, head {list(c.head)}, {c.in_channels} inputs)")
+    else:
+        what = (f"the 3D network it describes ({type(net).__name__}, {c.num_classes} classes, "
+                f"encoder {list(map(list, c.sa_mlps))}, {c.in_channels} inputs)")
     load_into(net, state, path=path, what=what)
 
 
@@ -123,11 +154,22 @@ def load_model(path: str | os.PathLike, *, device: str = "cpu") -> tuple[Any, Mo
         Not a crossdomain 3D network file, or one whose parameters or class map do not fit the
         architecture it names (another architecture, width or class count).
     """
-    from crossdomain.learn3d.net import DGPointNet
+    from crossdomain.learn3d.arch_configs import build_network
     from crossdomain.segmenters._torch import torch_device
 
     data = read_torch_file(path)
     info = parse_info(data, path=path)
-    net = DGPointNet(info.net)
-    load_state(net, data.get("state_dict"), path=path)
+    if "members" in data:
+        from crossdomain.learn3d.ensemble import Ensemble
+
+        states = data["members"]
+        if not isinstance(states, list) or not states:
+            raise FileFormatError(f"{path}: an ensemble without members")
+        members = [build_network(info.arch, info.net) for _ in states]
+        for m, state in zip(members, states):
+            load_state(m, state, path=path)
+        net = Ensemble(members)
+    else:
+        net = build_network(info.arch, info.net)
+        load_state(net, data.get("state_dict"), path=path)
     return net.to(torch_device(device)).eval(), info
