@@ -15,8 +15,10 @@ was needed we took PointNet++'s, GAT's (Velickovic et al. 2018) and CBAM's (Woo 
    e_i = g_i * h_i + (1 - g_i) * c_i (:class:`GatedFusion`). Open: the gate's form, k, widths.
 2. **Feature representation** (paper: "the typical encoder-decoder architecture with lateral
    connections"): PointNet++'s (:mod:`crossdomain.learn3d.pointnet2`) four set abstractions and
-   four feature propagations with skip links, its sizes, over the enriched points. Open: which
-   encoder-decoder; we took the one the NeurIPS paper builds on.
+   four feature propagations with skip links, its sizes, over the enriched points; as in
+   PointNet++, whose last skip link carries the input's own channels, the full-resolution
+   level holds [input channels, enriched representation]. Open: which encoder-decoder; we took
+   the one the NeurIPS paper builds on.
 3. **Graph point net module with graph attention** (paper: "composing and updating each point's
    representation inside the local point cloud structure using the graph attention block"):
    after each encoder level, the centres' features are updated on their ``attention_k`` (16)
@@ -48,11 +50,18 @@ from crossdomain.learn3d.pointnet2 import encoder_decoder, gather_rows
 
 
 class Gate(nn.Module):
-    """e = g * h + (1 - g) * c with g = sigmoid(W [h, c] + b), per channel."""
+    """e = g * h + (1 - g) * c with g = sigmoid(W [h, c] + b), per channel.
+
+    b starts at 2 (g about 0.88): the point keeps its own representation until training finds
+    its neighbours worth more (a highway network's carry bias); at 0 a point's paint would enter
+    half diluted by its neighbourhood's, and the stripes of the tests take several times as
+    many steps to learn.
+    """
 
     def __init__(self, channels: int) -> None:
         super().__init__()
         self.linear = nn.Linear(2 * channels, channels)
+        nn.init.constant_(self.linear.bias, 2.0)
 
     def forward(self, h: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
         g = torch.sigmoid(self.linear(torch.cat([h, c], dim=-1)))
@@ -137,7 +146,8 @@ class ContextualNet(nn.Module):
         super().__init__()
         self.config = c = config
         self.enrich = GatedFusion(c.in_channels, c.enrich, c.enrich_k)
-        self.sa, self.fp = encoder_decoder(c.enrich, c.sa_mlps, c.fp_mlps, ratio=c.sample_ratio, k=c.group_k)
+        self.sa, self.fp = encoder_decoder(c.in_channels + c.enrich, c.sa_mlps, c.fp_mlps, ratio=c.sample_ratio,
+                                           k=c.group_k)
         self.attention = nn.ModuleList(GraphAttention(m[-1]) for m in c.sa_mlps)
         width = c.fp_mlps[-1][-1]
         self.channel = ChannelAttention(width, c.reduction)
@@ -149,7 +159,7 @@ class ContextualNet(nn.Module):
     def forward(self, x: torch.Tensor, *, return_transform: bool = False):
         """(B, N, in_channels) -> (B, N, C) logits (and None for the transform when ``return_transform``)."""
         check_input(x, self.config.in_channels)
-        levels = [(x[..., :3].contiguous(), self.enrich(x))]
+        levels = [(x[..., :3].contiguous(), torch.cat([x, self.enrich(x)], dim=-1))]
         for sa, gat in zip(self.sa, self.attention):
             xyz, f = sa(*levels[-1])
             levels.append((xyz, gat(f, knn_indices(xyz, self.config.attention_k))))
