@@ -14,6 +14,7 @@ from crossdomain.io import read_cloud, write_cloud  # noqa: E402
 from crossdomain.learn3d.weights import load_model  # noqa: E402
 from crossdomain.metrics import segmentation_scores  # noqa: E402
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 ARCHS = ["dgpointnet", "pointnet", "pointnet2", "dgcnn", "contextual"]
 TINY = ["--width", "0.125", "--k", "8", "--points", "64", "--block-size", "4", "--batch-size", "4", "--lr", "0.01",
         "--no-progress"]
@@ -51,7 +52,7 @@ def _train_and_score(d, name, train, test, extra, capsys, steps=60):
 
 
 @pytest.mark.parametrize("arch", ARCHS)
-def test_each_arch_learns_the_height_task_and_records_its_name(arch, tmp_path, capsys, one_torch_thread):
+def test_each_arch_learns_the_height_task_and_records_its_name(arch, tmp_path, capsys):
     iou = _train_and_score(tmp_path, arch, height_cloud(0), height_cloud(1), ["--arch", arch], capsys)
     assert iou >= 0.8, (arch, iou)
     net, info = load_model(tmp_path / f"{arch}.pt")
@@ -61,7 +62,7 @@ def test_each_arch_learns_the_height_task_and_records_its_name(arch, tmp_path, c
 
 
 @pytest.mark.parametrize("arch", ["dgpointnet", "contextual"])
-def test_paint_stripes_need_the_intensity_feature(arch, tmp_path, capsys, one_torch_thread):
+def test_paint_stripes_need_the_intensity_feature(arch, tmp_path, capsys):
     blind = _train_and_score(tmp_path, "blind", stripe_road(0), stripe_road(1), ["--arch", arch], capsys, steps=120)
     seeing = _train_and_score(tmp_path, "seeing", stripe_road(0), stripe_road(1),
                               ["--arch", arch, "--features", "intensity"], capsys, steps=120)
@@ -79,7 +80,7 @@ def test_paint_stripes_need_the_intensity_feature(arch, tmp_path, capsys, one_to
     assert (same == read_cloud(tmp_path / "seeing_out.ply").fields["labels"]).mean() > 0.99
 
 
-def test_predict3d_refuses_a_cloud_without_the_models_features(tmp_path, capsys, one_torch_thread):
+def test_predict3d_refuses_a_cloud_without_the_models_features(tmp_path, capsys):
     write_cloud(stripe_road(0, n=300), tmp_path / "train.ply")
     assert main(["train3d", str(tmp_path / "train.ply"), "--out", str(tmp_path / "m.pt"), "--epochs", "1",
                  "--steps-per-epoch", "1", *TINY, "--features", "intensity", "--arch", "pointnet"]) == 0
