@@ -2,9 +2,9 @@
 1..5 members (counterparts of the lane paper's Figs. 9-11).
 
     python benchmarks/learn3d_archs.py [--archs dgpointnet,pointnet,pointnet2,dgcnn,contextual]
-        [--width 0.125] [--points 512] [--block 4] [--steps 200] [--batch 8] [--ensemble 5]
-        [--ensemble-arch dgpointnet] [--ensemble-steps 100] [--threads N] [--device cpu]
-        [--png learn3d_archs.png]
+        [--trained dgpointnet,contextual] [--width 0.125] [--points 256] [--block 4] [--steps 300]
+        [--speed-steps 10] [--batch 4] [--lr 0.01] [--ensemble 5] [--ensemble-arch dgcnn]
+        [--ensemble-steps 150] [--threads N] [--device cpu] [--png learn3d_archs.png]
 
 Data: :func:`crossdomain.synthetic.road.make_road` roads (paint N(0.62, 0.13) on asphalt
 N(0.22, 0.09), curbs, sidewalks, cars, poles, trees, stray returns, density falling with range),
@@ -14,12 +14,14 @@ headings, curvature, lane counts and dashes on the lane paper's 0-100 scale (the
 normalised per sensor scale, so a network trained on one scale reads the other). Every network
 reads ``--features intensity`` and is trained with the same settings, seed and steps.
 
-Per architecture, at the same ``--width`` of its published sizes: parameters; FLOPs per point
+Per architecture of ``--archs``, at the same ``--width`` of its published sizes: parameters; FLOPs per point
 (twice the multiply-adds of the matrix products of one forward pass of a ``--points`` block in
 eval mode, as ``torch.utils.flop_counter`` counts them; kNN searches and sampling not counted);
 training points per second (forward + backward + Adam step of sampled blocks); inference points
-per second of :func:`~crossdomain.learn3d.predict.predict_labels` over the held-out roads (every
-point is in four blocks); mIoU and marking IoU on the held-out roads.
+per second of :func:`~crossdomain.learn3d.predict.predict_labels` over the first held-out road
+(every point is in four blocks). Those of ``--trained`` are trained ``--steps`` steps and scored
+on both held-out roads (mIoU and marking IoU); the others ``--speed-steps`` steps, for the
+timings only (the shared 2-core machine has not the CPU time to train all five).
 
 Then ``--ensemble`` members of ``--ensemble-arch`` by bagging without replacement
 (:mod:`crossdomain.learn3d.ensemble`): class accuracy (per class and mean) of the ensembles of
@@ -93,15 +95,17 @@ def predict(net, info, clouds, device):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--archs", default=",".join(ARCHS))
+    ap.add_argument("--trained", default="dgpointnet,contextual")
     ap.add_argument("--width", type=float, default=0.125)
-    ap.add_argument("--points", type=int, default=512)
+    ap.add_argument("--points", type=int, default=256)
     ap.add_argument("--block", type=float, default=4.0)
-    ap.add_argument("--steps", type=int, default=200)
-    ap.add_argument("--batch", type=int, default=8)
-    ap.add_argument("--lr", type=float, default=0.005)
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--speed-steps", type=int, default=10)
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--lr", type=float, default=0.01)
     ap.add_argument("--ensemble", type=int, default=5)
-    ap.add_argument("--ensemble-arch", default="dgpointnet")
-    ap.add_argument("--ensemble-steps", type=int, default=100)
+    ap.add_argument("--ensemble-arch", default="dgcnn")
+    ap.add_argument("--ensemble-steps", type=int, default=150)
     ap.add_argument("--threads", type=int, default=None, help="torch threads [default: the project's setting]")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--png", default="learn3d_archs.png")
@@ -119,7 +123,6 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     print(f"machine: {load()}; torch threads {torch.get_num_threads()}; device {args.device}")
     train, test = roads()
-    n_test = sum(len(c) for c in test)
     print(f"roads: train {[len(c) for c in train]} points, held out {[len(c) for c in test]} "
           f"(marking share {np.mean(np.concatenate([c.fields['labels'] for c in test])):.3f})")
     base = TrainConfig(net=NetConfig(k=16).scaled(args.width), blocks=BlockConfig(block_size_m=args.block, num_points=args.points),
@@ -130,25 +133,31 @@ def main() -> None:
     rows = []
     print(f"\nper architecture: width {args.width}, {args.points} points per {args.block:g} m block, batch {args.batch}, "
           f"{args.steps} steps, lr {args.lr}, --features intensity")
-    print(f"{'arch':<11} {'params':>9} {'FLOPs/pt':>10} {'train pts/s':>12} {'infer pts/s':>12} {'mIoU':>7} {'marking IoU':>12}")
+    print(f"{'arch':<11} {'params':>9} {'FLOPs/pt':>10} {'train pts/s':>12} {'infer pts/s':>12} {'mIoU':>7} {'marking IoU':>12}",
+          flush=True)
+    trained = args.trained.split(",")
     for arch in args.archs.split(","):
-        cfg = replace(base, arch=arch)
+        steps = args.steps if arch in trained else args.speed_steps
+        cfg = replace(base, arch=arch, steps_per_epoch=steps)
         t0 = time.perf_counter()
         r = train_network(train, work / f"{arch}.pt", config=cfg, progress=False)
         train_s = time.perf_counter() - t0
         net, info = load_model(r.weights_path, device=args.device)
         t0 = time.perf_counter()
-        preds = predict(net, info, test, args.device)
+        preds = predict(net, info, test[:1], args.device)
         infer_s = time.perf_counter() - t0
-        m = score(preds, test)
-        row = dict(arch=arch, params=parameter_count(net), flops=flops_per_point(load_model(r.weights_path)[0], info.net.in_channels, args.points),
-                   train_pps=args.steps * args.batch * args.points / train_s, infer_pps=n_test / infer_s,
-                   miou=m["miou"], marking=m["per_class"]["1"]["iou"])
+        row = dict(arch=arch, params=parameter_count(net), steps=steps,
+                   flops=flops_per_point(load_model(r.weights_path)[0], info.net.in_channels, args.points),
+                   train_pps=steps * args.batch * args.points / train_s, infer_pps=len(test[0]) / infer_s,
+                   miou=float("nan"), marking=float("nan"))
+        if arch in trained:
+            m = score(preds + predict(net, info, test[1:], args.device), test)
+            row.update(miou=m["miou"], marking=m["per_class"]["1"]["iou"])
         rows.append(row)
         print(f"{arch:<11} {row['params']:>9,} {row['flops']:>10,.0f} {row['train_pps']:>12,.0f} {row['infer_pps']:>12,.0f} "
-              f"{row['miou']:>7.3f} {row['marking']:>12.3f}", flush=True)
-    print("(training seconds include precise BatchNorm; inference over the held-out roads' "
-          f"{n_test:,} points, each in four blocks)")
+              f"{row['miou']:>7.3f} {row['marking']:>12.3f}  ({steps} steps)", flush=True)
+    print(f"(inference over the first held-out road's {len(test[0]):,} points, each in four blocks; "
+          "mIoU over both held-out roads)")
 
     n = args.ensemble
     cfg = replace(base, arch=args.ensemble_arch, ensemble=n, steps_per_epoch=args.ensemble_steps)
@@ -166,13 +175,14 @@ def main() -> None:
         acc = [m["per_class"][c]["recall"] for c in ("0", "1")]
         best = max(s["mca"] for s in solo[:k])
         curve.append((k, acc[0], acc[1], m["mca"], m["per_class"]["1"]["iou"], best))
-        print(f"{k:>7} {acc[0]:>9.3f} {acc[1]:>12.3f} {m['mca']:>15.3f} {m['per_class']['1']['iou']:>12.3f}  {best:>20.3f}")
+        print(f"{k:>7} {acc[0]:>9.3f} {acc[1]:>12.3f} {m['mca']:>15.3f} {m['per_class']['1']['iou']:>12.3f}  {best:>20.3f}",
+              flush=True)
     if n >= 3:
         three, best3 = curve[2][3], curve[2][5]
         print(f"check: the ensemble of 3 ({three:.3f}) is at least as accurate as its best member ({best3:.3f}): "
               f"{'yes' if three >= best3 else 'NO'}")
     for row in rows:
-        if row["arch"] in ("dgpointnet", "contextual"):
+        if row["arch"] in ("dgpointnet", "contextual") and row["arch"] in trained:
             print(f"check: {row['arch']} marking IoU {row['marking']:.3f} >= 0.8: {'yes' if row['marking'] >= 0.8 else 'NO'}")
     plot(rows, curve, args)
     print(f"\nmachine after: {load()}")
