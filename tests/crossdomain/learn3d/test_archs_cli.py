@@ -63,9 +63,9 @@ def test_each_arch_learns_the_height_task_and_records_its_name(arch, tmp_path, c
 
 @pytest.mark.parametrize("arch", ["dgpointnet", "contextual"])
 def test_paint_stripes_need_the_intensity_feature(arch, tmp_path, capsys):
-    blind = _train_and_score(tmp_path, "blind", stripe_road(0), stripe_road(1), ["--arch", arch], capsys, steps=120)
+    blind = _train_and_score(tmp_path, "blind", stripe_road(0), stripe_road(1), ["--arch", arch], capsys, steps=100)
     seeing = _train_and_score(tmp_path, "seeing", stripe_road(0), stripe_road(1),
-                              ["--arch", arch, "--features", "intensity"], capsys, steps=120)
+                              ["--arch", arch, "--features", "intensity"], capsys, steps=100)
     assert blind < 0.4 and seeing >= 0.8, (blind, seeing)
     _, info = load_model(tmp_path / "seeing.pt")
     assert [(f.name, f.channels) for f in info.features] == [("intensity", 1)] and info.net.in_channels == 5
