@@ -22,9 +22,11 @@ point, the only step whose memory grows with the cloud).
 
 Equality with the untiled run: labels, regions and features are those of the whole cloud as
 long as the kNN lists are (the check above makes sure of it) and a tile's float sums equal the
-whole cloud's. The second holds when the neighbour lists come in the same order; equal
-distances (regular grids) may be listed in another order, which changes a feature's last bits
-and can flip a comparison only where a difference lies within rounding of a threshold.
+whole cloud's. Both hold bit for bit, rounded coordinates (a LAS scale of 1 cm, regular grids)
+included: :func:`~crossdomain.refine.knn_graph` takes distances from differences of the
+caller's coordinates (not of a frame local to the tile) and lists equal distances by input row,
+and a tile's points keep the input order, so a tile lists the same neighbours in the same order;
+the features are sums of offsets from each point in that order.
 """
 
 from __future__ import annotations

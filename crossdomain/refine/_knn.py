@@ -24,14 +24,21 @@ from crossdomain.refine._grid import MIN_CHUNK, _find, _morton
 
 
 @njit(cache=True)
-def _insert(d, j, bd, bi, nfound, k):
-    """Insert (d, j) into the ascending best list; returns the new count."""
+def _before(d, j, bd, bi, q, rows):
+    """Whether (d, j) goes before entry q of a best list: nearer, or as near with a lower input row."""
+    return bd[q] > d or (bd[q] == d and rows[bi[q]] > rows[j])
+
+
+@njit(cache=True)
+def _insert(d, j, bd, bi, nfound, k, rows):
+    """Insert (d, j) into the best list, ascending by (distance, input row ``rows[j]``);
+    returns the new count. With a full list the caller has checked that (d, j) beats the last."""
     if nfound < k:
         q = nfound
         nfound += 1
     else:
         q = k - 1
-    while q > 1 and bd[q - 1] > d:  # slot 0 holds the point itself
+    while q > 1 and _before(d, j, bd, bi, q - 1, rows):  # slot 0 holds the point itself
         bd[q] = bd[q - 1]
         bi[q] = bi[q - 1]
         q -= 1
@@ -41,7 +48,8 @@ def _insert(d, j, bd, bi, nfound, k):
 
 
 @njit(cache=True)
-def _scan(ps, i, x, y, z, s, e, bd, bi, nfound, k):
+def _scan(ps, i, x, y, z, s, e, bd, bi, nfound, k, rows):
+    """Insertion top-k of point i (coordinates x, y, z in the frame of ``ps``) over rows s:e."""
     for j in range(s, e):
         if j == i:
             continue
@@ -49,17 +57,28 @@ def _scan(ps, i, x, y, z, s, e, bd, bi, nfound, k):
         dy = ps[j, 1] - y
         dz = ps[j, 2] - z
         d = dx * dx + dy * dy + dz * dz
-        if nfound < k or d < bd[k - 1]:
-            nfound = _insert(d, j, bd, bi, nfound, k)
+        if nfound < k or _before(d, j, bd, bi, k - 1, rows):
+            nfound = _insert(d, j, bd, bi, nfound, k, rows)
     return nfound
 
 
 @njit(cache=True)
-def _box_d2(x, y, z, a, b, c, h):
-    ex = max(a * h - x, 0.0, x - (a + 1) * h)
-    ey = max(b * h - y, 0.0, y - (b + 1) * h)
-    ez = max(c * h - z, 0.0, z - (c + 1) * h)
+def _box_d2(x, y, z, a, b, c, h, tol):
+    """Squared distance from local (x, y, z) to cell (a, b, c) of side h, less ``tol`` a side."""
+    ex = max(a * h - x - tol, 0.0, x - (a + 1) * h - tol)
+    ey = max(b * h - y - tol, 0.0, y - (b + 1) * h - tol)
+    ez = max(c * h - z - tol, 0.0, z - (c + 1) * h - tol)
     return ex * ex + ey * ey + ez * ez
+
+
+@njit(cache=True)
+def _safe2(x, y, z, a, b, c, ring, h, tol):
+    """Squared radius around local (x, y, z) certified by the cells within Chebyshev distance
+    ``ring`` of its cell (a, b, c): its distance to their boundary, less ``tol`` (the local
+    frame's rounding against the caller's) and a relative 1e-12 (cells come from a rounded x / h)."""
+    safe = min(x - (a - ring) * h, (a + ring + 1) * h - x, y - (b - ring) * h,
+               (b + ring + 1) * h - y, z - (c - ring) * h, (c + ring + 1) * h - z) - tol
+    return safe * safe * (1.0 - 1e-12) if safe > 0.0 else -1.0
 
 
 #: Buckets of the selection in :func:`knn_kernel` (squared distances in [0, safe²]).
@@ -67,12 +86,13 @@ SELECT_BUCKETS = 64
 
 
 @njit(cache=True)
-def _scan_shell(ps, i, a, b, c, ring, h, keys, table, bits, start, bd, bi, nfound, k):
+def _scan_shell(ps, i, origin, tol, a, b, c, ring, h, keys, table, bits, start, bd, bi, nfound, k, rows):
     """Insertion top-k over the cells of the shell at Chebyshev distance ``ring`` around cell
-    (a, b, c) of side h, skipping cells farther than the current k-th distance."""
-    x = ps[i, 0]
-    y = ps[i, 1]
-    z = ps[i, 2]
+    (a, b, c) of side h, skipping cells farther than the current k-th distance (a cell as far
+    may hold a point of lower row at that distance, so it is scanned)."""
+    x = ps[i, 0] - origin[0]
+    y = ps[i, 1] - origin[1]
+    z = ps[i, 2] - origin[2]
     for da in range(-ring, ring + 1):
         for db in range(-ring, ring + 1):
             edge = da == -ring or da == ring or db == -ring or db == ring
@@ -81,42 +101,42 @@ def _scan_shell(ps, i, a, b, c, ring, h, keys, table, bits, start, bd, bi, nfoun
                 ca = a + da
                 cb = b + db
                 cc = c + dc
-                if ca >= 0 and cb >= 0 and cc >= 0 and (nfound < k or _box_d2(x, y, z, ca, cb, cc, h) < bd[k - 1]):
+                if ca >= 0 and cb >= 0 and cc >= 0 and (nfound < k or _box_d2(x, y, z, ca, cb, cc, h, tol) <= bd[k - 1]):
                     cj = _find(_morton(ca, cb, cc), keys, table, bits)
                     if cj >= 0:
-                        nfound = _scan(ps, i, x, y, z, start[cj], start[cj + 1], bd, bi, nfound, k)
+                        nfound = _scan(ps, i, ps[i, 0], ps[i, 1], ps[i, 2], start[cj], start[cj + 1], bd, bi,
+                                       nfound, k, rows)
                 dc += 1 if edge else 2 * ring
     return nfound
 
 
 @njit(cache=True)
-def _ring_search(ps, i, a, b, c, h, k, rs, re, nr, max_ring, keys, table, bits, start, bd, bi):
+def _ring_search(ps, i, origin, tol, a, b, c, h, k, rs, re, nr, max_ring, keys, table, bits, start, bd, bi, rows):
     """Insertion top-k over the 3x3x3 block (slices ``rs``/``re``), widened ring by ring until
     certified; returns (count found, still pending)."""
-    x = ps[i, 0]
-    y = ps[i, 1]
-    z = ps[i, 2]
     bd[0] = 0.0
     bi[0] = i
     nfound = np.int64(1)
     for r in range(nr):
-        nfound = _scan(ps, i, x, y, z, rs[r], re[r], bd, bi, nfound, k)
+        nfound = _scan(ps, i, ps[i, 0], ps[i, 1], ps[i, 2], rs[r], re[r], bd, bi, nfound, k, rows)
+    x = ps[i, 0] - origin[0]
+    y = ps[i, 1] - origin[1]
+    z = ps[i, 2] - origin[2]
     ring = 1
     while True:
-        safe = min(x - (a - ring) * h, (a + ring + 1) * h - x, y - (b - ring) * h,
-                   (b + ring + 1) * h - y, z - (c - ring) * h, (c + ring + 1) * h - z)
-        if nfound == k and bd[k - 1] <= safe * safe * (1.0 - 1e-12):  # cells come from a rounded x / h
+        if nfound == k and bd[k - 1] <= _safe2(x, y, z, a, b, c, ring, h, tol):
             return nfound, False
         ring += 1
         if ring > max_ring:
             return nfound, True
-        nfound = _scan_shell(ps, i, a, b, c, ring, h, keys, table, bits, start, bd, bi, nfound, k)
+        nfound = _scan_shell(ps, i, origin, tol, a, b, c, ring, h, keys, table, bits, start, bd, bi, nfound, k,
+                             rows)
 
 
 @njit(cache=True)
-def _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj):
+def _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj, rows):
     """The k smallest of ``fd[:cnt]`` (all <= t2, point ``i`` among them) into ``sd``/``sj``,
-    ascending by (distance, position), point ``i`` first.
+    ascending by (distance, input row ``rows[j]``), point ``i`` first.
 
     A branch-free counting sort on SELECT_BUCKETS buckets of d² / t2 (on a surface d² is
     uniform, so the buckets are even), then an insertion sort of the nearly sorted buckets
@@ -151,8 +171,8 @@ def _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj):
         fj[0] = i
         nf = np.int64(1)
         for u in range(acc):  # slot 0 stays the point itself (so k == 1 takes nothing)
-            if sj[u] != i and k > 1 and (nf < k or sd[u] < fd[k - 1]):
-                nf = _insert(sd[u], sj[u], fd, fj, nf, k)
+            if sj[u] != i and k > 1 and (nf < k or _before(sd[u], sj[u], fd, fj, k - 1, rows)):
+                nf = _insert(sd[u], sj[u], fd, fj, nf, k, rows)
         for u in range(k):
             sd[u] = fd[u]
             sj[u] = fj[u]
@@ -161,7 +181,7 @@ def _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj):
         dv = sd[u]
         jv = sj[u]
         v = u
-        while v > 0 and (sd[v - 1] > dv or (sd[v - 1] == dv and sj[v - 1] > jv)):
+        while v > 0 and (sd[v - 1] > dv or (sd[v - 1] == dv and rows[sj[v - 1]] > rows[jv])):
             sd[v] = sd[v - 1]
             sj[v] = sj[v - 1]
             v -= 1
@@ -190,11 +210,12 @@ def _write_row(out_rank, out_dist, i, bd, bi, nfound):
 
 
 @njit(cache=True)
-def _fast(x, y, z, i, cx, cy, cz, cj, m, a, b, c, h, k, fd, fj, fb, hist, sd, sj, out_rank, out_dist):
-    """Point ``i`` against the gathered 3x3x3 block (``cx..cj[:m]``) of its cell (a, b, c) of
-    side h: True and the result written when k candidates lie within the safe radius."""
-    safe = min(x - (a - 1) * h, (a + 2) * h - x, y - (b - 1) * h, (b + 2) * h - y, z - (c - 1) * h, (c + 2) * h - z)
-    t2 = safe * safe * (1.0 - 1e-12)  # cells are assigned by a rounded x / h
+def _fast(x, y, z, xl, yl, zl, tol, i, cx, cy, cz, cj, m, a, b, c, h, k, fd, fj, fb, hist, sd, sj, rows,
+          out_rank, out_dist):
+    """Point ``i`` at (x, y, z), local (xl, yl, zl), against the gathered 3x3x3 block
+    (``cx..cj[:m]``) of its cell (a, b, c) of side h: True and the result written when k
+    candidates lie within the safe radius."""
+    t2 = _safe2(xl, yl, zl, a, b, c, 1, h, tol)
     cnt = np.int64(0)
     for j in range(m):  # branch-free compaction of the candidates within the safe radius
         dx = cx[j] - x
@@ -206,7 +227,7 @@ def _fast(x, y, z, i, cx, cy, cz, cj, m, a, b, c, h, k, fd, fj, fb, hist, sd, sj
         cnt += d <= t2
     if cnt < k:
         return False
-    _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj)
+    _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj, rows)
     for u in range(k):
         out_rank[i, u] = sj[u]
     if out_dist.shape[0]:  # (0, k): the caller needs no distances
@@ -231,8 +252,8 @@ def child_table(parent_keys_start: np.ndarray, child_keys: np.ndarray) -> np.nda
     return out
 
 
-def knn_kernel(ps, h0, start_all, so, child_all, co, keys_top, table_top, bits_top, k, max_ring, descend,
-               out_rank, out_dist, pending) -> None:
+def knn_kernel(ps, origin, tol, rows, h0, start_all, so, child_all, co, keys_top, table_top, bits_top, k, max_ring,
+               descend, out_rank, out_dist, pending) -> None:
     """k nearest neighbours of every Z-sorted point, as sorted positions, ascending, itself first.
 
     The cells form ``L`` levels of side ``h0 * 2**l`` (level l groups level l - 1 by 2x2x2),
@@ -249,15 +270,20 @@ def knn_kernel(ps, h0, start_all, so, child_all, co, keys_top, table_top, bits_t
     the top level the ring search widens (an ``out_dist`` of shape (0, k): no distances written).
     Row t of ``out_rank`` / ``out_dist`` gets point t's
     neighbours; ``pending[t]`` is set where ``max_ring`` rings did not certify the result.
+
+    Distances are taken in the caller's frame (``ps`` are the caller's coordinates in Z
+    order), cells in the local one (``ps - origin``), so a subset of the points (a tile) gets
+    the same distances bit for bit; ``tol`` (metres) covers the local frame's rounding. Equal
+    distances are ordered by the caller's row ``rows[t]`` (the Z-sort permutation).
     """
     top = so.shape[0] - 2
     ncell_top = int(so[top + 1] - so[top]) - 1
-    run_chunks(_knn_cells, ncell_top, ps, float(h0), start_all, so, child_all, co, keys_top, table_top, int(bits_top),
-               int(k), int(max_ring), int(descend), out_rank, out_dist, pending, min_chunk=64)
+    run_chunks(_knn_cells, ncell_top, ps, origin, float(tol), rows, float(h0), start_all, so, child_all, co, keys_top,
+               table_top, int(bits_top), int(k), int(max_ring), int(descend), out_rank, out_dist, pending, min_chunk=64)
 
 
 @njit(cache=True, nogil=True)
-def _knn_cells(first_cell, end_cell, ps, h0, start_all, so, child_all, co, keys_top, table_top, bits_top, k,
+def _knn_cells(first_cell, end_cell, ps, origin, tol, rows, h0, start_all, so, child_all, co, keys_top, table_top, bits_top, k,
                max_ring, descend, out_rank, out_dist, pending):
     """:func:`knn_kernel` for the top cells ``first_cell:end_cell``."""
     nlev = so.shape[0] - 1
@@ -300,9 +326,9 @@ def _knn_cells(first_cell, end_cell, ps, h0, start_all, so, child_all, co, keys_
             start = start_all[so[lv]:so[lv + 1]]
             s0 = start[ci]
             e0 = start[ci + 1]
-            a = np.int64(ps[s0, 0] * inv0) >> lv
-            b = np.int64(ps[s0, 1] * inv0) >> lv
-            c = np.int64(ps[s0, 2] * inv0) >> lv
+            a = np.int64((ps[s0, 0] - origin[0]) * inv0) >> lv  # as _grid.cell_codes
+            b = np.int64((ps[s0, 1] - origin[1]) * inv0) >> lv
+            c = np.int64((ps[s0, 2] - origin[2]) * inv0) >> lv
             la[lv] = a
             lb[lv] = b
             lc[lv] = c
@@ -383,31 +409,34 @@ def _knn_cells(first_cell, end_cell, ps, h0, start_all, so, child_all, co, keys_
                 x = ps[i, 0]
                 y = ps[i, 1]
                 z = ps[i, 2]
+                xl = x - origin[0]
+                yl = y - origin[1]
+                zl = z - origin[2]
                 done = False
                 u = lv
                 while not done and u <= top:
-                    done = _fast(x, y, z, i, cx[u], cy[u], cz[u], cj[u], mm[u], la[u], lb[u], lc[u],
-                                 h0 * (1 << u), k, fd, fj, fb, hist, sd, sj, out_rank, out_dist)
+                    done = _fast(x, y, z, xl, yl, zl, tol, i, cx[u], cy[u], cz[u], cj[u], mm[u], la[u], lb[u], lc[u],
+                                 h0 * (1 << u), k, fd, fj, fb, hist, sd, sj, rows, out_rank, out_dist)
                     u += 1
                 if done:
                     pending[i] = False
                     continue
-                nfound, still = _ring_search(ps, i, la[top], lb[top], lc[top], h0 * (1 << top), k, rs[top],
-                                             re[top], nr[top], max_ring, keys_top, table_top, bits_top,
-                                             start_top, bd, bi)
+                nfound, still = _ring_search(ps, i, origin, tol, la[top], lb[top], lc[top], h0 * (1 << top), k,
+                                             rs[top], re[top], nr[top], max_ring, keys_top, table_top, bits_top,
+                                             start_top, bd, bi, rows)
                 pending[i] = still
                 _write_row(out_rank, out_dist, i, bd, bi, nfound)
 
 
 @njit(cache=True, nogil=True)
-def _knn_points_range(lo, hi, ps, queries, start, keys, table, bits, inv_h, h, shift, k, max_ring, out_rank,
-                      out_dist, pending):
+def _knn_points_range(lo, hi, ps, origin, tol, rows, queries, start, keys, table, bits, inv_h, h, shift, k,
+                      max_ring, out_rank, out_dist, pending):
     side = np.float64(1 << shift) * h
     for qi in range(lo, hi):
         i = queries[qi]
-        x = ps[i, 0]
-        y = ps[i, 1]
-        z = ps[i, 2]
+        x = ps[i, 0] - origin[0]
+        y = ps[i, 1] - origin[1]
+        z = ps[i, 2] - origin[2]
         a = np.int64(x * inv_h) >> shift
         b = np.int64(y * inv_h) >> shift
         c = np.int64(z * inv_h) >> shift
@@ -418,25 +447,24 @@ def _knn_points_range(lo, hi, ps, queries, start, keys, table, bits, inv_h, h, s
         nfound = np.int64(1)
         pending[qi] = True
         for ring in range(max_ring + 1):
-            nfound = _scan_shell(ps, i, a, b, c, ring, side, keys, table, bits, start, bd, bi, nfound, k)
-            safe = min(x - (a - ring) * side, (a + ring + 1) * side - x, y - (b - ring) * side,
-                       (b + ring + 1) * side - y, z - (c - ring) * side, (c + ring + 1) * side - z)
-            if nfound == k and bd[k - 1] <= safe * safe * (1.0 - 1e-12):
+            nfound = _scan_shell(ps, i, origin, tol, a, b, c, ring, side, keys, table, bits, start, bd, bi, nfound, k,
+                                 rows)
+            if nfound == k and bd[k - 1] <= _safe2(x, y, z, a, b, c, ring, side, tol):
                 pending[qi] = False
                 break
         _write_row(out_rank, out_dist, i, bd, bi, nfound)
 
 
-def knn_points_kernel(ps, queries, start, keys, table, bits, inv_h, h, shift, k, max_ring, out_rank, out_dist,
-                      pending) -> None:
+def knn_points_kernel(ps, origin, tol, rows, queries, start, keys, table, bits, inv_h, h, shift, k, max_ring,
+                      out_rank, out_dist, pending) -> None:
     """k nearest neighbours of the sorted points ``queries`` on a coarser grid.
 
     The coarse cells are the fine cells of side ``h`` grouped ``2**shift`` to a side (their
     Morton codes are the fine codes shifted right by ``3 * shift``, so the fine sort order
     serves them). Rings 0..``max_ring`` are scanned with box pruning; ``pending`` marks
-    queries still not certified. Outputs as :func:`knn_kernel`.
+    queries still not certified. Frames, ties and outputs as :func:`knn_kernel`.
     """
-    run_chunks(_knn_points_range, queries.shape[0], ps, queries, start, keys, table, int(bits), float(inv_h),
+    run_chunks(_knn_points_range, queries.shape[0], ps, origin, float(tol), rows, queries, start, keys, table, int(bits), float(inv_h),
                float(h), int(shift), int(k), int(max_ring), out_rank, out_dist, pending, min_chunk=256)
 
 

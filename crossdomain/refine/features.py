@@ -120,17 +120,15 @@ def compute_features(xyz: Any, *, k: int = 20, graph: NeighborGraph | None = Non
     """
     points = _xyz(xyz)
     up_unit = _unit(up, "up")
-    graph_given = graph
     graph, points_sorted = _graph_and_sorted_points(points, k, graph)
     viewpoints = _viewpoints(viewpoint, len(points))
-    if graph_given is None and len(viewpoints):
-        viewpoints = viewpoints - _grid.bounds(points)[0]  # the search's points are in its local frame
     return _features(points_sorted, graph, up_unit, viewpoints)
 
 
 def _graph_and_sorted_points(points: np.ndarray, k: int, graph: Any) -> tuple[Any, np.ndarray]:
-    """The graph (a distance-free one when None is given) and the points in its spatial order
-    (any common shift)."""
+    """The graph (a distance-free one when None is given) and the points in its spatial order,
+    in the caller's frame (the kernels take offsets from each point, so a tile of the cloud
+    gets the same features bit for bit)."""
     n = points.shape[0]
     if graph is None:
         return _knn(points, k, distances=False)

@@ -202,15 +202,23 @@ def _xyz(points: Any, name: str = "xyz") -> np.ndarray:
 
 
 class _Grid:
-    """Z-sorted points in a local frame with their cells (shared by the kNN and radius search)."""
+    """Z-sorted points with their cells (shared by the kNN and radius search).
 
-    def __init__(self, xyz: np.ndarray, h: float, hashed: bool = True):
+    Cells are those of the local frame ``xyz - origin``; ``points`` are in that frame when
+    ``local``, else in the caller's (what the kNN search takes its distances in, so that a
+    subset of the points gets the same distances bit for bit). ``tol`` (metres) bounds the
+    local frame's rounding against the caller's, cell assignment included.
+    """
+
+    def __init__(self, xyz: np.ndarray, h: float, hashed: bool = True, local: bool = True):
         origin, upper = _grid.bounds(xyz) if len(xyz) else (np.zeros(3), np.zeros(3))
         extent = float((upper - origin).max())
         limit = 2 ** _grid.MORTON_BITS - 2 * (_grid.MAX_RING + 2)
         self.h = max(h, extent / limit, np.finfo(np.float64).tiny)
+        self.origin = origin
+        self.tol = 32.0 * np.finfo(np.float64).eps * max(extent, self.h)
         self.order, self.codes = _grid.radix_argsort(_grid.cell_codes(xyz, origin, self.h))
-        self.points = _grid.take_local(xyz, self.order, origin)  # local frame: xyz - origin
+        self.points = _grid.take_local(xyz, self.order, origin if local else np.zeros(3))
         if hashed:
             self.start, self.keys, self.table, self.bits = _grid.build_cells(self.codes)
 
@@ -303,9 +311,12 @@ def knn_graph(xyz: Any, *, k: int = 20) -> NeighborGraph:
 
     Returns
     -------
-    NeighborGraph with ``k`` entries per row, ascending distance. Ties at equal distance are
-    broken in a fixed but unspecified order; the distances are exact (float64 search, float32
-    storage).
+    NeighborGraph with ``k`` entries per row: the point itself, then the others by ascending
+    (distance, input row): at equal distance the lower row comes first, so the rows and their
+    order depend only on the coordinates and their row order, not on the cloud's extent or
+    on points far away (a tile of the cloud gets the same rows). Distances are those of
+    ``scipy.spatial.cKDTree`` on the same coordinates (float64 differences of the caller's
+    coordinates, stored as float32).
 
     Raises
     ------
@@ -322,7 +333,7 @@ def knn_graph(xyz: Any, *, k: int = 20) -> NeighborGraph:
 
 
 def _knn(xyz: np.ndarray, k: int, *, distances: bool = True) -> tuple[Any, np.ndarray]:
-    """:func:`knn_graph` and the (N, 3) points in its spatial order, shifted to a local origin.
+    """:func:`knn_graph` and the (N, 3) points in its spatial order (the caller's frame).
 
     With ``distances=False`` (kernels that only read the neighbour lists) no distance is
     stored and a :class:`SpatialGraph` comes back instead (10M points: 800 MB less).
@@ -331,7 +342,7 @@ def _knn(xyz: np.ndarray, k: int, *, distances: bool = True) -> tuple[Any, np.nd
     k = positive_int(k, name="k")
     if k > n:
         raise ValidationError(f"k: expected at most the number of points ({n:,}), got {k}")
-    grid = _Grid(xyz, _cell_size_for_knn(xyz, k) / 2 ** KNN_FINER_LEVELS, hashed=False)
+    grid = _Grid(xyz, _cell_size_for_knn(xyz, k) / 2 ** KNN_FINER_LEVELS, hashed=False, local=False)
     nlev = KNN_FINER_LEVELS + KNN_COARSER_LEVELS + 1
     levels = [_grid.cell_slices(grid.codes, lv) for lv in range(nlev)]
     children = [np.zeros(0, np.int32)] + [
@@ -342,8 +353,9 @@ def _knn(xyz: np.ndarray, k: int, *, distances: bool = True) -> tuple[Any, np.nd
     ranks = np.empty((n, k), dtype=np.int32)  # row t: point order[t]
     dist = np.empty((n if distances else 0, k), dtype=np.float32)
     pending = np.empty(n, dtype=np.bool_)
-    _knn_kernels.knn_kernel(grid.points, grid.h, np.concatenate([start for start, _ in levels]), so, np.concatenate(children),
-                     co, levels[-1][1], top_table, top_bits, k, _grid.MAX_RING, KNN_DESCEND, ranks, dist, pending)
+    _knn_kernels.knn_kernel(grid.points, grid.origin, grid.tol, grid.order, grid.h,
+                            np.concatenate([start for start, _ in levels]), so, np.concatenate(children), co,
+                            levels[-1][1], top_table, top_bits, k, _grid.MAX_RING, KNN_DESCEND, ranks, dist, pending)
     todo = np.flatnonzero(pending)
     shift = nlev - 1
     while todo.size and shift + 3 <= 18:
@@ -351,8 +363,8 @@ def _knn(xyz: np.ndarray, k: int, *, distances: bool = True) -> tuple[Any, np.nd
         shift += 3
         start, keys, table, bits = _grid.build_cells(grid.codes, shift)
         still = np.empty(todo.size, dtype=np.bool_)
-        _knn_kernels.knn_points_kernel(grid.points, todo, start, keys, table, bits, 1.0 / grid.h, grid.h, shift,
-                                k, _grid.MAX_RING, ranks, dist, still)
+        _knn_kernels.knn_points_kernel(grid.points, grid.origin, grid.tol, grid.order, todo, start, keys, table, bits,
+                                       1.0 / grid.h, grid.h, shift, k, _grid.MAX_RING, ranks, dist, still)
         todo = todo[still]
     if todo.size:
         _finish_with_tree(grid, todo, k, ranks, dist)
@@ -366,16 +378,29 @@ def _knn(xyz: np.ndarray, k: int, *, distances: bool = True) -> tuple[Any, np.nd
 
 def _finish_with_tree(grid: _Grid, sorted_rows: np.ndarray, k: int, ranks: np.ndarray,
                       distances: np.ndarray) -> None:
-    """Exact kNN by cKDTree for the few points the grid rings did not certify (far outliers)."""
+    """Exact kNN by cKDTree for the few points the grid rings did not certify (far outliers),
+    with the kernels' order: itself, then (distance, input row); the tree is asked for more
+    neighbours until all those as far as the k-th are in."""
     from scipy.spatial import cKDTree
     tree = cKDTree(grid.points)
-    d, j = tree.query(grid.points[sorted_rows], k=k, workers=-1)
-    d, j = d.reshape(len(sorted_rows), k), j.reshape(len(sorted_rows), k)
-    for r, t in enumerate(sorted_rows):
-        others = j[r] != t
-        ranks[t] = np.concatenate([[t], j[r][others]])[:k]
+    n = len(grid.points)
+    for t in sorted_rows:
+        p = grid.points[t]
+        m = k
+        while True:
+            _, j = tree.query(p, k=m)
+            j = np.atleast_1d(j)
+            diff = grid.points[j] - p
+            d2 = (diff[:, 0] * diff[:, 0] + diff[:, 1] * diff[:, 1]) + diff[:, 2] * diff[:, 2]  # as the kernels
+            d2[j == t] = -1.0
+            kth = np.partition(d2, k - 1)[k - 1]
+            if m >= n or d2.max() > kth:
+                break
+            m = min(n, 2 * m)
+        pick = np.lexsort((grid.order[j], d2))[:k]
+        ranks[t] = j[pick]
         if len(distances):
-            distances[t] = np.concatenate([[0.0], d[r][others]])[:k]
+            distances[t] = np.sqrt(np.maximum(d2[pick], 0.0))
 
 
 def radius_graph(xyz: Any, *, radius_m: float, max_neighbors: int | None = None) -> NeighborGraph:

@@ -155,6 +155,31 @@ def test_tiled_refinement_gives_the_untiled_stages_regions_and_features(scene, t
                 assert np.array_equal(part[f"feature_{name}"], untiled.features[name][ts.index(tile)]), name
 
 
+@pytest.mark.filterwarnings("ignore::crossdomain.refine.filters.FilterRuleWarning")
+@pytest.mark.parametrize("step_m", [0.01, 0.05])
+def test_tiled_refinement_on_rounded_coordinates_gives_the_untiled_labels(scene, tmp_path, step_m):
+    """A LAS scale of 1 cm (or 5 cm) puts many neighbours at equal distances: a tile lists the
+    whole cloud's neighbours (ties by input row in both), so every stage's labels are the same."""
+    import types
+
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.parallel.tiled_refine import refine_tiled
+    from crossdomain.pipelines.bridge import refine_labels
+
+    xyz = np.round(scene.cloud.xyz / step_m) * step_m
+    rounded = types.SimpleNamespace(cloud=PointCloud(xyz, dict(scene.cloud.fields)), views=scene.views,
+                                    class_map=scene.class_map)
+    seg = _segmentations(scene)
+    ref = transfer_labels(rounded.cloud, scene.views, seg, progress=False)
+    untiled = refine_labels(ref.cloud, scene.class_map)
+    ts, _, _ = _tiled(rounded, tmp_path, seg, TransferConfig(), scene.cloud.fields["normals"], tile_size_m=4.0)
+    refine_tiled(ts, tmp_path / "work", scene.class_map, progress=False)
+    got = np.concatenate(list(result_chunks(ts, tmp_path / "work", "refined")))
+    for stage in ("outlier_removal", "region_growing", "filtered"):
+        assert np.array_equal(got[stage], untiled.stages[stage]), (stage, int((got[stage] != untiled.stages[stage]).sum()))
+    assert np.array_equal(got["region"], untiled.regions)
+
+
 def test_a_real_lidar_scan_tiled_gives_the_untiled_labels_and_refinement(real_data, tmp_path):
     """KITTI object 000008 (scan lines, 17k points in the camera's view), a mask painted from its 2D boxes."""
     import json
