@@ -81,6 +81,10 @@ def _safe2(x, y, z, a, b, c, ring, h, tol):
     return safe * safe * (1.0 - 1e-12) if safe > 0.0 else -1.0
 
 
+#: The selection of a point first takes the candidates within this times the previous
+#: point's squared k-th distance (1.2² in distance), where k of them usually lie.
+GUESS_WIDEN = 1.44
+
 #: Buckets of the selection in :func:`knn_kernel` (squared distances in [0, safe²]).
 SELECT_BUCKETS = 64
 
@@ -210,30 +214,48 @@ def _write_row(out_rank, out_dist, i, bd, bi, nfound):
 
 
 @njit(cache=True)
-def _fast(x, y, z, xl, yl, zl, tol, i, cx, cy, cz, cj, m, a, b, c, h, k, fd, fj, fb, hist, sd, sj, rows,
-          out_rank, out_dist):
-    """Point ``i`` at (x, y, z), local (xl, yl, zl), against the gathered 3x3x3 block
-    (``cx..cj[:m]``) of its cell (a, b, c) of side h: True and the result written when k
-    candidates lie within the safe radius."""
-    t2 = _safe2(xl, yl, zl, a, b, c, 1, h, tol)
+def _compact(sd, cj, m, t2, fd, fj):
+    """Branch-free: the candidates of ``sd[:m]`` within ``t2`` into ``fd``/``fj``; their count."""
     cnt = np.int64(0)
-    for j in range(m):  # branch-free compaction of the candidates within the safe radius
-        dx = cx[j] - x
-        dy = cy[j] - y
-        dz = cz[j] - z
-        d = dx * dx + dy * dy + dz * dz
+    for j in range(m):
+        d = sd[j]
         fd[cnt] = d
         fj[cnt] = cj[j]
         cnt += d <= t2
+    return cnt
+
+
+@njit(cache=True)
+def _fast(x, y, z, xl, yl, zl, tol, guess2, i, cx, cy, cz, cj, m, a, b, c, h, k, fd, fj, fb, hist, sd, sj, rows,
+          out_rank, out_dist):
+    """Point ``i`` at (x, y, z), local (xl, yl, zl), against the gathered 3x3x3 block
+    (``cx..cj[:m]``) of its cell (a, b, c) of side h: the squared k-th distance and the row
+    written when k candidates lie within the safe radius, else -1.
+
+    ``guess2`` is a guess of the squared k-th distance (the previous point's, widened): the
+    selection first takes only the candidates within it, which is exact whenever k of them
+    are (all points within it lie in the block), and falls back to the safe radius.
+    """
+    t2 = _safe2(xl, yl, zl, a, b, c, 1, h, tol)
+    for j in range(m):  # all distances first (a loop the compiler vectorises), into sd as scratch
+        dx = cx[j] - x
+        dy = cy[j] - y
+        dz = cz[j] - z
+        sd[j] = dx * dx + dy * dy + dz * dz
+    tt = min(t2, guess2)
+    cnt = _compact(sd, cj, m, tt, fd, fj)
+    if cnt < k and tt < t2:
+        tt = t2
+        cnt = _compact(sd, cj, m, tt, fd, fj)
     if cnt < k:
-        return False
-    _select(fd, fj, cnt, k, i, t2, fb, hist, sd, sj, rows)
+        return -1.0
+    _select(fd, fj, cnt, k, i, tt, fb, hist, sd, sj, rows)
     for u in range(k):
         out_rank[i, u] = sj[u]
     if out_dist.shape[0]:  # (0, k): the caller needs no distances
         for u in range(k):
             out_dist[i, u] = np.sqrt(sd[u])
-    return True
+    return sd[k - 1]
 
 
 @njit(cache=True, nogil=True)
@@ -405,6 +427,7 @@ def _knn_cells(first_cell, end_cell, ps, origin, tol, rows, h0, start_all, so, c
                         stack_o[sp] = o
                         sp += 1
                 continue
+            guess2 = np.inf
             for i in range(s0, e0):
                 x = ps[i, 0]
                 y = ps[i, 1]
@@ -412,13 +435,15 @@ def _knn_cells(first_cell, end_cell, ps, origin, tol, rows, h0, start_all, so, c
                 xl = x - origin[0]
                 yl = y - origin[1]
                 zl = z - origin[2]
-                done = False
+                kth2 = -1.0
                 u = lv
-                while not done and u <= top:
-                    done = _fast(x, y, z, xl, yl, zl, tol, i, cx[u], cy[u], cz[u], cj[u], mm[u], la[u], lb[u], lc[u],
-                                 h0 * (1 << u), k, fd, fj, fb, hist, sd, sj, rows, out_rank, out_dist)
+                while kth2 < 0.0 and u <= top:
+                    kth2 = _fast(x, y, z, xl, yl, zl, tol, guess2, i, cx[u], cy[u], cz[u], cj[u], mm[u], la[u], lb[u],
+                                 lc[u], h0 * (1 << u), k, fd, fj, fb, hist, sd, sj, rows, out_rank, out_dist)
                     u += 1
+                done = kth2 >= 0.0
                 if done:
+                    guess2 = GUESS_WIDEN * kth2 if kth2 > 0.0 else np.inf  # the next point's, in the same cell
                     pending[i] = False
                     continue
                 nfound, still = _ring_search(ps, i, origin, tol, la[top], lb[top], lc[top], h0 * (1 << top), k,
