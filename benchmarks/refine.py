@@ -16,6 +16,12 @@ On the same synthetic survey (ground, walls, columns, vegetation; UTM-sized coor
    ``scipy.sparse.csgraph.connected_components`` on our features.
 5. ``--big`` points (default 10M): ours only: region growing end to end, kNN, features.
 
+``--table`` prints instead the table of issue 32: at ``--points`` (1M) kNN (caller-order
+``.indices`` included) and kNN + features, ours and pgeof, on shuffled and on scan-order input
+(``spatial_order``), the two timed alternately in one process (best of ``--repeats``); then at
+``--big`` points in scan order region growing end to end against pgeof's kNN + features on the
+same points, with each one's peak memory above the input.
+
 Prints seconds (best of ``--repeats`` in this process, after a warm-up that compiles), million
 points per second, the peak resident memory above the start of the call (one run in a fresh
 process, sampled every 2 ms, so no implementation inherits another's freed heap) and the ratio
@@ -325,6 +331,49 @@ def report(stage: str, rows: list[tuple[str, float, float]], n: int) -> None:
         print(f"  {name:46s} {sec:8.2f} {n / sec / 1e6:7.2f} {mb:8.0f} {ratio}")
 
 
+def _alternate(fns: list, repeats: int) -> list[float]:
+    """Best wall time of each zero-argument callable, the callables run in turn ``repeats`` times
+    (so a change of the machine's load hits all of them alike)."""
+    best = [np.inf] * len(fns)
+    for _ in range(repeats):
+        for u, fn in enumerate(fns):
+            gc.collect()
+            t = time.perf_counter()
+            result = fn()
+            best[u] = min(best[u], time.perf_counter() - t)
+            del result
+    return best
+
+
+def issue_table(n: int, big: int, repeats: int) -> None:
+    """The table of issue 32 (module docstring, ``--table``)."""
+    import pgeof  # noqa: F401  (the peer of this table)
+
+    print(f"k = {K}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the start; seconds: best of "
+          f"{repeats}, ours and pgeof alternately in this process\n")
+    print(f"| {n / 1e6:g}M points | ours | pgeof | pgeof / ours |")
+    print("|---|---|---|---|")
+    x0 = scene(n)
+    for order in ("shuffled", "scan order"):
+        xyz = x0 if order == "shuffled" else np.ascontiguousarray(x0[spatial_order(x0)])
+        ours_knn, peer_knn, ours_f, peer_f = _alternate(
+            [lambda: _ours_knn_caller_order(xyz), lambda: pgeof_knn(xyz), lambda: compute_features(xyz, k=K),
+             lambda: pgeof_features(xyz)], repeats)
+        print(f"| kNN, {order} input | {ours_knn:.2f} s | {peer_knn:.2f} s | {peer_knn / ours_knn:.2f}x |")
+        print(f"| kNN + features, {order} | {ours_f:.2f} s | {peer_f:.2f} s | {peer_f / ours_f:.2f}x |", flush=True)
+    del x0, xyz
+    if not big:
+        return
+    gc.collect()
+    xyz = scene(big, seed=2)
+    xyz = np.ascontiguousarray(xyz[spatial_order(xyz)])
+    ours, peer = _alternate([lambda: region_growing(xyz, k=K), lambda: pgeof_features(xyz)], repeats)
+    ours_mb, peer_mb = peak_of_one_call(lambda: region_growing(xyz, k=K)), peak_of_one_call(lambda: pgeof_features(xyz))
+    print(f"\n{big / 1e6:g}M points in scan order (input {xyz.nbytes / 2 ** 20:,.0f} MB): region growing end to end "
+          f"{ours:.2f} s ({big / ours / 1e6:.2f} M points/s), pgeof kNN + features {peer:.2f} s: ours / pgeof "
+          f"{ours / peer:.2f}x; peak memory above the input: ours +{ours_mb:,.0f} MB, pgeof +{peer_mb:,.0f} MB")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--points", type=int, default=1_000_000)
@@ -332,6 +381,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--order", choices=("shuffled", "sorted"), default="shuffled")
     ap.add_argument("--skip-slow-peers", action="store_true", help="skip the cKDTree-based and Open3D peers")
+    ap.add_argument("--table", action="store_true", help="print the table of issue 32 (module docstring)")
     ap.add_argument("--memory-of", nargs=2, metavar=("STAGE", "INDEX"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.memory_of:
@@ -340,6 +390,9 @@ def main() -> None:
     n, rep = args.points, args.repeats
     _fixed_mmap_threshold()
     _warm_up()
+    if args.table:
+        issue_table(n, args.big, rep)
+        return
     data = Data(n, args.order)
     print(f"scene: {n:,} points, order {args.order}, k = {K}, {os.cpu_count()} CPUs; "
           "seconds: best of the repeats in this process; peak MB: one run in a fresh process")

@@ -350,6 +350,7 @@ def _knn(xyz: np.ndarray, k: int, *, distances: bool = True) -> tuple[Any, np.nd
     so = np.cumsum([0] + [len(start) for start, _ in levels])
     co = np.cumsum([0] + [len(c) for c in children])
     top_table, top_bits = _grid.hash_cells(levels[-1][1])
+    grid.codes = None  # 8 bytes a point less while the kernel runs; the rare far points recompute them
     ranks = np.empty((n, k), dtype=np.int32)  # row t: point order[t]
     dist = np.empty((n if distances else 0, k), dtype=np.float32)
     pending = np.empty(n, dtype=np.bool_)
@@ -358,10 +359,11 @@ def _knn(xyz: np.ndarray, k: int, *, distances: bool = True) -> tuple[Any, np.nd
                             levels[-1][1], top_table, top_bits, k, _grid.MAX_RING, KNN_DESCEND, ranks, dist, pending)
     todo = np.flatnonzero(pending)
     shift = nlev - 1
+    codes = _grid.cell_codes(grid.points, grid.origin, grid.h) if todo.size else None  # sorted already
     while todo.size and shift + 3 <= 18:
         # far from everything: search again on cells 8x, 64x, ... wider (same sort order)
         shift += 3
-        start, keys, table, bits = _grid.build_cells(grid.codes, shift)
+        start, keys, table, bits = _grid.build_cells(codes, shift)
         still = np.empty(todo.size, dtype=np.bool_)
         _knn_kernels.knn_points_kernel(grid.points, grid.origin, grid.tol, grid.order, todo, start, keys, table, bits,
                                        1.0 / grid.h, grid.h, shift, k, _grid.MAX_RING, ranks, dist, still)
