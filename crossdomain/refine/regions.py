@@ -146,14 +146,6 @@ def _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent) -> N
     _union_crossing(sorted_indptr, sorted_ranks, cvp, float(tc), float(tv), crossing, parent)
 
 
-def _components(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, order):
-    """Union-find over the passing pairs: (root per position, component sizes, seed planarity
-    and seed row per root)."""
-    parent = np.arange(sorted_indptr.shape[0] - 1, dtype=np.int64)
-    _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent)
-    return _seeds(parent, cvp, valid, order)
-
-
 @njit(cache=True, error_model="numpy")
 def _seeds(parent, cvp, valid, order):  # pragma: no cover - compiled
     """Flatten the forest; sizes, seed planarity and seed row per root."""
@@ -186,8 +178,15 @@ def _grow(sorted_indptr, sorted_ranks, order, cvp, valid, tc, tv, min_size):
     by their seeds in that order. Returns ids in the caller's row order. The numbering is
     NumPy's (stable sorts compiled in numba would cost seconds of compile time for nothing).
     """
-    n = sorted_indptr.shape[0] - 1
-    parent, size, seed_p, seed_row = _components(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, order)
+    parent = np.arange(sorted_indptr.shape[0] - 1, dtype=np.int64)
+    _union_passing(sorted_indptr, sorted_ranks, cvp, valid, tc, tv, parent)
+    return _number(parent, cvp, valid, order, min_size)
+
+
+def _number(parent, cvp, valid, order, min_size):
+    """:func:`_grow`'s ids from its union-find forest ``parent`` (the graph no longer needed)."""
+    n = parent.shape[0]
+    parent, size, seed_p, seed_row = _seeds(parent, cvp, valid, order)
     roots = np.flatnonzero(size >= min_size)
     by_row = roots[np.argsort(seed_row[roots], kind="stable")]
     ranked = by_row[np.argsort(-seed_p[by_row], kind="stable")]
@@ -245,7 +244,12 @@ def region_growing(xyz: Any, *, graph: NeighborGraph | None = None, features: di
         valid = np.empty(len(points), dtype=np.bool_)
         _pca.growth_features_kernel(points_sorted, graph.sorted_indptr, graph.sorted_ranks, np.array([0.0, 0.0, 1.0]),
                                     curvature_feature == "curvature", cvp, valid)
-        return _grow(graph.sorted_indptr, graph.sorted_ranks, graph.order, cvp, valid, tc, tv, min_size)
+        del points_sorted  # 24 bytes a point; and a graph built here goes before the numbering
+        parent = np.arange(len(points), dtype=np.int64)
+        _union_passing(graph.sorted_indptr, graph.sorted_ranks, cvp, valid, tc, tv, parent)
+        order = graph.order
+        del graph
+        return _number(parent, cvp, valid, order, min_size)
     if graph is None:
         graph = knn_graph(points, k=k)
     if len(graph) != len(points):
