@@ -198,11 +198,35 @@ def fit_lane(s: np.ndarray, t: np.ndarray, z: np.ndarray, *, quadratic_min_gain:
                    np.array([ss[0], ss[-1]]) if len(ss) else np.zeros(2), inliers, bool(gaps.sum() >= 2), coverage, zc)
 
 
+def _window_counts(xs: np.ndarray, eps_m: float) -> np.ndarray:
+    """(N,) points of the sorted ``xs`` within ``eps_m`` of each (itself included), by the exact
+    differences ``|xs[j] - xs[i]| <= eps_m`` that scikit-learn's neighbour search compares.
+
+    ``searchsorted(xs, xs + eps_m)`` alone rounds ``xs + eps_m`` and misses (or adds) offsets
+    exactly ``eps_m`` away; the bounds it gives are moved until the differences agree.
+    """
+    n = len(xs)
+    rows = np.arange(n)
+    hi = np.searchsorted(xs, xs + eps_m, side="right")  # first index past the window
+    lo = np.searchsorted(xs, xs - eps_m, side="left")   # first index in the window
+    for _ in range(n + 1):
+        grow = (hi < n) & (xs[np.minimum(hi, n - 1)] - xs <= eps_m)
+        shrink = (hi > rows + 1) & (xs[np.maximum(hi - 1, 0)] - xs > eps_m)
+        lower = (lo > 0) & (xs - xs[np.maximum(lo - 1, 0)] <= eps_m)
+        raise_ = (lo < rows) & (xs - xs[np.minimum(lo, n - 1)] > eps_m)
+        if not (grow.any() or shrink.any() or lower.any() or raise_.any()):
+            break
+        hi = hi + grow - shrink
+        lo = lo - lower + raise_
+    return hi - lo
+
+
 def cluster_offsets(offsets: np.ndarray, *, eps_m: float = 0.2, min_points: int = 10) -> np.ndarray:
     """(N,) int64 DBSCAN clusters of 1-D lateral offsets, -1 for noise, numbered by increasing offset.
 
     DBSCAN in one dimension, exactly: on the sorted offsets a point is core when at least
-    ``min_points`` offsets (itself included) lie within ``eps_m``; two cores are linked when
+    ``min_points`` offsets (itself included) lie within ``eps_m`` (``|x_j - x_i| <= eps_m``,
+    the comparison scikit-learn makes, so offsets exactly ``eps_m`` apart count as it counts them); two cores are linked when
     they are within ``eps_m``, so a cluster is a run of cores whose consecutive gaps are at
     most ``eps_m``; a border point joins the cluster of its nearest core within ``eps_m``
     (scikit-learn takes whichever core reaches it first). Same clusters as
@@ -221,7 +245,7 @@ def cluster_offsets(offsets: np.ndarray, *, eps_m: float = 0.2, min_points: int 
         return labels
     order = np.argsort(x, kind="stable")
     xs = x[order]
-    counts = np.searchsorted(xs, xs + eps_m, side="right") - np.searchsorted(xs, xs - eps_m, side="left")
+    counts = _window_counts(xs, eps_m)
     core = np.flatnonzero(counts >= min_points)
     if len(core) == 0:
         return labels

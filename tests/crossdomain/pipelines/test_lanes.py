@@ -292,3 +292,25 @@ def test_cluster_offsets_is_dbscan():
     # a border point goes to a cluster one of whose cores is within eps
     for i in np.flatnonzero(~core & (ours >= 0)):
         assert (np.abs(x[core & (ours == ours[i])] - x[i]) <= 0.1).any()
+
+
+@pytest.mark.parametrize("eps", [0.1, 0.2, 0.3, 0.7])
+def test_cluster_offsets_matches_sklearn_on_offsets_exactly_eps_apart(eps):
+    """Offsets on a grid of step eps: every neighbour pair is a tie, where rounding x + eps used to
+    miss (or add) a neighbour; the core points and the clusters of the cores are scikit-learn's."""
+    from sklearn.cluster import DBSCAN
+
+    from crossdomain.pipelines.lanes.fit import cluster_offsets
+
+    rng = np.random.default_rng(7)
+    x = rng.integers(0, 300, 1500) * eps + rng.choice([0.0, 0.7, 1.3], 1500)
+    db = DBSCAN(eps=eps, min_samples=12).fit(x.reshape(-1, 1))
+    core = np.zeros(len(x), bool)
+    core[db.core_sample_indices_] = True
+    ours = cluster_offsets(x, eps_m=eps, min_points=12)
+    xs = np.sort(x)
+    counts = np.abs(x[:, None] - xs[None, :]) <= eps
+    assert ((counts.sum(axis=1) >= 12) == core).all()  # the oracle's core points are scikit-learn's
+    assert ((ours == -1) == (db.labels_ == -1)).all()
+    pairs = np.unique(np.column_stack([ours[core], db.labels_[core]]), axis=0)
+    assert len(pairs) == len(np.unique(db.labels_[core])) == len(np.unique(ours[core]))
