@@ -70,6 +70,117 @@ def _score_batch(x, y, z, planes, threshold):
     return counts
 
 
+#: Local optimisation (:func:`local_optimum`): the pattern search halves its step from 1 (a tilt
+#: that moves the inliers' RMS radius by the band, a shift of half the band) down to this.
+LO_MIN_STEP = 1.0 / 16.0
+#: ... and stops after this many rounds of moves at most.
+LO_MAX_ROUNDS = 60
+
+
+@njit(cache=True)
+def _lo_moves(plane, mu, radius, step, threshold, min_normal_z, out):
+    """Into ``out`` (6, 4): ``plane`` tilted by +-``step * threshold / radius`` about two axes
+    through ``mu`` perpendicular to its normal, and shifted by +-``step * threshold / 2``
+    (NaN rows: steeper than ``min_normal_z``)."""
+    nx, ny, nz, d = plane[0], plane[1], plane[2], plane[3]
+    off = nx * mu[0] + ny * mu[1] + nz * mu[2] + d
+    ex, ey, ez = (1.0, 0.0, 0.0) if abs(nx) < 0.9 else (0.0, 1.0, 0.0)
+    ax, ay, az = ny * ez - nz * ey, nz * ex - nx * ez, nx * ey - ny * ex
+    na = np.sqrt(ax * ax + ay * ay + az * az)
+    ax, ay, az = ax / na, ay / na, az / na
+    bx, by, bz = ny * az - nz * ay, nz * ax - nx * az, nx * ay - ny * ax
+    angle = step * threshold / radius
+    shift = step * threshold / 2
+    for k in range(6):
+        da = (1.0, -1.0, 0.0, 0.0, 0.0, 0.0)[k]
+        db = (0.0, 0.0, 1.0, -1.0, 0.0, 0.0)[k]
+        dd = (0.0, 0.0, 0.0, 0.0, 1.0, -1.0)[k]
+        mx = nx + angle * (da * ax + db * bx)
+        my = ny + angle * (da * ay + db * by)
+        mz = nz + angle * (da * az + db * bz)
+        norm = np.sqrt(mx * mx + my * my + mz * mz)
+        mx, my, mz = mx / norm, my / norm, mz / norm
+        o = off + shift * dd
+        if mz < 0:
+            mx, my, mz, o = -mx, -my, -mz, -o
+        if mz < min_normal_z:
+            out[k, 0] = np.nan
+            continue
+        out[k, 0] = mx
+        out[k, 1] = my
+        out[k, 2] = mz
+        out[k, 3] = o - (mx * mu[0] + my * mu[1] + mz * mu[2])
+
+
+@njit(cache=True)
+def _count_rows(points, i0, i1, nx, ny, nz, d, threshold):
+    m = 0
+    for i in range(i0, i1):
+        m += np.int64(abs(nx * points[i, 0] + ny * points[i, 1] + nz * points[i, 2] + d) <= threshold)
+    return m
+
+
+@njit(cache=True)
+def local_optimum(x, y, z, points, i0, i1, plane, count, threshold, min_normal_z):
+    """The local optimisation of LO-RANSAC: from ``plane`` (``count`` inliers), a pattern search
+    of tilts and shifts (:func:`_lo_moves`) that takes the move gaining most inliers (the first
+    in order on ties), and halves its step when none gains, down to :data:`LO_MIN_STEP` (at
+    most :data:`LO_MAX_ROUNDS` rounds).
+
+    Counts run on the columns ``x, y, z`` (all rows, six moves in parallel) when ``points`` is
+    empty, else sequentially on rows ``i0:i1`` of ``points`` (a road tile). Least squares does
+    not maximise the inlier count of a real surface (a floor that is not quite flat: the refit
+    of ``fragment.pcd``'s best hypothesis loses 5 % of its inliers); the search does. Returns
+    the plane and its count.
+    """
+    best = plane.copy()
+    moves = np.empty((6, 4))
+    counts = np.empty(6, np.int64)
+    mu = np.zeros(3)
+    ss = 0.0
+    m = 0
+    columns = points.shape[0] == 0
+    lo, hi = (0, x.shape[0]) if columns else (i0, i1)
+    for i in range(lo, hi):
+        px, py, pz = (x[i], y[i], z[i]) if columns else (points[i, 0], points[i, 1], points[i, 2])
+        if abs(best[0] * px + best[1] * py + best[2] * pz + best[3]) <= threshold:
+            mu[0] += px
+            mu[1] += py
+            mu[2] += pz
+            m += 1
+    if m < 3:
+        return best, count
+    mu /= m
+    for i in range(lo, hi):
+        px, py, pz = (x[i], y[i], z[i]) if columns else (points[i, 0], points[i, 1], points[i, 2])
+        if abs(best[0] * px + best[1] * py + best[2] * pz + best[3]) <= threshold:
+            ss += (px - mu[0]) ** 2 + (py - mu[1]) ** 2 + (pz - mu[2]) ** 2
+    radius = np.sqrt(ss / m)
+    if not radius > 0:
+        return best, count
+    step = 1.0
+    rounds = 0
+    while step >= LO_MIN_STEP and rounds < LO_MAX_ROUNDS:
+        rounds += 1
+        _lo_moves(best, mu, radius, step, threshold, min_normal_z, moves)
+        if columns:
+            counts[:] = _score_batch(x, y, z, moves, threshold)
+        else:
+            for k in range(6):
+                counts[k] = -1 if np.isnan(moves[k, 0]) else _count_rows(
+                    points, i0, i1, moves[k, 0], moves[k, 1], moves[k, 2], moves[k, 3], threshold)
+        top = 0
+        for k in range(1, 6):
+            if counts[k] > counts[top]:
+                top = k
+        if counts[top] > count:
+            best[:] = moves[top]
+            count = counts[top]
+        else:
+            step /= 2
+    return best, count
+
+
 @njit(cache=True)
 def ransac_plane_kernel(x, y, z, samples, threshold, min_normal_z, probability, batch):
     """RANSAC over the planes through the triples ``samples`` (H, 3) of points ``(x, y, z)``.
@@ -79,8 +190,10 @@ def ransac_plane_kernel(x, y, z, samples, threshold, min_normal_z, probability, 
     skipped. The run stops after hypothesis ``k`` once ``k >= log(1 - probability) /
     log(1 - w^3)``, ``w`` the best inlier fraction so far (the standard adaptive stop), or
     after all H; the rest of a batch is dropped, so the result is the sequential run's.
-    Returns (4,) plane ``(n_x, n_y, n_z, d)`` with ``n_z >= 0`` (NaN when none qualified),
-    its inlier count and the hypotheses taken.
+    Each new best hypothesis is locally optimised (:func:`local_optimum`) and the stop uses the
+    optimised count. Returns (4,) plane ``(n_x, n_y, n_z, d)`` with ``n_z >= 0`` (NaN when none
+    qualified), its inlier count, the hypotheses taken and the best hypothesis before its
+    optimisation (4,).
     """
     n = x.shape[0]
     nh = samples.shape[0]
@@ -88,8 +201,12 @@ def ransac_plane_kernel(x, y, z, samples, threshold, min_normal_z, probability, 
     planes = np.empty((batch, 4))
     best = np.full(4, np.nan)
     best_count = 0
+    best_raw = 0
+    opt = np.empty(4)
+    raw = np.full(4, np.nan)
     needed = nh
     log_miss = np.log(1.0 - probability) if probability < 1.0 else -np.inf
+    no_rows = np.empty((0, 3))
     h = 0
     while h < needed:
         nbat = min(batch, needed - h)
@@ -109,15 +226,19 @@ def ransac_plane_kernel(x, y, z, samples, threshold, min_normal_z, probability, 
                 break
             h += 1
             m = counts[k]
+            if m > best_raw:  # a new best hypothesis: optimise it (Lebeda et al. 2012)
+                best_raw = m
+                raw[:] = planes[k]
+                opt, m = local_optimum(x, y, z, no_rows, 0, 0, planes[k], m, threshold, min_normal_z)
             if m > best_count:
                 best_count = m
-                best[:] = planes[k]
-                w3 = (m / n) ** 3
+                best[:] = opt
+                w3 = (best_count / n) ** 3
                 if w3 >= 1.0:
                     needed = h
                 elif np.isfinite(log_miss):
                     needed = min(nh, max(h, np.int64(np.ceil(log_miss / np.log(1.0 - w3)))))
-    return best, best_count, h
+    return best, best_count, h, raw
 
 
 #: Float sums run over this many fixed chunks (in parallel), added in order: the same result on any
@@ -203,14 +324,79 @@ def centered_columns(points):
     return out, center
 
 
+@njit(cache=True)
+def _refit_rows(points, s, e, plane, threshold, min_nz, out):
+    """Into ``out``: ``plane`` refit twice by least squares on its inliers among rows s:e (the
+    smallest eigenvector of their scatter), or ``plane`` itself where the refit fails."""
+    out[:] = plane
+    for _ in range(2):
+        mu = np.zeros(3)
+        cnt = 0
+        for i in range(s, e):
+            if abs(out[0] * points[i, 0] + out[1] * points[i, 1] + out[2] * points[i, 2] + out[3]) <= threshold:
+                for j in range(3):
+                    mu[j] += points[i, j]
+                cnt += 1
+        if cnt < 3:
+            return
+        mu /= cnt
+        cov = np.zeros((3, 3))
+        for i in range(s, e):
+            if abs(out[0] * points[i, 0] + out[1] * points[i, 1] + out[2] * points[i, 2] + out[3]) <= threshold:
+                for j in range(3):
+                    for l in range(3):
+                        cov[j, l] += (points[i, j] - mu[j]) * (points[i, l] - mu[l])
+        vec = np.linalg.eigh(cov)[1]
+        sign = -1.0 if vec[2, 0] < 0 else 1.0
+        if sign * vec[2, 0] < min_nz:
+            return
+        for j in range(3):
+            out[j] = sign * vec[j, 0]
+        out[3] = -(out[0] * mu[0] + out[1] * mu[1] + out[2] * mu[2])
+
+
+@njit(cache=True)
+def planar_choice(points, s, e, planes, threshold, refit_loss):
+    """Row of the (3, 4) ``planes`` (the optimised plane, its refit, the best hypothesis's refit)
+    a tile keeps: the most inliers among those that pass the planarity check (RMS inlier
+    distance at most ``threshold / 2``), a refit counting as many when it holds at most a
+    fraction ``refit_loss`` fewer; the optimised plane when none passes.
+
+    The count alone would take a plane tilted across a kerb (road and sidewalk both in its band)
+    over the road's own: the check is what keeps the road."""
+    counts = np.zeros(3)
+    ok = np.zeros(3, np.bool_)
+    for c in range(3):
+        ss = 0.0
+        m = 0
+        for i in range(s, e):
+            r = planes[c, 0] * points[i, 0] + planes[c, 1] * points[i, 1] + planes[c, 2] * points[i, 2] + planes[c, 3]
+            if abs(r) <= threshold:
+                ss += r * r
+                m += 1
+        counts[c] = m
+        ok[c] = m > 0 and np.sqrt(ss / m) <= threshold / 2
+    best = -1
+    for c in (1, 0, 2):  # the refit first: the better estimate where it holds as many
+        if not ok[c]:
+            continue
+        score = counts[c] / (1 - refit_loss) if c != 0 else counts[c]
+        if best < 0 or score > (counts[best] / (1 - refit_loss) if best != 0 else counts[best]):
+            best = c
+    return 0 if best < 0 else best
+
+
 @njit(cache=True, parallel=True)
-def tile_ransac_kernel(points, starts, uniforms, threshold, min_nz, confidence, score_points, inliers_out):
+def tile_ransac_kernel(points, starts, uniforms, threshold, min_nz, confidence, score_points, refit_loss,
+                       inliers_out):
     """One RANSAC plane per tile of tile-sorted (N, 3) points, tiles in parallel.
 
     Tile k holds ``points[starts[k]:starts[k + 1]]``, shuffled, so its first ``score_points``
     are a random subset that scores the hypotheses. Hypothesis h of every tile takes the
-    points at ``uniforms[h] * n`` (H, 3) of it; a tile stops once ``confidence`` is reached.
-    The best plane is refit twice on its inliers (smallest eigenvector of their covariance).
+    points at ``uniforms[h] * n`` (H, 3) of it; each new best is locally optimised
+    (:func:`local_optimum` on the scoring subset) and a tile stops once ``confidence`` is reached at its optimised inlier
+    fraction. The tile keeps the optimised plane, its
+    least-squares refit or the best hypothesis's refit (:func:`planar_choice`).
     Returns (T, 4) planes (NaN where none), (T,) RMS inlier distance, (T,) inlier counts;
     ``inliers_out`` gets the final inliers.
     """
@@ -218,7 +404,11 @@ def tile_ransac_kernel(points, starts, uniforms, threshold, min_nz, confidence, 
     planes = np.full((nt, 4), np.nan)
     rms = np.full(nt, np.inf)
     counts = np.zeros(nt, np.int64)
+    empty = np.empty(0)
     for k in prange(nt):
+        hyp = np.empty(4)
+        raw = np.empty(4)
+        cand = np.empty((3, 4))
         s = starts[k]
         e = starts[k + 1]
         n = e - s
@@ -228,6 +418,7 @@ def tile_ransac_kernel(points, starts, uniforms, threshold, min_nz, confidence, 
             continue
         m = min(n, score_points)
         best = 0
+        best_raw = 0
         needed = uniforms.shape[0]
         bx = 0.0
         by = 0.0
@@ -242,17 +433,16 @@ def tile_ransac_kernel(points, starts, uniforms, threshold, min_nz, confidence, 
             ok, nx, ny, nz, d = _plane_through(points, a, b, c, min_nz)
             if not ok:
                 continue
-            cnt = 0
-            for i in range(s, s + m):
-                r = nx * points[i, 0] + ny * points[i, 1] + nz * points[i, 2] + d
-                if abs(r) <= threshold:
-                    cnt += 1
+            cnt = _count_rows(points, s, s + m, nx, ny, nz, d, threshold)
+            if cnt <= best_raw:
+                continue
+            best_raw = cnt  # a new best hypothesis: optimise it
+            hyp[0], hyp[1], hyp[2], hyp[3] = nx, ny, nz, d
+            raw[:] = hyp
+            opt, cnt = local_optimum(empty, empty, empty, points, s, s + m, hyp, cnt, threshold, min_nz)
             if cnt > best:
                 best = cnt
-                bx = nx
-                by = ny
-                bz = nz
-                bd = d
+                bx, by, bz, bd = opt[0], opt[1], opt[2], opt[3]
                 w = best / m
                 q = 1.0 - w * w * w
                 if q < 1e-12:
@@ -260,37 +450,11 @@ def tile_ransac_kernel(points, starts, uniforms, threshold, min_nz, confidence, 
                 needed = np.int64(np.ceil(np.log(1.0 - confidence) / np.log(q)))
         if best == 0:
             continue
-        for it in range(2):
-            mu = np.zeros(3)
-            cnt = 0
-            for i in range(s, e):
-                if abs(bx * points[i, 0] + by * points[i, 1] + bz * points[i, 2] + bd) <= threshold:
-                    for j in range(3):
-                        mu[j] += points[i, j]
-                    cnt += 1
-            if cnt < 3:
-                break
-            mu /= cnt
-            cov = np.zeros((3, 3))
-            for i in range(s, e):
-                if abs(bx * points[i, 0] + by * points[i, 1] + bz * points[i, 2] + bd) <= threshold:
-                    for j in range(3):
-                        for l in range(3):
-                            cov[j, l] += (points[i, j] - mu[j]) * (points[i, l] - mu[l])
-            vec = np.linalg.eigh(cov)[1]
-            nx = vec[0, 0]
-            ny = vec[1, 0]
-            nz = vec[2, 0]
-            if nz < 0:
-                nx = -nx
-                ny = -ny
-                nz = -nz
-            if nz < min_nz:
-                break
-            bx = nx
-            by = ny
-            bz = nz
-            bd = -(nx * mu[0] + ny * mu[1] + nz * mu[2])
+        cand[0, 0], cand[0, 1], cand[0, 2], cand[0, 3] = bx, by, bz, bd   # the optimised plane
+        _refit_rows(points, s, e, cand[0], threshold, min_nz, cand[1])     # its least-squares refit
+        _refit_rows(points, s, e, raw, threshold, min_nz, cand[2])         # the best hypothesis's
+        choice = planar_choice(points, s, e, cand, threshold, refit_loss)
+        bx, by, bz, bd = cand[choice, 0], cand[choice, 1], cand[choice, 2], cand[choice, 3]
         ss = 0.0
         cnt = 0
         for i in range(s, e):

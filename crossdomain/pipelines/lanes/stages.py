@@ -28,6 +28,12 @@ SAMPLE_POINTS = 1 << 14
 FEW_VOXELS = 1 << 15
 #: Hypotheses :func:`ransac_plane` scores at once (in parallel); the result does not depend on it.
 RANSAC_BATCH = 8
+#: Default probability of the RANSAC stop (:func:`ransac_plane`, :func:`road_surface`): Open3D's
+#: ``segment_plane`` default, so that our stop is never looser than its.
+RANSAC_PROBABILITY = 0.99999999
+#: The least-squares refit of the RANSAC winner replaces it unless it holds more than this
+#: fraction fewer inliers (a point or two at the band's edge: the refit is the better estimate).
+REFIT_LOSS = 1e-3
 
 
 @dataclass(eq=False)
@@ -248,16 +254,21 @@ def radius_outlier_inliers(xyz: Any, *, radius_m: float = 0.3, min_neighbors: in
 # --- road surface --------------------------------------------------------------------------------
 
 def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000, max_tilt_deg: float = 15.0,
-                 probability: float = 0.999, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The plane with most points within ``distance_m`` (RANSAC), refit on its inliers.
+                 probability: float = RANSAC_PROBABILITY, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The plane with most points within ``distance_m`` (LO-RANSAC), refit on its inliers.
 
     Hypotheses (planes through three random points) are scored in order, each on every point
-    (a parallel count), until the standard adaptive stop: after ``k`` hypotheses once
-    ``k >= log(1 - probability) / log(1 - w^3)``, ``w`` the best inlier fraction so far (a
-    plane of 3 points all inliers has then been drawn with that probability), or after
-    ``iterations``. ``probability=1`` runs all of them. Open3D's ``segment_plane`` stops the
-    same way (its default probability is 0.99999999). Planes tilted more than ``max_tilt_deg``
-    from horizontal are never chosen. The best is refit twice by least squares on its inliers.
+    (a parallel count). Each hypothesis that beats the best so far is locally optimised
+    (LO-RANSAC, Chum et al. 2003): a pattern search of small tilts and shifts that keeps any
+    move gaining inliers (``_kernels.local_optimum``). The run stops by the standard adaptive
+    rule: after ``k`` hypotheses once ``k >= log(1 - probability) / log(1 - w^3)``, ``w`` the
+    best (optimised) inlier fraction so far, or after ``iterations``; ``probability=1`` runs
+    all of them. The default probability is Open3D's ``segment_plane`` default (0.99999999,
+    the same rule), so the stop is never looser than Open3D's. Planes tilted more than
+    ``max_tilt_deg`` from horizontal are never chosen. The best is refit twice by least
+    squares on its inliers, and the refit is returned unless it holds more than
+    :data:`REFIT_LOSS` fewer points (on a surface that is not quite flat the count is what a
+    least-squares fit does not maximise: on ``fragment.pcd`` it loses 5 %).
 
     Parameters
     ----------
@@ -286,8 +297,9 @@ def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
 
 
 def _ransac_plane(points: Any, *, distance_m: float, iterations: int, max_tilt_deg: float, probability: float,
-                  rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray, int]:
-    """:func:`ransac_plane` and the number of hypotheses it took."""
+                  rng: np.random.Generator | None, planar: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`ransac_plane` and the number of hypotheses it took; ``planar``: the plane chosen as
+    a road tile's is (``_kernels.planar_choice``)."""
     from crossdomain.pipelines.lanes import _kernels
 
     points = as_points(points, name="points")
@@ -302,19 +314,28 @@ def _ransac_plane(points: Any, *, distance_m: float, iterations: int, max_tilt_d
         return np.full(4, np.nan), np.zeros(n, bool), 0
     (x, y, z), center = _kernels.centered_columns(points)
     min_nz = float(np.cos(np.deg2rad(max_tilt_deg)))
-    plane, count, scored = _kernels.ransac_plane_kernel(x, y, z, rng.integers(0, n, (iterations, 3)), distance_m,
+    plane, count, scored, raw = _kernels.ransac_plane_kernel(x, y, z, rng.integers(0, n, (iterations, 3)), distance_m,
                                                         min_nz, probability, RANSAC_BATCH)
     if count == 0:
         return np.full(4, np.nan), np.zeros(n, bool), scored
+    refit = plane
     for _ in range(2):  # least-squares refit on the inliers (the normal of their scatter matrix)
-        m, mu, cov = _kernels.inlier_moments(x, y, z, plane, distance_m)
+        m, mu, cov = _kernels.inlier_moments(x, y, z, refit, distance_m)
         if m < 3:
             break
         normal = np.linalg.eigh(cov)[1][:, 0]
         normal = normal if normal[2] >= 0 else -normal
         if normal[2] < min_nz:
             break
-        plane = np.array([*normal, -normal @ mu])
+        refit = np.array([*normal, -normal @ mu])
+    if planar:  # the road: the most inliers among the planes that pass the planarity check
+        rows = np.column_stack([x, y, z])
+        cand = np.empty((3, 4))
+        cand[0], cand[1] = plane, refit
+        _kernels._refit_rows(rows, 0, n, raw, distance_m, min_nz, cand[2])
+        plane = cand[_kernels.planar_choice(rows, 0, n, cand, distance_m, REFIT_LOSS)]
+    elif _kernels.inlier_moments(x, y, z, refit, distance_m)[0] >= (1 - REFIT_LOSS) * count:
+        plane = refit  # the better estimate, unless it loses inliers
     inliers = _kernels.within_plane(x, y, z, plane, distance_m)
     return np.array([*plane[:3], plane[3] - plane[:3] @ center]), inliers, scored
 
@@ -348,8 +369,9 @@ def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     if n == 0:
         return road, np.zeros((0, 4))
     if tile == 0:
-        plane, inliers = ransac_plane(points, distance_m=distance_m, iterations=iterations,
-                                      max_tilt_deg=max_tilt_deg, rng=rng)
+        plane, inliers, _ = _ransac_plane(points, distance_m=distance_m, iterations=iterations,
+                                          max_tilt_deg=max_tilt_deg, probability=RANSAC_PROBABILITY, rng=rng,
+                                          planar=True)
         if not np.isfinite(plane).all() or inliers.sum() < min_points:
             return road, np.zeros((0, 4))
         residual = points[inliers] @ plane[:3] + plane[3]
@@ -365,7 +387,8 @@ def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     local = points[order]
     inliers = np.empty(n, bool)
     planes, rms, counts = _kernels.tile_ransac_kernel(local, starts, rng.random((iterations, 3)), distance_m,
-                                                      float(np.cos(np.deg2rad(max_tilt_deg))), 0.999, 20000, inliers)
+                                                      float(np.cos(np.deg2rad(max_tilt_deg))), RANSAC_PROBABILITY, 20000,
+                                                      REFIT_LOSS, inliers)
     ok = np.isfinite(planes).all(axis=1) & (counts >= min_points) & (rms <= distance_m / 2)
     tile_cells = cells[order[starts[:-1]]]
     accepted = _continuous_tiles(planes, ok, counts, tile_cells, points[:, :2].min(axis=0), tile, distance_m)

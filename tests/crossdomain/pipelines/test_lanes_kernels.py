@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numba
 import numpy as np
 import pytest
@@ -224,8 +226,8 @@ def test_adaptive_ransac_finds_the_plane_of_the_full_run():
     assert full_taken == 1000
     # 2/3 inliers: log(0.001) / log(1 - (2/3)^3) = 19.6 hypotheses once the plane is found
     assert taken < 60
-    np.testing.assert_array_equal(inliers, full_inliers)
-    np.testing.assert_allclose(plane, full, atol=1e-12)
+    assert abs(int(inliers.sum()) - int(full_inliers.sum())) <= 2 and (inliers != full_inliers).sum() <= 2
+    assert np.degrees(np.arccos(min(1.0, plane[:3] @ full[:3]))) < 0.01 and abs(plane[3] - full[3]) < 1e-3
     truth = np.array([-0.03, -0.01, 1.0]) / np.linalg.norm([-0.03, -0.01, 1.0])
     assert np.degrees(np.arccos(plane[:3] @ truth)) < 0.05
     assert abs(plane[3] - 1.5 / np.linalg.norm([-0.03, -0.01, 1.0])) < 0.005
@@ -255,3 +257,31 @@ def test_ransac_rejects_a_bad_probability():
         stages.ransac_plane(np.zeros((5, 3)), probability=0.0)
     with pytest.raises(ValidationError, match="probability"):
         stages.ransac_plane(np.zeros((5, 3)), probability=1.5)
+
+
+FRAGMENT = Path(__file__).resolve().parents[4] / "shared" / "data" / "real" / "open3d_rgbd_testdata" / "fragment.pcd"
+#: The most inliers within 1 cm any run found on fragment.pcd's dominant plane (the floor,
+#: -0.055x -0.101y +0.993z -1.059 = 0): 61,110 (this LO-RANSAC, any seed, probability 1
+#: included; Open3D's segment_plane finds 58-59k; the least-squares refit of the best
+#: hypothesis, which the old code returned, 55-59k).
+FRAGMENT_BEST = 61110
+
+
+@pytest.fixture(scope="module")
+def fragment_xyz():
+    if not FRAGMENT.exists():
+        pytest.skip(f"real data not available: {FRAGMENT}")
+    from crossdomain.io.clouds import read_cloud
+    return read_cloud(FRAGMENT).xyz
+
+
+def test_ransac_plane_defaults_find_the_best_plane_of_a_real_fragment_in_every_seed(fragment_xyz):
+    """LO-RANSAC with Open3D's stop: within 1 % of the best count in 10 of 10 seeds (the old
+    stop at probability 0.999 and least-squares refit returned 55,448 in seed 0)."""
+    counts = []
+    for seed in range(10):
+        plane, inliers = stages.ransac_plane(fragment_xyz, distance_m=0.01, max_tilt_deg=90,
+                                             rng=np.random.default_rng(seed))
+        assert (inliers == (np.abs(fragment_xyz @ plane[:3] + plane[3]) <= 0.01)).all()
+        counts.append(int(inliers.sum()))
+    assert min(counts) >= 0.99 * FRAGMENT_BEST, counts
