@@ -18,12 +18,20 @@ _HELP = {
     "plane_iterations": "RANSAC hypotheses at most.",
     "max_tilt_deg": "Steepest road plane accepted (degrees).",
     "road_tile_m": "Side of the tiles with a road plane each (m; 0: one plane).",
-    "intensity_threshold": "Threshold on normalised intensity (0-1), or 'otsu'.",
+    "intensity_threshold": "'relative' (the road's median + k robust spreads), an absolute value on normalised "
+                           "intensity (0-1; the paper's 0.5), or 'otsu'.",
+    "relative_k": "Robust spreads (1.4826 MAD) above the asphalt's median of the relative threshold.",
+    "surface_cell_m": "Cells of the continuous road surface (m).",
+    "surface_link_m": "Surface cells this close are compared (m; spans a lidar's ring gaps).",
+    "max_step_m": "Largest step between linked surface cells (m): kerbs and verges are steps.",
+    "max_height_m": "Largest height of a road voxel above its local surface (m).",
+    "max_marking_width_m": "Widest marking stripe (m).",
+    "max_lane_gap_m": "Longest gap between a lane's points along it (m).",
     "intensity_scale": "Raw intensity full scale (e.g. 100, 255), or 'auto'.",
     "direction": "Start of the heading search.",
     "max_curvature_per_m": "Sharpest bend searched (1 / smallest radius, 1/m).",
     "cluster_eps_m": "DBSCAN eps on lateral offsets (m).",
-    "cluster_min_points": "DBSCAN min_samples.",
+    "cluster_min_points": "DBSCAN min_samples, at least (more on dense scans: docs/lanes.md).",
     "min_lane_length_m": "Shortest lane kept (m along the road).",
     "min_lane_coverage": "Fraction of the 1 m steps along a lane that must hold paint, at least.",
     "min_lane_contrast": "Paint proportion in a lane's strip over the road's, at least.",
@@ -91,7 +99,7 @@ def lanes(input_path: str, out_dir: str, columns: str | None, config_path: str |
     result = detect_lanes(cloud, config=config, progress=progress and sys.stderr.isatty())
     paths = write_lane_outputs(result, cloud, out_dir, config=config, input_path=input_path)
     click.echo(result.summary())
-    if report:
+    if report and len(result.voxels):  # an empty cloud has nothing to show
         click.echo(f"{_write_report(Path(out_dir), input_path, cloud, result, paths)}: report")
     if result.message:
         click.echo(f"note: {result.message}", err=True)

@@ -67,8 +67,48 @@ def pca_heading(xy: np.ndarray) -> float:
     return float(np.arctan2(axis[1], axis[0]) % np.pi)
 
 
+def heading_peaks(xy: np.ndarray, *, bin_m: float = 0.1, count: int = 3, min_separation_deg: float = 5.0,
+                  max_points: int = 4000, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Up to ``count`` headings (radians, best first) at which the offsets of (N, 2) points pile
+    up most sharply (the Hough sweep of :func:`road_direction`), each a local maximum of the
+    sweep at least ``min_separation_deg`` from the better ones.
+
+    Markings are parallel along one road, not across a junction, a lay-by or a scan that sees
+    two roads: the lanes of the second heading are found once the first's are taken.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> along = rng.uniform(-20, 20, 2000)
+    >>> xy = np.concatenate([np.column_stack([along[:1000], np.repeat([0.0, 3.5], 500)]),
+    ...                      np.column_stack([np.repeat([5.0, 8.5], 500), along[1000:]])])
+    >>> sorted(np.rad2deg(heading_peaks(xy, count=2)).round().tolist())
+    [0.0, 90.0]
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    if len(xy) > max_points:
+        xy = xy[rng.choice(len(xy), max_points, replace=False)]
+    if len(xy) < 2:
+        return np.zeros(min(count, 1))
+    d = xy - xy.mean(axis=0)
+    angles = np.deg2rad(np.arange(0.0, 180.0, 1.0))
+    score = _sharpness(-np.outer(np.sin(angles), d[:, 0]) + np.outer(np.cos(angles), d[:, 1]), bin_m)
+    local = (score >= np.roll(score, 1)) & (score >= np.roll(score, -1))
+    chosen: list[int] = []
+    for i in np.argsort(-score, kind="stable"):
+        if not local[i]:
+            continue
+        gap = [min(abs(i - j), 180 - abs(i - j)) for j in chosen]
+        if all(g >= min_separation_deg for g in gap):
+            chosen.append(int(i))
+        if len(chosen) == count:
+            break
+    return angles[chosen]
+
+
 def road_direction(xy: np.ndarray, *, method: str = "hough", bin_m: float = 0.1, max_curvature_per_m: float = 0.02,
-                   max_points: int = 4000, rng: np.random.Generator | None = None) -> tuple[float, float, np.ndarray]:
+                   max_points: int = 4000, rng: np.random.Generator | None = None,
+                   start_rad: float | None = None) -> tuple[float, float, np.ndarray]:
     """Heading and bend of the markings: ``(theta, a, center)`` with ``t ~ offset + a s^2``.
 
     Parameters
@@ -79,6 +119,8 @@ def road_direction(xy: np.ndarray, *, method: str = "hough", bin_m: float = 0.1,
     bin_m : offset histogram bin.
     max_curvature_per_m : largest bend searched (1 / smallest radius).
     max_points : the search runs on at most this many random candidates.
+    start_rad : the start of the refinement (a :func:`heading_peaks` heading) instead of the
+        ``method``'s.
 
     Examples
     --------
@@ -98,7 +140,9 @@ def road_direction(xy: np.ndarray, *, method: str = "hough", bin_m: float = 0.1,
         xy = xy[rng.choice(len(xy), max_points, replace=False)]
     center = xy.mean(axis=0)
     d = xy - center
-    if method == "pca":
+    if start_rad is not None:
+        theta0 = float(start_rad)
+    elif method == "pca":
         theta0 = pca_heading(xy)
     else:
         angles = np.deg2rad(np.arange(0.0, 180.0, 1.0))
@@ -132,10 +176,14 @@ class LaneFit:
     coefficients : (3,) float64 ``(c0, c1, c2)``, ``c2 = 0`` for a line.
     rms_m : RMS lateral residual of the inliers, metres.
     s_range : (2,) float64 first and last along-road coordinate of its points.
-    inliers : (M,) bool, points within 3 sigma (at least 5 cm) of the curve.
+    inliers : (M,) bool, points within 3 sigma (at least 5 cm) of the curve, sigma the smaller
+        of the RMS and the robust spread (1.4826 MAD) of the residuals.
     dashed : gaps of more than ``dash_gap_m`` between its points, at least two of them.
     coverage : fraction of the 1 m steps of ``s_range`` that hold a point.
     z_coefficients : (3,) float64 height ``z = z0 + z1 s + z2 s^2`` along the lane.
+    width_m : twice the 90th percentile of the inliers' absolute lateral residual (a stripe's
+        width plus about a voxel).
+    max_gap_m : longest gap along the road between consecutive inliers.
     """
 
     model: str
@@ -146,6 +194,8 @@ class LaneFit:
     dashed: bool
     coverage: float
     z_coefficients: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    width_m: float = 0.0
+    max_gap_m: float = 0.0
 
     def lateral(self, s: np.ndarray) -> np.ndarray:
         c0, c1, c2 = self.coefficients
@@ -166,9 +216,14 @@ def _polyfit(s: np.ndarray, t: np.ndarray, degree: int) -> tuple[np.ndarray, np.
     return np.pad(coef, (0, 3 - len(coef))), t - np.polynomial.polynomial.polyval(s, coef)
 
 
+#: Rounds of fit and outlier rejection of :func:`fit_lane`.
+FIT_ROUNDS = 4
+
+
 def fit_lane(s: np.ndarray, t: np.ndarray, z: np.ndarray, *, quadratic_min_gain: float = 0.2,
              dash_gap_m: float = 1.5) -> LaneFit:
-    """Line or quadratic ``t(s)`` of one lane, with one round of 3-sigma outlier rejection.
+    """Line or quadratic ``t(s)`` of one lane, with rounds of 3-sigma outlier rejection (sigma
+    robust: a few stray voxels in a sparse scan's cluster do not widen it).
 
     Examples
     --------
@@ -180,14 +235,15 @@ def fit_lane(s: np.ndarray, t: np.ndarray, z: np.ndarray, *, quadratic_min_gain:
     'line'
     """
     inliers = np.ones(len(s), bool)
-    for _ in range(2):
+    for _ in range(FIT_ROUNDS):
         degree = 2 if len(np.unique(np.round(s[inliers], 1))) > 3 else 1
         fits = {d: _polyfit(s[inliers], t[inliers], d) for d in range(1, degree + 1)}
         rms = {d: float(np.sqrt(np.mean(r ** 2))) for d, (_, r) in fits.items()}
         use = 2 if 2 in fits and rms[2] < (1 - quadratic_min_gain) * rms[1] else 1
         coef = fits[use][0]
         residual = t - (coef[0] + coef[1] * s + coef[2] * s * s)
-        inliers = np.abs(residual) <= max(3 * rms[use], 0.05)
+        spread = 1.4826 * float(np.median(np.abs(residual[inliers] - np.median(residual[inliers]))))
+        inliers = np.abs(residual) <= max(3 * min(rms[use], spread), 0.05)
     r = residual[inliers]
     ss = np.sort(s[inliers])
     gaps = np.diff(ss) > dash_gap_m
@@ -195,7 +251,9 @@ def fit_lane(s: np.ndarray, t: np.ndarray, z: np.ndarray, *, quadratic_min_gain:
     steps = np.floor(ss - ss[0]).astype(np.int64) if len(ss) else np.zeros(0, np.int64)
     coverage = len(np.unique(steps)) / (int(steps[-1]) + 1) if len(ss) else 0.0
     return LaneFit("quadratic" if use == 2 else "line", coef, float(np.sqrt(np.mean(r ** 2))) if len(r) else 0.0,
-                   np.array([ss[0], ss[-1]]) if len(ss) else np.zeros(2), inliers, bool(gaps.sum() >= 2), coverage, zc)
+                   np.array([ss[0], ss[-1]]) if len(ss) else np.zeros(2), inliers, bool(gaps.sum() >= 2), coverage, zc,
+                   2 * float(np.percentile(np.abs(r), 90)) if len(r) else 0.0,
+                   float(np.diff(ss).max()) if len(ss) > 1 else 0.0)
 
 
 def _window_counts(xs: np.ndarray, eps_m: float) -> np.ndarray:

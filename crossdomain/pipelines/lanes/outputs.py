@@ -7,8 +7,10 @@ Outputs in the folder of :func:`write_lane_outputs` (each written atomically):
   ``dashed``, ``length_m``. Geographic input: longitude, latitude (WGS 84, as RFC 7946 asks);
   metric input: the input's coordinates, with its CRS named in a ``crs`` member (the GeoJSON
   2008 form GDAL reads; none for a cloud without a CRS).
-- ``lanes.json``: the count, the frames, per lane its equation ``t = c0 + c1 s + c2 s^2`` in the
-  road frame of the local frame (module :mod:`.fit`), residual and extent, and the stage timings.
+- ``lanes.json``: the count, the frames, the intensity scale and threshold (how each was got,
+  the asphalt's median and spread), per lane its equation ``t = c0 + c1 s + c2 s^2`` in the road
+  frame of the local frame (module :mod:`.fit`), residual and extent, every rejected candidate
+  line with its reason, the bright voxels left off the road surface, and the stage timings.
 - ``lanes_cloud.<ext>``: the input points with a ``lane`` field (int32, -1 off lane), in the
   input's format (PLY for KITTI ``.bin`` and E57, which have no place for it; geographic text
   as ``lat,lon,alt,...`` rows).
@@ -106,10 +108,16 @@ def lanes_json(result: LaneResult, config: LaneConfig) -> dict:
         "road_frame": {"heading_deg": float(np.rad2deg(result.heading_rad)),
                        "center_local_m": [float(v) for v in result.center_local],
                        "s": "along the heading, metres", "t": "left of the heading, metres"},
-        "intensity": {"threshold": result.threshold, "full_scale": result.intensity_scale},
+        "intensity": {"threshold": result.threshold, "threshold_mode": result.threshold_mode,
+                      "full_scale": result.intensity_scale, "full_scale_source": result.scale_source,
+                      "asphalt_median": result.asphalt[0], "asphalt_spread": result.asphalt[1]},
+        "rejected": result.rejected,
+        "off_surface_bright_voxels": result.off_surface,
         "points": {"input": result.input_points, "voxels": int(len(result.voxels)), "kept": int(result.kept.sum()),
                    "road": int(result.road.sum()), "on_lanes": int((result.point_lane >= 0).sum())},
         "lanes": [{"id": lane.id, "model": lane.model, "equation": "t = c0 + c1 s + c2 s^2",
+                   "road_frame": {"heading_deg": float(np.rad2deg(lane.heading_rad)),
+                                  "center_local_m": [float(v) for v in lane.center_local]},
                    "coefficients": [float(c) for c in lane.fit.coefficients],
                    "height_coefficients": [float(c) for c in lane.fit.z_coefficients],
                    "s_range_m": [float(v) for v in lane.fit.s_range], "rms_m": lane.fit.rms_m,
@@ -153,7 +161,7 @@ def render_lanes_bev(result: LaneResult, *, m_per_px: float | None = None, max_s
             hit = zb.index >= 0
             level = 40 + 215 * result.voxel_intensity[idx][zb.index[hit]] * gain
             image[hit] = np.clip(level[:, None] * tint, 0, 255).astype(np.uint8)
-    bright = kept[result.road[kept] & (result.voxel_intensity[kept] > result.threshold)]
+    bright = kept[result.road[kept] & (result.voxel_intensity[kept] > result.voxel_threshold[kept])]
     if len(bright):  # candidates above the threshold: orange, or their lane's colour
         uv = np.round(camera.project(cam_from_world.apply(result.voxels[bright]))).astype(np.int64)
         inside = (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0) & (uv[:, 1] < camera.height)

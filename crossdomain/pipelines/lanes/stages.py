@@ -358,6 +358,17 @@ def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     road : (N,) bool.
     planes : (T, 4) float64 the accepted planes.
     """
+    road, planes, plane_of, accepted = road_tiles(points, distance_m=distance_m, iterations=iterations,
+                                                  max_tilt_deg=max_tilt_deg, tile_m=tile_m, min_points=min_points,
+                                                  seed=seed)
+    return road, planes[accepted]
+
+
+def road_tiles(points: Any, *, distance_m: float = 0.1, iterations: int = 1000, max_tilt_deg: float = 15.0,
+               tile_m: float = 10.0, min_points: int = 30,
+               seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`road_surface` with every tile's plane: ``(road (N,) bool, planes (T, 4), plane_of
+    (N,) int64 the tile of each point, accepted (T,) bool)``."""
     from crossdomain.pipelines.lanes import _kernels
 
     points = as_points(points, name="points")
@@ -366,18 +377,19 @@ def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     rng = np.random.default_rng(seed)
     n = points.shape[0]
     road = np.zeros(n, bool)
+    none = np.zeros(n, np.int64)
     if n == 0:
-        return road, np.zeros((0, 4))
+        return road, np.zeros((0, 4)), none, np.zeros(0, bool)
     if tile == 0:
         plane, inliers, _ = _ransac_plane(points, distance_m=distance_m, iterations=iterations,
                                           max_tilt_deg=max_tilt_deg, probability=RANSAC_PROBABILITY, rng=rng,
                                           planar=True)
         if not np.isfinite(plane).all() or inliers.sum() < min_points:
-            return road, np.zeros((0, 4))
+            return road, plane[None], none, np.zeros(1, bool)
         residual = points[inliers] @ plane[:3] + plane[3]
         if np.sqrt(np.mean(residual ** 2)) > distance_m / 2:
-            return road, np.zeros((0, 4))
-        return inliers, plane[None]
+            return road, plane[None], none, np.zeros(1, bool)
+        return inliers, plane[None], none, np.ones(1, bool)
     cells = np.floor((points[:, :2] - points[:, :2].min(axis=0)) / tile).astype(np.int64)
     key = cells[:, 0] * (int(cells[:, 1].max()) + 1) + cells[:, 1]
     perm = rng.permutation(n)
@@ -394,7 +406,9 @@ def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     accepted = _continuous_tiles(planes, ok, counts, tile_cells, points[:, :2].min(axis=0), tile, distance_m)
     tile_of = np.repeat(np.arange(len(starts) - 1), np.diff(starts))
     road[order[inliers & accepted[tile_of]]] = True
-    return road, planes[accepted]
+    plane_of = np.empty(n, np.int64)
+    plane_of[order] = tile_of
+    return road, planes, plane_of, accepted
 
 
 def _continuous_tiles(planes: np.ndarray, ok: np.ndarray, counts: np.ndarray, cells: np.ndarray, lower: np.ndarray,
@@ -435,21 +449,51 @@ def _continuous_tiles(planes: np.ndarray, ok: np.ndarray, counts: np.ndarray, ce
 
 #: Nominal full scales of lidar intensity: 0-1 (KITTI), 0-100 (the paper), 8 and 16 bits (LAS).
 FULL_SCALES = (1.0, 100.0, 255.0, 65535.0)
+#: Smallest robust spread of the asphalt's normalised intensity (:func:`asphalt_statistics`).
+MIN_SPREAD = 0.01
 
 
 def intensity_full_scale(intensity: Any) -> float:
-    """The smallest nominal full scale (:data:`FULL_SCALES`) that holds the 99.9th percentile.
+    """The smallest nominal full scale (:data:`FULL_SCALES`) that holds the 99.9th percentile of
+    the readings that are not exactly a nominal full scale above 1.
+
+    Readings of exactly 255 or 65535 (or 100) are a sensor's saturation or flag values
+    (retro-reflectors, a vehicle's own trajectory rows): a few hundred of them on a 0-100 scan
+    must not make it 0-255; a sensor that really reads 0-255 has its returns spread between 100
+    and 255 as well, which the percentile sees.
 
     Examples
     --------
     >>> intensity_full_scale([0.1, 0.8]), intensity_full_scale([3.0, 87.0]), intensity_full_scale([300.0])
     (1.0, 100.0, 65535.0)
+    >>> intensity_full_scale([3.0, 87.0] * 500 + [255.0] * 10)  # 1 % saturated flags
+    100.0
     """
-    values = np.asarray(intensity, np.float64)
-    if values.size == 0:
+    values = np.asarray(intensity, np.float64).ravel()
+    flags = np.isin(values, FULL_SCALES[1:])
+    rest = values[~flags] if (~flags).any() else values
+    if rest.size == 0:
         return 1.0
-    top = float(np.percentile(values, 99.9))
+    top = float(np.percentile(rest, 99.9))
     return next((s for s in FULL_SCALES if top <= s), FULL_SCALES[-1])
+
+
+def asphalt_statistics(values: Any) -> tuple[float, float]:
+    """Median and robust spread (1.4826 x the median absolute deviation) of the road surface's
+    normalised voxel intensities, the spread at least :data:`MIN_SPREAD` (quantised readings:
+    an 8-bit scan's asphalt can have a MAD of 0).
+
+    Examples
+    --------
+    >>> m, s = asphalt_statistics([0.2, 0.25, 0.3, 0.9])
+    >>> round(m, 3), round(s, 4)
+    (0.275, 0.0741)
+    """
+    v = np.asarray(values, np.float64)
+    if v.size == 0:
+        return 0.0, MIN_SPREAD
+    med = float(np.median(v))
+    return med, max(1.4826 * float(np.median(np.abs(v - med))), MIN_SPREAD)
 
 
 def otsu_threshold(values: Any) -> float:

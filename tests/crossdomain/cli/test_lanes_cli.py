@@ -27,7 +27,9 @@ def test_latlon_rows_end_to_end(scene, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["lanes", str(plain), "--columns", "lat lon alt intensity", "--out", str(out), "--no-progress"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert len(lines) == 2 and lines[0].startswith("3 lanes, ") and lines[0].endswith(f" of {len(scene.cloud):,} points kept")
+    assert len(lines) == 2 and lines[0].startswith("3 lanes, ") and lines[0].endswith(
+        " intensity 0-100 (auto), threshold " + lines[0].rsplit("threshold ", 1)[1])
+    assert f" of {len(scene.cloud):,} points kept, " in lines[0] and lines[0].endswith(" (relative)")
     assert lines[1] == f"{out / 'report.html'}: report"
     assert sorted(p.name for p in out.iterdir()) == ["lanes.geojson", "lanes.json", "lanes_bev.png", "lanes_cloud.txt",
                                                      "lanes_config.yaml", "lanes_voxels.ply", "report.html", "run.json"]
@@ -69,9 +71,9 @@ def test_zero_lanes_exit_zero_with_a_note(tmp_path, capsys):
     dim = PointCloud(scene.cloud.xyz, {"intensity": scene.cloud.fields["intensity"] * 0.5})  # all below 0.5
     path = write_cloud(dim, tmp_path / "bare.ply")
     out = tmp_path / "out"
-    assert main(["lanes", str(path), "--out", str(out), "--no-progress"]) == 0
+    assert main(["lanes", str(path), "--out", str(out), "--no-progress", "--intensity-threshold", "0.5"]) == 0
     captured = capsys.readouterr()
-    assert captured.out.startswith("0 lanes, ")
+    assert captured.out.startswith("0 lanes, ") and captured.out.splitlines()[0].endswith("threshold 0.5 (absolute)")
     assert captured.err.startswith("note: no road point above the intensity threshold 0.5")
     assert json.loads((out / "lanes.geojson").read_text()) == {"type": "FeatureCollection", "features": []}
 

@@ -192,7 +192,7 @@ def test_kitti_scan_runs_and_renders(tmp_path):
     cloud = read_lane_input(KITTI)
     result = detect_lanes(cloud)
     assert result.road.sum() > 1000  # the street under the car is found
-    assert result.threshold == 0.5 and result.intensity_scale == 1.0
+    assert result.threshold_mode == "relative" and result.intensity_scale == 1.0
     paths = write_lane_outputs(result, cloud, tmp_path / "kitti", input_path=KITTI)
     assert paths["cloud"].suffix == ".ply" and paths["png"].stat().st_size > 1000
     assert len(json.loads(paths["geojson"].read_text())["features"]) == len(result.lanes)
