@@ -26,7 +26,6 @@ _HELP = {
     "max_step_m": "Largest step between linked surface cells (m): kerbs and verges are steps.",
     "max_height_m": "Largest height of a road voxel above its local surface (m).",
     "max_marking_width_m": "Widest marking stripe (m).",
-    "max_lane_gap_m": "Longest gap between a lane's points along it (m).",
     "intensity_scale": "Raw intensity full scale (e.g. 100, 255), or 'auto'.",
     "direction": "Start of the heading search.",
     "max_curvature_per_m": "Sharpest bend searched (1 / smallest radius, 1/m).",

@@ -8,8 +8,19 @@ parallel to it, ``lane_width_m`` apart and ``marking_width_m`` wide; the ``dashe
 ``cross_fall``, is bounded by curbs (``curb_height_m`` up) and sidewalks, and carries clutter
 (cars standing on it, hiding the road below them; poles; vegetation; stray points in the air).
 
-Intensity (0-1): asphalt ~ N(0.22, 0.09), paint ~ N(0.62, 0.13), both clipped, so about a fifth of
-the paint reads below the paper's 0.5 and a few asphalt points above it. Density falls with the
+Intensity (0-1): asphalt ~ N(0.22, 0.09), paint ~ N(0.62, 0.13) (``asphalt_intensity``,
+``paint_intensity``), both clipped, so about a fifth of the paint reads below the paper's 0.5 and
+a few asphalt points above it; ``intensity_scale`` multiplies them (255: integer readings, as an
+8-bit sensor gives; nuScenes-like paint at 20-100 of 255 is ``paint_intensity=(0.235, 0.08)``
+on ``asphalt_intensity=(0.04, 0.02)``).
+
+What real roads also have, on request: ``verge_m`` of grass verges instead of the curbs and
+sidewalks, raised ``verge_height_m`` (uniform, per 5 m stretch) above the road behind a 0.3 m
+slope, with intensity N(0.35, 0.15) (as bright as paint in places); a ``guardrail`` at the
+verges' outer edge (posts every 2 m and a rail 0.6-0.9 m up, bright metal N(0.6, 0.15));
+``parked_cars`` on the verges; and ``rings``: the sampling of a spinning lidar mid-way on the
+centreline (that many beams between -25 and +2 degrees of elevation, a blind circle around it,
+the returns kept only on the beams' rings). Density falls with the
 range r from a scanner standing on the centreline mid-way: a point is kept with probability
 ``1 / (1 + (r / range_falloff_m)^2)`` (None: uniform).
 
@@ -54,6 +65,14 @@ class RoadConfig:
     noise_m: float = 0.01
     clutter: bool = True
     paint: bool = True
+    verge_m: float = 0.0
+    verge_height_m: tuple[float, float] = (0.1, 0.4)
+    guardrail: bool = False
+    parked_cars: int = 0
+    rings: int = 0
+    asphalt_intensity: tuple[float, float] = (0.22, 0.09)
+    paint_intensity: tuple[float, float] = (0.62, 0.13)
+    intensity_scale: float = 1.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -62,6 +81,11 @@ class RoadConfig:
         for name in ("lane_width_m", "length_m", "marking_width_m", "dash_m", "gap_m", "density_per_m2"):
             if not getattr(self, name) > 0:
                 raise ValidationError(f"{name}: expected a value > 0, got {getattr(self, name)!r}")
+        if self.verge_m < 0 or self.parked_cars < 0 or self.rings < 0:
+            raise ValidationError("verge_m, parked_cars, rings: expected values >= 0, got "
+                                  f"{self.verge_m!r}, {self.parked_cars!r}, {self.rings!r}")
+        if not self.intensity_scale > 0:
+            raise ValidationError(f"intensity_scale: expected a value > 0, got {self.intensity_scale!r}")
         bad = [k for k in self.dashed if not 0 <= k < self.n_markings]
         if bad:
             raise ValidationError(f"dashed: marking indices {bad} outside 0..{self.n_markings - 1}")
@@ -111,6 +135,55 @@ def _place(cfg: RoadConfig, line, u: np.ndarray, d: np.ndarray) -> np.ndarray:
     return np.column_stack([px - d * np.sin(ph), py + d * np.cos(ph), z])
 
 
+def _verges(cfg: RoadConfig, line, rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Grass verges (raised, bright in places), guardrails and parked cars on both sides:
+    (points, intensity) parts (module notes)."""
+    hw, parts = cfg.half_width_m, []
+    stretches = np.arange(0.0, cfg.length_m, 5.0)
+    for side in (-1.0, 1.0):
+        height = rng.uniform(*cfg.verge_height_m, len(stretches))
+        n = int(rng.poisson(cfg.length_m * (cfg.verge_m + 0.3) * cfg.density_per_m2))
+        uv, across = rng.uniform(0, cfg.length_m, n), rng.uniform(0, cfg.verge_m + 0.3, n)
+        p = _place(cfg, line, uv, side * (hw + across))
+        top = height[np.minimum((uv // 5.0).astype(np.int64), len(stretches) - 1)]
+        p[:, 2] += top * np.clip(across / 0.3, 0, 1) + rng.normal(0, 0.03, n)  # a slope, then rough grass
+        parts.append((p, rng.normal(0.35, 0.15, n)))
+        if cfg.guardrail:
+            outer = side * (hw + cfg.verge_m + 0.3)
+            nr = int(rng.poisson(cfg.length_m * 0.3 * cfg.density_per_m2))
+            ur = rng.uniform(0, cfg.length_m, nr)
+            rail = _place(cfg, line, ur, np.full(nr, outer))
+            rail[:, 2] += top[np.minimum((ur // 5.0).astype(np.int64), len(stretches) - 1)] + rng.uniform(0.6, 0.9, nr)
+            posts = [surfaces.cylinder(_place(cfg, line, np.array([up]), np.array([outer]))[0], (0, 0, 0.9), 0.05,
+                                       density_per_m2=cfg.density_per_m2, rng=rng)[0]
+                     for up in np.arange(1.0, cfg.length_m, 2.0)]
+            metal = np.vstack([rail, *posts])
+            parts.append((metal, rng.normal(0.6, 0.15, len(metal))))
+    for k in range(cfg.parked_cars):
+        side = -1.0 if k % 2 else 1.0
+        uc = rng.uniform(3, max(cfg.length_m - 3, 3.1))
+        base = _place(cfg, line, np.array([uc]), np.array([side * (hw + 0.3 + cfg.verge_m / 2)]))[0]
+        car, _ = surfaces.box(base + [0, 0, max(cfg.verge_height_m) + 0.8], (4.4, 1.8, 1.5),
+                              density_per_m2=cfg.density_per_m2 / 2, rng=rng, faces="xXyYZ")
+        parts.append((car, rng.uniform(0.05, 0.95, len(car))))
+    for up in np.arange(7.0, cfg.length_m, 15.0):  # poles on the verges
+        for side in (-1.0, 1.0):
+            b = _place(cfg, line, np.array([up]), np.array([side * (hw + 0.3 + cfg.verge_m * 0.8)]))[0]
+            pole, _ = surfaces.cylinder(b, (0, 0, 5.0), 0.08, density_per_m2=cfg.density_per_m2, rng=rng)
+            parts.append((pole, rng.normal(0.5, 0.15, len(pole))))
+    return parts
+
+
+def _on_rings(xyz_from_scanner: np.ndarray, beams: int) -> np.ndarray:
+    """(N,) bool: points a spinning lidar of ``beams`` beams (elevations -25..+2 degrees) would
+    return: within 0.05 degrees of a beam's elevation, outside the blind 2.5 m around it."""
+    r = np.linalg.norm(xyz_from_scanner[:, :2], axis=1)
+    elevation = np.rad2deg(np.arctan2(xyz_from_scanner[:, 2], r))
+    beam = np.linspace(-25.0, 2.0, beams)
+    nearest = np.abs(elevation[:, None] - beam[None, :]).min(axis=1)
+    return (nearest <= 0.05) & (r > 2.5)
+
+
 def make_road(config: RoadConfig | None = None) -> RoadScene:
     """Sample the road of ``config`` (module notes).
 
@@ -138,11 +211,16 @@ def make_road(config: RoadConfig | None = None) -> RoadScene:
                 on &= np.mod(u, cfg.dash_m + cfg.gap_m) < cfg.dash_m
             marking[on] = k
     pts = [_place(cfg, line, u, d)]
-    intensity = [np.where(marking >= 0, rng.normal(0.62, 0.13, m), rng.normal(0.22, 0.09, m))]
+    intensity = [np.where(marking >= 0, rng.normal(*cfg.paint_intensity, m), rng.normal(*cfg.asphalt_intensity, m))]
     labels = [marking]
     keep_road = np.ones(m, bool)
+    if cfg.verge_m > 0:
+        for part in _verges(cfg, line, rng):
+            pts.append(part[0])
+            intensity.append(part[1])
+            labels.append(np.full(len(part[0]), -1, np.int32))
     # curbs and sidewalks on both sides
-    for side in (-1.0, 1.0):
+    for side in (() if cfg.verge_m > 0 else (-1.0, 1.0)):
         mc = int(rng.poisson(cfg.length_m * cfg.curb_height_m * cfg.density_per_m2))
         uc = rng.uniform(0, cfg.length_m, mc)
         p = _place(cfg, line, uc, np.full(mc, side * hw))
@@ -184,12 +262,16 @@ def make_road(config: RoadConfig | None = None) -> RoadScene:
     pts[0], intensity[0], labels[0] = pts[0][keep_road], intensity[0][keep_road], labels[0][keep_road]
     xyz = np.concatenate(pts)
     xyz[:, 2] += rng.normal(0, cfg.noise_m, len(xyz))
-    inten = np.clip(np.concatenate(intensity), 0, 1).astype(np.float32)
+    inten = np.clip(np.concatenate(intensity), 0, 1) * cfg.intensity_scale
+    inten = (np.round(inten) if cfg.intensity_scale > 1 else inten).astype(np.float32)
     lab = np.concatenate(labels)
+    scanner = _place(cfg, line, np.array([cfg.length_m / 2]), np.zeros(1))[0] + [0, 0, 1.8]
     if cfg.range_falloff_m is not None:
-        scanner = _place(cfg, line, np.array([cfg.length_m / 2]), np.zeros(1))[0] + [0, 0, 1.8]
         r = np.linalg.norm(xyz - scanner, axis=1)
         keep = rng.random(len(xyz)) < 1.0 / (1.0 + (r / cfg.range_falloff_m) ** 2)
+        xyz, inten, lab = xyz[keep], inten[keep], lab[keep]
+    if cfg.rings:
+        keep = _on_rings(xyz - scanner, cfg.rings)
         xyz, inten, lab = xyz[keep], inten[keep], lab[keep]
     order = rng.permutation(len(xyz))
     ut = np.arange(0.0, cfg.length_m + 1e-9, 0.1)

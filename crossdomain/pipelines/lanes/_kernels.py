@@ -358,23 +358,26 @@ def _refit_rows(points, s, e, plane, threshold, min_nz, out):
 @njit(cache=True)
 def planar_choice(points, s, e, planes, threshold, refit_loss):
     """Row of the (3, 4) ``planes`` (the optimised plane, its refit, the best hypothesis's refit)
-    a tile keeps: the most inliers among those that pass the planarity check (RMS inlier
-    distance at most ``threshold / 2``), a refit counting as many when it holds at most a
-    fraction ``refit_loss`` fewer; the optimised plane when none passes.
+    a tile keeps: the most points within *half* the band among those that pass the planarity
+    check (RMS inlier distance at most ``threshold / 2``), a refit counting as many when it
+    holds at most a fraction ``refit_loss`` fewer; the optimised plane when none passes.
 
-    The count alone would take a plane tilted across a kerb (road and sidewalk both in its band)
-    over the road's own: the check is what keeps the road."""
+    A plane tilted across a kerb holds road and sidewalk both in its band (more points than the
+    road's own, and an RMS under the check); in half the band it holds less of either: the thin
+    layer is the road."""
     counts = np.zeros(3)
     ok = np.zeros(3, np.bool_)
     for c in range(3):
         ss = 0.0
         m = 0
+        thin = 0
         for i in range(s, e):
             r = planes[c, 0] * points[i, 0] + planes[c, 1] * points[i, 1] + planes[c, 2] * points[i, 2] + planes[c, 3]
             if abs(r) <= threshold:
                 ss += r * r
                 m += 1
-        counts[c] = m
+                thin += abs(r) <= threshold / 2
+        counts[c] = thin
         ok[c] = m > 0 and np.sqrt(ss / m) <= threshold / 2
     best = -1
     for c in (1, 0, 2):  # the refit first: the better estimate where it holds as many
@@ -394,7 +397,8 @@ def tile_ransac_kernel(points, starts, uniforms, threshold, min_nz, confidence, 
     Tile k holds ``points[starts[k]:starts[k + 1]]``, shuffled, so its first ``score_points``
     are a random subset that scores the hypotheses. Hypothesis h of every tile takes the
     points at ``uniforms[h] * n`` (H, 3) of it; each new best is locally optimised
-    (:func:`local_optimum` on the scoring subset) and a tile stops once ``confidence`` is reached at its optimised inlier
+    (:func:`local_optimum` on the scoring subset, counting within half the band: the road is a
+    thin layer, and a full band lets the plane tilt across a kerb) and a tile stops once ``confidence`` is reached at its optimised inlier
     fraction. The tile keeps the optimised plane, its
     least-squares refit or the best hypothesis's refit (:func:`planar_choice`).
     Returns (T, 4) planes (NaN where none), (T,) RMS inlier distance, (T,) inlier counts;
@@ -436,10 +440,12 @@ def tile_ransac_kernel(points, starts, uniforms, threshold, min_nz, confidence, 
             cnt = _count_rows(points, s, s + m, nx, ny, nz, d, threshold)
             if cnt <= best_raw:
                 continue
-            best_raw = cnt  # a new best hypothesis: optimise it
+            best_raw = cnt  # a new best hypothesis: optimise it, counting in half the band (the thin layer)
             hyp[0], hyp[1], hyp[2], hyp[3] = nx, ny, nz, d
             raw[:] = hyp
-            opt, cnt = local_optimum(empty, empty, empty, points, s, s + m, hyp, cnt, threshold, min_nz)
+            half = _count_rows(points, s, s + m, nx, ny, nz, d, threshold / 2)
+            opt, _ = local_optimum(empty, empty, empty, points, s, s + m, hyp, half, threshold / 2, min_nz)
+            cnt = max(cnt, _count_rows(points, s, s + m, opt[0], opt[1], opt[2], opt[3], threshold))
             if cnt > best:
                 best = cnt
                 bx, by, bz, bd = opt[0], opt[1], opt[2], opt[3]

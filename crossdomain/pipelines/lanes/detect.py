@@ -79,8 +79,6 @@ class LaneConfig(ConfigFile):
     min_lane_coverage : a lane's points must fall in at least this fraction of the 1 m steps
         along it (a dashed line of 3 m dashes and 10 m gaps covers about 0.3; a row of pole feet 0.05).
     max_marking_width_m : widest stripe (twice the 90th percentile of its lateral residuals).
-    max_lane_gap_m : longest gap between a lane's points along it (a dash gap, the blind circle
-        around a spinning lidar).
     min_lane_contrast : a lane's strip (``cluster_eps_m`` either side of its curve) must hold
         candidates in at least this many times the proportion of the road outside all strips
         (bright asphalt and sidewalk specks make loose clusters; paint is ~100x denser).
@@ -110,8 +108,7 @@ class LaneConfig(ConfigFile):
     min_lane_length_m: float = 4.0
     min_lane_coverage: float = 0.15
     max_marking_width_m: float = 0.4
-    max_lane_gap_m: float = 12.0
-    min_lane_contrast: float = 20.0
+    min_lane_contrast: float = 8.0
     quadratic_min_gain: float = 0.2
     dash_gap_m: float = 1.5
     seed: int = 0
@@ -119,7 +116,7 @@ class LaneConfig(ConfigFile):
     def __post_init__(self) -> None:
         for name in ("voxel_size_m", "outlier_radius_m", "plane_distance_m", "max_curvature_per_m", "cluster_eps_m",
                      "dash_gap_m", "surface_cell_m", "surface_link_m", "max_step_m", "max_height_m", "relative_k",
-                     "max_marking_width_m", "max_lane_gap_m"):
+                     "max_marking_width_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not np.isfinite(v) or v <= 0:
                 raise ValidationError(f"{name}: expected a finite value > 0, got {v!r}")
@@ -309,11 +306,16 @@ def _no_candidates(values: np.ndarray, threshold: float, asphalt: tuple[float, f
     if config.intensity_threshold == "relative":
         return (f"no usable intensity contrast: the road surface reads {asphalt[0]:.3g} +- {asphalt[1]:.3g} of "
                 f"0-{scale:g} and nothing on it reaches the relative threshold {threshold:.3g} (brightest: {top:.3g})")
-    hint = ""
-    if isinstance(config.intensity_threshold, float) and asphalt[0] + config.relative_k * asphalt[1] < threshold:
-        hint = (f"; the asphalt reads {asphalt[0]:.3g} +- {asphalt[1]:.3g} of 0-{scale:g}, so {threshold:g} has no "
-                "meaning on this sensor: try --intensity-threshold relative")
-    return f"no road point above the intensity threshold {threshold:.3g} (brightest: {top:.3g}){hint}"
+    return (f"no road point above the intensity threshold {threshold:.3g} (brightest: {top:.3g})"
+            f"{_meaningless(threshold, asphalt, config, scale)}")
+
+
+def _meaningless(threshold: float, asphalt: tuple[float, float], config: LaneConfig, scale: float) -> str:
+    """A hint when an absolute threshold sits far above the scan's asphalt (another sensor's scale)."""
+    if isinstance(config.intensity_threshold, str) or asphalt[0] + 2 * config.relative_k * asphalt[1] >= threshold:
+        return ""
+    return (f"; the asphalt reads {asphalt[0]:.3g} +- {asphalt[1]:.3g} of 0-{scale:g}, so {threshold:g} has no "
+            "meaning on this sensor: try --intensity-threshold relative")
 
 
 def _pass(centroids: np.ndarray, cand: np.ndarray, road: RoadVoxels, road_xy: np.ndarray, config: LaneConfig,
@@ -337,7 +339,7 @@ def _pass(centroids: np.ndarray, cand: np.ndarray, road: RoadVoxels, road_xy: np
                                        quadratic_min_gain=config.quadratic_min_gain, dash_gap_m=config.dash_gap_m)))
     rs, rt = road_coordinates(road_xy, heading, center)
     rule = MarkingRule(config.min_lane_length_m, config.min_lane_coverage, config.max_marking_width_m,
-                       config.max_lane_gap_m, config.min_lane_contrast, config.cluster_eps_m)
+                       config.min_lane_contrast, config.cluster_eps_m)
     reasons = judge_lanes(fits, s, RoadVoxels(rs, rt, road.value, road.limit), rule)
     return fits, reasons, heading, center
 
@@ -464,7 +466,7 @@ def detect_lanes(cloud: PointCloud, *, config: LaneConfig = LaneConfig(), progre
             why = (f"{len(rejected)} candidate line{'s' if len(rejected) != 1 else ''} rejected: lanes.json lists why"
                    if rejected else f"no cluster of {config.cluster_min_points} or more along one offset")
             message = (f"{len(cand):,} road points above the intensity threshold {threshold:.3g}, but they form "
-                       f"no lane ({why})")
+                       f"no lane ({why}){_meaningless(threshold, asphalt, config, scale)}")
     point_lane = voxel_lane[grid.voxel_of_point]
     point_lane[np.clip(raw / scale, 0.0, 1.0) <= limit[grid.voxel_of_point]] = -1
     stage("lanes", t)

@@ -183,7 +183,7 @@ class LaneFit:
     z_coefficients : (3,) float64 height ``z = z0 + z1 s + z2 s^2`` along the lane.
     width_m : twice the 90th percentile of the inliers' absolute lateral residual (a stripe's
         width plus about a voxel).
-    max_gap_m : longest gap along the road between consecutive inliers.
+    inlier_s : (K,) float64 the inliers' along-road coordinates, sorted.
     """
 
     model: str
@@ -195,7 +195,7 @@ class LaneFit:
     coverage: float
     z_coefficients: np.ndarray = field(default_factory=lambda: np.zeros(3))
     width_m: float = 0.0
-    max_gap_m: float = 0.0
+    inlier_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def lateral(self, s: np.ndarray) -> np.ndarray:
         c0, c1, c2 = self.coefficients
@@ -253,7 +253,7 @@ def fit_lane(s: np.ndarray, t: np.ndarray, z: np.ndarray, *, quadratic_min_gain:
     return LaneFit("quadratic" if use == 2 else "line", coef, float(np.sqrt(np.mean(r ** 2))) if len(r) else 0.0,
                    np.array([ss[0], ss[-1]]) if len(ss) else np.zeros(2), inliers, bool(gaps.sum() >= 2), coverage, zc,
                    2 * float(np.percentile(np.abs(r), 90)) if len(r) else 0.0,
-                   float(np.diff(ss).max()) if len(ss) > 1 else 0.0)
+                   ss)
 
 
 def _window_counts(xs: np.ndarray, eps_m: float) -> np.ndarray:

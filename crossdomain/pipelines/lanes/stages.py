@@ -403,7 +403,7 @@ def road_tiles(points: Any, *, distance_m: float = 0.1, iterations: int = 1000, 
                                                       REFIT_LOSS, inliers)
     ok = np.isfinite(planes).all(axis=1) & (counts >= min_points) & (rms <= distance_m / 2)
     tile_cells = cells[order[starts[:-1]]]
-    accepted = _continuous_tiles(planes, ok, counts, tile_cells, points[:, :2].min(axis=0), tile, distance_m)
+    accepted = _continuous_tiles(planes, ok, counts, tile_cells, points[:, :2].min(axis=0), tile, distance_m / 2)
     tile_of = np.repeat(np.arange(len(starts) - 1), np.diff(starts))
     road[order[inliers & accepted[tile_of]]] = True
     plane_of = np.empty(n, np.int64)

@@ -103,9 +103,9 @@ def continuous_surface(points: Any, planes: Any, plane_of: Any, *, cell_m: float
 
 
 def local_level(xy: Any, values: Any, *, cell_m: float = 1.0, radius_m: float = 3.0) -> np.ndarray:
-    """(N,) the local asphalt level of each road voxel: the mean, over the cells of ``cell_m``
-    whose centroids lie within ``radius_m`` of its cell's, of their median ``values``, weighted
-    by their voxel counts.
+    """(N,) the local asphalt level of each road voxel: the median, over the cells of ``cell_m``
+    whose centroids lie within ``radius_m`` of its cell's (itself included), of their median
+    ``values`` (a bright kerb or verge cell beside the road does not lift it).
 
     Paint is brighter than the asphalt *beside it*; a spinning lidar's intensity falls with range
     and rises on the rings nearest to it, so one level for a whole scan makes the near rings
@@ -119,7 +119,6 @@ def local_level(xy: Any, values: Any, *, cell_m: float = 1.0, radius_m: float = 
     >>> float(level[0]), float(level[-1])
     (0.2, 0.4)
     """
-    from scipy.sparse import coo_matrix
     from scipy.spatial import cKDTree
 
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
@@ -142,6 +141,9 @@ def local_level(xy: Any, values: Any, *, cell_m: float = 1.0, radius_m: float = 
     m = len(starts)
     a = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(m)]) if len(pairs) else np.arange(m)
     b = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(m)]) if len(pairs) else np.arange(m)
-    near = coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)).tocsr()
-    level = (near @ (median * counts)) / (near @ counts)
+    row_order = np.lexsort((median[b], a))          # each cell's neighbours by their median
+    rows = a[row_order]
+    first = np.searchsorted(rows, np.arange(m))
+    size = np.diff(np.append(first, len(rows)))
+    level = (median[b[row_order][first + (size - 1) // 2]] + median[b[row_order][first + size // 2]]) / 2
     return level[cell_of]

@@ -15,40 +15,11 @@ from crossdomain.io.local_frame import LocalFrame
 from crossdomain.pipelines.lanes import LaneConfig, detect_lanes, lanes_geojson, read_lane_input, write_lane_outputs
 from crossdomain.pipelines.lanes import stages
 from crossdomain.synthetic.road import RoadConfig, make_road, write_road_rows
+from crossdomain.testing.lanes import densify, lane_errors as _lane_errors
 
 KITTI = Path(__file__).resolve().parents[4] / "shared" / "data" / "real" / "kitti_object_000008" / "000008.bin"
 if not KITTI.exists():
     KITTI = Path("/work/shared/data/real/kitti_object_000008/000008.bin")
-
-
-def _truth_tree(scene, marking: int, step_m: float = 0.01) -> cKDTree:
-    """KD-tree of a marking's centre line densified to ``step_m`` (xy)."""
-    line = scene.markings[marking][:, :2]
-    seg = np.linspace(0, 1, int(0.1 / step_m), endpoint=False)
-    dense = (line[:-1, None, :] * (1 - seg[None, :, None]) + line[1:, None, :] * seg[None, :, None]).reshape(-1, 2)
-    return cKDTree(np.vstack([dense, line[-1:]]))
-
-
-def _densify(line: np.ndarray, step_m: float = 0.01) -> np.ndarray:
-    seg = np.linspace(0, 1, int(np.ceil(np.linalg.norm(np.diff(line, axis=0), axis=1).max() / step_m)), endpoint=False)
-    dense = (line[:-1, None, :] * (1 - seg[None, :, None]) + line[1:, None, :] * seg[None, :, None]).reshape(-1, 2)
-    return np.vstack([dense, line[-1:]])
-
-
-def _lane_errors(scene, result) -> list[float]:
-    """Max lateral distance of each lane's curve (in the scene's frame) to its true marking; lanes
-    and markings must match one to one."""
-    shift = result.frame.origin[:2]
-    trees = [_truth_tree(scene, k) for k in range(len(scene.markings))]
-    errors, matched = [], []
-    for lane in result.lanes:
-        xy = lane.polyline_local[1:-1, :2] + shift
-        d = [tree.query(xy)[0] for tree in trees]
-        k = int(np.argmin([x.mean() for x in d]))
-        matched.append(k)
-        errors.append(float(d[k].max()))
-    assert len(set(matched)) == len(matched), f"two lanes on one marking: {matched}"
-    return errors
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +66,7 @@ def test_clothoid_road_is_fitted_as_well_as_a_quadratic_can():
     errors = _lane_errors(scene, result)
     for lane, err in zip(result.lanes, errors):
         xy = lane.polyline_local[:, :2] + result.frame.origin[:2]
-        k = int(np.argmin([_truth_tree(scene, m).query(xy)[0].mean() for m in range(3)]))
+        k = int(np.argmin([cKDTree(densify(scene.markings[m])).query(xy)[0].mean() for m in range(3)]))
         truth = scene.markings[k][:, :2] - result.frame.origin[:2]
         s, t = road_coordinates(truth, result.heading_rad, result.center_local)
         best = np.abs(np.polynomial.polynomial.Polynomial.fit(s, t, 2)(s) - t).max()
@@ -150,7 +121,7 @@ def test_latlon_rows_give_the_lanes_of_their_metric_twin(tmp_path):
         assert 11.49 < lonlat[0, 0] < 11.51 and 48.09 < lonlat[0, 1] < 48.11  # lon, lat order
         back = scene_frame.to_local(lonlat)[:, :2]
         twin = lane.polyline_local[:, :2] + metric.frame.origin[:2]
-        d = cKDTree(_densify(twin)).query(back[1:-1])[0]
+        d = cKDTree(densify(twin)).query(back[1:-1])[0]
         assert d.max() < 0.01
         assert feature["properties"]["model"] == lane.model
         assert feature["properties"]["dashed"] == lane.dashed
