@@ -96,3 +96,22 @@ def test_bad_inputs_are_one_line_exit_2(tmp_path, capsys):
     assert "intensity" in capsys.readouterr().err
     assert main(["lanes", str(path)]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["csv", "ply"])
+def test_empty_csv_and_zero_point_ply_give_an_empty_result_exit_0(tmp_path, capsys, kind):
+    """A CSV with only its header and a PLY with 0 vertices used to stop with numpy's "cannot
+    reshape array of size 0"."""
+    if kind == "csv":
+        path = tmp_path / "empty.csv"
+        path.write_text("lat,lon,alt,intensity\n")
+    else:
+        path = write_cloud(PointCloud(np.zeros((0, 3)), {"intensity": np.zeros(0, np.float32)}), tmp_path / "empty.ply")
+    out = tmp_path / "out"
+    assert main(["lanes", str(path), "--out", str(out), "--no-progress"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.startswith("0 lanes, 0 of 0 points kept")
+    assert captured.err.strip() == "note: the cloud has no points"
+    assert json.loads((out / "lanes.geojson").read_text()) == {"type": "FeatureCollection", "features": []}
+    doc = json.loads((out / "lanes.json").read_text())
+    assert doc["count"] == 0 and doc["points"]["input"] == 0 and doc["lanes"] == []

@@ -118,3 +118,38 @@ def test_kitti_scans_have_no_lane_off_the_road_surface(name):
     if "000002" in name:
         assert len(result.lanes) == 0
         assert any("no road surface on its" in r["reason"] for r in result.rejected)  # the kerb lines
+
+
+NUSCENES = REAL / "nuscenes_sample_6cam_lidar"
+#: The dashed centre line of the nuScenes sample in its LIDAR_TOP frame (x right, y forward,
+#: metres), measured once from the front camera: six pixels on the dashes of CAM_FRONT (at
+#: (731, 880), (771, 780), (800, 707), (816, 663), (829, 633), (840, 608), full resolution) back-
+#: projected with the sample's ``cam2img`` and ``lidar2cam`` onto the ground plane fitted to the
+#: sweep's returns at |x| < 4 m, 3 < y < 25 m (z = 0.0033 x + 0.0254 y - 1.827), then a line fit:
+#: x = 0.0541 y - 0.632 (x = -0.36 m at 5 m ahead, 86.9 degrees from the x axis). The sweep's own
+#: bright returns (30-70 of 255) lie on it within 0.13 m at y = 4.3-6.6 m and -8.7..-5.5 m.
+CENTRE_LINE = (0.0541, -0.632)
+
+
+def test_nuscenes_sweep_finds_the_dashed_centre_line_the_camera_shows():
+    """0..255 intensity with paint at 20..100: the old default found 0 lanes ("brightest:
+    0.392"). The sweep is read with numpy (5 float32 a point), not through crossdomain.io."""
+    files = sorted(NUSCENES.glob("*LIDAR_TOP*.pcd.bin")) if NUSCENES.exists() else []
+    if not files:
+        pytest.skip(f"real data not available: {NUSCENES}")
+    a = np.fromfile(files[0], np.float32).reshape(-1, 5)
+    result = detect_lanes(PointCloud(a[:, :3].astype(np.float64), {"intensity": a[:, 3].copy()}))
+    assert result.intensity_scale == 255.0
+    slope, offset = CENTRE_LINE
+    on_line = []
+    for lane in result.lanes:
+        p = lane.polyline_local[:, :2] + result.frame.origin[:2]
+        if p[0, 1] > p[-1, 1]:
+            p = p[::-1]
+        if p[0, 1] > 4.0 or p[-1, 1] < 6.0:
+            continue
+        x_at = np.interp([4.0, 5.0, 6.0], p[:, 1], p[:, 0])
+        heading = np.rad2deg(np.arctan2(p[-1, 1] - p[0, 1], p[-1, 0] - p[0, 0]))
+        if np.abs(x_at - (slope * np.array([4.0, 5.0, 6.0]) + offset)).max() < 0.15 and abs(heading - 86.9) < 3:
+            on_line.append(lane)
+    assert len(on_line) == 1
