@@ -35,6 +35,9 @@ after, since other jobs slow every number down.
 
 Targets (issue 14, 2 cores): voxel max-intensity <= 0.3 s on 10M clustered points and
 <= 1.5 s on the worst case; RANSAC <= 0.3 s per 1M points; the whole pipeline on 430k under 1 s.
+Issue 27: the road surface and contrast steps cost at most 1.3x of the pipeline before them on
+430k points: ``--baseline-src DIR`` (a checkout of that code) runs it in its own process right
+after ours, on the same points, and checks the ratio of wall times.
 The 10M road is printed next to Open3D too (it has no target of its own).
 """
 
@@ -96,7 +99,19 @@ TITLES = {"road": "road", "clustered": "clustered (uniform in a 3 m cube: few vo
           "worst": "worst case (uniform in a 36.2 m cube: about one point per voxel)"}
 
 
-def child(n: int, repeats: int, case: str) -> dict:
+def baseline_child(npz: str, repeats: int) -> dict:
+    """``detect_lanes`` of the code on ``sys.path`` (the baseline checkout) on the saved cloud."""
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.pipelines.lanes import LaneConfig, detect_lanes
+
+    data = np.load(npz)
+    cloud = PointCloud(data["xyz"], {"intensity": data["intensity"]})
+    wall, cpu, peak, result = measure(lambda: detect_lanes(cloud, config=LaneConfig()), repeats)
+    return {"ours": (wall, cpu, peak), "lanes": len(result.lanes), "timings": result.timings,
+            "summary": result.summary()}
+
+
+def child(n: int, repeats: int, case: str, baseline_npz: str | None = None) -> dict:
     import open3d as o3d
 
     from crossdomain.pipelines.lanes import LaneConfig, detect_lanes, stages
@@ -176,6 +191,8 @@ def child(n: int, repeats: int, case: str) -> dict:
     del spc
 
     # --- whole pipeline
+    if baseline_npz:
+        np.savez(baseline_npz, xyz=xyz, intensity=inten)  # the same cloud for the baseline's process
     wall, cpu, peak, result = measure(lambda: detect_lanes(cloud, config=LaneConfig()), repeats)
     steps["detect_lanes"] = {
         "ours": (wall, cpu, peak), "peers": {},
@@ -186,7 +203,7 @@ def child(n: int, repeats: int, case: str) -> dict:
     from sklearn.cluster import DBSCAN
 
     from crossdomain.pipelines.lanes.fit import cluster_offsets, road_coordinates
-    cand = result.road & (result.voxel_intensity > result.threshold)
+    cand = result.road & (result.voxel_intensity > result.voxel_threshold)
     _, offsets = road_coordinates(result.voxels[cand, :2], result.heading_rad, result.center_local)
     wall, cpu, peak, labels = measure(lambda: cluster_offsets(offsets, eps_m=0.2, min_points=10), repeats)
     ours = (wall, cpu, peak)
@@ -205,9 +222,18 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[430_000, 10_000_000])
     ap.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--case", default="road", choices=list(TITLES), help=argparse.SUPPRESS)
+    ap.add_argument("--baseline-src", default=None, metavar="DIR",
+                    help="a checkout of the code to compare detect_lanes with on the 430k road (e.g. `git archive "
+                         "ed5b9d8 crossdomain | tar -x -C DIR`, the pipeline before issue 27), run in its own process "
+                         "right after ours on the same points")
+    ap.add_argument("--npz", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--baseline-child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.baseline_child:
+        print(json.dumps(baseline_child(args.npz, args.repeats)))
+        return
     if args.child is not None:
-        print(json.dumps(child(args.child, args.repeats, args.case)))
+        print(json.dumps(child(args.child, args.repeats, args.case, args.npz)))
         return
     print(load())
     print("times: best wall s / best CPU s (all threads); peak: rise of peak RSS, MB; ratio: peer wall / ours wall")
@@ -215,10 +241,25 @@ def main() -> None:
     runs = [(n, "road") for n in args.sizes] + [(n, case) for case in CUBES for n in big]
     results = []
     checks_ok = True
+    import os
+    import tempfile
+
     for n, case in runs:
+        npz = os.path.join(tempfile.mkdtemp(), "road.npz") if args.baseline_src and case == "road" and n < 5e6 else None
         cmd = [sys.executable, __file__, "--child", str(n), "--repeats", str(args.repeats), "--case", case]
-        proc = subprocess.run(cmd, check=True, capture_output=True, text=True)
+        proc = subprocess.run(cmd + (["--npz", npz] if npz else []), check=True, capture_output=True, text=True)
         r = json.loads(proc.stdout.strip().splitlines()[-1])
+        if npz:
+            env = {**os.environ, "PYTHONPATH": os.path.abspath(args.baseline_src)}
+            base = subprocess.run([sys.executable, __file__, "--baseline-child", "--npz", npz, "--repeats",
+                                   str(args.repeats)], check=True, capture_output=True, text=True, env=env)
+            b = json.loads(base.stdout.strip().splitlines()[-1])
+            s = r["steps"]["detect_lanes"]
+            s["peers"]["baseline"] = b["ours"]
+            s["note"] += (f"\n  {'':16s} baseline: {b['summary']}; stages (s) "
+                          + ", ".join(f"{k} {v:.3f}" for k, v in b["timings"].items()))
+            s["checks"]["at most 1.3x the baseline's wall time"] = s["ours"][0] <= 1.3 * b["ours"][0]
+            os.remove(npz)
         results.append(r)
         print(f"\n{r['n']:,} points, {TITLES[case]}")
         for name, s in r["steps"].items():
