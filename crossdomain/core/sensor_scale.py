@@ -17,15 +17,25 @@ FULL_SCALES = (1.0, 100.0, 255.0, 65535.0)
 
 
 def intensity_full_scale(intensity: Any) -> float:
-    """The smallest nominal full scale (:data:`FULL_SCALES`) that holds the 99.9th percentile.
+    """The smallest nominal full scale (:data:`FULL_SCALES`) that holds the 99.9th percentile of
+    the readings that are not exactly a nominal full scale above 1.
+
+    Readings of exactly 255 or 65535 (or 100) are a sensor's saturation or flag values
+    (retro-reflectors, a vehicle's own trajectory rows): a few hundred of them on a 0-100 scan
+    must not make it 0-255; a sensor that really reads 0-255 has its returns spread between 100
+    and 255 as well, which the percentile sees.
 
     Examples
     --------
     >>> intensity_full_scale([0.1, 0.8]), intensity_full_scale([3.0, 87.0]), intensity_full_scale([300.0])
     (1.0, 100.0, 65535.0)
+    >>> intensity_full_scale([3.0, 87.0] * 500 + [255.0] * 10)  # 1 % saturated flags
+    100.0
     """
-    values = np.asarray(intensity, np.float64)
-    if values.size == 0:
+    values = np.asarray(intensity, np.float64).ravel()
+    flags = np.isin(values, FULL_SCALES[1:])
+    rest = values[~flags] if (~flags).any() else values
+    if rest.size == 0:
         return 1.0
-    top = float(np.percentile(values, 99.9))
+    top = float(np.percentile(rest, 99.9))
     return next((s for s in FULL_SCALES if top <= s), FULL_SCALES[-1])

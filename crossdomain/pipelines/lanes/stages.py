@@ -29,6 +29,12 @@ SAMPLE_POINTS = 1 << 14
 FEW_VOXELS = 1 << 15
 #: Hypotheses :func:`ransac_plane` scores at once (in parallel); the result does not depend on it.
 RANSAC_BATCH = 8
+#: Default probability of the RANSAC stop (:func:`ransac_plane`, :func:`road_surface`): Open3D's
+#: ``segment_plane`` default, so that our stop is never looser than its.
+RANSAC_PROBABILITY = 0.99999999
+#: The least-squares refit of the RANSAC winner replaces it unless it holds more than this
+#: fraction fewer inliers (a point or two at the band's edge: the refit is the better estimate).
+REFIT_LOSS = 1e-3
 
 
 @dataclass(eq=False)
@@ -249,16 +255,21 @@ def radius_outlier_inliers(xyz: Any, *, radius_m: float = 0.3, min_neighbors: in
 # --- road surface --------------------------------------------------------------------------------
 
 def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000, max_tilt_deg: float = 15.0,
-                 probability: float = 0.999, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The plane with most points within ``distance_m`` (RANSAC), refit on its inliers.
+                 probability: float = RANSAC_PROBABILITY, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The plane with most points within ``distance_m`` (LO-RANSAC), refit on its inliers.
 
     Hypotheses (planes through three random points) are scored in order, each on every point
-    (a parallel count), until the standard adaptive stop: after ``k`` hypotheses once
-    ``k >= log(1 - probability) / log(1 - w^3)``, ``w`` the best inlier fraction so far (a
-    plane of 3 points all inliers has then been drawn with that probability), or after
-    ``iterations``. ``probability=1`` runs all of them. Open3D's ``segment_plane`` stops the
-    same way (its default probability is 0.99999999). Planes tilted more than ``max_tilt_deg``
-    from horizontal are never chosen. The best is refit twice by least squares on its inliers.
+    (a parallel count). Each hypothesis that beats the best so far is locally optimised
+    (LO-RANSAC, Chum et al. 2003): a pattern search of small tilts and shifts that keeps any
+    move gaining inliers (``_kernels.local_optimum``). The run stops by the standard adaptive
+    rule: after ``k`` hypotheses once ``k >= log(1 - probability) / log(1 - w^3)``, ``w`` the
+    best (optimised) inlier fraction so far, or after ``iterations``; ``probability=1`` runs
+    all of them. The default probability is Open3D's ``segment_plane`` default (0.99999999,
+    the same rule), so the stop is never looser than Open3D's. Planes tilted more than
+    ``max_tilt_deg`` from horizontal are never chosen. The best is refit twice by least
+    squares on its inliers, and the refit is returned unless it holds more than
+    :data:`REFIT_LOSS` fewer points (on a surface that is not quite flat the count is what a
+    least-squares fit does not maximise: on ``fragment.pcd`` it loses 5 %).
 
     Parameters
     ----------
@@ -287,8 +298,9 @@ def ransac_plane(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
 
 
 def _ransac_plane(points: Any, *, distance_m: float, iterations: int, max_tilt_deg: float, probability: float,
-                  rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray, int]:
-    """:func:`ransac_plane` and the number of hypotheses it took."""
+                  rng: np.random.Generator | None, planar: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`ransac_plane` and the number of hypotheses it took; ``planar``: the plane chosen as
+    a road tile's is (``_kernels.planar_choice``)."""
     from crossdomain.pipelines.lanes import _kernels
 
     points = as_points(points, name="points")
@@ -303,19 +315,28 @@ def _ransac_plane(points: Any, *, distance_m: float, iterations: int, max_tilt_d
         return np.full(4, np.nan), np.zeros(n, bool), 0
     (x, y, z), center = _kernels.centered_columns(points)
     min_nz = float(np.cos(np.deg2rad(max_tilt_deg)))
-    plane, count, scored = _kernels.ransac_plane_kernel(x, y, z, rng.integers(0, n, (iterations, 3)), distance_m,
+    plane, count, scored, raw = _kernels.ransac_plane_kernel(x, y, z, rng.integers(0, n, (iterations, 3)), distance_m,
                                                         min_nz, probability, RANSAC_BATCH)
     if count == 0:
         return np.full(4, np.nan), np.zeros(n, bool), scored
+    refit = plane
     for _ in range(2):  # least-squares refit on the inliers (the normal of their scatter matrix)
-        m, mu, cov = _kernels.inlier_moments(x, y, z, plane, distance_m)
+        m, mu, cov = _kernels.inlier_moments(x, y, z, refit, distance_m)
         if m < 3:
             break
         normal = np.linalg.eigh(cov)[1][:, 0]
         normal = normal if normal[2] >= 0 else -normal
         if normal[2] < min_nz:
             break
-        plane = np.array([*normal, -normal @ mu])
+        refit = np.array([*normal, -normal @ mu])
+    if planar:  # the road: the most inliers among the planes that pass the planarity check
+        rows = np.column_stack([x, y, z])
+        cand = np.empty((3, 4))
+        cand[0], cand[1] = plane, refit
+        _kernels._refit_rows(rows, 0, n, raw, distance_m, min_nz, cand[2])
+        plane = cand[_kernels.planar_choice(rows, 0, n, cand, distance_m, REFIT_LOSS)]
+    elif _kernels.inlier_moments(x, y, z, refit, distance_m)[0] >= (1 - REFIT_LOSS) * count:
+        plane = refit  # the better estimate, unless it loses inliers
     inliers = _kernels.within_plane(x, y, z, plane, distance_m)
     return np.array([*plane[:3], plane[3] - plane[:3] @ center]), inliers, scored
 
@@ -338,6 +359,17 @@ def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     road : (N,) bool.
     planes : (T, 4) float64 the accepted planes.
     """
+    road, planes, plane_of, accepted = road_tiles(points, distance_m=distance_m, iterations=iterations,
+                                                  max_tilt_deg=max_tilt_deg, tile_m=tile_m, min_points=min_points,
+                                                  seed=seed)
+    return road, planes[accepted]
+
+
+def road_tiles(points: Any, *, distance_m: float = 0.1, iterations: int = 1000, max_tilt_deg: float = 15.0,
+               tile_m: float = 10.0, min_points: int = 30,
+               seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`road_surface` with every tile's plane: ``(road (N,) bool, planes (T, 4), plane_of
+    (N,) int64 the tile of each point, accepted (T,) bool)``."""
     from crossdomain.pipelines.lanes import _kernels
 
     points = as_points(points, name="points")
@@ -346,17 +378,19 @@ def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     rng = np.random.default_rng(seed)
     n = points.shape[0]
     road = np.zeros(n, bool)
+    none = np.zeros(n, np.int64)
     if n == 0:
-        return road, np.zeros((0, 4))
+        return road, np.zeros((0, 4)), none, np.zeros(0, bool)
     if tile == 0:
-        plane, inliers = ransac_plane(points, distance_m=distance_m, iterations=iterations,
-                                      max_tilt_deg=max_tilt_deg, rng=rng)
+        plane, inliers, _ = _ransac_plane(points, distance_m=distance_m, iterations=iterations,
+                                          max_tilt_deg=max_tilt_deg, probability=RANSAC_PROBABILITY, rng=rng,
+                                          planar=True)
         if not np.isfinite(plane).all() or inliers.sum() < min_points:
-            return road, np.zeros((0, 4))
+            return road, plane[None], none, np.zeros(1, bool)
         residual = points[inliers] @ plane[:3] + plane[3]
         if np.sqrt(np.mean(residual ** 2)) > distance_m / 2:
-            return road, np.zeros((0, 4))
-        return inliers, plane[None]
+            return road, plane[None], none, np.zeros(1, bool)
+        return inliers, plane[None], none, np.ones(1, bool)
     cells = np.floor((points[:, :2] - points[:, :2].min(axis=0)) / tile).astype(np.int64)
     key = cells[:, 0] * (int(cells[:, 1].max()) + 1) + cells[:, 1]
     perm = rng.permutation(n)
@@ -366,13 +400,16 @@ def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     local = points[order]
     inliers = np.empty(n, bool)
     planes, rms, counts = _kernels.tile_ransac_kernel(local, starts, rng.random((iterations, 3)), distance_m,
-                                                      float(np.cos(np.deg2rad(max_tilt_deg))), 0.999, 20000, inliers)
+                                                      float(np.cos(np.deg2rad(max_tilt_deg))), RANSAC_PROBABILITY, 20000,
+                                                      REFIT_LOSS, inliers)
     ok = np.isfinite(planes).all(axis=1) & (counts >= min_points) & (rms <= distance_m / 2)
     tile_cells = cells[order[starts[:-1]]]
-    accepted = _continuous_tiles(planes, ok, counts, tile_cells, points[:, :2].min(axis=0), tile, distance_m)
+    accepted = _continuous_tiles(planes, ok, counts, tile_cells, points[:, :2].min(axis=0), tile, distance_m / 2)
     tile_of = np.repeat(np.arange(len(starts) - 1), np.diff(starts))
     road[order[inliers & accepted[tile_of]]] = True
-    return road, planes[accepted]
+    plane_of = np.empty(n, np.int64)
+    plane_of[order] = tile_of
+    return road, planes, plane_of, accepted
 
 
 def _continuous_tiles(planes: np.ndarray, ok: np.ndarray, counts: np.ndarray, cells: np.ndarray, lower: np.ndarray,
@@ -410,6 +447,28 @@ def _continuous_tiles(planes: np.ndarray, ok: np.ndarray, counts: np.ndarray, ce
 
 
 # --- intensity -------------------------------------------------------------------------------------
+
+#: Smallest robust spread of the asphalt's normalised intensity (:func:`asphalt_statistics`).
+MIN_SPREAD = 0.01
+
+
+def asphalt_statistics(values: Any) -> tuple[float, float]:
+    """Median and robust spread (1.4826 x the median absolute deviation) of the road surface's
+    normalised voxel intensities, the spread at least :data:`MIN_SPREAD` (quantised readings:
+    an 8-bit scan's asphalt can have a MAD of 0).
+
+    Examples
+    --------
+    >>> m, s = asphalt_statistics([0.2, 0.25, 0.3, 0.9])
+    >>> round(m, 3), round(s, 4)
+    (0.275, 0.0741)
+    """
+    v = np.asarray(values, np.float64)
+    if v.size == 0:
+        return 0.0, MIN_SPREAD
+    med = float(np.median(v))
+    return med, max(1.4826 * float(np.median(np.abs(v - med))), MIN_SPREAD)
+
 
 def otsu_threshold(values: Any) -> float:
     """Otsu's threshold (scikit-image) of the normalised intensities above their median.
