@@ -207,6 +207,20 @@ def _batch(samples: Sequence[LabelledImage], loaded: Callable[[int], tuple[np.nd
     return np.stack([c[0] for c in crops]), labels
 
 
+def _check_finetune_inputs(samples: Sequence[LabelledImage], out_path: str | os.PathLike, class_map: ClassMap) -> Path:
+    """``out_path`` as a Path, after the checks of :func:`finetune_samples` that need no model."""
+    out = Path(out_path)
+    if out.suffix != ".pt":
+        raise ValidationError(f"out_path: expected a .pt file name, got {out}")
+    if not out.parent.is_dir():
+        raise FileNotFoundError(f"{out.parent}: no such folder for the output")
+    if len(class_map) < 2:
+        raise ValidationError(f"class_map: expected at least 2 classes (background and one more), got {list(class_map.names)}")
+    if not samples:
+        raise ValidationError("samples: expected at least one labelled image, got none")
+    return out
+
+
 def finetune_samples(samples: Sequence[LabelledImage], out_path: str | os.PathLike, *, class_map: ClassMap,
                      config: TrainConfig = TrainConfig(), progress: bool = True,
                      on_epoch: Callable[[EpochStats], None] | None = None) -> TrainResult:
@@ -239,16 +253,8 @@ def finetune_samples(samples: Sequence[LabelledImage], out_path: str | os.PathLi
     import torch
     from tqdm import tqdm
 
-    out = Path(out_path)
-    if out.suffix != ".pt":
-        raise ValidationError(f"out_path: expected a .pt file name, got {out}")
-    if not out.parent.is_dir():
-        raise FileNotFoundError(f"{out.parent}: no such folder for the output")
+    out = _check_finetune_inputs(samples, out_path, class_map)
     C = len(class_map)
-    if C < 2:
-        raise ValidationError(f"class_map: expected at least 2 classes (background and one more), got {list(class_map.names)}")
-    if not samples:
-        raise ValidationError("samples: expected at least one labelled image, got none")
     device = torch_device(config.device)
     train, val = split_train_val(list(samples), val_fraction=config.val_fraction, seed=config.seed)
     cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
