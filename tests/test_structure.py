@@ -31,3 +31,22 @@ def test_the_cycle_finder_sees_a_cycle():
     assert _cycles(graph) == [("pkg.a", "pkg.b"), ("pkg.a", "pkg.c"), ("pkg.b", "pkg.c")]
     graph.remove_import(importer="pkg.c", imported="pkg.a")
     assert _cycles(graph) == []
+
+
+def test_no_function_over_100_lines_outside_compiled_kernels():
+    """Orchestration reads as a page of named steps: def line to last line, docstring included,
+    decorators not; numba kernels (``@njit`` and friends) are exempt."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    long = []
+    for base in ("crossdomain", "calibration"):
+        for path in sorted((root / base).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    jit = "jit" in ast.unparse(node.decorator_list) if node.decorator_list else False
+                    length = node.end_lineno - node.lineno + 1
+                    if not jit and length > 100:
+                        long.append(f"{path.relative_to(root)}::{node.name} ({length} lines)")
+    assert long == []
