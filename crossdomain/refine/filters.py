@@ -103,12 +103,30 @@ BRIDGE_RULES: tuple[FilterRule, ...] = (
 
 
 def rules_to_dicts(rules: Iterable[FilterRule]) -> list[dict]:
-    """Plain dicts (for metadata and files)."""
+    """Plain dicts (for metadata and files).
+
+    Examples
+    --------
+    >>> rules_to_dicts([FilterRule((), "curvature", keep_if="below", quantile=0.9)])
+    [{'classes': [], 'feature': 'curvature', 'keep_if': 'below', 'quantile': 0.9}]
+    """
     return [r.to_dict() for r in rules]
 
 
 def rules_from_dicts(items: Any) -> tuple[FilterRule, ...]:
-    """Rules from a list of dicts, or a mapping with a ``rules`` list."""
+    """Rules from a list of dicts, or a mapping with a ``rules`` list.
+
+    Examples
+    --------
+    >>> rules = rules_from_dicts({"rules": [{"classes": ["deck"], "feature": "planarity",
+    ...                                      "keep_if": "above", "quantile": 0.5}]})
+    >>> rules[0].classes, rules[0].feature, rules[0].quantile
+    (('deck',), 'planarity', 0.5)
+    >>> rules_from_dicts({"rule": []})
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: rules: expected a list or a mapping with 'rules', got keys ['rule']
+    """
     if isinstance(items, Mapping):
         if "rules" not in items:
             raise ValidationError(f"rules: expected a list or a mapping with 'rules', got keys {sorted(items)}")
@@ -128,7 +146,15 @@ def _format(path: Path) -> str:
 
 
 def save_rules(rules: Iterable[FilterRule], path: str | os.PathLike) -> Path:
-    """Write rules as ``{"rules": [...]}`` to a .yaml/.yml or .json file (atomically)."""
+    """Write rules as ``{"rules": [...]}`` to a .yaml/.yml or .json file (atomically).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = save_rules(BRIDGE_RULES[:1], Path(tempfile.mkdtemp()) / "rules.json")
+    >>> p.name, json.loads(p.read_text())["rules"][0]["feature"]
+    ('rules.json', 'verticality')
+    """
     path = Path(path)
     fmt = _format(path)
     doc = {"rules": rules_to_dicts(rules)}
@@ -169,7 +195,16 @@ def load_rules(path: str | os.PathLike) -> tuple[FilterRule, ...]:
 
 
 def rule_thresholds(features: Mapping[str, np.ndarray], rules: Iterable[FilterRule]) -> list[float]:
-    """The global quantile threshold of each rule (NaN when the feature has no finite value)."""
+    """The global quantile threshold of each rule (NaN when the feature has no finite value).
+
+    Examples
+    --------
+    >>> feats = {"verticality": np.array([0.0, 10.0, 20.0, np.nan]), "curvature": np.full(4, np.nan)}
+    >>> rules = [FilterRule((), "verticality", keep_if="above", quantile=0.5),
+    ...          FilterRule((), "curvature", keep_if="below", quantile=0.5)]
+    >>> rule_thresholds(feats, rules)
+    [10.0, nan]
+    """
     out = []
     for rule in rules:
         values = _feature(features, rule.feature)
@@ -256,11 +291,23 @@ def apply_filter_rules(labels: Any, features: Mapping[str, np.ndarray], rules: I
 
 class FilterRuleWarning(UserWarning):
     """A filter rule was skipped for a class: the class is not in the class map, or the rule
-    would remove more than the allowed share of it."""
+    would remove more than the allowed share of it.
+
+    Examples
+    --------
+    >>> issubclass(FilterRuleWarning, UserWarning)
+    True
+    """
 
 
 def describe_rule(rule: FilterRule, index: int) -> str:
-    """One-line description of a rule: ``rule 2 (surface_variation below its 0.75 quantile, all classes)``."""
+    """One-line description of a rule: ``rule 2 (surface_variation below its 0.75 quantile, all classes)``.
+
+    Examples
+    --------
+    >>> describe_rule(BRIDGE_RULES[0], 0)
+    'rule 1 (verticality above its 0.75 quantile, abutment, railing)'
+    """
     who = ", ".join(str(c) for c in rule.classes) if rule.classes else "all classes"
     return f"rule {index + 1} ({rule.feature} {rule.keep_if} its {rule.quantile:g} quantile, {who})"
 
@@ -281,6 +328,14 @@ class FilterOutcome:
     removed_per_class : {class name: points relabelled to background by any rule}.
     warnings : one line per rule or class skipped.
     thresholds : the threshold of each rule.
+
+    Examples
+    --------
+    >>> cm = ClassMap(("background", "deck"))
+    >>> rule = FilterRule(("deck",), "planarity", keep_if="above", quantile=0.5)
+    >>> out = filter_labels([1, 1, 1], {"planarity": np.array([0.1, 0.5, 0.9])}, [rule], class_map=cm)
+    >>> type(out).__name__, out.labels.tolist(), out.removed_per_class, out.thresholds
+    ('FilterOutcome', [0, 1, 1], {'deck': 1}, [0.5])
     """
 
     labels: np.ndarray
