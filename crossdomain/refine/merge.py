@@ -13,7 +13,17 @@ from crossdomain.refine.neighbors import NeighborGraph
 
 
 def segment_adjacency(segment_ids: np.ndarray, graph: NeighborGraph) -> np.ndarray:
-    """(M, 2) int64 unique unordered pairs (a < b) of segments joined by a graph pair."""
+    """(M, 2) int64 unique unordered pairs (a < b) of segments joined by a graph pair.
+
+    Examples
+    --------
+    >>> from crossdomain.refine.neighbors import knn_graph
+    >>> graph = knn_graph(np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]]), k=2)
+    >>> segment_adjacency(np.array([0, 0, 1, 2]), graph).tolist()
+    [[0, 1], [1, 2]]
+    >>> segment_adjacency(np.array([0, 0, 1, -1]), graph).tolist()
+    [[0, 1]]
+    """
     rows = graph.rows()
     a = segment_ids[rows]
     b = segment_ids[graph.indices]

@@ -187,7 +187,15 @@ class NeighborGraph:
 
 class SpatialGraph(NamedTuple):
     """The neighbour lists of a graph in its spatial numbering only (what the compiled
-    kernels read; see :class:`NeighborGraph`), for internal searches that need no more."""
+    kernels read; see :class:`NeighborGraph`), for internal searches that need no more.
+
+    Examples
+    --------
+    >>> g = knn_graph(np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]]), k=2)
+    >>> s = SpatialGraph(g.order, g.sorted_indptr, g.sorted_ranks)
+    >>> len(s), s.sorted_indptr.tolist(), s.sorted_ranks.tolist()
+    (4, [0, 2, 4, 6, 8], [0, 1, 1, 0, 2, 1, 3, 2])
+    """
 
     order: np.ndarray
     sorted_indptr: np.ndarray
