@@ -62,6 +62,14 @@ def stage_metrics(doc: Any) -> dict[str, dict]:
 
     Accepts ``{"stages": {name: scores}}`` and the flat ``{name: scores, "config": ...}``;
     a score object is recognised by its ``miou`` and ``per_class`` keys.
+
+    Examples
+    --------
+    >>> scores = {"miou": 0.5, "per_class": {}}
+    >>> stage_metrics({"transfer": scores, "config": {"k": 3}})
+    {'transfer': {'miou': 0.5, 'per_class': {}}}
+    >>> list(stage_metrics({"stages": {"refine": scores}})), stage_metrics([1, 2])
+    (['refine'], {})
     """
     if not isinstance(doc, dict):
         return {}
@@ -72,7 +80,13 @@ def stage_metrics(doc: Any) -> dict[str, dict]:
 
 
 def class_counts(labels: np.ndarray, num_classes: int) -> list[int]:
-    """Points per class 0..C-1 followed by the unlabelled count (label < 0)."""
+    """Points per class 0..C-1 followed by the unlabelled count (label < 0).
+
+    Examples
+    --------
+    >>> class_counts([0, 1, 1, -1, 2], num_classes=3)
+    [1, 2, 1, 1]
+    """
     lab = np.asarray(labels, dtype=np.int64)
     counts = np.bincount(lab[(lab >= 0) & (lab < num_classes)], minlength=num_classes)[:num_classes]
     return [int(c) for c in counts] + [int((lab < 0).sum())]
@@ -184,6 +198,21 @@ def report_data(run: str | os.PathLike, *, max_points: int = DEFAULT_MAX_POINTS,
     ``points`` (positions and attributes, see :func:`_point_payload`), ``views``, ``stages``
     (per-stage scores), ``counts`` (per-stage points per class, unlabelled last), ``timings_s``,
     ``config`` (text), ``pictures`` (title + data URI), ``tables`` and ``up`` (the viewer's up axis).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.core import PointCloud
+    >>> from crossdomain.io import write_cloud
+    >>> from crossdomain.io.runs import write_run_manifest
+    >>> d = Path(tempfile.mkdtemp())
+    >>> cloud = PointCloud(np.array([[0.0, 0, 0], [2, 0, 0], [0, 4, 0]]), {"labels": np.array([1, 0, -1], np.int32)})
+    >>> _ = write_cloud(cloud, d / "c.ply")
+    >>> _ = write_run_manifest(d / "run.json", command="transfer", class_map=ClassMap(("background", "deck")),
+    ...                        cloud=d / "c.ply")
+    >>> data = report_data(d)
+    >>> data["run"]["command"], data["points"]["total"], data["points"]["centre"], data["counts"]
+    ('transfer', 3, [1.0, 2.0, 0.0], {'final': [1, 1, 1]})
     """
     from crossdomain.io import read_cloud
     from crossdomain.io.runs import find_run_manifest, read_run_manifest

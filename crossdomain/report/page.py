@@ -22,7 +22,23 @@ def _static(name: str) -> str:
 
 
 def render_report(data: dict) -> str:
-    """The HTML text of the report page for ``data`` (from :func:`~crossdomain.report.data.report_data`)."""
+    """The HTML text of the report page for ``data`` (from :func:`~crossdomain.report.data.report_data`).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import numpy as np
+    >>> from crossdomain.core import ClassMap, PointCloud
+    >>> from crossdomain.io import write_cloud
+    >>> from crossdomain.io.runs import write_run_manifest
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = write_cloud(PointCloud(np.zeros((2, 3)), {"labels": np.array([1, 0], np.int32)}), d / "c.ply")
+    >>> _ = write_run_manifest(d / "run.json", command="transfer", class_map=ClassMap(("background", "deck")),
+    ...                        cloud=d / "c.ply")
+    >>> html = render_report(report_data(d))
+    >>> html.startswith("<!DOCTYPE html>"), "<title>crossdomain transfer: c.ply</title>" in html
+    (True, True)
+    """
     from crossdomain import __version__
 
     # "</" inside the JSON would end the <script> element early
@@ -50,6 +66,21 @@ def build_report(run: str | os.PathLike, out: str | os.PathLike | None = None, *
     out : the HTML file; default ``report.html`` beside the manifest (``NAME.report.html`` for a
         manifest named ``NAME.run.json``).
     max_points : most points in the 3D viewer (a uniform random sample above it, stated on the page).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import numpy as np
+    >>> from crossdomain.core import ClassMap, PointCloud
+    >>> from crossdomain.io import write_cloud
+    >>> from crossdomain.io.runs import write_run_manifest
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = write_cloud(PointCloud(np.zeros((2, 3)), {"labels": np.array([1, 0], np.int32)}), d / "c.ply")
+    >>> _ = write_run_manifest(d / "demo.run.json", command="transfer", class_map=ClassMap(("background", "deck")),
+    ...                        cloud=d / "c.ply")
+    >>> page = build_report(d)
+    >>> page.name, page.read_text(encoding="utf-8").startswith("<!DOCTYPE html>")
+    ('demo.report.html', True)
     """
     from crossdomain.io.runs import find_run_manifest
 
