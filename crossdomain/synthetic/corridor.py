@@ -37,7 +37,14 @@ _HEIGHT_M = 3.0
 
 @dataclass(frozen=True)
 class Box:
-    """An axis-aligned box of one class and instance (world frame, metres)."""
+    """An axis-aligned box of one class and instance (world frame, metres).
+
+    Examples
+    --------
+    >>> box = Box((0.0, 0.0, 0.0), (1.0, 0.25, 3.0), WALL, 7)
+    >>> CORRIDOR_CLASSES[box.label], box.instance, box.hi
+    ('wall', 7, (1.0, 0.25, 3.0))
+    """
 
     lo: tuple[float, float, float]
     hi: tuple[float, float, float]
@@ -57,6 +64,13 @@ class ScanSequence:
     world_from_scan : list of Rigid3.
     boxes : the scene.
     class_map : ClassMap of :data:`CORRIDOR_CLASSES`.
+
+    Examples
+    --------
+    >>> seq = ScanSequence([np.zeros((2, 3))], [np.array([2, 6], np.int32)], [np.array([5, 9], np.int32)],
+    ...                    [Rigid3.identity()])
+    >>> len(seq), seq.class_map.names[2], seq.boxes
+    (1, 'wall', [])
     """
 
     points_in_scan: list[np.ndarray]
@@ -93,7 +107,16 @@ class ScanSequence:
 
 
 def corridor_boxes(length_m: float) -> list[Box]:
-    """The boxes of a corridor from x = -2 m to ``length_m`` (periods of 12 m)."""
+    """The boxes of a corridor from x = -2 m to ``length_m`` (periods of 12 m).
+
+    Examples
+    --------
+    >>> boxes = corridor_boxes(10.0)
+    >>> len(boxes), boxes[0]
+    (27, Box(lo=(-4.0, -4.0, -0.2), hi=(24.0, 4.0, 0.0), label=1, instance=0))
+    >>> [CORRIDOR_CLASSES[b.label] for b in boxes[1:5]]
+    ['wall', 'wall', 'column', 'wall']
+    """
     boxes: list[Box] = []
     ids = iter(range(1, 1_000_000))
     periods = int(np.ceil((length_m + 2.0) / _PERIOD_M)) + 1
@@ -129,7 +152,14 @@ def corridor_boxes(length_m: float) -> list[Box]:
 
 def vlp16_directions(*, azimuth_step_deg: float = 0.2,
                      elevations_deg: tuple[float, ...] = VLP16_ELEVATIONS_DEG) -> np.ndarray:
-    """(16 * A, 3) float64 unit ray directions of one revolution, sensor frame (x forward, z up)."""
+    """(16 * A, 3) float64 unit ray directions of one revolution, sensor frame (x forward, z up).
+
+    Examples
+    --------
+    >>> dirs = vlp16_directions(azimuth_step_deg=90.0)
+    >>> dirs.shape, dirs[0].round(3).tolist(), bool(np.allclose(np.linalg.norm(dirs, axis=1), 1.0))
+    ((64, 3), [0.966, 0.0, -0.259], True)
+    """
     az = np.radians(np.arange(0.0, 360.0, azimuth_step_deg))
     el = np.radians(np.asarray(elevations_deg))
     a, e = np.meshgrid(az, el)
@@ -138,7 +168,15 @@ def vlp16_directions(*, azimuth_step_deg: float = 0.2,
 
 def cast_rays(origin: np.ndarray, directions: np.ndarray, boxes: list[Box], *,
               max_range_m: float = 100.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nearest box hit along each ray: range (R,) (inf for none), label and instance (R,) (-1)."""
+    """Nearest box hit along each ray: range (R,) (inf for none), label and instance (R,) (-1).
+
+    Examples
+    --------
+    >>> wall = Box((2.0, -1.0, -1.0), (3.0, 1.0, 1.0), WALL, 7)
+    >>> rng_m, label, inst = cast_rays(np.zeros(3), np.array([[1.0, 0, 0], [-1.0, 0, 0]]), [wall])
+    >>> rng_m.tolist(), label.tolist(), inst.tolist()
+    ([2.0, inf], [2, -1], [7, -1])
+    """
     d = np.where(np.abs(directions) < 1e-12, 1e-12, directions)
     best = np.full(len(d), np.inf)
     label = np.full(len(d), -1, np.int32)
