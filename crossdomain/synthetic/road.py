@@ -43,7 +43,17 @@ from crossdomain.synthetic import surfaces
 
 @dataclass(frozen=True)
 class RoadConfig:
-    """Geometry, paint and sampling of the synthetic road (metres, radians per metre)."""
+    """Geometry, paint and sampling of the synthetic road (metres, radians per metre).
+
+    Examples
+    --------
+    >>> RoadConfig(n_markings=2, lane_width_m=3.0).half_width_m
+    2.25
+    >>> RoadConfig(dashed=(9,))
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: dashed: marking indices [9] outside 0..7
+    """
 
     n_markings: int = 8
     lane_width_m: float = 3.5
@@ -107,6 +117,14 @@ class RoadScene:
     markings : per marking, (K, 3) float64 its centre line every 0.1 m along the road.
     offsets_m : (n_markings,) lateral offsets of the markings from the centreline.
     config : the RoadConfig.
+
+    Examples
+    --------
+    >>> scene = make_road(RoadConfig(n_markings=2, length_m=5.0, clutter=False))
+    >>> scene.offsets_m.tolist(), sorted(set(scene.marking.tolist())), scene.markings[0].shape
+    ([-1.75, 1.75], [-1, 0, 1], (51, 3))
+    >>> scene.marking.shape == (len(scene.cloud),), scene.cloud.fields["intensity"].dtype
+    (True, dtype('float32'))
     """
 
     cloud: PointCloud
@@ -298,7 +316,17 @@ def road_rows(scene: RoadScene, *, lat_deg: float = 50.7, lon_deg: float = 7.1, 
 
 
 def write_road_rows(scene: RoadScene, path: str | os.PathLike, **origin: float) -> Path:
-    """Write :func:`road_rows` as CSV with a ``lat,lon,alt,intensity`` header (atomically)."""
+    """Write :func:`road_rows` as CSV with a ``lat,lon,alt,intensity`` header (atomically).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> scene = make_road(RoadConfig(n_markings=2, length_m=5.0, clutter=False))
+    >>> path = write_road_rows(scene, Path(tempfile.mkdtemp()) / "road.csv", lat_deg=48.0)
+    >>> lines = path.read_text().splitlines()
+    >>> path.name, lines[0], len(lines) == len(scene.cloud) + 1, abs(float(lines[1].split(",")[0]) - 48.0) < 1e-3
+    ('road.csv', 'lat,lon,alt,intensity', True, True)
+    """
     from crossdomain.io.atomic import write_atomic
 
     rows = road_rows(scene, **origin)
