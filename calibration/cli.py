@@ -63,6 +63,14 @@ def calibrate(images_dir: Path, pattern: str, rows: int, cols: int, square_m: fl
 
     Writes the camera with its RMS and per-image reprojection errors; images where the board is
     not found are skipped with a warning.
+
+    \f
+    Examples
+    --------
+    >>> from click.testing import CliRunner
+    >>> result = CliRunner().invoke(calibrate, ["photos", "--cols", "9", "--square-m", "0.025", "-o", "cam.json"])
+    >>> result.exit_code, result.output.splitlines()[0], result.output.splitlines()[-1]
+    (2, 'Usage: calibrate [OPTIONS] IMAGES_DIR', "Error: Missing option '--rows'.")
     """
     from calibration.intrinsics import Charuco, Checkerboard, calibrate_images
     from crossdomain.core.errors import ValidationError
@@ -91,7 +99,18 @@ def calibrate(images_dir: Path, pattern: str, rows: int, cols: int, square_m: fl
 
 @click.group("rig")
 def rig() -> None:
-    """Build, inspect and refine rig files (per image: file name, camera, cam_from_world)."""
+    """Build, inspect and refine rig files (per image: file name, camera, cam_from_world).
+
+    \f
+    Examples
+    --------
+    >>> from click.testing import CliRunner
+    >>> result = CliRunner().invoke(rig, ["--help"])
+    >>> result.exit_code, result.output.splitlines()[0]
+    (0, 'Usage: rig [OPTIONS] COMMAND [ARGS]...')
+    >>> sorted(rig.commands)
+    ['from-colmap', 'from-mount', 'info', 'refine']
+    """
 
 
 @rig.command("from-colmap")
@@ -106,7 +125,37 @@ def rig() -> None:
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 def from_colmap(model_dir: Path, output: Path, images_dir: Path | None, undistort_to: Path | None, alpha: float,
                 no_progress: bool) -> None:
-    """Rig from a COLMAP sparse model folder (cameras, images, points3D as .bin or .txt)."""
+    """Rig from a COLMAP sparse model folder (cameras, images, points3D as .bin or .txt).
+
+    \f
+    Examples
+    --------
+    A text model with one 64x48 pinhole camera and two images, written with pycolmap:
+
+    >>> import numpy as np, pycolmap
+    >>> from click.testing import CliRunner
+    >>> model = pycolmap.Reconstruction()
+    >>> camera = pycolmap.Camera.create_from_model_name(1, "PINHOLE", 50.0, 64, 48)
+    >>> model.add_camera_with_trivial_rig(camera)
+    >>> for image_id in (1, 2):
+    ...     pose = pycolmap.Rigid3d(pycolmap.Rotation3d(np.zeros(3)), np.array([0.5 * image_id, 0.0, 0.0]))
+    ...     model.add_image_with_trivial_frame(pycolmap.Image(name=f"im{image_id}.jpg", camera_id=1,
+    ...                                                       image_id=image_id), pose)
+    >>> import tempfile
+    >>> runner = CliRunner()
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     Path(tmp, "sparse").mkdir()
+    ...     model.write_text(f"{tmp}/sparse")
+    ...     result = runner.invoke(from_colmap, [f"{tmp}/sparse", "-o", f"{tmp}/rig.json"])
+    ...     missing = runner.invoke(from_colmap, [f"{tmp}/nothing", "-o", f"{tmp}/rig.json"])
+    >>> result.exit_code, result.output.replace(f"{tmp}/", "").splitlines()[0]
+    (0, 'rig.json: 2 images, 1 cameras from sparse')
+
+    A missing folder raises, and ``crossdomain rig from-colmap`` prints it as one line and exits 2:
+
+    >>> missing.exit_code, type(missing.exception).__name__, str(missing.exception).replace(f"{tmp}/", "")
+    (1, 'FileNotFoundError', 'COLMAP model folder nothing does not exist')
+    """
     from calibration.colmap import rig_from_colmap
     from crossdomain.io.cameras import write_rig
     with _warnings_to_stderr():
@@ -131,7 +180,29 @@ def from_colmap(model_dir: Path, output: Path, images_dir: Path | None, undistor
 @click.option("--skip-missing", is_flag=True, help="With --images: leave out views whose image is missing.")
 def from_mount(scans: Path, mount_file: Path, output: Path, image_name: str, images_dir: Path | None,
                skip_missing: bool) -> None:
-    """Rig of a camera mounted on a laser scanner: world_from_cam = world_from_scan @ scan_from_cam."""
+    """Rig of a camera mounted on a laser scanner: world_from_cam = world_from_scan @ scan_from_cam.
+
+    \f
+    Examples
+    --------
+    One camera 0.2 m above the scanner's centre, two scan positions:
+
+    >>> import json
+    >>> from click.testing import CliRunner
+    >>> camera = {"width": 64, "height": 48, "fx": 50.0, "fy": 50.0, "cx": 31.5, "cy": 23.5}
+    >>> mount = {"version": 1, "kind": "mount", "mounts": [{"name": "front", "camera": camera, "scan_from_cam":
+    ...          {"rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "translation": [0, 0, 0.2]}}]}
+    >>> import tempfile
+    >>> runner = CliRunner()
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     _ = Path(tmp, "mount.json").write_text(json.dumps(mount))
+    ...     _ = Path(tmp, "scans.csv").write_text("scan,tx,ty,tz,qw,qx,qy,qz\\n"
+    ...                                           "S1,10,20,1.5,1,0,0,0\\nS2,15,20,1.5,1,0,0,0\\n")
+    ...     result = runner.invoke(from_mount, ["--scans", f"{tmp}/scans.csv", "--mount", f"{tmp}/mount.json",
+    ...                                         "-o", f"{tmp}/rig.json"])
+    >>> result.exit_code, result.output.replace(f"{tmp}/", "").splitlines()[0]
+    (0, 'rig.json: 2 images from 2 scan positions and 1 mounted cameras')
+    """
     from calibration.rig import read_mounts, read_scan_poses, rig_from_mount
     from crossdomain.io.cameras import write_rig
     poses = read_scan_poses(scans)
@@ -148,7 +219,30 @@ def from_mount(scans: Path, mount_file: Path, output: Path, image_name: str, ima
 @click.option("--images", "images_dir", type=click.Path(path_type=Path), default=None,
               help="Check that every image the rig names exists in this folder.")
 def info(rig_file: Path, images_dir: Path | None) -> None:
-    """Images, cameras and camera positions of a rig file."""
+    """Images, cameras and camera positions of a rig file.
+
+    \f
+    Examples
+    --------
+    >>> from click.testing import CliRunner
+    >>> from crossdomain.core.camera import PinholeCamera
+    >>> from crossdomain.core.rigid import Rigid3
+    >>> from crossdomain.io.cameras import Rig, RigView, write_rig
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> views = [RigView("a.png", cam, Rigid3.identity()),
+    ...          RigView("b.png", cam, Rigid3.from_rotvec([0, 0, 0], translation=[-1, 0, 0]))]
+    >>> import tempfile
+    >>> runner = CliRunner()
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     _ = write_rig(f"{tmp}/rig.json", Rig(views))
+    ...     result = runner.invoke(info, [f"{tmp}/rig.json"])
+    >>> result.exit_code
+    0
+    >>> print(result.output.replace(f"{tmp}/", ""), end="")
+    rig.json: 2 images, 1 cameras
+      camera 1: PinholeCamera 4x3, 2 images
+      camera centres: x 0.000 .. 1.000, y 0.000 .. 0.000, z 0.000 .. 0.000 m
+    """
     import numpy as np
 
     from crossdomain.io.cameras import read_rig
@@ -173,7 +267,36 @@ def info(rig_file: Path, images_dir: Path | None) -> None:
               help="Rig file to write with the refined pose (may be RIG_FILE itself).")
 @click.option("--threshold-px", type=float, default=4.0, show_default=True, help="RANSAC inlier threshold.")
 def refine(rig_file: Path, image_name: str, pairs: Path, output: Path, threshold_px: float) -> None:
-    """Refine one image's pose from 2D-3D point pairs (RANSAC PnP + least squares)."""
+    """Refine one image's pose from 2D-3D point pairs (RANSAC PnP + least squares).
+
+    \f
+    Examples
+    --------
+    Eight exact pairs of a camera at the origin; the rig's pose is 5 cm off:
+
+    >>> import numpy as np
+    >>> from click.testing import CliRunner
+    >>> from crossdomain.core.camera import PinholeCamera
+    >>> from crossdomain.core.rigid import Rigid3
+    >>> from crossdomain.io.cameras import Rig, RigView, read_rig, write_rig
+    >>> cam = PinholeCamera(width=64, height=48, fx=50.0, fy=50.0, cx=31.5, cy=23.5)
+    >>> xyz = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.4, 0.4) for z in (2.0, 3.0)])
+    >>> uv = 50.0 * xyz[:, :2] / xyz[:, 2:] + [31.5, 23.5]
+    >>> rows = "u,v,x,y,z\\n" + "".join(",".join(f"{v:.9g}" for v in row) + "\\n" for row in np.hstack([uv, xyz]))
+    >>> import tempfile
+    >>> runner = CliRunner()
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     off = Rig([RigView("a.png", cam, Rigid3.from_rotvec([0, 0, 0], translation=[0.05, 0, 0]))])
+    ...     _ = write_rig(f"{tmp}/rig.json", off)
+    ...     _ = Path(tmp, "pairs.csv").write_text(rows)
+    ...     result = runner.invoke(refine, [f"{tmp}/rig.json", "--image", "a.png", "--pairs", f"{tmp}/pairs.csv",
+    ...                                     "-o", f"{tmp}/out.json"])
+    ...     refined = read_rig(f"{tmp}/out.json").view("a.png").cam_from_world
+    >>> result.exit_code, result.output.replace(f"{tmp}/", "").splitlines()[0]
+    (0, 'out.json: a.png: 8 of 8 pairs inliers, reprojection RMS 1.062 px before, 0.000 px after')
+    >>> np.round(refined.translation, 6).tolist()
+    [0.0, 0.0, 0.0]
+    """
     from calibration.registration import read_correspondences, refine_pose
     from crossdomain.io.cameras import Rig, RigView, read_rig, write_rig
     from crossdomain.core.camera import PinholeCamera
@@ -194,3 +317,9 @@ def refine(rig_file: Path, image_name: str, pairs: Path, output: Path, threshold
     write_rig(output, Rig(tuple(views), metadata=metadata))
     click.echo(f"{output}: {image_name}: {est.n_inliers} of {est.inliers.size} pairs inliers, reprojection RMS "
                f"{est.rms_before_px:.3f} px before, {est.rms_after_px:.3f} px after")
+
+
+# click commands are objects, not functions, so doctest would not find the Examples in their docstrings
+__test__ = {name: command.callback for name, command in
+            (("calibrate", calibrate), ("rig", rig), ("from_colmap", from_colmap), ("from_mount", from_mount),
+             ("info", info), ("refine", refine))}
