@@ -26,18 +26,13 @@ def render_report(data: dict) -> str:
 
     Examples
     --------
-    >>> import tempfile
-    >>> import numpy as np
-    >>> from crossdomain.core import ClassMap, PointCloud
-    >>> from crossdomain.io import write_cloud
-    >>> from crossdomain.io.runs import write_run_manifest
-    >>> d = Path(tempfile.mkdtemp())
-    >>> _ = write_cloud(PointCloud(np.zeros((2, 3)), {"labels": np.array([1, 0], np.int32)}), d / "c.ply")
-    >>> _ = write_run_manifest(d / "run.json", command="transfer", class_map=ClassMap(("background", "deck")),
-    ...                        cloud=d / "c.ply")
-    >>> html = render_report(report_data(d))
-    >>> html.startswith("<!DOCTYPE html>"), "<title>crossdomain transfer: c.ply</title>" in html
+    The title is HTML-escaped, and no ``</`` of the data can end the page's script early:
+
+    >>> html = render_report({"run": {"command": "transfer", "cloud": "a<b>.ply"}, "notes": "</b>"})
+    >>> html.startswith("<!DOCTYPE html>"), "<title>crossdomain transfer: a&lt;b&gt;.ply</title>" in html
     (True, True)
+    >>> "</b>" in html
+    False
     """
     from crossdomain import __version__
 
