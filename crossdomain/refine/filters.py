@@ -295,8 +295,17 @@ class FilterRuleWarning(UserWarning):
 
     Examples
     --------
-    >>> issubclass(FilterRuleWarning, UserWarning)
-    True
+    The bridge workflow issues :attr:`FilterOutcome.warnings` as this category, so a caller can
+    silence or collect them:
+
+    >>> import warnings
+    >>> cm = ClassMap(("background", "deck"))
+    >>> out = filter_labels([1, 1], {"verticality": np.zeros(2), "surface_variation": np.zeros(2)}, class_map=cm)
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always", FilterRuleWarning)
+    ...     warnings.warn(out.warnings[0], FilterRuleWarning)
+    >>> issubclass(caught[0].category, UserWarning), str(caught[0].message).split(": ")[0]
+    (True, 'filter rule 1 (verticality above its 0.75 quantile, abutment, railing) skipped')
     """
 
 
