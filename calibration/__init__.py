@@ -9,35 +9,8 @@ pycolmap). Rig and camera files are read and written by :mod:`crossdomain.io.cam
 
 from __future__ import annotations
 
-from crossdomain._lazy import lazy_exports
+import lazy_loader
 
-_EXPORTS = {
-    "CalibrationWarning": "calibration._common",
-    "Checkerboard": "calibration.intrinsics",
-    "Charuco": "calibration.intrinsics",
-    "CalibrationResult": "calibration.intrinsics",
-    "calibrate_images": "calibration.intrinsics",
-    "calibrate_points": "calibration.intrinsics",
-    "get_preset": "calibration.presets",
-    "list_presets": "calibration.presets",
-    "read_colmap": "calibration.colmap",
-    "read_colmap_points": "calibration.colmap",
-    "rig_from_colmap": "calibration.colmap",
-    "Undistorter": "calibration.undistort",
-    "undistort_image": "calibration.undistort",
-    "undistort_views": "calibration.undistort",
-    "undistorted_camera": "calibration.undistort",
-    "Mount": "calibration.rig",
-    "read_mounts": "calibration.rig",
-    "write_mounts": "calibration.rig",
-    "read_scan_poses": "calibration.rig",
-    "rig_from_mount": "calibration.rig",
-    "PoseEstimate": "calibration.registration",
-    "read_correspondences": "calibration.registration",
-    "refine_pose": "calibration.registration",
-    "reprojection_errors": "calibration.registration",
-}
 
-__all__ = sorted(_EXPORTS)
-
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+# the public names and their modules are in __init__.pyi (one list for the type checker and the loader)
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

@@ -10,36 +10,16 @@ PointCloud(1 points; no fields)
 
 from __future__ import annotations
 
+import lazy_loader
+
 from crossdomain._cache import use_user_numba_cache
-from crossdomain._lazy import lazy_exports
 
 __version__ = "0.1.0"
 
 # compiled kernels go to a per-user cache folder, not into the installed package (see _cache)
 use_user_numba_cache()
 
-# public name -> module that defines it
-_EXPORTS = {
-    "PointCloud": "crossdomain.core",
-    "ClassMap": "crossdomain.core",
-    "Rigid3": "crossdomain.core",
-    "PinholeCamera": "crossdomain.core",
-    "OrthographicCamera": "crossdomain.core",
-    "ZBuffer": "crossdomain.core",
-    "Segmentation": "crossdomain.core",
-    "CrossdomainError": "crossdomain.core",
-    "FileFormatError": "crossdomain.core",
-    "ValidationError": "crossdomain.core",
-    "UnsupportedFormatError": "crossdomain.core",
-    "read_cloud": "crossdomain.io",
-    "write_cloud": "crossdomain.io",
-    "read_rgbd": "crossdomain.io.rgbd",
-    "zbuffer": "crossdomain.geometry",
-    "visible": "crossdomain.geometry",
-    "transfer_labels": "crossdomain.transfer",
-    "get_segmenter": "crossdomain.segmenters",
-}
 
-__all__ = ["__version__", *_EXPORTS]
-
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+# the public names and their modules are in __init__.pyi (one list for the type checker and the loader)
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)
+__all__ = ["__version__", *__all__]

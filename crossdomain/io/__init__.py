@@ -10,35 +10,8 @@ pye57 or plyfile; each format module imports its library inside the functions th
 
 from __future__ import annotations
 
-from crossdomain._lazy import lazy_exports
-# public name -> module that defines it
-_EXPORTS = {
-    "read_cloud": "crossdomain.io.clouds",
-    "write_cloud": "crossdomain.io.clouds",
-    "cloud_format": "crossdomain.io.clouds",
-    "SUPPORTED_EXTENSIONS": "crossdomain.io.clouds",
-    "read_kitti_label": "crossdomain.io.kitti",
-    "write_kitti_label": "crossdomain.io.kitti",
-    "read_image": "crossdomain.io.images",
-    "write_image": "crossdomain.io.images",
-    "read_mask": "crossdomain.io.images",
-    "write_mask": "crossdomain.io.images",
-    "list_images": "crossdomain.io.images",
-    "write_atomic": "crossdomain.io.atomic",
-    "read_camera": "crossdomain.io.cameras",
-    "write_camera": "crossdomain.io.cameras",
-    "read_rig": "crossdomain.io.cameras",
-    "write_rig": "crossdomain.io.cameras",
-    "Rig": "crossdomain.io.cameras",
-    "RigView": "crossdomain.io.cameras",
-    "read_colmap": "crossdomain.io.colmap",
-    "read_colmap_points": "crossdomain.io.colmap",
-    "read_rgbd": "crossdomain.io.rgbd",
-    "RGBDFrame": "crossdomain.io.rgbd",
-    "load_config": "crossdomain.io.config",
-    "save_config": "crossdomain.io.config",
-}
+import lazy_loader
 
-__all__ = sorted(_EXPORTS)
 
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+# the public names and their modules are in __init__.pyi (one list for the type checker and the loader)
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

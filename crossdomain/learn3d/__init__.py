@@ -11,24 +11,8 @@ first use, so ``import crossdomain.learn3d`` stays light. See docs/learn3d.md.
 
 from __future__ import annotations
 
-from crossdomain._lazy import lazy_exports
+import lazy_loader
 
-_EXPORTS = {
-    "NetConfig": "crossdomain.learn3d.config",
-    "BlockConfig": "crossdomain.learn3d.config",
-    "TrainConfig": "crossdomain.learn3d.config",
-    "DGPointNet": "crossdomain.learn3d.net",
-    "train_network": "crossdomain.learn3d.train",
-    "TrainResult": "crossdomain.learn3d.train",
-    "EpochStats": "crossdomain.learn3d.train",
-    "predict_labels": "crossdomain.learn3d.predict",
-    "Prediction": "crossdomain.learn3d.predict",
-    "PointLabeller": "crossdomain.learn3d.predict",
-    "load_model": "crossdomain.learn3d.weights",
-    "save_weights": "crossdomain.learn3d.weights",
-    "ModelInfo": "crossdomain.learn3d.weights",
-}
 
-__all__ = list(_EXPORTS)
-
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+# the public names and their modules are in __init__.pyi (one list for the type checker and the loader)
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

@@ -9,15 +9,8 @@ config and the run's pictures.
 
 from __future__ import annotations
 
-from crossdomain._lazy import lazy_exports
+import lazy_loader
 
-_EXPORTS = {
-    "build_report": "crossdomain.report.page",
-    "render_report": "crossdomain.report.page",
-    "report_data": "crossdomain.report.data",
-    "DEFAULT_MAX_POINTS": "crossdomain.report.data",
-}
 
-__all__ = sorted(_EXPORTS)
-
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+# the public names and their modules are in __init__.pyi (one list for the type checker and the loader)
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

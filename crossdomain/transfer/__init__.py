@@ -2,23 +2,8 @@
 
 from __future__ import annotations
 
-from crossdomain._lazy import lazy_exports
-_EXPORTS = {
-    "TransferConfig": "crossdomain.transfer.labels",
-    "TransferResult": "crossdomain.transfer.labels",
-    "PrecomputedSegmentations": "crossdomain.transfer.labels",
-    "transfer_labels": "crossdomain.transfer.labels",
-    "accumulate_views": "crossdomain.transfer.labels",
-    "VoteTable": "crossdomain.transfer.votes",
-    "Resolution": "crossdomain.transfer.votes",
-    "view_votes": "crossdomain.transfer.visibility",
-    "ViewVisibility": "crossdomain.transfer.visibility",
-    "SeededSegmenter": "crossdomain.transfer.prompts",
-    "view_prompts": "crossdomain.transfer.prompts",
-    "merge_instances": "crossdomain.transfer.instances",
-    "InstanceResult": "crossdomain.transfer.instances",
-}
+import lazy_loader
 
-__all__ = sorted(_EXPORTS)
 
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+# the public names and their modules are in __init__.pyi (one list for the type checker and the loader)
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

@@ -7,21 +7,8 @@ synthetic bridge (:mod:`~crossdomain.pipelines.bridge.demo`, ``crossdomain demo`
 
 from __future__ import annotations
 
-from crossdomain._lazy import lazy_exports
+import lazy_loader
 
-_EXPORTS = {
-    "BridgeConfig": "crossdomain.pipelines.bridge.workflow",
-    "BridgeResult": "crossdomain.pipelines.bridge.workflow",
-    "RefineResult": "crossdomain.pipelines.bridge.workflow",
-    "class_counts": "crossdomain.pipelines.bridge.workflow",
-    "refine_labels": "crossdomain.pipelines.bridge.workflow",
-    "run_bridge": "crossdomain.pipelines.bridge.workflow",
-    "DemoConfig": "crossdomain.pipelines.bridge.demo",
-    "DemoResult": "crossdomain.pipelines.bridge.demo",
-    "run_demo": "crossdomain.pipelines.bridge.demo",
-    "small_demo_config": "crossdomain.pipelines.bridge.demo",
-}
 
-__all__ = sorted(_EXPORTS)
-
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+# the public names and their modules are in __init__.pyi (one list for the type checker and the loader)
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

@@ -6,20 +6,8 @@ composes :mod:`~crossdomain.pipelines.depthcam.stages`; the edge model is
 
 from __future__ import annotations
 
-from crossdomain._lazy import lazy_exports
+import lazy_loader
 
-_EXPORTS = {
-    "DepthCamConfig": "crossdomain.pipelines.depthcam.cluster",
-    "DepthCamResult": "crossdomain.pipelines.depthcam.cluster",
-    "cluster_cloud": "crossdomain.pipelines.depthcam.cluster",
-    "cluster_frame": "crossdomain.pipelines.depthcam.cluster",
-    "evaluate_clusters": "crossdomain.pipelines.depthcam.cluster",
-    "cube_clusters": "crossdomain.pipelines.depthcam.cluster",
-    "EdgeModel": "crossdomain.pipelines.depthcam.pretrain",
-    "edge_differences": "crossdomain.pipelines.depthcam.pretrain",
-    "fit_edge_model": "crossdomain.pipelines.depthcam.pretrain",
-}
 
-__all__ = sorted(_EXPORTS)
-
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+# the public names and their modules are in __init__.pyi (one list for the type checker and the loader)
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

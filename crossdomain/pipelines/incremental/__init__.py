@@ -6,21 +6,8 @@ docs/incremental.md.
 
 from __future__ import annotations
 
-from crossdomain._lazy import lazy_exports
+import lazy_loader
 
-_EXPORTS = {
-    "IncrementalConfig": "crossdomain.pipelines.incremental.map",
-    "InstanceMap": "crossdomain.pipelines.incremental.map",
-    "ScanReport": "crossdomain.pipelines.incremental.map",
-    "label_scan": "crossdomain.pipelines.incremental.sequence",
-    "list_scans": "crossdomain.pipelines.incremental.sequence",
-    "photo_labeller": "crossdomain.pipelines.incremental.sequence",
-    "poses_for": "crossdomain.pipelines.incremental.sequence",
-    "read_calib_tr": "crossdomain.pipelines.incremental.sequence",
-    "read_poses": "crossdomain.pipelines.incremental.sequence",
-    "run_sequence": "crossdomain.pipelines.incremental.sequence",
-}
 
-__all__ = sorted(_EXPORTS)
-
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+# the public names and their modules are in __init__.pyi (one list for the type checker and the loader)
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

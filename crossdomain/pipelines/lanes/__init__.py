@@ -7,20 +7,8 @@ config). See docs/lanes.md.
 
 from __future__ import annotations
 
-from crossdomain._lazy import lazy_exports
+import lazy_loader
 
-_EXPORTS = {
-    "LaneConfig": "crossdomain.pipelines.lanes.detect",
-    "Lane": "crossdomain.pipelines.lanes.detect",
-    "LaneResult": "crossdomain.pipelines.lanes.detect",
-    "detect_lanes": "crossdomain.pipelines.lanes.detect",
-    "read_lane_input": "crossdomain.pipelines.lanes.outputs",
-    "write_lane_outputs": "crossdomain.pipelines.lanes.outputs",
-    "lanes_geojson": "crossdomain.pipelines.lanes.outputs",
-    "render_lanes_bev": "crossdomain.pipelines.lanes.outputs",
-    "LocalFrame": "crossdomain.io.local_frame",
-}
 
-__all__ = sorted(_EXPORTS)
-
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+# the public names and their modules are in __init__.pyi (one list for the type checker and the loader)
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

@@ -5,28 +5,8 @@ pre-labelling of a whole RGB-D data set (:mod:`~crossdomain.pipelines.rgbd.prela
 
 from __future__ import annotations
 
-from crossdomain._lazy import lazy_exports
+import lazy_loader
 
-_EXPORTS = {
-    "GPCPConfig": "crossdomain.pipelines.rgbd.gpcp",
-    "GPCPResult": "crossdomain.pipelines.rgbd.gpcp",
-    "VirtualImage": "crossdomain.pipelines.rgbd.gpcp",
-    "FrameLabels": "crossdomain.pipelines.rgbd.gpcp",
-    "perturbation": "crossdomain.pipelines.rgbd.gpcp",
-    "render_virtual_image": "crossdomain.pipelines.rgbd.gpcp",
-    "gpcp_label_cloud": "crossdomain.pipelines.rgbd.gpcp",
-    "label_frame": "crossdomain.pipelines.rgbd.gpcp",
-    "FramePair": "crossdomain.pipelines.rgbd.prelabel",
-    "PrelabelOptions": "crossdomain.pipelines.rgbd.prelabel",
-    "PrelabelSummary": "crossdomain.pipelines.rgbd.prelabel",
-    "associate_timestamps": "crossdomain.pipelines.rgbd.prelabel",
-    "read_timestamp_list": "crossdomain.pipelines.rgbd.prelabel",
-    "discover_frames": "crossdomain.pipelines.rgbd.prelabel",
-    "default_camera": "crossdomain.pipelines.rgbd.prelabel",
-    "prelabel_frame": "crossdomain.pipelines.rgbd.prelabel",
-    "prelabel_dataset": "crossdomain.pipelines.rgbd.prelabel",
-}
 
-__all__ = sorted(_EXPORTS)
-
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+# the public names and their modules are in __init__.pyi (one list for the type checker and the loader)
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)
