@@ -98,44 +98,13 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
     """
     from crossdomain.core.errors import ValidationError
     from crossdomain.io import write_cloud
-    from crossdomain.io.clouds import read_cloud_observations
-    from crossdomain.io.atomic import write_atomic
-    from crossdomain.segmenters import get_segmenter
     from crossdomain.transfer.labels import TransferConfig, transfer_labels, visibility_mode
-    from crossdomain.transfer.votes import VoteTable
 
-    out = output_path(out_path)
-    for option, value in (("--metrics", metrics_path), ("--votes", votes_path)):
-        if value is not None:
-            output_path(value, option)
     progress = progress and sys.stderr.isatty()   # no bars in logs and pipes
-    class_map = parse_classes(classes)
-    views = read_views(rig)
-    if not Path(images_dir).is_dir():
-        raise FileNotFoundError(f"--images: {images_dir}: no such folder")
-    from crossdomain.io.cameras import check_images
-    check_images([v.name for v in views], images_dir, what=f"--rig {rig}")
-    remap = parse_remap(remap_path)
-    if remap is not None and (class_map is None or spec.startswith("sam:")):
-        raise ValidationError("--remap: give --classes, the classes the names map onto (sam: SPECs take --classes only)")
-    if spec.startswith("sam:") and (scheduler is not None or checkpoint_dir is not None or tile_size is not None):
-        raise ValidationError("--scheduler/--checkpoint/--tile-size: not with a sam: segmenter (run it in-process)")
-    if remap is not None:
-        segmenter = get_segmenter(spec, device=device, remap_to=class_map, remap=remap)
-    else:
-        segmenter = get_segmenter(spec, device=device, class_map=class_map)
-    if mask_values is not None:
-        from crossdomain.segmenters.masks import MaskFolderSegmenter, parse_mask_values
-        if not isinstance(segmenter, MaskFolderSegmenter):
-            raise ValidationError(f"--mask-values: only for a masks:DIR segmenter, got {spec!r}")
-        try:
-            segmenter.values = parse_mask_values(mask_values, segmenter.class_map)
-        except ValidationError as exc:
-            raise ValidationError(f"--mask-values: {exc}") from None
-    if bin_layout is not None and Path(cloud_path).suffix.lower() != ".bin":
-        raise ValidationError(f"--bin-layout: only for a .bin --cloud, got {cloud_path}")
-    if halo is not None and tile_size is None:
-        raise ValidationError("--halo: only with --tile-size")
+    out, class_map, views, remap = _check_options(out_path, metrics_path, votes_path, classes, rig, images_dir,
+                                                  remap_path, spec, scheduler, checkpoint_dir, tile_size,
+                                                  cloud_path, bin_layout, halo)
+    segmenter = _segmenter(spec, device, class_map, remap, mask_values)
     if tile_size is not None:
         from crossdomain.cli.transfer_tiled import transfer_tiled_command
         return transfer_tiled_command(
@@ -145,20 +114,8 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
             refine=refine, config_path=config_path, votes_path=votes_path, truth_field=truth_field, report=report,
             progress=progress, scheduler=scheduler, workers=workers, checkpoint_dir=checkpoint_dir,
             batch_size=batch_size, tile_size=tile_size, halo=halo)
-    cloud, observations = read_with_warnings(read_cloud_observations, cloud_path, bin_layout=bin_layout)
-    if len(cloud) == 0:
-        raise ValidationError(f"--cloud: {cloud_path} holds no points; nothing to label (nothing written)")
-    truth = None
-    if truth_field is not None:
-        if truth_field not in cloud.fields:
-            raise ValidationError(f"--truth-field: {cloud_path} has no field {truth_field!r} (it has {sorted(cloud.fields)})")
-        truth = cloud.fields[truth_field].astype("int64")
-    table = None
-    if votes_path is not None and Path(votes_path).suffix != ".npz":
-        raise ValidationError(f"--votes: expected a vote table file ending in .npz, got {votes_path}")
-    if votes_path is not None and Path(votes_path).exists():
-        table = VoteTable.load(votes_path)
-        table.check(cloud.xyz, segmenter.class_map, views, name=f"--votes {votes_path}")
+    cloud, observations, truth, table = _read_inputs(cloud_path, bin_layout, truth_field, votes_path, segmenter,
+                                                     views)
     resumed = len(table.views_done) if table is not None else 0
     if radius_px is not None and radius_px < 0:
         raise ValidationError(f"--radius-px: expected >= 0, got {radius_px}")
@@ -167,20 +124,11 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
     if visibility in ("tracks", "both") and observations is None:
         raise ValidationError(f"--visibility {visibility}: {cloud_path} carries no observations (a COLMAP sparse model "
                               "folder has tracks, a fused.ply its fused.ply.vis)")
-    if spec.startswith("sam:"):
-        from crossdomain.cli.options import seeded
-        segmenter = seeded(segmenter, cloud, seed_field, instance_field, sam_grid, config=config, cloud_path=cloud_path)
-    elif seed_field or instance_field or sam_grid:
-        raise ValidationError("--seeds, --seed-instances, --sam-grid: only for sam: segmenters")
+    segmenter = _seeded(segmenter, spec, cloud, seed_field, instance_field, sam_grid, config, cloud_path)
     make_parent(out)   # the inputs are checked: the output's folder may be made now
     clock = {"start": time.perf_counter()}
     thumbs: dict[str, tuple] = {}
-
-    def keep_thumbnails(view, image, labels) -> None:
-        from crossdomain.io.runs import write_view_thumbnails
-        thumbs[view.name] = write_view_thumbnails(out.with_name(f"{out.stem}_views"), view.name, image, labels,
-                                                  segmenter.class_map)
-
+    keep_thumbnails = _thumbnail_keeper(thumbs, out, segmenter.class_map)
     if scheduler is None and checkpoint_dir is None:
         res = transfer_labels(cloud, views, segmenter, images=images_dir, config=config, table=table,
                               observations=observations, progress=progress, on_view=keep_thumbnails if report else None)
@@ -194,23 +142,7 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
     labelled = res.cloud
     stages = {"projected": labelled.fields["labels"].copy()}
     meta: dict = {"transfer": config.to_dict()}
-    refined = None
-    if refine:
-        import warnings
-
-        from crossdomain.pipelines.bridge.workflow import BridgeConfig, refine_labels
-        bridge_cfg = BridgeConfig.load(config_path) if config_path else BridgeConfig()
-        t_refine = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            refined = refine_labels(labelled, segmenter.class_map, config=bridge_cfg, truth=truth, progress=progress)
-        timings["refinement"] = time.perf_counter() - t_refine
-        for message in refined.warnings:
-            click.echo(f"warning: {message}", err=True)
-        click.echo(refined.summary(segmenter.class_map.names, stages["projected"]))
-        stages.update(refined.stages)
-        labelled.set_field("labels", refined.labels)
-        meta["bridge"] = bridge_cfg.to_dict()
+    refined = _refine(labelled, segmenter, stages, meta, timings, config_path, truth, progress) if refine else None
     if len(stages) > 1:
         for stage, lab in stages.items():
             labelled.set_field(f"labels_{stage}", lab)
@@ -229,25 +161,7 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
                f"{int((labelled.fields['labels'] >= 0).sum()):,} labelled, {len(res.table.views_done)} views"
                + (f" ({resumed} of them resumed from --votes)" if resumed else ""))
     if truth is not None:
-        from crossdomain.metrics import metrics_document
-
-        names = segmenter.class_map.names
-        doc = metrics_document(stages, truth, class_names=names, seen=seen, views=len(views), config=meta)
-        if refined is not None:  # per-stage extras: points per class, what each rule removed
-            for stage, extra in refined.stage_report(names, stages["projected"]).items():
-                doc["stages"][stage].update(extra)
-        # per view: what it saw and labelled ("views" is their count)
-        doc["view_reports"] = [{"name": r.name, "seen": r.seen, "labelled": r.labelled, **asdict(r.visibility),
-                                "hidden_share": r.visibility.hidden_share} for r in res.views]
-        mpath = make_parent(Path(metrics_path)) if metrics_path else out.with_suffix(".metrics.json")
-        write_atomic(mpath, lambda tmp: tmp.write_text(json.dumps(doc, indent=2)))
-
-        def f3(v) -> str:
-            return "n/a" if v is None else f"{v:.3f}"
-
-        for stage, m in doc["stages"].items():
-            click.echo(f"{stage:>22}: OA {f3(m['oa'])}  mIoU {f3(m['miou'])}  mean recall {f3(m['mean']['recall'])}"
-                       "  (means over the classes but background)")
+        mpath = _write_metrics(stages, truth, segmenter, seen, views, meta, refined, res, metrics_path, out)
     if report:
         mode = visibility_mode(config, observations)
         settings = {"segmenter": spec, "visibility": mode + (" (auto)" if visibility == "auto" else ""),
@@ -259,6 +173,143 @@ def transfer(cloud_path, bin_layout, rig, images_dir, spec, out_path, classes, m
         _write_report(out, cloud, cloud_path, rig, images_dir, views, res.views, thumbs, segmenter, spec, settings,
                       mpath if truth is not None else None, config_path, timings, votes_path,
                       [n for n in (mask_note,) if n])
+
+
+def _seeded(segmenter, spec, cloud, seed_field, instance_field, sam_grid, config, cloud_path):
+    """A ``sam:`` segmenter prompted from the cloud's seeds (``--seeds`` and friends refused for others)."""
+    from crossdomain.core.errors import ValidationError
+
+    if spec.startswith("sam:"):
+        from crossdomain.cli.options import seeded
+        return seeded(segmenter, cloud, seed_field, instance_field, sam_grid, config=config, cloud_path=cloud_path)
+    if seed_field or instance_field or sam_grid:
+        raise ValidationError("--seeds, --seed-instances, --sam-grid: only for sam: segmenters")
+    return segmenter
+
+
+def _thumbnail_keeper(thumbs: dict, out: Path, class_map):
+    """``on_view`` of transfer_labels: each view's photo and mask thumbnails, kept in ``thumbs`` for the report."""
+    def keep(view, image, labels) -> None:
+        from crossdomain.io.runs import write_view_thumbnails
+        thumbs[view.name] = write_view_thumbnails(out.with_name(f"{out.stem}_views"), view.name, image, labels, class_map)
+    return keep
+
+
+def _check_options(out_path, metrics_path, votes_path, classes, rig, images_dir, remap_path, spec, scheduler,
+                   checkpoint_dir, tile_size, cloud_path, bin_layout, halo):
+    """``(out, class map or None, views, remap or None)`` of ``transfer``: the options checked
+    before anything is read or written."""
+    from crossdomain.core.errors import ValidationError
+    from crossdomain.io.cameras import check_images
+
+    out = output_path(out_path)
+    for option, value in (("--metrics", metrics_path), ("--votes", votes_path)):
+        if value is not None:
+            output_path(value, option)
+    class_map = parse_classes(classes)
+    views = read_views(rig)
+    if not Path(images_dir).is_dir():
+        raise FileNotFoundError(f"--images: {images_dir}: no such folder")
+    check_images([v.name for v in views], images_dir, what=f"--rig {rig}")
+    remap = parse_remap(remap_path)
+    if remap is not None and (class_map is None or spec.startswith("sam:")):
+        raise ValidationError("--remap: give --classes, the classes the names map onto (sam: SPECs take --classes only)")
+    if spec.startswith("sam:") and (scheduler is not None or checkpoint_dir is not None or tile_size is not None):
+        raise ValidationError("--scheduler/--checkpoint/--tile-size: not with a sam: segmenter (run it in-process)")
+    if bin_layout is not None and Path(cloud_path).suffix.lower() != ".bin":
+        raise ValidationError(f"--bin-layout: only for a .bin --cloud, got {cloud_path}")
+    if halo is not None and tile_size is None:
+        raise ValidationError("--halo: only with --tile-size")
+    return out, class_map, views, remap
+
+
+def _segmenter(spec, device, class_map, remap, mask_values):
+    """The segmenter of ``--segmenter`` with ``--classes``, ``--remap`` and ``--mask-values`` applied."""
+    from crossdomain.core.errors import ValidationError
+    from crossdomain.segmenters import get_segmenter
+
+    if remap is not None:
+        segmenter = get_segmenter(spec, device=device, remap_to=class_map, remap=remap)
+    else:
+        segmenter = get_segmenter(spec, device=device, class_map=class_map)
+    if mask_values is not None:
+        from crossdomain.segmenters.masks import MaskFolderSegmenter, parse_mask_values
+        if not isinstance(segmenter, MaskFolderSegmenter):
+            raise ValidationError(f"--mask-values: only for a masks:DIR segmenter, got {spec!r}")
+        try:
+            segmenter.values = parse_mask_values(mask_values, segmenter.class_map)
+        except ValidationError as exc:
+            raise ValidationError(f"--mask-values: {exc}") from None
+    return segmenter
+
+
+def _read_inputs(cloud_path, bin_layout, truth_field, votes_path, segmenter, views):
+    """``(cloud, observations or None, truth or None, vote table or None)`` of ``transfer``, checked."""
+    from crossdomain.core.errors import ValidationError
+    from crossdomain.io.clouds import read_cloud_observations
+    from crossdomain.transfer.votes import VoteTable
+
+    cloud, observations = read_with_warnings(read_cloud_observations, cloud_path, bin_layout=bin_layout)
+    if len(cloud) == 0:
+        raise ValidationError(f"--cloud: {cloud_path} holds no points; nothing to label (nothing written)")
+    truth = None
+    if truth_field is not None:
+        if truth_field not in cloud.fields:
+            raise ValidationError(f"--truth-field: {cloud_path} has no field {truth_field!r} (it has {sorted(cloud.fields)})")
+        truth = cloud.fields[truth_field].astype("int64")
+    table = None
+    if votes_path is not None and Path(votes_path).suffix != ".npz":
+        raise ValidationError(f"--votes: expected a vote table file ending in .npz, got {votes_path}")
+    if votes_path is not None and Path(votes_path).exists():
+        table = VoteTable.load(votes_path)
+        table.check(cloud.xyz, segmenter.class_map, views, name=f"--votes {votes_path}")
+    return cloud, observations, truth, table
+
+
+def _refine(labelled, segmenter, stages, meta, timings, config_path, truth, progress):
+    """``--refine``: the bridge refinement of the voted labels, recorded in ``labelled``, ``stages``,
+    ``meta`` and ``timings``; the RefineResult."""
+    import warnings
+
+    from crossdomain.pipelines.bridge.workflow import BridgeConfig, refine_labels
+    bridge_cfg = BridgeConfig.load(config_path) if config_path else BridgeConfig()
+    t_refine = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        refined = refine_labels(labelled, segmenter.class_map, config=bridge_cfg, truth=truth, progress=progress)
+    timings["refinement"] = time.perf_counter() - t_refine
+    for message in refined.warnings:
+        click.echo(f"warning: {message}", err=True)
+    click.echo(refined.summary(segmenter.class_map.names, stages["projected"]))
+    stages.update(refined.stages)
+    labelled.set_field("labels", refined.labels)
+    meta["bridge"] = bridge_cfg.to_dict()
+    return refined
+
+
+def _write_metrics(stages, truth, segmenter, seen, views, meta, refined, res, metrics_path, out):
+    """Score every stage against ``truth``, write the metrics JSON, print a line per stage; its path."""
+    from crossdomain.io.atomic import write_atomic
+    from crossdomain.metrics import metrics_document
+
+    names = segmenter.class_map.names
+    doc = metrics_document(stages, truth, class_names=names, seen=seen, views=len(views), config=meta)
+    if refined is not None:  # per-stage extras: points per class, what each rule removed
+        for stage, extra in refined.stage_report(names, stages["projected"]).items():
+            doc["stages"][stage].update(extra)
+    # per view: what it saw and labelled ("views" is their count)
+    doc["view_reports"] = [{"name": r.name, "seen": r.seen, "labelled": r.labelled, **asdict(r.visibility),
+                            "hidden_share": r.visibility.hidden_share} for r in res.views]
+    mpath = make_parent(Path(metrics_path)) if metrics_path else out.with_suffix(".metrics.json")
+    write_atomic(mpath, lambda tmp: tmp.write_text(json.dumps(doc, indent=2)))
+
+    def f3(v) -> str:
+        return "n/a" if v is None else f"{v:.3f}"
+
+    for stage, m in doc["stages"].items():
+        click.echo(f"{stage:>22}: OA {f3(m['oa'])}  mIoU {f3(m['miou'])}  mean recall {f3(m['mean']['recall'])}"
+                   "  (means over the classes but background)")
+    return mpath
 
 
 def _write_report(out, cloud, cloud_path, rig, images_dir, views, reports, thumbs, segmenter, spec, settings,
