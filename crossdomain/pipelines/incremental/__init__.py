@@ -12,6 +12,7 @@ _EXPORTS = {
     "IncrementalConfig": "crossdomain.pipelines.incremental.map",
     "InstanceMap": "crossdomain.pipelines.incremental.map",
     "ScanReport": "crossdomain.pipelines.incremental.map",
+    "instance_scores": "crossdomain.pipelines.incremental.scores",
     "label_scan": "crossdomain.pipelines.incremental.sequence",
     "list_scans": "crossdomain.pipelines.incremental.sequence",
     "photo_labeller": "crossdomain.pipelines.incremental.sequence",

@@ -124,8 +124,9 @@ def _gather(next_in_cell, keys_tab, vals_tab, bits, key, cand):
 
 
 @njit(cache=True)
-def radius_rows(xyz_local, labels, next_in_cell, keys_tab, vals_tab, bits, cell_size, radius, rows):
-    """CSR neighbour lists (same class, within ``radius``) of the map points ``rows``.
+def radius_rows(xyz_local, labels, next_in_cell, keys_tab, vals_tab, bits, cell_size, radius, rows, any_class=False):
+    """CSR neighbour lists (same class, or of any class with ``any_class``, within ``radius``)
+    of the map points ``rows``.
 
     ``xyz_local`` are the map's points relative to its origin, chained into cells of
     ``cell_size`` (>= radius). Rows are visited cell by cell, so the points of the 27 cells
@@ -186,7 +187,7 @@ def radius_rows(xyz_local, labels, next_in_cell, keys_tab, vals_tab, bits, cell_
             lab = labels[row]
             px, py, pz = xyz_local[row, 0], xyz_local[row, 1], xyz_local[row, 2]
             for c in range(nc):
-                if cl[c] == lab:
+                if any_class or cl[c] == lab:
                     dx = cx[c] - px
                     dy = cy[c] - py
                     dz = cz[c] - pz
@@ -213,6 +214,43 @@ def radius_rows(xyz_local, labels, next_in_cell, keys_tab, vals_tab, bits, cell_
             indices[a + e] = buf_i[starts[q] + e]
             dist[a + e] = buf_d[starts[q] + e]
     return indptr, indices, dist
+
+
+@njit(cache=True)
+def neighbourhood_class(indptr, indices, classes, own, keep_share):
+    """(R,) int32: the most frequent class (>= 0) among each row's neighbours (CSR ``indptr``,
+    ``indices`` map rows, the row itself included) read from ``classes``; a tie keeps ``own``
+    when it is among the most frequent, else the smallest class; a row without a classed
+    neighbour keeps ``own``."""
+    out = own.copy()
+    for q in range(indptr.shape[0] - 1):
+        a, b = indptr[q], indptr[q + 1]
+        if b - a < 2:
+            continue
+        buf = np.empty(b - a, np.int32)
+        n = 0
+        for e in range(a, b):
+            c = classes[indices[e]]
+            if c >= 0:
+                buf[n] = c
+                n += 1
+        if n == 0:
+            continue
+        buf = np.sort(buf[:n])
+        best, best_n, own_n, run = buf[0], 0, 0, 1
+        for i in range(1, n + 1):
+            if i < n and buf[i] == buf[i - 1]:
+                run += 1
+                continue
+            if buf[i - 1] == own[q]:
+                own_n = run
+            if run > best_n:
+                best, best_n = buf[i - 1], run
+            run = 1
+        # a point keeps its class while that holds keep_share of its neighbourhood or more: a
+        # class border (a box on the ground) keeps both classes, an isolated error flips
+        out[q] = own[q] if own_n == best_n or own_n >= keep_share * n else best
+    return out
 
 
 @njit(cache=True)

@@ -40,9 +40,18 @@ import numpy as np
 from crossdomain.core.errors import FileFormatError, ValidationError
 from crossdomain.core.rigid import Rigid3
 from crossdomain.core.validation import as_points, positive
-from crossdomain.pipelines.incremental._hash import VoxelTable, link_components, localise, pack_cells, radius_rows
+from crossdomain.pipelines.incremental._hash import (VoxelTable, link_components, localise, neighbourhood_class, pack_cells,
+                                                     radius_rows)
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: With the robust rule a new point keeps its given class while that class holds at least this
+#: share of its neighbourhood (neighbours of any class within radius_m); else it takes the most
+#: frequent one. A fifth: an isolated error flips, the rim of a small object on the ground keeps
+#: its class (a third cost the clean corridor 0.05 NMI; a tenth let 20 % flips through,
+#: docs/incremental.md).
+KEEP_CLASS_SHARE = 0.2
+#: The join rules of :class:`IncrementalConfig`.
+JOIN_RULES = ("robust", "paper")
 
 
 @dataclass(frozen=True)
@@ -58,6 +67,16 @@ class IncrementalConfig:
     normal_angle_deg : largest angle between two normals of one instance (not given by the paper).
     max_linearity : a neighbourhood with linearity (l1 - l2) / l1 above this has no normal.
     ignore_labels : classes that get no instance (-1 never gets one).
+    join_rule : ``"robust"`` (default): a new point's class is first smoothed over its
+        neighbours of any class within ``radius_m`` (it takes their most frequent class unless
+        its own holds :data:`KEEP_CLASS_SHARE`, a fifth, of them; a point so changed links to
+        its nearest neighbour of the new class only, so it never bridges two groups), a group of linked points opens an instance only with
+        ``min_instance_points`` points or more (a smaller one keeps a hidden id and reads -1
+        until later points linked to it make it large enough), and a group that reaches several instances merges
+        them (union-find). ``"paper"``: Algorithm 1 as written: the given classes, every group
+        opens an instance or joins the oldest it reaches, no merge.
+    min_instance_points : the smallest group that opens an instance (``"robust"`` only; 20,
+        set on the synthetic street of seed 0, docs/incremental.md).
     """
 
     voxel_size_m: float = 0.1
@@ -66,6 +85,8 @@ class IncrementalConfig:
     normal_angle_deg: float = 15.0
     max_linearity: float = 0.9
     ignore_labels: tuple[int, ...] = ()
+    join_rule: str = "robust"
+    min_instance_points: int = 20
 
     def __post_init__(self) -> None:
         positive(self.voxel_size_m, name="voxel_size_m")
@@ -77,6 +98,10 @@ class IncrementalConfig:
         if not 0 < self.max_linearity <= 1:
             raise ValidationError(f"max_linearity: expected a value in (0, 1], got {self.max_linearity}")
         object.__setattr__(self, "ignore_labels", tuple(int(v) for v in self.ignore_labels))
+        if self.join_rule not in JOIN_RULES:
+            raise ValidationError(f"join_rule: expected one of {JOIN_RULES}, got {self.join_rule!r}")
+        if not isinstance(self.min_instance_points, (int, np.integer)) or self.min_instance_points < 1:
+            raise ValidationError(f"min_instance_points: expected an integer >= 1, got {self.min_instance_points!r}")
 
 
 @dataclass(frozen=True)
@@ -98,6 +123,13 @@ class ScanReport:
     merges : (kept, merged) id pairs, in the order they happened.
     seconds : wall time of the instance step.
     new_rows : (points_new,) int64 rows of ``points_in_scan`` that became map points, in map order.
+    pending : map points in groups still under ``min_instance_points`` (instance -1 until they
+        grow) after this scan.
+    instances : live instances after this scan; small_instances : those of fewer than
+        :data:`SMALL_POINTS` points; small_share : the share of the map's points with an
+        instance that lie in those.
+    beyond_by_class : per class of the given labels (>= 0), (class, points beyond the crop,
+        points given), sorted by class.
     """
 
     scan: int
@@ -113,15 +145,30 @@ class ScanReport:
     merges: tuple[tuple[int, int], ...]
     seconds: float
     new_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
+    pending: int = 0
+    instances: int = 0
+    small_instances: int = 0
+    small_share: float = 0.0
+    beyond_by_class: tuple[tuple[int, int, int], ...] = ()
 
     def row(self) -> dict:
         """The report as one flat CSV row."""
         return {"scan": self.scan, "name": self.name, "points_in": self.points_in,
-                "points_cropped": self.points_cropped, "points_new": self.points_new,
+                "points_cropped": self.points_cropped, "points_beyond_crop": self.points_in - self.points_cropped,
+                "points_new": self.points_new,
                 "points_duplicate": self.points_cropped - self.points_new, "points_neighbors": self.points_neighbors,
                 "points_touched": self.points_touched, "edges": self.edges, "opened": len(self.opened),
                 "joined": len(self.joined), "merges": " ".join(f"{a}<-{b}" for a, b in self.merges),
+                "pending": self.pending, "instances": self.instances,
+                "small_instances": self.small_instances, "small_share": round(self.small_share, 6),
                 "seconds": round(self.seconds, 6)}
+
+
+def _beyond_by_class(given: np.ndarray, inside: np.ndarray) -> tuple[tuple[int, int, int], ...]:
+    """(class, points beyond the crop, points given) per class >= 0 of a scan's labels."""
+    classes, total = np.unique(given[given >= 0], return_counts=True)
+    kept = dict(zip(*np.unique(inside[inside >= 0], return_counts=True)))
+    return tuple((int(c), int(n - kept.get(c, 0)), int(n)) for c, n in zip(classes, total))
 
 
 def _single_threaded(fn, *args):
@@ -163,9 +210,14 @@ class _Grow:
         return self.cols[name][:self.n]
 
 
-_POINT_COLUMNS = {"xyz": ((3,), np.float64, 0.0), "labels": ((), np.int32, -1), "instance": ((), np.int32, -1),
+#: Instances of fewer points than this are counted as small in the reports (fragments).
+SMALL_POINTS = 5
+
+_POINT_COLUMNS = {"xyz": ((3,), np.float64, 0.0), "labels": ((), np.int32, -1), "classes": ((), np.int32, -1),
+                  "instance": ((), np.int32, -1),
                   "normals": ((3,), np.float32, np.nan), "scan": ((), np.int32, -1), "next": ((), np.int64, -1),
                   "slot": ((), np.int64, -1)}
+_SAVED_POINT_COLUMNS = ("xyz", "labels", "classes", "instance", "normals", "scan")
 _INSTANCE_COLUMNS = {"parent": ((), np.int64, -1), "label": ((), np.int32, -1), "count": ((), np.int64, 0),
                      "lo": ((3,), np.float64, np.inf), "hi": ((3,), np.float64, -np.inf),
                      "first": ((), np.int32, -1), "last": ((), np.int32, -1)}
@@ -202,6 +254,11 @@ class InstanceMap:
         self._cells = VoxelTable()
         self._updated = np.zeros(0, np.int64)
 
+    @property
+    def min_points(self) -> int:
+        """Points an instance needs to be shown (``min_instance_points``; 1 with the paper's rule)."""
+        return self.config.min_instance_points if self.config.join_rule == "robust" else 1
+
     # --- read access --------------------------------------------------------------------------
     def __len__(self) -> int:
         return self._points.n
@@ -217,12 +274,22 @@ class InstanceMap:
         return self._points.view("labels").copy()
 
     @property
+    def classes(self) -> np.ndarray:
+        """(N,) int32 classes the instance step used: the given labels smoothed over each point's
+        neighbourhood (``join_rule="robust"``; the labels themselves with ``"paper"``). Every
+        point of an instance has the instance's class."""
+        return self._points.view("classes").copy()
+
+    @property
     def instance_ids(self) -> np.ndarray:
-        """(N,) int32 instance ids after all merges, -1 for none."""
+        """(N,) int32 instance ids after all merges, -1 for none (also for the points of a group
+        still under :attr:`min_points`, which keeps its id until it grows)."""
         raw = self._points.view("instance")
         out = np.full(raw.shape, -1, np.int32)
         has = raw >= 0
         out[has] = self._find(raw[has])
+        if self.min_points > 1:
+            out[has & (self._instances["count"][np.maximum(out, 0)] < self.min_points)] = -1
         return out
 
     @property
@@ -239,7 +306,7 @@ class InstanceMap:
         """Per live instance: ``id``, ``label``, ``points``, ``bbox_min`` / ``bbox_max`` (K, 3)
         world metres, ``first_scan``, ``last_scan`` (scans that added points), by id."""
         t = self._instances
-        ids = np.flatnonzero((t.view("parent") == np.arange(t.n)) & (t.view("count") > 0))
+        ids = np.flatnonzero((t.view("parent") == np.arange(t.n)) & (t.view("count") >= self.min_points))
         shift = self.origin if self.origin is not None else np.zeros(3)
         return {"id": ids.astype(np.int64), "label": t.view("label")[ids].copy(), "points": t.view("count")[ids].copy(),
                 "bbox_min": t.view("lo")[ids] + shift, "bbox_max": t.view("hi")[ids] + shift,
@@ -282,9 +349,11 @@ class InstanceMap:
             world_from_scan = Rigid3.from_matrix(world_from_scan, name="world_from_scan")
         n_in = len(points)
         input_rows = np.arange(n_in)
+        given = lab
         if cfg.crop_m is not None:
             inside = (np.abs(points) <= cfg.crop_m).all(axis=1)
             points, lab, input_rows = points[inside], lab[inside], input_rows[inside]
+        beyond = _beyond_by_class(given, lab)
         n_crop = len(points)
         origin = world_from_scan.translation.copy() if self.origin is None else self.origin
         local = world_from_scan.apply(points) - origin if n_crop else np.zeros((0, 3))
@@ -298,7 +367,8 @@ class InstanceMap:
         self.names.append(str(name))
         self._updated = np.zeros(0, np.int64)
         if fresh.size == 0:
-            return ScanReport(scan, str(name), n_in, n_crop, 0, 0, 0, 0, (), (), (), time.perf_counter() - t0)
+            return ScanReport(scan, str(name), n_in, n_crop, 0, 0, 0, 0, (), (), (), time.perf_counter() - t0,
+                              **self._sizes(), beyond_by_class=beyond)
         # insert the new points
         p = self._points
         start, n_new = p.n, len(fresh)
@@ -307,17 +377,38 @@ class InstanceMap:
         rows_new = np.arange(start, start + n_new)
         p["xyz"][rows_new] = local[fresh]
         p["labels"][rows_new] = lab[fresh]
+        p["classes"][rows_new] = lab[fresh]
         p["scan"][rows_new] = scan
         self._voxels.put(keys[fresh], rows_new)
         self._cells.push_chain(pack_cells(local[fresh], np.zeros(3), cfg.radius_m, "points_in_scan"), start, p["next"])
         report = _single_threaded(self._assign, rows_new, scan)
-        return ScanReport(scan, str(name), n_in, n_crop, n_new, *report, time.perf_counter() - t0,
-                          new_rows=input_rows[fresh])
+        return ScanReport(scan, str(name), n_in, n_crop, n_new, *report[:6], time.perf_counter() - t0,
+                          new_rows=input_rows[fresh], **self._sizes(),
+                          beyond_by_class=beyond)
 
-    def _query(self, rows: np.ndarray):
+    def _sizes(self) -> dict:
+        """Instances shown, those under SMALL_POINTS points, the share of points in them and the
+        points of groups still under min_points."""
+        t = self._instances
+        roots = (t.view("parent") == np.arange(t.n)) & (t.view("count") > 0)
+        counts = t.view("count")[roots]
+        shown = counts >= self.min_points
+        small = shown & (counts < SMALL_POINTS)
+        total = int(counts[shown].sum())
+        return {"instances": int(shown.sum()), "small_instances": int(small.sum()),
+                "small_share": float(counts[small].sum() / total) if total else 0.0,
+                "pending": int(counts[~shown].sum())}
+
+    def _active(self, classes: np.ndarray) -> np.ndarray:
+        active = classes >= 0
+        if self.config.ignore_labels:
+            active &= ~np.isin(classes, self.config.ignore_labels)
+        return active
+
+    def _query(self, rows: np.ndarray, *, any_class: bool = False):
         c = self._cells
-        return radius_rows(self._points["xyz"], self._points["labels"], self._points["next"], c.keys, c.vals, c.bits,
-                           self.config.radius_m, self.config.radius_m, rows)
+        return radius_rows(self._points["xyz"], self._points["classes"], self._points["next"], c.keys, c.vals, c.bits,
+                           self.config.radius_m, self.config.radius_m, rows, any_class)
 
     def _assign(self, rows_new: np.ndarray, scan: int):
         from crossdomain.refine.features import compute_features
@@ -325,10 +416,13 @@ class InstanceMap:
 
         cfg = self.config
         p = self._points
-        lab_new = p["labels"][rows_new]
-        active = lab_new >= 0
-        if cfg.ignore_labels:
-            active &= ~np.isin(lab_new, cfg.ignore_labels)
+        if cfg.join_rule == "robust":
+            # the class of a new point: the most frequent among its neighbours of any class
+            # (map points with their smoothed class, new points with the given one)
+            ptr_t, idx_t, _ = self._query(rows_new, any_class=True)
+            p["classes"][rows_new] = neighbourhood_class(ptr_t, idx_t, p["classes"], p["labels"][rows_new],
+                                                           KEEP_CLASS_SHARE)
+        active = self._active(p["classes"][rows_new])
         rows_a = rows_new[active]
         n_a = len(rows_a)
         ptr_n, idx_n, dist_n = self._query(rows_a)
@@ -363,14 +457,23 @@ class InstanceMap:
         normals[~defined] = np.nan
         p["normals"][local_rows[pca_loc]] = normals
         self._updated = local_rows[redo_loc]  # older points whose normals changed (for the journal)
-        # links: from the rows of the new points only
+        # links: from the rows of the new points only. A point whose class the smoothing changed
+        # links to its nearest neighbour of that class alone (it joins a group, never bridges
+        # two); the others link to each other
         r_loc = np.repeat(np.arange(n_a), np.diff(ptr_n))
         keep = r_loc != loc_n
+        sure = p["classes"][local_rows] == p["labels"][local_rows]
+        if not sure.all():
+            both = keep & sure[r_loc] & sure[loc_n]
+            lone = np.flatnonzero(keep & ~sure[r_loc] & sure[loc_n])
+            _, nearest = np.unique(r_loc[lone], return_index=True)  # rows run by ascending distance
+            keep = both
+            keep[lone[nearest]] = True
         comp, _ = link_components(nl, r_loc[keep], loc_n[keep], p["normals"][local_rows],
                                   float(np.cos(np.radians(cfg.normal_angle_deg))))
-        return (n1 - n_a, nl, int(keep.sum())) + self._resolve(rows_a, local_rows, comp, n_a, scan)
+        return (n1 - n_a, nl, int(keep.sum())) + self._resolve(rows_a, local_rows, comp, n_a)
 
-    def _resolve(self, rows_a: np.ndarray, local_rows: np.ndarray, comp: np.ndarray, n_a: int, scan: int):
+    def _resolve(self, rows_a: np.ndarray, local_rows: np.ndarray, comp: np.ndarray, n_a: int):
         """Join, merge or open instances for the groups (components) of the new points."""
         p, t = self._points, self._instances
         nl = len(local_rows)
@@ -390,11 +493,12 @@ class InstanceMap:
         target[pc[starts]] = pi[starts]  # the smallest (oldest) id of each group
         merges: list[tuple[int, int]] = []
         sizes = np.diff(np.r_[starts, len(pc)])
-        for s, size in zip(starts[sizes > 1], sizes[sizes > 1]):
-            ids = np.unique(self._find(pi[s:s + size]))  # merges earlier in this scan resolved
-            for other in ids[1:]:
-                self._merge(int(ids[0]), int(other))
-                merges.append((int(ids[0]), int(other)))
+        if self.config.join_rule == "robust":  # the paper's rule never merges: a group joins the oldest
+            for s, size in zip(starts[sizes > 1], sizes[sizes > 1]):
+                ids = np.unique(self._find(pi[s:s + size]))  # merges earlier in this scan resolved
+                for other in ids[1:]:
+                    self._merge(int(ids[0]), int(other))
+                    merges.append((int(ids[0]), int(other)))
         joined = np.unique(self._find(pi[starts])) if len(starts) else np.zeros(0, np.int32)
         comps, first = np.unique(comp_new, return_index=True)
         fresh = target[comps] < 0
@@ -403,12 +507,12 @@ class InstanceMap:
             t.reserve(len(opened))
             t.n += len(opened)
             t["parent"][opened] = opened
-            t["label"][opened] = p["labels"][rows_a[first[fresh]]]
+            t["label"][opened] = p["classes"][rows_a[first[fresh]]]
             target[comps[fresh]] = opened
         final = self._find(target[comp_new]) if n_a else np.zeros(0, np.int32)
         p["instance"][rows_a] = final
         if n_a:
-            self._grow_stats(final, p["xyz"][rows_a], scan)
+            self._grow_stats(final, p["xyz"][rows_a], self.scans - 1)
         return tuple(opened.tolist()), tuple(joined.tolist()), tuple(merges)
 
     def _merge(self, keep: int, other: int) -> None:
@@ -440,7 +544,7 @@ class InstanceMap:
         from crossdomain.io.config import config_to_dict
         import json
         p, t = self._points, self._instances
-        out = {f"point_{k}": p.view(k)[first_point:].copy() for k in ("xyz", "labels", "instance", "normals", "scan")}
+        out = {f"point_{k}": p.view(k)[first_point:].copy() for k in _SAVED_POINT_COLUMNS}
         out.update({f"instance_{k}": t.view(k).copy() for k in _INSTANCE_COLUMNS})
         out["origin"] = np.zeros(3) if self.origin is None else self.origin.copy()
         out["meta"] = np.array(json.dumps({"version": FORMAT_VERSION, "scans": self.scans, "names": self.names,
@@ -460,7 +564,9 @@ class InstanceMap:
             config = config_from_dict(IncrementalConfig, meta["config"], where=f"{where}: config")
             m = cls(config)
             n = int(meta["points"])
-            for k in ("xyz", "labels", "instance", "normals", "scan"):
+            arrays = dict(arrays)
+            arrays.setdefault("point_classes", arrays["point_labels"])  # format 1: no smoothing
+            for k in _SAVED_POINT_COLUMNS:
                 if len(arrays[f"point_{k}"]) != n:
                     raise FileFormatError(f"{where}: {len(arrays[f'point_{k}']):,} rows of point_{k}, expected {n:,}")
             m.scans, m.names = int(meta["scans"]), list(meta["names"])
@@ -477,7 +583,7 @@ class InstanceMap:
         p = m._points
         p.reserve(n)
         p.n = n
-        for k in ("xyz", "labels", "instance", "normals", "scan"):
+        for k in _SAVED_POINT_COLUMNS:
             p[k][:n] = arrays[f"point_{k}"]
         if n:
             local = p.view("xyz")
@@ -491,7 +597,7 @@ class InstanceMap:
         ``updated_normals``). With :meth:`to_arrays` ``(first_point=len(map))`` as the head,
         :meth:`from_journal` replays such deltas into the same map."""
         p = self._points
-        out = {f"point_{k}": p.view(k)[first_point:].copy() for k in ("xyz", "labels", "instance", "normals", "scan")}
+        out = {f"point_{k}": p.view(k)[first_point:].copy() for k in _SAVED_POINT_COLUMNS}
         old = self._updated[self._updated < first_point]
         out["updated_rows"] = old.copy()
         out["updated_normals"] = p["normals"][old].copy()
@@ -504,18 +610,16 @@ class InstanceMap:
         scans in order (:meth:`last_scan_delta`)."""
         arrays = dict(head)
         cols = {}
-        for k in ("xyz", "labels", "instance", "normals", "scan"):
-            cols[k] = [d[f"point_{k}"] for d in deltas]
+        for k in _SAVED_POINT_COLUMNS:
+            cols[k] = [d.get(f"point_{k}", d["point_labels"]) for d in deltas]  # format 1: no classes
         sizes = np.cumsum([0] + [len(c) for c in cols["xyz"]])
-        normals = np.concatenate(cols["normals"]) if deltas else np.zeros((0, 3), np.float32)
+        for k in _SAVED_POINT_COLUMNS:
+            arrays[f"point_{k}"] = np.concatenate(cols[k]) if deltas else head.get(f"point_{k}", head["point_labels"])[:0]
         for d, end in zip(deltas, sizes[1:]):
             rows = d["updated_rows"]
             if rows.size and rows.max() >= end:
                 raise FileFormatError(f"{where}: a delta updates row {rows.max()} beyond the {end:,} points before it")
-            normals[rows] = d["updated_normals"]
-        for k in ("xyz", "labels", "instance", "scan"):
-            arrays[f"point_{k}"] = np.concatenate(cols[k]) if deltas else head[f"point_{k}"][:0]
-        arrays["point_normals"] = normals
+            arrays["point_normals"][rows] = d["updated_normals"]
         return cls.from_arrays(arrays, where=where)
 
     def save(self, path: str | Path) -> Path:

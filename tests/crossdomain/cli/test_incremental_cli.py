@@ -41,7 +41,7 @@ def test_outputs_and_scores(scans, tmp_path, capsys):
     instances = _rows(out / "instances.csv")
     assert list(instances[0]) == ["id", "class", "points", "min_x", "min_y", "min_z", "max_x", "max_y", "max_z",
                                   "first_scan", "last_scan"]
-    ids, counts = np.unique(cloud.fields["instance"], return_counts=True)
+    ids, counts = np.unique(cloud.fields["instance"][cloud.fields["instance"] >= 0], return_counts=True)
     assert {int(r["id"]): int(r["points"]) for r in instances} == dict(zip(ids.tolist(), counts.tolist()))
     for r in instances:  # bounding boxes hold their points
         pts = cloud.xyz[cloud.fields["instance"] == int(r["id"])]
