@@ -78,28 +78,43 @@ def incremental(scans_dir, poses_path, out_dir, resume, calib_path, config_path,
         labeller = _photo_labeller(spec, photos_dir, camera_path, mount_path, classes, device)
     elif any(v is not None for v in online.values()):
         raise ValidationError(f"{', '.join(k for k, v in online.items() if v is not None)}: only used with --segmenter")
-    res = run_sequence(scans, poses, out_dir, config=config, resume=resume, truth_field=truth_field,
-                       labeller=labeller, progress=progress)
+    import warnings
+    with warnings.catch_warnings():  # run_sequence's warnings, as one line each on stderr below
+        warnings.simplefilter("ignore", UserWarning)
+        res = run_sequence(scans, poses, out_dir, config=config, resume=resume, truth_field=truth_field,
+                           labeller=labeller, progress=progress)
+    for note in res.warnings:
+        click.echo(f"warning: {note}", err=True)
     m = res.map
-    line = (f"incremental: {len(scans)} scans ({res.resumed_from} resumed), {len(m):,} map points, "
-            f"{len(m.instances()['id'])} instances -> {out_dir}")
+    inst = m.instances()
+    beyond = sum(int(r["points_beyond_crop"]) for r in res.reports)
+    crop = f"beyond the {config.crop_m:g} m crop" if config.crop_m is not None else "beyond the crop"
+    line = (f"incremental: {len(scans)} scans ({res.resumed_from} resumed), {len(m):,} map points "
+            f"({beyond:,} scan points {crop}), {len(inst['id'])} instances, "
+            f"{int((m.instance_ids < 0).sum()):,} points without one -> {out_dir}")
+    scores = None
     if res.truth is not None:
-        from crossdomain.metrics import clustering_scores
         from crossdomain.io.atomic import write_atomic
-        keep = m.instance_ids >= 0
-        scores = clustering_scores(m.instance_ids[keep], res.truth[keep])
+        from crossdomain.pipelines.incremental.scores import instance_scores
+        scores = instance_scores(m.instance_ids, res.truth, m.classes)
         write_atomic(Path(out_dir) / "metrics.json", lambda tmp: tmp.write_text(json.dumps(scores, indent=2) + "\n"))
-        line += f"; NMI {scores['nmi']:.3f} AMI {scores['ami']:.3f} ARI {scores['ari']:.3f} V {scores['v_measure']:.3f}"
+        line += (f"; NMI {scores['nmi']:.3f} ARI {scores['ari']:.3f} homogeneity {scores['homogeneity']:.3f} "
+                 f"completeness {scores['completeness']:.3f}, {scores['instances_per_object']:.2f} instances per "
+                 f"object, {100 * scores['small_share']:.1f} % of points in instances under {scores['small_points']} "
+                 f"points")
     click.echo(line)
-    if report:
+    if report and not len(m):
+        click.echo("report: none, the map is empty (map.ply, instances.csv and scans.csv are written, empty)")
+    elif report:
         from crossdomain.cli.options import parse_classes
 
         names = labeller.class_map if labeller is not None and hasattr(labeller, "class_map") else parse_classes(classes)
-        click.echo(f"{_write_report(Path(out_dir), scans_dir, res, names)}: report")
+        click.echo(f"{_write_report(Path(out_dir), scans_dir, res, names, scores)}: report")
 
 
-def _write_report(out, scans_dir, res, class_map):
-    """Manifest + report of an incremental run: the map by instance and class, instances and scans tables."""
+def _write_report(out, scans_dir, res, class_map, scores):
+    """Manifest + report of an incremental run: the map by instance and class, instances and
+    scans tables, the over-segmentation per class when scored."""
     import numpy as np
 
     from crossdomain.core.classmap import ClassMap
@@ -116,17 +131,32 @@ def _write_report(out, scans_dir, res, class_map):
     rows = [[int(inst["id"][i]), class_map.names[int(inst["label"][i])], int(inst["points"][i]),
              *np.round(inst["bbox_min"][i], 2).tolist(), *np.round(inst["bbox_max"][i], 2).tolist(),
              int(inst["first_scan"][i]), int(inst["last_scan"][i])] for i in order]
-    scan_cols = ["scan", "name", "points_in", "points_new", "points_touched", "opened", "joined", "merges", "seconds"]
+    scan_cols = ["scan", "name", "points_in", "points_beyond_crop", "points_new", "points_touched", "opened", "joined",
+                 "merges", "instances", "small_instances", "pending", "align_residual_m", "seconds"]
+    tables = [{"title": f"Instances ({len(inst['id'])}; the {len(rows)} largest)", "columns": list(INSTANCE_COLUMNS),
+               "rows": rows},
+              {"title": f"Scans ({len(res.reports)})", "columns": scan_cols,
+               "rows": [[r.get(c, "") for c in scan_cols] for r in res.reports]}]
+    if scores is not None:
+        cols = ["class", "objects", "instances", "instances_per_object", "small_instances", "small_share",
+                "unassigned_share", "homogeneity", "completeness"]
+
+        def fmt(v):
+            return round(v, 4) if isinstance(v, float) else v
+        name = {str(i): n for i, n in enumerate(class_map.names)}
+        tables.append({"title": f"Over-segmentation per class (small: under {scores['small_points']} points)",
+                       "columns": cols,
+                       "rows": [["all", *[fmt(scores[c]) for c in cols[1:]]]] + [
+                           [name.get(k, k), *[fmt(v.get(c, "")) for c in cols[1:]]]
+                           for k, v in scores["per_class"].items()]})
+    notes = [f"{len(m):,} map points from {len(res.reports)} scans; colour by instance to see the objects."]
+    notes += [f"warning: {w}" for w in res.warnings]
     return build_report(write_run_manifest(
         out / "run.json", command="incremental", class_map=class_map, cloud=out / "map.ply",
         inputs=[{"path": str(scans_dir), "points": int(sum(r["points_in"] for r in res.reports))}],
-        metrics=None, config=out / "config.json",
+        metrics=out / "metrics.json" if scores is not None else None, config=out / "config.json",
         timings_s={"instance steps (all scans)": float(sum(r["seconds"] for r in res.reports))},
-        tables=[{"title": f"Instances ({len(inst['id'])}; the {len(rows)} largest)", "columns": list(INSTANCE_COLUMNS),
-                 "rows": rows},
-                {"title": f"Scans ({len(res.reports)})", "columns": scan_cols,
-                 "rows": [[r[c] for c in scan_cols] for r in res.reports]}],
-        notes=[f"{len(m):,} map points from {len(res.reports)} scans; colour by instance to see the objects."]))
+        tables=tables, notes=notes))
 
 
 def _network_labeller(model_path, device):

@@ -161,6 +161,7 @@ class ScanReport:
                 "joined": len(self.joined), "merges": " ".join(f"{a}<-{b}" for a, b in self.merges),
                 "pending": self.pending, "instances": self.instances,
                 "small_instances": self.small_instances, "small_share": round(self.small_share, 6),
+                "beyond_by_class": " ".join(f"{c}:{b}/{n}" for c, b, n in self.beyond_by_class),
                 "seconds": round(self.seconds, 6)}
 
 

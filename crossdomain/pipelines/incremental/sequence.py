@@ -19,6 +19,8 @@ import csv
 import io
 import json
 import os
+import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -27,6 +29,7 @@ import numpy as np
 
 from crossdomain.core.errors import FileFormatError, ValidationError
 from crossdomain.core.rigid import Rigid3
+from crossdomain.pipelines.incremental.checks import ALIGN_WARN_M, alignment_residual, crop_warnings
 from crossdomain.pipelines.incremental.map import IncrementalConfig, InstanceMap, ScanReport
 
 SCAN_EXTENSIONS = (".bin", ".las", ".laz", ".pcd", ".ply")
@@ -34,8 +37,21 @@ INSTANCE_COLUMNS = ("id", "class", "points", "min_x", "min_y", "min_z", "max_x",
                     "first_scan", "last_scan")
 
 
+def natural_key(path: str | os.PathLike) -> tuple:
+    """Sort key of a file name in natural order: its runs of digits compare as numbers, so
+    ``scan_2`` comes before ``scan_10`` (and ``2.ply`` before ``10.ply``).
+
+    Examples
+    --------
+    >>> sorted(["scan_10.ply", "scan_2.ply", "scan_1.ply"], key=natural_key)
+    ['scan_1.ply', 'scan_2.ply', 'scan_10.ply']
+    """
+    parts = re.split(r"(\d+)", Path(path).name)
+    return tuple((0, int(t), t) if t.isdigit() else (1, 0, t) for t in parts if t)
+
+
 def list_scans(scans_dir: str | os.PathLike) -> list[Path]:
-    """The scan files of a folder in file-name order.
+    """The scan files of a folder in natural file-name order (``scan_2`` before ``scan_10``).
 
     Raises
     ------
@@ -45,7 +61,8 @@ def list_scans(scans_dir: str | os.PathLike) -> list[Path]:
     folder = Path(scans_dir)
     if not folder.is_dir():
         raise FileNotFoundError(f"SCANS_DIR: {folder}: no such folder")
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in SCAN_EXTENSIONS)
+    files = sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in SCAN_EXTENSIONS),
+                   key=natural_key)
     if not files:
         raise ValidationError(f"SCANS_DIR: {folder} holds no scan ({', '.join(SCAN_EXTENSIONS)})")
     kinds = sorted({p.suffix.lower() for p in files})
@@ -149,8 +166,22 @@ def read_poses(path: str | os.PathLike, *, calib_tr: Rigid3 | None = None) -> li
 
 
 def poses_for(scans: Sequence[Path], poses: list[Rigid3] | dict[str, Rigid3], *, where: str = "--poses") -> list[Rigid3]:
-    """One pose per scan: by name (CSV; file name or stem), by frame number (KITTI files named
-    000123.bin take line 123) or else by order."""
+    """One pose per scan.
+
+    - A CSV (a dict): by name (file name or stem).
+    - KITTI ``poses.txt`` (a list), scans named by frame number only (``000123.bin``,
+      ``123.ply``): line 123.
+    - KITTI ``poses.txt``, scans named alike but for one number (``scan_1`` ... ``scan_12``):
+      line k for the k-th scan in natural order (the numbers, not the text, decide it).
+    - Anything else (names that carry no frame number, two names with the same number such as
+      ``scan_01`` and ``scan_1``, several differing parts) cannot be matched to lines without a
+      guess: refused.
+
+    Raises
+    ------
+    ValidationError
+        A scan without a pose, or names that cannot be matched to the lines unambiguously.
+    """
     if isinstance(poses, dict):
         out = []
         for s in scans:
@@ -159,25 +190,56 @@ def poses_for(scans: Sequence[Path], poses: list[Rigid3] | dict[str, Rigid3], *,
                 raise ValidationError(f"{where}: no pose for scan {s.name} (the CSV names {len(poses)} scans)")
             out.append(poses[key])
         return out
+    scans = list(scans)
+    hint = "; name the scans by frame number (000123.ply takes line 123) or give a CSV of name + 16 numbers"
     if all(s.stem.isdigit() for s in scans):
         frames = [int(s.stem) for s in scans]
+        if len(set(frames)) < len(frames):
+            raise ValidationError(f"{where}: two scans have the same frame number ({_repeated(scans, frames)}){hint}")
         if max(frames) >= len(poses):
-            raise ValidationError(f"{where}: {len(poses)} poses, but a scan is frame {max(frames)}")
+            raise ValidationError(f"{where}: {len(poses)} poses (lines 0-{len(poses) - 1}), but scan "
+                                  f"{scans[frames.index(max(frames))].name} is frame {max(frames)}{hint}")
         return [poses[f] for f in frames]
     if len(poses) != len(scans):
         raise ValidationError(f"{where}: {len(poses)} poses for {len(scans)} scans")
-    return list(poses)
+    if len(scans) == 1:
+        return list(poses)
+    parts = [re.fullmatch(r"(.*?)(\d+)(\D*)", s.stem) for s in scans]
+    shapes = {(p.group(1), p.group(3)) for p in parts if p is not None}
+    if any(p is None for p in parts) or len(shapes) != 1:
+        names = ", ".join(s.name for s in scans[:3])
+        raise ValidationError(f"{where}: one pose a line, but the scan names ({names}, ...) do not differ by one "
+                              f"frame number, so which line is which scan's is a guess{hint}")
+    numbers = [int(p.group(2)) for p in parts]
+    if len(set(numbers)) < len(numbers):
+        raise ValidationError(f"{where}: two scans have the same number ({_repeated(scans, numbers)}){hint}")
+    order = sorted(range(len(scans)), key=lambda i: numbers[i])
+    out = [None] * len(scans)
+    for line, i in enumerate(order):  # the k-th scan in natural order takes line k
+        out[i] = poses[line]
+    return out
+
+
+def _repeated(scans: Sequence[Path], numbers: list[int]) -> str:
+    seen: dict[int, str] = {}
+    for s, n in zip(scans, numbers):
+        if n in seen:
+            return f"{seen[n]} and {s.name}"
+        seen[n] = s.name
+    return ""
 
 
 @dataclass
 class SequenceResult:
-    """The map after the last scan, the report of every scan, and the truth per map point
-    (when the scans carry it)."""
+    """The map after the last scan, the report of every scan (``ScanReport.row()`` and
+    ``align_residual_m``), the truth per map point (when the scans carry it) and the
+    warnings the run gave (also issued as ``UserWarning``)."""
 
     map: InstanceMap
     reports: list[dict] = field(default_factory=list)
     truth: np.ndarray | None = None
     resumed_from: int = 0
+    warnings: list[str] = field(default_factory=list)
 
 
 def _savez(path: Path, arrays: dict) -> None:
@@ -261,6 +323,7 @@ def run_sequence(scans: Sequence[str | os.PathLike], world_from_scan: Sequence[R
             truth_parts = [truth0] if truth0 is not None else []
     else:
         m, reports = InstanceMap(config), []
+    previous = _previous_scan(scans, world_from_scan, done, truth_field, labeller)
     for k in tqdm(range(done, len(scans)), desc="scans", unit="scan", disable=not progress,
                   initial=done, total=len(scans)):
         path = scans[k]
@@ -269,7 +332,11 @@ def run_sequence(scans: Sequence[str | os.PathLike], world_from_scan: Sequence[R
             labels = np.asarray(labeller(path, points))
         first = len(m)
         report = m.add_scan(points, labels, world_from_scan[k], name=path.name)
-        reports.append(report.row())
+        row = report.row()
+        row["align_residual_m"] = (round(alignment_residual(points, world_from_scan[k], *previous,
+                                                            crop_m=config.crop_m), 4) if previous else "")
+        previous = (points, world_from_scan[k])
+        reports.append(row)
         delta = m.last_scan_delta(first)
         if truth_parts is not None:
             delta["truth"] = truth[report.new_rows]
@@ -278,12 +345,46 @@ def run_sequence(scans: Sequence[str | os.PathLike], world_from_scan: Sequence[R
         head = m.to_arrays(first_point=len(m))
         head["reports"] = np.array(json.dumps(reports))
         _savez(state / "head.npz", head)
+    notes = sequence_warnings(reports, config)
+    for line in notes:
+        warnings.warn(line, UserWarning, stacklevel=2)
     write_outputs(m, out, reports)
     json_config = out / "config.json"
     from crossdomain.io.atomic import write_atomic
     write_atomic(json_config, lambda tmp: tmp.write_text(json.dumps(config_to_dict(config), indent=2) + "\n"))
     truth_all = np.concatenate(truth_parts) if truth_parts else (np.zeros(0, np.int64) if truth_parts is not None else None)
-    return SequenceResult(m, reports, truth_all, done)
+    return SequenceResult(m, reports, truth_all, done, notes)
+
+
+def _previous_scan(scans, world_from_scan, done, truth_field, labeller):
+    """(points_in_scan, world_from_scan) of the scan before ``done`` (re-read on resume), or None."""
+    if done == 0:
+        return None
+    points, _, _ = read_scan(scans[done - 1], truth_field=None, labels_needed=False)
+    return points, world_from_scan[done - 1]
+
+
+def sequence_warnings(reports: list[dict], config: IncrementalConfig) -> list[str]:
+    """What a user must hear about a run: scans that do not line up with the scan before them
+    (:data:`~crossdomain.pipelines.incremental.checks.ALIGN_WARN_M`), classes mostly beyond
+    the crop."""
+    lines = []
+    residuals = [(r["name"], float(r["align_residual_m"])) for r in reports
+                 if r.get("align_residual_m") not in ("", None) and np.isfinite(float(r["align_residual_m"]))]
+    bad = [(n, v) for n, v in residuals if v > ALIGN_WARN_M]
+    if bad:
+        worst = max(bad, key=lambda x: x[1])
+        lines.append(f"--poses: {len(bad)} of {len(residuals)} scans do not line up with the scan before them "
+                     f"(median nearest-neighbour residual up to {worst[1]:.2f} m at {worst[0]}, above "
+                     f"{ALIGN_WARN_M} m; scans.csv align_residual_m): check the poses and their order "
+                     "(SemanticKITTI camera poses need --calib)")
+    lines += crop_warnings(reports, config.crop_m)
+    if reports and sum(int(r["points_new"]) for r in reports) == 0:
+        given = sum(int(r["points_in"]) for r in reports)
+        beyond = sum(int(r["points_beyond_crop"]) for r in reports)
+        lines.append(f"the map is empty: the {len(reports)} scans hold {given:,} points, {beyond:,} of them beyond "
+                     f"the crop (crop_m {config.crop_m})")
+    return lines
 
 
 def _csv_text(rows: list[dict] | list[list], header: Sequence[str]) -> str:
@@ -296,19 +397,21 @@ def _csv_text(rows: list[dict] | list[list], header: Sequence[str]) -> str:
 
 
 def write_outputs(m: InstanceMap, out_dir: str | os.PathLike, reports: list[dict]) -> None:
-    """``map.ply`` (x y z, ``labels``, ``instance``), ``instances.csv`` and ``scans.csv``."""
+    """``map.ply`` (x y z, ``labels`` as given, ``classes`` as used, ``instance``; no point when
+    the map is empty), ``instances.csv`` and ``scans.csv``."""
     from crossdomain.core.pointcloud import PointCloud
     from crossdomain.io.atomic import write_atomic
     from crossdomain.io.clouds import write_cloud
 
     out = Path(out_dir)
-    write_cloud(PointCloud(m.points_in_world, {"labels": m.labels, "instance": m.instance_ids}), out / "map.ply")
+    write_cloud(PointCloud(m.points_in_world, {"labels": m.labels, "classes": m.classes, "instance": m.instance_ids}),
+                out / "map.ply")
     inst = m.instances()
     rows = [[int(i), int(c), int(n), *np.round(lo, 4).tolist(), *np.round(hi, 4).tolist(), int(f), int(last)]
             for i, c, n, lo, hi, f, last in zip(inst["id"], inst["label"], inst["points"], inst["bbox_min"],
                                                 inst["bbox_max"], inst["first_scan"], inst["last_scan"])]
     write_atomic(out / "instances.csv", lambda tmp: tmp.write_text(_csv_text(rows, INSTANCE_COLUMNS)))
-    header = list(reports[0]) if reports else list(ScanReport(0, "", 0, 0, 0, 0, 0, 0, (), (), (), 0.0).row())
+    header = list(reports[0]) if reports else [*ScanReport(0, "", 0, 0, 0, 0, 0, 0, (), (), (), 0.0).row(), "align_residual_m"]
     write_atomic(out / "scans.csv", lambda tmp: tmp.write_text(_csv_text(reports, header)))
 
 

@@ -52,14 +52,26 @@ def test_outputs_and_scores(scans, tmp_path, capsys):
     assert sum(int(r["points_new"]) for r in reports) == len(cloud)
     import json
     scores = json.loads((out / "metrics.json").read_text())
-    assert scores["nmi"] > 0.85 and set(scores) >= {"nmi", "ami", "ari", "v_measure"}
+    assert scores["nmi"] > 0.85 and set(scores) >= {"nmi", "ami", "ari", "v_measure", "instances_per_object",
+                                                     "small_share", "unassigned_share", "per_class"}
+    # the same points as the library: every map point with a truth, points without an instance
+    # as singletons (the command used to leave them out)
+    from crossdomain.metrics import clustering_scores
+    from crossdomain.pipelines.incremental.sequence import list_scans, poses_for, read_poses, run_sequence
+    lib = run_sequence(list_scans(scans), poses_for(list_scans(scans), read_poses(scans / "poses.txt")),
+                       tmp_path / "lib", truth_field="truth_instance", progress=False)
+    assert (lib.map.instance_ids < 0).any()
+    assert scores["nmi"] == pytest.approx(clustering_scores(lib.map.instance_ids, lib.truth)["nmi"], abs=1e-12)
+    assert scores["points"] == len(cloud) and scores["unassigned_share"] == pytest.approx(
+        float((cloud.fields["instance"] < 0).mean()))
+    assert "instances per object" in line and "% of points in instances under 5 points" in line
     # the report shows the map by instance, with the instances and scans tables
     from crossdomain.report import report_data
 
     data = report_data(out)
     assert (out / "report.html").is_file() and data["points"]["total"] == len(cloud)
     assert "instance" in data["points"]["attributes"]
-    assert [t["title"].split(" ")[0] for t in data["tables"]] == ["Instances", "Scans"]
+    assert [t["title"].split(" ")[0] for t in data["tables"]] == ["Instances", "Scans", "Over-segmentation"]
     assert len(data["tables"][1]["rows"]) == 8
 
 

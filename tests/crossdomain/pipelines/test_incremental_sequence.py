@@ -207,3 +207,137 @@ def test_semantickitti_frames_make_instances(real_data, tmp_path):
         reports = list(csv.DictReader(f))
     assert [int(r["points_in"]) for r in reports] == [90404, 90318, 90449]
     assert int(reports[1]["points_duplicate"]) > int(reports[1]["points_new"]) > 0
+
+
+# --- scan order, pose checks, crop, empty maps (issue 30) ---------------------------------------
+
+@pytest.fixture(scope="module")
+def short_street():
+    from crossdomain.synthetic.street import street_sequence
+    return street_sequence(n_scans=12, length_m=40.0, n_boxes=12, touching_pairs=1, azimuth_step_deg=0.8, seed=5)
+
+
+def _write_named(seq, folder, names, poses_text=None):
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.io.clouds import write_cloud
+    folder.mkdir(parents=True, exist_ok=True)
+    for k, name in enumerate(names):
+        write_cloud(PointCloud(seq.points_in_scan[k], {"labels": seq.labels[k], "truth_instance": seq.instance[k]}),
+                    folder / name)
+    text = poses_text or "".join(" ".join(f"{v:.9g}" for v in t.matrix()[:3].ravel()) + "\n"
+                                 for t in seq.world_from_scan)
+    (folder / "poses.txt").write_text(text)
+    return folder
+
+
+def test_scans_run_in_natural_order_with_their_poses(short_street, tmp_path):
+    padded = _write_named(short_street, tmp_path / "padded", [f"{k:06d}.ply" for k in range(12)])
+    unpadded = _write_named(short_street, tmp_path / "unpadded", [f"scan_{k + 1}.ply" for k in range(12)])
+    numeric = _write_named(short_street, tmp_path / "numeric", [f"{k}.ply" for k in range(12)])
+    assert [p.name for p in list_scans(unpadded)][:3] == ["scan_1.ply", "scan_2.ply", "scan_3.ply"]
+    maps = []
+    for folder in (padded, unpadded, numeric):
+        scans = list_scans(folder)
+        res = run_sequence(scans, poses_for(scans, read_poses(folder / "poses.txt")), tmp_path / f"out_{folder.name}",
+                           progress=False)
+        assert res.warnings == []
+        maps.append(res.map)
+    for other in maps[1:]:  # the same map: same points in the same order, same instances
+        np.testing.assert_array_equal(maps[0].points_in_world, other.points_in_world)
+        np.testing.assert_array_equal(maps[0].instance_ids, other.instance_ids)
+
+
+@pytest.mark.parametrize("names, match", [
+    (["a.ply", "b.ply"], "do not differ by one frame number"),
+    (["scan_1.ply", "scan_01.ply"], "same number"),
+    (["left_1.ply", "right_2.ply"], "do not differ by one frame number"),
+    (["1.ply", "01.ply"], "same frame number"),
+])
+def test_names_that_cannot_be_matched_to_lines_are_refused(tmp_path, names, match):
+    with pytest.raises(ValidationError, match=match):
+        poses_for([tmp_path / n for n in names], [Rigid3.identity()] * len(names))
+
+
+def test_ambiguous_names_are_one_line_at_the_command(short_street, tmp_path, capsys):
+    from crossdomain.cli.main import main
+    folder = _write_named(short_street, tmp_path / "s", ["a.ply", "b.ply"],
+                          poses_text="1 0 0 0 0 1 0 0 0 0 1 0\n" * 2)
+    assert main(["incremental", str(folder), "--poses", str(folder / "poses.txt"), "--out", str(tmp_path / "o"),
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "frame number" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_camera_poses_without_tr_warn(short_street, tmp_path):
+    """Poses given as camera poses (x right, y down, z forward) are right only with --calib;
+    without it the scans do not line up and the run says so."""
+    tr = Rigid3.from_matrix([[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0]])  # velodyne -> camera axes
+    cam_text = "".join(" ".join(f"{v:.9g}" for v in (tr @ t @ tr.inverse()).matrix()[:3].ravel()) + "\n"
+                       for t in short_street.world_from_scan[:6])
+    folder = _write_named(short_street, tmp_path / "s", [f"{k:06d}.ply" for k in range(6)], poses_text=cam_text)
+    (folder / "calib.txt").write_text("Tr: " + " ".join(map(str, tr.matrix()[:3].ravel())) + "\n")
+    scans = list_scans(folder)
+    with pytest.warns(UserWarning, match="do not line up"):
+        wrong = run_sequence(scans, poses_for(scans, read_poses(folder / "poses.txt")), tmp_path / "wrong",
+                             progress=False)
+    right = run_sequence(scans, poses_for(scans, read_poses(folder / "poses.txt", calib_tr=read_calib_tr(folder / "calib.txt"))),
+                         tmp_path / "right", progress=False)
+    assert right.warnings == [] and len(wrong.warnings) == 1 and "5 of 5 scans" in wrong.warnings[0]
+    res_right = [float(r["align_residual_m"]) for r in right.reports[1:]]
+    res_wrong = [float(r["align_residual_m"]) for r in wrong.reports[1:]]
+    assert max(res_right) < 0.3 and min(res_wrong) > 0.5  # measured 0.17-0.2 m against 1.6-2.0 m
+
+
+def test_identity_poses_of_a_turning_sensor_do_not_line_up():
+    from crossdomain.pipelines.incremental.checks import ALIGN_WARN_M, alignment_residual
+    from crossdomain.synthetic.street import street_sequence
+    seq = street_sequence(n_scans=1, keep_share=1.0, azimuth_step_deg=1.0, seed=6)
+    first = seq.world_from_scan[0]
+    turned = first @ Rigid3.from_euler_zyx(np.radians(20.0), 0.0, 0.0)  # the sensor turns in place
+    points_turned = turned.inverse().apply(first.apply(seq.points_in_scan[0]))
+    right = alignment_residual(points_turned, turned, seq.points_in_scan[0], first)
+    identity = alignment_residual(points_turned, Rigid3.identity(), seq.points_in_scan[0], Rigid3.identity())
+    assert right < 1e-9 and identity > ALIGN_WARN_M
+
+
+def test_crop_losses_are_counted_and_a_class_mostly_beyond_warns(short_street, tmp_path):
+    folder = _write_named(short_street, tmp_path / "s", [f"{k:06d}.ply" for k in range(4)])
+    scans = list_scans(folder)[:4]
+    poses = poses_for(scans, read_poses(folder / "poses.txt"))
+    with pytest.warns(UserWarning, match="labelled class 0 lie beyond the 4 m crop"):
+        res = run_sequence(scans, poses, tmp_path / "o", config=IncrementalConfig(crop_m=4.0), progress=False)
+    for r, k in zip(res.reports, range(4)):
+        inside = (np.abs(short_street.points_in_scan[k]) <= 4.0).all(axis=1)
+        assert int(r["points_beyond_crop"]) == int((~inside).sum())
+        lost = {c: (b, n) for c, b, n in (item.replace(":", " ").replace("/", " ").split()
+                                          for item in r["beyond_by_class"].split())}
+        labels = short_street.labels[k]
+        assert int(lost["0"][0]) == int(((labels == 0) & ~inside).sum())
+    assert not any("class 0" in w for w in run_sequence(scans, poses, tmp_path / "o15", progress=False).warnings)
+
+
+def test_empty_scan_among_others_and_an_empty_map(short_street, tmp_path, capsys):
+    from crossdomain.cli.main import main
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.io.clouds import read_cloud, write_cloud
+    folder = _write_named(short_street, tmp_path / "s", [f"{k:06d}.ply" for k in range(3)])
+    write_cloud(PointCloud(np.zeros((0, 3)), {"labels": np.zeros(0, np.int32),
+                                              "truth_instance": np.zeros(0, np.int32)}), folder / "000001.ply")
+    assert main(["incremental", str(folder), "--poses", str(folder / "poses.txt"), "--out", str(tmp_path / "o"),
+                 "--truth-field", "truth_instance", "--no-progress"]) == 0
+    assert (tmp_path / "o" / "report.html").is_file()
+    # a map that ends empty (every point beyond the crop): a valid empty map, said once
+    far = tmp_path / "far"
+    far.mkdir()
+    for k in range(2):
+        write_cloud(PointCloud(np.array([[40.0, 0, 0], [41, 0, 0]]), {"labels": np.ones(2, np.int32)}), far / f"{k}.ply")
+    (far / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n" * 2)
+    capsys.readouterr()
+    assert main(["incremental", str(far), "--poses", str(far / "poses.txt"), "--out", str(tmp_path / "e"),
+                 "--no-progress"]) == 0
+    io = capsys.readouterr()
+    assert "the map is empty" in io.err and len(io.err.strip().splitlines()) == 1
+    assert "0 map points (4 scan points beyond the 15 m crop)" in io.out
+    assert len(read_cloud(tmp_path / "e" / "map.ply")) == 0
+    assert (tmp_path / "e" / "instances.csv").read_text().count("\n") == 1  # the header
