@@ -90,7 +90,7 @@ def test_corridor_instances_match_ground_truth(corridor):
     ground = labels_truth == GROUND
     assert np.unique(ids[ground], return_counts=True)[1].max() >= 0.98 * ground.sum()  # 98.2 % (robust rule)
     # no instance holds two wall segments (they stand 1 m apart)
-    for i in np.unique(ids[labels_truth == WALL]):
+    for i in np.unique(ids[(labels_truth == WALL) & (ids >= 0)]):
         counts = np.unique(truth[(ids == i) & (labels_truth == WALL)], return_counts=True)[1]
         assert counts.max() >= 0.99 * counts.sum()
     assert any(r.merges for r in reports)  # far walls come in pieces that later scans join
