@@ -92,14 +92,15 @@ def crop_losses(reports: list[dict]) -> dict[int, tuple[int, int]]:
     return {k: (v[0], v[1]) for k, v in sorted(out.items())}
 
 
-def crop_warnings(reports: list[dict], crop_m: float | None, *, min_points: int = 100) -> list[str]:
-    """One line per class with more than :data:`CROP_WARN_SHARE` of its labelled points
-    (and at least ``min_points`` of them) beyond the crop."""
+def crop_warnings(reports: list[dict], crop_m: float | None, *, ignore_labels: tuple[int, ...] = (),
+                  min_points: int = 100) -> list[str]:
+    """One line per class (not in ``ignore_labels``) with more than :data:`CROP_WARN_SHARE` of
+    its labelled points (and at least ``min_points`` of them) beyond the crop."""
     if crop_m is None:
         return []
     lines = []
     for cls, (beyond, given) in crop_losses(reports).items():
-        if given >= min_points and beyond > CROP_WARN_SHARE * given:
+        if cls not in ignore_labels and given >= min_points and beyond > CROP_WARN_SHARE * given:
             lines.append(f"crop_m: {100 * beyond / given:.0f} % of the {given:,} points labelled class {cls} lie "
                          f"beyond the {crop_m:g} m crop and get no instance; raise crop_m (--config) to keep them")
     return lines

@@ -378,7 +378,7 @@ def sequence_warnings(reports: list[dict], config: IncrementalConfig) -> list[st
                      f"(median nearest-neighbour residual up to {worst[1]:.2f} m at {worst[0]}, above "
                      f"{ALIGN_WARN_M} m; scans.csv align_residual_m): check the poses and their order "
                      "(SemanticKITTI camera poses need --calib)")
-    lines += crop_warnings(reports, config.crop_m)
+    lines += crop_warnings(reports, config.crop_m, ignore_labels=config.ignore_labels)
     if reports and sum(int(r["points_new"]) for r in reports) == 0:
         given = sum(int(r["points_in"]) for r in reports)
         beyond = sum(int(r["points_beyond_crop"]) for r in reports)

@@ -163,3 +163,19 @@ def test_online_labelling_from_photos_with_a_segmenter_spec(tmp_path, capsys):
     assert "online labelling also needs --photos, --camera, --cam-from-scan" in capsys.readouterr().err
     assert main([*base, "--photos", str(tmp_path)]) == 2
     assert "only used with --segmenter" in capsys.readouterr().err
+
+
+def test_papers_rule_through_config(scans, tmp_path, capsys):
+    """--config join_rule: paper runs Algorithm 1 as written: no smoothing, no merge."""
+    (tmp_path / "paper.yaml").write_text("join_rule: paper\n")
+    assert main(["incremental", str(scans), "--poses", str(scans / "poses.txt"), "--out", str(tmp_path / "p"),
+                 "--config", str(tmp_path / "paper.yaml"), "--no-progress", "--no-report"]) == 0
+    assert all(r["merges"] == "" for r in _rows(tmp_path / "p" / "scans.csv"))
+    cloud = read_cloud(tmp_path / "p" / "map.ply")
+    assert (cloud.fields["classes"] == cloud.fields["labels"]).all() and (cloud.fields["instance"] >= 0).all()
+    (tmp_path / "bad.yaml").write_text("join_rule: greedy\n")
+    capsys.readouterr()
+    assert main(["incremental", str(scans), "--poses", str(scans / "poses.txt"), "--out", str(tmp_path / "b"),
+                 "--config", str(tmp_path / "bad.yaml"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "join_rule" in err and len(err.splitlines()) == 1

@@ -207,6 +207,47 @@ def test_semantickitti_frames_make_instances(real_data, tmp_path):
         reports = list(csv.DictReader(f))
     assert [int(r["points_in"]) for r in reports] == [90404, 90318, 90449]
     assert int(reports[1]["points_duplicate"]) > int(reports[1]["points_new"]) > 0
+    # registered: consecutive frames line up to ~0.07 m inside the 15 m crop
+    assert all(float(r["align_residual_m"]) < 0.15 for r in reports[1:])
+
+
+def test_semantickitti_cars_need_a_larger_crop_and_poses_need_calib(real_data, tmp_path, capsys):
+    """Every car of the sample lies 27-50 m away: the default 15 m crop drops them and says so;
+    with a 60 m crop they are mapped (one car of 639 points, no cloud of fragments). Without
+    --calib the frames do not line up and the run says so."""
+    import csv
+
+    from crossdomain.cli.main import main
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.io.clouds import read_cloud, write_cloud
+
+    folder = real_data / KITTI
+    scans = tmp_path / "velodyne"
+    scans.mkdir()
+    for i in range(3):
+        xyz = np.load(folder / f"kitti_01_points_{i:06d}.npy").astype(np.float64)
+        labels = np.load(folder / f"kitti_01_labels_{i:06d}.npy").reshape(-1).astype(np.int32)
+        write_cloud(PointCloud(xyz, {"labels": labels}), scans / f"{i:06d}.bin")
+    args = ["incremental", str(scans), "--poses", str(folder / "poses_01_first3.txt"), "--ignore-labels", "0",
+            "--no-progress", "--no-report"]
+    calib = ["--calib", str(folder / "calib_Tr_seq00-02.txt")]
+    capsys.readouterr()
+    assert main([*args, *calib, "--out", str(tmp_path / "o15")]) == 0
+    err = capsys.readouterr().err
+    assert "100 % of the 1,031 points labelled class 1 lie beyond the 15 m crop" in err and "line up" not in err
+    assert "class 0 " not in err  # ignored
+    (tmp_path / "crop60.yaml").write_text("crop_m: 60\n")
+    assert main([*args, *calib, "--config", str(tmp_path / "crop60.yaml"), "--out", str(tmp_path / "o60")]) == 0
+    with (tmp_path / "o60" / "instances.csv").open() as f:
+        cars = sorted((int(r["points"]) for r in csv.DictReader(f) if r["class"] == "1"), reverse=True)
+    mapped = read_cloud(tmp_path / "o60" / "map.ply")
+    car = mapped.fields["labels"] == 1
+    # measured: 3 car instances (639, 105, 21 points), 763 of the 904 car map points in them
+    assert cars[0] > 600 and len(cars) <= 5 and min(cars) >= 20
+    assert (mapped.fields["instance"][car] >= 0).mean() > 0.8
+    capsys.readouterr()
+    assert main([*args, "--out", str(tmp_path / "nocalib")]) == 0
+    assert "2 of 2 scans do not line up" in capsys.readouterr().err
 
 
 # --- scan order, pose checks, crop, empty maps (issue 30) ---------------------------------------
