@@ -1,4 +1,6 @@
-"""Benchmark: incremental instance segmentation over 200 VLP-16 scans, ours against recomputing.
+"""Benchmark: incremental instance segmentation over 200 VLP-16 scans, ours against recomputing;
+and the map's quality from noisy classes (0, 5, 20 % random flips), the robust rule against the
+paper's.
 
 Data: the synthetic corridor (:mod:`crossdomain.synthetic.corridor`), a VLP-16-like sensor
 (16 beams, 0.2 degree azimuth) moved ``--step`` metres per scan, so that each scan brings about
@@ -23,7 +25,14 @@ At 6 m between scans the ground and ceiling come out in strips: their VLP-16 rin
 0.5 m neighbour distance, so nothing links them (ARI suffers, NMI less). At the 0.5 m steps of a
 robot's pace they join (tests/crossdomain/pipelines/test_incremental.py, docs/incremental.md).
 
-    python benchmarks/incremental.py [--scans 200] [--step 6]
+Noise: the synthetic street (:mod:`crossdomain.synthetic.street`, seed 3: not the seed 0 on
+which ``min_instance_points`` and the smoothing share were set) and the corridor (20 scans,
+seed 4), their classes flipped at random for 0, 5 and 20 % of the points, each scan again;
+NMI, instances per true object and the share of points in instances under 5 points
+(:func:`crossdomain.pipelines.incremental.instance_scores`), for the default (robust) rule and
+the paper's (``join_rule="paper"``).
+
+    python benchmarks/incremental.py [--scans 200] [--step 6] [--skip-noise] [--skip-timing]
 """
 
 from __future__ import annotations
@@ -34,8 +43,9 @@ import time
 import numpy as np
 
 from crossdomain.metrics import clustering_scores
-from crossdomain.pipelines.incremental import IncrementalConfig, InstanceMap
+from crossdomain.pipelines.incremental import IncrementalConfig, InstanceMap, instance_scores
 from crossdomain.synthetic.corridor import corridor_sequence
+from crossdomain.synthetic.street import flip_labels, street_sequence
 from _machine import load  # benchmarks/_machine.py (this folder is on sys.path when run as a script)
 
 TARGET_S = 0.1
@@ -61,17 +71,45 @@ def recompute(points: np.ndarray, labels: np.ndarray, config: IncrementalConfig)
     return time.perf_counter() - t0, n
 
 
+def noise_table() -> None:
+    """NMI / instances per object / small share at 0, 5, 20 % flips, both rules, two scenes."""
+    scenes = {"street (seed 3)": (street_sequence(seed=3), (0, 1, 2)),
+              "corridor (seed 4)": (corridor_sequence(n_scans=20, seed=4), tuple(range(8)))}
+    print("scene              rule     flips   NMI    ARI  homog. compl. instances objects per-object small-share "
+          "unassigned")
+    for name, (seq, classes) in scenes.items():
+        for rule in ("robust", "paper"):
+            for share in (0.0, 0.05, 0.2):
+                m = InstanceMap(IncrementalConfig(join_rule=rule))
+                truth = []
+                for k in range(len(seq)):
+                    labels = flip_labels(seq.labels[k], share, classes=classes, seed=100 + k) if share else seq.labels[k]
+                    r = m.add_scan(seq.points_in_scan[k], labels, seq.world_from_scan[k])
+                    truth.append(seq.instance[k][r.new_rows])
+                s = instance_scores(m.instance_ids, np.concatenate(truth), m.classes)
+                print(f"{name:18s} {rule:7s} {share:5.0%}  {s['nmi']:.3f} {s['ari']:.3f}  {s['homogeneity']:.3f}  "
+                      f"{s['completeness']:.3f} {s['instances']:9d} {s['objects']:7d} {s['instances_per_object']:10.2f} "
+                      f"{s['small_share']:11.3f} {s['unassigned_share']:10.3f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scans", type=int, default=200)
     parser.add_argument("--step", type=float, default=6.0, help="metres between scans")
+    parser.add_argument("--skip-noise", action="store_true", help="no noise table")
+    parser.add_argument("--skip-timing", action="store_true", help="no timing run")
     args = parser.parse_args()
     print(load())
+    if not args.skip_noise:
+        noise_table()
+    if args.skip_timing:
+        return
     t0 = time.perf_counter()
     seq = corridor_sequence(n_scans=args.scans, step_m=args.step, max_range_m=30.0)
     print(f"corridor: {args.scans} scans, {np.mean([len(p) for p in seq.points_in_scan]):,.0f} returns per scan "
           f"(made in {time.perf_counter() - t0:.1f} s)")
-    config = IncrementalConfig()
+    config = IncrementalConfig()  # the robust rule (the default)
+    print(f"rule: {config.join_rule}, min_instance_points {config.min_instance_points}")
     m = InstanceMap(config)
     m.add_scan(seq.points_in_scan[0][:100], seq.labels[0][:100], seq.world_from_scan[0])  # compile
     m = InstanceMap(config)
