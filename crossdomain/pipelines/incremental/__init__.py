@@ -9,9 +9,9 @@ from __future__ import annotations
 from crossdomain._lazy import lazy_exports
 
 _EXPORTS = {
-    "IncrementalConfig": "crossdomain.pipelines.incremental.map",
+    "IncrementalConfig": "crossdomain.pipelines.incremental.config",
     "InstanceMap": "crossdomain.pipelines.incremental.map",
-    "ScanReport": "crossdomain.pipelines.incremental.map",
+    "ScanReport": "crossdomain.pipelines.incremental.config",
     "instance_scores": "crossdomain.pipelines.incremental.scores",
     "label_scan": "crossdomain.pipelines.incremental.sequence",
     "list_scans": "crossdomain.pipelines.incremental.sequence",

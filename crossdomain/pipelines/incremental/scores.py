@@ -21,7 +21,7 @@ import numpy as np
 
 from crossdomain.core.errors import ValidationError
 from crossdomain.metrics import clustering_scores
-from crossdomain.pipelines.incremental.map import SMALL_POINTS
+from crossdomain.pipelines.incremental.config import SMALL_POINTS
 
 
 def _counts(instance_ids: np.ndarray, truth: np.ndarray, small_points: int) -> dict:
