@@ -156,6 +156,7 @@ def _write_report(out, scans_dir, res, class_map, scores):
         inputs=[{"path": str(scans_dir), "points": int(sum(r["points_in"] for r in res.reports))}],
         metrics=out / "metrics.json" if scores is not None else None, config=out / "config.json",
         timings_s={"instance steps (all scans)": float(sum(r["seconds"] for r in res.reports))},
+        pictures=[(out / "instances_top.png", "Top view by instance (grey: no instance)")],
         tables=tables, notes=notes))
 
 

@@ -398,7 +398,8 @@ def _csv_text(rows: list[dict] | list[list], header: Sequence[str]) -> str:
 
 def write_outputs(m: InstanceMap, out_dir: str | os.PathLike, reports: list[dict]) -> None:
     """``map.ply`` (x y z, ``labels`` as given, ``classes`` as used, ``instance``; no point when
-    the map is empty), ``instances.csv`` and ``scans.csv``."""
+    the map is empty), ``instances.csv``, ``scans.csv`` and ``instances_top.png`` (a top view
+    by instance, points without one grey; not for an empty map)."""
     from crossdomain.core.pointcloud import PointCloud
     from crossdomain.io.atomic import write_atomic
     from crossdomain.io.clouds import write_cloud
@@ -413,6 +414,10 @@ def write_outputs(m: InstanceMap, out_dir: str | os.PathLike, reports: list[dict
     write_atomic(out / "instances.csv", lambda tmp: tmp.write_text(_csv_text(rows, INSTANCE_COLUMNS)))
     header = list(reports[0]) if reports else [*ScanReport(0, "", 0, 0, 0, 0, 0, 0, (), (), (), 0.0).row(), "align_residual_m"]
     write_atomic(out / "scans.csv", lambda tmp: tmp.write_text(_csv_text(reports, header)))
+    if len(m):
+        from crossdomain.io.images import write_image
+        from crossdomain.pipelines.incremental.pictures import render_instances_top
+        write_image(out / "instances_top.png", render_instances_top(m.points_in_world, m.instance_ids))
 
 
 def photo_labeller(segmenter: Any, camera: Any, cam_from_scan: Rigid3, photos: dict[str, Any] | str | os.PathLike, *,
