@@ -33,14 +33,19 @@ import click
               help="Write report.html (the map in a 3D viewer by instance and class, instances and scans tables).")
 def incremental(scans_dir, poses_path, out_dir, resume, calib_path, config_path, ignore_labels, truth_field,
                 spec, model_path, photos_dir, camera_path, mount_path, classes, device, progress, report) -> None:
-    """Segment object instances scan by scan (the disaster-site paper's Algorithm 1).
+    """Segment object instances scan by scan (after the disaster-site paper's Algorithm 1).
 
     SCANS_DIR holds PLY/LAS/LAZ/PCD scans with a `labels` field, or KITTI .bin scans with
-    SemanticKITTI .label files beside them (semantic id in the low 16 bits), in file-name order.
-    Writes map.ply (x y z, labels, instance), instances.csv, scans.csv (one report per scan) and
-    state/ (the map after every scan, so --resume continues a killed run). With --segmenter the
-    labels come from the photo of each scan (--photos, --camera, --cam-from-scan) by label transfer;
-    with --model from a 3D network trained by `crossdomain train3d` (no photos).
+    SemanticKITTI .label files beside them (semantic id in the low 16 bits), in natural name
+    order (scan_2 before scan_10). The default join rule smooths each point's class over its
+    neighbourhood, holds back groups under min_instance_points and merges instances a group
+    joins (beyond the paper, for noisy predicted classes); `join_rule: paper` in --config runs
+    Algorithm 1 as written. Writes map.ply (x y z, labels, classes, instance), instances.csv,
+    scans.csv (one report per scan), instances_top.png and state/ (the map after every scan,
+    so --resume continues a killed run); warns when consecutive scans do not line up or a
+    class lies mostly beyond the crop. With --segmenter the labels come from the photo of each
+    scan (--photos, --camera, --cam-from-scan) by label transfer; with --model from a 3D
+    network trained by `crossdomain train3d` (no photos).
 
     Example: crossdomain incremental sequences/08/velodyne --poses sequences/08/poses.txt
     --calib sequences/08/calib.txt --ignore-labels 0 --out map08/

@@ -1,5 +1,6 @@
-"""Incremental instance segmentation over a sequence of registered scans (Algorithm 1 of the
-disaster-site paper): :class:`InstanceMap` and the scan-sequence driver behind
+"""Incremental instance segmentation over a sequence of registered scans (after Algorithm 1 of
+the disaster-site paper, with a join rule robust to noisy classes; ``join_rule="paper"`` runs it
+as written): :class:`InstanceMap`, :func:`instance_scores` and the scan-sequence driver behind
 ``crossdomain incremental``. See :mod:`crossdomain.pipelines.incremental.map` and
 docs/incremental.md.
 """

@@ -1,4 +1,4 @@
-"""The running instance map of Algorithm 1 (incremental instance segmentation).
+"""The running instance map (incremental instance segmentation, after the paper's Algorithm 1).
 
 For every scan (points in the sensor frame, semantic labels, ``world_from_scan``):
 

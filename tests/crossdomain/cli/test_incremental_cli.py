@@ -70,6 +70,7 @@ def test_outputs_and_scores(scans, tmp_path, capsys):
 
     data = report_data(out)
     assert (out / "report.html").is_file() and data["points"]["total"] == len(cloud)
+    assert (out / "instances_top.png").is_file()
     assert "instance" in data["points"]["attributes"]
     assert [t["title"].split(" ")[0] for t in data["tables"]] == ["Instances", "Scans", "Over-segmentation"]
     assert len(data["tables"][1]["rows"]) == 8

@@ -382,3 +382,4 @@ def test_empty_scan_among_others_and_an_empty_map(short_street, tmp_path, capsys
     assert "0 map points (4 scan points beyond the 15 m crop)" in io.out
     assert len(read_cloud(tmp_path / "e" / "map.ply")) == 0
     assert (tmp_path / "e" / "instances.csv").read_text().count("\n") == 1  # the header
+    assert not (tmp_path / "e" / "instances_top.png").exists() and not (tmp_path / "e" / "report.html").exists()
