@@ -355,9 +355,9 @@ class InstanceMap:
             keep[lone[nearest]] = True
         comp, _ = link_components(nl, r_loc[keep], loc_n[keep], p["normals"][local_rows],
                                   float(np.cos(np.radians(cfg.normal_angle_deg))))
-        return (n1 - n_a, nl, int(keep.sum())) + self._resolve(rows_a, local_rows, comp, n_a)
+        return (n1 - n_a, nl, int(keep.sum())) + self._resolve(rows_a, local_rows, comp, n_a, scan)
 
-    def _resolve(self, rows_a: np.ndarray, local_rows: np.ndarray, comp: np.ndarray, n_a: int):
+    def _resolve(self, rows_a: np.ndarray, local_rows: np.ndarray, comp: np.ndarray, n_a: int, scan: int):
         """Join, merge or open instances for the groups (components) of the new points."""
         p, t = self._points, self._instances
         nl = len(local_rows)
@@ -396,7 +396,7 @@ class InstanceMap:
         final = self._find(target[comp_new]) if n_a else np.zeros(0, np.int32)
         p["instance"][rows_a] = final
         if n_a:
-            self._grow_stats(final, p["xyz"][rows_a], self.scans - 1)
+            self._grow_stats(final, p["xyz"][rows_a], scan)
         return tuple(opened.tolist()), tuple(joined.tolist()), tuple(merges)
 
     def _merge(self, keep: int, other: int) -> None:
