@@ -124,9 +124,11 @@ def _gather(next_in_cell, keys_tab, vals_tab, bits, key, cand):
 
 
 @njit(cache=True)
-def radius_rows(xyz_local, labels, next_in_cell, keys_tab, vals_tab, bits, cell_size, radius, rows, any_class=False):
+def radius_rows(xyz_local, labels, next_in_cell, keys_tab, vals_tab, bits, cell_size, radius, rows, any_class=False,
+                by_distance=True):
     """CSR neighbour lists (same class, or of any class with ``any_class``, within ``radius``)
-    of the map points ``rows``.
+    of the map points ``rows``; without ``by_distance`` a row's neighbours after the point
+    itself are in the order the cells give them.
 
     ``xyz_local`` are the map's points relative to its origin, chained into cells of
     ``cell_size`` (>= radius). Rows are visited cell by cell, so the points of the 27 cells
@@ -196,7 +198,7 @@ def radius_rows(xyz_local, labels, next_in_cell, keys_tab, vals_tab, bits, cell_
                         buf_i[used] = cand[c]
                         buf_d[used] = np.sqrt(d2)
                         used += 1
-            if used - start > 2:
+            if by_distance and used - start > 2:
                 o = np.argsort(buf_d[start + 1:used], kind="mergesort")
                 buf_i[start + 1:used] = buf_i[start + 1:used][o]
                 buf_d[start + 1:used] = buf_d[start + 1:used][o]
@@ -223,11 +225,14 @@ def neighbourhood_class(indptr, indices, classes, own, keep_share):
     when it is among the most frequent, else the smallest class; a row without a classed
     neighbour keeps ``own``."""
     out = own.copy()
+    width = 0
+    for q in range(indptr.shape[0] - 1):
+        width = max(width, indptr[q + 1] - indptr[q])
+    buf = np.empty(width, np.int32)
     for q in range(indptr.shape[0] - 1):
         a, b = indptr[q], indptr[q + 1]
         if b - a < 2:
             continue
-        buf = np.empty(b - a, np.int32)
         n = 0
         for e in range(a, b):
             c = classes[indices[e]]
@@ -236,16 +241,17 @@ def neighbourhood_class(indptr, indices, classes, own, keep_share):
                 n += 1
         if n == 0:
             continue
-        buf = np.sort(buf[:n])
-        best, best_n, own_n, run = buf[0], 0, 0, 1
+        part = buf[:n]
+        part.sort()
+        best, best_n, own_n, run = part[0], 0, 0, 1
         for i in range(1, n + 1):
-            if i < n and buf[i] == buf[i - 1]:
+            if i < n and part[i] == part[i - 1]:
                 run += 1
                 continue
-            if buf[i - 1] == own[q]:
+            if part[i - 1] == own[q]:
                 own_n = run
             if run > best_n:
-                best, best_n = buf[i - 1], run
+                best, best_n = part[i - 1], run
             run = 1
         # a point keeps its class while that holds keep_share of its neighbourhood or more: a
         # class border (a box on the ground) keeps both classes, an isolated error flips

@@ -289,10 +289,10 @@ class InstanceMap:
             active &= ~np.isin(classes, self.config.ignore_labels)
         return active
 
-    def _query(self, rows: np.ndarray, *, any_class: bool = False):
+    def _query(self, rows: np.ndarray, *, any_class: bool = False, by_distance: bool = True):
         c = self._cells
         return radius_rows(self._points["xyz"], self._points["classes"], self._points["next"], c.keys, c.vals, c.bits,
-                           self.config.radius_m, self.config.radius_m, rows, any_class)
+                           self.config.radius_m, self.config.radius_m, rows, any_class, by_distance)
 
     def _assign(self, rows_new: np.ndarray, scan: int):
         from crossdomain.refine.features import compute_features
@@ -303,13 +303,20 @@ class InstanceMap:
         if cfg.join_rule == "robust":
             # the class of a new point: the most frequent among its neighbours of any class
             # (map points with their smoothed class, new points with the given one)
-            ptr_t, idx_t, _ = self._query(rows_new, any_class=True)
+            ptr_t, idx_t, dist_t = self._query(rows_new, any_class=True, by_distance=False)
             p["classes"][rows_new] = neighbourhood_class(ptr_t, idx_t, p["classes"], p["labels"][rows_new],
                                                            KEEP_CLASS_SHARE)
         active = self._active(p["classes"][rows_new])
         rows_a = rows_new[active]
         n_a = len(rows_a)
-        ptr_n, idx_n, dist_n = self._query(rows_a)
+        if cfg.join_rule == "robust":  # the same-class lists are those lists filtered, in their order
+            owner = np.repeat(np.arange(len(rows_new)), np.diff(ptr_t))
+            kept = active[owner] & (p["classes"][idx_t] == p["classes"][rows_new][owner])
+            ptr_n = np.zeros(n_a + 1, np.int64)
+            np.cumsum(np.bincount(owner[kept], minlength=len(rows_new))[active], out=ptr_n[1:])
+            idx_n, dist_n = idx_t[kept], dist_t[kept]
+        else:
+            ptr_n, idx_n, dist_n = self._query(rows_a)
         # local numbering: the active new points, their map neighbours, then the points the
         # neighbours' rows reach (a scratch column maps map rows to local ids, reset at the end)
         slot = p["slot"]
@@ -350,7 +357,8 @@ class InstanceMap:
         if not sure.all():
             both = keep & sure[r_loc] & sure[loc_n]
             lone = np.flatnonzero(keep & ~sure[r_loc] & sure[loc_n])
-            _, nearest = np.unique(r_loc[lone], return_index=True)  # rows run by ascending distance
+            lone = lone[np.lexsort((dist_n[lone], r_loc[lone]))]  # per point, nearest first
+            _, nearest = np.unique(r_loc[lone], return_index=True)
             keep = both
             keep[lone[nearest]] = True
         comp, _ = link_components(nl, r_loc[keep], loc_n[keep], p["normals"][local_rows],
