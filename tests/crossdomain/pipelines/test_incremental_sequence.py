@@ -170,22 +170,27 @@ def test_semantickitti_frames_line_up_with_conjugated_poses(real_data):
     assert conj[2].translation[0] > 1.9
 
 
+def _kitti_bins(folder, scans):
+    """The sample's three frames as .bin + .label (our KITTI writer) in ``scans``."""
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.io.clouds import write_cloud
+    scans.mkdir()
+    for i in range(3):
+        xyz = np.load(folder / f"kitti_01_points_{i:06d}.npy").astype(np.float64)
+        labels = np.load(folder / f"kitti_01_labels_{i:06d}.npy").reshape(-1).astype(np.int32)
+        write_cloud(PointCloud(xyz, {"labels": labels}), scans / f"{i:06d}.bin")
+    return scans
+
+
 def test_semantickitti_frames_make_instances(real_data, tmp_path):
     """Through files and the CLI: .bin + .label (written by our KITTI writer), the sample's
     poses (with their timestamps) and calib; the instances are reported."""
     import csv
 
     from crossdomain.cli.main import main
-    from crossdomain.core.pointcloud import PointCloud
-    from crossdomain.io.clouds import write_cloud
 
     folder = real_data / KITTI
-    scans = tmp_path / "velodyne"
-    scans.mkdir()
-    for i in range(3):
-        xyz = np.load(folder / f"kitti_01_points_{i:06d}.npy").astype(np.float64)
-        labels = np.load(folder / f"kitti_01_labels_{i:06d}.npy").reshape(-1).astype(np.int32)
-        write_cloud(PointCloud(xyz, {"labels": labels}), scans / f"{i:06d}.bin")
+    scans = _kitti_bins(folder, tmp_path / "velodyne")
     out = tmp_path / "out"
     code = main(["incremental", str(scans), "--poses", str(folder / "poses_01_first3.txt"),
                  "--calib", str(folder / "calib_Tr_seq00-02.txt"), "--ignore-labels", "0", "--out", str(out),
@@ -218,16 +223,10 @@ def test_semantickitti_cars_need_a_larger_crop_and_poses_need_calib(real_data, t
     import csv
 
     from crossdomain.cli.main import main
-    from crossdomain.core.pointcloud import PointCloud
-    from crossdomain.io.clouds import read_cloud, write_cloud
+    from crossdomain.io.clouds import read_cloud
 
     folder = real_data / KITTI
-    scans = tmp_path / "velodyne"
-    scans.mkdir()
-    for i in range(3):
-        xyz = np.load(folder / f"kitti_01_points_{i:06d}.npy").astype(np.float64)
-        labels = np.load(folder / f"kitti_01_labels_{i:06d}.npy").reshape(-1).astype(np.int32)
-        write_cloud(PointCloud(xyz, {"labels": labels}), scans / f"{i:06d}.bin")
+    scans = _kitti_bins(folder, tmp_path / "velodyne")
     args = ["incremental", str(scans), "--poses", str(folder / "poses_01_first3.txt"), "--ignore-labels", "0",
             "--no-progress", "--no-report"]
     calib = ["--calib", str(folder / "calib_Tr_seq00-02.txt")]
