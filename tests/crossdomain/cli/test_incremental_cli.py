@@ -41,7 +41,7 @@ def test_outputs_and_scores(scans, tmp_path, capsys):
     instances = _rows(out / "instances.csv")
     assert list(instances[0]) == ["id", "class", "points", "min_x", "min_y", "min_z", "max_x", "max_y", "max_z",
                                   "first_scan", "last_scan"]
-    ids, counts = np.unique(cloud.fields["instance"], return_counts=True)
+    ids, counts = np.unique(cloud.fields["instance"][cloud.fields["instance"] >= 0], return_counts=True)
     assert {int(r["id"]): int(r["points"]) for r in instances} == dict(zip(ids.tolist(), counts.tolist()))
     for r in instances:  # bounding boxes hold their points
         pts = cloud.xyz[cloud.fields["instance"] == int(r["id"])]
@@ -52,14 +52,27 @@ def test_outputs_and_scores(scans, tmp_path, capsys):
     assert sum(int(r["points_new"]) for r in reports) == len(cloud)
     import json
     scores = json.loads((out / "metrics.json").read_text())
-    assert scores["nmi"] > 0.85 and set(scores) >= {"nmi", "ami", "ari", "v_measure"}
+    assert scores["nmi"] > 0.85 and set(scores) >= {"nmi", "ami", "ari", "v_measure", "instances_per_object",
+                                                     "small_share", "unassigned_share", "per_class"}
+    # the same points as the library: every map point with a truth, points without an instance
+    # as singletons (the command used to leave them out)
+    from crossdomain.metrics import clustering_scores
+    from crossdomain.pipelines.incremental.sequence import list_scans, poses_for, read_poses, run_sequence
+    lib = run_sequence(list_scans(scans), poses_for(list_scans(scans), read_poses(scans / "poses.txt")),
+                       tmp_path / "lib", truth_field="truth_instance", progress=False)
+    assert (lib.map.instance_ids < 0).any()
+    assert scores["nmi"] == pytest.approx(clustering_scores(lib.map.instance_ids, lib.truth)["nmi"], abs=1e-12)
+    assert scores["points"] == len(cloud) and scores["unassigned_share"] == pytest.approx(
+        float((cloud.fields["instance"] < 0).mean()))
+    assert "instances per object" in line and "% of points in instances under 5 points" in line
     # the report shows the map by instance, with the instances and scans tables
     from crossdomain.report import report_data
 
     data = report_data(out)
     assert (out / "report.html").is_file() and data["points"]["total"] == len(cloud)
+    assert (out / "instances_top.png").is_file()
     assert "instance" in data["points"]["attributes"]
-    assert [t["title"].split(" ")[0] for t in data["tables"]] == ["Instances", "Scans"]
+    assert [t["title"].split(" ")[0] for t in data["tables"]] == ["Instances", "Scans", "Over-segmentation"]
     assert len(data["tables"][1]["rows"]) == 8
 
 
@@ -151,3 +164,19 @@ def test_online_labelling_from_photos_with_a_segmenter_spec(tmp_path, capsys):
     assert "online labelling also needs --photos, --camera, --cam-from-scan" in capsys.readouterr().err
     assert main([*base, "--photos", str(tmp_path)]) == 2
     assert "only used with --segmenter" in capsys.readouterr().err
+
+
+def test_papers_rule_through_config(scans, tmp_path, capsys):
+    """--config join_rule: paper runs Algorithm 1 as written: no smoothing, no merge."""
+    (tmp_path / "paper.yaml").write_text("join_rule: paper\n")
+    assert main(["incremental", str(scans), "--poses", str(scans / "poses.txt"), "--out", str(tmp_path / "p"),
+                 "--config", str(tmp_path / "paper.yaml"), "--no-progress", "--no-report"]) == 0
+    assert all(r["merges"] == "" for r in _rows(tmp_path / "p" / "scans.csv"))
+    cloud = read_cloud(tmp_path / "p" / "map.ply")
+    assert (cloud.fields["classes"] == cloud.fields["labels"]).all() and (cloud.fields["instance"] >= 0).all()
+    (tmp_path / "bad.yaml").write_text("join_rule: greedy\n")
+    capsys.readouterr()
+    assert main(["incremental", str(scans), "--poses", str(scans / "poses.txt"), "--out", str(tmp_path / "b"),
+                 "--config", str(tmp_path / "bad.yaml"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "join_rule" in err and len(err.splitlines()) == 1
