@@ -349,14 +349,17 @@ def _knn(xyz: np.ndarray, k: int, *, distances: bool = True) -> tuple[Any, np.nd
         _knn_kernels.child_table(np.searchsorted(levels[lv - 1][0], levels[lv][0]), levels[lv - 1][1]) for lv in range(1, nlev)]
     so = np.cumsum([0] + [len(start) for start, _ in levels])
     co = np.cumsum([0] + [len(c) for c in children])
-    top_table, top_bits = _grid.hash_cells(levels[-1][1])
+    top_keys = levels[-1][1]
+    top_table, top_bits = _grid.hash_cells(top_keys)
+    start_all, child_all = np.concatenate([start for start, _ in levels]), np.concatenate(children)
+    del levels, children
     grid.codes = None  # 8 bytes a point less while the kernel runs; the rare far points recompute them
     ranks = np.empty((n, k), dtype=np.int32)  # row t: point order[t]
     dist = np.empty((n if distances else 0, k), dtype=np.float32)
     pending = np.empty(n, dtype=np.bool_)
-    _knn_kernels.knn_kernel(grid.points, grid.origin, grid.tol, grid.order, grid.h,
-                            np.concatenate([start for start, _ in levels]), so, np.concatenate(children), co,
-                            levels[-1][1], top_table, top_bits, k, _grid.MAX_RING, KNN_DESCEND, ranks, dist, pending)
+    _knn_kernels.knn_kernel(grid.points, grid.origin, grid.tol, grid.order, grid.h, start_all, so, child_all, co,
+                            top_keys, top_table, top_bits, k, _grid.MAX_RING, KNN_DESCEND, ranks, dist, pending)
+    del start_all, child_all
     todo = np.flatnonzero(pending)
     shift = nlev - 1
     codes = _grid.cell_codes(grid.points, grid.origin, grid.h) if todo.size else None  # sorted already

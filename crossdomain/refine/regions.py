@@ -87,7 +87,9 @@ def _gather(curvature, verticality, planarity, valid, order):
 
 @njit(cache=True, error_model="numpy")
 def _passes(cvp, t, r, tc, tv):  # pragma: no cover - compiled
-    return abs(cvp[t, 0] - cvp[r, 0]) < tc and abs(cvp[t, 1] - cvp[r, 1]) < tv and r != t
+    # float64 differences whether cvp is float32 or float64 (the same decisions for the same values)
+    return (abs(np.float64(cvp[t, 0]) - np.float64(cvp[r, 0])) < tc
+            and abs(np.float64(cvp[t, 1]) - np.float64(cvp[r, 1])) < tv and r != t)
 
 
 #: The sorted positions are cut into this many parts for :func:`_union_passing`.
@@ -240,7 +242,7 @@ def region_growing(xyz: Any, *, graph: NeighborGraph | None = None, features: di
                                   f"{curvature_feature!r}")
         # the three features in the graph's spatial order: no permutation to the caller's order and back
         graph, points_sorted = _graph_and_sorted_points(points, k, graph)
-        cvp = np.empty((len(points), 3), dtype=np.float64)
+        cvp = np.empty((len(points), 3), dtype=np.float32)  # float32 values (as compute_features'), 12 bytes a point
         valid = np.empty(len(points), dtype=np.bool_)
         _pca.growth_features_kernel(points_sorted, graph.sorted_indptr, graph.sorted_ranks, np.array([0.0, 0.0, 1.0]),
                                     curvature_feature == "curvature", cvp, valid)
