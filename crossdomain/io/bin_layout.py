@@ -47,7 +47,13 @@ _HINT = "give bin_layout kitti, nuscenes or the column names (e.g. 'x y z r g b'
 
 @dataclass(frozen=True)
 class BinLayout:
-    """The columns of a ``.bin`` file, one float32 each; ``name`` is how the user called it."""
+    """The columns of a ``.bin`` file, one float32 each; ``name`` is how the user called it.
+
+    Examples
+    --------
+    >>> BinLayout("kitti", LAYOUTS["kitti"]).width
+    4
+    """
 
     name: str
     columns: tuple[str, ...]
@@ -111,6 +117,17 @@ def detect_bin_layout(path: str | os.PathLike, values: np.ndarray) -> BinLayout:
     FileFormatError
         A size that no layout explains, or values that are no KITTI scan (one line, asking for
         ``--bin-layout``).
+
+    Examples
+    --------
+    >>> detect_bin_layout("000000.bin", np.zeros(8, np.float32)).name
+    'kitti'
+    >>> detect_bin_layout("sweep.pcd.bin", np.zeros(10, np.float32)).columns
+    ('x', 'y', 'z', 'intensity', 'ring')
+    >>> detect_bin_layout("000000.bin", np.zeros(6, np.float32))
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.FileFormatError: 000000.bin: 24 bytes is not a whole number of points (16 bytes each: KITTI's float32 x y z reflectance); 6 float32 a point would fit: truncated, or another layout? give bin_layout kitti, nuscenes or the column names (e.g. 'x y z r g b'); docs/io.md
     """
     path = Path(path)
     size = values.size * 4
@@ -153,6 +170,13 @@ def split_columns(path: str | os.PathLike, values: np.ndarray, layout: BinLayout
     ------
     FileFormatError
         A size that is not a whole number of points, or values out of the layout's ranges.
+
+    Examples
+    --------
+    >>> values = np.array([1, 2, 3, 0.0, 0.5, 1.0, 4, 5, 6, 1.0, 1.0, 1.0], np.float32)
+    >>> xyz, fields = split_columns("scan.bin", values, parse_bin_layout("x y z r g b"))
+    >>> xyz.tolist(), fields["colors"].tolist()
+    ([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], [[0, 128, 255], [255, 255, 255]])
     """
     path = Path(path)
     w = layout.width
