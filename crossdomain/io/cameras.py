@@ -172,6 +172,14 @@ def read_document(path: str | os.PathLike, *, kind: str, newest_version: int) ->
 
     Returns the path and the top-level mapping after checking ``version`` (1 to
     ``newest_version``), ``kind`` and, when present, that ``metadata`` is a mapping.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> mount = Path(tempfile.mkdtemp()) / "mount.json"
+    >>> _ = write_document(mount, {"version": 1, "kind": "mount", "height_m": 1.5})
+    >>> read_document(mount, kind="mount", newest_version=1)[1]["height_m"]
+    1.5
     """
     p, doc = _load(path, kind)
     _check_header(p, doc, kind, newest_version)
@@ -179,7 +187,19 @@ def read_document(path: str | os.PathLike, *, kind: str, newest_version: int) ->
 
 
 def write_document(path: str | os.PathLike, doc: Mapping) -> Path:
-    """Write a mapping atomically as JSON or YAML (by the suffix), matrix rows on one line."""
+    """Write a mapping atomically as JSON or YAML (by the suffix), matrix rows on one line.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> out = write_document(Path(tempfile.mkdtemp()) / "doc.yaml", {"version": 1, "kind": "note", "rows": [[1, 0], [0, 1]]})
+    >>> print(out.read_text().strip())
+    version: 1
+    kind: note
+    rows:
+    - [1, 0]
+    - [0, 1]
+    """
     p = Path(path)
     _format(p)
     return _dump(p, dict(doc))
@@ -226,7 +246,16 @@ def read_camera(path: str | os.PathLike) -> Camera:
 
 
 def read_camera_metadata(path: str | os.PathLike) -> dict:
-    """The ``metadata`` mapping of a camera file ({} when it has none)."""
+    """The ``metadata`` mapping of a camera file ({} when it has none).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> bare = Path(tempfile.mkdtemp()) / "bare.yaml"
+    >>> _ = write_camera(bare, PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0))
+    >>> read_camera_metadata(bare)
+    {}
+    """
     p, doc = _load(path, "camera")
     if "version" not in doc and "intrinsic_matrix" in doc:
         return {}
@@ -260,6 +289,15 @@ def write_camera(path: str | os.PathLike, camera: Camera, *, metadata: Mapping |
     Returns
     -------
     Path of the written file.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import numpy as np
+    >>> ortho = OrthographicCamera(width=4, height=3, m_per_px=0.5, cx=1.5, cy=1.0)
+    >>> written = write_camera(Path(tempfile.mkdtemp()) / "top.json", ortho, metadata={"rmse_px": np.float64(0.25)})
+    >>> written.name, read_camera_metadata(written)
+    ('top.json', {'rmse_px': 0.25})
     """
     if not isinstance(camera, (PinholeCamera, OrthographicCamera)):
         raise ValidationError(f"camera: expected a PinholeCamera or OrthographicCamera, got {type(camera).__name__}")
@@ -283,6 +321,13 @@ class RigView:
     cam_from_world : world (metres) -> camera frame.
     camera_id : id under which the camera is stored in the rig file; None lets :class:`Rig`
         share one id between views whose cameras are equal.
+
+    Examples
+    --------
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> view = RigView("left.png", cam, Rigid3.from_rotvec([0, 0, 0], translation=[0, 0, 2]), camera_id=7)
+    >>> view.camera_id, view.world_from_cam.translation.tolist()
+    ('7', [0.0, 0.0, -2.0])
     """
 
     name: str
@@ -406,6 +451,18 @@ def check_images(names: Sequence[str], images_dir: str | os.PathLike, *, what: s
     names : image names relative to ``images_dir``.
     images_dir : the folder the names are relative to.
     what : what names the images, for the message (``"rig.json"``).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> _ = (folder / "a.png").write_bytes(b"")
+    >>> check_images(["a.png"], folder)
+    >>> try:
+    ...     check_images(["a.png", "b.png"], folder, what="rig.json")
+    ... except FileNotFoundError as exc:
+    ...     print(str(exc).split(" in ")[0], str(exc).split(": ")[-1])
+    rig.json: 1 of 2 images not found 'b.png'
     """
     d = Path(images_dir)
     if not d.is_dir():
@@ -499,6 +556,15 @@ def write_rig(path: str | os.PathLike, rig: Rig | Sequence[RigView]) -> Path:
     Returns
     -------
     Path of the written file.
+
+    Examples
+    --------
+    >>> import json, tempfile
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> views = [RigView(n, cam, Rigid3.identity()) for n in ("a.png", "b.png")]
+    >>> doc = json.loads(write_rig(Path(tempfile.mkdtemp()) / "rig.json", views).read_text())
+    >>> sorted(doc["cameras"]), [im["camera"] for im in doc["images"]]
+    (['1'], ['1', '1'])
     """
     if not isinstance(rig, Rig):
         rig = Rig(tuple(rig))
