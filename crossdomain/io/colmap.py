@@ -27,11 +27,27 @@ from crossdomain.io.cameras import RigView, _listing as listing
 
 
 class ColmapWarning(UserWarning):
-    """Part of a COLMAP model that was skipped (an image without a pose)."""
+    """Part of a COLMAP model that was skipped (an image without a pose).
+
+    Examples
+    --------
+    >>> issubclass(ColmapWarning, UserWarning)
+    True
+    """
 
 
 def is_colmap_model(path: str | os.PathLike) -> bool:
-    """Whether ``path`` is a folder holding a COLMAP sparse model's files."""
+    """Whether ``path`` is a folder holding a COLMAP sparse model's files.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> for stem in ("cameras", "images"):
+    ...     _ = (folder / f"{stem}.bin").write_bytes(b"")
+    >>> is_colmap_model(folder), (folder / "points3D.txt").write_text("") == 0, is_colmap_model(folder)
+    (False, True, True)
+    """
     d = Path(path)
     return d.is_dir() and all(any((d / f"{stem}{ext}").is_file() for ext in (".bin", ".txt")) for stem in _MODEL_FILES)
 
@@ -86,6 +102,20 @@ def read_colmap(model_dir: str | os.PathLike) -> list[RigView]:
     UnsupportedFormatError
         A registered image whose camera model has no pinhole equivalent (the message names the
         model and its images).
+
+    Examples
+    --------
+    A text model of two images that see one point (COLMAP's principal point 2, 1.5 is OpenCV's
+    1.5, 1.0):
+
+    >>> import tempfile
+    >>> model = Path(tempfile.mkdtemp())
+    >>> _ = (model / "cameras.txt").write_text("1 PINHOLE 4 3 2 2 2 1.5\\n")
+    >>> _ = (model / "images.txt").write_text("1 1 0 0 0 0 0 0 1 a.png\\n2 1.5 1\\n3 1 0 0 0 -1 0 0 1 b.png\\n1.5 1.5 1\\n")
+    >>> _ = (model / "points3D.txt").write_text("1 0 0 2 255 0 0 0.5 1 0 3 0\\n")
+    >>> views = read_colmap(model)
+    >>> [v.name for v in views], (views[0].camera.cx, views[0].camera.cy), views[1].cam_from_world.translation.tolist()
+    (['a.png', 'b.png'], (1.5, 1.0), [-1.0, 0.0, 0.0])
     """
     d = _model_dir(model_dir)
     rec = _load_reconstruction(d)
@@ -117,7 +147,20 @@ def read_colmap(model_dir: str | os.PathLike) -> list[RigView]:
 
 
 def read_colmap_points(model_dir: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """The sparse points of a COLMAP model: ``(points_in_world (P, 3) float64, colors (P, 3) uint8 RGB)``."""
+    """The sparse points of a COLMAP model: ``(points_in_world (P, 3) float64, colors (P, 3) uint8 RGB)``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> sparse = Path(tempfile.mkdtemp())
+    >>> files = {"cameras": "1 SIMPLE_PINHOLE 4 3 2 2 1.5", "images": "1 1 0 0 0 0 0 0 1 a.png\\n2 1.5 7",
+    ...          "points3D": "7 0.5 0 2 10 20 30 0.1 1 0"}
+    >>> for stem, text in files.items():
+    ...     _ = (sparse / f"{stem}.txt").write_text(text + "\\n")
+    >>> xyz, colors = read_colmap_points(sparse)
+    >>> xyz.tolist(), colors.tolist()
+    ([[0.5, 0.0, 2.0]], [[10, 20, 30]])
+    """
     d = _model_dir(model_dir)
     rec = _load_reconstruction(d)
     ids = sorted(rec.points3D)
@@ -141,6 +184,19 @@ def read_colmap_cloud(model_dir: str | os.PathLike) -> tuple[PointCloud, Observa
     ------
     FileNotFoundError, FileFormatError
         As :func:`read_colmap`; also a model without 3D points.
+
+    Examples
+    --------
+    One point seen by both images of a two-image text model:
+
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = (d / "cameras.txt").write_text("1 PINHOLE 4 3 2 2 2 1.5\\n")
+    >>> _ = (d / "images.txt").write_text("1 1 0 0 0 0 0 0 1 left.png\\n2 1.5 4\\n2 1 0 0 0 -1 0 0 1 right.png\\n1 1.5 4\\n")
+    >>> _ = (d / "points3D.txt").write_text("4 0 0 2 255 0 0 0.5 1 0 2 0\\n")
+    >>> cloud, tracks = read_colmap_cloud(d)
+    >>> cloud.fields["track_length"].tolist(), tracks.image_names, tracks.image_index.tolist()
+    ([2], ('left.png', 'right.png'), [0, 1])
     """
     d = _model_dir(model_dir)
     rec = _load_reconstruction(d)
@@ -177,6 +233,22 @@ def read_fused_vis(path: str | os.PathLike, num_points: int) -> tuple[np.ndarray
     ------
     FileFormatError
         Truncated or trailing bytes, or a point count that is not ``num_points``.
+
+    Examples
+    --------
+    Two points: the first fused from images 0 and 2, the second from image 1:
+
+    >>> import tempfile
+    >>> vis = Path(tempfile.mkdtemp()) / "fused.ply.vis"
+    >>> _ = vis.write_bytes(np.array([2], "<u8").tobytes() + np.array([2, 0, 2, 1, 1], "<u4").tobytes())
+    >>> indptr, image_index = read_fused_vis(vis, 2)
+    >>> indptr.tolist(), image_index.tolist()
+    ([0, 2, 3], [0, 2, 1])
+    >>> try:
+    ...     read_fused_vis(vis, 3)
+    ... except FileFormatError as exc:
+    ...     print(str(exc).split(": ")[-1])
+    holds 2 points, its cloud 3
     """
     p = Path(path)
     data = p.read_bytes()
@@ -212,6 +284,17 @@ def read_fused_cloud(path: str | os.PathLike, *, model_dir: str | os.PathLike | 
     FileFormatError
         An unreadable ``.vis``, one whose indices exceed the model's images, or a ``.vis``
         without a model to name its images (the message says where it looked).
+
+    Examples
+    --------
+    A ``fused.ply`` without its ``.vis`` reads as a cloud without observations:
+
+    >>> import tempfile
+    >>> from crossdomain.io.ply import write_ply
+    >>> fused = write_ply(PointCloud([[0.0, 0.0, 2.0], [1.0, 0.0, 2.0]]), Path(tempfile.mkdtemp()) / "fused.ply")
+    >>> cloud, observations = read_fused_cloud(fused)
+    >>> len(cloud), observations
+    (2, None)
     """
     from crossdomain.io.ply import read_ply
 
