@@ -221,7 +221,17 @@ def read_cloud_observations(path: str | os.PathLike, *,
                             bin_layout: str | None = None) -> tuple[PointCloud, Observations | None]:
     """``--cloud``: a COLMAP sparse model folder (with its tracks), a ``fused.ply`` (with its
     ``.vis`` when present) or any other cloud file (no observations; ``bin_layout`` as
-    :func:`read_cloud`)."""
+    :func:`read_cloud`).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> scan = Path(tempfile.mkdtemp()) / "scan.xyz"
+    >>> _ = write_cloud(PointCloud([[0.0, 0.0, 1.0], [2.0, 0.0, 1.0]]), scan)
+    >>> cloud, observations = read_cloud_observations(scan)
+    >>> cloud.xyz[:, 0].tolist(), observations
+    ([0.0, 2.0], None)
+    """
     from crossdomain.io.colmap import is_colmap_model, read_colmap_cloud, read_fused_cloud
 
     p = Path(path)
