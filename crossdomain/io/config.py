@@ -68,7 +68,21 @@ def _build(tp: Any, value: Any, where: str) -> Any:
 
 
 def config_from_dict(cls: type[T], data: Any, *, where: str = "config") -> T:
-    """Build the dataclass ``cls`` from plain data; unknown keys are an error naming them."""
+    """Build the dataclass ``cls`` from plain data; unknown keys are an error naming them.
+
+    Examples
+    --------
+    >>> @dataclasses.dataclass(frozen=True)
+    ... class Voting:
+    ...     min_views: int = 2
+    ...     weights: tuple[float, ...] = (1.0,)
+    >>> config_from_dict(Voting, {"weights": [1, 0.5]})
+    Voting(min_views=2, weights=(1.0, 0.5))
+    >>> config_from_dict(Voting, {"min_view": 3})
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: config: unknown keys ['min_view']; expected some of ['min_views', 'weights']
+    """
     if not isinstance(data, dict):
         raise ValidationError(f"{where}: expected a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
@@ -84,7 +98,21 @@ def config_from_dict(cls: type[T], data: Any, *, where: str = "config") -> T:
 
 
 def save_config(config: Any, path: str | os.PathLike) -> Path:
-    """Write a config dataclass as YAML (``.yaml``/``.yml``) or JSON (``.json``), atomically."""
+    """Write a config dataclass as YAML (``.yaml``/``.yml``) or JSON (``.json``), atomically.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> @dataclasses.dataclass(frozen=True)
+    ... class Grid:
+    ...     voxel_m: float = 0.05
+    ...     axes: tuple = ("x", "y")
+    >>> print(save_config(Grid(), Path(tempfile.mkdtemp()) / "grid.yaml").read_text().strip())
+    voxel_m: 0.05
+    axes:
+    - x
+    - y
+    """
     p = Path(path)
     data = config_to_dict(config)
     if p.suffix.lower() in (".yaml", ".yml"):
@@ -98,7 +126,20 @@ def save_config(config: Any, path: str | os.PathLike) -> Path:
 
 
 def load_config(cls: type[T], path: str | os.PathLike) -> T:
-    """Read a config dataclass from YAML or JSON; missing keys take the defaults."""
+    """Read a config dataclass from YAML or JSON; missing keys take the defaults.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> @dataclasses.dataclass(frozen=True)
+    ... class Clustering:
+    ...     eps_m: float = 0.1
+    ...     min_points: int = 10
+    >>> path = Path(tempfile.mkdtemp()) / "clustering.json"
+    >>> _ = path.write_text('{"eps_m": 1}')
+    >>> load_config(Clustering, path)
+    Clustering(eps_m=1.0, min_points=10)
+    """
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such config file")
@@ -122,7 +163,16 @@ def load_config(cls: type[T], path: str | os.PathLike) -> T:
 
 class ConfigFile:
     """``to_dict`` / ``from_dict`` / ``load`` / ``save`` for a pipeline's config dataclass, through
-    :func:`config_to_dict`, :func:`config_from_dict`, :func:`load_config` and :func:`save_config`."""
+    :func:`config_to_dict`, :func:`config_from_dict`, :func:`load_config` and :func:`save_config`.
+
+    Examples
+    --------
+    >>> @dataclasses.dataclass(frozen=True)
+    ... class Refine(ConfigFile):
+    ...     iterations: int = 3
+    >>> Refine.from_dict({"iterations": 5}), Refine().to_dict()
+    (Refine(iterations=5), {'iterations': 3})
+    """
 
     def to_dict(self) -> dict:
         return config_to_dict(self)
