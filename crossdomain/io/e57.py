@@ -166,6 +166,17 @@ def write_e57(cloud: PointCloud, path: str | os.PathLike, *, crs: str | None = N
     ------
     ValidationError
         A ``scan_index`` that is not a non-negative integer, or row/column indices below 0.
+
+    Examples
+    --------
+    Two scans by ``scan_index``; the northing keeps its millimetres (double coordinates):
+
+    >>> import tempfile
+    >>> cloud = PointCloud([[350000.0, 5600000.123, 1.0], [350001.0, 5600000.456, 2.0]],
+    ...                    {"scan_index": np.array([0, 1], np.int32), "intensity": np.array([0.5, 1.0], np.float32)})
+    >>> back = read_e57(write_e57(cloud, Path(tempfile.mkdtemp()) / "site.e57"))
+    >>> back.xyz[:, 1].round(3).tolist(), back.fields["scan_index"].tolist(), back.fields["intensity"].tolist()
+    ([5600000.123, 5600000.456], [0, 1], [0.5, 1.0])
     """
     path = Path(path)
     dropped = sorted(set(cloud.fields) - set(E57_FIELDS))
