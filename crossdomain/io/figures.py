@@ -40,7 +40,15 @@ def text_width(text: str, scale: float = FONT_SCALE) -> int:
 
 def put_text(image: np.ndarray, text: str, x: int, y: int, *, scale: float = FONT_SCALE,
              color: Sequence[int] = (0, 0, 0)) -> None:
-    """Draw ``text`` with its baseline at pixel row ``y`` starting at column ``x`` (in place)."""
+    """Draw ``text`` with its baseline at pixel row ``y`` starting at column ``x`` (in place).
+
+    Examples
+    --------
+    >>> band = np.zeros((20, 60, 3), np.uint8)
+    >>> put_text(band, "deck", 2, 15, color=(255, 255, 255))
+    >>> bool(band[:16].any()), bool(band[17:].any())
+    (True, False)
+    """
     import cv2
 
     cv2.putText(image, text, (int(x), int(y)), cv2.FONT_HERSHEY_SIMPLEX, scale, tuple(int(c) for c in color), 1,
@@ -211,6 +219,14 @@ def overview_cameras(points_in_world: np.ndarray, *, width: int = 640, height: i
     """Two viewpoints that show a whole cloud: an aerial oblique one and a low one from the side.
 
     Returns ``[(name, camera, cam_from_world), ...]``.
+
+    Examples
+    --------
+    Both cameras look at the centre of the cloud's box (it lands on their optical axis):
+
+    >>> box = np.array([[0.0, 0.0, 0.0], [4.0, 3.0, 1.0]])
+    >>> [(name, cam.width, pose.apply([[2.0, 1.5, 0.5]]).round(3).tolist()) for name, cam, pose in overview_cameras(box)]
+    [('aerial', 640, [[0.0, -0.0, 4.589]]), ('side', 640, [[0.0, -0.0, 4.589]])]
     """
     lo, hi = points_in_world.min(axis=0), points_in_world.max(axis=0)
     centre = (lo + hi) / 2
@@ -228,6 +244,17 @@ def render_labelled(points_in_world: np.ndarray, labels: np.ndarray, class_map: 
 
     Unlabelled points are drawn in their own ``colors`` turned to pale grey (black without them),
     so the scene stays readable where no label reached.
+
+    Examples
+    --------
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> pts, labels = np.array([[-1.0, 0.0, 2.0], [1.0, 0.0, 2.0]]), np.array([1, -1])
+    >>> classes = ClassMap(("ground", "pole"))
+    >>> render_labelled(pts, labels, classes, cam, Rigid3.identity(), radius_px=0)[1].tolist()
+    [[255, 255, 255], [31, 119, 180], [255, 255, 255], [0, 0, 0]]
+    >>> grey = np.full((2, 3), 100, np.uint8)
+    >>> render_labelled(pts, labels, classes, cam, Rigid3.identity(), colors=grey, radius_px=0)[1, 3].tolist()
+    [190, 190, 190]
     """
     from crossdomain.geometry import render_colors
 
@@ -242,7 +269,16 @@ def render_labelled(points_in_world: np.ndarray, labels: np.ndarray, class_map: 
 def labelled_figure(points_in_world: np.ndarray, labels: np.ndarray, class_map: ClassMap, camera: PinholeCamera,
                     cam_from_world: Any, *, title: str, colors: np.ndarray | None = None) -> np.ndarray:
     """:func:`render_labelled` cut to the cloud, with a title band and a legend of the classes
-    (and of the unlabelled points, drawn pale grey or, without ``colors``, black)."""
+    (and of the unlabelled points, drawn pale grey or, without ``colors``, black).
+
+    Examples
+    --------
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> figure = labelled_figure(np.array([[-1.0, 0.0, 2.0], [1.0, 0.0, 2.0]]), np.array([1, -1]),
+    ...                          ClassMap(("ground", "pole")), cam, Rigid3.identity(), title="transfer")
+    >>> figure.shape, figure.dtype
+    ((60, 420, 3), dtype('uint8'))
+    """
     from crossdomain.core.classmap import UNLABELLED_COLOR
 
     image = crop_to_content(render_labelled(points_in_world, labels, class_map, camera, cam_from_world, colors=colors),
@@ -258,7 +294,17 @@ def labelled_figure(points_in_world: np.ndarray, labels: np.ndarray, class_map: 
 def photos_figure(images: Sequence[np.ndarray], masks: Sequence[np.ndarray], names: Sequence[str],
                   class_map: ClassMap, *, title: str, columns: int = 4, tile_width: int = 240) -> np.ndarray:
     """Every photo above its mask (class colours), named, in a grid of ``columns``, titled,
-    with the colour key of the classes."""
+    with the colour key of the classes.
+
+    Examples
+    --------
+    >>> photo = np.zeros((3, 4, 3), np.uint8)
+    >>> mask = np.array([[0, 1, 1, -1]] * 3)
+    >>> sheet = photos_figure([photo], [mask], ["a.png"], ClassMap(("ground", "pole")), title="masks",
+    ...                       columns=2, tile_width=40)
+    >>> sheet.shape
+    (179, 92, 3)
+    """
     import cv2
 
 
@@ -286,7 +332,15 @@ def photos_figure(images: Sequence[np.ndarray], masks: Sequence[np.ndarray], nam
 
 
 def stage_table(metrics: Mapping[str, Mapping], class_names: Sequence[str], *, classes: Sequence[int]) -> str:
-    """Text table: one row per stage, per-class IoU and the mean precision / recall / accuracy / IoU."""
+    """Text table: one row per stage, per-class IoU and the mean precision / recall / accuracy / IoU.
+
+    Examples
+    --------
+    >>> scores = {"raw": {"per_class": {"ground": {"iou": 0.5}, "pole": {"iou": None}}, "miou": 0.5,
+    ...                   "mean": {"precision": 0.9, "recall": 0.8, "accuracy": 0.7}, "coverage": 1.0}}
+    >>> print(stage_table(scores, ["ground", "pole"], classes=[0, 1]).splitlines()[2])
+    raw                        0.500       nan   0.900   0.800   0.700   0.500   1.000
+    """
     names = [class_names[c] for c in classes]
     head = f"{'stage':<22}" + "".join(f"{n[:9]:>10}" for n in names) + f"{'prec':>8}{'recall':>8}{'acc':>8}{'mIoU':>8}{'cover':>8}"
     lines = [head, "-" * len(head)]
@@ -341,6 +395,16 @@ def render_labels_png(path: str | os.PathLike, cloud: PointCloud, labels: np.nda
     Returns
     -------
     The path written.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.io.images import read_image
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> png = render_labels_png(Path(tempfile.mkdtemp()) / "labels.png", PointCloud([[-1.0, 0.0, 2.0]]), [0],
+    ...                         ClassMap(("ground", "pole")), cam, radius_px=0)
+    >>> read_image(png)[1, :2].tolist()
+    [[255, 255, 255], [80, 80, 80]]
     """
     from crossdomain.geometry.render import render_colors
     from crossdomain.io.images import write_image
