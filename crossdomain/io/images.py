@@ -45,6 +45,16 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         No such file.
     FileFormatError
         The file is not an image OpenCV can decode.
+
+    Examples
+    --------
+    A grey PNG reads as three equal channels:
+
+    >>> import tempfile
+    >>> grey = write_image(Path(tempfile.mkdtemp()) / "grey.png", np.array([[0, 128], [255, 7]], np.uint8))
+    >>> rgb = read_image(grey)
+    >>> rgb.shape, rgb[0, 1].tolist()
+    ((2, 2, 3), [128, 128, 128])
     """
     import cv2
 
@@ -65,7 +75,18 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
 
 
 def write_image(path: str | os.PathLike, image_rgb: Any, *, jpeg_quality: int = 95) -> Path:
-    """Write an (H, W, 3) uint8 RGB (or (H, W) grey) image atomically; format from the extension."""
+    """Write an (H, W, 3) uint8 RGB (or (H, W) grey) image atomically; format from the extension.
+
+    Examples
+    --------
+    The channels stay in RGB order through OpenCV's BGR files:
+
+    >>> import tempfile
+    >>> red = np.zeros((3, 4, 3), np.uint8)
+    >>> red[..., 0] = 200
+    >>> read_image(write_image(Path(tempfile.mkdtemp()) / "red.png", red))[2, 3].tolist()
+    [200, 0, 0]
+    """
     import cv2
 
     p = Path(path)
@@ -94,6 +115,15 @@ def read_mask(path: str | os.PathLike, *, ignore_value: int | None = None) -> np
     ------
     FileFormatError
         A colour (RGB) image, which has no class ids, or a file that is not an image.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from PIL import Image
+    >>> path = Path(tempfile.mkdtemp()) / "mask.png"
+    >>> Image.fromarray(np.array([[0, 1, 255]], np.uint8)).save(path)
+    >>> read_mask(path).tolist(), read_mask(path, ignore_value=0).tolist()
+    ([[0, 1, -1]], [[-1, 1, 255]])
     """
     from PIL import Image, UnidentifiedImageError
 
@@ -122,6 +152,16 @@ def write_mask(path: str | os.PathLike, labels: Any, *, palette: Any = None) -> 
 
     8-bit when every label fits below 255 (optionally palette-indexed with ``palette`` (C, 3)
     uint8 RGB, e.g. ``ClassMap.colors``), 16-bit otherwise.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from PIL import Image
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> small = write_mask(folder / "small.png", np.array([[0, -1], [1, 2]]), palette=[[0, 0, 0], [255, 0, 0]])
+    >>> wide = write_mask(folder / "wide.png", np.array([[300, -1]]))
+    >>> Image.open(small).mode, Image.open(wide).mode, read_mask(wide).tolist()
+    ('P', 'I;16', [[300, -1]])
     """
     from PIL import Image
 
@@ -153,7 +193,17 @@ def write_mask(path: str | os.PathLike, labels: Any, *, palette: Any = None) -> 
 
 
 def list_images(folder: str | os.PathLike) -> list[Path]:
-    """Image files in ``folder`` (not recursive), sorted by name."""
+    """Image files in ``folder`` (not recursive), sorted by name.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> for name in ("b.JPG", "a.png", "notes.txt"):
+    ...     _ = (folder / name).write_bytes(b"")
+    >>> [p.name for p in list_images(folder)]
+    ['a.png', 'b.JPG']
+    """
     d = Path(folder)
     if not d.is_dir():
         raise FileNotFoundError(f"{d}: no such folder")
