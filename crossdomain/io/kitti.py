@@ -76,6 +76,17 @@ def write_kitti_label(path: str | os.PathLike, semantic: np.ndarray, instance: n
     ------
     ValidationError
         Values outside 0..65535, or arrays of different lengths.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> labels = write_kitti_label(Path(tempfile.mkdtemp()) / "000001.label", np.array([40, 10]), np.array([0, 2]))
+    >>> np.fromfile(labels, "<u4").tolist()
+    [40, 131082]
+    >>> write_kitti_label(labels, np.array([-1, 10]))
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: semantic: SemanticKITTI stores 0..65535, got -1..10 (unlabelled -1? SemanticKITTI's 'unlabeled' is 0)
     """
     semantic = _uint16(semantic, "semantic")
     instance = np.zeros_like(semantic) if instance is None else _uint16(instance, "instance")
@@ -112,7 +123,20 @@ def _read_array(path: Path, dtype: str, width: int, what: str) -> np.ndarray:
 
 
 def label_path_for(scan_path: str | os.PathLike) -> Path | None:
-    """The ``.label`` file of a scan: beside it, or SemanticKITTI's ``../labels/<stem>.label``."""
+    """The ``.label`` file of a scan: beside it, or SemanticKITTI's ``../labels/<stem>.label``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> sequence = Path(tempfile.mkdtemp())
+    >>> (sequence / "velodyne").mkdir(); (sequence / "labels").mkdir()
+    >>> scan = sequence / "velodyne" / "000007.bin"
+    >>> label_path_for(scan) is None
+    True
+    >>> _ = (sequence / "labels" / "000007.label").write_bytes(b"")
+    >>> label_path_for(scan).relative_to(sequence).as_posix()
+    'labels/000007.label'
+    """
     scan_path = Path(scan_path)
     beside = scan_path.with_suffix(".label")
     if beside.is_file():
@@ -189,6 +213,18 @@ def write_kitti(cloud: PointCloud, path: str | os.PathLike) -> Path:
     ValidationError
         Coordinates that float32 cannot hold within :data:`MAX_ROUNDING_M`, or labels / instance
         ids outside 0..65535.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> scan = write_kitti(PointCloud([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], {"labels": [40, 10]}), folder / "000002.bin")
+    >>> np.fromfile(scan, "<f4").reshape(-1, 4).tolist(), sorted(p.name for p in folder.iterdir())
+    ([[1.0, 2.0, 3.0, 0.0], [4.0, 5.0, 6.0, 0.0]], ['000002.bin', '000002.label'])
+    >>> write_kitti(PointCloud([[350000.0, 5600000.3, 0.0]]), folder / "survey.bin")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: xyz: a KITTI .bin stores float32, which would move points by up to 0.2 m (limit 0.001 m); subtract a local origin first
     """
     path = Path(path)
     xyz32 = cloud.xyz.astype(np.float32)
