@@ -83,6 +83,17 @@ class LasLayout:
     VLR and a COPC input's octree records, which describe that file's layout, not the output's);
     ``global_encoding`` is the header's raw bit field (GPS time type, synthetic return numbers,
     WKT); ``source`` the file it was read from, for messages.
+
+    Examples
+    --------
+    A cloud read from a LAS file carries the layout it came in, which a writer then keeps:
+
+    >>> import tempfile
+    >>> old = Path(tempfile.mkdtemp()) / "old.las"
+    >>> _ = write_las(PointCloud([[10.0, 20.0, 1.0]]), old, scale_m=0.01, las_version="1.2")
+    >>> layout = read_las(old).file_layout
+    >>> layout.version, layout.point_format, layout.scales
+    ('1.2', 0, (0.01, 0.01, 0.01))
     """
 
     version: str
@@ -241,7 +252,22 @@ _CRS_VLRS = ("WktCoordinateSystemVlr", "GeoKeyDirectoryVlr", "GeoAsciiParamsVlr"
 
 
 def read_las_layout(path: str | os.PathLike, name: str = "las_template") -> LasLayout:
-    """The :class:`LasLayout` of a LAS/LAZ file (its header and EVLRs; no points are read)."""
+    """The :class:`LasLayout` of a LAS/LAZ file (its header and EVLRs; no points are read).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> tile = write_las(PointCloud([[1.0, 2.0, 3.0], [2.0, 3.0, 4.0]]), folder / "tile.laz", scale_m=0.005)
+    >>> layout = read_las_layout(tile)
+    >>> layout.version, layout.scales, layout.offsets
+    ('1.4', (0.005, 0.005, 0.005), (1.0, 2.0, 3.0))
+    >>> try:
+    ...     read_las_layout(folder / "missing.las")
+    ... except ValidationError as exc:
+    ...     print(str(exc).split(" (")[0].replace(str(folder), "DIR"))
+    las_template: DIR/missing.las is not a readable LAS/LAZ file
+    """
     import laspy
 
     path = Path(path)
@@ -325,6 +351,18 @@ def write_las(cloud: PointCloud, path: str | os.PathLike, *, class_map: ClassMap
         unreadable ``las_template``, a field value outside its LAS
         dimension's range, a class map that does not cover the labels, or a CRS without an EPSG
         code for LAS 1.2/1.3.
+
+    Examples
+    --------
+    Labels become ASPRS classification codes through the class map (ground 2, building 6):
+
+    >>> import tempfile
+    >>> import laspy
+    >>> classes = ClassMap(("ground", "building"), asprs_codes=(2, 6))
+    >>> cloud = PointCloud([[0.0, 0.0, 0.0], [1.0, 0.0, 5.0]], {"labels": np.array([0, 1])})
+    >>> las = laspy.read(write_las(cloud, Path(tempfile.mkdtemp()) / "labelled.las", class_map=classes))
+    >>> las.header.version, las.classification.tolist(), las.header.scales.tolist()
+    (Version(major=1, minor=4), [2, 6], [0.001, 0.001, 0.001])
     """
     import laspy
 
