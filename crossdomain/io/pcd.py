@@ -36,7 +36,17 @@ _RESERVED = ("x", "y", "z", "rgb", "rgba", "positions", "colors", "normals") + _
 
 @dataclass(frozen=True)
 class PcdHeader:
-    """The header of a PCD file: column names, numpy dtypes and counts, point count, data kind."""
+    """The header of a PCD file: column names, numpy dtypes and counts, point count, data kind.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> handmade = Path(tempfile.mkdtemp()) / "xyzi.pcd"
+    >>> _ = handmade.write_text("FIELDS x y z intensity\\nSIZE 4 4 4 2\\nTYPE F F F U\\nPOINTS 1\\nDATA ascii\\n0 0 1 7\\n")
+    >>> header = read_pcd_header(handmade)
+    >>> header.dtypes, header.points, header.data
+    (('f4', 'f4', 'f4', 'u2'), 1, 'ascii')
+    """
 
     fields: tuple[str, ...]
     dtypes: tuple[str, ...]
@@ -53,6 +63,15 @@ def read_pcd_header(path: str | os.PathLike) -> PcdHeader:
     ------
     FileFormatError
         A header that is missing a required line or is inconsistent.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> scan = Path(tempfile.mkdtemp()) / "scan.pcd"
+    >>> _ = write_pcd(PointCloud([[1.0, 2.0, 3.0], [2.0, 3.0, 4.0]], {"labels": np.array([0, 1], np.int32)}), scan)
+    >>> header = read_pcd_header(scan)
+    >>> header.fields, header.points, header.data
+    (('x', 'y', 'z', 'label'), 2, 'binary')
     """
     path = Path(path)
     entries: dict[str, list[str]] = {}
@@ -202,6 +221,17 @@ def write_pcd(cloud: PointCloud, path: str | os.PathLike, *, binary: bool = True
     ------
     ValidationError
         A field name PCD cannot carry, or one that clashes with a PCD column.
+
+    Examples
+    --------
+    Colours are packed into PCL's ``rgb`` column, ``labels`` become ``label``:
+
+    >>> import tempfile
+    >>> cloud = PointCloud([[1.0, 2.0, 3.0], [2.0, 3.0, 4.0]],
+    ...                    {"labels": np.array([0, 1], np.int32), "colors": np.array([[255, 0, 0], [0, 0, 255]], np.uint8)})
+    >>> lines = write_pcd(cloud, Path(tempfile.mkdtemp()) / "rgb.pcd", binary=False).read_text().splitlines()
+    >>> lines[2], lines[-2:]
+    ('FIELDS x y z rgb label', ['1 2 3 16711680 0 ', '2 3 4 255 1 '])
     """
     path = Path(path)
     xdt = _fields.xyz_dtype(cloud.xyz)

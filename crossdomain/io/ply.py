@@ -109,6 +109,20 @@ def write_ply(cloud: PointCloud, path: str | os.PathLike, *, binary: bool = True
     ValidationError
         A field name that is not a PLY property name, or a dtype PLY cannot store (64-bit
         integers are narrowed when their values allow).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> ply = write_ply(PointCloud([[1.0, 2.0, 3.0]], {"labels": np.array([3], np.int64)}),
+    ...                 Path(tempfile.mkdtemp()) / "one.ply", binary=False)
+    >>> print("\\n".join(ply.read_text().splitlines()[3:]))
+    element vertex 1
+    property float x
+    property float y
+    property float z
+    property int scalar_label
+    end_header
+    1 2 3 3
     """
     import plyfile
 
