@@ -65,6 +65,14 @@ class RGBDFrame:
     camera : PinholeCamera of the depth image.
     registered : whether colour pixel (r, c) sees the same point as depth pixel (r, c); False for
         raw NYU dumps, whose colours are then only approximately aligned.
+
+    Examples
+    --------
+    >>> cam = PinholeCamera(width=2, height=1, fx=1.0, fy=1.0, cx=0.5, cy=0.0)
+    >>> frame = RGBDFrame(np.full((1, 2, 3), 9, np.uint8), np.array([[2.0, 0.0]], np.float32), cam)
+    >>> cloud = frame.to_cloud()
+    >>> frame.valid.tolist(), cloud.xyz.tolist(), cloud.fields["colors"].tolist()
+    ([[True, False]], [[-1.0, 0.0, 2.0]], [[9, 9, 9]])
     """
 
     color: np.ndarray
@@ -151,6 +159,12 @@ def encode_nyu_depth(depth_m: np.ndarray) -> np.ndarray:
     """(H, W) metres -> NYU raw disparity (uint16, nearest integer); 0 (invalid) -> 2047.
 
     The disparity is an integer, so depth comes back quantised (about 2.5 cm at 3 m).
+
+    Examples
+    --------
+    >>> raw = encode_nyu_depth(np.array([[3.0, 0.0]]))
+    >>> raw.tolist(), round(float(decode_nyu_depth(raw)[0, 0]), 4)
+    ([[975, 2047]], 2.9898)
     """
     z = _depth_array(depth_m)
     if z.size and z.max() > 10.0:
@@ -312,6 +326,23 @@ def read_rgbd(color_path: str | os.PathLike, depth_path: str | os.PathLike, *, f
         disagree with each other or with the camera, a ``plain`` frame without a camera.
     FileFormatError
         Unreadable or truncated files.
+
+    Examples
+    --------
+    A ``plain`` frame: millimetres in a 16-bit PNG, the camera given:
+
+    >>> import tempfile
+    >>> import cv2
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> _ = write_image(folder / "color.png", np.zeros((1, 2, 3), np.uint8))
+    >>> _ = cv2.imwrite(str(folder / "depth.png"), np.array([[1500, 0]], np.uint16))
+    >>> kinect = PinholeCamera(width=2, height=1, fx=1.0, fy=1.0, cx=0.5, cy=0.0)
+    >>> read_rgbd(folder / "color.png", folder / "depth.png", camera=kinect).depth.tolist()
+    [[1.5, 0.0]]
+    >>> read_rgbd(folder / "color.png", folder / "depth.png")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: camera: the plain format has no default intrinsics; pass camera=PinholeCamera(...)
     """
     if format not in FORMATS:
         raise ValidationError(f"format {format!r}: expected one of {list(FORMATS)}")
