@@ -59,7 +59,19 @@ def _relative(path: str | os.PathLike | None, folder: Path) -> str | None:
 
 def view_entry(view: Any, *, image: str | os.PathLike | None = None, mask: str | os.PathLike | None = None,
                mask_source: str | None = None) -> dict:
-    """Manifest entry of one view (an object with ``name``, ``camera``, ``cam_from_world``)."""
+    """Manifest entry of one view (an object with ``name``, ``camera``, ``cam_from_world``).
+
+    Examples
+    --------
+    >>> from crossdomain.core.camera import PinholeCamera
+    >>> from crossdomain.core.rigid import Rigid3
+    >>> from crossdomain.io.cameras import RigView
+    >>> view = RigView("cam0/000001.png", PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0),
+    ...                Rigid3.identity())
+    >>> entry = view_entry(view, mask="thumbs/cam0__000001.mask.png", mask_source="segformer")
+    >>> sorted(entry), entry["camera"]["width"]
+    (['cam_from_world', 'camera', 'mask', 'mask_source', 'name'], 4)
+    """
     entry: dict = {"name": str(view.name), "camera": view.camera.to_dict(),
                    "cam_from_world": view.cam_from_world.to_dict()}
     if image is not None:
@@ -86,6 +98,17 @@ def write_view_thumbnails(folder: str | os.PathLike, name: str, image_rgb: np.nd
     -------
     (photo path or None, mask path). File names come from ``name`` with path separators
     replaced, so views ``cam0/000001.png`` and ``cam1/000001.png`` do not collide.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.core.classmap import ClassMap
+    >>> from crossdomain.io.images import read_image
+    >>> thumbs = Path(tempfile.mkdtemp()) / "thumbs"
+    >>> photo, mask = write_view_thumbnails(thumbs, "cam0/000001.png", np.zeros((30, 40, 3), np.uint8),
+    ...                                     np.zeros((30, 40), np.int32), ClassMap(("ground", "pole")), max_px=8)
+    >>> photo.name, mask.name, read_image(mask).shape
+    ('cam0__000001.png.jpg', 'cam0__000001.png.mask.png', (6, 8, 3))
     """
     import cv2
 
@@ -175,6 +198,20 @@ def find_run_manifest(run: str | os.PathLike) -> Path:
         No such path, or a folder with no manifest.
     ValidationError
         A folder with several manifests (name the one you mean).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> run = Path(tempfile.mkdtemp())
+    >>> _ = (run / "transfer.run.json").write_text("{}")
+    >>> find_run_manifest(run).name
+    'transfer.run.json'
+    >>> _ = (run / "run.json").write_text("{}")
+    >>> try:
+    ...     find_run_manifest(run)
+    ... except ValidationError as exc:
+    ...     print(str(exc).split(": ", 1)[1])
+    holds 2 run manifests (run.json, transfer.run.json); pass the one you mean
     """
     p = Path(run)
     if not p.exists():
@@ -192,7 +229,24 @@ def find_run_manifest(run: str | os.PathLike) -> Path:
 
 
 def read_run_manifest(path: str | os.PathLike) -> dict:
-    """Read and check a run manifest; paths stay relative (resolve them against its folder)."""
+    """Read and check a run manifest; paths stay relative (resolve them against its folder).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.core.classmap import ClassMap
+    >>> out = Path(tempfile.mkdtemp())
+    >>> _ = write_run_manifest(out / "run.json", command="transfer", class_map=ClassMap(("ground",)),
+    ...                        cloud=out / "clouds" / "labelled.las", notes=["resumed votes"])
+    >>> manifest = read_run_manifest(out)
+    >>> manifest["command"], Path(manifest["cloud"]).as_posix(), manifest["notes"]
+    ('transfer', 'clouds/labelled.las', ['resumed votes'])
+    >>> _ = (out / "run.json").write_text('{"format": "other/2"}')
+    >>> read_run_manifest(out)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.FileFormatError: ...run.json: not a run manifest (format 'other/2', expected 'crossdomain-run/1')
+    """
     p = find_run_manifest(path)
     try:
         doc = json.loads(p.read_text())
