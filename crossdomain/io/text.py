@@ -228,7 +228,16 @@ def utm_crs(lon_deg: np.ndarray, lat_deg: np.ndarray) -> str:
 
 
 def project_lonlat(lon_deg: np.ndarray, lat_deg: np.ndarray, crs: str) -> tuple[np.ndarray, np.ndarray]:
-    """WGS 84 longitude / latitude in degrees -> easting / northing in metres of ``crs`` (pyproj)."""
+    """WGS 84 longitude / latitude in degrees -> easting / northing in metres of ``crs`` (pyproj).
+
+    Examples
+    --------
+    The central meridian of UTM zone 32 on the equator is the false easting, 500 km:
+
+    >>> easting, northing = project_lonlat(np.array([9.0, 7.1]), np.array([0.0, 50.7]), "EPSG:32632")
+    >>> easting.round(1).tolist(), northing.round(1).tolist()
+    ([500000.0, 365824.7], [0.0, 5618186.5])
+    """
     import pyproj
 
     target = _crs.parse(crs)
@@ -253,6 +262,14 @@ def write_text(cloud: PointCloud, path: str | os.PathLike, *, delimiter: str | N
     path : target file, written atomically.
     delimiter : column separator; ``","`` for ``.csv``, ``" "`` otherwise when None.
     crs : CRS for a ``# crs: <WKT>`` first line; ``cloud.crs`` when None (no line without one).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> table = PointCloud([[1.0, 2.0, 3.5]], {"labels": np.array([2]), "colors": np.array([[1, 2, 3]], np.uint8)})
+    >>> print(write_text(table, Path(tempfile.mkdtemp()) / "points.csv").read_text().strip())
+    x,y,z,label,r,g,b
+    1,2,3.5,2,1,2,3
     """
     path = Path(path)
     pts = path.suffix.lower() == ".pts"
