@@ -39,7 +39,14 @@ _NORMALS_READ = (("NormalX", "NormalY", "NormalZ"), ("normal_x", "normal_y", "no
 @dataclass(frozen=True)
 class Tile:
     """One tile: grid cell ``key`` (column, row), ``count`` points, AABB ``lower``/``upper`` (m),
-    and ``chunk_starts`` (n_chunks + 1,): the tile rows where each input chunk's points start."""
+    and ``chunk_starts`` (n_chunks + 1,): the tile rows where each input chunk's points start.
+
+    Examples
+    --------
+    >>> tile = Tile(key=(2, 0), count=3, lower=(8.0, 0.0, 0.0), upper=(9.5, 1.0, 2.0), chunk_starts=(0, 1, 3))
+    >>> tile.name
+    't00002_00000'
+    """
 
     key: tuple[int, int]
     count: int
@@ -55,7 +62,17 @@ class Tile:
 @dataclass(frozen=True)
 class TileSet:
     """Tiles of one cloud in ``folder`` (module docstring); small and picklable, so every Dask task
-    gets it whole (not scattered: a worker lost mid-run would take scattered data with it)."""
+    gets it whole (not scattered: a worker lost mid-run would take scattered data with it).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp()) / "tiles"
+    >>> tiles = tile_points(np.array([[0.0, 0.0, 1.0], [5.0, 0.0, 2.0], [5.5, 1.0, 3.0]]), folder, tile_size_m=4.0)
+    >>> again = TileSet.load(folder)
+    >>> again.grid, [t.name for t in again.tiles], again.bounds()[1][:, 2].tolist(), again.xyz_sha1 == tiles.xyz_sha1
+    ((2, 1), ['t00000_00000', 't00001_00000'], [1.0, 3.0], True)
+    """
 
     folder: str
     tile_size_m: float
@@ -119,14 +136,34 @@ class TileSet:
 
 
 def las_identity(path: str | os.PathLike) -> dict:
-    """What identifies an input file without reading it: absolute path, size, modification time."""
+    """What identifies an input file without reading it: absolute path, size, modification time.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> scan = Path(tempfile.mkdtemp()) / "scan.las"
+    >>> _ = scan.write_bytes(b"12345")
+    >>> identity = las_identity(scan)
+    >>> sorted(identity), identity["bytes"], identity["path"] == str(scan.resolve())
+    (['bytes', 'mtime_ns', 'path'], 5, True)
+    """
     st = Path(path).stat()
     return {"path": str(Path(path).resolve()), "bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
 
 
 def iter_las_chunks(path: str | os.PathLike, chunk_points: int = CHUNK_POINTS, *,
                     normals: bool = False) -> Iterator[tuple[np.ndarray, np.ndarray | None]]:
-    """(xyz (n, 3) float64, normals (n, 3) float32 or None) per chunk of a LAS/LAZ file, in order."""
+    """(xyz (n, 3) float64, normals (n, 3) float32 or None) per chunk of a LAS/LAZ file, in order.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.core import PointCloud
+    >>> from crossdomain.io import write_cloud
+    >>> five = write_cloud(PointCloud(np.c_[np.arange(5.0), np.ones(5), np.zeros(5)]), Path(tempfile.mkdtemp()) / "five.las")
+    >>> [(xyz[:, 0].tolist(), nrm) for xyz, nrm in iter_las_chunks(five, 2, normals=True)]
+    [([0.0, 1.0], None), ([2.0, 3.0], None), ([4.0], None)]
+    """
     import laspy
 
     try:
@@ -152,6 +189,19 @@ def iter_las_chunks(path: str | os.PathLike, chunk_points: int = CHUNK_POINTS, *
 
 
 def las_has_normals(path: str | os.PathLike) -> bool:
+    """Whether a LAS/LAZ file has normals as extra dimensions (``NormalX``, ``normal_x`` or ``nx`` ...).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.core import PointCloud
+    >>> from crossdomain.io import write_cloud
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> plain = write_cloud(PointCloud([[0.0, 0.0, 0.0]]), folder / "plain.las")
+    >>> oriented = write_cloud(PointCloud([[0.0, 0.0, 0.0]], {"normals": [[0.0, 0.0, 1.0]]}), folder / "normals.las")
+    >>> las_has_normals(plain), las_has_normals(oriented)
+    (False, True)
+    """
     import laspy
 
     with laspy.open(str(path)) as f:
@@ -203,7 +253,21 @@ def tile_las(path: str | os.PathLike, folder: str | os.PathLike, *, tile_size_m:
 
 def tile_points(points_in_world: np.ndarray, folder: str | os.PathLike, *, tile_size_m: float,
                 normals: np.ndarray | None = None, chunk_points: int = CHUNK_POINTS) -> TileSet:
-    """The tiles of an in-memory (N, 3) float64 cloud (as :func:`tile_las`; for tests and other formats)."""
+    """The tiles of an in-memory (N, 3) float64 cloud (as :func:`tile_las`; for tests and other formats).
+
+    Examples
+    --------
+    Two chunks of three points; the 2 m tile at x = 2..4 gets the first chunk's last point and the
+    second chunk's first one:
+
+    >>> import tempfile
+    >>> row = np.c_[np.arange(6.0), np.zeros(6), np.zeros(6)]
+    >>> tiles = tile_points(row, Path(tempfile.mkdtemp()) / "row", tile_size_m=2.0, chunk_points=3)
+    >>> [(t.key, t.count, t.chunk_starts) for t in tiles.tiles]
+    [((0, 0), 2, (0, 2, 2)), ((1, 0), 2, (0, 1, 2)), ((2, 0), 2, (0, 0, 2))]
+    >>> tiles.index(tiles.tiles[1]).tolist(), tiles.num_chunks
+    ([2, 3], 2)
+    """
     from crossdomain.core.validation import as_points
 
     xyz = as_points(points_in_world, name="points_in_world")
