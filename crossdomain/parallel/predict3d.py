@@ -41,7 +41,18 @@ TILE_POINTS = 2_000_000
 
 def grid_of(tileset: TileSet) -> tuple[np.ndarray, tuple[float, float]]:
     """The whole cloud's block-grid corner (2,) and z range, from the tiles' AABBs (exact: the
-    lowest x, y and the z extent of the points)."""
+    lowest x, y and the z extent of the points).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.parallel.tiles import tile_points
+    >>> tiles = tile_points(np.array([[1.0, 2.0, 0.5], [5.0, 2.5, 3.0], [9.0, 7.0, 1.0]]),
+    ...                     Path(tempfile.mkdtemp()) / "tiles", tile_size_m=4.0)
+    >>> corner, z_range = grid_of(tiles)
+    >>> corner.tolist(), z_range
+    ([1.0, 2.0], (0.5, 3.0))
+    """
     lower, upper = tileset.bounds()
     if not len(lower):
         return np.zeros(2), (0.0, 1.0)
@@ -51,7 +62,21 @@ def grid_of(tileset: TileSet) -> tuple[np.ndarray, tuple[float, float]]:
 def tile_with_halo(tileset: TileSet, t: int, halo_m: float) -> tuple[np.ndarray, np.ndarray]:
     """(xyz (n, 3) float64, core (n,) bool) of tile ``t`` and the points of the other tiles within
     ``halo_m`` (x and y) of its AABB, in input order; ``core`` marks the tile's own points, which
-    come in tile order."""
+    come in tile order.
+
+    Examples
+    --------
+    The first tile holds one point; a 4.5 m halo reaches the second point (x = 5) but not the
+    third (x = 9):
+
+    >>> import tempfile
+    >>> from crossdomain.parallel.tiles import tile_points
+    >>> ts = tile_points(np.array([[1.0, 2.0, 0.5], [5.0, 2.5, 3.0], [9.0, 7.0, 1.0]]),
+    ...                  Path(tempfile.mkdtemp()) / "halo", tile_size_m=4.0)
+    >>> xyz, core = tile_with_halo(ts, 0, 4.5)
+    >>> xyz[:, 0].tolist(), core.tolist()
+    ([1.0, 5.0], [True, False])
+    """
     lower, upper = tileset.bounds()
     tile = tileset.tiles[t]
     lo = np.asarray(tile.lower[:2]) - halo_m
@@ -125,7 +150,21 @@ def predict_tiles(tileset: TileSet, net: Any, *, blocks: Any, work: str | os.Pat
 
 def auto_tile_size(path: str | os.PathLike, block_size_m: float) -> float:
     """A tile side for the LAS/LAZ file ``path`` (from its header): about :data:`TILE_POINTS`
-    points per tile at the file's mean density, at least four blocks."""
+    points per tile at the file's mean density, at least four blocks.
+
+    Examples
+    --------
+    300 points over 30 m x 30 m: 2M points a tile would need a side of 2433 m, and at least four
+    blocks of 1000 m need 4000 m:
+
+    >>> import tempfile
+    >>> from crossdomain.core import PointCloud
+    >>> from crossdomain.io import write_cloud
+    >>> sparse = write_cloud(PointCloud(np.random.default_rng(0).uniform(0, 30, (300, 3))),
+    ...                      Path(tempfile.mkdtemp()) / "sparse.las")
+    >>> auto_tile_size(sparse, 2.0), auto_tile_size(sparse, 1000.0)
+    (2433.0, 4000.0)
+    """
     import laspy
 
     with laspy.open(str(path)) as f:
@@ -136,7 +175,16 @@ def auto_tile_size(path: str | os.PathLike, block_size_m: float) -> float:
 
 
 def las_point_count(path: str | os.PathLike) -> int:
-    """The point count in a LAS/LAZ file's header."""
+    """The point count in a LAS/LAZ file's header.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.core import PointCloud
+    >>> from crossdomain.io import write_cloud
+    >>> las_point_count(write_cloud(PointCloud(np.zeros((7, 3))), Path(tempfile.mkdtemp()) / "seven.laz"))
+    7
+    """
     import laspy
 
     with laspy.open(str(path)) as f:
@@ -146,7 +194,15 @@ def las_point_count(path: str | os.PathLike) -> int:
 @dataclass(frozen=True)
 class StreamedPrediction:
     """What :func:`predict_las` wrote: ``counts`` (C,) points per predicted class, ``score_sum``
-    (their scores summed), ``confusion`` (C, C + 1) against the truth field (or None), tiles."""
+    (their scores summed), ``confusion`` (C, C + 1) against the truth field (or None), tiles.
+
+    Examples
+    --------
+    >>> done = StreamedPrediction(Path("out.laz"), num_points=4, counts=np.array([3, 1]), score_sum=3.0,
+    ...                           confusion=None, tile_size_m=50.0, num_tiles=1)
+    >>> done.score_sum / done.num_points, done.counts.tolist()
+    (0.75, [3, 1])
+    """
 
     path: Path
     num_points: int
@@ -185,6 +241,30 @@ def predict_las(source: str | os.PathLike, target: str | os.PathLike, net: Any, 
     ------
     ValidationError
         ``truth_field`` not a dimension of ``source``, or a truth label outside the classes.
+
+    Examples
+    --------
+    A tiny untrained network over 60 points in two 5 m tiles, scored against ``classification``:
+
+    >>> import tempfile, torch
+    >>> from crossdomain.core import PointCloud
+    >>> from crossdomain.core.classmap import ClassMap
+    >>> from crossdomain.io import read_cloud, write_cloud
+    >>> from crossdomain.learn3d.config import BlockConfig, NetConfig
+    >>> from crossdomain.learn3d.net import DGPointNet
+    >>> from crossdomain.learn3d.weights import ModelInfo
+    >>> _ = torch.manual_seed(0)
+    >>> net = DGPointNet(NetConfig(num_classes=2, k=4).scaled(0.125))
+    >>> info = ModelInfo(net.config, BlockConfig(block_size_m=4.0, num_points=16), ClassMap(("ground", "tree")))
+    >>> work = Path(tempfile.mkdtemp())
+    >>> xyz = np.random.default_rng(0).uniform(0, 1, (60, 3)) * [8.0, 4.0, 1.0]
+    >>> source = write_cloud(PointCloud(xyz, {"classification": np.arange(60) % 2}), work / "in.las")
+    >>> done = predict_las(source, work / "out.las", net, info, tile_size_m=5.0, work=work, truth_field="classification")
+    >>> done.num_tiles, int(done.counts.sum()), done.confusion.sum(axis=1).tolist()
+    (2, 60, [30, 30])
+    >>> out = read_cloud(done.path)
+    >>> sorted(out.fields), bool((np.bincount(out.fields["labels"], minlength=2) == done.counts).all())
+    (['classification_in', 'labels', 'score'], True)
     """
     import laspy
 
