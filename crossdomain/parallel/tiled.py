@@ -82,7 +82,22 @@ def _merge_local(keys, local, gidx):  # pragma: no cover - compiled
 def merged_zbuffer(camera, cam_from_world, tileset: TileSet, tiles: Sequence, *, radius_px: int = 0):
     """The z-buffer of all points of ``tiles`` (input rows as indices), equal to
     :func:`~crossdomain.geometry.zbuffer` of the whole cloud when ``tiles`` hold every point in
-    the view; radius 0 scatters each point once, a splat radius min-filters the merged raster."""
+    the view; radius 0 scatters each point once, a splat radius min-filters the merged raster.
+
+    Examples
+    --------
+    Two points on one pixel, each in its own tile: the nearer one (input row 0) hides the other:
+
+    >>> import tempfile
+    >>> from crossdomain.core import Rigid3
+    >>> from crossdomain.core.camera import PinholeCamera
+    >>> from crossdomain.parallel.tiles import tile_points
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> ts = tile_points(np.array([[0.5, 0.0, 2.0], [1.0, 0.0, 4.0]]), Path(tempfile.mkdtemp()), tile_size_m=0.4)
+    >>> zb = merged_zbuffer(cam, Rigid3.identity(), ts, ts.tiles)
+    >>> len(ts.tiles), zb.index[1].tolist(), float(zb.depth[1, 2])
+    (2, [-1, -1, 0, -1], 2.0)
+    """
     from crossdomain.core.zbuffer import ZBuffer
     from crossdomain.geometry import _zkernels as K
     from crossdomain.geometry.visibility import project_points
@@ -296,6 +311,28 @@ def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, image
     images : folder of the photos (the same path on every worker) or a name -> RGB mapping.
     work : the checkpoint folder (resumed when it holds this run; module docstring).
     scheduler, workers, batch_size, identity : as :func:`~crossdomain.parallel.views.transfer_votes_parallel`.
+
+    Examples
+    --------
+    Four points in two tiles, seen by one view whose mask is class 0 on the left half and 1 on
+    the right:
+
+    >>> import tempfile
+    >>> from crossdomain.core import ClassMap, Rigid3
+    >>> from crossdomain.core.camera import PinholeCamera
+    >>> from crossdomain.io.cameras import RigView
+    >>> from crossdomain.parallel.tiles import tile_points
+    >>> from crossdomain.transfer.labels import PrecomputedSegmentations
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> ts = tile_points(np.c_[np.arange(4.0) - 1.5, np.zeros(4), np.full(4, 2.0)], folder / "tiles", tile_size_m=2.0)
+    >>> masks = PrecomputedSegmentations(ClassMap(("deck", "rail")), {"a.png": [[0, 0, 1, 1]] * 3})
+    >>> reports = transfer_tiled(ts, [RigView("a.png", cam, Rigid3.identity())], masks, None, work=folder / "work",
+    ...                          progress=False)
+    >>> [(r.name, r.seen, r.labelled) for r in reports]
+    [('a.png', 4, 4)]
+    >>> np.concatenate(list(result_chunks(ts, folder / "work")))["labels"].tolist()
+    [0, 0, 1, 1]
     """
     from tqdm.auto import tqdm
 
@@ -379,7 +416,23 @@ def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, image
 
 def result_chunks(tileset: TileSet, work: str | os.PathLike, what: str = "result"):
     """Per input chunk, in input order: the (n,) per-point results of its points from the tiles'
-    ``work/<what>/<tile>.npy`` (``result``: :data:`RESULT_DTYPE`; ``refined``: the refinement's)."""
+    ``work/<what>/<tile>.npy`` (``result``: :data:`RESULT_DTYPE`; ``refined``: the refinement's).
+
+    Examples
+    --------
+    Per-tile results put back into the input's order, two points a chunk:
+
+    >>> import tempfile
+    >>> from crossdomain.parallel.tiles import tile_points
+    >>> work = Path(tempfile.mkdtemp())
+    >>> ts = tile_points(np.c_[[5.0, 0.0, 6.0, 1.0], np.zeros(4), np.zeros(4)], work / "tiles", tile_size_m=3.0,
+    ...                  chunk_points=2)
+    >>> (work / "scores").mkdir()
+    >>> for tile in ts.tiles:
+    ...     np.save(work / "scores" / f"{tile.name}.npy", ts.xyz(tile)[:, 0] * 10)
+    >>> [chunk.tolist() for chunk in result_chunks(ts, work, "scores")]
+    [[50.0, 0.0], [60.0, 10.0]]
+    """
     dtype = np.load(Path(work) / what / f"{tileset.tiles[0].name}.npy", mmap_mode="r").dtype if tileset.tiles \
         else RESULT_DTYPE
     for c in range(tileset.num_chunks):
@@ -396,7 +449,20 @@ def result_chunks(tileset: TileSet, work: str | os.PathLike, what: str = "result
 
 
 def temporary_work(checkpoint: str | os.PathLike | None, near: str | os.PathLike):
-    """The checkpoint folder, or a temporary folder beside ``near`` (removed on exit)."""
+    """The checkpoint folder, or a temporary folder beside ``near`` (removed on exit).
+
+    Examples
+    --------
+    >>> out = Path(tempfile.mkdtemp()) / "labelled.laz"
+    >>> with temporary_work(None, out) as work:
+    ...     work.parent == out.parent.resolve(), work.name.startswith(".crossdomain-tiles-")
+    (True, True)
+    >>> work.exists()
+    False
+    >>> with temporary_work(out.parent / "checkpoint", out) as kept:
+    ...     kept.name
+    'checkpoint'
+    """
     import contextlib
 
     if checkpoint is not None:
