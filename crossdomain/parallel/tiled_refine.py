@@ -183,6 +183,31 @@ def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, c
     Returns
     -------
     dict: ``regions`` (count), ``halo_m`` (largest halo used), ``warnings`` (filter rules skipped).
+
+    Examples
+    --------
+    A flat 2 m x 1.2 m patch in four tiles, every 7th point left unlabelled by the transfer: one
+    region grows over the tiles and gives those points the deck label:
+
+    >>> import tempfile
+    >>> from crossdomain.core import ClassMap
+    >>> from crossdomain.parallel.tiled import RESULT_DTYPE, result_chunks
+    >>> from crossdomain.parallel.tiles import tile_points
+    >>> from crossdomain.pipelines.bridge.workflow import BridgeConfig
+    >>> work = Path(tempfile.mkdtemp())
+    >>> ts = tile_points(np.c_[np.mgrid[0:10, 0:6].reshape(2, -1).T * 0.2, np.zeros(60)], work / "tiles", tile_size_m=1.0)
+    >>> (work / "result").mkdir()
+    >>> for tile in ts.tiles:
+    ...     transferred = np.zeros(tile.count, RESULT_DTYPE)
+    ...     transferred["labels"] = np.where(ts.index(tile) % 7 == 0, -1, 1)
+    ...     np.save(work / "result" / f"{tile.name}.npy", transferred)
+    >>> info = refine_tiled(ts, work, ClassMap(("background", "deck")),
+    ...                     config=BridgeConfig(k=5, min_region_size=5, rules=()), progress=False)
+    >>> len(ts.tiles), info["regions"], info["warnings"]
+    (4, 1, [])
+    >>> refined = np.concatenate(list(result_chunks(ts, work, "refined")))
+    >>> int((refined["outlier_removal"] == -1).sum()), np.unique(refined["labels"]).tolist()
+    (9, [1])
     """
     import warnings
 
