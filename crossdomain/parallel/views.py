@@ -46,7 +46,15 @@ SCHEDULERS = ("sync", "threads", "local")
 
 @dataclass(frozen=True)
 class SegmenterSpec:
-    """A segmenter named by its SPEC, built once per worker process instead of being shipped to it."""
+    """A segmenter named by its SPEC, built once per worker process instead of being shipped to it.
+
+    Examples
+    --------
+    >>> spec = SegmenterSpec("hf:nvidia/segformer-b0-finetuned-ade-512-512", remap=(("road", "ground"),),
+    ...                      class_names=("ground",))
+    >>> spec.device, spec.identity()["remap"]
+    ('cpu', [['road', 'ground']])
+    """
 
     spec: str
     device: str = "cpu"
@@ -84,6 +92,18 @@ def spec_files_sha1(spec: str) -> dict[str, str]:
 
     The argument is split at its colons; a part that is an existing path, or the importable
     module of a ``python:module:callable`` SPEC, is hashed. Keys are the parts as written.
+
+    Examples
+    --------
+    The hash follows the content of the masks folder, not its name:
+
+    >>> import tempfile
+    >>> masks = Path(tempfile.mkdtemp())
+    >>> _ = (masks / "a.png").write_bytes(b"mask one")
+    >>> before = spec_files_sha1(f"masks:{masks}")
+    >>> _ = (masks / "a.png").write_bytes(b"mask two")
+    >>> list(before) == [str(masks)], len(before[str(masks)]), spec_files_sha1(f"masks:{masks}") == before
+    (True, 40, False)
     """
     import importlib.util
 
@@ -118,7 +138,17 @@ def _path_sha1(path: Path) -> str:
 def segmenter_identity(segmenter: Any) -> Any:
     """The segmenter part of a checkpoint fingerprint: :meth:`SegmenterSpec.identity` for a SPEC;
     for an object, its type, name and class names (an object built from a SPEC is better named
-    by the SPEC: pass ``identity=``)."""
+    by the SPEC: pass ``identity=``).
+
+    Examples
+    --------
+    >>> from crossdomain.core import ClassMap
+    >>> from crossdomain.transfer.labels import PrecomputedSegmentations
+    >>> segmenter_identity(PrecomputedSegmentations(ClassMap(("deck", "rail")), {}))
+    {'type': 'PrecomputedSegmentations', 'name': '', 'class_names': ['deck', 'rail']}
+    >>> segmenter_identity(SegmenterSpec("masks:none/here"))["spec"]
+    'masks:none/here'
+    """
     if isinstance(segmenter, SegmenterSpec):
         return segmenter.identity()
     class_map = getattr(segmenter, "class_map", None)
@@ -300,6 +330,30 @@ def transfer_votes_parallel(table: VoteTable | None, points_in_world: np.ndarray
     Returns
     -------
     (table, reports of the views computed in this call, in view order).
+
+    Examples
+    --------
+    Four points seen by two views, one batch each, checkpointed; a second call resumes and has
+    nothing left to compute:
+
+    >>> import tempfile
+    >>> from crossdomain.core import ClassMap, Rigid3
+    >>> from crossdomain.core.camera import PinholeCamera
+    >>> from crossdomain.io.cameras import RigView
+    >>> from crossdomain.transfer.labels import PrecomputedSegmentations
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> points = np.c_[np.arange(4.0) - 1.5, np.zeros(4), np.full(4, 2.0)]
+    >>> views = [RigView("a.png", cam, Rigid3.identity()), RigView("b.png", cam, Rigid3.identity())]
+    >>> masks = PrecomputedSegmentations(ClassMap(("deck", "rail")), {"a.png": [[0, 0, 1, 1]] * 3,
+    ...                                                                "b.png": [[0, 1, 1, 1]] * 3})
+    >>> checkpoint = Path(tempfile.mkdtemp())
+    >>> table, reports = transfer_votes_parallel(None, points, views, masks, None, batch_size=1,
+    ...                                          checkpoint=checkpoint, progress=False)
+    >>> table.votes.tolist(), [r.labelled for r in reports]
+    ([[2.0, 0.0], [1.0, 1.0], [0.0, 2.0], [0.0, 2.0]], [4, 4])
+    >>> again, more = transfer_votes_parallel(None, points, views, masks, None, checkpoint=checkpoint, progress=False)
+    >>> again.views_done, more
+    (['a.png', 'b.png'], [])
     """
     from tqdm.auto import tqdm
 
