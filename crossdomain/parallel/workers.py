@@ -25,6 +25,12 @@ class ShareCores(WorkerPlugin):
     ----------
     task_threads : host -> task threads of all the cluster's workers on that host, when the
         plugin was registered; a host not in it (a worker that joined later) counts its own.
+
+    Examples
+    --------
+    >>> plugin = ShareCores({"tcp://10.0.0.1": 4})
+    >>> plugin.name, plugin.task_threads
+    ('crossdomain-share-cores', {'tcp://10.0.0.1': 4})
     """
 
     name = "crossdomain-share-cores"
@@ -52,7 +58,25 @@ def share(cores: int, task_threads: int) -> int:
 
 
 def register(client) -> dict[str, int]:
-    """Register :class:`ShareCores` with ``client``'s workers; returns host -> task threads."""
+    """Register :class:`ShareCores` with ``client``'s workers; returns host -> task threads.
+
+    Examples
+    --------
+    With a stand-in for a ``distributed.Client`` of two workers on one host and one on another:
+
+    >>> class Client:
+    ...     plugins = []
+    ...     def scheduler_info(self):
+    ...         return {"workers": {"tcp://10.0.0.1:4001": {"nthreads": 2}, "tcp://10.0.0.1:4002": {"nthreads": 2},
+    ...                             "tcp://10.0.0.2:4001": {"nthreads": 1}}}
+    ...     def register_plugin(self, plugin):
+    ...         self.plugins.append(plugin)
+    >>> client = Client()
+    >>> register(client)
+    {'tcp://10.0.0.1': 4, 'tcp://10.0.0.2': 1}
+    >>> type(client.plugins[0]).__name__, client.plugins[0].task_threads["tcp://10.0.0.1"]
+    ('ShareCores', 4)
+    """
     info = client.scheduler_info()
     threads: Counter = Counter()
     for address, w in info.get("workers", {}).items():
