@@ -241,6 +241,18 @@ class MaskValues:
 
     kind : ``"auto"``, ``"ids"``, ``"binary"`` or ``"mapping"``.
     mapping : for ``"mapping"``: (value, class id or -1) pairs, sorted by value.
+
+    Examples
+    --------
+    A mapping that reads grey 128 as class 1 and leaves white unlabelled:
+
+    >>> import tempfile
+    >>> from PIL import Image
+    >>> grey = Path(tempfile.mkdtemp()) / "grey.png"
+    >>> Image.fromarray(np.array([[0, 128, 255]], np.uint8)).save(grey)
+    >>> MaskValues().kind, read_mask_labels(grey, ClassMap(("background", "crack")),
+    ...                                     MaskValues("mapping", ((0, 0), (128, 1), (255, -1)))).tolist()
+    ('auto', [[0, 1, -1]])
     """
 
     kind: str = "auto"

@@ -72,7 +72,17 @@ def register_segmenter(kind: str, *, help: str) -> Callable[[Builder], Builder]:
 
 
 def unregister_segmenter(kind: str) -> None:
-    """Remove a registered kind (a no-op when it is not registered)."""
+    """Remove a registered kind (a no-op when it is not registered).
+
+    Examples
+    --------
+    >>> _ = register_segmenter("doc-gone", help="registered, then removed")(lambda arg, **kw: None)
+    >>> "doc-gone" in list_segmenters()
+    True
+    >>> unregister_segmenter("doc-gone"); unregister_segmenter("doc-gone")
+    >>> "doc-gone" in list_segmenters()
+    False
+    """
     _REGISTRY.pop(kind, None)
 
 
