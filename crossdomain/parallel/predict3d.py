@@ -244,7 +244,8 @@ def predict_las(source: str | os.PathLike, target: str | os.PathLike, net: Any, 
 
     Examples
     --------
-    A tiny untrained network over 60 points in two 5 m tiles, scored against ``classification``:
+    A tiny untrained network over 30 points in two 5 m tiles (one 8 m block), scored against
+    ``classification``:
 
     >>> import tempfile, torch
     >>> from crossdomain.core import PointCloud
@@ -255,13 +256,13 @@ def predict_las(source: str | os.PathLike, target: str | os.PathLike, net: Any, 
     >>> from crossdomain.learn3d.weights import ModelInfo
     >>> _ = torch.manual_seed(0)
     >>> net = DGPointNet(NetConfig(num_classes=2, k=4).scaled(0.125))
-    >>> info = ModelInfo(net.config, BlockConfig(block_size_m=4.0, num_points=16), ClassMap(("ground", "tree")))
+    >>> info = ModelInfo(net.config, BlockConfig(block_size_m=8.0, num_points=32), ClassMap(("ground", "tree")))
     >>> work = Path(tempfile.mkdtemp())
-    >>> xyz = np.random.default_rng(0).uniform(0, 1, (60, 3)) * [8.0, 4.0, 1.0]
-    >>> source = write_cloud(PointCloud(xyz, {"classification": np.arange(60) % 2}), work / "in.las")
+    >>> xyz = np.random.default_rng(0).uniform(0, 1, (30, 3)) * [8.0, 4.0, 1.0]
+    >>> source = write_cloud(PointCloud(xyz, {"classification": np.arange(30) % 2}), work / "in.las")
     >>> done = predict_las(source, work / "out.las", net, info, tile_size_m=5.0, work=work, truth_field="classification")
     >>> done.num_tiles, int(done.counts.sum()), done.confusion.sum(axis=1).tolist()
-    (2, 60, [30, 30])
+    (2, 30, [15, 15])
     >>> out = read_cloud(done.path)
     >>> sorted(out.fields), bool((np.bincount(out.fields["labels"], minlength=2) == done.counts).all())
     (['classification_in', 'labels', 'score'], True)
