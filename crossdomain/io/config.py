@@ -130,6 +130,8 @@ def load_config(cls: type[T], path: str | os.PathLike) -> T:
 
     Examples
     --------
+    A key the file leaves out keeps its default; an integer given for a float becomes a float:
+
     >>> import tempfile
     >>> @dataclasses.dataclass(frozen=True)
     ... class Clustering:

@@ -40,6 +40,8 @@ class PcdHeader:
 
     Examples
     --------
+    A header written by hand, with a 16-bit unsigned column:
+
     >>> import tempfile
     >>> handmade = Path(tempfile.mkdtemp()) / "xyzi.pcd"
     >>> _ = handmade.write_text("FIELDS x y z intensity\\nSIZE 4 4 4 2\\nTYPE F F F U\\nPOINTS 1\\nDATA ascii\\n0 0 1 7\\n")

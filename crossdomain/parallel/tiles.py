@@ -193,6 +193,8 @@ def las_has_normals(path: str | os.PathLike) -> bool:
 
     Examples
     --------
+    A cloud with a ``normals`` field is written with ``NormalX`` ... extra dimensions:
+
     >>> import tempfile
     >>> from crossdomain.core import PointCloud
     >>> from crossdomain.io import write_cloud
