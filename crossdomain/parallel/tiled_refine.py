@@ -22,9 +22,11 @@ point, the only step whose memory grows with the cloud).
 
 Equality with the untiled run: labels, regions and features are those of the whole cloud as
 long as the kNN lists are (the check above makes sure of it) and a tile's float sums equal the
-whole cloud's. The second holds when the neighbour lists come in the same order; equal
-distances (regular grids) may be listed in another order, which changes a feature's last bits
-and can flip a comparison only where a difference lies within rounding of a threshold.
+whole cloud's. Both hold bit for bit, rounded coordinates (a LAS scale of 1 cm, regular grids)
+included: :func:`~crossdomain.refine.knn_graph` takes distances from differences of the
+caller's coordinates (not of a frame local to the tile) and lists equal distances by input row,
+and a tile's points keep the input order, so a tile lists the same neighbours in the same order;
+the features are sums of offsets from each point in that order.
 """
 
 from __future__ import annotations
@@ -325,9 +327,10 @@ def _filter_tiles(tileset: TileSet, work: Path, parts: list, config: Any, class_
         dtype = np.dtype(dtypes.get(rule.feature, np.float64))
         if dtype not in (np.float32, np.float64):
             dtype = np.dtype(np.float64)
-        thresholds.append(linear_quantile(finite[rule.feature], float(rule.quantile), lambda ranks, f=rule.feature, d=dtype:
-                                          order_statistics(lambda: (v.astype(d) for v in feature_values(f)), ranks, d),
-                                          dtype))
+        thresholds.append(linear_quantile(
+            finite[rule.feature], float(rule.quantile),
+            lambda ranks, f=rule.feature, d=dtype: order_statistics(lambda: (v.astype(d) for v in feature_values(f)), ranks, d),
+            dtype))
     # per (rule, class) counts over the whole cloud, as filter_labels counts them
     labelled: dict = {}
     breaking: dict = {}
