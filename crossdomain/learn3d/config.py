@@ -136,7 +136,8 @@ class TrainConfig(ConfigFile):
 
     Attributes
     ----------
-    net : the architecture (``num_classes`` is set from the class map).
+    net : the sizes of ``dgpointnet``, ``pointnet`` and ``dgcnn`` (``num_classes`` and
+        ``in_channels`` are set by training).
     blocks : block size and points per block.
     epochs : passes; each has ``steps_per_epoch`` optimiser steps.
     steps_per_epoch : None: ceil(labelled points / (batch_size * num_points)), so an epoch
