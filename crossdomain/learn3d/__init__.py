@@ -1,6 +1,5 @@
-"""The 3D point network trained on transferred labels (DGPointNet: PointNet + DGCNN; its PointNet,
-PointNet++ and DGCNN baselines; the lane paper's network; bagging ensembles; input features),
-closing the loop photos -> pseudo-labels on clouds -> a network that labels clouds without photos.
+"""The 3D point network trained on transferred labels (DGPointNet: PointNet + DGCNN), closing the
+loop photos -> pseudo-labels on clouds -> a network that labels clouds without photos.
 
 torch is imported by :mod:`crossdomain.learn3d.net` and inside functions only, and names load on
 first use, so ``import crossdomain.learn3d`` stays light. See docs/learn3d.md.
@@ -28,13 +27,6 @@ _EXPORTS = {
     "load_model": "crossdomain.learn3d.weights",
     "save_weights": "crossdomain.learn3d.weights",
     "ModelInfo": "crossdomain.learn3d.weights",
-    "PointNet2Config": "crossdomain.learn3d.config",
-    "ContextualConfig": "crossdomain.learn3d.config",
-    "build_network": "crossdomain.learn3d.arch_configs",
-    "ContextualNet": "crossdomain.learn3d.contextual",
-    "train_ensemble": "crossdomain.learn3d.ensemble",
-    "Ensemble": "crossdomain.learn3d.ensemble",
-    "FeatureSpec": "crossdomain.learn3d.features",
 }
 
 __all__ = list(_EXPORTS)
