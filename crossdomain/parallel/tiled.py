@@ -296,6 +296,35 @@ def _fingerprint(tileset: TileSet, views, seg: Any, config: TransferConfig) -> d
             "segmenter": seg, "transfer": config.to_dict()}
 
 
+def _remove_merged_views(views_dir: Path, merged: int) -> None:
+    """Delete the folders of views already merged that a killed run left behind (killed before deleting them)."""
+    if views_dir.is_dir():
+        for folder in views_dir.iterdir():
+            if folder.name.isdigit() and int(folder.name) < merged:
+                shutil.rmtree(folder, ignore_errors=True)
+
+
+def _checkpoint_state(work: Path, fingerprint: dict) -> tuple[Path, dict]:
+    """``(state file, state)`` of a tiled run in ``work``: a new run records its inputs' fingerprint;
+    a resumed one must have the same (one-line refusal otherwise)."""
+    from crossdomain.io.atomic import write_atomic
+
+    meta, state_path = work / "run.json", work / "state.json"
+    if meta.is_file():
+        try:
+            old = json.loads(meta.read_text())
+        except ValueError:
+            raise ValidationError(f"--checkpoint: {meta} is not a crossdomain checkpoint (invalid JSON)") from None
+        if old != fingerprint:
+            what = [k for k in fingerprint if old.get(k) != fingerprint[k]]
+            raise ValidationError(f"--checkpoint: {work} holds a run with other inputs ({', '.join(what)} differ); "
+                                  "use another folder or delete it")
+    else:
+        write_atomic(meta, lambda tmp: tmp.write_text(json.dumps(fingerprint, indent=1)))
+    state = json.loads(state_path.read_text()) if state_path.is_file() else {"merged": 0, "reports": []}
+    return state_path, state
+
+
 def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, images: Any, *, work: str | os.PathLike,
                    config: TransferConfig = TransferConfig(), scheduler: str = "sync", workers: int | None = None,
                    batch_size: int = 8, identity: Any = None, progress: bool = True) -> list[ViewReport]:
@@ -314,8 +343,7 @@ def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, image
 
     Examples
     --------
-    Four points in two tiles, seen by one view whose mask is class 0 on the left half and 1 on
-    the right:
+    Four points in two tiles, seen by one view whose mask is class 0 on the left, 1 on the right:
 
     >>> import tempfile
     >>> from crossdomain.core import ClassMap, Rigid3
@@ -355,28 +383,13 @@ def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, image
     work = Path(work).resolve()   # absolute: tasks on other machines open it by this path
     work.mkdir(parents=True, exist_ok=True)
     fingerprint = _fingerprint(tileset, views, segmenter_identity(segmenter) if identity is None else identity, config)
-    meta, state_path = work / "run.json", work / "state.json"
-    if meta.is_file():
-        try:
-            old = json.loads(meta.read_text())
-        except ValueError:
-            raise ValidationError(f"--checkpoint: {meta} is not a crossdomain checkpoint (invalid JSON)") from None
-        if old != fingerprint:
-            what = [k for k in fingerprint if old.get(k) != fingerprint[k]]
-            raise ValidationError(f"--checkpoint: {work} holds a run with other inputs ({', '.join(what)} differ); "
-                                  "use another folder or delete it")
-    else:
-        write_atomic(meta, lambda tmp: tmp.write_text(json.dumps(fingerprint, indent=1)))
-    state = json.loads(state_path.read_text()) if state_path.is_file() else {"merged": 0, "reports": []}
+    state_path, state = _checkpoint_state(work, fingerprint)
     n_tiles = len(tileset.tiles)
     positions = {tile.name: t for t, tile in enumerate(tileset.tiles)}
     bar = tqdm(total=len(views), initial=state["merged"], desc="views", unit="view", disable=not progress)
     tbar = tqdm(total=n_tiles, desc="tiles", unit="tile", disable=not progress, leave=False)
     views_dir = work / "views"
-    if views_dir.is_dir():   # folders of merged views a killed run left (killed before deleting them)
-        for folder in views_dir.iterdir():
-            if folder.name.isdigit() and int(folder.name) < state["merged"]:
-                shutil.rmtree(folder, ignore_errors=True)
+    _remove_merged_views(views_dir, state["merged"])
     batches = [(a, min(a + batch_size, len(views))) for a in range(state["merged"], len(views), batch_size)]
     with _runner(scheduler, workers) as run:
         # a distributed scheduler gets the next batch's views while this batch's views finish and

@@ -169,6 +169,53 @@ def _tile(tileset, t, work, config, halo, rule_features, num_classes) -> dict:
     return {"t": t, "components": int(n_comp), "halo_m": float(halo)}
 
 
+def _merge_components(parts: list, done: list, class_map: Any, config: Any) -> tuple:
+    """The tiles' growth components joined across their halos, and ``label_regions`` +
+    ``background_competes`` per joined component.
+
+    Returns ``(component offsets per tile, root of each component, regions, region of each root,
+    winning class, whether the region takes it)``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    offsets = np.r_[0, np.cumsum([d["components"] for d in done])]
+    a, b = [], []
+    for t, p in enumerate(parts):
+        owner, pos, here = p["link_owner"], p["link_pos"], p["link_comp"]
+        there = np.full(len(owner), -1, np.int64)
+        for u in np.unique(owner):
+            sel = owner == u
+            there[sel] = parts[u]["comp"][pos[sel]]
+        keep = (there >= 0) & (here >= 0)
+        a.append(offsets[t] + here[keep])
+        b.append(offsets[owner[keep]] + there[keep])
+    a, b = np.concatenate(a).astype(np.int64), np.concatenate(b).astype(np.int64)
+    n_nodes = int(offsets[-1])
+    _, root = connected_components(coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(n_nodes, n_nodes)),
+                                   directed=False)
+    size = np.bincount(root, weights=np.concatenate([p["size"] for p in parts]), minlength=n_nodes).astype(np.int64)
+    seed_p, seed_row = np.concatenate([p["seed_p"] for p in parts]), np.concatenate([p["seed_row"] for p in parts])
+    by = np.lexsort((seed_row, -seed_p, root))
+    first = np.r_[True, np.diff(root[by]) != 0]
+    root_p = np.full(n_nodes, -np.inf)
+    root_row = np.full(n_nodes, np.iinfo(np.int64).max)
+    root_p[root[by][first]], root_row[root[by][first]] = seed_p[by][first], seed_row[by][first]
+    counts = np.zeros((n_nodes, len(class_map)), np.int64)
+    np.add.at(counts, root, np.concatenate([p["counts"] for p in parts]))
+    regions = np.flatnonzero(size >= config.min_region_size)
+    regions = regions[np.lexsort((root_row[regions], -root_p[regions]))]
+    region_of = np.full(n_nodes, -1, np.int64)
+    region_of[regions] = np.arange(len(regions))
+    # label_regions + background_competes, per merged component
+    labelled = counts[:, 1:].sum(axis=1)
+    winner = np.argmax(np.c_[np.zeros(n_nodes, np.int64), counts[:, 1:]], axis=1)
+    take = (region_of >= 0) & (labelled >= max(config.min_labelled_points, 1)) & \
+        (labelled >= config.min_labelled_fraction * size)
+    if config.background_competes:
+        take &= ~(counts[:, 0] > counts[np.arange(n_nodes), winner])
+    return offsets, root, regions, region_of, winner, take
+
+
 def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, config: Any = None,
                  halo_m: float | None = None, scheduler: str = "sync", workers: int | None = None,
                  progress: bool = True) -> dict:
@@ -213,8 +260,6 @@ def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, c
     """
     import warnings
 
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
     from tqdm.auto import tqdm
 
     from crossdomain.parallel.tiled import _save_npy
@@ -235,41 +280,7 @@ def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, c
     bar.update(n_tiles)
     bar.close()
     parts = [np.load(work / "refine" / f"{tile.name}.npz") for tile in tileset.tiles]
-    offsets = np.r_[0, np.cumsum([d["components"] for d in done])]
-    a, b = [], []
-    for t, p in enumerate(parts):
-        owner, pos, here = p["link_owner"], p["link_pos"], p["link_comp"]
-        there = np.full(len(owner), -1, np.int64)
-        for u in np.unique(owner):
-            sel = owner == u
-            there[sel] = parts[u]["comp"][pos[sel]]
-        keep = (there >= 0) & (here >= 0)
-        a.append(offsets[t] + here[keep])
-        b.append(offsets[owner[keep]] + there[keep])
-    a, b = np.concatenate(a).astype(np.int64), np.concatenate(b).astype(np.int64)
-    n_nodes = int(offsets[-1])
-    _, root = connected_components(coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(n_nodes, n_nodes)),
-                                   directed=False)
-    size = np.bincount(root, weights=np.concatenate([p["size"] for p in parts]), minlength=n_nodes).astype(np.int64)
-    seed_p, seed_row = np.concatenate([p["seed_p"] for p in parts]), np.concatenate([p["seed_row"] for p in parts])
-    by = np.lexsort((seed_row, -seed_p, root))
-    first = np.r_[True, np.diff(root[by]) != 0]
-    root_p = np.full(n_nodes, -np.inf)
-    root_row = np.full(n_nodes, np.iinfo(np.int64).max)
-    root_p[root[by][first]], root_row[root[by][first]] = seed_p[by][first], seed_row[by][first]
-    counts = np.zeros((n_nodes, len(class_map)), np.int64)
-    np.add.at(counts, root, np.concatenate([p["counts"] for p in parts]))
-    regions = np.flatnonzero(size >= config.min_region_size)
-    regions = regions[np.lexsort((root_row[regions], -root_p[regions]))]
-    region_of = np.full(n_nodes, -1, np.int64)
-    region_of[regions] = np.arange(len(regions))
-    # label_regions + background_competes, per merged component
-    labelled = counts[:, 1:].sum(axis=1)
-    winner = np.argmax(np.c_[np.zeros(n_nodes, np.int64), counts[:, 1:]], axis=1)
-    take = (region_of >= 0) & (labelled >= max(config.min_labelled_points, 1)) & \
-        (labelled >= config.min_labelled_fraction * size)
-    if config.background_competes:
-        take &= ~(counts[:, 0] > counts[np.arange(n_nodes), winner])
+    offsets, root, regions, region_of, winner, take = _merge_components(parts, done, class_map, config)
     # per tile: the grown labels; the filter's whole-cloud quantiles and per-class counts are
     # streamed over the tiles (parallel.quantiles: exact), so no step holds the whole cloud
     (work / "refined").mkdir(exist_ok=True)
