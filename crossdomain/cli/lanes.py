@@ -33,7 +33,7 @@ _HELP = {
     "cluster_min_points": "DBSCAN min_samples, at least (more on dense scans: docs/lanes.md).",
     "min_lane_length_m": "Shortest lane kept (m along the road).",
     "min_lane_coverage": "Fraction of the 1 m steps along a lane that must hold paint, at least.",
-    "min_lane_contrast": "Paint proportion in a lane's strip over the road's, at least.",
+    "min_lane_contrast": "Paint proportion in a lane's strip over its side strips', at least.",
     "quadratic_min_gain": "Quadratic instead of line when it cuts the RMS residual by this fraction.",
     "dash_gap_m": "Gaps longer than this (m) make a lane dashed.",
     "seed": "Random seed.",

@@ -75,6 +75,8 @@ def _score_batch(x, y, z, planes, threshold):
 LO_MIN_STEP = 1.0 / 16.0
 #: ... and stops after this many rounds of moves at most.
 LO_MAX_ROUNDS = 60
+#: A tile's local optimisation scores its moves on this many of its (shuffled) points.
+TILE_LO_POINTS = 2048
 
 
 @njit(cache=True)
@@ -182,7 +184,7 @@ def local_optimum(x, y, z, points, i0, i1, plane, count, threshold, min_normal_z
 
 
 @njit(cache=True)
-def ransac_plane_kernel(x, y, z, samples, threshold, min_normal_z, probability, batch):
+def ransac_plane_kernel(x, y, z, samples, threshold, min_normal_z, probability, batch, lo_x, lo_y, lo_z):
     """RANSAC over the planes through the triples ``samples`` (H, 3) of points ``(x, y, z)``.
 
     Hypotheses are scored on every point, ``batch`` at a time in parallel, and taken in order;
@@ -190,8 +192,9 @@ def ransac_plane_kernel(x, y, z, samples, threshold, min_normal_z, probability, 
     skipped. The run stops after hypothesis ``k`` once ``k >= log(1 - probability) /
     log(1 - w^3)``, ``w`` the best inlier fraction so far (the standard adaptive stop), or
     after all H; the rest of a batch is dropped, so the result is the sequential run's.
-    Each new best hypothesis is locally optimised (:func:`local_optimum`) and the stop uses the
-    optimised count. Returns (4,) plane ``(n_x, n_y, n_z, d)`` with ``n_z >= 0`` (NaN when none
+    Each new best hypothesis is locally optimised (:func:`local_optimum`, its moves scored on the
+    sample ``lo_x, lo_y, lo_z`` of the points, the result kept when it holds more of all the
+    points) and the stop uses the optimised count. Returns (4,) plane ``(n_x, n_y, n_z, d)`` with ``n_z >= 0`` (NaN when none
     qualified), its inlier count, the hypotheses taken and the best hypothesis before its
     optimisation (4,).
     """
@@ -226,10 +229,17 @@ def ransac_plane_kernel(x, y, z, samples, threshold, min_normal_z, probability, 
                 break
             h += 1
             m = counts[k]
-            if m > best_raw:  # a new best hypothesis: optimise it (Lebeda et al. 2012)
+            if m > best_raw:  # a new best hypothesis: optimise it (Lebeda et al. 2012) on the LO sample
                 best_raw = m
                 raw[:] = planes[k]
-                opt, m = local_optimum(x, y, z, no_rows, 0, 0, planes[k], m, threshold, min_normal_z)
+                sub = _count_run(lo_x, lo_y, lo_z, 0, lo_x.shape[0], planes[k, 0], planes[k, 1], planes[k, 2],
+                                 planes[k, 3], threshold)
+                opt, _ = local_optimum(lo_x, lo_y, lo_z, no_rows, 0, 0, planes[k], sub, threshold, min_normal_z)
+                full = _count_run(x, y, z, 0, n, opt[0], opt[1], opt[2], opt[3], threshold)
+                if full >= m:
+                    m = full
+                else:
+                    opt[:] = planes[k]
             if m > best_count:
                 best_count = m
                 best[:] = opt
@@ -443,8 +453,9 @@ def tile_ransac_kernel(points, starts, uniforms, threshold, min_nz, confidence, 
             best_raw = cnt  # a new best hypothesis: optimise it, counting in half the band (the thin layer)
             hyp[0], hyp[1], hyp[2], hyp[3] = nx, ny, nz, d
             raw[:] = hyp
-            half = _count_rows(points, s, s + m, nx, ny, nz, d, threshold / 2)
-            opt, _ = local_optimum(empty, empty, empty, points, s, s + m, hyp, half, threshold / 2, min_nz)
+            lo_end = s + min(m, TILE_LO_POINTS)
+            half = _count_rows(points, s, lo_end, nx, ny, nz, d, threshold / 2)
+            opt, _ = local_optimum(empty, empty, empty, points, s, lo_end, hyp, half, threshold / 2, min_nz)
             cnt = max(cnt, _count_rows(points, s, s + m, opt[0], opt[1], opt[2], opt[3], threshold))
             if cnt > best:
                 best = cnt

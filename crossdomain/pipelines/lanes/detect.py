@@ -48,6 +48,9 @@ STAGES = ("frame", "voxels", "outliers", "road", "threshold", "lanes")
 #: Headings tried for lanes (:func:`.fit.heading_peaks`): a junction, a lay-by or two roads in one
 #: scan have markings in more than one direction.
 HEADINGS = 3
+#: ... the next one tried only while the lanes found so far leave at least this fraction of the
+#: candidates.
+LEFT_FOR_ANOTHER_HEADING = 0.1
 
 
 @dataclass(frozen=True)
@@ -80,8 +83,8 @@ class LaneConfig(ConfigFile):
         along it (a dashed line of 3 m dashes and 10 m gaps covers about 0.3; a row of pole feet 0.05).
     max_marking_width_m : widest stripe (twice the 90th percentile of its lateral residuals).
     min_lane_contrast : a lane's strip (``cluster_eps_m`` either side of its curve) must hold
-        candidates in at least this many times the proportion of the road outside all strips
-        (bright asphalt and sidewalk specks make loose clusters; paint is ~100x denser).
+        candidates in at least this many times the proportion of its side strips (0.25-1 m
+        either side: bright asphalt specks make loose clusters, paint is much denser).
     quadratic_min_gain : a quadratic replaces the line when it lowers the RMS residual by this fraction.
     dash_gap_m : gaps longer than this along a lane make it dashed (two at least).
     seed : random seed of RANSAC and of the direction search's subsample.
@@ -349,19 +352,26 @@ def _lanes(centroids: np.ndarray, cand: np.ndarray, road_idx: np.ndarray, vi: np
     """Lanes of the candidates (indices into the voxels): (lanes, voxel_lane, rejected, heading, center).
 
     Up to :data:`HEADINGS` passes, one per heading of :func:`.fit.heading_peaks` (the first the
-    ``direction`` method's), each on the candidates the lanes found before it left."""
+    ``direction`` method's), each on the candidates the lanes found before it left, while they
+    are :data:`LEFT_FOR_ANOTHER_HEADING` of all at least."""
     voxel_lane = np.full(len(centroids), -1, np.int32)
     road = RoadVoxels(np.zeros(0), np.zeros(0), vi[road_idx], limit[road_idx])
     road_xy = centroids[road_idx, :2]
-    starts: list[float | None] = [None] + [float(a) for a in heading_peaks(
-        centroids[cand, :2], bin_m=config.voxel_size_m, count=HEADINGS, rng=np.random.default_rng(config.seed))[1:]]
     lanes: list[Lane] = []
     rejected: list[tuple[np.ndarray, dict]] = []
     first: tuple[float, np.ndarray] | None = None
     left = cand
-    for start in starts:
-        if len(left) < config.cluster_min_points:
+    peaks = np.zeros(0)
+    for k in range(HEADINGS):
+        if len(left) < max(config.cluster_min_points, LEFT_FOR_ANOTHER_HEADING * len(cand) * (k > 0)):
             break
+        start = None
+        if k > 0:  # the sweep's peaks, only once a second heading is needed
+            peaks = peaks if k > 1 else heading_peaks(centroids[cand, :2], bin_m=config.voxel_size_m,
+                                                      count=HEADINGS, rng=np.random.default_rng(config.seed))
+            if k >= len(peaks):
+                break
+            start = float(peaks[k])
         fits, reasons, heading, center = _pass(centroids, left, road, road_xy, config, start)
         first = first or (heading, center)
         for (members, fit), reason in zip(fits, reasons):

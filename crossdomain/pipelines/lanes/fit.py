@@ -216,7 +216,7 @@ def _polyfit(s: np.ndarray, t: np.ndarray, degree: int) -> tuple[np.ndarray, np.
     return np.pad(coef, (0, 3 - len(coef))), t - np.polynomial.polynomial.polyval(s, coef)
 
 
-#: Rounds of fit and outlier rejection of :func:`fit_lane`.
+#: Rounds of fit and outlier rejection of :func:`fit_lane` at most (it stops when the inliers repeat).
 FIT_ROUNDS = 4
 
 
@@ -243,7 +243,10 @@ def fit_lane(s: np.ndarray, t: np.ndarray, z: np.ndarray, *, quadratic_min_gain:
         coef = fits[use][0]
         residual = t - (coef[0] + coef[1] * s + coef[2] * s * s)
         spread = 1.4826 * float(np.median(np.abs(residual[inliers] - np.median(residual[inliers]))))
+        before = inliers
         inliers = np.abs(residual) <= max(3 * min(rms[use], spread), 0.05)
+        if np.array_equal(inliers, before):
+            break
     r = residual[inliers]
     ss = np.sort(s[inliers])
     gaps = np.diff(ss) > dash_gap_m

@@ -86,6 +86,11 @@ def judge_lanes(fits: list[tuple[np.ndarray, LaneFit]], cand_s: np.ndarray, road
 def _surroundings_reason(fit: LaneFit, cand_s: np.ndarray, road: RoadVoxels, bright: np.ndarray,
                          rule: MarkingRule) -> str:
     """Why the road around a lane-shaped cluster says it is no marking ("" when it is one)."""
+    ends = fit.lateral(np.linspace(fit.s_range[0], fit.s_range[1], 9))
+    near = np.flatnonzero((road.s >= fit.s_range[0]) & (road.s <= fit.s_range[1])
+                          & (road.t >= ends.min() - 2 * SIDE_OUTER_M) & (road.t <= ends.max() + 2 * SIDE_OUTER_M))
+    road = RoadVoxels(road.s[near], road.t[near], road.value[near], road.limit[near])
+    bright = bright[near]
     steps = _painted_steps(fit, cand_s)
     step = np.floor(road.s - fit.s_range[0]).astype(np.int64)
     along = (road.s >= fit.s_range[0]) & (road.s <= fit.s_range[1]) & np.isin(step, steps)

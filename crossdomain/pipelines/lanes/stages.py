@@ -28,6 +28,9 @@ SAMPLE_POINTS = 1 << 14
 FEW_VOXELS = 1 << 15
 #: Hypotheses :func:`ransac_plane` scores at once (in parallel); the result does not depend on it.
 RANSAC_BATCH = 8
+#: Points the local optimisation of :func:`ransac_plane` scores its moves on (a random sample of
+#: larger clouds; the optimised plane is kept when it holds more of all the points).
+LO_POINTS = 1 << 16
 #: Default probability of the RANSAC stop (:func:`ransac_plane`, :func:`road_surface`): Open3D's
 #: ``segment_plane`` default, so that our stop is never looser than its.
 RANSAC_PROBABILITY = 0.99999999
@@ -314,8 +317,10 @@ def _ransac_plane(points: Any, *, distance_m: float, iterations: int, max_tilt_d
         return np.full(4, np.nan), np.zeros(n, bool), 0
     (x, y, z), center = _kernels.centered_columns(points)
     min_nz = float(np.cos(np.deg2rad(max_tilt_deg)))
-    plane, count, scored, raw = _kernels.ransac_plane_kernel(x, y, z, rng.integers(0, n, (iterations, 3)), distance_m,
-                                                        min_nz, probability, RANSAC_BATCH)
+    samples = rng.integers(0, n, (iterations, 3))
+    lo = np.sort(rng.choice(n, LO_POINTS, replace=False)) if n > LO_POINTS else np.arange(n)
+    plane, count, scored, raw = _kernels.ransac_plane_kernel(x, y, z, samples, distance_m, min_nz, probability,
+                                                             RANSAC_BATCH, x[lo], y[lo], z[lo])
     if count == 0:
         return np.full(4, np.nan), np.zeros(n, bool), scored
     refit = plane

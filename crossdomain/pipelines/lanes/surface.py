@@ -147,3 +147,4 @@ def local_level(xy: Any, values: Any, *, cell_m: float = 1.0, radius_m: float = 
     size = np.diff(np.append(first, len(rows)))
     level = (median[b[row_order][first + (size - 1) // 2]] + median[b[row_order][first + size // 2]]) / 2
     return level[cell_of]
+

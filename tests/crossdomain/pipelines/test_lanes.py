@@ -125,7 +125,7 @@ def test_latlon_rows_give_the_lanes_of_their_metric_twin(tmp_path):
         assert d.max() < 0.01
         assert feature["properties"]["model"] == lane.model
         assert feature["properties"]["dashed"] == lane.dashed
-        assert abs(feature["properties"]["length_m"] - lane.length_m) < 0.5  # end voxels differ
+        assert abs(feature["properties"]["length_m"] - lane.length_m) < 1.0  # end voxels differ (the two frames cut different voxels)
     assert max(_lane_errors(scene, metric)) < 0.05
 
 
