@@ -60,6 +60,11 @@ def test_las_with_crs_and_options(scene, tmp_path, capsys):
     assert capsys.readouterr().out.startswith("3 lanes, ")
     used = (out / "lanes_config.yaml").read_text()
     assert "road_tile_m: 0.0" in used and "direction: pca" in used and "intensity_threshold: otsu" in used
+    report = json.loads((out / "lanes.json").read_text())
+    assert report["intensity"]["full_scale"] == 65535.0 and report["intensity"]["full_scale_source"] == "auto"
+    assert report["intensity"]["threshold_mode"] == "otsu"
+    assert all(isinstance(r["reason"], str) and r["reason"] for r in report["rejected"])
+    assert set(report["off_surface_bright_voxels"]) == {"above the local surface", "off the continuous surface"}
     doc = json.loads((out / "lanes.geojson").read_text())
     assert doc["crs"]["properties"]["name"] == "urn:ogc:def:crs:EPSG::32632"
     back = read_cloud(out / "lanes_cloud.laz")
