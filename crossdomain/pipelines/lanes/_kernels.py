@@ -74,7 +74,7 @@ def _score_batch(x, y, z, planes, threshold):
 #: that moves the inliers' RMS radius by the band, a shift of half the band) down to this.
 LO_MIN_STEP = 1.0 / 16.0
 #: ... and stops after this many rounds of moves at most.
-LO_MAX_ROUNDS = 60
+LO_MAX_ROUNDS = 30
 #: A tile's local optimisation scores its moves on this many of its (shuffled) points.
 TILE_LO_POINTS = 2048
 

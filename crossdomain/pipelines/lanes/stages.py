@@ -30,7 +30,7 @@ FEW_VOXELS = 1 << 15
 RANSAC_BATCH = 8
 #: Points the local optimisation of :func:`ransac_plane` scores its moves on (a random sample of
 #: larger clouds; the optimised plane is kept when it holds more of all the points).
-LO_POINTS = 1 << 16
+LO_POINTS = 1 << 14
 #: Default probability of the RANSAC stop (:func:`ransac_plane`, :func:`road_surface`): Open3D's
 #: ``segment_plane`` default, so that our stop is never looser than its.
 RANSAC_PROBABILITY = 0.99999999
