@@ -23,7 +23,14 @@ CROP_WARN_SHARE = 0.5
 
 
 def crop_box(points_in_scan: np.ndarray, crop_m: float | None) -> np.ndarray:
-    """(N,) bool: the points within +-crop_m of the sensor in x, y and z (all with None)."""
+    """(N,) bool: the points within +-crop_m of the sensor in x, y and z (all with None).
+
+    Examples
+    --------
+    >>> pts = np.array([[1.0, 2, 0], [20, 0, 0], [0, 0, -16]])
+    >>> crop_box(pts, 15.0).tolist(), crop_box(pts, None).tolist()
+    ([True, False, False], [True, True, True])
+    """
     if crop_m is None:
         return np.ones(len(points_in_scan), bool)
     return (np.abs(points_in_scan) <= crop_m).all(axis=1)
@@ -95,7 +102,16 @@ def crop_losses(reports: list[dict]) -> dict[int, tuple[int, int]]:
 def crop_warnings(reports: list[dict], crop_m: float | None, *, ignore_labels: tuple[int, ...] = (),
                   min_points: int = 100) -> list[str]:
     """One line per class (not in ``ignore_labels``) with more than :data:`CROP_WARN_SHARE` of
-    its labelled points (and at least ``min_points`` of them) beyond the crop."""
+    its labelled points (and at least ``min_points`` of them) beyond the crop.
+
+    Examples
+    --------
+    >>> reports = [{"beyond_by_class": "1:150/200 2:10/300"}]
+    >>> [line[:40] for line in crop_warnings(reports, 15.0)]
+    ['crop_m: 75 % of the 200 points labelled ']
+    >>> crop_warnings(reports, 15.0, ignore_labels=(1,)), crop_warnings(reports, None)
+    ([], [])
+    """
     if crop_m is None:
         return []
     lines = []

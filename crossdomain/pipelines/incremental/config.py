@@ -51,6 +51,16 @@ class IncrementalConfig:
         reaches, no merge.
     min_instance_points : the fewest points of an instance shown (``"robust"`` only; 20, set
         on the synthetic street of seed 0, docs/incremental.md).
+
+    Examples
+    --------
+    >>> IncrementalConfig(crop_m=None, join_rule="paper").voxel_size_m
+    0.1
+    >>> try:
+    ...     IncrementalConfig(join_rule="fast")
+    ... except ValidationError as exc:
+    ...     print(str(exc)[:42])
+    join_rule: expected one of ('robust', 'pap
     """
 
     voxel_size_m: float = 0.1
@@ -104,6 +114,13 @@ class ScanReport:
         instance that lie in those.
     beyond_by_class : per class of the given labels (>= 0), (class, points beyond the crop,
         points given), sorted by class.
+
+    Examples
+    --------
+    >>> r = ScanReport(0, "a.ply", 10, 8, 6, 3, 12, 20, (1,), (), (), 0.01, beyond_by_class=((2, 2, 5),))
+    >>> row = r.row()
+    >>> row["points_beyond_crop"], row["points_duplicate"], row["beyond_by_class"]
+    (2, 2, '2:2/5')
     """
 
     scan: int
