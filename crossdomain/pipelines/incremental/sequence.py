@@ -57,6 +57,15 @@ def list_scans(scans_dir: str | os.PathLike) -> list[Path]:
     ------
     FileNotFoundError, ValidationError
         No such folder, or no scan in it, or scans of several formats.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> for name in ("scan_10.ply", "scan_2.ply", "notes.txt"):
+    ...     _ = (folder / name).write_text("")
+    >>> [p.name for p in list_scans(folder)]
+    ['scan_2.ply', 'scan_10.ply']
     """
     folder = Path(scans_dir)
     if not folder.is_dir():
@@ -75,7 +84,19 @@ def read_scan(path: str | os.PathLike, *, truth_field: str | None = None,
               labels_needed: bool = True) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """(points_in_scan (N, 3) float64, labels (N,) int32, truth (N,) int64 or None) of one scan.
 
-    Without ``labels_needed`` a scan without a ``labels`` field gives labels None."""
+    Without ``labels_needed`` a scan without a ``labels`` field gives labels None.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.core.pointcloud import PointCloud
+    >>> from crossdomain.io.clouds import write_cloud
+    >>> path = Path(tempfile.mkdtemp()) / "scan_0.ply"
+    >>> _ = write_cloud(PointCloud(np.eye(3), {"labels": np.array([0, 1, 1])}), path)
+    >>> points, labels, truth = read_scan(path)
+    >>> points.shape, labels.tolist(), truth
+    ((3, 3), [0, 1, 1], None)
+    """
     from crossdomain.io.clouds import read_cloud
     cloud = read_cloud(path)
     if "labels" not in cloud.fields and not labels_needed:
@@ -94,7 +115,16 @@ def read_scan(path: str | os.PathLike, *, truth_field: str | None = None,
 
 
 def read_calib_tr(path: str | os.PathLike) -> Rigid3:
-    """``Tr`` (velodyne -> camera 0) of a KITTI odometry ``calib.txt``."""
+    """``Tr`` (velodyne -> camera 0) of a KITTI odometry ``calib.txt``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = Path(tempfile.mkdtemp()) / "calib.txt"
+    >>> _ = p.write_text("P0: 1 0 0 0 0 1 0 0 0 0 1 0\\nTr: 1 0 0 0.5 0 1 0 0 0 0 1 -0.1\\n")
+    >>> read_calib_tr(p).translation.tolist()
+    [0.5, 0.0, -0.1]
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"--calib: {path}: no such file")
@@ -181,6 +211,14 @@ def poses_for(scans: Sequence[Path], poses: list[Rigid3] | dict[str, Rigid3], *,
     ------
     ValidationError
         A scan without a pose, or names that cannot be matched to the lines unambiguously.
+
+    Examples
+    --------
+    >>> lines = [Rigid3.from_euler_zyx(0, 0, 0, translation=[x, 0, 0]) for x in (0.0, 1.0, 2.0)]
+    >>> [float(t.translation[0]) for t in poses_for([Path("000002.bin"), Path("000000.bin")], lines)]
+    [2.0, 0.0]
+    >>> [float(t.translation[0]) for t in poses_for([Path("s_10.ply"), Path("s_2.ply"), Path("s_1.ply")], lines)]
+    [2.0, 1.0, 0.0]
     """
     if isinstance(poses, dict):
         out = []
@@ -233,7 +271,14 @@ def _repeated(scans: Sequence[Path], numbers: list[int]) -> str:
 class SequenceResult:
     """The map after the last scan, the report of every scan (``ScanReport.row()`` and
     ``align_residual_m``), the truth per map point (when the scans carry it) and the
-    warnings the run gave (also issued as ``UserWarning``)."""
+    warnings the run gave (also issued as ``UserWarning``).
+
+    Examples
+    --------
+    >>> result = SequenceResult(InstanceMap(IncrementalConfig()))
+    >>> len(result.map), result.reports, result.resumed_from
+    (0, [], 0)
+    """
 
     map: InstanceMap
     reports: list[dict] = field(default_factory=list)
@@ -294,6 +339,19 @@ def run_sequence(scans: Sequence[str | os.PathLike], world_from_scan: Sequence[R
     labeller : online labelling: called as ``labeller(scan_path, points_in_scan)`` and
         returning (N,) int labels, used instead of the scan's own (see :func:`photo_labeller`).
     progress : show a progress bar over the scans.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.core.pointcloud import PointCloud
+    >>> from crossdomain.io.clouds import write_cloud
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> plane = np.column_stack([np.mgrid[0:10, 0:10].reshape(2, -1).T * 0.1, np.zeros(100)])
+    >>> for name in ("scan_1.ply", "scan_2.ply"):
+    ...     _ = write_cloud(PointCloud(plane, {"labels": np.ones(100, np.int32)}), folder / name)
+    >>> res = run_sequence(list_scans(folder), [Rigid3.identity()] * 2, folder / "out", progress=False)
+    >>> len(res.map), [r["points_new"] for r in res.reports], res.reports[1]["align_residual_m"], res.warnings
+    (100, [100, 0], 0.0, [])
     """
     from tqdm.auto import tqdm
 
@@ -367,7 +425,14 @@ def _previous_scan(scans, world_from_scan, done, truth_field, labeller):
 def sequence_warnings(reports: list[dict], config: IncrementalConfig) -> list[str]:
     """What a user must hear about a run: scans that do not line up with the scan before them
     (:data:`~crossdomain.pipelines.incremental.checks.ALIGN_WARN_M`), classes mostly beyond
-    the crop."""
+    the crop.
+
+    Examples
+    --------
+    >>> rows = [{"name": "b.ply", "align_residual_m": 1.3, "points_new": 5, "points_in": 5, "points_beyond_crop": 0}]
+    >>> [line[:52] for line in sequence_warnings(rows, IncrementalConfig())]
+    ['--poses: 1 of 1 scans do not line up with the scan b']
+    """
     lines = []
     residuals = [(r["name"], float(r["align_residual_m"])) for r in reports
                  if r.get("align_residual_m") not in ("", None) and np.isfinite(float(r["align_residual_m"]))]
@@ -399,7 +464,18 @@ def _csv_text(rows: list[dict] | list[list], header: Sequence[str]) -> str:
 def write_outputs(m: InstanceMap, out_dir: str | os.PathLike, reports: list[dict]) -> None:
     """``map.ply`` (x y z, ``labels`` as given, ``classes`` as used, ``instance``; no point when
     the map is empty), ``instances.csv``, ``scans.csv`` and ``instances_top.png`` (a top view
-    by instance, points without one grey; not for an empty map)."""
+    by instance, points without one grey; not for an empty map).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> m = InstanceMap()
+    >>> _ = m.add_scan(np.eye(3), np.ones(3, np.int32), Rigid3.identity(), name="a.ply")
+    >>> out = Path(tempfile.mkdtemp())
+    >>> write_outputs(m, out, [])
+    >>> sorted(p.name for p in out.iterdir())
+    ['instances.csv', 'instances_top.png', 'map.ply', 'scans.csv']
+    """
     from crossdomain.core.pointcloud import PointCloud
     from crossdomain.io.atomic import write_atomic
     from crossdomain.io.clouds import write_cloud
@@ -439,6 +515,17 @@ def photo_labeller(segmenter: Any, camera: Any, cam_from_scan: Rigid3, photos: d
     -------
     ``labeller(scan_path, points_in_scan) -> (N,) int32`` for :func:`run_sequence` or
     :func:`label_scan`; -1 where the photo does not see the point.
+
+    Examples
+    --------
+    >>> from crossdomain.core.camera import PinholeCamera
+    >>> from crossdomain.core.classmap import ClassMap
+    >>> from crossdomain.transfer import PrecomputedSegmentations
+    >>> cam = PinholeCamera(width=4, height=4, fx=4.0, fy=4.0, cx=1.5, cy=1.5)
+    >>> seg = PrecomputedSegmentations(ClassMap(("bg", "wall")), {"s": np.ones((4, 4), np.int32)})
+    >>> labeller = photo_labeller(seg, cam, Rigid3.identity(), {"s": np.zeros((4, 4, 3), np.uint8)})
+    >>> labeller(Path("s.bin"), np.array([[0.0, 0, 5], [0, 0, -5]])).tolist()
+    [1, -1]
     """
     def labeller(scan_path: Path, points_in_scan: np.ndarray) -> np.ndarray:
         stem = Path(scan_path).stem
