@@ -85,6 +85,16 @@ class LaneConfig(ConfigFile):
     quadratic_min_gain : a quadratic replaces the line when it lowers the RMS residual by this fraction.
     dash_gap_m : gaps longer than this along a lane make it dashed (two at least).
     seed : random seed of RANSAC and of the direction search's subsample.
+
+    Examples
+    --------
+    >>> LaneConfig(intensity_threshold=0.5, road_tile_m=0).intensity_threshold
+    0.5
+    >>> try:
+    ...     LaneConfig(direction="ransac")
+    ... except ValidationError as exc:
+    ...     print(exc)
+    direction: expected 'hough' or 'pca', got 'ransac'
     """
 
     voxel_size_m: float = 0.1
@@ -155,6 +165,14 @@ class Lane:
     points : voxels assigned to it.
     polyline_local : (K, 3) float64 the curve sampled every metre, local frame.
     heading_rad, center_local : its road frame (the result's, unless found at another heading).
+
+    Examples
+    --------
+    >>> from crossdomain.pipelines.lanes.fit import fit_lane
+    >>> s = np.linspace(0, 10, 50)
+    >>> lane = Lane(0, fit_lane(s, np.full(50, 1.5), np.zeros(50)), 50, np.zeros((11, 3)))
+    >>> lane.model, lane.dashed, round(lane.length_m, 3)
+    ('line', False, 10.0)
     """
 
     id: int
@@ -204,6 +222,14 @@ class LaneResult:
         continuous surface or above it, by reason.
     voxel_threshold : (V,) the threshold of each voxel (the local one of ``relative``; ``threshold``,
         the median of the road's, elsewhere).
+
+    Examples
+    --------
+    >>> from crossdomain.synthetic.road import RoadConfig, make_road
+    >>> cloud = make_road(RoadConfig(n_markings=2, length_m=10.0, clutter=False)).cloud
+    >>> result = detect_lanes(cloud)
+    >>> len(result.lanes), result.message, result.threshold_mode, result.point_lane.shape == (len(cloud),)
+    (2, '', 'relative', True)
     """
 
     lanes: list[Lane]

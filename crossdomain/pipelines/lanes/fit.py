@@ -38,7 +38,14 @@ def road_coordinates(xy: np.ndarray, theta: float, center: np.ndarray) -> tuple[
 
 
 def from_road(s: np.ndarray, t: np.ndarray, theta: float, center: np.ndarray) -> np.ndarray:
-    """(N, 2) local xy of road-frame coordinates (the inverse of :func:`road_coordinates`)."""
+    """(N, 2) local xy of road-frame coordinates (the inverse of :func:`road_coordinates`).
+
+    Examples
+    --------
+    >>> xy = from_road(np.array([1.0]), np.array([-1.0]), np.pi / 2, np.zeros(2))
+    >>> xy.round(6).tolist()
+    [[1.0, 1.0]]
+    """
     c, s_ = np.cos(theta), np.sin(theta)
     return np.column_stack([center[0] + s * c - t * s_, center[1] + s * s_ + t * c])
 
@@ -184,6 +191,12 @@ class LaneFit:
     width_m : twice the 90th percentile of the inliers' absolute lateral residual (a stripe's
         width plus about a voxel).
     inlier_s : (K,) float64 the inliers' along-road coordinates, sorted.
+
+    Examples
+    --------
+    >>> fit = LaneFit("line", np.array([1.5, 0.1, 0.0]), 0.02, np.array([0.0, 10.0]), np.ones(5, bool), False, 1.0)
+    >>> fit.lateral(np.array([0.0, 10.0])).tolist(), round(fit.length_m(), 3)
+    ([1.5, 2.5], 10.05)
     """
 
     model: str

@@ -30,7 +30,13 @@ MAX_BUNCH = 0.75
 
 @dataclass(frozen=True)
 class MarkingRule:
-    """The checks of :func:`judge_lanes` (fields of ``LaneConfig`` of the same names)."""
+    """The checks of :func:`judge_lanes` (fields of ``LaneConfig`` of the same names).
+
+    Examples
+    --------
+    >>> MarkingRule(min_lane_length_m=1.0).min_lane_length_m, MarkingRule().max_marking_width_m
+    (1.0, 0.4)
+    """
 
     min_lane_length_m: float = 4.0
     min_lane_coverage: float = 0.15
@@ -42,7 +48,14 @@ class MarkingRule:
 @dataclass(frozen=True)
 class RoadVoxels:
     """The road surface voxels in the road frame: ``s`` (V,), ``t`` (V,) metres, ``value`` (V,)
-    normalised intensity, ``limit`` (V,) each one's threshold."""
+    normalised intensity, ``limit`` (V,) each one's threshold.
+
+    Examples
+    --------
+    >>> road = RoadVoxels(np.zeros(3), np.array([-1.0, 0.0, 1.0]), np.array([0.1, 0.9, 0.2]), np.full(3, 0.5))
+    >>> road.bright.tolist()
+    [False, True, False]
+    """
 
     s: np.ndarray
     t: np.ndarray
@@ -73,6 +86,17 @@ def judge_lanes(fits: list[tuple[np.ndarray, LaneFit]], cand_s: np.ndarray, road
     the proportion of its side strips.
 
     ``cand_s`` (M,) are the along-road coordinates of the candidates the fits' members index.
+
+    Examples
+    --------
+    >>> from crossdomain.pipelines.lanes.fit import fit_lane
+    >>> s, t = np.mgrid[0:10:0.1, -2:2.01:0.1].reshape(2, -1)  # 10 m of road, one stripe at t = 0
+    >>> road = RoadVoxels(s, t, np.where(np.abs(t) < 0.05, 0.9, 0.1), np.full(len(s), 0.5))
+    >>> line = np.flatnonzero(road.bright)
+    >>> short = line[s[line] < 2]
+    >>> fits = [(m, fit_lane(s[m], t[m], np.zeros(len(m)))) for m in (line, short)]
+    >>> judge_lanes(fits, s, road, MarkingRule())
+    ['', '1.9 m long, shorter than 4 m']
     """
     reasons = [""] * len(fits)
     bright = road.bright

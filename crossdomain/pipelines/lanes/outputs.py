@@ -46,6 +46,15 @@ def read_lane_input(path: str | os.PathLike, *, columns: str | Sequence[str] | N
     ``crossdomain info --columns`` names them) keep longitude / latitude in degrees with
     ``crs="EPSG:4326"``, so the pipeline's local frame is east-north-up around their mean
     (instead of the UTM projection ``read_cloud`` makes of them). ``bin_layout``: as ``read_cloud``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = Path(tempfile.mkdtemp()) / "scan.txt"
+    >>> _ = p.write_text("lat lon alt intensity\\n48.1 11.5 520.0 10\\n48.1001 11.5002 520.1 200\\n")
+    >>> cloud = read_lane_input(p)
+    >>> cloud.crs, cloud.xyz[1].round(4).tolist(), sorted(cloud.fields)
+    ('EPSG:4326', [11.5002, 48.1001, 520.1], ['intensity'])
     """
     from crossdomain.io import text
     from crossdomain.io.clouds import cloud_format, read_cloud
@@ -100,7 +109,17 @@ def lanes_geojson(result: LaneResult) -> dict:
 
 
 def lanes_json(result: LaneResult, config: LaneConfig) -> dict:
-    """Count, frames, per-lane equations and residuals, timings (module notes)."""
+    """Count, frames, per-lane equations and residuals, timings (module notes).
+
+    Examples
+    --------
+    >>> from crossdomain.pipelines.lanes import detect_lanes
+    >>> from crossdomain.synthetic.road import RoadConfig, make_road
+    >>> doc = lanes_json(detect_lanes(make_road(RoadConfig(n_markings=2, length_m=10.0, clutter=False)).cloud),
+    ...                  LaneConfig())
+    >>> doc["count"], [lane["model"] for lane in doc["lanes"]], doc["lanes"][0]["equation"]
+    (2, ['line', 'line'], 't = c0 + c1 s + c2 s^2')
+    """
     return {
         "count": len(result.lanes),
         "summary": result.summary(),
@@ -137,7 +156,17 @@ def _nice(value: float) -> float:
 
 def render_lanes_bev(result: LaneResult, *, m_per_px: float | None = None, max_size_px: int = 2000) -> np.ndarray:
     """(H, W, 3) uint8 bird's-eye image of a result (module notes); ``m_per_px`` None: the voxel
-    size, coarser when the image would exceed ``max_size_px``."""
+    size, coarser when the image would exceed ``max_size_px``.
+
+    Examples
+    --------
+    >>> from crossdomain.pipelines.lanes import detect_lanes
+    >>> from crossdomain.synthetic.road import RoadConfig, make_road
+    >>> result = detect_lanes(make_road(RoadConfig(n_markings=2, length_m=10.0, clutter=False)).cloud)
+    >>> image = render_lanes_bev(result, m_per_px=0.5)
+    >>> image.shape, image.dtype
+    ((32, 33, 3), dtype('uint8'))
+    """
     import cv2
 
     from crossdomain.core.camera import OrthographicCamera
@@ -239,7 +268,18 @@ def _write_cloud(cloud: PointCloud, result: LaneResult, folder: Path, input_path
 
 def write_lane_outputs(result: LaneResult, cloud: PointCloud, folder: str | os.PathLike, *,
                        config: LaneConfig = LaneConfig(), input_path: str | os.PathLike | None = None) -> dict[str, Path]:
-    """Write every output of a lane run into ``folder`` (created; module notes). Returns name -> path."""
+    """Write every output of a lane run into ``folder`` (created; module notes). Returns name -> path.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.pipelines.lanes import detect_lanes
+    >>> from crossdomain.synthetic.road import RoadConfig, make_road
+    >>> cloud = make_road(RoadConfig(n_markings=2, length_m=10.0, clutter=False)).cloud
+    >>> paths = write_lane_outputs(detect_lanes(cloud), cloud, Path(tempfile.mkdtemp()) / "lanes")
+    >>> sorted(p.name for p in paths.values())
+    ['lanes.geojson', 'lanes.json', 'lanes_bev.png', 'lanes_cloud.ply', 'lanes_config.yaml']
+    """
     from crossdomain.io.images import write_image
 
     out = Path(folder)

@@ -47,6 +47,12 @@ class VoxelGrid:
     max_intensity : (V,) float32 largest intensity of the voxel's points.
     counts : (V,) int64 points per voxel.
     voxel_of_point : (N,) int64 voxel of every input point.
+
+    Examples
+    --------
+    >>> g = VoxelGrid(np.zeros((1, 3)), np.array([0.7], np.float32), np.array([2]), np.zeros(2, np.int64))
+    >>> len(g), g.counts.tolist()
+    (1, [2])
     """
 
     centroids: np.ndarray
@@ -358,6 +364,15 @@ def road_surface(points: Any, *, distance_m: float = 0.1, iterations: int = 1000
     -------
     road : (N,) bool.
     planes : (T, 4) float64 the accepted planes.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> pts = np.column_stack([rng.uniform(0, 20, (400, 2)), rng.normal(0, 0.01, 400)])
+    >>> pts[:50, 2] += 1.0  # a box 1 m above the road
+    >>> road, planes = road_surface(pts)
+    >>> int(road.sum()), bool(road[:50].any()), planes.shape
+    (350, False, (4, 4))
     """
     road, planes, plane_of, accepted = road_tiles(points, distance_m=distance_m, iterations=iterations,
                                                   max_tilt_deg=max_tilt_deg, tile_m=tile_m, min_points=min_points,
@@ -369,7 +384,16 @@ def road_tiles(points: Any, *, distance_m: float = 0.1, iterations: int = 1000, 
                tile_m: float = 10.0, min_points: int = 30,
                seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`road_surface` with every tile's plane: ``(road (N,) bool, planes (T, 4), plane_of
-    (N,) int64 the tile of each point, accepted (T,) bool)``."""
+    (N,) int64 the tile of each point, accepted (T,) bool)``.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> pts = np.column_stack([rng.uniform(0, 20, (400, 2)), rng.normal(0, 0.01, 400)])
+    >>> road, planes, plane_of, accepted = road_tiles(pts)
+    >>> int(road.sum()), planes.shape, np.bincount(plane_of).tolist(), accepted.tolist()
+    (400, (4, 4), [83, 95, 125, 97], [True, True, True, True])
+    """
     from crossdomain.pipelines.lanes import _kernels
 
     points = as_points(points, name="points")
