@@ -521,11 +521,12 @@ def photo_labeller(segmenter: Any, camera: Any, cam_from_scan: Rigid3, photos: d
     >>> from crossdomain.core.camera import PinholeCamera
     >>> from crossdomain.core.classmap import ClassMap
     >>> from crossdomain.transfer import PrecomputedSegmentations
-    >>> cam = PinholeCamera(width=4, height=4, fx=4.0, fy=4.0, cx=1.5, cy=1.5)
-    >>> seg = PrecomputedSegmentations(ClassMap(("bg", "wall")), {"s": np.ones((4, 4), np.int32)})
-    >>> labeller = photo_labeller(seg, cam, Rigid3.identity(), {"s": np.zeros((4, 4, 3), np.uint8)})
-    >>> labeller(Path("s.bin"), np.array([[0.0, 0, 5], [0, 0, -5]])).tolist()
-    [1, -1]
+    >>> halves = np.repeat([[0, 1]], 6, axis=0).repeat(4, axis=1).astype(np.int32)  # (6, 8) road | car
+    >>> seg = PrecomputedSegmentations(ClassMap(("road", "car")), {"000001": halves})
+    >>> camera = PinholeCamera(width=8, height=6, fx=8.0, fy=8.0, cx=3.5, cy=2.5)
+    >>> labeller = photo_labeller(seg, camera, Rigid3.identity(), {"000001": np.zeros((6, 8, 3), np.uint8)})
+    >>> labeller(Path("000001.bin"), np.array([[-1.0, 0, 4], [1.0, 0, 4], [9.0, 0, 4]])).tolist()
+    [0, 1, -1]
     """
     def labeller(scan_path: Path, points_in_scan: np.ndarray) -> np.ndarray:
         stem = Path(scan_path).stem
