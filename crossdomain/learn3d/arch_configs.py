@@ -38,7 +38,17 @@ ARCHS = {
 
 
 def check_arch(arch: str) -> str:
-    """``arch`` if it is one of :data:`ARCHS`, else a ValidationError naming them."""
+    """``arch`` if it is one of :data:`ARCHS`, else a ValidationError naming them.
+
+    Examples
+    --------
+    >>> check_arch("pointnet2")
+    'pointnet2'
+    >>> check_arch("resnet")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: arch: expected one of ['contextual', 'dgcnn', 'dgpointnet', 'pointnet', 'pointnet2'], got 'resnet'
+    """
     if arch not in ARCHS:
         raise ValidationError(f"arch: expected one of {sorted(ARCHS)}, got {arch!r}")
     return arch
@@ -48,7 +58,13 @@ CONFIG_CLASSES = {"NetConfig": NetConfig, "PointNet2Config": PointNet2Config, "C
 
 
 def config_class(arch: str) -> type:
-    """The settings class of ``arch``."""
+    """The settings class of ``arch``.
+
+    Examples
+    --------
+    >>> config_class("dgcnn").__name__, config_class("contextual").__name__
+    ('NetConfig', 'ContextualConfig')
+    """
     return CONFIG_CLASSES[ARCHS[check_arch(arch)][0]]
 
 

@@ -119,6 +119,15 @@ class BlockConfig:
     num_points : points per block; a block holding more is split into random subsets of about
         this size at inference (each point in one subset), one holding fewer is padded by
         repeating points.
+
+    Examples
+    --------
+    >>> BlockConfig(num_points=1024)
+    BlockConfig(block_size_m=10.0, num_points=1024)
+    >>> BlockConfig(num_points=1)
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: num_points: expected at least 2, got 1
     """
 
     block_size_m: float = 10.0
@@ -172,6 +181,12 @@ class TrainConfig(ConfigFile):
     label_field : the clouds' field holding the training labels.
     binary_labels : class 1 where ``label_field`` is >= 0, class 0 elsewhere (-1 included): the
         ``lane`` field of ``crossdomain lanes`` (a lane id, -1 off lane) as marking / not marking.
+
+    Examples
+    --------
+    >>> cfg = TrainConfig(epochs=3, arch="pointnet2", blocks=BlockConfig(num_points=512))
+    >>> cfg.epochs, cfg.arch, cfg.blocks.num_points, cfg.net.k
+    (3, 'pointnet2', 512, 20)
     """
 
     net: NetConfig = field(default_factory=NetConfig)

@@ -33,7 +33,13 @@ from crossdomain.core.sensor_scale import FULL_SCALES, intensity_full_scale
 
 @dataclass(frozen=True)
 class FeatureSpec:
-    """One input feature: the cloud's field ``name`` and its ``channels`` (columns)."""
+    """One input feature: the cloud's field ``name`` and its ``channels`` (columns).
+
+    Examples
+    --------
+    >>> FeatureSpec("colors", 3)
+    FeatureSpec(name='colors', channels=3)
+    """
 
     name: str
     channels: int
@@ -63,7 +69,13 @@ def parse_feature_names(text: str | Sequence[str] | None) -> tuple[str, ...]:
 
 
 def feature_channels(specs: Sequence[FeatureSpec]) -> int:
-    """Columns the features add to the network's input."""
+    """Columns the features add to the network's input.
+
+    Examples
+    --------
+    >>> feature_channels([FeatureSpec("intensity", 1), FeatureSpec("colors", 3)]), feature_channels(())
+    (4, 0)
+    """
     return sum(s.channels for s in specs)
 
 
@@ -72,8 +84,8 @@ def normalised_field(values: Any, *, name: str) -> np.ndarray:
 
     Examples
     --------
-    >>> normalised_field(np.array([0, 51, 255], np.uint8), name="intensity").ravel().tolist()
-    [0.0, 0.20000000298023224, 1.0]
+    >>> normalised_field(np.array([0, 51, 204], np.uint8), name="intensity").ravel().tolist()
+    [0.0, 0.20000000298023224, 0.800000011920929]
     >>> normalised_field(np.array([[0.0, 0.0, -1.0], [np.nan, 0.6, 0.8]]), name="normals").tolist()
     [[0.0, 0.0, -1.0], [0.0, 0.6000000238418579, 0.800000011920929]]
     """
@@ -91,7 +103,18 @@ def normalised_field(values: Any, *, name: str) -> np.ndarray:
 
 
 def feature_specs(fields: dict, names: Sequence[str], *, what: str) -> tuple[FeatureSpec, ...]:
-    """The specs of ``names`` as the fields of a (training) cloud hold them."""
+    """The specs of ``names`` as the fields of a (training) cloud hold them.
+
+    Examples
+    --------
+    >>> fields = {"intensity": np.zeros(5), "colors": np.zeros((5, 3), np.uint8)}
+    >>> feature_specs(fields, ["colors", "intensity"], what="train.ply")
+    (FeatureSpec(name='colors', channels=3), FeatureSpec(name='intensity', channels=1))
+    >>> feature_specs(fields, ["normals"], what="train.ply")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: train.ply: no field 'normals' for the input features (it has ['colors', 'intensity'])
+    """
     missing = [n for n in names if n not in fields]
     if missing:
         raise ValidationError(f"{what}: no field {', '.join(map(repr, missing))} for the input features "
