@@ -56,6 +56,14 @@ class Gate(nn.Module):
     its neighbours worth more (a highway network's carry bias); at 0 a point's paint would enter
     half diluted by its neighbourhood's, and the stripes of the tests take several times as
     many steps to learn.
+
+    Examples
+    --------
+    >>> _ = torch.manual_seed(0)
+    >>> gate = Gate(4)
+    >>> h, c = torch.rand(2, 5, 4), torch.rand(2, 5, 4)
+    >>> gate(h, c).shape, bool(torch.allclose(gate(h, h), h))
+    (torch.Size([2, 5, 4]), True)
     """
 
     def __init__(self, channels: int) -> None:
@@ -69,7 +77,15 @@ class Gate(nn.Module):
 
 
 class GatedFusion(nn.Module):
-    """Point enrichment: each point's representation gated with its neighbours' (step 1)."""
+    """Point enrichment: each point's representation gated with its neighbours' (step 1).
+
+    Examples
+    --------
+    >>> _ = torch.manual_seed(0)
+    >>> fusion = GatedFusion(5, 8, k=3).eval()
+    >>> fusion(torch.rand(2, 10, 5)).shape
+    torch.Size([2, 10, 8])
+    """
 
     def __init__(self, c_in: int, width: int, k: int) -> None:
         super().__init__()
@@ -92,6 +108,14 @@ class GraphAttention(nn.Module):
     """One graph attention head on a kNN graph with a residual (step 3).
 
     ``forward(f, idx)``: features (B, M, C) and neighbour indices (B, M, k) -> (B, M, C).
+
+    Examples
+    --------
+    >>> from crossdomain.learn3d.net import knn_indices
+    >>> _ = torch.manual_seed(0)
+    >>> f = torch.rand(1, 6, 8)
+    >>> GraphAttention(8)(f, knn_indices(torch.rand(1, 6, 3), 3)).shape
+    torch.Size([1, 6, 8])
     """
 
     def __init__(self, channels: int) -> None:
@@ -109,7 +133,15 @@ class GraphAttention(nn.Module):
 
 
 class ChannelAttention(nn.Module):
-    """Squeeze-and-excitation over the points of a block: (B, N, C) -> (B, C) weights in (0, 1)."""
+    """Squeeze-and-excitation over the points of a block: (B, N, C) -> (B, C) weights in (0, 1).
+
+    Examples
+    --------
+    >>> _ = torch.manual_seed(0)
+    >>> att = ChannelAttention(32, reduction=16)
+    >>> att.fc1.out_features, att(torch.rand(2, 10, 32)).shape
+    (4, torch.Size([2, 32]))
+    """
 
     def __init__(self, channels: int, reduction: int) -> None:
         super().__init__()
@@ -122,7 +154,15 @@ class ChannelAttention(nn.Module):
 
 
 class SpatialAttention(nn.Module):
-    """A weight in (0, 1) per point: (B, N, C) -> (B, N, 1)."""
+    """A weight in (0, 1) per point: (B, N, C) -> (B, N, 1).
+
+    Examples
+    --------
+    >>> _ = torch.manual_seed(0)
+    >>> a = SpatialAttention(8)(torch.rand(2, 10, 8))
+    >>> a.shape, bool(((a > 0) & (a < 1)).all())
+    (torch.Size([2, 10, 1]), True)
+    """
 
     def __init__(self, channels: int) -> None:
         super().__init__()

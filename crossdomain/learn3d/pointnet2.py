@@ -34,7 +34,14 @@ from crossdomain.learn3d.net import check_input, shared_mlp
 
 
 def gather_rows(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """Rows of ``x`` (B, N, C) at ``idx`` (B, ...) -> (B, ..., C)."""
+    """Rows of ``x`` (B, N, C) at ``idx`` (B, ...) -> (B, ..., C).
+
+    Examples
+    --------
+    >>> x = torch.arange(12.0).view(2, 3, 2)
+    >>> gather_rows(x, torch.tensor([[2, 0], [1, 1]])).tolist()
+    [[[4.0, 5.0], [0.0, 1.0]], [[8.0, 9.0], [8.0, 9.0]]]
+    """
     B, N, C = x.shape
     flat = idx.reshape(B, -1) + torch.arange(B, device=x.device).view(B, 1) * N
     return x.reshape(B * N, C)[flat.reshape(-1)].view(*idx.shape, C)
@@ -67,7 +74,15 @@ def farthest_point_sample(xyz: torch.Tensor, m: int) -> torch.Tensor:
 
 def knn_between(queries: torch.Tensor, points: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
     """(indices (B, M, k), squared distances (B, M, k)) of the k nearest ``points`` (B, N, 3) of
-    each of ``queries`` (B, M, 3), nearest first; k is clipped to N. Without autograd."""
+    each of ``queries`` (B, M, 3), nearest first; k is clipped to N. Without autograd.
+
+    Examples
+    --------
+    >>> pts = torch.tensor([[[0.0, 0, 0], [1, 0, 0], [3, 0, 0]]])
+    >>> idx, d2 = knn_between(torch.tensor([[[0.9, 0, 0]]]), pts, 5)
+    >>> idx.tolist(), [round(v, 2) for v in d2.ravel().tolist()]
+    ([[[1, 0, 2]]], [0.01, 0.81, 4.41])
+    """
     k = min(k, points.shape[1])
     with torch.no_grad():
         d = torch.cdist(queries, points) ** 2
@@ -76,7 +91,17 @@ def knn_between(queries: torch.Tensor, points: torch.Tensor, k: int) -> tuple[to
 
 
 class SetAbstraction(nn.Module):
-    """Sampling + kNN grouping + shared MLP on [x_j - x_c, f_j] + max over the group."""
+    """Sampling + kNN grouping + shared MLP on [x_j - x_c, f_j] + max over the group.
+
+    Examples
+    --------
+    >>> _ = torch.manual_seed(0)
+    >>> sa = SetAbstraction(4, (8, 16), ratio=4, k=3).eval()
+    >>> xyz = torch.rand(2, 16, 3)
+    >>> centres, f = sa(xyz, torch.rand(2, 16, 4))
+    >>> centres.shape, f.shape
+    (torch.Size([2, 4, 3]), torch.Size([2, 4, 16]))
+    """
 
     def __init__(self, c_in: int, mlp: tuple[int, ...], *, ratio: int, k: int) -> None:
         super().__init__()
@@ -93,7 +118,16 @@ class SetAbstraction(nn.Module):
 
 class FeaturePropagation(nn.Module):
     """Inverse-distance interpolation of coarse features onto fine points (3 nearest), the fine
-    points' own features concatenated (the skip link), a shared MLP."""
+    points' own features concatenated (the skip link), a shared MLP.
+
+    Examples
+    --------
+    >>> _ = torch.manual_seed(0)
+    >>> fp = FeaturePropagation(16, 4, (8,)).eval()
+    >>> fine, coarse = torch.rand(2, 16, 3), torch.rand(2, 4, 3)
+    >>> fp(fine, coarse, torch.rand(2, 16, 4), torch.rand(2, 4, 16)).shape
+    torch.Size([2, 16, 8])
+    """
 
     def __init__(self, c_coarse: int, c_skip: int, mlp: tuple[int, ...]) -> None:
         super().__init__()
@@ -109,7 +143,14 @@ class FeaturePropagation(nn.Module):
 
 
 def encoder_decoder(c_in: int, sa_mlps, fp_mlps, *, ratio: int, k: int) -> tuple[nn.ModuleList, nn.ModuleList]:
-    """The set abstraction and feature propagation levels of PointNet++ on ``c_in`` input channels."""
+    """The set abstraction and feature propagation levels of PointNet++ on ``c_in`` input channels.
+
+    Examples
+    --------
+    >>> sa, fp = encoder_decoder(4, [(8,), (16,)], [(16,), (8,)], ratio=4, k=3)
+    >>> [s.mlp[-1].linear.out_features for s in sa], [f.mlp[0].linear.in_features for f in fp]
+    ([8, 16], [24, 20])
+    """
     sas, dims, c = [], [c_in], c_in
     for mlp in sa_mlps:
         sas.append(SetAbstraction(c, mlp, ratio=ratio, k=k))
