@@ -81,7 +81,16 @@ def member_of_points(xyz: np.ndarray, *, cell_m: float, members: int, seed: int 
 def member_clouds(clouds: Sequence[LabelledCloud], member: int, *, members: int, cell_m: float,
                   seed: int) -> list[LabelledCloud]:
     """The clouds as member ``member`` (0-based) sees them: labels -1 outside its cells
-    (clouds where it has no labelled point are left out)."""
+    (clouds where it has no labelled point are left out).
+
+    Examples
+    --------
+    >>> xyz = np.array([[0.5, 0.5, 0], [1.5, 0.5, 0], [2.5, 0.5, 0], [3.5, 0.5, 0]])
+    >>> cloud = LabelledCloud("scan", xyz, np.array([0, 1, 0, 1]), np.ones(4, np.float32))
+    >>> mine = [member_clouds([cloud], m, members=2, cell_m=1.0, seed=0)[0] for m in range(2)]
+    >>> mine[0].name, [c.labels.tolist() for c in mine]
+    ('scan (member 1/2)', [[0, 1, -1, -1], [-1, -1, 0, 1]])
+    """
     out = []
     for k, c in enumerate(clouds):
         mine = member_of_points(c.xyz, cell_m=cell_m, members=members, seed=[int(seed), k])
@@ -97,7 +106,13 @@ def member_clouds(clouds: Sequence[LabelledCloud], member: int, *, members: int,
 @dataclass(frozen=True)
 class EnsembleResult:
     """The ensemble file, each member's :class:`~crossdomain.learn3d.train.TrainResult` and the
-    ensemble's validation mIoU (NaN without validation clouds)."""
+    ensemble's validation mIoU (NaN without validation clouds).
+
+    Examples
+    --------
+    >>> EnsembleResult(Path("model.pt"), [], float("nan")).weights_path.name
+    'model.pt'
+    """
 
     weights_path: Path
     members: list
@@ -105,7 +120,13 @@ class EnsembleResult:
 
 
 def member_path(out: str | os.PathLike, member: int) -> Path:
-    """``model.pt`` -> ``model.member2.pt`` for member 2 (1-based)."""
+    """``model.pt`` -> ``model.member2.pt`` for member 2 (1-based).
+
+    Examples
+    --------
+    >>> member_path("runs/model.pt", 2).as_posix()
+    'runs/model.member2.pt'
+    """
     out = Path(out)
     return out.with_name(f"{out.stem}.member{member}.pt")
 
@@ -127,6 +148,16 @@ def train_ensemble(train: Sequence, out_path: str | os.PathLike, *, class_map: C
     ------
     ValidationError
         As :func:`~crossdomain.learn3d.train.train_network`, or a member without labelled points.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.core.pointcloud import PointCloud
+    >>> cloud = PointCloud(np.zeros((3, 3)), {"labels": np.array([0, 1, 2])})
+    >>> train_ensemble([cloud], Path(tempfile.mkdtemp()) / "m.pt", class_map=ClassMap(("ground", "car")))
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.ValidationError: training cloud 0: label 2 outside the 2 classes 0..1
     """
     from crossdomain.learn3d.train import labelled_clouds, train_network, validation_miou
     from crossdomain.learn3d.weights import load_model, save_weights
