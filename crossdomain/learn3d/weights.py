@@ -38,7 +38,14 @@ VERSION = 1
 
 @dataclass(frozen=True)
 class ModelInfo:
-    """What a weights file says besides its parameters (``net``: the config of ``arch``)."""
+    """What a weights file says besides its parameters (``net``: the config of ``arch``).
+
+    Examples
+    --------
+    >>> info = ModelInfo(NetConfig(num_classes=2), BlockConfig(), ClassMap(("ground", "car")))
+    >>> info.arch, info.features, len(info.class_map)
+    ('dgpointnet', (), 2)
+    """
 
     net: NetConfig
     blocks: BlockConfig
@@ -49,12 +56,29 @@ class ModelInfo:
 
 
 def class_map_dict(class_map: ClassMap) -> dict:
+    """The ``"class_map"`` entry of a weights file: names, colours and codes as plain lists.
+
+    Examples
+    --------
+    >>> class_map_dict(ClassMap(("ground", "car"), colors=[[0, 0, 0], [255, 0, 0]]))
+    {'names': ['ground', 'car'], 'colors': [[0, 0, 0], [255, 0, 0]], 'asprs_codes': None}
+    """
     return {"names": list(class_map.names), "colors": class_map.colors.tolist(),
             "asprs_codes": None if class_map.asprs_codes is None else list(class_map.asprs_codes)}
 
 
 def weights_payload(net: Any, info: ModelInfo) -> dict:
-    """The dict that :func:`save_weights` writes (parameters copied to the CPU)."""
+    """The dict that :func:`save_weights` writes (parameters copied to the CPU).
+
+    Examples
+    --------
+    >>> from crossdomain.learn3d.ablations import PointNetSeg
+    >>> cfg = NetConfig(num_classes=2, k=4).scaled(0.125)
+    >>> info = ModelInfo(cfg, BlockConfig(), ClassMap(("ground", "car")), arch="pointnet")
+    >>> payload = weights_payload(PointNetSeg(cfg), info)
+    >>> payload["format"], payload["arch"], payload["class_map"]["names"], "state_dict" in payload
+    ('crossdomain.learn3d', 'pointnet', ['ground', 'car'], True)
+    """
     from crossdomain.io.config import config_to_dict
 
     def state(module: Any) -> dict:
@@ -69,7 +93,18 @@ def weights_payload(net: Any, info: ModelInfo) -> dict:
 
 
 def save_weights(path: str | os.PathLike, net: Any, info: ModelInfo) -> Path:
-    """Write the network's weights, architecture, block settings and class map, atomically."""
+    """Write the network's weights, architecture, block settings and class map, atomically.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.learn3d.ablations import PointNetSeg
+    >>> cfg = NetConfig(num_classes=2, k=4).scaled(0.125)
+    >>> info = ModelInfo(cfg, BlockConfig(), ClassMap(("ground", "car")), arch="pointnet")
+    >>> path = save_weights(Path(tempfile.mkdtemp()) / "model.pt", PointNetSeg(cfg), info)
+    >>> path.name, read_torch_file(path)["arch"]
+    ('model.pt', 'pointnet')
+    """
     import torch
 
     from crossdomain.io.atomic import write_atomic
@@ -79,7 +114,19 @@ def save_weights(path: str | os.PathLike, net: Any, info: ModelInfo) -> Path:
 
 
 def read_torch_file(path: str | os.PathLike, *, what: str = "weights") -> Any:
-    """``torch.load(path, map_location="cpu", weights_only=True)`` with one-line errors."""
+    """``torch.load(path, map_location="cpu", weights_only=True)`` with one-line errors.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> path = Path(tempfile.mkdtemp()) / "notes.pt"
+    >>> _ = path.write_text("not a torch file")
+    >>> try:
+    ...     read_torch_file(path)
+    ... except FileFormatError as exc:
+    ...     print(str(exc).split(": ", 1)[1][:50])
+    not a torch file that loads with weights_only=True
+    """
     import torch
 
     p = Path(path)
@@ -93,7 +140,15 @@ def read_torch_file(path: str | os.PathLike, *, what: str = "weights") -> Any:
 
 
 def parse_info(data: Any, *, path: str | os.PathLike) -> ModelInfo:
-    """The :class:`ModelInfo` of a loaded weights payload (see the module docstring)."""
+    """The :class:`ModelInfo` of a loaded weights payload (see the module docstring).
+
+    Examples
+    --------
+    >>> parse_info({"conv1.weight": None}, path="resnet.pt")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.FileFormatError: resnet.pt: not a crossdomain 3D network weights file (found a bare state dict; expected one written by 'crossdomain train3d')
+    """
     from crossdomain.io.config import config_from_dict
 
     if not isinstance(data, dict) or data.get("format") != FORMAT:
@@ -128,7 +183,22 @@ def parse_info(data: Any, *, path: str | os.PathLike) -> ModelInfo:
 
 
 def load_state(net: Any, state: Any, *, path: str | os.PathLike) -> None:
-    """Load ``state`` into ``net``, strictly, with one-line errors naming the mismatch."""
+    """Load ``state`` into ``net``, strictly, with one-line errors naming the mismatch.
+
+    Examples
+    --------
+    >>> import torch
+    >>> from crossdomain.learn3d.ablations import PointNetSeg
+    >>> _ = torch.manual_seed(0)
+    >>> a, b = (PointNetSeg(NetConfig(num_classes=2, k=4).scaled(0.125)) for _ in range(2))
+    >>> load_state(b, a.state_dict(), path="model.pt")
+    >>> all(torch.equal(a.state_dict()[k], v) for k, v in b.state_dict().items())
+    True
+    >>> load_state(b, {}, path="model.pt")
+    Traceback (most recent call last):
+    ...
+    crossdomain.core.errors.FileFormatError: model.pt: no parameters in the weights file
+    """
     from crossdomain.segmenters._torch import load_into
 
     if not isinstance(state, dict) or not state:
@@ -153,6 +223,17 @@ def load_model(path: str | os.PathLike, *, device: str = "cpu") -> tuple[Any, Mo
     FileFormatError
         Not a crossdomain 3D network file, or one whose parameters or class map do not fit the
         architecture it names (another architecture, width or class count).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from crossdomain.learn3d.ablations import PointNetSeg
+    >>> cfg = NetConfig(num_classes=2, k=4).scaled(0.125)
+    >>> info = ModelInfo(cfg, BlockConfig(), ClassMap(("ground", "car")), arch="pointnet")
+    >>> path = save_weights(Path(tempfile.mkdtemp()) / "model.pt", PointNetSeg(cfg), info)
+    >>> net, loaded = load_model(path)
+    >>> type(net).__name__, net.training, loaded.arch, loaded.class_map.names
+    ('PointNetSeg', False, 'pointnet', ('ground', 'car'))
     """
     from crossdomain.learn3d.arch_configs import build_network
     from crossdomain.segmenters._torch import torch_device
