@@ -227,13 +227,14 @@ def load_model(path: str | os.PathLike, *, device: str = "cpu") -> tuple[Any, Mo
     Examples
     --------
     >>> import tempfile
-    >>> from crossdomain.learn3d.ablations import PointNetSeg
-    >>> cfg = NetConfig(num_classes=2, k=4).scaled(0.125)
-    >>> info = ModelInfo(cfg, BlockConfig(), ClassMap(("ground", "car")), arch="pointnet")
-    >>> path = save_weights(Path(tempfile.mkdtemp()) / "model.pt", PointNetSeg(cfg), info)
-    >>> net, loaded = load_model(path)
-    >>> type(net).__name__, net.training, loaded.arch, loaded.class_map.names
-    ('PointNetSeg', False, 'pointnet', ('ground', 'car'))
+    >>> from crossdomain.learn3d.arch_configs import build_network
+    >>> cfg = NetConfig(num_classes=3, k=4).scaled(0.125)
+    >>> names = ClassMap(("ground", "car", "pole"))
+    >>> info = ModelInfo(cfg, BlockConfig(), names, arch="dgcnn")
+    >>> out = save_weights(Path(tempfile.mkdtemp()) / "dgcnn.pt", build_network("dgcnn", cfg), info)
+    >>> net, info = load_model(out)
+    >>> type(net).__name__, net.training, info.arch, info.class_map.names
+    ('DGCNNSeg', False, 'dgcnn', ('ground', 'car', 'pole'))
     """
     from crossdomain.learn3d.arch_configs import build_network
     from crossdomain.segmenters._torch import torch_device
