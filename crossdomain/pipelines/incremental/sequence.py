@@ -496,7 +496,7 @@ def write_outputs(m: InstanceMap, out_dir: str | os.PathLike, reports: list[dict
         write_image(out / "instances_top.png", render_instances_top(m.points_in_world, m.instance_ids))
 
 
-def photo_labeller(segmenter: Any, camera: Any, cam_from_scan: Rigid3, photos: dict[str, Any] | str | os.PathLike, *,
+def photo_labeller(segmenter: Any, camera: Any, cam_from_scan: Rigid3, photos: dict[str, Any] | str | os.PathLike | None, *,
                    config: Any = None) -> Callable[[Path, np.ndarray], np.ndarray]:
     """Online labelling: each scan's labels from the photo taken at its pose (label transfer).
 
@@ -527,6 +527,8 @@ def photo_labeller(segmenter: Any, camera: Any, cam_from_scan: Rigid3, photos: d
     >>> labeller = photo_labeller(seg, camera, Rigid3.identity(), {"000001": np.zeros((6, 8, 3), np.uint8)})
     >>> labeller(Path("000001.bin"), np.array([[-1.0, 0, 4], [1.0, 0, 4], [9.0, 0, 4]])).tolist()
     [0, 1, -1]
+    >>> photo_labeller(seg, camera, Rigid3.identity(), None)(Path("000001.bin"), np.array([[1.0, 0, 4]])).tolist()
+    [1]
     """
     def labeller(scan_path: Path, points_in_scan: np.ndarray) -> np.ndarray:
         stem = Path(scan_path).stem
@@ -536,6 +538,8 @@ def photo_labeller(segmenter: Any, camera: Any, cam_from_scan: Rigid3, photos: d
 
 
 def _photo(photos: Any, stem: str) -> Any:
+    if photos is None:   # precomputed segmentations keyed by scan stem: no photo to read
+        return None
     if isinstance(photos, dict):
         if stem not in photos:
             raise ValidationError(f"photos: none for scan {stem!r}")
