@@ -10,6 +10,8 @@ PointCloud(1 points; no fields)
 
 from __future__ import annotations
 
+import os
+
 from crossdomain._cache import use_user_numba_cache
 from crossdomain._lazy import lazy_exports
 
@@ -17,6 +19,12 @@ __version__ = "0.1.0"
 
 # compiled kernels go to a per-user cache folder, not into the installed package (see _cache)
 use_user_numba_cache()
+
+# OpenMP threads (torch's, BLAS's) sleep at a barrier instead of spinning: on a busy machine a
+# spinning thread burns the core its partner waits for (a 5,742-point scan at the 3D network's
+# full width on 2 threads of 2 busy cores: 16-18 CPU-s spinning, 2.2 passive; docs/learn3d.md).
+# Read when the OpenMP runtime loads, so here, before torch; a value the user set is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 # public name -> module that defines it
 _EXPORTS = {

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+import crossdomain  # noqa: F401  first, before any test module loads torch: OpenMP's wait policy (crossdomain/__init__.py)
+
 REAL_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 
 

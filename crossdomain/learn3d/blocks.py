@@ -243,11 +243,23 @@ class TrainingBlocks:
 
 @dataclass(eq=False)
 class BlockSubset:
-    """One network input at inference: ``points`` (m,) indices into the cloud (each once) and
-    ``features`` (P, 4), whose first m rows are those points and the rest repeats."""
+    """One network input at inference: ``points`` (m,) indices into the cloud (each once),
+    ``features`` (m, 4) their channels and ``counts`` (m,) int64 how often each stands in the
+    block of P points the network sees (1 + its repeats; the counts sum to P).
+
+    The network is run on the m distinct points with ``counts``
+    (:meth:`~crossdomain.learn3d.net.DGPointNet.forward`), which gives the outputs of the padded
+    block (:meth:`padded`) at m / P of its cost.
+    """
 
     points: np.ndarray
     features: np.ndarray
+    counts: np.ndarray
+
+    def padded(self) -> np.ndarray:
+        """(P, 4) the block as P points: the m distinct points, then their repeats."""
+        extra = np.repeat(np.arange(len(self.counts)), self.counts - 1)
+        return np.concatenate([self.features, self.features[extra]])
 
 
 def inference_rows(xyz: np.ndarray, index: CellIndex, config: BlockConfig, z_range: tuple[float, float],
@@ -255,8 +267,8 @@ def inference_rows(xyz: np.ndarray, index: CellIndex, config: BlockConfig, z_ran
     """For each local block row i = -1 .. rows - 1: (i, the subsets of the blocks of that row).
 
     Block (i, j) covers local cells i..i+1 and j..j+1; its points are split into ceil(n / P)
-    random subsets of nearly equal size, each padded to P by repeating its own points. The
-    split is seeded by ``seed`` and the block's global cell, so a block holding the same points
+    random subsets of nearly equal size, each padded to P by repeating its own points (the
+    repeats kept as :attr:`BlockSubset.counts`, not as rows). The split is seeded by ``seed`` and the block's global cell, so a block holding the same points
     in the same order is split the same way in any part of the cloud that holds it. With
     ``core`` ((N,) bool), blocks without a core point are left out.
     """
@@ -276,7 +288,8 @@ def inference_rows(xyz: np.ndarray, index: CellIndex, config: BlockConfig, z_ran
             rng = np.random.default_rng([int(seed) % 2**63, gi0 + i, gj0 + j])
             perm = rng.permutation(idx.size)
             for chunk in np.array_split(perm, -(-idx.size // P)):
-                take = chunk if chunk.size == P else np.concatenate(
-                    [chunk, chunk[rng.integers(0, chunk.size, P - chunk.size)]])  # unique points first
-                subsets.append(BlockSubset(idx[chunk], block_features(pts[take], centre, floor_z, z_range)))
+                counts = np.ones(chunk.size, np.int64)
+                if chunk.size < P:  # padded to P by repeats of its own points
+                    counts += np.bincount(rng.integers(0, chunk.size, P - chunk.size), minlength=chunk.size)
+                subsets.append(BlockSubset(idx[chunk], block_features(pts[chunk], centre, floor_z, z_range), counts))
         yield i, subsets

@@ -37,8 +37,14 @@ from torch import nn
 from crossdomain.learn3d.config import IN_CHANNELS, NetConfig
 
 
-def knn_indices(x: torch.Tensor, k: int) -> torch.Tensor:
+def knn_indices(x: torch.Tensor, k: int, counts: torch.Tensor | None = None) -> torch.Tensor:
     """(B, N, k) int64 indices of each point's k nearest points in ``x`` (B, N, C), itself first.
+
+    With ``counts`` ((B, N) int64, each point's multiplicity), the graph is that of the block in
+    which point j stands ``counts[b, j]`` times, as EdgeConv's max over the neighbours sees it:
+    the nearest points are kept while the copies before them number fewer than k (k clipped to
+    the block's total count), and the places of the others hold the point itself (a repeated
+    neighbour does not change a max).
 
     Squared Euclidean distances over the C channels, without autograd (the graph is not
     differentiated), one block at a time; k is clipped to N. Points of up to three channels on
@@ -50,7 +56,19 @@ def knn_indices(x: torch.Tensor, k: int) -> torch.Tensor:
     in another order than a stable sort gives.
     """
     B, N, C = x.shape
-    k = min(k, N)
+    idx = _knn(x, min(k, N))
+    if counts is None or idx.shape[2] < 2:
+        return idx
+    with torch.no_grad():
+        c = counts.to(idx.device).gather(1, idx.reshape(B, -1)).view(idx.shape)
+        before = c.cumsum(dim=2) - c                           # copies of nearer points
+        limit = counts.sum(dim=1).clamp(max=k).view(B, 1, 1)
+        return torch.where(before < limit, idx, idx[..., :1])
+
+
+def _knn(x: torch.Tensor, k: int) -> torch.Tensor:
+    """:func:`knn_indices` of distinct points."""
+    B, N, C = x.shape
     if x.device.type == "cpu" and C <= 3 and N > 0:
         return _knn_kdtree(x, k)
     out = torch.empty((B, N, k), dtype=torch.int64, device=x.device)
@@ -195,6 +213,10 @@ class DGPointNet(nn.Module):
     torch.Size([2, 32, 3])
     """
 
+    #: ``forward`` takes ``counts`` (how :func:`~crossdomain.learn3d.predict.predict_labels`
+    #: runs a padded block on its distinct points).
+    counts_aware = True
+
     def __init__(self, config: NetConfig) -> None:
         super().__init__()
         self.config = config
@@ -216,9 +238,10 @@ class DGPointNet(nn.Module):
         self.dropout = nn.Dropout(c.dropout)
         self.classifier = nn.Linear(c.head[-1], c.num_classes)
 
-    def features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    def features(self, x: torch.Tensor, counts: torch.Tensor | None = None
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Per-point local features (B, N, L), per-block global features (B, G) and the feature
-        transform (B, F, F) or None."""
+        transform (B, F, F) or None; ``counts`` as :meth:`forward`."""
         B, N, _ = x.shape
         if self.input_tnet is not None:
             xyz = x[..., :3] @ self.input_tnet(x[..., :3])
@@ -233,7 +256,7 @@ class DGPointNet(nn.Module):
         pn_global = self.mlp2(f).amax(dim=1)
         outs, h = [], x
         for i, edge in enumerate(self.edges):
-            idx = knn_indices(h[..., :3] if i == 0 else h, self.config.k)
+            idx = knn_indices(h[..., :3] if i == 0 else h, self.config.k, counts)
             h = edge(h, idx)
             outs.append(h)
         edge_local = torch.cat(outs, dim=-1)
@@ -251,11 +274,23 @@ class DGPointNet(nn.Module):
         h = self.head_rest(self.head_first.post(y) if f is None else self.head_first.act_(y))
         return self.classifier(self.dropout(h))
 
-    def forward(self, x: torch.Tensor, *, return_transform: bool = False):
-        """(B, N, 4) -> (B, N, C) logits (and the feature transform when ``return_transform``)."""
+    def forward(self, x: torch.Tensor, *, counts: torch.Tensor | None = None, return_transform: bool = False):
+        """(B, N, 4) -> (B, N, C) logits (and the feature transform when ``return_transform``).
+
+        ``counts`` ((B, N) int64 >= 1, eval mode only): point j of block b stands for
+        ``counts[b, j]`` copies of itself, and the logits are those of the block with the copies
+        (the padded block of :class:`~crossdomain.learn3d.blocks.BlockSubset`) at the distinct
+        points: every layer but the kNN graph is per point or a max, which copies do not change,
+        and the graph counts them (:func:`knn_indices`).
+        """
         if x.ndim != 3 or x.shape[-1] != IN_CHANNELS:
             raise ValueError(f"x: expected shape (B, N, {IN_CHANNELS}), got {tuple(x.shape)}")
-        local, global_, trans = self.features(x)
+        if counts is not None:
+            if self.training:
+                raise ValueError("counts: only in eval mode (BatchNorm in training mode weighs each row once)")
+            if counts.shape != x.shape[:2] or bool((counts < 1).any()):
+                raise ValueError(f"counts: expected {tuple(x.shape[:2])} integers >= 1, got shape {tuple(counts.shape)}")
+        local, global_, trans = self.features(x, counts)
         logits = self.head(local, global_)
         return (logits, trans) if return_transform else logits
 

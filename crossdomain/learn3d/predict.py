@@ -134,6 +134,7 @@ def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: 
         return Prediction(labels, score)
     dev = next(net.parameters()).device if device is None else torch.device(device)
     net = net.to(dev).eval()
+    counts_aware = bool(getattr(net, "counts_aware", False))  # forward(x, counts=...) of padded blocks
     index = CellIndex.build(xyz, blocks.block_size_m / 2, origin_xy=grid_origin_xy)
     pos_of = np.empty(N, np.int64)  # point -> position in cell order
     pos_of[index.order] = np.arange(N)
@@ -155,10 +156,16 @@ def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: 
         for i, subsets in tqdm(inference_rows(xyz, index, blocks, z_range, seed, core), total=rows + 1,
                                desc="predicting", unit="row", disable=not progress, leave=False):
             # the window holds cell rows i and i + 1
-            for b0 in range(0, len(subsets), batch_size):
-                batch = subsets[b0:b0 + batch_size]
-                x = torch.from_numpy(np.stack([s.features for s in batch])).to(dev)
-                prob = torch.softmax(net(x).float(), dim=-1).cpu().numpy()
+            for batch in _batches(subsets, batch_size, distinct=counts_aware):
+                if not counts_aware:  # a network without ``counts`` sees the padded blocks
+                    x = torch.from_numpy(np.stack([s.padded() for s in batch])).to(dev)
+                    prob = torch.softmax(net(x).float(), dim=-1).cpu().numpy()
+                else:
+                    x = torch.from_numpy(np.stack([s.features for s in batch])).to(dev)
+                    counts = None
+                    if any(len(s.counts) < s.counts.sum() for s in batch):  # padded: its repeats counted, not run
+                        counts = torch.from_numpy(np.stack([s.counts for s in batch])).to(dev)
+                    prob = torch.softmax(net(x, counts=counts).float(), dim=-1).cpu().numpy()
                 for s, p in zip(batch, prob):
                     acc[pos_of[s.points] - start] += p[:len(s.points)]  # a subset holds each point once
             # cell row i is final; slide the window to rows i + 1, i + 2
@@ -172,6 +179,17 @@ def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: 
         labels[~core] = 0
         score[~core] = 0
     return Prediction(labels, score)
+
+
+def _batches(subsets: list, batch_size: int, *, distinct: bool = True):
+    """Batches of at most ``batch_size`` subsets; with ``distinct``, of subsets of one size (the
+    full blocks together, each smaller one alone: it runs on its distinct points)."""
+    by_size: dict[int, list] = {}
+    for s in subsets:
+        by_size.setdefault(len(s.points) if distinct else 0, []).append(s)
+    for group in by_size.values():
+        for b0 in range(0, len(group), batch_size):
+            yield group[b0:b0 + batch_size]
 
 
 class PointLabeller:

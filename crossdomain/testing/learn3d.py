@@ -61,3 +61,25 @@ def forward_reference(net: Any, x: Any, *, knn: Any = None) -> Any:
     glob = torch.cat([pn_global, edge_global], dim=-1).unsqueeze(1).expand(-1, N, -1)
     h = net.head_rest(net.head_first(torch.cat([f, edge_local, glob], dim=-1)))
     return net.classifier(net.dropout(h))
+
+
+def predict_padded_reference(points: Any, net: Any, *, blocks: Any, seed: int = 0) -> tuple[Any, Any]:
+    """(labels (N,) int32, score (N,) float32) of a cloud as ``predict_labels`` gave them before it
+    ran padded blocks on their distinct points: every block subset padded to P points
+    (:meth:`~crossdomain.learn3d.blocks.BlockSubset.padded`), one forward pass each, the
+    softmax probabilities of the distinct points averaged per point over their blocks."""
+    import numpy as np
+    import torch
+
+    from crossdomain.learn3d.blocks import CellIndex, inference_rows, scene_z_range
+
+    xyz = np.asarray(points, np.float64)
+    net = net.eval()
+    index = CellIndex.build(xyz, blocks.block_size_m / 2)
+    acc = np.zeros((len(xyz), net.config.num_classes), np.float64)
+    with torch.inference_mode():
+        for _, subsets in inference_rows(xyz, index, blocks, scene_z_range(xyz), seed):
+            for s in subsets:
+                prob = torch.softmax(net(torch.from_numpy(s.padded())[None]), dim=-1)[0].numpy()
+                acc[s.points] += prob[:len(s.points)]
+    return acc.argmax(axis=1).astype(np.int32), (acc.max(axis=1) / acc.sum(axis=1)).astype(np.float32)

@@ -40,12 +40,15 @@ def test_inference_grid_votes_every_point_exactly_four_times():
     for i, subsets in inference_rows(xyz, index, cfg, (300.0, 305.0), 0):
         rows.append(i)
         for s in subsets:
-            assert s.features.shape == (300, 4) and s.features.dtype == np.float32
-            assert len(np.unique(s.points)) == len(s.points) <= 300
-            # the unique points come first, the rest repeat them
-            assert np.allclose(s.features[: len(s.points), 3], (xyz[s.points, 2] - 300.0) / 5.0, atol=1e-6)
-            assert np.isin(s.features[len(s.points):, 3], s.features[: len(s.points), 3]).all()
+            m = len(s.points)
+            assert s.features.shape == (m, 4) and s.features.dtype == np.float32
+            assert len(np.unique(s.points)) == m <= 300 and s.counts.shape == (m,)
+            assert s.counts.min() >= 1 and s.counts.sum() == 300  # a block of P points: repeats counted
+            assert np.allclose(s.features[:, 3], (xyz[s.points, 2] - 300.0) / 5.0, atol=1e-6)
             assert (np.abs(s.features[:, :2]) <= 5.0 + 1e-6).all() and (s.features[:, 2] >= 0).all()
+            padded = s.padded()  # the distinct points first, then their repeats
+            assert padded.shape == (300, 4) and np.array_equal(padded[:m], s.features)
+            assert np.array_equal(np.sort(np.unique(padded, axis=0, return_counts=True)[1]), np.sort(s.counts))
             seen[s.points] += 1
     assert rows == list(range(-1, index.shape[0]))
     assert (seen == 4).all()
