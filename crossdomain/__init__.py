@@ -25,6 +25,10 @@ use_user_numba_cache()
 # full width on 2 threads of 2 busy cores: 16-18 CPU-s spinning, 2.2 passive; docs/learn3d.md).
 # Read when the OpenMP runtime loads, so here, before torch; a value the user set is kept.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# torch's CPU tensors of 2 MB and more on transparent huge pages where the kernel allows them
+# (madvise): a training step's per-edge tensors fault 512 times fewer pages (a full-width step of
+# 8 blocks of 4,096 points 17.6 -> 14.5 CPU-s on one thread, the kernel's share most of it).
+os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
 
 # public name -> module that defines it
 _EXPORTS = {
