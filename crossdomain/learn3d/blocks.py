@@ -4,8 +4,10 @@ around random labelled points with augmentation, and the overlapping inference g
 A block is the column of points whose x, y fall in a square of ``block_size_m``. Its points
 enter the network as four channels (:data:`~crossdomain.learn3d.config.IN_CHANNELS`): x and y
 relative to the square's centre, z above the block's lowest point (metres, so survey heights
-and UTM coordinates do not matter) and z normalised to 0..1 over the whole cloud (the paper's
-"normalized z position to each data scene").
+and UTM coordinates do not matter) and z normalised to 0..1 over the block's scene (the paper's
+"normalized z position to each data scene"): the points within
+:attr:`~crossdomain.learn3d.config.BlockConfig.height_context_m` (15 m) of the block's centre
+in x and y (:func:`context_z_range`), as in a scan cropped to +-15 m about its sensor.
 
 The cell index sorts the points by square cells of half a block, so a block is at most 3 x 3
 cells and the points of one cell row, or of two neighbouring cells of a row, are one contiguous
@@ -109,10 +111,33 @@ class CellIndex:
 
 
 def scene_z_range(xyz: np.ndarray) -> tuple[float, float]:
-    """(lowest, highest) z of a cloud: the range that the normalised-z channel maps to 0..1."""
+    """(lowest, highest) z of a cloud: the range that the normalised-z channel maps to 0..1
+    without a height context (:func:`context_z_range`)."""
     if len(xyz) == 0:
         return 0.0, 1.0
     return float(xyz[:, 2].min()), float(xyz[:, 2].max())
+
+
+def context_z_range(xyz: np.ndarray, index: "CellIndex", centre_xy: np.ndarray, config: BlockConfig,
+                    scene: tuple[float, float]) -> tuple[float, float]:
+    """(lowest, highest) z of the points within ``config.height_context_m`` (x and y) of a
+    block's centre, which the normalised-height channel maps to 0..1; ``scene`` (the whole
+    cloud's range) when the setting is None.
+
+    Examples
+    --------
+    >>> xyz = np.array([[0.0, 0, 1], [4.0, 0, 2], [30.0, 0, 9]])
+    >>> cfg = BlockConfig(block_size_m=10.0, height_context_m=15.0)
+    >>> context_z_range(xyz, CellIndex.build(xyz, 5.0), np.array([2.0, 0.0]), cfg, (1.0, 9.0))
+    (1.0, 2.0)
+    """
+    if config.height_context_m is None:
+        return scene
+    idx = index.square(xyz, np.asarray(centre_xy, np.float64), config.height_context_m)
+    if idx.size == 0:
+        return scene
+    z = xyz[idx, 2]
+    return float(z.min()), float(z.max())
 
 
 def block_features(points: np.ndarray, centre_xy: np.ndarray, floor_z: float,
@@ -235,7 +260,8 @@ class TrainingBlocks:
             pts = cloud.xyz[idx]
             floor_z = float(pts[:, 2].min())
             take = idx[sample_points(len(idx), P, rng)]
-            feats[b] = augment(block_features(cloud.xyz[take], centre, floor_z, self.z_ranges[c]), rng, config)
+            z_range = context_z_range(cloud.xyz, self.indexes[c], centre, self.config, self.z_ranges[c])
+            feats[b] = augment(block_features(cloud.xyz[take], centre, floor_z, z_range), rng, config)
             labels[b] = cloud.labels[take]
             conf[b] = cloud.confidence[take]
         return feats, labels, conf
@@ -285,11 +311,12 @@ def inference_rows(xyz: np.ndarray, index: CellIndex, config: BlockConfig, z_ran
             pts = xyz[idx]
             centre = index.origin_xy + (index.first_cell + np.array([i, j]) + 1) * index.cell_m
             floor_z = float(pts[:, 2].min())
+            block_range = context_z_range(xyz, index, centre, config, z_range)
             rng = np.random.default_rng([int(seed) % 2**63, gi0 + i, gj0 + j])
             perm = rng.permutation(idx.size)
             for chunk in np.array_split(perm, -(-idx.size // P)):
                 counts = np.ones(chunk.size, np.int64)
                 if chunk.size < P:  # padded to P by repeats of its own points
                     counts += np.bincount(rng.integers(0, chunk.size, P - chunk.size), minlength=chunk.size)
-                subsets.append(BlockSubset(idx[chunk], block_features(pts[chunk], centre, floor_z, z_range), counts))
+                subsets.append(BlockSubset(idx[chunk], block_features(pts[chunk], centre, floor_z, block_range), counts))
         yield i, subsets

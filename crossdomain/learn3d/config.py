@@ -19,7 +19,8 @@ from crossdomain.core.validation import positive, positive_int
 from crossdomain.io.config import ConfigFile
 
 #: Channels of a block's points as the network sees them: x, y relative to the block centre,
-#: z above the block's lowest point (metres) and z normalised to 0..1 over the whole cloud.
+#: z above the block's lowest point (metres) and z normalised to 0..1 over the block's height
+#: context (:attr:`BlockConfig.height_context_m`).
 IN_CHANNELS = 4
 
 
@@ -114,15 +115,34 @@ class BlockConfig:
     num_points : points per block; a block holding more is split into random subsets of about
         this size at inference (each point in one subset), one holding fewer is padded by
         repeating points.
+    height_context_m : the normalised-height channel maps to 0..1 the z range of the cloud's
+        points within this distance (x and y) of the block's centre: the block's "scene", a
+        square of twice this side (the paper's +-15 m scan crop). The same definition in
+        training (on a merged map) and at inference (on a scan cropped to +-15 m about its
+        sensor, :class:`~crossdomain.learn3d.predict.PointLabeller`), and it does not depend on
+        points far away. None: the whole cloud's z range (weights files written before this
+        setting existed).
     """
 
     block_size_m: float = 10.0
     num_points: int = 4096
+    height_context_m: float | None = 15.0
 
     def __post_init__(self) -> None:
         positive(self.block_size_m, name="block_size_m")
         if positive_int(self.num_points, name="num_points") < 2:
             raise ValidationError(f"num_points: expected at least 2, got {self.num_points}")
+        if self.height_context_m is not None:
+            if positive(self.height_context_m, name="height_context_m") < self.block_size_m / 2:
+                raise ValidationError(f"height_context_m: expected at least half the block ({self.block_size_m / 2} m), "
+                                      f"got {self.height_context_m}")
+            object.__setattr__(self, "height_context_m", float(self.height_context_m))
+
+    @property
+    def halo_m(self) -> float:
+        """How far (x and y) beyond a set of points the cloud must be known for their blocks to
+        be whole and to see their height context."""
+        return max(self.block_size_m, self.block_size_m / 2 + (self.height_context_m or 0.0))
 
 
 @dataclass(frozen=True)

@@ -85,12 +85,13 @@ def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: 
 
     Parameters
     ----------
-    points : (N, 3) float64, the part: its core points and every point of the cloud within one
-        block side (x and y) of a core point, in the cloud's order (any order whose restriction
-        to each cell is the cloud's).
+    points : (N, 3) float64, the part: its core points and every point of the cloud within
+        ``blocks.halo_m`` (x and y: whole blocks and their height context) of a core point, in
+        the cloud's order (any order whose restriction to each cell is the cloud's).
     net, blocks, batch_size, device, seed, progress : as :func:`predict_labels`.
     grid_origin_xy : (2,) float64, the whole cloud's lowest x, y (the block grid's corner).
-    z_range : the whole cloud's (lowest, highest) z (:func:`~crossdomain.learn3d.blocks.scene_z_range`).
+    z_range : the whole cloud's (lowest, highest) z (:func:`~crossdomain.learn3d.blocks.scene_z_range`),
+        used where ``blocks.height_context_m`` is None.
     core : (N,) bool, the points to label (all when None); only blocks holding one are run.
 
     Returns
@@ -110,7 +111,7 @@ def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: 
     >>> blocks = BlockConfig(block_size_m=4.0, num_points=64)
     >>> xyz = np.random.default_rng(0).uniform(0, 20, (2000, 3))
     >>> whole = predict_labels(xyz, net, blocks=blocks)
-    >>> near = xyz[:, 0] < 10 + blocks.block_size_m       # x < 10 and its halo
+    >>> near = xyz[:, 0] < 10 + blocks.halo_m             # x < 10 and its halo
     >>> part = predict_core(xyz[near], net, blocks=blocks, grid_origin_xy=xyz[:, :2].min(axis=0),
     ...                     z_range=(xyz[:, 2].min(), xyz[:, 2].max()), core=xyz[near, 0] < 10)
     >>> core = xyz[:, 0] < 10

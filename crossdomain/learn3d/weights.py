@@ -89,7 +89,8 @@ def parse_info(data: Any, *, path: str | os.PathLike) -> ModelInfo:
         raise FileFormatError(f"{path}: weights file version {data.get('version')!r}, this crossdomain reads {VERSION}")
     try:
         net = config_from_dict(NetConfig, data["net"], where=f"{path} net")
-        blocks = config_from_dict(BlockConfig, data["blocks"], where=f"{path} blocks")
+        blocks = config_from_dict(BlockConfig, {"height_context_m": None, **data["blocks"]},  # older files: whole cloud
+                                  where=f"{path} blocks")
         cm = data["class_map"]
         class_map = ClassMap(tuple(cm["names"]), colors=cm.get("colors"), asprs_codes=cm.get("asprs_codes"))
     except (KeyError, TypeError, ValidationError) as exc:

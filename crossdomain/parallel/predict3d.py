@@ -111,7 +111,7 @@ def predict_tiles(tileset: TileSet, net: Any, *, blocks: Any, work: str | os.Pat
     folder = Path(work) / "pred3d"
     folder.mkdir(parents=True, exist_ok=True)
     origin, z_range = grid_of(tileset)
-    halo = float(blocks.block_size_m)
+    halo = blocks.halo_m  # whole blocks and their height context
     for t in tqdm(range(len(tileset.tiles)), desc="tiles", unit="tile", disable=not progress):
         xyz, core = tile_with_halo(tileset, t, halo)
         pred = predict_core(xyz, net, blocks=blocks, grid_origin_xy=origin, z_range=z_range, core=core,

@@ -33,7 +33,7 @@ def test_square_query_matches_brute_force():
 
 def test_inference_grid_votes_every_point_exactly_four_times():
     xyz = survey()
-    cfg = BlockConfig(block_size_m=10.0, num_points=300)
+    cfg = BlockConfig(block_size_m=10.0, num_points=300, height_context_m=None)  # z normalised over the cloud
     index = CellIndex.build(xyz, cfg.block_size_m / 2)
     seen = np.zeros(len(xyz), np.int64)
     rows = []
