@@ -15,7 +15,8 @@ whole cloud's block grid and z range, and gives them the labels the whole cloud 
 block's split into subsets is seeded by its place on the grid).
 
 :class:`PointLabeller` wraps it as the per-scan semantic labeller that the incremental map
-calls: ``labels = labeller(points)``.
+calls: ``labels = labeller(points)``, after the paper's per-scan preparation
+(:func:`prepare_scan`: a +-15 m crop about the sensor, 0.1 m downsampling).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from crossdomain.core.errors import ValidationError
-from crossdomain.core.validation import as_points, positive_int
+from crossdomain.core.validation import as_points, positive, positive_int
 from crossdomain.learn3d.blocks import CellIndex, inference_rows, scene_z_range
 from crossdomain.learn3d.config import BlockConfig
 
@@ -193,14 +194,74 @@ def _batches(subsets: list, batch_size: int, *, distinct: bool = True):
             yield group[b0:b0 + batch_size]
 
 
+def prepare_scan(points: Any, *, sensor_xy: Any = (0.0, 0.0), crop_m: float | None = 15.0,
+                 voxel_m: float | None = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """The disaster-site paper's per-scan data preparation: the scan cropped to a square of
+    +-``crop_m`` (x and y) about its sensor, then downsampled to one point per cube of
+    ``voxel_m`` (the centroid of its points; the cubes are counted from the sensor, so the
+    result moves with the scan).
+
+    Parameters
+    ----------
+    points : (N, 3) float64 metres, z up.
+    sensor_xy : (2,) the sensor's x, y in the points' frame (the origin of a scan's own frame).
+    crop_m : half side of the crop, metres; None: no crop.
+    voxel_m : side of the downsampling cubes, metres; None: no downsampling.
+
+    Returns
+    -------
+    kept : (M, 3) float64, the points the network labels.
+    of_point : (N,) int64, each point's row of ``kept``; -1 outside the crop.
+
+    Examples
+    --------
+    >>> xyz = np.array([[0.01, 0.0, 0.0], [0.03, 0.02, 0.0], [0.5, 0.0, 0.0], [20.0, 0.0, 0.0]])
+    >>> kept, of_point = prepare_scan(xyz)
+    >>> kept.round(2).tolist(), of_point.tolist()
+    ([[0.02, 0.01, 0.0], [0.5, 0.0, 0.0]], [0, 0, 1, -1])
+    """
+    xyz = as_points(points, name="points")
+    sensor = np.asarray(sensor_xy, np.float64).reshape(-1)[:2]
+    if sensor.shape != (2,) or not np.isfinite(sensor).all():
+        raise ValidationError(f"sensor_xy: expected two finite numbers, got {sensor_xy!r}")
+    inside = np.ones(len(xyz), bool)
+    if crop_m is not None:
+        positive(crop_m, name="crop_m")
+        inside = (np.abs(xyz[:, :2] - sensor) <= crop_m).all(axis=1)
+    of_point = np.full(len(xyz), -1, np.int64)
+    rows = np.flatnonzero(inside)
+    if voxel_m is None:
+        of_point[rows] = np.arange(len(rows))
+        return xyz[rows], of_point
+    positive(voxel_m, name="voxel_m")
+    anchor = np.array([sensor[0], sensor[1], 0.0])
+    cubes = np.floor((xyz[rows] - anchor) / voxel_m).astype(np.int64)
+    _, inverse = np.unique(cubes, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    n = np.bincount(inverse).astype(np.float64)
+    kept = np.stack([np.bincount(inverse, weights=xyz[rows, a]) / n for a in range(3)], axis=1)
+    of_point[rows] = inverse
+    return kept, of_point
+
+
 class PointLabeller:
     """A trained 3D network as a per-scan semantic labeller: points in, labels out.
 
-    ``labeller(points) -> labels``: ``points`` (N, 3) float64 metres, z up (a scan in its own
-    frame or in the map's: only relative positions and heights matter), ``labels`` (N,) int32
-    in 0..C-1 of :attr:`class_map`, every point labelled. :meth:`predict` also gives the score.
-    This is the callable the incremental map (``crossdomain.pipelines.incremental``) takes for
-    its per-scan labels: ``map.add_scan(points_in_scan, labeller(points_in_scan), world_from_scan)``.
+    ``labeller(points) -> labels``: ``points`` (N, 3) float64 metres, z up, in the scan's own
+    frame (the sensor at the origin; elsewhere: :meth:`predict`'s ``sensor_xy``), ``labels``
+    (N,) int32 in 0..C-1 of :attr:`class_map`, every point labelled. :meth:`predict` also gives
+    the score. This is the callable the incremental map (``crossdomain.pipelines.incremental``)
+    takes for its per-scan labels: ``map.add_scan(points_in_scan, labeller(points_in_scan),
+    world_from_scan)``.
+
+    Each scan is prepared as the disaster-site paper prepares it (:func:`prepare_scan`): cropped
+    to +-``crop_m`` about the sensor and downsampled to ``voxel_m`` cubes; the network labels
+    the cubes on a block grid laid from the crop's corner (a block centred on the sensor), each
+    block's height channel over its height context within the crop
+    (:attr:`~crossdomain.learn3d.config.BlockConfig.height_context_m`), and every point takes
+    its cube's label and score. A point outside the crop takes the label of the nearest labelled
+    cube and score 0 (the network did not see it). Points far from the sensor therefore change
+    nothing: a scan gets the same labels alone or inside a larger cloud.
 
     Parameters
     ----------
@@ -208,23 +269,46 @@ class PointLabeller:
     device : ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
     batch_size : blocks per forward pass.
     seed : seeds the split of large blocks into subsets (so a scan always gets the same labels).
+    crop_m : half side of the crop about the sensor (the paper's 15 m); None: the whole scan.
+    voxel_m : downsampling cube (the paper's 0.1 m); None: every point.
     """
 
-    def __init__(self, weights: str | os.PathLike, *, device: str = "cpu", batch_size: int = 8, seed: int = 0) -> None:
+    def __init__(self, weights: str | os.PathLike, *, device: str = "cpu", batch_size: int = 8, seed: int = 0,
+                 crop_m: float | None = 15.0, voxel_m: float | None = 0.1) -> None:
         from crossdomain.learn3d.weights import load_model
 
         self.net, self.info = load_model(weights, device=device)
         self.batch_size = positive_int(batch_size, name="batch_size")
         self.seed = int(seed)
+        self.crop_m = None if crop_m is None else positive(crop_m, name="crop_m")
+        self.voxel_m = None if voxel_m is None else positive(voxel_m, name="voxel_m")
 
     @property
     def class_map(self):
         return self.info.class_map
 
-    def predict(self, points: Any, *, progress: bool = False) -> Prediction:
-        """Labels and scores of (N, 3) points."""
-        return predict_labels(points, self.net, blocks=self.info.blocks, batch_size=self.batch_size, seed=self.seed,
-                              progress=progress)
+    def predict(self, points: Any, *, sensor_xy: Any = (0.0, 0.0), progress: bool = False) -> Prediction:
+        """Labels and scores of (N, 3) points of a scan whose sensor is at ``sensor_xy``."""
+        from scipy.spatial import cKDTree
+
+        xyz = as_points(points, name="points")
+        kept, of_point = prepare_scan(xyz, sensor_xy=sensor_xy, crop_m=self.crop_m, voxel_m=self.voxel_m)
+        labels = np.zeros(len(xyz), np.int32)
+        score = np.zeros(len(xyz), np.float32)
+        if len(kept) == 0:
+            return Prediction(labels, score)
+        if self.crop_m is None:
+            origin = kept[:, :2].min(axis=0)
+        else:
+            origin = np.asarray(sensor_xy, np.float64).reshape(-1)[:2] - self.crop_m
+        pred = predict_core(kept, self.net, blocks=self.info.blocks, grid_origin_xy=origin, z_range=scene_z_range(kept),
+                            core=None, batch_size=self.batch_size, seed=self.seed, progress=progress)
+        seen = of_point >= 0
+        labels[seen], score[seen] = pred.labels[of_point[seen]], pred.score[of_point[seen]]
+        if not seen.all():  # outside the crop: the nearest labelled cube's label, score 0
+            _, near = cKDTree(kept).query(xyz[~seen], workers=-1)
+            labels[~seen] = pred.labels[near]
+        return Prediction(labels, score)
 
     def __call__(self, points: Any) -> np.ndarray:
         return self.predict(points).labels

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 torch = pytest.importorskip("torch")
 
@@ -67,11 +68,71 @@ def test_point_labeller_from_a_weights_file(tmp_path):
     assert data["format"] == "crossdomain.learn3d" and data["class_map"]["names"] == ["ground", "wall"]
     loaded, info = load_model(path)
     assert info.meta == {"epoch": 3} and info.blocks == BlockConfig(12.0, 128) and info.net == net.config
-    labeller = PointLabeller(path)
+    labeller = PointLabeller(path, crop_m=None, voxel_m=None)  # no per-scan preparation: the whole cloud
     xyz = cloud(500)
     labels = labeller(xyz)
     assert labeller.class_map == cm and labels.shape == (500,) and labels.dtype == np.int32
     expect = predict_labels(xyz, net, blocks=BlockConfig(12.0, 128))
     assert np.array_equal(labels, expect.labels)
-    # the frame does not matter: a shifted scan gets the same labels
-    assert np.array_equal(labeller(xyz - xyz.min(axis=0)), labels)
+    # the frame does not matter: a shifted scan (with its sensor) gets the same labels
+    shift = np.array([3.7, -250.0, 11.0])
+    scan_labeller = PointLabeller(path)
+    local = scan(1500)
+    here = scan_labeller.predict(local)
+    moved = scan_labeller.predict(local + shift, sensor_xy=shift[:2])
+    assert np.mean(moved.labels == here.labels) >= 0.99 and np.abs(moved.score - here.score).max() < 1e-3
+
+
+def scan(n, seed=0):
+    """A lidar-like scan about its sensor at the origin: ground rings 1 m below, two walls,
+    reaching 25 m (past the 15 m crop)."""
+    rng = np.random.default_rng(seed)
+    r = 25 * np.sqrt(rng.uniform(0.004, 1, n))
+    a = rng.uniform(0, 2 * np.pi, n)
+    xyz = np.c_[r * np.cos(a), r * np.sin(a), rng.normal(-1.0, 0.02, n)]
+    k = n // 5
+    xyz[:k, 1], xyz[:k, 2] = 6 + rng.normal(0, 0.01, k), rng.uniform(-1, 3, k)
+    xyz[k:2 * k, 0], xyz[k:2 * k, 2] = -9 + rng.normal(0, 0.01, k), rng.uniform(-1, 4, k)
+    return xyz
+
+
+def test_prepare_scan_crops_about_the_sensor_and_keeps_one_point_per_cube():
+    from crossdomain.core.errors import ValidationError
+    from crossdomain.learn3d.predict import prepare_scan
+
+    xyz = scan(4000) + [100.0, 50.0, 0.0]
+    kept, of_point = prepare_scan(xyz, sensor_xy=(100.0, 50.0), crop_m=15.0, voxel_m=0.5)
+    inside = (np.abs(xyz[:, :2] - [100.0, 50.0]) <= 15.0).all(axis=1)
+    assert np.array_equal(of_point >= 0, inside) and of_point.max() == len(kept) - 1 < inside.sum()
+    for row in (0, len(kept) // 2, len(kept) - 1):  # each kept point: the centroid of its cube's points
+        members = xyz[of_point == row]
+        assert np.allclose(kept[row], members.mean(axis=0))
+        assert (np.floor((members - [100.0, 50.0, 0.0]) / 0.5) == np.floor((members[0] - [100.0, 50.0, 0.0]) / 0.5)).all()
+    with pytest.raises(ValidationError, match="sensor_xy"):
+        prepare_scan(xyz, sensor_xy=(1.0,))
+    with pytest.raises(ValidationError, match="voxel_m"):
+        prepare_scan(xyz, voxel_m=0.0)
+
+
+def test_a_scan_gets_its_labels_alone_or_among_points_more_than_30_m_away(tmp_path):
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.learn3d.config import TrainConfig
+    from crossdomain.learn3d.train import train_network
+
+    train = scan(6000, seed=2)  # a network briefly trained on ground / low wall / high wall
+    truth = np.where(train[:, 2] < -0.9, 0, np.where(train[:, 2] < 1.0, 1, 2)).astype(np.int32)
+    cfg = TrainConfig(net=NetConfig(k=8).scaled(0.125), blocks=BlockConfig(num_points=256), epochs=1,
+                      steps_per_epoch=12, batch_size=4, precise_bn_batches=2)
+    path = train_network([PointCloud(train, {"labels": truth})], tmp_path / "m.pt", config=cfg, progress=False).weights_path
+    labeller = PointLabeller(path)
+    points = scan(6000)
+    rng = np.random.default_rng(1)  # a hillside 6-14 m higher and a low pit, more than 30 m from the scan
+    far = np.r_[np.c_[rng.uniform(-80, -50, (3000, 2)), rng.uniform(6, 14, 3000)],
+                np.c_[rng.uniform(56, 90, 2000), rng.uniform(-40, 40, 2000), rng.uniform(-9, -5, 2000)]]
+    assert cKDTree(points[:, :2]).query(far[:, :2])[0].min() > 30
+    alone = labeller.predict(points)
+    both = labeller.predict(np.concatenate([points, far]))
+    agree = np.mean(both.labels[:len(points)] == alone.labels)
+    assert agree >= 0.99, agree
+    assert len(np.unique(alone.labels)) >= 2  # near-even scores: labels that follow small changes of the inputs
+    assert (alone.score[(np.abs(points[:, :2]) > 15).any(axis=1)] == 0).all()  # outside the crop: score 0
