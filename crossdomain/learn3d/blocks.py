@@ -222,8 +222,11 @@ class LabelledCloud:
 class TrainingBlocks:
     """Random training blocks around labelled points of several clouds.
 
-    A block is centred on a labelled point drawn uniformly from all clouds' labelled points, so
-    each cloud counts by its labelled points; ``num_points`` of its points are sampled
+    A block is centred on a labelled point: with ``config.class_balance`` (TrainConfig) of a
+    class drawn uniformly among the classes labelled anywhere, then uniformly among that class's
+    points of all clouds (a class of 3 % of the points centres a third of the blocks of a
+    three-class task, not 3 %); else drawn uniformly from all clouds' labelled points. Each
+    cloud counts by its labelled points; ``num_points`` of the block's points are sampled
     (:func:`sample_points`) and augmented (:func:`augment`).
     """
 
@@ -234,6 +237,11 @@ class TrainingBlocks:
         self.z_ranges = [scene_z_range(c.xyz) for c in clouds]
         self.labelled = [np.flatnonzero(c.labels >= 0) for c in clouds]
         self.cumulative = np.cumsum([len(x) for x in self.labelled])
+        # labelled points grouped by class: (class, position in the concatenated labelled points)
+        all_labels = np.concatenate([c.labels[i] for c, i in zip(clouds, self.labelled)])
+        self.by_class = np.argsort(all_labels, kind="stable")
+        self.classes, self.class_start = np.unique(all_labels[self.by_class], return_index=True)
+        self.class_stop = np.r_[self.class_start[1:], len(all_labels)]
 
     @property
     def num_labelled(self) -> int:
@@ -251,7 +259,11 @@ class TrainingBlocks:
         labels = np.empty((batch_size, P), np.int64)
         conf = np.empty((batch_size, P), np.float32)
         for b in range(batch_size):
-            pick = int(rng.integers(0, self.num_labelled))
+            if config.class_balance:
+                k = int(rng.integers(0, len(self.classes)))
+                pick = int(self.by_class[rng.integers(self.class_start[k], self.class_stop[k])])
+            else:
+                pick = int(rng.integers(0, self.num_labelled))
             c = int(np.searchsorted(self.cumulative, pick, "right"))
             cloud = self.clouds[c]
             first = pick - (self.cumulative[c - 1] if c else 0)

@@ -159,8 +159,10 @@ class TrainConfig(ConfigFile):
     batch_size : blocks per step, at least 2 (BatchNorm).
     lr : Adam learning rate (PointNet's 0.001), annealed along a cosine to 1 % at the last step.
     weight_decay : Adam weight decay (DGCNN's 1e-4).
-    class_balance : weight each class by 1 / ln(1.2 + its share of the labelled points)
-        (ENet's weights, as PointNet++'s ScanNet training uses them).
+    class_balance : centre each block on a point of a class drawn uniformly among the labelled
+        classes, and weight each class's loss by 1 / sqrt(its share of the labelled points)
+        (:func:`~crossdomain.learn3d.train.class_weights`), so that a class of a few percent
+        of the points is learnt.
     rotate : augmentation: a random rotation about the up axis (z) per block.
     scale_range : augmentation: a random isotropic scale per block.
     jitter_m, jitter_clip_m : augmentation: Gaussian noise on each coordinate, clipped

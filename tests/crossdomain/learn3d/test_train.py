@@ -82,3 +82,35 @@ def test_train_config_bad_values():
     with pytest.raises(ValidationError, match="device"):
         TrainConfig(device="gpu")
     assert TrainConfig.from_dict(TrainConfig().to_dict()) == TrainConfig()
+
+
+def poles_scene(seed, n=12_000):
+    """Ground (70 %), two walls (27 %) and ten thin poles (3 % of the points), irregularly sampled."""
+    rng = np.random.default_rng(seed)
+    n_pole, n_wall = int(0.03 * n), int(0.27 * n)
+    n_ground = n - n_pole - n_wall
+    ground = np.c_[rng.uniform(0, 20, (n_ground, 2)), rng.normal(0, 0.02, n_ground)]
+    side = rng.integers(0, 2, n_wall)
+    wall = np.c_[np.where(side, rng.uniform(0, 20, n_wall), rng.normal(1.0, 0.02, n_wall)),
+                 np.where(side, rng.normal(19.0, 0.02, n_wall), rng.uniform(0, 20, n_wall)), rng.uniform(0, 3, n_wall)]
+    a, centre = rng.uniform(0, 2 * np.pi, n_pole), rng.uniform(3, 17, (10, 2))[rng.integers(0, 10, n_pole)]
+    pole = np.c_[centre + 0.12 * np.c_[np.cos(a), np.sin(a)], rng.uniform(0, 2.0, n_pole)]
+    return np.concatenate([ground, wall, pole]), np.repeat(np.arange(3, dtype=np.int32), [n_ground, n_wall, n_pole])
+
+
+def test_a_class_of_3_percent_of_the_points_is_learnt(tmp_path):
+    """Class-balanced block centres and 1 / sqrt(share) loss weights: the poles are learnt
+    (IoU 0.90 on a scene of other poles; uniform centres with ENet's weights: 0.56)."""
+    from crossdomain.learn3d.predict import predict_labels
+    from crossdomain.learn3d.weights import load_model
+    from crossdomain.metrics import segmentation_scores
+
+    xyz, labels = poles_scene(0)
+    cfg = TrainConfig(net=NetConfig(k=10).scaled(0.25), blocks=BlockConfig(block_size_m=5.0, num_points=256), epochs=1,
+                      steps_per_epoch=80, batch_size=4, lr=5e-3, precise_bn_batches=4)
+    r = train_network([PointCloud(xyz, {"labels": labels})], tmp_path / "m.pt", config=cfg, progress=False)
+    net, info = load_model(r.weights_path)
+    held_xyz, held_labels = poles_scene(1)  # other pole positions, other sampling
+    pred = predict_labels(held_xyz, net, blocks=info.blocks)
+    iou = segmentation_scores(pred.labels, held_labels, num_classes=3)["per_class"]["2"]["iou"]
+    assert iou > 0.7, iou
