@@ -78,7 +78,7 @@ def class_weights(counts: np.ndarray) -> np.ndarray:
     counts = np.asarray(counts, np.float64)
     share = counts / max(counts.sum(), 1)
     w = np.divide(1.0, np.sqrt(share), out=np.zeros_like(share), where=share > 0)
-    return (w / w.max() if w.max() > 0 else w).astype(np.float32)
+    return (w / w[w > 0].min() if (w > 0).any() else w).astype(np.float32)
 
 
 def point_loss(logits: Any, labels: Any, confidence: Any, class_weight: Any) -> Any:
