@@ -10,7 +10,8 @@ openings between them (so one side holds several wall instances), box columns st
 the walls, beams 0.6 m wide cross under the ceiling between slabs, debris boxes lie on the
 ground. Neighbouring objects of one class never touch (wall segments 1 m apart, slabs 0.6 m
 apart above the beams), so every ground-truth instance is a surface of its own. The scene
-repeats every 12 m, so any length can be scanned.
+repeats every 12 m, so any length can be scanned; with ``geometry_seed`` the layout is random
+instead (positions, sizes and spacing of every object, the corridor's width and height).
 """
 
 from __future__ import annotations
@@ -92,8 +93,14 @@ class ScanSequence:
         return folder
 
 
-def corridor_boxes(length_m: float) -> list[Box]:
-    """The boxes of a corridor from x = -2 m to ``length_m`` (periods of 12 m)."""
+def corridor_boxes(length_m: float, *, geometry_seed: int | None = None) -> list[Box]:
+    """The boxes of a corridor from x = -2 m to ``length_m``.
+
+    ``geometry_seed`` None: the fixed layout, repeating every 12 m (only the debris differs
+    between periods). An int: a random layout of that seed (:func:`random_corridor_boxes`).
+    """
+    if geometry_seed is not None:
+        return random_corridor_boxes(length_m, seed=geometry_seed)
     boxes: list[Box] = []
     ids = iter(range(1, 1_000_000))
     periods = int(np.ceil((length_m + 2.0) / _PERIOD_M)) + 1
@@ -127,6 +134,69 @@ def corridor_boxes(length_m: float) -> list[Box]:
     return boxes
 
 
+def _touches(a: Box, b: Box, gap_m: float) -> bool:
+    return all(a.lo[i] - gap_m < b.hi[i] and b.lo[i] - gap_m < a.hi[i] for i in range(3))
+
+
+def random_corridor_boxes(length_m: float, *, seed: int) -> list[Box]:
+    """A corridor of random geometry from x = -2 m to ``length_m``: nothing repeats.
+
+    Per seed: the width (3.5-5 m) and height (2.7-3.5 m); per side, wall segments of 3-7 m with
+    openings of 0.9-1.6 m, a door leaf (1.9-2.3 m high) in about half the openings, a column
+    (0.3-0.6 m wide, 0.25-0.5 m deep) against most segments at a random place; beams (0.4-0.8 m
+    wide, 0.3-0.5 m deep) every 7-14 m with a slab between each two; about one debris box of
+    0.2-0.9 m a side per 3 m, placed where it touches nothing. As in the fixed layout, objects of
+    one class never touch (openings between wall segments, beams between slabs, debris apart),
+    so each ground-truth instance is a surface of its own.
+
+    Examples
+    --------
+    >>> a, b = random_corridor_boxes(30.0, seed=1), random_corridor_boxes(30.0, seed=2)
+    >>> [x.lo for x in a if x.label == WALL][:2] != [x.lo for x in b if x.label == WALL][:2]
+    True
+    """
+    rng = np.random.default_rng([int(seed), 29])
+    ids = iter(range(1, 1_000_000))
+    x_start, x_end = -2.0, float(length_m) + 2.0
+    w, h = rng.uniform(3.5, 5.0) / 2, rng.uniform(2.7, 3.5)
+    boxes = [Box((-4.0, -w - 2.0, -0.2), (x_end + 4.0, w + 2.0, 0.0), GROUND, 0)]
+    for side in (-1, 1):
+        y_in, y_out = side * w, side * (w + 0.25)
+        ylo, yhi = min(y_in, y_out), max(y_in, y_out)
+        a = x_start - rng.uniform(0.0, 4.0)
+        while a < x_end:
+            b = a + rng.uniform(3.0, 7.0)
+            boxes.append(Box((a, ylo, 0.0), (b, yhi, h), WALL, next(ids)))
+            if rng.random() < 0.8 and b - a > 1.2:  # a column against the segment, clear of its ends
+                cw, cd = rng.uniform(0.3, 0.6), rng.uniform(0.25, 0.5)
+                c = rng.uniform(a + 0.3, b - 0.3 - cw)
+                cy = (side * (w - cd), side * w)
+                boxes.append(Box((c, min(cy), 0.0), (c + cw, max(cy), h), COLUMN, next(ids)))
+            gap = rng.uniform(0.9, 1.6)
+            if rng.random() < 0.5:  # a door leaf in the opening, recessed into the wall line
+                dz = rng.uniform(1.9, min(2.3, h - 0.1))
+                boxes.append(Box((b + 0.1, ylo + side * 0.1, 0.0), (b + gap - 0.1, yhi + side * 0.1, dz), DOOR, next(ids)))
+            a = b + gap
+    x = x_start - rng.uniform(0.0, 7.0)
+    while x < x_end:
+        bw, bd = rng.uniform(0.4, 0.8), rng.uniform(0.3, 0.5)
+        nxt = x + rng.uniform(7.0, 14.0)
+        boxes.append(Box((x, -w, h - bd), (x + bw, w, h), BEAM, next(ids)))
+        boxes.append(Box((x + bw, -w - 0.25, h), (nxt, w + 0.25, h + 0.3), SLAB, next(ids)))
+        x = nxt
+    placed: list[Box] = []
+    for _ in range(int(np.ceil((x_end - x_start) / 3.0)) * 4):  # tries; about one box per 3 m is kept
+        if len(placed) >= (x_end - x_start) / 3.0:
+            break
+        sx, sy, sz = rng.uniform(0.2, 0.9, 3)
+        cx, cy = rng.uniform(x_start, x_end), rng.uniform(-w + 0.3 + sy / 2, w - 0.3 - sy / 2)
+        box = Box((cx - sx / 2, cy - sy / 2, 0.0), (cx + sx / 2, cy + sy / 2, sz), CLUTTER, -1)
+        if any(_touches(box, o, 0.1) for o in boxes[1:] + placed):
+            continue
+        placed.append(Box(box.lo, box.hi, CLUTTER, next(ids)))
+    return boxes + placed
+
+
 def vlp16_directions(*, azimuth_step_deg: float = 0.2,
                      elevations_deg: tuple[float, ...] = VLP16_ELEVATIONS_DEG) -> np.ndarray:
     """(16 * A, 3) float64 unit ray directions of one revolution, sensor frame (x forward, z up)."""
@@ -158,7 +228,7 @@ def cast_rays(origin: np.ndarray, directions: np.ndarray, boxes: list[Box], *,
 
 def corridor_sequence(*, n_scans: int = 20, step_m: float = 0.5, sensor_height_m: float = 1.0,
                       azimuth_step_deg: float = 0.2, range_noise_m: float = 0.01, max_range_m: float = 100.0,
-                      seed: int = 0) -> ScanSequence:
+                      seed: int = 0, geometry_seed: int | None = None) -> ScanSequence:
     """Scan the corridor along its axis, one revolution every ``step_m``.
 
     Parameters
@@ -170,6 +240,8 @@ def corridor_sequence(*, n_scans: int = 20, step_m: float = 0.5, sensor_height_m
     range_noise_m : standard deviation of the range error (the VLP-16: +-3 cm accuracy).
     max_range_m : rays beyond this return nothing.
     seed : noise and path wobble.
+    geometry_seed : None: the fixed layout repeating every 12 m; an int: a random layout of that
+        seed (:func:`random_corridor_boxes`), so that a held-out corridor shares no geometry.
 
     Returns
     -------
@@ -183,7 +255,7 @@ def corridor_sequence(*, n_scans: int = 20, step_m: float = 0.5, sensor_height_m
     (2, 3, [0, 1, 2])
     """
     rng = np.random.default_rng(seed)
-    boxes = corridor_boxes(n_scans * step_m + 15.0)
+    boxes = corridor_boxes(n_scans * step_m + 15.0, geometry_seed=geometry_seed)
     dirs = vlp16_directions(azimuth_step_deg=azimuth_step_deg)
     out = ScanSequence([], [], [], [], boxes)
     for i in range(n_scans):

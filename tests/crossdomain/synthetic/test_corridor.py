@@ -37,3 +37,25 @@ def test_sequence_ground_truth_and_poses():
         assert ((world >= lo - 1e-6) & (world <= hi + 1e-6)).all()  # each point on its own box
         assert (lab == np.array([boxes[i].label for i in inst])).all()
     assert set(np.concatenate(seq.labels).tolist()) >= {0, GROUND, WALL, 3, 5, 6, 7}
+
+
+def test_random_geometry_differs_per_seed_and_objects_of_one_class_never_touch():
+    from crossdomain.synthetic.corridor import random_corridor_boxes
+
+    layouts = [random_corridor_boxes(60.0, seed=s) for s in (0, 1, 2)]
+    for boxes in layouts:
+        classes = {b.label for b in boxes}
+        assert classes >= set(range(len(CORRIDOR_CLASSES))) - {CORRIDOR_CLASSES.index("girder")}
+        for i, a in enumerate(boxes):
+            assert all(lo < hi for lo, hi in zip(a.lo, a.hi))
+            for b in boxes[i + 1:]:
+                if a.label == b.label:  # overlap (or contact) on every axis means touching
+                    assert not all(a.lo[k] <= b.hi[k] and b.lo[k] <= a.hi[k] for k in range(3)), (a, b)
+    walls = [sorted(round(b.lo[0], 3) for b in boxes if b.label == WALL) for boxes in layouts]
+    assert walls[0] != walls[1] != walls[2]  # positions differ between seeds
+    spans = np.diff(sorted(b.lo[0] for b in layouts[0] if b.label == CORRIDOR_CLASSES.index("beam")))
+    assert spans.std() > 0.5  # and the spacing within one corridor: nothing repeats
+    assert layouts[0] == random_corridor_boxes(60.0, seed=0)  # one seed, one layout
+    seq = corridor_sequence(n_scans=2, azimuth_step_deg=4.0, geometry_seed=5)
+    assert seq.boxes == random_corridor_boxes(2 * 0.5 + 15.0, seed=5)
+    assert corridor_sequence(n_scans=1, azimuth_step_deg=4.0).boxes == corridor_boxes(0.5 + 15.0)  # the fixed layout
