@@ -39,6 +39,7 @@ import resource
 import time
 from dataclasses import dataclass
 
+import crossdomain  # noqa: F401  first, before torch loads: OpenMP threads wait passively (crossdomain/__init__.py)
 import numpy as np
 from _machine import load  # benchmarks/_machine.py (this folder is on sys.path when run as a script)
 
@@ -182,6 +183,57 @@ def speed(args) -> None:
     for k, v in checks.items():
         print(f"check: {k}: {v}")
     assert all(checks.values())
+
+
+def lidar_scan(n: int, seed: int = 0) -> np.ndarray:
+    """A scan of n points about its sensor at the origin, reaching 15 m: ground 1 m below, walls."""
+    rng = np.random.default_rng(seed)
+    r = 15 * np.sqrt(rng.uniform(0.002, 1, n))
+    a = rng.uniform(0, 2 * np.pi, n)
+    xyz = np.c_[r * np.cos(a), r * np.sin(a), rng.normal(-1.0, 0.02, n)]
+    k = n // 4
+    xyz[:k, 1], xyz[:k, 2] = 6 + rng.normal(0, 0.01, k), rng.uniform(-1, 3, k)
+    return xyz
+
+
+def scan_speed(args) -> None:
+    """Seconds to label one scan of ``--scan-points`` at ``--width`` (median of 3), ours against
+    the previous implementation (every block padded to 4,096 points and run whole)."""
+    import torch
+
+    from crossdomain.learn3d.config import BlockConfig, NetConfig
+    from crossdomain.learn3d.net import DGPointNet
+    from crossdomain.learn3d.predict import predict_labels, prepare_scan
+    from crossdomain.testing.learn3d import predict_padded_reference
+
+    xyz = lidar_scan(args.scan_points)
+    kept, _ = prepare_scan(xyz)
+    torch.manual_seed(0)
+    net = DGPointNet(NetConfig(num_classes=8).scaled(args.width)).eval()
+    blocks = BlockConfig()
+    print(f"\n== per-scan: {len(xyz):,} points ({len(kept):,} after the 0.1 m cubes), width {args.width:g}, "
+          f"threads {torch.get_num_threads()}; before: {load()}")
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    for dev in devices:
+        net = net.to(dev)
+        sync = torch.cuda.synchronize if dev == "cuda" else (lambda: None)
+        ours, ref = [], []
+        for _ in range(3):
+            with Clock() as c:
+                p = predict_labels(kept, net, blocks=blocks, device=dev)
+                sync()
+            ours.append(c)
+        line = f"{dev}: ours median {sorted(ours, key=lambda c: c.wall)[1]}"
+        if dev == "cpu":
+            with Clock() as c:
+                labels, score = predict_padded_reference(kept, net.cpu(), blocks=blocks)
+            ref.append(c)
+            same = bool(np.array_equal(labels, p.labels) and np.abs(score - p.score).max() <= 1e-5)
+            med = sorted(ours, key=lambda c: c.wall)[1]
+            line += (f"; previous implementation (padded blocks) {c}; ratio (wall) {c.wall / med.wall:.1f}, "
+                     f"(CPU) {c.cpu / med.cpu:.1f}; same labels, scores within 1e-5: {same}")
+        print(line)
+    print(f"after: {load()}")
 
 
 @dataclass(eq=False)
@@ -346,6 +398,7 @@ def main() -> None:
     p.add_argument("--loop-labels", choices=("refined", "projected"), default=None,
                    help="transfer output the network learns from [default: per scene, LOOP_DEFAULTS]")
     p.add_argument("--loop-block", type=float, default=None, help="block side, m [default: per scene, LOOP_DEFAULTS]")
+    p.add_argument("--scan-points", type=int, default=5742, help="per-scan timing: points of the scan (0: skip)")
     p.add_argument("--skip-speed", action="store_true")
     p.add_argument("--progress", action="store_true")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (the issue's figure: 2 cores)")
@@ -354,6 +407,8 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     print(f"cores: {os.cpu_count()}, torch threads: {torch.get_num_threads()}")
+    if args.scan_points:
+        scan_speed(args)
     if not args.skip_speed:
         speed(args)
     for name in filter(None, args.loop.split(",")):

@@ -100,14 +100,14 @@ def poles_scene(seed, n=12_000):
 
 def test_a_class_of_3_percent_of_the_points_is_learnt(tmp_path):
     """Class-balanced block centres and 1 / sqrt(share) loss weights: the poles are learnt
-    (IoU 0.90 on a scene of other poles; uniform centres with ENet's weights: 0.56)."""
+    (IoU 0.87 on a scene of other poles, 0.79-0.91 over three seeds; uniform centres with ENet's weights: 0.66)."""
     from crossdomain.learn3d.predict import predict_labels
     from crossdomain.learn3d.weights import load_model
     from crossdomain.metrics import segmentation_scores
 
     xyz, labels = poles_scene(0)
     cfg = TrainConfig(net=NetConfig(k=10).scaled(0.25), blocks=BlockConfig(block_size_m=5.0, num_points=256), epochs=1,
-                      steps_per_epoch=80, batch_size=4, lr=5e-3, precise_bn_batches=4)
+                      steps_per_epoch=120, batch_size=4, lr=2e-3, precise_bn_batches=4)
     r = train_network([PointCloud(xyz, {"labels": labels})], tmp_path / "m.pt", config=cfg, progress=False)
     net, info = load_model(r.weights_path)
     held_xyz, held_labels = poles_scene(1)  # other pole positions, other sampling
