@@ -352,7 +352,7 @@ def loop(args, name: str) -> None:
           f"numbers; {args.loop_points} points per {cfg.blocks.block_size_m:g} m block, k = {cfg.net.k}, batch 8) trained "
           f"on the {source} transferred labels only for {steps} steps: {c}, {c.wall / steps:.1f} s wall per step; "
           f"peak RSS {peak_rss_gib():.2f} GiB")
-    labeller = PointLabeller(out, device=args.device)
+    labeller = PointLabeller(out, device=args.device, crop_m=None, voxel_m=None)  # whole scenes, not scans
     with Clock() as c:
         net_train, net_test = labeller(train.cloud.xyz), labeller(test.cloud.xyz)
     print(f"network labels of both scenes: {c}")
@@ -360,12 +360,17 @@ def loop(args, name: str) -> None:
     def row(what: str, labels: np.ndarray, truth: np.ndarray) -> tuple[str, float]:
         s = segmentation_scores(labels, truth, num_classes=len(cm), class_names=cm.names, mean_over=present)
         per = " | ".join(f"{s['per_class'][cm.names[k]]['iou']:.3f}" for k in present)
-        return f"| {what} | {np.mean(labels >= 0):.0%} | {per} | {s['miou']:.3f} | {s['oa']:.3f} |", s["miou"]
+        # coverage-matched: on the points the scene's refined transfer labelled only
+        covered = (refined if truth is train.truth else test_refined) >= 0
+        m = segmentation_scores(np.where(covered, labels, -1), np.where(covered, truth, -1), num_classes=len(cm),
+                                mean_over=present)["miou"]
+        return f"| {what} | {np.mean(labels >= 0):.0%} | {per} | {s['miou']:.3f} | {m:.3f} | {s['oa']:.3f} |", s["miou"]
 
     print(f"mIoU over {', '.join(cm.names[k] for k in present)} against the ground truth (no step saw it); "
           "OA counts unlabelled points as wrong")
-    print(f"| labels | labelled | {' | '.join(cm.names[k] for k in present)} | mIoU | OA |")
-    print("|---" * (len(present) + 4) + "|")
+    print(f"| labels | labelled | {' | '.join(cm.names[k] for k in present)} | mIoU | mIoU where refined transfer "
+          "labelled | OA |")
+    print("|---" * (len(present) + 5) + "|")
     results = {}
     for what, labels, truth in (("transfer, projected (training scene)", projected, train.truth),
                                 ("transfer, refined (training scene)", refined, train.truth),
