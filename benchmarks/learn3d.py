@@ -185,17 +185,6 @@ def speed(args) -> None:
     assert all(checks.values())
 
 
-def lidar_scan(n: int, seed: int = 0) -> np.ndarray:
-    """A scan of n points about its sensor at the origin, reaching 15 m: ground 1 m below, walls."""
-    rng = np.random.default_rng(seed)
-    r = 15 * np.sqrt(rng.uniform(0.002, 1, n))
-    a = rng.uniform(0, 2 * np.pi, n)
-    xyz = np.c_[r * np.cos(a), r * np.sin(a), rng.normal(-1.0, 0.02, n)]
-    k = n // 4
-    xyz[:k, 1], xyz[:k, 2] = 6 + rng.normal(0, 0.01, k), rng.uniform(-1, 3, k)
-    return xyz
-
-
 def scan_speed(args) -> None:
     """Seconds to label one scan of ``--scan-points`` at ``--width`` (median of 3), ours against
     the previous implementation (every block padded to 4,096 points and run whole)."""
@@ -204,7 +193,7 @@ def scan_speed(args) -> None:
     from crossdomain.learn3d.config import BlockConfig, NetConfig
     from crossdomain.learn3d.net import DGPointNet
     from crossdomain.learn3d.predict import predict_labels, prepare_scan
-    from crossdomain.testing.learn3d import predict_padded_reference
+    from crossdomain.testing.learn3d import lidar_scan, predict_padded_reference
 
     xyz = lidar_scan(args.scan_points)
     kept, _ = prepare_scan(xyz)
@@ -233,6 +222,75 @@ def scan_speed(args) -> None:
             line += (f"; previous implementation (padded blocks) {c}; ratio (wall) {c.wall / med.wall:.1f}, "
                      f"(CPU) {c.cpu / med.cpu:.1f}; same labels, scores within 1e-5: {same}")
         print(line)
+    print(f"after: {load()}")
+
+
+KITTI = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data", "real",
+                     "semantickitti_open3dml_samples")
+#: Half the horizontal field of view of KITTI's colour camera (about 81 degrees in all). The
+#: seq01 calibration holds only ``Tr`` (velodyne -> camera 0), whose optical axis is the
+#: velodyne's +x (its third row is about (1, 0, 0)), so the wedge is |atan2(y, x)| <= 40.5 degrees.
+KITTI_HALF_FOV_DEG = 40.5
+
+
+def kitti(args) -> None:
+    """SemanticKITTI worked example: labels kept only inside the forward camera wedge (what a
+    transfer from that camera can label at best), a network trained on three frames' wedge
+    labels and scored on a frame it never saw, per class, against that frame's wedge labels."""
+    import tempfile
+    from pathlib import Path
+
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.learn3d.config import BlockConfig, NetConfig, TrainConfig
+    from crossdomain.learn3d.predict import PointLabeller, prepare_scan
+    from crossdomain.learn3d.train import train_network
+    from crossdomain.metrics import segmentation_scores
+
+    if not os.path.isdir(KITTI):
+        print(f"\n== SemanticKITTI: {KITTI} not present, skipped")
+        return
+
+    def frame(part: str, points: str, labels: str):
+        xyz = np.load(os.path.join(KITTI, part, points)).astype(np.float64)
+        lab = np.load(os.path.join(KITTI, part, labels)).reshape(-1).astype(np.int64) - 1  # 0 unlabelled -> -1
+        wedge = (xyz[:, 0] > 0) & (np.abs(np.degrees(np.arctan2(xyz[:, 1], xyz[:, 0]))) <= KITTI_HALF_FOV_DEG)
+        return xyz, lab, np.where(wedge, lab, -1)
+
+    seq = "seq01_frames_000000-000002"
+    train = [frame(seq, f"kitti_01_points_{i:06d}.npy", f"kitti_01_labels_{i:06d}.npy") for i in range(3)]
+    # urban 000700 is left out: its points lie about 100 m off the origin (y -157..-25 m), not in
+    # its sensor's frame, and no pose comes with it, so no camera wedge can be placed
+    test_xyz, test_truth, test_wedge = frame("demo_000700_000750", "points/000750.npy", "labels/000750.npy")
+    print(f"\n== SemanticKITTI (x, y, z only): training frames seq01 0-2 (a highway), held out urban 000750; "
+          f"wedge +-{KITTI_HALF_FOV_DEG} deg about +x; before: {load()}")
+    for i, (xyz, lab, wedge) in enumerate(train + [(test_xyz, test_truth, test_wedge)]):
+        print(f"frame {i}: {len(xyz):,} points, {np.mean(lab >= 0):.1%} labelled, {np.mean(wedge >= 0):.1%} inside the wedge")
+    clouds = []
+    for xyz, _, wedge in train:   # the labeller's preparation: +-15 m crop, 0.1 m cubes (a cube: its first point's label)
+        kept, of_point = prepare_scan(xyz)
+        first = np.full(len(kept), -1, np.int64)
+        rows = np.flatnonzero(of_point >= 0)
+        first[of_point[rows[::-1]]] = rows[::-1]
+        clouds.append(PointCloud(kept, {"labels": wedge[first].astype(np.int32)}))
+    C = 19
+    cfg = TrainConfig(net=NetConfig().scaled(args.loop_width), blocks=BlockConfig(10.0, args.loop_points), epochs=1,
+                      steps_per_epoch=args.kitti_steps, batch_size=8, device=args.device)
+    out = Path(tempfile.mkdtemp()) / "kitti.pt"
+    with Clock() as c:
+        train_network(clouds, out, config=cfg, progress=args.progress)
+    print(f"network (width {args.loop_width:g}, {args.loop_points} points per 10 m block) trained for {args.kitti_steps} "
+          f"steps on the wedge labels of 3 frames (cropped, 0.1 m): {c}")
+    labeller = PointLabeller(out, device=args.device)
+    with Clock() as c:
+        pred = labeller.predict(test_xyz)
+    near = (np.abs(test_xyz[:, :2]) <= 15.0).all(axis=1)
+    print(f"held-out frame labelled: {c}")
+    for what, truth in (("its wedge labels", test_wedge), ("all its labels within the 15 m crop", np.where(near, test_truth, -1))):
+        s = segmentation_scores(pred.labels, truth, num_classes=C)
+        present = [k for k in range(C) if (truth == k).sum() >= 50]
+        per = ", ".join(f"{k}: {s['per_class'][str(k)]['iou']:.3f}" for k in present)
+        m = np.mean([s["per_class"][str(k)]["iou"] for k in present])
+        print(f"against {what}: per-class IoU (classes of >= 50 points; learning ids 0-18) {per}; mean {m:.3f}")
     print(f"after: {load()}")
 
 
@@ -404,6 +462,7 @@ def main() -> None:
                    help="transfer output the network learns from [default: per scene, LOOP_DEFAULTS]")
     p.add_argument("--loop-block", type=float, default=None, help="block side, m [default: per scene, LOOP_DEFAULTS]")
     p.add_argument("--scan-points", type=int, default=5742, help="per-scan timing: points of the scan (0: skip)")
+    p.add_argument("--kitti-steps", type=int, default=0, help="SemanticKITTI example: training steps (0: skip)")
     p.add_argument("--skip-speed", action="store_true")
     p.add_argument("--progress", action="store_true")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (the issue's figure: 2 cores)")
@@ -418,6 +477,8 @@ def main() -> None:
         speed(args)
     for name in filter(None, args.loop.split(",")):
         loop(args, name)
+    if args.kitti_steps:
+        kitti(args)
 
 
 if __name__ == "__main__":

@@ -83,3 +83,20 @@ def predict_padded_reference(points: Any, net: Any, *, blocks: Any, seed: int = 
                 prob = torch.softmax(net(torch.from_numpy(s.padded())[None]), dim=-1)[0].numpy()
                 acc[s.points] += prob[:len(s.points)]
     return acc.argmax(axis=1).astype(np.int32), (acc.max(axis=1) / acc.sum(axis=1)).astype(np.float32)
+
+
+def lidar_scan(n: int, *, reach_m: float = 15.0, walls: int = 1, seed: int = 0) -> Any:
+    """(n, 3) float64 points of a lidar-like scan about its sensor at the origin, reaching
+    ``reach_m``: ground 1 m below the sensor (uniform over the disc), a wall along y = 6 m
+    (a quarter of the points; a fifth each with ``walls=2``, the second along x = -9 m)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    r = reach_m * np.sqrt(rng.uniform(0.002 * (15.0 / reach_m) ** 2, 1, n))
+    a = rng.uniform(0, 2 * np.pi, n)
+    xyz = np.c_[r * np.cos(a), r * np.sin(a), rng.normal(-1.0, 0.02, n)]
+    k = n // 4 if walls == 1 else n // 5
+    xyz[:k, 1], xyz[:k, 2] = 6 + rng.normal(0, 0.01, k), rng.uniform(-1, 3, k)
+    if walls == 2:
+        xyz[k:2 * k, 0], xyz[k:2 * k, 2] = -9 + rng.normal(0, 0.01, k), rng.uniform(-1, 4, k)
+    return xyz

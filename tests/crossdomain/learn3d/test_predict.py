@@ -14,6 +14,7 @@ from crossdomain.learn3d.config import BlockConfig, NetConfig  # noqa: E402
 from crossdomain.learn3d.net import DGPointNet  # noqa: E402
 from crossdomain.learn3d.predict import PointLabeller, predict_labels  # noqa: E402
 from crossdomain.learn3d.weights import ModelInfo, load_model, save_weights  # noqa: E402
+from crossdomain.testing.learn3d import lidar_scan  # noqa: E402
 
 
 class XLocal(torch.nn.Module):
@@ -84,16 +85,8 @@ def test_point_labeller_from_a_weights_file(tmp_path):
 
 
 def scan(n, seed=0):
-    """A lidar-like scan about its sensor at the origin: ground rings 1 m below, two walls,
-    reaching 25 m (past the 15 m crop)."""
-    rng = np.random.default_rng(seed)
-    r = 25 * np.sqrt(rng.uniform(0.004, 1, n))
-    a = rng.uniform(0, 2 * np.pi, n)
-    xyz = np.c_[r * np.cos(a), r * np.sin(a), rng.normal(-1.0, 0.02, n)]
-    k = n // 5
-    xyz[:k, 1], xyz[:k, 2] = 6 + rng.normal(0, 0.01, k), rng.uniform(-1, 3, k)
-    xyz[k:2 * k, 0], xyz[k:2 * k, 2] = -9 + rng.normal(0, 0.01, k), rng.uniform(-1, 4, k)
-    return xyz
+    """A lidar-like scan about its sensor at the origin, reaching 25 m (past the 15 m crop)."""
+    return lidar_scan(n, reach_m=25.0, walls=2, seed=seed)
 
 
 def test_prepare_scan_crops_about_the_sensor_and_keeps_one_point_per_cube():
