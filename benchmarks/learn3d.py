@@ -39,6 +39,7 @@ import resource
 import time
 from dataclasses import dataclass
 
+import crossdomain  # noqa: F401  first, before torch loads: OpenMP threads wait passively (crossdomain/__init__.py)
 import numpy as np
 from _machine import load  # benchmarks/_machine.py (this folder is on sys.path when run as a script)
 
@@ -184,6 +185,115 @@ def speed(args) -> None:
     assert all(checks.values())
 
 
+def scan_speed(args) -> None:
+    """Seconds to label one scan of ``--scan-points`` at ``--width`` (median of 3), ours against
+    the previous implementation (every block padded to 4,096 points and run whole)."""
+    import torch
+
+    from crossdomain.learn3d.config import BlockConfig, NetConfig
+    from crossdomain.learn3d.net import DGPointNet
+    from crossdomain.learn3d.predict import predict_labels, prepare_scan
+    from crossdomain.testing.learn3d import lidar_scan, predict_padded_reference
+
+    xyz = lidar_scan(args.scan_points)
+    kept, _ = prepare_scan(xyz)
+    torch.manual_seed(0)
+    net = DGPointNet(NetConfig(num_classes=8).scaled(args.width)).eval()
+    blocks = BlockConfig()
+    print(f"\n== per-scan: {len(xyz):,} points ({len(kept):,} after the 0.1 m cubes), width {args.width:g}, "
+          f"threads {torch.get_num_threads()}; before: {load()}")
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    for dev in devices:
+        net = net.to(dev)
+        sync = torch.cuda.synchronize if dev == "cuda" else (lambda: None)
+        ours, ref = [], []
+        for _ in range(3):
+            with Clock() as c:
+                p = predict_labels(kept, net, blocks=blocks, device=dev)
+                sync()
+            ours.append(c)
+        line = f"{dev}: ours median {sorted(ours, key=lambda c: c.wall)[1]}"
+        if dev == "cpu":
+            with Clock() as c:
+                labels, score = predict_padded_reference(kept, net.cpu(), blocks=blocks)
+            ref.append(c)
+            same = bool(np.array_equal(labels, p.labels) and np.abs(score - p.score).max() <= 1e-5)
+            med = sorted(ours, key=lambda c: c.wall)[1]
+            line += (f"; previous implementation (padded blocks) {c}; ratio (wall) {c.wall / med.wall:.1f}, "
+                     f"(CPU) {c.cpu / med.cpu:.1f}; same labels, scores within 1e-5: {same}")
+        print(line)
+    print(f"after: {load()}")
+
+
+KITTI = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data", "real",
+                     "semantickitti_open3dml_samples")
+#: Half the horizontal field of view of KITTI's colour camera (about 81 degrees in all). The
+#: seq01 calibration holds only ``Tr`` (velodyne -> camera 0), whose optical axis is the
+#: velodyne's +x (its third row is about (1, 0, 0)), so the wedge is |atan2(y, x)| <= 40.5 degrees.
+KITTI_HALF_FOV_DEG = 40.5
+
+
+def kitti(args) -> None:
+    """SemanticKITTI worked example: labels kept only inside the forward camera wedge (what a
+    transfer from that camera can label at best), a network trained on three frames' wedge
+    labels and scored on a frame it never saw, per class, against that frame's wedge labels."""
+    import tempfile
+    from pathlib import Path
+
+    from crossdomain.core.pointcloud import PointCloud
+    from crossdomain.learn3d.config import BlockConfig, NetConfig, TrainConfig
+    from crossdomain.learn3d.predict import PointLabeller, prepare_scan
+    from crossdomain.learn3d.train import train_network
+    from crossdomain.metrics import segmentation_scores
+
+    if not os.path.isdir(KITTI):
+        print(f"\n== SemanticKITTI: {KITTI} not present, skipped")
+        return
+
+    def frame(part: str, points: str, labels: str):
+        xyz = np.load(os.path.join(KITTI, part, points)).astype(np.float64)
+        lab = np.load(os.path.join(KITTI, part, labels)).reshape(-1).astype(np.int64) - 1  # 0 unlabelled -> -1
+        wedge = (xyz[:, 0] > 0) & (np.abs(np.degrees(np.arctan2(xyz[:, 1], xyz[:, 0]))) <= KITTI_HALF_FOV_DEG)
+        return xyz, lab, np.where(wedge, lab, -1)
+
+    seq = "seq01_frames_000000-000002"
+    train = [frame(seq, f"kitti_01_points_{i:06d}.npy", f"kitti_01_labels_{i:06d}.npy") for i in range(3)]
+    # urban 000700 is left out: its points lie about 100 m off the origin (y -157..-25 m), not in
+    # its sensor's frame, and no pose comes with it, so no camera wedge can be placed
+    test_xyz, test_truth, test_wedge = frame("demo_000700_000750", "points/000750.npy", "labels/000750.npy")
+    print(f"\n== SemanticKITTI (x, y, z only): training frames seq01 0-2 (a highway), held out urban 000750; "
+          f"wedge +-{KITTI_HALF_FOV_DEG} deg about +x; before: {load()}")
+    for i, (xyz, lab, wedge) in enumerate(train + [(test_xyz, test_truth, test_wedge)]):
+        print(f"frame {i}: {len(xyz):,} points, {np.mean(lab >= 0):.1%} labelled, {np.mean(wedge >= 0):.1%} inside the wedge")
+    clouds = []
+    for xyz, _, wedge in train:   # the labeller's preparation: +-15 m crop, 0.1 m cubes (a cube: its first point's label)
+        kept, of_point = prepare_scan(xyz)
+        first = np.full(len(kept), -1, np.int64)
+        rows = np.flatnonzero(of_point >= 0)
+        first[of_point[rows[::-1]]] = rows[::-1]
+        clouds.append(PointCloud(kept, {"labels": wedge[first].astype(np.int32)}))
+    C = 19
+    cfg = TrainConfig(net=NetConfig().scaled(args.loop_width), blocks=BlockConfig(10.0, args.loop_points), epochs=1,
+                      steps_per_epoch=args.kitti_steps, batch_size=8, device=args.device)
+    out = Path(tempfile.mkdtemp()) / "kitti.pt"
+    with Clock() as c:
+        train_network(clouds, out, config=cfg, progress=args.progress)
+    print(f"network (width {args.loop_width:g}, {args.loop_points} points per 10 m block) trained for {args.kitti_steps} "
+          f"steps on the wedge labels of 3 frames (cropped, 0.1 m): {c}")
+    labeller = PointLabeller(out, device=args.device)
+    with Clock() as c:
+        pred = labeller.predict(test_xyz)
+    near = (np.abs(test_xyz[:, :2]) <= 15.0).all(axis=1)
+    print(f"held-out frame labelled: {c}")
+    for what, truth in (("its wedge labels", test_wedge), ("all its labels within the 15 m crop", np.where(near, test_truth, -1))):
+        s = segmentation_scores(pred.labels, truth, num_classes=C)
+        present = [k for k in range(C) if (truth == k).sum() >= 50]
+        per = ", ".join(f"{k}: {s['per_class'][str(k)]['iou']:.3f}" for k in present)
+        m = np.mean([s["per_class"][str(k)]["iou"] for k in present])
+        print(f"against {what}: per-class IoU (classes of >= 50 points; learning ids 0-18) {per}; mean {m:.3f}")
+    print(f"after: {load()}")
+
+
 @dataclass(eq=False)
 class Scene:
     """A labelled cloud and its photos; ``truth`` is for scoring only."""
@@ -300,7 +410,7 @@ def loop(args, name: str) -> None:
           f"numbers; {args.loop_points} points per {cfg.blocks.block_size_m:g} m block, k = {cfg.net.k}, batch 8) trained "
           f"on the {source} transferred labels only for {steps} steps: {c}, {c.wall / steps:.1f} s wall per step; "
           f"peak RSS {peak_rss_gib():.2f} GiB")
-    labeller = PointLabeller(out, device=args.device)
+    labeller = PointLabeller(out, device=args.device, crop_m=None, voxel_m=None)  # whole scenes, not scans
     with Clock() as c:
         net_train, net_test = labeller(train.cloud.xyz), labeller(test.cloud.xyz)
     print(f"network labels of both scenes: {c}")
@@ -308,12 +418,17 @@ def loop(args, name: str) -> None:
     def row(what: str, labels: np.ndarray, truth: np.ndarray) -> tuple[str, float]:
         s = segmentation_scores(labels, truth, num_classes=len(cm), class_names=cm.names, mean_over=present)
         per = " | ".join(f"{s['per_class'][cm.names[k]]['iou']:.3f}" for k in present)
-        return f"| {what} | {np.mean(labels >= 0):.0%} | {per} | {s['miou']:.3f} | {s['oa']:.3f} |", s["miou"]
+        # coverage-matched: on the points the scene's refined transfer labelled only
+        covered = (refined if truth is train.truth else test_refined) >= 0
+        m = segmentation_scores(np.where(covered, labels, -1), np.where(covered, truth, -1), num_classes=len(cm),
+                                mean_over=present)["miou"]
+        return f"| {what} | {np.mean(labels >= 0):.0%} | {per} | {s['miou']:.3f} | {m:.3f} | {s['oa']:.3f} |", s["miou"]
 
     print(f"mIoU over {', '.join(cm.names[k] for k in present)} against the ground truth (no step saw it); "
           "OA counts unlabelled points as wrong")
-    print(f"| labels | labelled | {' | '.join(cm.names[k] for k in present)} | mIoU | OA |")
-    print("|---" * (len(present) + 4) + "|")
+    print(f"| labels | labelled | {' | '.join(cm.names[k] for k in present)} | mIoU | mIoU where refined transfer "
+          "labelled | OA |")
+    print("|---" * (len(present) + 5) + "|")
     results = {}
     for what, labels, truth in (("transfer, projected (training scene)", projected, train.truth),
                                 ("transfer, refined (training scene)", refined, train.truth),
@@ -346,6 +461,8 @@ def main() -> None:
     p.add_argument("--loop-labels", choices=("refined", "projected"), default=None,
                    help="transfer output the network learns from [default: per scene, LOOP_DEFAULTS]")
     p.add_argument("--loop-block", type=float, default=None, help="block side, m [default: per scene, LOOP_DEFAULTS]")
+    p.add_argument("--scan-points", type=int, default=5742, help="per-scan timing: points of the scan (0: skip)")
+    p.add_argument("--kitti-steps", type=int, default=0, help="SemanticKITTI example: training steps (0: skip)")
     p.add_argument("--skip-speed", action="store_true")
     p.add_argument("--progress", action="store_true")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (the issue's figure: 2 cores)")
@@ -354,10 +471,14 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     print(f"cores: {os.cpu_count()}, torch threads: {torch.get_num_threads()}")
+    if args.scan_points:
+        scan_speed(args)
     if not args.skip_speed:
         speed(args)
     for name in filter(None, args.loop.split(",")):
         loop(args, name)
+    if args.kitti_steps:
+        kitti(args)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,8 @@ neighbourhood) but only the labels in its own cells: no labelled point supervise
 Member m (1..N) trains as :func:`~crossdomain.learn3d.train.train_network` trains one network,
 with seed ``seed + m - 1``, into ``OUT.memberM.pt`` (with its checkpoint and history, so
 ``--resume`` resumes each member); then ``OUT`` holds all members
-(:mod:`crossdomain.learn3d.weights`). :class:`Ensemble` is the combined network:
+(:mod:`crossdomain.learn3d.weights`). :class:`~crossdomain.learn3d.ensemble_net.Ensemble`
+(in its own module, below the weights file's) is the combined network:
 its forward pass returns the logarithm of the members' mean softmax probabilities, so that a
 softmax of it (what :func:`~crossdomain.learn3d.predict.predict_labels` takes) is that mean;
 ``crossdomain predict3d`` and :class:`~crossdomain.learn3d.predict.PointLabeller` use an
@@ -24,41 +25,16 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
-import torch
-from torch import nn
 
 from crossdomain.core.classmap import ClassMap
 from crossdomain.core.errors import ValidationError
 from crossdomain.learn3d.blocks import LabelledCloud
 from crossdomain.learn3d.config import TrainConfig
+from crossdomain.learn3d.ensemble_net import Ensemble
+from crossdomain.learn3d.train import labelled_clouds, train_network, validation_miou
+from crossdomain.learn3d.weights import load_model, save_weights
 
-
-class Ensemble(nn.Module):
-    """Networks of one architecture whose softmax probabilities are averaged.
-
-    Examples
-    --------
-    >>> from crossdomain.learn3d.ablations import PointNetSeg
-    >>> from crossdomain.learn3d.config import NetConfig
-    >>> members = [PointNetSeg(NetConfig(num_classes=3).scaled(0.125)).eval() for _ in range(2)]
-    >>> x = torch.rand(1, 16, 4)
-    >>> mean = (torch.softmax(members[0](x), -1) + torch.softmax(members[1](x), -1)) / 2
-    >>> bool(torch.allclose(torch.softmax(Ensemble(members)(x), -1), mean, atol=1e-6))
-    True
-    """
-
-    def __init__(self, members: Sequence[nn.Module]) -> None:
-        super().__init__()
-        if not members:
-            raise ValidationError("members: expected at least one network, got none")
-        self.members = nn.ModuleList(members)
-        self.config = members[0].config
-
-    def forward(self, x: torch.Tensor, *, return_transform: bool = False):
-        """(B, N, in_channels) -> (B, N, C) log of the members' mean probabilities."""
-        p = torch.stack([torch.softmax(m(x).float(), dim=-1) for m in self.members]).mean(dim=0)
-        logits = torch.log(p.clamp_min(1e-30))
-        return (logits, None) if return_transform else logits
+__all__ = ["Ensemble", "EnsembleResult", "member_clouds", "member_of_points", "member_path", "train_ensemble"]
 
 
 def member_of_points(xyz: np.ndarray, *, cell_m: float, members: int, seed: int | list[int]) -> np.ndarray:
@@ -128,9 +104,6 @@ def train_ensemble(train: Sequence, out_path: str | os.PathLike, *, class_map: C
     ValidationError
         As :func:`~crossdomain.learn3d.train.train_network`, or a member without labelled points.
     """
-    from crossdomain.learn3d.train import labelled_clouds, train_network, validation_miou
-    from crossdomain.learn3d.weights import load_model, save_weights
-
     out = Path(out_path)
     n = config.ensemble
     clouds = labelled_clouds(train, what="training", num_classes=None if class_map is None else len(class_map),

@@ -69,7 +69,7 @@ def test_ensemble_of_3_through_the_cli(tmp_path, capsys):
         assert torch.allclose(torch.softmax(net(x), -1), mean, atol=1e-6)   # the prediction is the average
 
     test = read_cloud(tmp_path / "test.ply")
-    labeller = PointLabeller(tmp_path / "ens.pt")
+    labeller = PointLabeller(tmp_path / "ens.pt", crop_m=None, voxel_m=None)  # the whole cloud, as predict3d
     by_labeller = labeller.predict(test)
     feats = test.fields["intensity"][:, None].astype(np.float32)
     assert np.array_equal(by_labeller.labels, predict_labels(test.xyz, net, blocks=info.blocks, features=feats).labels)
