@@ -72,8 +72,8 @@ def normalised_field(values: Any, *, name: str) -> np.ndarray:
 
     Examples
     --------
-    >>> normalised_field(np.array([0, 51, 255], np.uint8), name="intensity").ravel().tolist()
-    [0.0, 0.20000000298023224, 1.0]
+    >>> normalised_field(np.array([0, 51, 204], np.uint8), name="intensity").ravel().tolist()
+    [0.0, 0.20000000298023224, 0.800000011920929]
     >>> normalised_field(np.array([[0.0, 0.0, -1.0], [np.nan, 0.6, 0.8]]), name="normals").tolist()
     [[0.0, 0.0, -1.0], [0.0, 0.6000000238418579, 0.800000011920929]]
     """

@@ -163,16 +163,7 @@ def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: 
                                desc="predicting", unit="row", disable=not progress, leave=False):
             # the window holds cell rows i and i + 1
             for batch in _batches(subsets, batch_size, distinct=counts_aware):
-                if not counts_aware:  # a network without ``counts`` sees the padded blocks
-                    x = torch.from_numpy(np.stack([s.padded() for s in batch])).to(dev)
-                    prob = torch.softmax(net(x).float(), dim=-1).cpu().numpy()
-                else:
-                    x = torch.from_numpy(np.stack([s.features for s in batch])).to(dev)
-                    counts = None
-                    if any(len(s.counts) < s.counts.sum() for s in batch):  # padded: its repeats counted, not run
-                        counts = torch.from_numpy(np.stack([s.counts for s in batch])).to(dev)
-                    prob = torch.softmax(net(x, counts=counts).float(), dim=-1).cpu().numpy()
-                for s, p in zip(batch, prob):
+                for s, p in zip(batch, _probabilities(net, batch, dev, counts_aware)):
                     acc[pos_of[s.points] - start] += p[:len(s.points)]  # a subset holds each point once
             # cell row i is final; slide the window to rows i + 1, i + 2
             done = index.row_start(i + 1)
@@ -185,6 +176,23 @@ def predict_core(points: Any, net: Any, *, blocks: BlockConfig, grid_origin_xy: 
         labels[~core] = 0
         score[~core] = 0
     return Prediction(labels, score)
+
+
+def _probabilities(net: Any, batch: list, dev: Any, counts_aware: bool) -> np.ndarray:
+    """(B, rows, C) float32 softmax probabilities of a batch of
+    :class:`~crossdomain.learn3d.blocks.BlockSubset`: a network that takes ``counts`` runs on
+    their distinct points (rows m, the repeats of a padded one counted), any other on the padded
+    blocks (rows P, the distinct points first)."""
+    import torch
+
+    if not counts_aware:
+        x = torch.from_numpy(np.stack([s.padded() for s in batch])).to(dev)
+        return torch.softmax(net(x).float(), dim=-1).cpu().numpy()
+    x = torch.from_numpy(np.stack([s.features for s in batch])).to(dev)
+    counts = None
+    if any(len(s.counts) < s.counts.sum() for s in batch):  # padded: its repeats counted, not run
+        counts = torch.from_numpy(np.stack([s.counts for s in batch])).to(dev)
+    return torch.softmax(net(x, counts=counts).float(), dim=-1).cpu().numpy()
 
 
 def _check_features(features: Any, net: Any, n: int) -> np.ndarray | None:

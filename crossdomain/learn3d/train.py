@@ -35,7 +35,8 @@ from crossdomain.core.pointcloud import PointCloud
 from crossdomain.io.atomic import write_atomic
 from crossdomain.learn3d.blocks import LabelledCloud, TrainingBlocks
 from crossdomain.learn3d.config import TrainConfig
-from crossdomain.learn3d.weights import ModelInfo, class_map_dict, read_torch_file, weights_payload
+from crossdomain.learn3d.weights import (ModelInfo, class_map_dict, load_model, load_state, read_torch_file, save_weights,
+                                         weights_payload)
 from crossdomain.segmenters.training import EpochStats  # one epoch record for the 2D and the 3D trainer
 
 CHECKPOINT_FORMAT = "crossdomain.learn3d.checkpoint"
@@ -220,13 +221,73 @@ def train_network(train: Sequence[PointCloud | str | os.PathLike], out_path: str
     ('m.pt', 'm.ckpt.pt', 3, ('0', '1'))
     """
     import torch
-    from tqdm.auto import tqdm
 
     from crossdomain.learn3d.arch_configs import build_network
-    from crossdomain.learn3d.net import transform_regulariser
-    from crossdomain.learn3d.weights import load_model, save_weights
     from crossdomain.segmenters._torch import torch_device
 
+    out = _check_output(out_path, config, train)
+    device = torch_device(config.device)
+    run = _prepare_run(train, val, class_map=class_map, config=config, init=init)
+    config, class_map = run.config, run.class_map
+    torch.manual_seed(config.seed)
+    net = build_network(config.arch, run.net_config)
+    if run.init_net is not None:
+        net.load_state_dict(run.init_net.state_dict())
+    net = net.to(device)
+    optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    ckpt_path, hist_path = checkpoint_path(out), out.with_name(out.stem + ".history.json")
+    history: list[EpochStats] = []
+    step, best_miou, best_epoch = 0, -math.inf, 0
+    if resume and ckpt_path.exists():
+        step, best_miou, best_epoch, history = _restore(ckpt_path, net, optimiser, config=config, class_map=class_map)
+    step_losses: list[float] = []
+    for epoch in range(len(history) + 1, config.epochs + 1):
+        t0 = time.perf_counter()
+        losses = _train_epoch(net, optimiser, run, epoch=epoch, first_step=step, device=device, progress=progress)
+        step += len(losses)
+        step_losses.extend(losses)
+        miou = _end_of_epoch(net, run, step=step, device=device)
+        stats = EpochStats(epoch, float(np.mean(losses)), miou, time.perf_counter() - t0)
+        history.append(stats)
+        score = -1.0 if math.isnan(miou) else miou
+        if not run.val_clouds or score >= best_miou:
+            best_miou, best_epoch = score, epoch
+            save_weights(out, net, replace(run.info, meta={"epoch": epoch, "step": step,
+                                                           "val_miou": None if math.isnan(miou) else miou,
+                                                           "train_clouds": [c.name for c in run.clouds]}))
+        _save_checkpoint(ckpt_path, net, optimiser, info=run.info, config=config, step=step, history=history,
+                         best=(best_miou, best_epoch))
+        _write_history(hist_path, run, history, best_epoch)
+        if on_epoch is not None:
+            on_epoch(stats)
+    if not out.exists():
+        raise ValidationError(f"resume: {ckpt_path} already holds all {config.epochs} epochs but {out} is missing; "
+                              "raise --epochs or train anew")
+    return TrainResult(out, ckpt_path, hist_path, class_map, history, step_losses, best_epoch)
+
+
+@dataclass(eq=False)
+class _Run:
+    """What one run of :func:`train_network` trains on, as :func:`_prepare_run` sets it up."""
+
+    config: TrainConfig       # ``net.num_classes`` set; the blocks and sizes of ``init`` when given
+    class_map: ClassMap
+    net_config: Any           # the settings of ``config.arch`` with the class and input channel counts
+    clouds: list[LabelledCloud]
+    val_clouds: list[LabelledCloud]
+    sampler: TrainingBlocks
+    class_weight: np.ndarray  # (C,) float32 loss weight per class
+    steps: int                # per epoch
+    init_net: Any = None      # the network of ``init``, whose parameters the run starts from
+
+    @property
+    def info(self) -> ModelInfo:
+        return ModelInfo(self.net_config, self.config.blocks, self.class_map, arch=self.config.arch,
+                         features=self.clouds[0].feature_specs)
+
+
+def _check_output(out_path: str | os.PathLike, config: TrainConfig, train: Sequence) -> Path:
+    """``out_path`` as a Path, after the checks of :func:`train_network`'s arguments that need no data."""
     out = Path(out_path)
     if config.ensemble != 1:
         raise ValidationError(f"config.ensemble: train_network trains one network, got {config.ensemble}; "
@@ -239,7 +300,15 @@ def train_network(train: Sequence[PointCloud | str | os.PathLike], out_path: str
         raise FileNotFoundError(f"{out.parent}: no such folder for the output")
     if not train:
         raise ValidationError("train: expected at least one labelled cloud, got none")
-    device = torch_device(config.device)
+    return out
+
+
+def _prepare_run(train: Sequence, val: Sequence, *, class_map: ClassMap | None, config: TrainConfig,
+                 init: str | os.PathLike | None) -> _Run:
+    """The clouds, classes, settings and block sampler of a run (``init``'s classes, blocks and
+    sizes when given)."""
+    from crossdomain.learn3d.config import IN_CHANNELS
+    from crossdomain.learn3d.features import feature_channels
 
     init_net = init_info = None
     if init is not None:
@@ -264,83 +333,79 @@ def train_network(train: Sequence[PointCloud | str | os.PathLike], out_path: str
         arch_field = {"pointnet2": "pointnet2", "contextual": "contextual"}.get(config.arch, "net")
         config = replace(config, blocks=init_info.blocks, **{arch_field: init_info.net})
     config = replace(config, net=replace(config.net, num_classes=C))
-    from crossdomain.learn3d.config import IN_CHANNELS
-    from crossdomain.learn3d.features import feature_channels
-
     net_config = config.arch_config(num_classes=C, in_channels=IN_CHANNELS + feature_channels(specs))
     val_clouds = labelled_clouds(val, what="validation", num_classes=C, config=config, features=specs)
     sampler = TrainingBlocks(clouds, config.blocks)
     weights_c = class_weights(sampler.class_counts(C)) if config.class_balance else np.ones(C, np.float32)
     steps = config.steps_per_epoch or max(1, math.ceil(sampler.num_labelled / (config.batch_size * config.blocks.num_points)))
-    total = steps * config.epochs
+    return _Run(config, class_map, net_config, clouds, val_clouds, sampler, weights_c, steps, init_net)
 
-    torch.manual_seed(config.seed)
-    net = build_network(config.arch, net_config)
-    if init_net is not None:
-        net.load_state_dict(init_net.state_dict())
-    net = net.to(device)
-    optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    info = ModelInfo(net_config, config.blocks, class_map, arch=config.arch, features=specs)
-    ckpt_path, hist_path = checkpoint_path(out), out.with_name(out.stem + ".history.json")
-    history: list[EpochStats] = []
-    step, best_miou, best_epoch = 0, -math.inf, 0
-    if resume and ckpt_path.exists():
-        step, best_miou, best_epoch, history = _restore(ckpt_path, net, optimiser, config=config, class_map=class_map)
-    w_class = torch.from_numpy(weights_c).to(device)
-    devices = [device.index or 0] if device.type == "cuda" else []
-    step_losses: list[float] = []
 
-    for epoch in range(len(history) + 1, config.epochs + 1):
-        t0 = time.perf_counter()
-        net.train()
-        losses = []
-        bar = tqdm(range(steps), desc=f"epoch {epoch}/{config.epochs}", unit="step", disable=not progress, leave=False)
-        for _ in bar:
-            rng = np.random.default_rng([config.seed, step])
-            feats, labels, conf = sampler.sample(config.batch_size, rng, config)
-            x = torch.from_numpy(feats).to(device)
-            y = torch.from_numpy(labels).to(device)
-            for group in optimiser.param_groups:
-                group["lr"] = _lr(config, step, total)
-            with torch.random.fork_rng(devices=devices):
-                torch.manual_seed(config.seed * 1_000_003 + step)
-                logits, trans = net(x, return_transform=True)
-            loss = point_loss(logits, y, torch.from_numpy(conf).to(device), w_class)
-            loss = loss + config.feature_transform_weight * transform_regulariser(trans)
-            optimiser.zero_grad(set_to_none=True)
-            loss.backward()
-            optimiser.step()
-            step += 1
-            losses.append(float(loss.detach()))
-            bar.set_postfix(loss=f"{losses[-1]:.4f}")
-        step_losses.extend(losses)
-        if config.precise_bn_batches:
-            with torch.random.fork_rng(devices=devices):
-                torch.manual_seed(config.seed * 1_000_003 + step)
-                precise_batchnorm(net, sampler, config, rng=np.random.default_rng([config.seed, step, 1]), device=device)
-        miou = validation_miou(net, val_clouds, config=config, num_classes=C) if val_clouds else float("nan")
-        stats = EpochStats(epoch, float(np.mean(losses)), miou, time.perf_counter() - t0)
-        history.append(stats)
-        score = -1.0 if math.isnan(miou) else miou
-        if not val_clouds or score >= best_miou:
-            best_miou, best_epoch = score, epoch
-            save_weights(out, net, replace(info, meta={"epoch": epoch, "step": step, "val_miou": None if math.isnan(miou) else miou,
-                                                       "train_clouds": [c.name for c in clouds]}))
-        _save_checkpoint(ckpt_path, net, optimiser, info=info, config=config, step=step, history=history,
-                         best=(best_miou, best_epoch))
-        record = {"config": config.to_dict(), "classes": list(class_map.names), "steps_per_epoch": steps,
-                  "train_clouds": [c.name for c in clouds], "val_clouds": [c.name for c in val_clouds],
-                  "labelled_points": sampler.num_labelled, "best_epoch": best_epoch,
-                  "epochs": [{"epoch": h.epoch, "train_loss": h.train_loss, "seconds": h.seconds,
-                              "val_miou": None if math.isnan(h.val_miou) else h.val_miou} for h in history]}
-        text = json.dumps(record, indent=2, allow_nan=False)
-        write_atomic(hist_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
-        if on_epoch is not None:
-            on_epoch(stats)
-    if not out.exists():
-        raise ValidationError(f"resume: {ckpt_path} already holds all {config.epochs} epochs but {out} is missing; "
-                              "raise --epochs or train anew")
-    return TrainResult(out, ckpt_path, hist_path, class_map, history, step_losses, best_epoch)
+def _rng_devices(device: Any) -> list[int]:
+    """The CUDA devices whose random state ``torch.random.fork_rng`` keeps."""
+    return [device.index or 0] if device.type == "cuda" else []
+
+
+def _train_epoch(net: Any, optimiser: Any, run: _Run, *, epoch: int, first_step: int, device: Any,
+                 progress: bool) -> list[float]:
+    """The ``run.steps`` steps of one epoch from step ``first_step`` (each seeded by (seed,
+    step)); their losses."""
+    import torch
+    from tqdm.auto import tqdm
+
+    from crossdomain.learn3d.net import transform_regulariser
+
+    config = run.config
+    total = run.steps * config.epochs
+    w_class = torch.from_numpy(run.class_weight).to(device)
+    net.train()
+    losses: list[float] = []
+    bar = tqdm(range(run.steps), desc=f"epoch {epoch}/{config.epochs}", unit="step", disable=not progress, leave=False)
+    for k in bar:
+        step = first_step + k
+        rng = np.random.default_rng([config.seed, step])
+        feats, labels, conf = run.sampler.sample(config.batch_size, rng, config)
+        x = torch.from_numpy(feats).to(device)
+        y = torch.from_numpy(labels).to(device)
+        for group in optimiser.param_groups:
+            group["lr"] = _lr(config, step, total)
+        with torch.random.fork_rng(devices=_rng_devices(device)):
+            torch.manual_seed(config.seed * 1_000_003 + step)
+            logits, trans = net(x, return_transform=True)
+        loss = point_loss(logits, y, torch.from_numpy(conf).to(device), w_class)
+        loss = loss + config.feature_transform_weight * transform_regulariser(trans)
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        losses.append(float(loss.detach()))
+        bar.set_postfix(loss=f"{losses[-1]:.4f}")
+    return losses
+
+
+def _end_of_epoch(net: Any, run: _Run, *, step: int, device: Any) -> float:
+    """After an epoch's last step (``step`` steps done): BatchNorm's statistics re-estimated
+    (:func:`precise_batchnorm`), then the validation mIoU (NaN without validation clouds)."""
+    import torch
+
+    config = run.config
+    if config.precise_bn_batches:
+        with torch.random.fork_rng(devices=_rng_devices(device)):
+            torch.manual_seed(config.seed * 1_000_003 + step)
+            precise_batchnorm(net, run.sampler, config, rng=np.random.default_rng([config.seed, step, 1]), device=device)
+    if not run.val_clouds:
+        return float("nan")
+    return validation_miou(net, run.val_clouds, config=config, num_classes=len(run.class_map))
+
+
+def _write_history(path: Path, run: _Run, history: list[EpochStats], best_epoch: int) -> None:
+    """``OUT.history.json``: the settings, classes, clouds and per-epoch loss and mIoU, atomically."""
+    record = {"config": run.config.to_dict(), "classes": list(run.class_map.names), "steps_per_epoch": run.steps,
+              "train_clouds": [c.name for c in run.clouds], "val_clouds": [c.name for c in run.val_clouds],
+              "labelled_points": run.sampler.num_labelled, "best_epoch": best_epoch,
+              "epochs": [{"epoch": h.epoch, "train_loss": h.train_loss, "seconds": h.seconds,
+                          "val_miou": None if math.isnan(h.val_miou) else h.val_miou} for h in history]}
+    text = json.dumps(record, indent=2, allow_nan=False)
+    write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def _save_checkpoint(path: Path, net: Any, optimiser: Any, *, info: ModelInfo, config: TrainConfig, step: int,
@@ -356,8 +421,6 @@ def _save_checkpoint(path: Path, net: Any, optimiser: Any, *, info: ModelInfo, c
 
 def _restore(path: Path, net: Any, optimiser: Any, *, config: TrainConfig,
              class_map: ClassMap) -> tuple[int, float, int, list[EpochStats]]:
-    from crossdomain.learn3d.weights import load_state
-
     data = read_torch_file(path, what="checkpoint")
     if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
         raise FileFormatError(f"{path}: not a crossdomain 3D training checkpoint")
