@@ -82,7 +82,22 @@ def _merge_local(keys, local, gidx):  # pragma: no cover - compiled
 def merged_zbuffer(camera, cam_from_world, tileset: TileSet, tiles: Sequence, *, radius_px: int = 0):
     """The z-buffer of all points of ``tiles`` (input rows as indices), equal to
     :func:`~crossdomain.geometry.zbuffer` of the whole cloud when ``tiles`` hold every point in
-    the view; radius 0 scatters each point once, a splat radius min-filters the merged raster."""
+    the view; radius 0 scatters each point once, a splat radius min-filters the merged raster.
+
+    Examples
+    --------
+    Two points on one pixel, each in its own tile: the nearer one (input row 0) hides the other:
+
+    >>> import tempfile
+    >>> from crossdomain.core import Rigid3
+    >>> from crossdomain.core.camera import PinholeCamera
+    >>> from crossdomain.parallel.tiles import tile_points
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> ts = tile_points(np.array([[0.5, 0.0, 2.0], [1.0, 0.0, 4.0]]), Path(tempfile.mkdtemp()), tile_size_m=0.4)
+    >>> zb = merged_zbuffer(cam, Rigid3.identity(), ts, ts.tiles)
+    >>> len(ts.tiles), zb.index[1].tolist(), float(zb.depth[1, 2])
+    (2, [-1, -1, 0, -1], 2.0)
+    """
     from crossdomain.core.zbuffer import ZBuffer
     from crossdomain.geometry import _zkernels as K
     from crossdomain.geometry.visibility import project_points
@@ -281,6 +296,35 @@ def _fingerprint(tileset: TileSet, views, seg: Any, config: TransferConfig) -> d
             "segmenter": seg, "transfer": config.to_dict()}
 
 
+def _remove_merged_views(views_dir: Path, merged: int) -> None:
+    """Delete the folders of views already merged that a killed run left behind (killed before deleting them)."""
+    if views_dir.is_dir():
+        for folder in views_dir.iterdir():
+            if folder.name.isdigit() and int(folder.name) < merged:
+                shutil.rmtree(folder, ignore_errors=True)
+
+
+def _checkpoint_state(work: Path, fingerprint: dict) -> tuple[Path, dict]:
+    """``(state file, state)`` of a tiled run in ``work``: a new run records its inputs' fingerprint;
+    a resumed one must have the same (one-line refusal otherwise)."""
+    from crossdomain.io.atomic import write_atomic
+
+    meta, state_path = work / "run.json", work / "state.json"
+    if meta.is_file():
+        try:
+            old = json.loads(meta.read_text())
+        except ValueError:
+            raise ValidationError(f"--checkpoint: {meta} is not a crossdomain checkpoint (invalid JSON)") from None
+        if old != fingerprint:
+            what = [k for k in fingerprint if old.get(k) != fingerprint[k]]
+            raise ValidationError(f"--checkpoint: {work} holds a run with other inputs ({', '.join(what)} differ); "
+                                  "use another folder or delete it")
+    else:
+        write_atomic(meta, lambda tmp: tmp.write_text(json.dumps(fingerprint, indent=1)))
+    state = json.loads(state_path.read_text()) if state_path.is_file() else {"merged": 0, "reports": []}
+    return state_path, state
+
+
 def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, images: Any, *, work: str | os.PathLike,
                    config: TransferConfig = TransferConfig(), scheduler: str = "sync", workers: int | None = None,
                    batch_size: int = 8, identity: Any = None, progress: bool = True) -> list[ViewReport]:
@@ -296,6 +340,27 @@ def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, image
     images : folder of the photos (the same path on every worker) or a name -> RGB mapping.
     work : the checkpoint folder (resumed when it holds this run; module docstring).
     scheduler, workers, batch_size, identity : as :func:`~crossdomain.parallel.views.transfer_votes_parallel`.
+
+    Examples
+    --------
+    Four points in two tiles, seen by one view whose mask is class 0 on the left, 1 on the right:
+
+    >>> import tempfile
+    >>> from crossdomain.core import ClassMap, Rigid3
+    >>> from crossdomain.core.camera import PinholeCamera
+    >>> from crossdomain.io.cameras import RigView
+    >>> from crossdomain.parallel.tiles import tile_points
+    >>> from crossdomain.transfer.labels import PrecomputedSegmentations
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> cam = PinholeCamera(width=4, height=3, fx=2.0, fy=2.0, cx=1.5, cy=1.0)
+    >>> ts = tile_points(np.c_[np.arange(4.0) - 1.5, np.zeros(4), np.full(4, 2.0)], folder / "tiles", tile_size_m=2.0)
+    >>> masks = PrecomputedSegmentations(ClassMap(("deck", "rail")), {"a.png": [[0, 0, 1, 1]] * 3})
+    >>> reports = transfer_tiled(ts, [RigView("a.png", cam, Rigid3.identity())], masks, None, work=folder / "work",
+    ...                          progress=False)
+    >>> [(r.name, r.seen, r.labelled) for r in reports]
+    [('a.png', 4, 4)]
+    >>> np.concatenate(list(result_chunks(ts, folder / "work")))["labels"].tolist()
+    [0, 0, 1, 1]
     """
     from tqdm.auto import tqdm
 
@@ -318,28 +383,13 @@ def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, image
     work = Path(work).resolve()   # absolute: tasks on other machines open it by this path
     work.mkdir(parents=True, exist_ok=True)
     fingerprint = _fingerprint(tileset, views, segmenter_identity(segmenter) if identity is None else identity, config)
-    meta, state_path = work / "run.json", work / "state.json"
-    if meta.is_file():
-        try:
-            old = json.loads(meta.read_text())
-        except ValueError:
-            raise ValidationError(f"--checkpoint: {meta} is not a crossdomain checkpoint (invalid JSON)") from None
-        if old != fingerprint:
-            what = [k for k in fingerprint if old.get(k) != fingerprint[k]]
-            raise ValidationError(f"--checkpoint: {work} holds a run with other inputs ({', '.join(what)} differ); "
-                                  "use another folder or delete it")
-    else:
-        write_atomic(meta, lambda tmp: tmp.write_text(json.dumps(fingerprint, indent=1)))
-    state = json.loads(state_path.read_text()) if state_path.is_file() else {"merged": 0, "reports": []}
+    state_path, state = _checkpoint_state(work, fingerprint)
     n_tiles = len(tileset.tiles)
     positions = {tile.name: t for t, tile in enumerate(tileset.tiles)}
     bar = tqdm(total=len(views), initial=state["merged"], desc="views", unit="view", disable=not progress)
     tbar = tqdm(total=n_tiles, desc="tiles", unit="tile", disable=not progress, leave=False)
     views_dir = work / "views"
-    if views_dir.is_dir():   # folders of merged views a killed run left (killed before deleting them)
-        for folder in views_dir.iterdir():
-            if folder.name.isdigit() and int(folder.name) < state["merged"]:
-                shutil.rmtree(folder, ignore_errors=True)
+    _remove_merged_views(views_dir, state["merged"])
     batches = [(a, min(a + batch_size, len(views))) for a in range(state["merged"], len(views), batch_size)]
     with _runner(scheduler, workers) as run:
         # a distributed scheduler gets the next batch's views while this batch's views finish and
@@ -379,7 +429,23 @@ def transfer_tiled(tileset: TileSet, views: Sequence[Any], segmenter: Any, image
 
 def result_chunks(tileset: TileSet, work: str | os.PathLike, what: str = "result"):
     """Per input chunk, in input order: the (n,) per-point results of its points from the tiles'
-    ``work/<what>/<tile>.npy`` (``result``: :data:`RESULT_DTYPE`; ``refined``: the refinement's)."""
+    ``work/<what>/<tile>.npy`` (``result``: :data:`RESULT_DTYPE`; ``refined``: the refinement's).
+
+    Examples
+    --------
+    Per-tile results put back into the input's order, two points a chunk:
+
+    >>> import tempfile
+    >>> from crossdomain.parallel.tiles import tile_points
+    >>> work = Path(tempfile.mkdtemp())
+    >>> ts = tile_points(np.c_[[5.0, 0.0, 6.0, 1.0], np.zeros(4), np.zeros(4)], work / "tiles", tile_size_m=3.0,
+    ...                  chunk_points=2)
+    >>> (work / "scores").mkdir()
+    >>> for tile in ts.tiles:
+    ...     np.save(work / "scores" / f"{tile.name}.npy", ts.xyz(tile)[:, 0] * 10)
+    >>> [chunk.tolist() for chunk in result_chunks(ts, work, "scores")]
+    [[50.0, 0.0], [60.0, 10.0]]
+    """
     dtype = np.load(Path(work) / what / f"{tileset.tiles[0].name}.npy", mmap_mode="r").dtype if tileset.tiles \
         else RESULT_DTYPE
     for c in range(tileset.num_chunks):
@@ -396,7 +462,20 @@ def result_chunks(tileset: TileSet, work: str | os.PathLike, what: str = "result
 
 
 def temporary_work(checkpoint: str | os.PathLike | None, near: str | os.PathLike):
-    """The checkpoint folder, or a temporary folder beside ``near`` (removed on exit)."""
+    """The checkpoint folder, or a temporary folder beside ``near`` (removed on exit).
+
+    Examples
+    --------
+    >>> out = Path(tempfile.mkdtemp()) / "labelled.laz"
+    >>> with temporary_work(None, out) as work:
+    ...     work.parent == out.parent.resolve(), work.name.startswith(".crossdomain-tiles-")
+    (True, True)
+    >>> work.exists()
+    False
+    >>> with temporary_work(out.parent / "checkpoint", out) as kept:
+    ...     kept.name
+    'checkpoint'
+    """
     import contextlib
 
     if checkpoint is not None:

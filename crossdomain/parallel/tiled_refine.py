@@ -169,47 +169,15 @@ def _tile(tileset, t, work, config, halo, rule_features, num_classes) -> dict:
     return {"t": t, "components": int(n_comp), "halo_m": float(halo)}
 
 
-def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, config: Any = None,
-                 halo_m: float | None = None, scheduler: str = "sync", workers: int | None = None,
-                 progress: bool = True) -> dict:
-    """Refine the labels of a :func:`~crossdomain.parallel.tiled.transfer_tiled` run in ``work``
-    tile by tile (module docstring) into ``work/refined/<tile>.npy`` (:data:`REFINED_DTYPE`).
+def _merge_components(parts: list, done: list, class_map: Any, config: Any) -> tuple:
+    """The tiles' growth components joined across their halos, and ``label_regions`` +
+    ``background_competes`` per joined component.
 
-    Parameters
-    ----------
-    tileset : the run's tiles; ``work/result`` holds its per-tile labels.
-    class_map : the classes of the labels (the filter rules name them).
-    config : :class:`~crossdomain.pipelines.bridge.BridgeConfig`.
-    halo_m : the first halo tried per tile; default: twice the tile's largest k-th-neighbour distance.
-
-    Returns
-    -------
-    dict: ``regions`` (count), ``halo_m`` (largest halo used), ``warnings`` (filter rules skipped).
-    """
-    import warnings
-
+    Returns ``(component offsets per tile, root of each component, regions, region of each root,
+    winning class, whether the region takes it)``."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
-    from tqdm.auto import tqdm
 
-    from crossdomain.parallel.tiled import _save_npy
-    from crossdomain.parallel.views import _runner
-    from crossdomain.pipelines.bridge.workflow import BridgeConfig
-    from crossdomain.refine.filters import FilterRuleWarning
-
-    config = BridgeConfig() if config is None else config
-    if halo_m is not None and not halo_m > 0:
-        raise ValidationError(f"halo_m: expected a distance > 0 in metres, got {halo_m!r}")
-    work = Path(work).resolve()
-    rule_features = tuple(sorted({r.feature for r in config.rules}))
-    n_tiles = len(tileset.tiles)
-    bar = tqdm(total=n_tiles, desc="refine tiles", unit="tile", disable=not progress)
-    with _runner(scheduler, workers) as run:
-        done = run([(tileset, t, str(work), config, halo_m, rule_features, len(class_map)) for t in range(n_tiles)],
-                   fn=_tile_task)
-    bar.update(n_tiles)
-    bar.close()
-    parts = [np.load(work / "refine" / f"{tile.name}.npz") for tile in tileset.tiles]
     offsets = np.r_[0, np.cumsum([d["components"] for d in done])]
     a, b = [], []
     for t, p in enumerate(parts):
@@ -245,6 +213,74 @@ def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, c
         (labelled >= config.min_labelled_fraction * size)
     if config.background_competes:
         take &= ~(counts[:, 0] > counts[np.arange(n_nodes), winner])
+    return offsets, root, regions, region_of, winner, take
+
+
+def refine_tiled(tileset: TileSet, work: str | os.PathLike, class_map: Any, *, config: Any = None,
+                 halo_m: float | None = None, scheduler: str = "sync", workers: int | None = None,
+                 progress: bool = True) -> dict:
+    """Refine the labels of a :func:`~crossdomain.parallel.tiled.transfer_tiled` run in ``work``
+    tile by tile (module docstring) into ``work/refined/<tile>.npy`` (:data:`REFINED_DTYPE`).
+
+    Parameters
+    ----------
+    tileset : the run's tiles; ``work/result`` holds its per-tile labels.
+    class_map : the classes of the labels (the filter rules name them).
+    config : :class:`~crossdomain.pipelines.bridge.BridgeConfig`.
+    halo_m : the first halo tried per tile; default: twice the tile's largest k-th-neighbour distance.
+
+    Returns
+    -------
+    dict: ``regions`` (count), ``halo_m`` (largest halo used), ``warnings`` (filter rules skipped).
+
+    Examples
+    --------
+    A flat 2 m x 1.2 m patch in four tiles, every 7th point left unlabelled by the transfer: one
+    region grows over the tiles and gives those points the deck label:
+
+    >>> import tempfile
+    >>> from crossdomain.core import ClassMap
+    >>> from crossdomain.parallel.tiled import RESULT_DTYPE, result_chunks
+    >>> from crossdomain.parallel.tiles import tile_points
+    >>> from crossdomain.pipelines.bridge.workflow import BridgeConfig
+    >>> work = Path(tempfile.mkdtemp())
+    >>> ts = tile_points(np.c_[np.mgrid[0:10, 0:6].reshape(2, -1).T * 0.2, np.zeros(60)], work / "tiles", tile_size_m=1.0)
+    >>> (work / "result").mkdir()
+    >>> for tile in ts.tiles:
+    ...     transferred = np.zeros(tile.count, RESULT_DTYPE)
+    ...     transferred["labels"] = np.where(ts.index(tile) % 7 == 0, -1, 1)
+    ...     np.save(work / "result" / f"{tile.name}.npy", transferred)
+    >>> info = refine_tiled(ts, work, ClassMap(("background", "deck")),
+    ...                     config=BridgeConfig(k=5, min_region_size=5, rules=()), progress=False)
+    >>> len(ts.tiles), info["regions"], info["warnings"]
+    (4, 1, [])
+    >>> refined = np.concatenate(list(result_chunks(ts, work, "refined")))
+    >>> int((refined["outlier_removal"] == -1).sum()), np.unique(refined["labels"]).tolist()
+    (9, [1])
+    """
+    import warnings
+
+    from tqdm.auto import tqdm
+
+    from crossdomain.parallel.tiled import _save_npy
+    from crossdomain.parallel.views import _runner
+    from crossdomain.pipelines.bridge.workflow import BridgeConfig
+    from crossdomain.refine.filters import FilterRuleWarning
+
+    config = BridgeConfig() if config is None else config
+    if halo_m is not None and not halo_m > 0:
+        raise ValidationError(f"halo_m: expected a distance > 0 in metres, got {halo_m!r}")
+    work = Path(work).resolve()
+    rule_features = tuple(sorted({r.feature for r in config.rules}))
+    n_tiles = len(tileset.tiles)
+    bar = tqdm(total=n_tiles, desc="refine tiles", unit="tile", disable=not progress)
+    with _runner(scheduler, workers) as run:
+        done = run([(tileset, t, str(work), config, halo_m, rule_features, len(class_map)) for t in range(n_tiles)],
+                   fn=_tile_task)
+    bar.update(n_tiles)
+    bar.close()
+    parts = [np.load(work / "refine" / f"{tile.name}.npz") for tile in tileset.tiles]
+    offsets, root, regions, region_of, winner, take = _merge_components(parts, done, class_map, config)
     # per tile: the grown labels; the filter's whole-cloud quantiles and per-class counts are
     # streamed over the tiles (parallel.quantiles: exact), so no step holds the whole cloud
     (work / "refined").mkdir(exist_ok=True)

@@ -1,7 +1,9 @@
 """Static names of ``crossdomain.pipelines.incremental`` for type checkers and IDEs; at run time ``lazy_loader`` reads
 this file and imports each module on first access (see ``__init__.py``)."""
 
-from .map import IncrementalConfig, InstanceMap, ScanReport
+from .config import IncrementalConfig, ScanReport
+from .map import InstanceMap
+from .scores import instance_scores
 from .sequence import (
     label_scan,
     list_scans,
@@ -16,6 +18,7 @@ __all__ = [
     "IncrementalConfig",
     "InstanceMap",
     "ScanReport",
+    "instance_scores",
     "label_scan",
     "list_scans",
     "photo_labeller",
