@@ -63,11 +63,13 @@ def forward_reference(net: Any, x: Any, *, knn: Any = None) -> Any:
     return net.classifier(net.dropout(h))
 
 
-def predict_padded_reference(points: Any, net: Any, *, blocks: Any, seed: int = 0) -> tuple[Any, Any]:
+def predict_padded_reference(points: Any, net: Any, *, blocks: Any, seed: int = 0,
+                             features: Any = None) -> tuple[Any, Any]:
     """(labels (N,) int32, score (N,) float32) of a cloud as ``predict_labels`` gave them before it
     ran padded blocks on their distinct points: every block subset padded to P points
     (:meth:`~crossdomain.learn3d.blocks.BlockSubset.padded`), one forward pass each, the
-    softmax probabilities of the distinct points averaged per point over their blocks."""
+    softmax probabilities of the distinct points averaged per point over their blocks;
+    ``features`` (N, F) float32 input features appended to each point's channels."""
     import numpy as np
     import torch
 
@@ -78,7 +80,7 @@ def predict_padded_reference(points: Any, net: Any, *, blocks: Any, seed: int = 
     index = CellIndex.build(xyz, blocks.block_size_m / 2)
     acc = np.zeros((len(xyz), net.config.num_classes), np.float64)
     with torch.inference_mode():
-        for _, subsets in inference_rows(xyz, index, blocks, scene_z_range(xyz), seed):
+        for _, subsets in inference_rows(xyz, index, blocks, scene_z_range(xyz), seed, features=features):
             for s in subsets:
                 prob = torch.softmax(net(torch.from_numpy(s.padded())[None]), dim=-1)[0].numpy()
                 acc[s.points] += prob[:len(s.points)]

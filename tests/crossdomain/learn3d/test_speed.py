@@ -73,3 +73,35 @@ def test_counts_give_the_padded_blocks_logits_and_graph(net):
     with pytest.raises(ValueError, match="counts: only in eval mode"):
         net.train()(torch.from_numpy(f), counts=torch.from_numpy(counts))
     net.eval()
+
+
+def _narrow(arch, in_channels):
+    from crossdomain.learn3d.arch_configs import build_network
+
+    torch.manual_seed(11)
+    return build_network(arch, NetConfig(num_classes=3, k=6, in_channels=in_channels).scaled(0.125)).eval()
+
+
+@pytest.mark.parametrize("arch", ["dgpointnet", "dgcnn", "ensemble"])
+def test_input_features_with_counts_or_padded_blocks_give_the_padded_forward(arch):
+    from crossdomain.learn3d.ensemble_net import Ensemble
+
+    xyz = mixed_density_cloud(1)
+    feats = np.random.default_rng(2).uniform(0, 1, (len(xyz), 2)).astype(np.float32)
+    net = Ensemble([_narrow("dgpointnet", 6), _narrow("dgpointnet", 6)]).eval() if arch == "ensemble" else _narrow(arch, 6)
+    assert getattr(net, "counts_aware", False) == (arch != "dgcnn")  # dgcnn is given the padded blocks
+    blocks = BlockConfig(block_size_m=6.0, num_points=256)
+    labels, score = predict_padded_reference(xyz, net, blocks=blocks, features=feats)
+    got = predict_labels(xyz, net, blocks=blocks, batch_size=4, features=feats)
+    assert np.abs(got.score - score).max() <= 1e-5
+    assert np.array_equal(got.labels, labels)
+
+
+def test_an_ensemble_of_networks_without_counts_refuses_them():
+    from crossdomain.learn3d.ensemble_net import Ensemble
+
+    net = Ensemble([_narrow("pointnet", 4), _narrow("pointnet", 4)])
+    assert not net.counts_aware
+    x, counts = torch.rand(1, 8, 4), torch.full((1, 8), 2)
+    with pytest.raises(ValueError, match=r"counts: the members \(PointNetSeg\) do not take counts"):
+        net(x, counts=counts)
