@@ -25,46 +25,15 @@ docstrings of :mod:`crossdomain.learn3d.pointnet2` and :mod:`crossdomain.learn3d
 from __future__ import annotations
 
 from crossdomain.core.errors import ValidationError
-from crossdomain.learn3d.config import ContextualConfig, NetConfig, PointNet2Config
+from crossdomain.learn3d.config import ARCHS, ContextualConfig, NetConfig, PointNet2Config, check_arch
 
-#: --arch name -> (settings class, "module:class" of the network).
-ARCHS = {
-    "dgpointnet": ("NetConfig", "crossdomain.learn3d.net:DGPointNet"),
-    "pointnet": ("NetConfig", "crossdomain.learn3d.ablations:PointNetSeg"),
-    "dgcnn": ("NetConfig", "crossdomain.learn3d.ablations:DGCNNSeg"),
-    "pointnet2": ("PointNet2Config", "crossdomain.learn3d.pointnet2:PointNet2Seg"),
-    "contextual": ("ContextualConfig", "crossdomain.learn3d.contextual:ContextualNet"),
-}
-
-
-def check_arch(arch: str) -> str:
-    """``arch`` if it is one of :data:`ARCHS`, else a ValidationError naming them.
-
-    Examples
-    --------
-    >>> check_arch("pointnet2")
-    'pointnet2'
-    >>> check_arch("resnet")
-    Traceback (most recent call last):
-    ...
-    crossdomain.core.errors.ValidationError: arch: expected one of ['contextual', 'dgcnn', 'dgpointnet', 'pointnet', 'pointnet2'], got 'resnet'
-    """
-    if arch not in ARCHS:
-        raise ValidationError(f"arch: expected one of {sorted(ARCHS)}, got {arch!r}")
-    return arch
-
+__all__ = ["ARCHS", "CONFIG_CLASSES", "build_network", "check_arch", "config_class"]
 
 CONFIG_CLASSES = {"NetConfig": NetConfig, "PointNet2Config": PointNet2Config, "ContextualConfig": ContextualConfig}
 
 
 def config_class(arch: str) -> type:
-    """The settings class of ``arch``.
-
-    Examples
-    --------
-    >>> config_class("dgcnn").__name__, config_class("contextual").__name__
-    ('NetConfig', 'ContextualConfig')
-    """
+    """The settings class of ``arch``."""
     return CONFIG_CLASSES[ARCHS[check_arch(arch)][0]]
 
 

@@ -4,8 +4,10 @@ around random labelled points with augmentation, and the overlapping inference g
 A block is the column of points whose x, y fall in a square of ``block_size_m``. Its points
 enter the network as four channels (:data:`~crossdomain.learn3d.config.IN_CHANNELS`): x and y
 relative to the square's centre, z above the block's lowest point (metres, so survey heights
-and UTM coordinates do not matter) and z normalised to 0..1 over the whole cloud (the paper's
-"normalized z position to each data scene").
+and UTM coordinates do not matter) and z normalised to 0..1 over the block's scene (the paper's
+"normalized z position to each data scene"): the points within
+:attr:`~crossdomain.learn3d.config.BlockConfig.height_context_m` (15 m) of the block's centre
+in x and y (:func:`context_z_range`), as in a scan cropped to +-15 m about its sensor.
 
 The cell index sorts the points by square cells of half a block, so a block is at most 3 x 3
 cells and the points of one cell row, or of two neighbouring cells of a row, are one contiguous
@@ -109,10 +111,33 @@ class CellIndex:
 
 
 def scene_z_range(xyz: np.ndarray) -> tuple[float, float]:
-    """(lowest, highest) z of a cloud: the range that the normalised-z channel maps to 0..1."""
+    """(lowest, highest) z of a cloud: the range that the normalised-z channel maps to 0..1
+    without a height context (:func:`context_z_range`)."""
     if len(xyz) == 0:
         return 0.0, 1.0
     return float(xyz[:, 2].min()), float(xyz[:, 2].max())
+
+
+def context_z_range(xyz: np.ndarray, index: "CellIndex", centre_xy: np.ndarray, config: BlockConfig,
+                    scene: tuple[float, float]) -> tuple[float, float]:
+    """(lowest, highest) z of the points within ``config.height_context_m`` (x and y) of a
+    block's centre, which the normalised-height channel maps to 0..1; ``scene`` (the whole
+    cloud's range) when the setting is None.
+
+    Examples
+    --------
+    >>> xyz = np.array([[0.0, 0, 1], [4.0, 0, 2], [30.0, 0, 9]])
+    >>> cfg = BlockConfig(block_size_m=10.0, height_context_m=15.0)
+    >>> context_z_range(xyz, CellIndex.build(xyz, 5.0), np.array([2.0, 0.0]), cfg, (1.0, 9.0))
+    (1.0, 2.0)
+    """
+    if config.height_context_m is None:
+        return scene
+    idx = index.square(xyz, np.asarray(centre_xy, np.float64), config.height_context_m)
+    if idx.size == 0:
+        return scene
+    z = xyz[idx, 2]
+    return float(z.min()), float(z.max())
 
 
 def block_features(points: np.ndarray, centre_xy: np.ndarray, floor_z: float,
@@ -210,8 +235,11 @@ class LabelledCloud:
 class TrainingBlocks:
     """Random training blocks around labelled points of several clouds.
 
-    A block is centred on a labelled point drawn uniformly from all clouds' labelled points, so
-    each cloud counts by its labelled points; ``num_points`` of its points are sampled
+    A block is centred on a labelled point: with ``config.class_balance`` (TrainConfig) of a
+    class drawn uniformly among the classes labelled anywhere, then uniformly among that class's
+    points of all clouds (a class of 3 % of the points centres a third of the blocks of a
+    three-class task, not 3 %); else drawn uniformly from all clouds' labelled points. Each
+    cloud counts by its labelled points; ``num_points`` of the block's points are sampled
     (:func:`sample_points`) and augmented (:func:`augment`).
     """
 
@@ -222,6 +250,11 @@ class TrainingBlocks:
         self.z_ranges = [scene_z_range(c.xyz) for c in clouds]
         self.labelled = [np.flatnonzero(c.labels >= 0) for c in clouds]
         self.cumulative = np.cumsum([len(x) for x in self.labelled])
+        # labelled points grouped by class: (class, position in the concatenated labelled points)
+        all_labels = np.concatenate([c.labels[i] for c, i in zip(clouds, self.labelled)])
+        self.by_class = np.argsort(all_labels, kind="stable")
+        self.classes, self.class_start = np.unique(all_labels[self.by_class], return_index=True)
+        self.class_stop = np.r_[self.class_start[1:], len(all_labels)]
 
     @property
     def num_labelled(self) -> int:
@@ -240,7 +273,11 @@ class TrainingBlocks:
         labels = np.empty((batch_size, P), np.int64)
         conf = np.empty((batch_size, P), np.float32)
         for b in range(batch_size):
-            pick = int(rng.integers(0, self.num_labelled))
+            if config.class_balance:
+                k = int(rng.integers(0, len(self.classes)))
+                pick = int(self.by_class[rng.integers(self.class_start[k], self.class_stop[k])])
+            else:
+                pick = int(rng.integers(0, self.num_labelled))
             c = int(np.searchsorted(self.cumulative, pick, "right"))
             cloud = self.clouds[c]
             first = pick - (self.cumulative[c - 1] if c else 0)
@@ -249,8 +286,8 @@ class TrainingBlocks:
             pts = cloud.xyz[idx]
             floor_z = float(pts[:, 2].min())
             take = idx[sample_points(len(idx), P, rng)]
-            feats[b, :, :IN_CHANNELS] = augment(block_features(cloud.xyz[take], centre, floor_z, self.z_ranges[c]), rng,
-                                                config)
+            z_range = context_z_range(cloud.xyz, self.indexes[c], centre, self.config, self.z_ranges[c])
+            feats[b, :, :IN_CHANNELS] = augment(block_features(cloud.xyz[take], centre, floor_z, z_range), rng, config)
             if cloud.features is not None:
                 feats[b, :, IN_CHANNELS:] = cloud.features[take]
             labels[b] = cloud.labels[take]
@@ -260,11 +297,30 @@ class TrainingBlocks:
 
 @dataclass(eq=False)
 class BlockSubset:
-    """One network input at inference: ``points`` (m,) indices into the cloud (each once) and
-    ``features`` (P, 4 + F), whose first m rows are those points and the rest repeats."""
+    """One network input at inference: ``points`` (m,) indices into the cloud (each once),
+    ``features`` (m, 4 + F) their channels (the geometric ones, then the input features) and
+    ``counts`` (m,) int64 how often each stands in the block of P points the network sees
+    (1 + its repeats; the counts sum to P).
+
+    A network that takes ``counts`` (:meth:`~crossdomain.learn3d.net.DGPointNet.forward`) is run
+    on the m distinct points, which gives the outputs of the padded block (:meth:`padded`) at
+    m / P of its cost; the other architectures see the padded block.
+
+    Examples
+    --------
+    >>> s = BlockSubset(np.array([7, 9]), np.array([[0.0, 1.0], [2.0, 3.0]], np.float32), np.array([1, 3]))
+    >>> s.padded().tolist()
+    [[0.0, 1.0], [2.0, 3.0], [2.0, 3.0], [2.0, 3.0]]
+    """
 
     points: np.ndarray
     features: np.ndarray
+    counts: np.ndarray
+
+    def padded(self) -> np.ndarray:
+        """(P, 4 + F) the block as P points: the m distinct points, then their repeats."""
+        extra = np.repeat(np.arange(len(self.counts)), self.counts - 1)
+        return np.concatenate([self.features, self.features[extra]])
 
 
 def inference_rows(xyz: np.ndarray, index: CellIndex, config: BlockConfig, z_range: tuple[float, float],
@@ -273,9 +329,9 @@ def inference_rows(xyz: np.ndarray, index: CellIndex, config: BlockConfig, z_ran
     """For each local block row i = -1 .. rows - 1: (i, the subsets of the blocks of that row).
 
     Block (i, j) covers local cells i..i+1 and j..j+1; its points are split into ceil(n / P)
-    random subsets of nearly equal size, each padded to P by repeating its own points. The
-    split is seeded by ``seed`` and the block's global cell, so a block holding the same points
-    in the same order is split the same way in any part of the cloud that holds it. With
+    random subsets of nearly equal size, each padded to P by repeating its own points (the
+    repeats kept as :attr:`BlockSubset.counts`, not as rows). The split is seeded by ``seed``
+    and the block's global cell, so a block holding the same points in the same order is split the same way in any part of the cloud that holds it. With
     ``core`` ((N,) bool), blocks without a core point are left out. ``features`` ((N, F)
     float32, the normalised input features) are appended to each point's channels.
     """
@@ -292,13 +348,15 @@ def inference_rows(xyz: np.ndarray, index: CellIndex, config: BlockConfig, z_ran
             pts = xyz[idx]
             centre = index.origin_xy + (index.first_cell + np.array([i, j]) + 1) * index.cell_m
             floor_z = float(pts[:, 2].min())
+            block_range = context_z_range(xyz, index, centre, config, z_range)
             rng = np.random.default_rng([int(seed) % 2**63, gi0 + i, gj0 + j])
             perm = rng.permutation(idx.size)
             for chunk in np.array_split(perm, -(-idx.size // P)):
-                take = chunk if chunk.size == P else np.concatenate(
-                    [chunk, chunk[rng.integers(0, chunk.size, P - chunk.size)]])  # unique points first
-                f = block_features(pts[take], centre, floor_z, z_range)
+                counts = np.ones(chunk.size, np.int64)
+                if chunk.size < P:  # padded to P by repeats of its own points
+                    counts += np.bincount(rng.integers(0, chunk.size, P - chunk.size), minlength=chunk.size)
+                f = block_features(pts[chunk], centre, floor_z, block_range)
                 if features is not None:
-                    f = np.concatenate([f, features[idx[take]]], axis=1)
-                subsets.append(BlockSubset(idx[chunk], f))
+                    f = np.concatenate([f, features[idx[chunk]]], axis=1)
+                subsets.append(BlockSubset(idx[chunk], f, counts))
         yield i, subsets

@@ -19,7 +19,8 @@ from crossdomain.core.validation import positive, positive_int
 from crossdomain.io.config import ConfigFile
 
 #: Channels of a block's points as the network sees them: x, y relative to the block centre,
-#: z above the block's lowest point (metres) and z normalised to 0..1 over the whole cloud.
+#: z above the block's lowest point (metres) and z normalised to 0..1 over the block's height
+#: context (:attr:`BlockConfig.height_context_m`).
 IN_CHANNELS = 4
 
 
@@ -30,6 +31,24 @@ def _sizes(value, *, name: str) -> tuple[int, ...]:
     for s in sizes:
         positive_int(s, name=name)
     return tuple(int(s) for s in sizes)
+
+
+#: --arch name -> (settings class, "module:class" of the network); the networks are built by
+#: :func:`~crossdomain.learn3d.arch_configs.build_network` (here so that the settings check names).
+ARCHS = {
+    "dgpointnet": ("NetConfig", "crossdomain.learn3d.net:DGPointNet"),
+    "pointnet": ("NetConfig", "crossdomain.learn3d.ablations:PointNetSeg"),
+    "dgcnn": ("NetConfig", "crossdomain.learn3d.ablations:DGCNNSeg"),
+    "pointnet2": ("PointNet2Config", "crossdomain.learn3d.pointnet2:PointNet2Seg"),
+    "contextual": ("ContextualConfig", "crossdomain.learn3d.contextual:ContextualNet"),
+}
+
+
+def check_arch(arch: str) -> str:
+    """``arch`` if it is one of :data:`ARCHS`, else a ValidationError naming them."""
+    if arch not in ARCHS:
+        raise ValidationError(f"arch: expected one of {sorted(ARCHS)}, got {arch!r}")
+    return arch
 
 
 @dataclass(frozen=True)
@@ -119,11 +138,18 @@ class BlockConfig:
     num_points : points per block; a block holding more is split into random subsets of about
         this size at inference (each point in one subset), one holding fewer is padded by
         repeating points.
+    height_context_m : the normalised-height channel maps to 0..1 the z range of the cloud's
+        points within this distance (x and y) of the block's centre: the block's "scene", a
+        square of twice this side (the paper's +-15 m scan crop). The same definition in
+        training (on a merged map) and at inference (on a scan cropped to +-15 m about its
+        sensor, :class:`~crossdomain.learn3d.predict.PointLabeller`), and it does not depend on
+        points far away. None: the whole cloud's z range (weights files written before this
+        setting existed).
 
     Examples
     --------
     >>> BlockConfig(num_points=1024)
-    BlockConfig(block_size_m=10.0, num_points=1024)
+    BlockConfig(block_size_m=10.0, num_points=1024, height_context_m=15.0)
     >>> BlockConfig(num_points=1)
     Traceback (most recent call last):
     ...
@@ -132,11 +158,23 @@ class BlockConfig:
 
     block_size_m: float = 10.0
     num_points: int = 4096
+    height_context_m: float | None = 15.0
 
     def __post_init__(self) -> None:
         positive(self.block_size_m, name="block_size_m")
         if positive_int(self.num_points, name="num_points") < 2:
             raise ValidationError(f"num_points: expected at least 2, got {self.num_points}")
+        if self.height_context_m is not None:
+            if positive(self.height_context_m, name="height_context_m") < self.block_size_m / 2:
+                raise ValidationError(f"height_context_m: expected at least half the block ({self.block_size_m / 2} m), "
+                                      f"got {self.height_context_m}")
+            object.__setattr__(self, "height_context_m", float(self.height_context_m))
+
+    @property
+    def halo_m(self) -> float:
+        """How far (x and y) beyond a set of points the cloud must be known for their blocks to
+        be whole and to see their height context."""
+        return max(self.block_size_m, self.block_size_m / 2 + (self.height_context_m or 0.0))
 
 
 @dataclass(frozen=True)
@@ -154,8 +192,10 @@ class TrainConfig(ConfigFile):
     batch_size : blocks per step, at least 2 (BatchNorm).
     lr : Adam learning rate (PointNet's 0.001), annealed along a cosine to 1 % at the last step.
     weight_decay : Adam weight decay (DGCNN's 1e-4).
-    class_balance : weight each class by 1 / ln(1.2 + its share of the labelled points)
-        (ENet's weights, as PointNet++'s ScanNet training uses them).
+    class_balance : centre each block on a point of a class drawn uniformly among the labelled
+        classes, and weight each class's loss by 1 / sqrt(its share of the labelled points)
+        (:func:`~crossdomain.learn3d.train.class_weights`), so that a class of a few percent
+        of the points is learnt.
     rotate : augmentation: a random rotation about the up axis (z) per block.
     scale_range : augmentation: a random isotropic scale per block.
     jitter_m, jitter_clip_m : augmentation: Gaussian noise on each coordinate, clipped
@@ -214,7 +254,6 @@ class TrainConfig(ConfigFile):
     binary_labels: bool = False
 
     def __post_init__(self) -> None:
-        from crossdomain.learn3d.arch_configs import check_arch
         from crossdomain.learn3d.features import parse_feature_names
 
         check_arch(self.arch)

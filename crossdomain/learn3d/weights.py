@@ -13,7 +13,7 @@ Layout (plain containers of tensors, strings and numbers, nothing pickled beyond
 
 An ensemble (``crossdomain train3d --ensemble N``) holds ``"members": [state_dict, ...]`` in
 place of ``"state_dict"``, all of the one architecture; :func:`load_model` gives it as one
-:class:`~crossdomain.learn3d.ensemble.Ensemble` whose scores average the members'.
+:class:`~crossdomain.learn3d.ensemble_net.Ensemble` whose scores average the members'.
 
 A file that is not of this layout (a torchvision state dict, a checkpoint of another tool), a
 state dict that does not fit the architecture it names, or a class map whose size differs from
@@ -165,7 +165,8 @@ def parse_info(data: Any, *, path: str | os.PathLike) -> ModelInfo:
     try:
         net = config_from_dict(config_class(arch), data["net"], where=f"{path} net")
         features = tuple(FeatureSpec(str(n), int(c)) for n, c in data.get("features", []))
-        blocks = config_from_dict(BlockConfig, data["blocks"], where=f"{path} blocks")
+        blocks = config_from_dict(BlockConfig, {"height_context_m": None, **data["blocks"]},  # older files: whole cloud
+                                  where=f"{path} blocks")
         cm = data["class_map"]
         class_map = ClassMap(tuple(cm["names"]), colors=cm.get("colors"), asprs_codes=cm.get("asprs_codes"))
     except (KeyError, TypeError, ValidationError) as exc:
@@ -242,7 +243,7 @@ def load_model(path: str | os.PathLike, *, device: str = "cpu") -> tuple[Any, Mo
     data = read_torch_file(path)
     info = parse_info(data, path=path)
     if "members" in data:
-        from crossdomain.learn3d.ensemble import Ensemble
+        from crossdomain.learn3d.ensemble_net import Ensemble
 
         states = data["members"]
         if not isinstance(states, list) or not states:

@@ -61,3 +61,44 @@ def forward_reference(net: Any, x: Any, *, knn: Any = None) -> Any:
     glob = torch.cat([pn_global, edge_global], dim=-1).unsqueeze(1).expand(-1, N, -1)
     h = net.head_rest(net.head_first(torch.cat([f, edge_local, glob], dim=-1)))
     return net.classifier(net.dropout(h))
+
+
+def predict_padded_reference(points: Any, net: Any, *, blocks: Any, seed: int = 0,
+                             features: Any = None) -> tuple[Any, Any]:
+    """(labels (N,) int32, score (N,) float32) of a cloud as ``predict_labels`` gave them before it
+    ran padded blocks on their distinct points: every block subset padded to P points
+    (:meth:`~crossdomain.learn3d.blocks.BlockSubset.padded`), one forward pass each, the
+    softmax probabilities of the distinct points averaged per point over their blocks;
+    ``features`` (N, F) float32 input features appended to each point's channels."""
+    import numpy as np
+    import torch
+
+    from crossdomain.learn3d.blocks import CellIndex, inference_rows, scene_z_range
+
+    xyz = np.asarray(points, np.float64)
+    net = net.eval()
+    index = CellIndex.build(xyz, blocks.block_size_m / 2)
+    acc = np.zeros((len(xyz), net.config.num_classes), np.float64)
+    with torch.inference_mode():
+        for _, subsets in inference_rows(xyz, index, blocks, scene_z_range(xyz), seed, features=features):
+            for s in subsets:
+                prob = torch.softmax(net(torch.from_numpy(s.padded())[None]), dim=-1)[0].numpy()
+                acc[s.points] += prob[:len(s.points)]
+    return acc.argmax(axis=1).astype(np.int32), (acc.max(axis=1) / acc.sum(axis=1)).astype(np.float32)
+
+
+def lidar_scan(n: int, *, reach_m: float = 15.0, walls: int = 1, seed: int = 0) -> Any:
+    """(n, 3) float64 points of a lidar-like scan about its sensor at the origin, reaching
+    ``reach_m``: ground 1 m below the sensor (uniform over the disc), a wall along y = 6 m
+    (a quarter of the points; a fifth each with ``walls=2``, the second along x = -9 m)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    r = reach_m * np.sqrt(rng.uniform(0.002 * (15.0 / reach_m) ** 2, 1, n))
+    a = rng.uniform(0, 2 * np.pi, n)
+    xyz = np.c_[r * np.cos(a), r * np.sin(a), rng.normal(-1.0, 0.02, n)]
+    k = n // 4 if walls == 1 else n // 5
+    xyz[:k, 1], xyz[:k, 2] = 6 + rng.normal(0, 0.01, k), rng.uniform(-1, 3, k)
+    if walls == 2:
+        xyz[k:2 * k, 0], xyz[k:2 * k, 2] = -9 + rng.normal(0, 0.01, k), rng.uniform(-1, 4, k)
+    return xyz

@@ -74,6 +74,7 @@ def test_training_blocks_and_inference_rows_carry_the_features_of_their_points()
     for _, subsets in inference_rows(cloud.xyz, index, blocks, scene_z_range(cloud.xyz), features=lc.features):
         for s in subsets:
             m = len(s.points)
-            assert s.features.shape == (32, 8) and np.array_equal(s.features[:m, 4:], lc.features[s.points])
+            assert s.features.shape == (m, 8) and np.array_equal(s.features[:, 4:], lc.features[s.points])
+            assert s.padded().shape == (32, 8) and s.counts.sum() == 32   # as the nets without counts see it
             seen += m
     assert seen == 4 * 400   # every point in four blocks
