@@ -86,6 +86,8 @@ def normalised_field(values: Any, *, name: str) -> np.ndarray:
     --------
     >>> normalised_field(np.array([0, 51, 204], np.uint8), name="intensity").ravel().tolist()
     [0.0, 0.20000000298023224, 0.800000011920929]
+    >>> normalised_field(np.array([[0, 51, 255]] * 3, np.uint8), name="colors")[0].tolist()  # dark, one saturated
+    [0.0, 0.20000000298023224, 1.0]
     >>> normalised_field(np.array([[0.0, 0.0, -1.0], [np.nan, 0.6, 0.8]]), name="normals").tolist()
     [[0.0, 0.0, -1.0], [0.0, 0.6000000238418579, 0.800000011920929]]
     """
@@ -98,7 +100,9 @@ def normalised_field(values: Any, *, name: str) -> np.ndarray:
     if top > FULL_SCALES[-1]:
         raise ValidationError(f"features: field {name!r} reaches {top:.6g}, beyond every sensor full scale "
                               f"{list(FULL_SCALES)}; it is not a sensor value (intensity, colour, normal)")
-    scale = intensity_full_scale(np.abs(a).ravel())
+    # 8-bit storage has one full scale (colours, 8-bit intensity): a dark channel with a few
+    # saturated 255s must not be read as a 0-100 sensor
+    scale = 255.0 if arr.dtype == np.uint8 else intensity_full_scale(np.abs(a).ravel())
     return np.clip(a / scale, -1.0, 1.0).astype(np.float32)
 
 
