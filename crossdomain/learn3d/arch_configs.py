@@ -33,7 +33,13 @@ CONFIG_CLASSES = {"NetConfig": NetConfig, "PointNet2Config": PointNet2Config, "C
 
 
 def config_class(arch: str) -> type:
-    """The settings class of ``arch``."""
+    """The settings class of ``arch``.
+
+    Examples
+    --------
+    >>> config_class("pointnet2").__name__
+    'PointNet2Config'
+    """
     return CONFIG_CLASSES[ARCHS[check_arch(arch)][0]]
 
 

@@ -45,7 +45,18 @@ ARCHS = {
 
 
 def check_arch(arch: str) -> str:
-    """``arch`` if it is one of :data:`ARCHS`, else a ValidationError naming them."""
+    """``arch`` if it is one of :data:`ARCHS`, else a ValidationError naming them.
+
+    Examples
+    --------
+    >>> check_arch("dgcnn")
+    'dgcnn'
+    >>> try:
+    ...     check_arch("resnet")
+    ... except ValidationError as e:
+    ...     print(str(e)[:21])
+    arch: expected one of
+    """
     if arch not in ARCHS:
         raise ValidationError(f"arch: expected one of {sorted(ARCHS)}, got {arch!r}")
     return arch

@@ -54,6 +54,12 @@ def knn_indices(x: torch.Tensor, k: int, counts: torch.Tensor | None = None) -> 
     it does not change the ranking) and ``topk`` (memory N^2 per block). Ties are broken
     either way, so points at equal distance (the repeated points of a padded block) may come
     in another order than a stable sort gives.
+
+    Examples
+    --------
+    >>> x = torch.tensor([[[0.0, 0, 0], [1, 0, 0], [3, 0, 0], [6, 0, 0]]])
+    >>> knn_indices(x, 2).tolist()
+    [[[0, 1], [1, 0], [2, 1], [3, 2]]]
     """
     B, N, C = x.shape
     idx = _knn(x, min(k, N))
@@ -104,7 +110,14 @@ def _knn_kdtree(x: torch.Tensor, k: int) -> torch.Tensor:
 
 
 def gather_neighbours(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """(B, N, k, C) rows of ``x`` (B, N, C) at ``idx`` (B, N, k)."""
+    """(B, N, k, C) rows of ``x`` (B, N, C) at ``idx`` (B, N, k).
+
+    Examples
+    --------
+    >>> x = torch.tensor([[[10.0], [20.0], [30.0]]])
+    >>> gather_neighbours(x, torch.tensor([[[0, 2], [1, 0], [2, 2]]]))[..., 0].tolist()
+    [[[10.0, 30.0], [20.0, 10.0], [30.0, 30.0]]]
+    """
     B, N, C = x.shape
     flat = (idx + torch.arange(B, device=x.device).view(B, 1, 1) * N).reshape(-1)
     return x.reshape(B * N, C)[flat].view(B, N, idx.shape[2], C)
@@ -115,6 +128,13 @@ class Layer(nn.Module):
 
     In eval mode BatchNorm is an affine map per channel, folded into the linear layer
     (:meth:`folded`): one pass over the output instead of three.
+
+    Examples
+    --------
+    >>> _ = torch.manual_seed(0)
+    >>> layer = Layer(3, 5, leaky=True).eval()
+    >>> layer(torch.rand(2, 7, 3)).shape, layer.folded()[0].shape
+    (torch.Size([2, 7, 5]), torch.Size([5, 3]))
     """
 
     def __init__(self, c_in: int, c_out: int, *, leaky: bool = False) -> None:
@@ -151,6 +171,14 @@ class Layer(nn.Module):
 
 
 def shared_mlp(c_in: int, sizes: tuple[int, ...], *, leaky: bool = False) -> nn.Sequential:
+    """One :class:`Layer` per entry of ``sizes``, the first taking ``c_in`` channels.
+
+    Examples
+    --------
+    >>> mlp = shared_mlp(4, (8, 6)).eval()
+    >>> len(mlp), mlp(torch.rand(1, 5, 4)).shape
+    (2, torch.Size([1, 5, 6]))
+    """
     layers, c = [], c_in
     for s in sizes:
         layers.append(Layer(c, s, leaky=leaky))
@@ -159,7 +187,15 @@ def shared_mlp(c_in: int, sizes: tuple[int, ...], *, leaky: bool = False) -> nn.
 
 
 class TNet(nn.Module):
-    """PointNet's transform net: (B, N, d) -> (B, d, d), the identity before training."""
+    """PointNet's transform net: (B, N, d) -> (B, d, d), the identity before training.
+
+    Examples
+    --------
+    >>> tnet = TNet(3, (8,), (4,)).eval()
+    >>> t = tnet(torch.rand(2, 6, 3))
+    >>> t.shape, bool((t == torch.eye(3)).all())
+    (torch.Size([2, 3, 3]), True)
+    """
 
     def __init__(self, dim: int, mlp: tuple[int, ...], fc: tuple[int, ...]) -> None:
         super().__init__()
@@ -177,7 +213,15 @@ class TNet(nn.Module):
 
 
 class EdgeConv(nn.Module):
-    """DGCNN's EdgeConv: max over the k neighbours j of MLP([x_j - x_i, x_i])."""
+    """DGCNN's EdgeConv: max over the k neighbours j of MLP([x_j - x_i, x_i]).
+
+    Examples
+    --------
+    >>> _ = torch.manual_seed(0)
+    >>> x = torch.rand(1, 6, 3)
+    >>> EdgeConv(3, (8, 5)).eval()(x, knn_indices(x, 3)).shape
+    torch.Size([1, 6, 5])
+    """
 
     def __init__(self, c_in: int, sizes: tuple[int, ...]) -> None:
         super().__init__()
@@ -295,13 +339,30 @@ class DGPointNet(nn.Module):
 
 
 def check_input(x: torch.Tensor, in_channels: int) -> None:
-    """A ValueError unless ``x`` is (B, N, in_channels)."""
+    """A ValueError unless ``x`` is (B, N, in_channels).
+
+    Examples
+    --------
+    >>> try:
+    ...     check_input(torch.zeros(5, 4), 4)
+    ... except ValueError as e:
+    ...     print(e)
+    x: expected shape (B, N, 4), got (5, 4)
+    """
     if x.ndim != 3 or x.shape[-1] != in_channels:
         raise ValueError(f"x: expected shape (B, N, {in_channels}), got {tuple(x.shape)}")
 
 
 def transform_regulariser(trans: torch.Tensor | None) -> torch.Tensor | float:
-    """PointNet's ||I - A A^T||_F^2, averaged over the batch (0 without a feature transform)."""
+    """PointNet's ||I - A A^T||_F^2, averaged over the batch (0 without a feature transform).
+
+    Examples
+    --------
+    >>> transform_regulariser(None)
+    0.0
+    >>> transform_regulariser(2 * torch.eye(2).expand(3, 2, 2)).item()
+    18.0
+    """
     if trans is None:
         return 0.0
     eye = torch.eye(trans.shape[1], device=trans.device)
@@ -309,5 +370,11 @@ def transform_regulariser(trans: torch.Tensor | None) -> torch.Tensor | float:
 
 
 def parameter_count(net: nn.Module) -> int:
-    """Number of trainable parameters."""
+    """Number of trainable parameters.
+
+    Examples
+    --------
+    >>> parameter_count(nn.Linear(3, 2))
+    8
+    """
     return sum(p.numel() for p in net.parameters() if p.requires_grad)
