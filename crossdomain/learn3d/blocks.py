@@ -46,6 +46,12 @@ class CellIndex:
     shape : (rows along x, columns along y), local.
     order : (N,) int64 point indices in cell order (row-major: x cell, then y cell).
     keys : (N,) int64 sorted local cell keys ``row * columns + column``.
+
+    Examples
+    --------
+    >>> idx = CellIndex.build(np.array([[0.0, 0, 0], [6.0, 1, 0], [1.0, 0.5, 0]]), 5.0)
+    >>> idx.keys.tolist(), idx.square(np.array([[0.0, 0, 0], [6.0, 1, 0], [1.0, 0.5, 0]]), np.zeros(2), 2.0).tolist()
+    ([0, 0, 1], [0, 2])
     """
 
     origin_xy: np.ndarray
@@ -112,7 +118,13 @@ class CellIndex:
 
 def scene_z_range(xyz: np.ndarray) -> tuple[float, float]:
     """(lowest, highest) z of a cloud: the range that the normalised-z channel maps to 0..1
-    without a height context (:func:`context_z_range`)."""
+    without a height context (:func:`context_z_range`).
+
+    Examples
+    --------
+    >>> scene_z_range(np.array([[0.0, 0, 1], [5.0, 2, 4]])), scene_z_range(np.zeros((0, 3)))
+    ((1.0, 4.0), (0.0, 1.0))
+    """
     if len(xyz) == 0:
         return 0.0, 1.0
     return float(xyz[:, 2].min()), float(xyz[:, 2].max())
@@ -159,14 +171,29 @@ def block_features(points: np.ndarray, centre_xy: np.ndarray, floor_z: float,
 
 def sample_points(n: int, num_points: int, rng: np.random.Generator) -> np.ndarray:
     """``num_points`` indices into n points: without repetition when n >= num_points, else all
-    n points (shuffled) and random repeats."""
+    n points (shuffled) and random repeats.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> sorted(set(sample_points(3, 5, rng).tolist())), len(set(sample_points(9, 4, rng).tolist()))
+    ([0, 1, 2], 4)
+    """
     if n >= num_points:
         return rng.choice(n, num_points, replace=False)
     return np.concatenate([rng.permutation(n), rng.integers(0, n, num_points - n)])
 
 
 def augment(features: np.ndarray, rng: np.random.Generator, config: TrainConfig) -> np.ndarray:
-    """Rotation about z, isotropic scale and clipped jitter of a (P, 4) block, in place."""
+    """Rotation about z, isotropic scale and clipped jitter of a (P, 4) block, in place.
+
+    Examples
+    --------
+    >>> f = np.array([[3.0, 4.0, 1.0, 0.5]])
+    >>> out = augment(f, np.random.default_rng(0), TrainConfig(scale_range=(1.0, 1.0), jitter_m=0.0))
+    >>> round(float(np.hypot(*out[0, :2])), 6), out[0, 2:].tolist(), out is f
+    (5.0, [1.0, 0.5], True)
+    """
     xyz = features[:, :3]
     if config.rotate:
         a = rng.uniform(0.0, 2 * np.pi)
@@ -184,7 +211,16 @@ def augment(features: np.ndarray, rng: np.random.Generator, config: TrainConfig)
 @dataclass(eq=False)
 class LabelledCloud:
     """A training or validation cloud: points, labels (-1 ignored), per-point loss weights and
-    the normalised input features (N, F) float32 (None without features)."""
+    the normalised input features (N, F) float32 (None without features).
+
+    Examples
+    --------
+    >>> from crossdomain.core.pointcloud import PointCloud
+    >>> cloud = PointCloud(np.zeros((3, 3)), {"labels": np.array([0, -1, 1])})
+    >>> c = LabelledCloud.from_cloud(cloud, name="a")
+    >>> c.labels.tolist(), c.confidence.tolist(), c.features
+    ([0, -1, 1], [1.0, 1.0, 1.0], None)
+    """
 
     name: str
     xyz: np.ndarray
@@ -241,6 +277,15 @@ class TrainingBlocks:
     three-class task, not 3 %); else drawn uniformly from all clouds' labelled points. Each
     cloud counts by its labelled points; ``num_points`` of the block's points are sampled
     (:func:`sample_points`) and augmented (:func:`augment`).
+
+    Examples
+    --------
+    >>> from crossdomain.core.pointcloud import PointCloud
+    >>> cloud = PointCloud(np.array([[0.0, 0, 1], [1, 0, 2], [2, 1, 3]]), {"labels": np.array([0, -1, 1])})
+    >>> tb = TrainingBlocks([LabelledCloud.from_cloud(cloud, name="a")], BlockConfig(num_points=4))
+    >>> feats, labels, conf = tb.sample(2, np.random.default_rng(0), TrainConfig())
+    >>> tb.num_labelled, feats.shape, labels.shape, tb.class_counts(2).tolist()
+    (2, (2, 4, 4), (2, 4), [1, 1])
     """
 
     def __init__(self, clouds: list[LabelledCloud], config: BlockConfig) -> None:
@@ -334,6 +379,13 @@ def inference_rows(xyz: np.ndarray, index: CellIndex, config: BlockConfig, z_ran
     and the block's global cell, so a block holding the same points in the same order is split the same way in any part of the cloud that holds it. With
     ``core`` ((N,) bool), blocks without a core point are left out. ``features`` ((N, F)
     float32, the normalised input features) are appended to each point's channels.
+
+    Examples
+    --------
+    >>> xyz = np.array([[0.0, 0, 0], [1, 1, 0], [7, 1, 0]])
+    >>> rows = inference_rows(xyz, CellIndex.build(xyz, 5.0), BlockConfig(num_points=4), scene_z_range(xyz))
+    >>> [(i, [sorted(b.points.tolist()) for b in subsets]) for i, subsets in rows]
+    [(-1, [[0, 1], [0, 1]]), (0, [[0, 1, 2], [0, 1, 2]]), (1, [[2], [2]])]
     """
     P = config.num_points
     nx, ny = index.shape
