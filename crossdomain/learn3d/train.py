@@ -46,7 +46,15 @@ RESUMABLE_CHANGES = ("epochs", "device")
 
 @dataclass(frozen=True)
 class TrainResult:
-    """Where the model went and how training went (``step_losses``: one per step of this call)."""
+    """Where the model went and how training went (``step_losses``: one per step of this call).
+
+    Examples
+    --------
+    >>> r = TrainResult(Path("model.pt"), checkpoint_path("model.pt"), Path("model.history.json"),
+    ...                 ClassMap(("ground", "car")), [], [0.7, 0.5], 0)
+    >>> r.checkpoint_path.name, r.class_map.names, r.step_losses[-1]
+    ('model.ckpt.pt', ('ground', 'car'), 0.5)
+    """
 
     weights_path: Path
     checkpoint_path: Path
@@ -58,7 +66,13 @@ class TrainResult:
 
 
 def checkpoint_path(out: str | os.PathLike) -> Path:
-    """``model.pt`` -> ``model.ckpt.pt``."""
+    """``model.pt`` -> ``model.ckpt.pt``.
+
+    Examples
+    --------
+    >>> checkpoint_path("runs/model.pt").as_posix()
+    'runs/model.ckpt.pt'
+    """
     out = Path(out)
     return out.with_name(out.stem + ".ckpt.pt")
 
@@ -113,7 +127,23 @@ def precise_batchnorm(net: Any, sampler: TrainingBlocks, config: TrainConfig, *,
                       device: Any) -> None:
     """Replace every BatchNorm's running mean and variance by their averages over
     ``config.precise_bn_batches`` training batches (forward passes in training mode, no
-    gradients, parameters unchanged)."""
+    gradients, parameters unchanged).
+
+    Examples
+    --------
+    >>> import torch
+    >>> from crossdomain.learn3d.ablations import PointNetSeg
+    >>> from crossdomain.learn3d.config import BlockConfig, NetConfig
+    >>> _ = torch.manual_seed(0)
+    >>> xyz = np.random.default_rng(0).uniform(0, 4, (20, 3))
+    >>> clouds = labelled_clouds([PointCloud(xyz, {"labels": (xyz[:, 2] > 2).astype(np.int32)})], what="train")
+    >>> net = PointNetSeg(NetConfig(num_classes=2, k=4).scaled(0.125))
+    >>> cfg = TrainConfig(batch_size=2, precise_bn_batches=3, blocks=BlockConfig(num_points=8))
+    >>> precise_batchnorm(net, TrainingBlocks(clouds, cfg.blocks), cfg, rng=np.random.default_rng(0), device="cpu")
+    >>> bn = next(m for m in net.modules() if isinstance(m, torch.nn.BatchNorm1d))
+    >>> bn.num_batches_tracked.item(), bn.momentum  # 3 batches averaged, momentum restored
+    (3, 0.1)
+    """
     import torch
 
     bns = [m for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
@@ -135,7 +165,14 @@ def labelled_clouds(clouds: Sequence[PointCloud | LabelledCloud | str | os.PathL
                     features: tuple | None = None) -> list[LabelledCloud]:
     """Clouds (or cloud files) with labels as :class:`LabelledCloud` objects (those given as
     such pass through), their labels read from ``config.label_field`` and their input features
-    ``config.features`` with the widths of ``features`` (the specs; when None, of the first cloud)."""
+    ``config.features`` with the widths of ``features`` (the specs; when None, of the first cloud).
+
+    Examples
+    --------
+    >>> cloud = PointCloud(np.zeros((3, 3)), {"labels": np.array([0, 1, -1])})
+    >>> [(c.name, c.labels.tolist()) for c in labelled_clouds([cloud], what="train")]
+    [('train cloud 0', [0, 1, -1])]
+    """
     from crossdomain.io import read_cloud
     from crossdomain.learn3d.features import feature_specs
 
@@ -162,7 +199,21 @@ def _comparable(config_dict: dict) -> dict:
 
 
 def validation_miou(net: Any, clouds: Sequence[LabelledCloud], *, config: TrainConfig, num_classes: int) -> float:
-    """mIoU of the network's labels on the labelled points of ``clouds`` (all clouds pooled)."""
+    """mIoU of the network's labels on the labelled points of ``clouds`` (all clouds pooled).
+
+    Examples
+    --------
+    >>> import torch
+    >>> from crossdomain.learn3d.ablations import PointNetSeg
+    >>> from crossdomain.learn3d.config import BlockConfig, NetConfig
+    >>> xyz = np.random.default_rng(0).uniform(0, 4, (20, 3))
+    >>> clouds = labelled_clouds([PointCloud(xyz, {"labels": (xyz[:, 2] > 2).astype(np.int32)})], what="val")
+    >>> net = PointNetSeg(NetConfig(num_classes=2, k=4).scaled(0.125))
+    >>> with torch.no_grad():  # a network that says class 0 everywhere: IoUs 0.5 and 0
+    ...     _ = net.classifier.weight.zero_(), net.classifier.bias.copy_(torch.tensor([1.0, 0.0]))
+    >>> validation_miou(net, clouds, config=TrainConfig(blocks=BlockConfig(num_points=8)), num_classes=2)
+    0.25
+    """
     from crossdomain.learn3d.predict import predict_labels
     from crossdomain.metrics import segmentation_scores
 
