@@ -36,7 +36,14 @@ from crossdomain.learn3d.config import BlockConfig
 @dataclass(eq=False)
 class Prediction:
     """Per-point result: ``labels`` (N,) int32 in 0..C-1 and ``score`` (N,) float32 in (0, 1],
-    the mean softmax probability of the label over the blocks that saw the point."""
+    the mean softmax probability of the label over the blocks that saw the point.
+
+    Examples
+    --------
+    >>> p = Prediction(np.array([0, 2], np.int32), np.array([0.9, 0.5], np.float32))
+    >>> p.labels.tolist(), p.score.dtype, float(p.score[1])
+    ([0, 2], dtype('float32'), 0.5)
+    """
 
     labels: np.ndarray
     score: np.ndarray
@@ -320,6 +327,25 @@ class PointLabeller:
     seed : seeds the split of large blocks into subsets (so a scan always gets the same labels).
     crop_m : half side of the crop about the sensor (the paper's 15 m); None: the whole scan.
     voxel_m : downsampling cube (the paper's 0.1 m); None: every point.
+
+    Examples
+    --------
+    >>> import tempfile, torch
+    >>> from pathlib import Path
+    >>> from crossdomain.core.classmap import ClassMap
+    >>> from crossdomain.learn3d.config import NetConfig
+    >>> from crossdomain.learn3d.net import DGPointNet
+    >>> from crossdomain.learn3d.weights import ModelInfo, save_weights
+    >>> _ = torch.manual_seed(0)
+    >>> cfg = NetConfig(num_classes=2, k=4).scaled(0.125)
+    >>> net = DGPointNet(cfg)
+    >>> with torch.no_grad():  # a network that says "car" everywhere
+    ...     _ = net.classifier.weight.zero_(), net.classifier.bias.copy_(torch.tensor([0.0, 1.0]))
+    >>> info = ModelInfo(cfg, BlockConfig(num_points=8), ClassMap(("ground", "car")))
+    >>> labeller = PointLabeller(save_weights(Path(tempfile.mkdtemp()) / "model.pt", net, info))
+    >>> pts = np.array([[0.0, 0, 0], [1, 2, 0.5], [3, 1, 1], [40, 0, 0]])  # the last outside the 15 m crop
+    >>> labeller(pts).tolist(), [round(float(v), 3) for v in labeller.predict(pts).score], labeller.class_map.names
+    ([1, 1, 1, 1], [0.731, 0.731, 0.731, 0.0], ('ground', 'car'))
     """
 
     def __init__(self, weights: str | os.PathLike, *, device: str = "cpu", batch_size: int = 8, seed: int = 0,
