@@ -128,3 +128,20 @@ def test_a_type_checker_sees_every_lazy_name(tmp_path):
     errors = [line for line in out.splitlines() if ": error:" in line]
     assert len(errors) == 1 and 'has no attribute "no_such_name"' in errors[0], out + err
     assert count > 200
+
+
+def test_every_public_function_and_class_has_a_runnable_example():
+    """Each public function and class of a public module shows a doctest (``>>>``) in its
+    docstring; the suite runs them (``--doctest-modules``). The CLI commands are documented by
+    ``--help`` instead."""
+    missing = []
+    for base in ("crossdomain", "calibration"):
+        for path in sorted((ROOT / base).rglob("*.py")):
+            rel = path.relative_to(ROOT)
+            if any(p.startswith("_") and p != "__init__.py" for p in rel.parts) or {"testing", "cli"} & set(rel.parts):
+                continue
+            for node in ast.parse(path.read_text()).body:
+                if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and not node.name.startswith("_"):
+                    if ">>>" not in (ast.get_docstring(node) or ""):
+                        missing.append(f"{rel}::{node.name}")
+    assert missing == []
