@@ -492,7 +492,7 @@ def write_outputs(m: InstanceMap, out_dir: str | os.PathLike, reports: list[dict
     write_atomic(out / "scans.csv", lambda tmp: tmp.write_text(_csv_text(reports, header)))
     if len(m):
         from crossdomain.io.images import write_image
-        from crossdomain.pipelines.incremental.pictures import render_instances_top
+        from crossdomain.io.figures import render_instances_top
         write_image(out / "instances_top.png", render_instances_top(m.points_in_world, m.instance_ids))
 
 
