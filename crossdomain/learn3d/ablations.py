@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from crossdomain.learn3d.config import NetConfig
-from crossdomain.learn3d.net import EdgeConv, Layer, TNet, check_input, knn_indices, shared_mlp
+from crossdomain.learn3d.net import Layer, TNet, check_input, edge_stack, knn_indices, shared_mlp
 
 
 def _with_global(local: torch.Tensor, global_: torch.Tensor) -> torch.Tensor:
@@ -79,12 +79,7 @@ class DGCNNSeg(nn.Module):
     def __init__(self, config: NetConfig) -> None:
         super().__init__()
         self.config = c = config
-        edges, c_in = [], c.in_channels
-        for sizes in c.edge_convs:
-            edges.append(EdgeConv(c_in, sizes))
-            c_in = sizes[-1]
-        self.edges = nn.ModuleList(edges)
-        edge_dim = sum(s[-1] for s in c.edge_convs)
+        self.edges, edge_dim = edge_stack(c)
         self.edge_global = Layer(edge_dim, c.edge_global, leaky=True)
         self.head = shared_mlp(edge_dim + c.edge_global, c.head)
         self.dropout = nn.Dropout(c.dropout)

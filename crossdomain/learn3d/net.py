@@ -243,6 +243,23 @@ class EdgeConv(nn.Module):
         return self.rest(e).amax(dim=2)
 
 
+def edge_stack(config: NetConfig) -> tuple[nn.ModuleList, int]:
+    """The EdgeConv layers of ``config.edge_convs``, each fed the previous one's output, and the
+    width of their outputs concatenated (DGPointNet and the DGCNN ablation share them).
+
+    Examples
+    --------
+    >>> edges, width = edge_stack(NetConfig(num_classes=2, k=4).scaled(0.125))
+    >>> len(edges), width
+    (3, 24)
+    """
+    edges, c_in = [], config.in_channels
+    for sizes in config.edge_convs:
+        edges.append(EdgeConv(c_in, sizes))
+        c_in = sizes[-1]
+    return nn.ModuleList(edges), sum(s[-1] for s in config.edge_convs)
+
+
 class DGPointNet(nn.Module):
     """The point network; see the module docstring.
 
@@ -269,12 +286,7 @@ class DGPointNet(nn.Module):
         self.mlp1 = shared_mlp(c.in_channels, c.point_mlp1)
         self.feature_tnet = TNet(c.point_mlp1[-1], c.tnet_mlp, c.tnet_fc) if c.feature_transform else None
         self.mlp2 = shared_mlp(c.point_mlp1[-1], c.point_mlp2)
-        edges, c_in = [], c.in_channels
-        for sizes in c.edge_convs:
-            edges.append(EdgeConv(c_in, sizes))
-            c_in = sizes[-1]
-        self.edges = nn.ModuleList(edges)
-        edge_dim = sum(s[-1] for s in c.edge_convs)
+        self.edges, edge_dim = edge_stack(c)
         self.edge_global = Layer(edge_dim, c.edge_global, leaky=True)
         self.local_dim = c.point_mlp1[-1] + edge_dim
         self.head_first = Layer(self.local_dim + c.point_mlp2[-1] + c.edge_global, c.head[0])
